@@ -1,0 +1,164 @@
+"""The ``hsc-verify`` command line (interface.md).
+
+Every refusal (bad configuration, bad argument) is one line on stderr and
+exit status 2, before any computation; a solver failure is one line and exit
+status 3; ``crosscheck`` exits 1 when a check fails.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from .config import Config, ConfigError, load_config
+from .params import MODES
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file (or preset name, e.g. paper_literal) loaded over the defaults")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key, e.g. --set plant.v_x=15 (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+
+
+def _unit_interval(name: str):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number") from None
+        if not (0.0 <= v <= 1.0):
+            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [0, 1]")
+        return v
+
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="hsc-verify", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    s = sub.add_parser("simulate", help="one closed-loop run")
+    _common(s)
+    s.add_argument("--mode", choices=MODES, default="neutral")
+    s.add_argument("--w-hr", type=_unit_interval("--w-hr"), default=None,
+                   help="human weight on the right path (w_HL = 1 - w_HR); default from config")
+    s.add_argument("--w-ar", type=_unit_interval("--w-ar"), default=None,
+                   help="automation (initial) weight on the right path; default from config")
+    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel"), default="exact")
+    s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
+    s.add_argument("--policy", choices=("fixed", "rule", "ddpg"), default=None,
+                   help="intent-adaptation policy (default: adapt.policy)")
+    s.add_argument("--checkpoint", metavar="DIR", help="DDPG checkpoint for --policy ddpg")
+    s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+
+    c = sub.add_parser("crosscheck", help="model and solver cross-check report")
+    _common(c)
+    c.add_argument("--out", required=True, metavar="DIR")
+    c.add_argument("--fast", action="store_true",
+                   help="fewer closed-loop runs (for smoke tests)")
+
+    b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
+    _common(b)
+    b.add_argument("--repeat", type=int, default=7, help="runs per timing (median)")
+    b.add_argument("--out", metavar="FILE", help="also write the JSON here")
+    return ap
+
+
+def _load(args: argparse.Namespace) -> Config:
+    return load_config(args.config, args.sets)
+
+
+def _simulate(args: argparse.Namespace, cfg: Config) -> int:
+    from .closedloop import Setup, finite_or_none, make_solver, run
+    from .params import Weights
+
+    policy_name = args.policy or cfg["adapt.policy"]
+    policy = None
+    if policy_name != "fixed":
+        from .adaptation import make_policy  # issue 5
+
+        policy = make_policy(policy_name, cfg, args.checkpoint)
+    setup = Setup.build(cfg, args.mode)
+    w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
+           if args.w_hr is None else setup.human(args.w_hr))
+    w_ar = cfg["automation.w_R"] if args.w_ar is None else args.w_ar
+    progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _bar()
+    r = run(setup, w_H, w_ar, make_solver(args.solver, cfg), args.plant, policy=policy,
+            progress=progress)
+    out: dict[str, Any] = {"mode": args.mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
+                           "solver": args.solver, "plant": args.plant, "policy": policy_name}
+    out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
+    if args.plot:
+        from .plotting import plot_run
+
+        plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={w_H.w_R:g}, w_AR={w_ar:g}, "
+                 f"{args.solver}, {args.plant} plant")
+    if args.json:
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        for k, v in out.items():
+            print(f"{k:>18}: {v}")
+    return 0
+
+
+def _bar():
+    from tqdm import tqdm
+
+    state: dict[str, Any] = {}
+
+    def progress(i: int, n: int) -> None:
+        if "bar" not in state:
+            state["bar"] = tqdm(total=n, unit="update", file=sys.stderr, leave=False)
+        state["bar"].update(i - state["bar"].n)
+        if i >= n:
+            state["bar"].close()
+
+    return progress
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = _load(args)
+        if args.command == "simulate":
+            return _simulate(args, cfg)
+        if args.command == "crosscheck":
+            from .crosscheck import run_crosscheck
+
+            return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
+        if args.command == "benchmark":
+            from .benchmark import run_benchmark
+
+            return run_benchmark(cfg, repeat=args.repeat, out=args.out)
+    except ConfigError as exc:
+        sys.stderr.write(f"hsc-verify: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("hsc-verify: interrupted\n")
+        return 130
+    except Exception as exc:  # solver failures and the like: one line, no traceback
+        from .solvers.status import SolverError
+
+        if isinstance(exc, SolverError):
+            sys.stderr.write(f"hsc-verify: error: {exc}\n")
+            return 3
+        raise
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,364 @@
+"""Configuration: the key schema, TOML loading, ``--set`` overrides, validation.
+
+Every parameter has a dotted key (``plant.m``, ``mpc.theta_max``...) named as in
+the specification. A configuration is built from ``models/default.toml``,
+optionally a user file over it, then ``--set KEY=VALUE`` overrides, and is
+validated as a whole before any computation. A refusal raises
+:class:`ConfigError`, whose message is one line naming key, value and rule.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+__all__ = [
+    "Config",
+    "ConfigError",
+    "SCHEMA",
+    "load_config",
+    "models_dir",
+    "parse_set",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value was refused; the message names key, value and rule."""
+
+    def __init__(self, key: str, value: Any, rule: str) -> None:
+        self.key = key
+        self.value = value
+        self.rule = rule
+        super().__init__(f"{key} = {_show(value)}: {rule}")
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
+# ---------------------------------------------------------------- rules
+Rule = Callable[[str, Any], Any]
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None,
+         hi_open: bool = False, what: str = "") -> Rule:
+    """A finite real number within a range."""
+
+    def rule(key: str, v: Any) -> float:
+        if not _is_number(v):
+            raise ConfigError(key, v, f"must be a number{what}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise ConfigError(key, v, "must be finite")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise ConfigError(key, v, f"must be {'>' if lo_open else '>='} {lo:g}{what}")
+        if hi is not None and (v >= hi if hi_open else v > hi):
+            raise ConfigError(key, v, f"must be {'<' if hi_open else '<='} {hi:g}{what}")
+        return v
+
+    return rule
+
+
+def _int(lo: int) -> Rule:
+    def rule(key: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(key, v, "must be an integer")
+        if v < lo:
+            raise ConfigError(key, v, f"must be an integer >= {lo}")
+        return int(v)
+
+    return rule
+
+
+def _choice(*options: str) -> Rule:
+    def rule(key: str, v: Any) -> str:
+        if not isinstance(v, str) or v not in options:
+            raise ConfigError(key, v, "must be one of " + ", ".join(repr(o) for o in options))
+        return v
+
+    return rule
+
+
+def _none_or(inner: Rule) -> Rule:
+    def rule(key: str, v: Any) -> float | None:
+        if v is None or v == "none":
+            return None
+        if isinstance(v, str):
+            raise ConfigError(key, v, "must be a number or 'none'")
+        return inner(key, v)
+
+    return rule
+
+
+def _bool(key: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise ConfigError(key, v, "must be true or false")
+    return v
+
+
+def _interval(key: str, v: Any) -> tuple[float, float]:
+    if (not isinstance(v, (list, tuple)) or len(v) != 2
+            or not all(_is_number(e) for e in v)):
+        raise ConfigError(key, v, "must be a list of two numbers [start, end]")
+    a, b = float(v[0]), float(v[1])
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ConfigError(key, v, "must be finite")
+    if not b > a:
+        raise ConfigError(key, v, "end must be greater than start")
+    return (a, b)
+
+
+POS = _num(0.0, lo_open=True)
+NONNEG = _num(0.0)
+FINITE = _num()
+
+#: Every configuration key, the rule its value must satisfy, and a one-line
+#: description with units.
+SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
+    "plant.J_H": (NONNEG, "driver arm inertia, kg m^2"),
+    "plant.J_SW": (POS, "steering-wheel inertia, kg m^2"),
+    "plant.J_S": (POS, "steering-shaft inertia, kg m^2"),
+    "plant.J_M": (NONNEG, "motor inertia, kg m^2"),
+    "plant.K_T": (POS, "torsion-bar stiffness, N m/rad"),
+    "plant.belt_ratio": (POS, "belt ratio n = r_S/r_M, -"),
+    "plant.m": (POS, "vehicle mass, kg"),
+    "plant.I_z": (POS, "yaw inertia, kg m^2"),
+    "plant.l_f": (POS, "CG to front axle, m"),
+    "plant.l_r": (POS, "CG to rear axle, m"),
+    "plant.steering_ratio": (POS, "steering ratio r_sw, -"),
+    "plant.C_f": (POS, "front cornering stiffness, N/rad"),
+    "plant.C_r": (POS, "rear cornering stiffness, N/rad"),
+    "plant.v_x": (POS, "forward speed, m/s"),
+    "plant.road_torque": (_choice("none", "trail"), "road-torque model"),
+    "plant.trail": (NONNEG, "total trail t, m"),
+    "plant.assist": (NONNEG, "assist scaling eta of the trail torque, -"),
+    "plant.motor_torque_limit": (_none_or(POS), "automation torque limit, N m"),
+    "plant.tyre": (_choice("fiala", "linear"), "tyre model of the nonlinear simulator"),
+    "plant.mu": (POS, "road friction coefficient, -"),
+    "human.k": (POS, "human arm stiffness k_H, N m/rad"),
+    "human.b": (NONNEG, "human arm damping b_H, N m s/rad"),
+    "human.w_R": (NONNEG, "human weight on the right path"),
+    "human.w_L": (NONNEG, "human weight on the left path"),
+    "human.w_theta": (POS, "human weight on intent effort"),
+    "automation.w_R": (NONNEG, "automation weight on the right path"),
+    "automation.w_L": (NONNEG, "automation weight on the left path"),
+    "automation.w_theta": (POS, "automation weight on intent effort"),
+    "modes.assistive": (POS, "impedance ratio rho of the assistive mode"),
+    "modes.neutral": (POS, "impedance ratio rho of the neutral mode"),
+    "modes.active_safety": (POS, "impedance ratio rho of the active-safety mode"),
+    "scenario.name": (_choice("obstacle"), "scenario"),
+    "scenario.offset": (POS, "path offset A, m"),
+    "scenario.ramp_up": (_interval, "X interval of the ramp up, m"),
+    "scenario.ramp_down": (_interval, "X interval of the ramp down, m"),
+    "scenario.obstacle_x": (FINITE, "obstacle centre X, m"),
+    "scenario.obstacle_length": (POS, "obstacle length, m"),
+    "scenario.obstacle_width": (POS, "obstacle width, m"),
+    "scenario.ego_length": (POS, "ego vehicle length, m"),
+    "scenario.ego_width": (POS, "ego vehicle width, m"),
+    "scenario.duration": (POS, "run duration, s"),
+    "mpc.dt": (POS, "game update and prediction step, s"),
+    "mpc.sim_dt": (POS, "plant step, s"),
+    "mpc.n_predict": (_int(1), "prediction steps N_p"),
+    "mpc.n_control": (_int(1), "control moves N_c"),
+    "mpc.theta_max": (_none_or(POS), "intent bound, rad, or 'none'"),
+    "cgmres.k_max": (_int(1), "GMRES iterations per update"),
+    "cgmres.zeta_dt": (_num(0.0, True, 2.0, True), "continuation rate zeta*dt"),
+    "cgmres.barrier": (POS, "log-barrier weight for the bounds"),
+    "cgmres.fd_step": (POS, "forward-difference step"),
+    "cgmres.newton_iters": (_int(1), "Newton iterations of the initial solve"),
+    "cgmres.newton_k_max": (_int(1), "GMRES iterations per initial Newton step"),
+    "cgmres.residual_bound": (POS, "largest admissible |F| after an update"),
+    "cgmres.fallback": (_bool, "fall back to the exact solver on a guard failure"),
+    "ibr.max_iter": (_int(1), "best-response sweeps per update"),
+    "ibr.tol": (POS, "early-stop step size, rad"),
+    "sim.rtol": (_num(0.0, True, 1.0, True), "relative tolerance of the nonlinear integrators"),
+    "sim.atol": (POS, "absolute tolerance of the nonlinear integrators"),
+    "map.grid": (_int(2), "grid points per weight axis"),
+    "map.eps_undecided": (NONNEG, "threshold epsilon_undecided"),
+    "map.eps_comp": (NONNEG, "threshold epsilon_comp"),
+    "map.eps_coop": (NONNEG, "threshold epsilon_coop"),
+    "adapt.policy": (_choice("fixed", "rule", "ddpg"), "intent-adaptation policy"),
+    "adapt.hold_steps": (_int(1), "plant steps between decisions"),
+    "adapt.reward_scale": (POS, "reward scaling, -"),
+})
+
+
+def models_dir() -> Path:
+    """Directory holding ``default.toml`` and the presets.
+
+    ``HSC_VERIFY_MODELS`` overrides; otherwise ``models/`` beside the package.
+    """
+    env = os.environ.get("HSC_VERIFY_MODELS")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "models"
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with open(path, "rb") as fh:
+            return _flatten(tomllib.load(fh))
+    except FileNotFoundError:
+        raise ConfigError("--config", str(path), "file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
+    except IsADirectoryError:
+        raise ConfigError("--config", str(path), "is a directory, not a TOML file") from None
+
+
+def parse_set(item: str) -> tuple[str, Any]:
+    """Parse one ``KEY=VALUE`` override; the value is read as a TOML value.
+
+    A value that is not valid TOML (``none``, ``trail``) is taken as a string.
+    """
+    if "=" not in item:
+        raise ConfigError("--set", item, "must have the form KEY=VALUE")
+    key, text = item.split("=", 1)
+    key = key.strip()
+    text = text.strip()
+    if not text:
+        raise ConfigError(key, text, "a value is required after '='")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    return key, value
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated, immutable configuration: dotted key -> value."""
+
+    values: Mapping[str, Any]
+
+    def __getitem__(self, key: str) -> Any:
+        return self.values[key]
+
+    def section(self, name: str) -> dict[str, Any]:
+        """The keys of one section without the prefix."""
+        p = name + "."
+        return {k[len(p):]: v for k, v in self.values.items() if k.startswith(p)}
+
+    def replace(self, **updates: Any) -> Config:
+        """A new validated configuration with keys given as ``plant__m=...``."""
+        return self.with_values({k.replace("__", "."): v for k, v in updates.items()})
+
+    def with_values(self, updates: Mapping[str, Any]) -> Config:
+        merged = dict(self.values)
+        for k, v in updates.items():
+            if k not in SCHEMA:
+                raise ConfigError(k, v, "unknown key")
+            merged[k] = v
+        return validate(merged)
+
+    def to_toml_dict(self) -> dict[str, dict[str, Any]]:
+        """Nested dict for writing back as TOML or attributes (None -> 'none')."""
+        out: dict[str, dict[str, Any]] = {}
+        for k, v in self.values.items():
+            sec, name = k.split(".", 1)
+            out.setdefault(sec, {})[name] = "none" if v is None else (
+                list(v) if isinstance(v, tuple) else v)
+        return out
+
+
+def validate(raw: Mapping[str, Any]) -> Config:
+    """Check every key and value and the cross-key rules; return a :class:`Config`."""
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key not in SCHEMA:
+            raise ConfigError(key, value, "unknown key")
+        values[key] = SCHEMA[key][0](key, value)
+    missing = [k for k in SCHEMA if k not in values]
+    if missing:
+        raise ConfigError(missing[0], None, "missing (the defaults file is incomplete)")
+    _cross_checks(values)
+    return Config(MappingProxyType(values))
+
+
+def _ratio_is_integer(a: float, b: float) -> bool:
+    r = a / b
+    return round(r) >= 1 and abs(r - round(r)) <= 1e-9 * max(1.0, r)
+
+
+def _cross_checks(v: dict[str, Any]) -> None:
+    if v["mpc.n_predict"] % v["mpc.n_control"] != 0:
+        raise ConfigError("mpc.n_control", v["mpc.n_control"],
+                          f"must divide mpc.n_predict = {v['mpc.n_predict']}")
+    if not _ratio_is_integer(v["mpc.dt"], v["mpc.sim_dt"]):
+        raise ConfigError("mpc.sim_dt", v["mpc.sim_dt"],
+                          f"must divide mpc.dt = {v['mpc.dt']:g} a whole number of times")
+    if not _ratio_is_integer(v["scenario.duration"], v["mpc.dt"]):
+        raise ConfigError("scenario.duration", v["scenario.duration"],
+                          f"must be a whole number of mpc.dt = {v['mpc.dt']:g}")
+    if v["scenario.ramp_up"][1] > v["scenario.ramp_down"][0]:
+        raise ConfigError("scenario.ramp_down", list(v["scenario.ramp_down"]),
+                          "must start at or after the end of scenario.ramp_up")
+    if v["adapt.hold_steps"] % round(v["mpc.dt"] / v["mpc.sim_dt"]) != 0:
+        raise ConfigError("adapt.hold_steps", v["adapt.hold_steps"],
+                          "must be a whole number of game updates (mpc.dt / mpc.sim_dt)")
+
+
+def load_config(config: str | os.PathLike[str] | None = None,
+                sets: Iterable[str] = (), overrides: Mapping[str, Any] | None = None
+                ) -> Config:
+    """Load defaults, then ``config`` (a path or a preset name), then ``sets``.
+
+    Parameters
+    ----------
+    config
+        A TOML file, or the name of a preset in ``models/`` (``paper_literal``).
+    sets
+        ``KEY=VALUE`` strings, applied in order.
+    overrides
+        Extra already-typed values, applied last.
+
+    Raises
+    ------
+    ConfigError
+        On any refused key or value.
+    """
+    raw = _read_toml(models_dir() / "default.toml")
+    if config is not None:
+        path = Path(config)
+        preset = models_dir() / f"{config}.toml"
+        if not path.exists() and preset.exists():
+            path = preset
+        for k, val in _read_toml(path).items():
+            if k not in SCHEMA:
+                raise ConfigError(k, val, f"unknown key (in {path})")
+            raw[k] = val
+    for item in sets:
+        k, val = parse_set(item)
+        if k not in SCHEMA:
+            raise ConfigError(k, val, "unknown key")
+        raw[k] = val
+    for k, val in (overrides or {}).items():
+        if k not in SCHEMA:
+            raise ConfigError(k, val, "unknown key")
+        raw[k] = val
+    return validate(raw)

@@ -1,0 +1,228 @@
+"""The horizon game of game.md: condensed prediction, costs, certificates.
+
+:class:`HorizonGame` is the prediction model (independent of the weights);
+:meth:`HorizonGame.weighted` gives a :class:`WeightedGame`, the weighted
+potential QP of one pair of weight sets, with the per-update data entering
+only through the right-hand side.
+
+Units: U in rad (intent moves), y in m, costs in m^2 (+ rad^2 effort).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .boxqp import BoxQP
+from .params import MPCSettings, Weights
+from .plant import IY, LinearPlant
+
+__all__ = ["Certificate", "HorizonGame", "UpdateData", "WeightedGame"]
+
+
+@dataclass(frozen=True, eq=False)
+class HorizonGame:
+    """Condensed prediction with move blocking on the ZOH model at ``mpc.dt``.
+
+    y = Phi x0 + G_H U_H + G_A U_A, y_k after k = 1..N_p prediction steps.
+    """
+
+    Phi: np.ndarray  # (N_p, 8)
+    G_H: np.ndarray  # (N_p, N_c)
+    G_A: np.ndarray  # (N_p, N_c)
+    block: int
+    theta_max: float | None
+    dt: float
+
+    @classmethod
+    def build(cls, plant: LinearPlant, mpc: MPCSettings) -> HorizonGame:
+        Ad, Bd = plant.discretize(mpc.dt)
+        Np, Nc, blk = mpc.n_predict, mpc.n_control, mpc.block
+        c = np.zeros(8)
+        c[IY] = 1.0
+        Phi = np.empty((Np, 8))
+        # impulse responses h_j = c Ad^j B for the two intents
+        h = np.empty((Np, 2))
+        row = c.copy()
+        for k in range(Np):
+            h[k] = row @ Bd[:, :2]
+            row = row @ Ad
+            Phi[k] = row
+        # step k+1 (index k) sees moves j <= k: y_{k+1} = sum_j c Ad^{k-j} B u_j
+        T = np.zeros((Np, Np, 2))
+        for k in range(Np):
+            T[k, : k + 1] = h[k::-1]
+        S = np.zeros((Np, Nc))
+        S[np.arange(Np), np.arange(Np) // blk] = 1.0
+        return cls(Phi, T[:, :, 0] @ S, T[:, :, 1] @ S, blk, mpc.theta_max, mpc.dt)
+
+    @property
+    def n_control(self) -> int:
+        return self.G_H.shape[1]
+
+    @property
+    def n_predict(self) -> int:
+        return self.G_H.shape[0]
+
+    @cached_property
+    def G(self) -> np.ndarray:
+        """[G_H, G_A], (N_p, 2 N_c)."""
+        return np.hstack([self.G_H, self.G_A])
+
+    def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
+        """The weighted potential game of one pair of weight sets."""
+        return WeightedGame(self, w_H, w_A)
+
+
+@dataclass(frozen=True)
+class UpdateData:
+    """Data of one game update: free response s = Phi x0 and the two paths (m)."""
+
+    s: np.ndarray
+    r_R: np.ndarray
+    r_L: np.ndarray
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """What anyone can check about a candidate equilibrium.
+
+    Attributes
+    ----------
+    kkt_residual
+        Natural residual |U - proj(U - F(U))|_inf of the joint stationarity
+        system F (the gradients of J_i / q_i), rad.
+    nash_gap
+        max_i [J_i(U) - min_V J_i(V, U_-i)] with exact best responses.
+    gaps
+        (gap_H, gap_A).
+    costs
+        (J_H, J_A) at the candidate.
+    """
+
+    kkt_residual: float
+    nash_gap: float
+    gaps: tuple[float, float]
+    costs: tuple[float, float]
+
+    def is_nash(self, rtol: float = 1e-6) -> bool:
+        """True when the gap is within rtol * max(1, |J|)."""
+        return self.nash_gap <= rtol * max(1.0, *map(abs, self.costs))
+
+
+@dataclass(eq=False)
+class WeightedGame:
+    """The potential QP  min 1/2 U'MU - b'U,  |U| <= theta_max  of one weight pair.
+
+    Dividing J_i by q_i = w_iR + w_iL makes the stacked stationarity matrix
+    M = G'G + diag(eps_H I, eps_A I), eps_i = block w_itheta / q_i, symmetric
+    positive definite. An agent with q_i = 0 has U_i = 0 (identity rows).
+    """
+
+    game: HorizonGame
+    w_H: Weights
+    w_A: Weights
+    M: np.ndarray = field(init=False)
+    active: tuple[bool, bool] = field(init=False)
+    _qp: BoxQP = field(init=False, repr=False)
+    _br: tuple[BoxQP | None, BoxQP | None] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        g, nc = self.game, self.game.n_control
+        self.active = (self.w_H.q > 0, self.w_A.q > 0)
+        Gs = (g.G_H, g.G_A)
+        ws = (self.w_H, self.w_A)
+        M = np.zeros((2 * nc, 2 * nc))
+        for i in range(2):
+            si = slice(i * nc, (i + 1) * nc)
+            if not self.active[i]:
+                M[si, si] = np.eye(nc)
+                continue
+            eps = g.block * ws[i].w_theta / ws[i].q
+            for j in range(2):
+                if self.active[j]:
+                    sj = slice(j * nc, (j + 1) * nc)
+                    M[si, sj] = Gs[i].T @ Gs[j]
+            M[si, si] += eps * np.eye(nc)
+        self.M = M
+        tm = g.theta_max
+        self._qp = BoxQP(M, tm)
+        self._br = tuple(
+            BoxQP(Gs[i].T @ Gs[i] + g.block * ws[i].w_theta / ws[i].q * np.eye(nc), tm)
+            if self.active[i] else None for i in range(2))
+
+    @property
+    def qp(self) -> BoxQP:
+        """The potential QP (its Hessian and bounds)."""
+        return self._qp
+
+    # ------------------------------------------------------------- data
+    def rbar(self, d: UpdateData) -> tuple[np.ndarray, np.ndarray]:
+        """Each agent's weighted-mean reference (m)."""
+        out = []
+        for w in (self.w_H, self.w_A):
+            q = w.q
+            out.append((w.w_R * d.r_R + w.w_L * d.r_L) / q if q > 0 else np.zeros_like(d.s))
+        return out[0], out[1]
+
+    def rhs(self, d: UpdateData) -> np.ndarray:
+        """b of the potential QP: [G_H'(rbar_H - s); G_A'(rbar_A - s)] (zero if inactive)."""
+        rH, rA = self.rbar(d)
+        nc = self.game.n_control
+        b = np.zeros(2 * nc)
+        if self.active[0]:
+            b[:nc] = self.game.G_H.T @ (rH - d.s)
+        if self.active[1]:
+            b[nc:] = self.game.G_A.T @ (rA - d.s)
+        return b
+
+    def residual(self, U: np.ndarray, d: UpdateData) -> np.ndarray:
+        """F(U) = M U - b: the gradients of J_H/q_H and J_A/q_A, halved."""
+        return self.M @ U - self.rhs(d)
+
+    # ------------------------------------------------------------ costs
+    def predict(self, U: np.ndarray, d: UpdateData) -> np.ndarray:
+        """Predicted lateral positions y_1..y_Np (m)."""
+        return d.s + self.game.G @ U
+
+    def costs(self, U: np.ndarray, d: UpdateData) -> tuple[float, float]:
+        """(J_H, J_A) of eq. 3 at the joint move sequence U."""
+        y = self.predict(U, d)
+        eR = float(np.dot(y - d.r_R, y - d.r_R))
+        eL = float(np.dot(y - d.r_L, y - d.r_L))
+        nc = self.game.n_control
+        out = []
+        for i, w in enumerate((self.w_H, self.w_A)):
+            Ui = U[i * nc:(i + 1) * nc]
+            out.append(w.w_R * eR + w.w_L * eL + w.w_theta * self.game.block * float(Ui @ Ui))
+        return out[0], out[1]
+
+    # ------------------------------------------------------ best response
+    def best_response(self, i: int, U: np.ndarray, d: UpdateData) -> np.ndarray:
+        """Agent i's exact best response to the other's moves in U (box QP)."""
+        g, nc = self.game, self.game.n_control
+        if not self.active[i]:
+            return np.zeros(nc)
+        j = 1 - i
+        Gi, Gj = (g.G_H, g.G_A)[i], (g.G_H, g.G_A)[j]
+        Uj = U[j * nc:(j + 1) * nc]
+        rb = self.rbar(d)[i]
+        rhs = Gi.T @ (rb - d.s - Gj @ Uj)
+        qp = self._br[i]
+        assert qp is not None
+        return qp.solve(rhs, warm=U[i * nc:(i + 1) * nc]).x
+
+    def certificate(self, U: np.ndarray, d: UpdateData) -> Certificate:
+        """KKT natural residual and Nash gap of a candidate U."""
+        b = self.rhs(d)
+        kkt = self._qp.natural_residual(U, b)
+        J = self.costs(U, d)
+        nc = self.game.n_control
+        gaps = []
+        for i in range(2):
+            V = U.copy()
+            V[i * nc:(i + 1) * nc] = self.best_response(i, U, d)
+            gaps.append(max(0.0, J[i] - self.costs(V, d)[i]))
+        return Certificate(kkt, max(gaps), (gaps[0], gaps[1]), J)

@@ -1,0 +1,207 @@
+"""Frozen parameter objects, validated at construction with the config rules.
+
+Physics (:class:`PlantParams`, :class:`Impedances`, :class:`Weights`,
+:class:`Scenario`) is kept apart from numerics (:class:`MPCSettings` and the
+solver settings in their own modules).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+from .config import SCHEMA, Config, ConfigError
+
+__all__ = [
+    "MODES",
+    "Impedances",
+    "MPCSettings",
+    "PlantParams",
+    "Scenario",
+    "Weights",
+]
+
+#: The interaction modes, in the order used everywhere.
+MODES: tuple[str, ...] = ("assistive", "neutral", "active_safety")
+
+
+def _check(obj: Any, section: str, rename: dict[str, str] | None = None) -> None:
+    """Run each field's schema rule; store the normalised value."""
+    rename = rename or {}
+    for f in fields(obj):
+        key = f"{section}.{rename.get(f.name, f.name)}"
+        if key in SCHEMA:
+            object.__setattr__(obj, f.name, SCHEMA[key][0](key, getattr(obj, f.name)))
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Steering column and single-track vehicle (model.md, Table 1).
+
+    Attributes are in SI units: inertias kg m^2, stiffness N m/rad, mass kg,
+    lengths m, cornering stiffness N/rad per axle, speed m/s.
+    """
+
+    J_H: float = 1e-3
+    J_SW: float = 1e-2
+    J_S: float = 1e-2
+    J_M: float = 1e-3
+    K_T: float = 1000.0
+    belt_ratio: float = 1.0
+    m: float = 1385.0
+    I_z: float = 2065.0
+    l_f: float = 1.114
+    l_r: float = 1.436
+    steering_ratio: float = 15.0
+    C_f: float = 85000.0
+    C_r: float = 123000.0
+    v_x: float = 20.0
+    road_torque: str = "none"
+    trail: float = 0.03
+    assist: float = 1.0
+    motor_torque_limit: float | None = None
+    tyre: str = "fiala"
+    mu: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(self, "plant")
+
+    @property
+    def J1(self) -> float:
+        """Wheel-side inertia J_SW + J_H, kg m^2."""
+        return self.J_SW + self.J_H
+
+    @property
+    def J2(self) -> float:
+        """Shaft-side inertia J_S + n^2 J_M, kg m^2."""
+        return self.J_S + self.belt_ratio**2 * self.J_M
+
+    @property
+    def trail_gain(self) -> float:
+        """Road torque per front lateral force, N m/N (0 without the trail model)."""
+        if self.road_torque != "trail":
+            return 0.0
+        return -self.assist * self.trail / self.steering_ratio
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> PlantParams:
+        return cls(**cfg.section("plant"))
+
+
+@dataclass(frozen=True)
+class Impedances:
+    """Human and automation impedances: stiffness N m/rad, damping N m s/rad."""
+
+    k_H: float = 3.0
+    b_H: float = 0.5
+    k_A: float = 3.0
+    b_A: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, key in (("k_H", "human.k"), ("b_H", "human.b"),
+                          ("k_A", "human.k"), ("b_A", "human.b")):
+            object.__setattr__(self, name, SCHEMA[key][0](f"impedance {name}", getattr(self, name)))
+
+    @property
+    def ratio(self) -> float:
+        """Impedance ratio rho = k_A / k_H."""
+        return self.k_A / self.k_H
+
+    def as_array(self) -> tuple[float, float, float, float]:
+        return (self.k_H, self.b_H, self.k_A, self.b_A)
+
+    @classmethod
+    def from_ratio(cls, k_H: float, b_H: float, rho: float) -> Impedances:
+        """z_A = rho z_H."""
+        return cls(k_H, b_H, rho * k_H, rho * b_H)
+
+    @classmethod
+    def for_mode(cls, cfg: Config, mode: str) -> Impedances:
+        if mode not in MODES:
+            raise ConfigError("--mode", mode, "must be one of " + ", ".join(MODES))
+        return cls.from_ratio(cfg["human.k"], cfg["human.b"], cfg[f"modes.{mode}"])
+
+
+@dataclass(frozen=True)
+class Weights:
+    """One agent's cost weights (w_R, w_L, w_theta), dimensionless."""
+
+    w_R: float
+    w_L: float
+    w_theta: float = 1.0
+
+    def __post_init__(self) -> None:
+        _check(self, "human")
+
+    @property
+    def q(self) -> float:
+        """Total path weight q = w_R + w_L."""
+        return self.w_R + self.w_L
+
+    @classmethod
+    def convention(cls, w_R: float, w_theta: float = 1.0) -> Weights:
+        """The maps' convention w_L = 1 - w_R."""
+        if not 0.0 <= float(w_R) <= 1.0:
+            raise ConfigError("w_R", w_R, "must lie in [0, 1] (w_L = 1 - w_R)")
+        return cls(float(w_R), 1.0 - float(w_R), w_theta)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The obstacle scenario of game.md (lengths m, duration s)."""
+
+    offset: float = 3.5
+    ramp_up: tuple[float, float] = (20.0, 70.0)
+    ramp_down: tuple[float, float] = (110.0, 160.0)
+    obstacle_x: float = 90.0
+    obstacle_length: float = 4.5
+    obstacle_width: float = 1.8
+    ego_length: float = 4.5
+    ego_width: float = 1.8
+    duration: float = 9.0
+    name: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        _check(self, "scenario")
+        if self.ramp_up[1] > self.ramp_down[0]:
+            raise ConfigError("scenario.ramp_down", list(self.ramp_down),
+                              "must start at or after the end of scenario.ramp_up")
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> Scenario:
+        return cls(**cfg.section("scenario"))
+
+
+@dataclass(frozen=True)
+class MPCSettings:
+    """Horizon and timing of the agents' MPC (game.md)."""
+
+    dt: float = 0.02
+    sim_dt: float = 0.002
+    n_predict: int = 100
+    n_control: int = 20
+    theta_max: float | None = 1.0
+
+    def __post_init__(self) -> None:
+        _check(self, "mpc")
+        if self.n_predict % self.n_control:
+            raise ConfigError("mpc.n_control", self.n_control,
+                              f"must divide mpc.n_predict = {self.n_predict}")
+        r = self.dt / self.sim_dt
+        if round(r) < 1 or abs(r - round(r)) > 1e-9 * r:
+            raise ConfigError("mpc.sim_dt", self.sim_dt,
+                              f"must divide mpc.dt = {self.dt:g} a whole number of times")
+
+    @property
+    def block(self) -> int:
+        """Prediction steps per move, N_p / N_c."""
+        return self.n_predict // self.n_control
+
+    @property
+    def steps_per_update(self) -> int:
+        """Plant steps per game update, dt / sim_dt."""
+        return round(self.dt / self.sim_dt)
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> MPCSettings:
+        return cls(**cfg.section("mpc"))
