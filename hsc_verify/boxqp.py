@@ -60,6 +60,7 @@ class BoxQP:
         self.max_iter = max_iter
         self._Minv = np.linalg.inv(M)
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._affine_cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     # ----------------------------------------------------------------- helpers
     def _reduced(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -75,6 +76,73 @@ class BoxQP:
             if len(self._cache) < 4096:
                 self._cache[key] = hit
         return hit
+
+    def _affine(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Working-set solution as an affine map of b: [x; g] = TS b + ce.
+
+        x is the equality-constrained minimiser, g = Mx - b its gradient.
+        """
+        key = W.tobytes()
+        hit = self._affine_cache.get(key)
+        if hit is None:
+            n = self.n
+            T = np.zeros((n, n))
+            c = np.zeros(n)
+            if W.any():
+                iF, iW, Kinv, MFW = self._reduced(W)
+                xW = W[iW] * self.theta_max
+                T[np.ix_(iF, iF)] = Kinv
+                c[iF] = -Kinv @ (MFW @ xW)
+                c[iW] = xW
+            else:
+                T[:] = self._Minv
+            TS = np.vstack([T, self.M @ T - np.eye(n)])
+            hit = (TS, np.concatenate([c, self.M @ c]), W.astype(float))
+            if len(self._affine_cache) < 4096:
+                self._affine_cache[key] = hit
+        return hit
+
+    def try_working_set(self, b: np.ndarray, W: np.ndarray) -> np.ndarray | None:
+        """The solution if working set W is optimal for b, else None (one product)."""
+        TS, ce, Wf = self._affine(W)
+        z = TS @ b + ce
+        n = self.n
+        x = z[:n]
+        tm = self.theta_max
+        # written so that NaN fails every test
+        if not np.abs(x).max() <= tm * (1 + 1e-12):
+            return None
+        if not (Wf * z[n:]).max() <= 1e-11 * max(1.0, np.abs(b).max()):
+            return None
+        return x
+
+    def solve_many(self, B: np.ndarray, working: np.ndarray) -> np.ndarray:
+        """Solve for each row of B (K x n), guessing each row's working set.
+
+        Rows whose guessed working set is optimal are solved in one batched
+        product per distinct set; the rest by the full active-set method.
+        """
+        B = np.asarray(B, dtype=float)
+        X = np.empty_like(B)
+        if self.theta_max is None:
+            return B @ self._Minv.T
+        working = np.asarray(working, dtype=np.int8)
+        keys: dict[bytes, list[int]] = {}
+        for k in range(B.shape[0]):
+            keys.setdefault(working[k].tobytes(), []).append(k)
+        n = self.n
+        for rows in keys.values():
+            W = working[rows[0]]
+            TS, ce, Wf = self._affine(W)
+            Z = B[rows] @ TS.T + ce
+            Xr, Gr = Z[:, :n], Z[:, n:]
+            scale = np.maximum(1.0, np.abs(B[rows]).max(axis=1))
+            ok = ((np.abs(Xr).max(axis=1) <= self.theta_max * (1 + 1e-12))
+                  & ((Wf * Gr).max(axis=1) <= 1e-11 * scale))
+            for r, k in enumerate(rows):
+                X[k] = np.clip(Xr[r], -self.theta_max, self.theta_max) if ok[r] else \
+                    self.solve(B[k], working=W).x
+        return X
 
     def _eq_solve(self, W: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Minimiser with the working-set bounds as equalities."""
@@ -124,13 +192,11 @@ class BoxQP:
         else:
             W = np.zeros(self.n, np.int8)
         # fast path: the guessed working set is optimal
-        x = self._eq_solve(W, b)
+        xf = self.try_working_set(b, W)
+        if xf is not None:
+            return BoxQPResult(np.clip(xf, -tm, tm), W, 1, QPStatus.SOLVED)
         ftol = 1e-12 * tm
         gtol = 1e-11 * max(1.0, float(np.max(np.abs(b))))
-        if np.all(np.abs(x) <= tm + ftol):
-            g = self.M @ x - b
-            if not W.any() or np.max(W * g) <= gtol:
-                return BoxQPResult(np.clip(x, -tm, tm), W, 1, QPStatus.SOLVED)
         # primal active set from a feasible point consistent with W
         if warm is not None:
             x = np.clip(np.asarray(warm, dtype=float), -tm, tm)

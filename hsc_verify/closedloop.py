@@ -17,7 +17,7 @@ from .config import Config
 from .game import HorizonGame, UpdateData, WeightedGame
 from .params import Impedances, MPCSettings, PlantParams, Scenario, Weights
 from .plant import IY, LinearPlant, linear_plant, zoh
-from .scenario import clearance_metrics, paths, preferred_path
+from .scenario import clearance_metrics, path_shape, preferred_path
 from .solvers.status import NashResult, SolverError, Status
 
 __all__ = ["LinearStepper", "RunResult", "Setup", "run", "simulate"]
@@ -76,6 +76,7 @@ class Setup:
     mpc: MPCSettings
     scenario: Scenario
     game: HorizonGame
+    _games: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, cfg: Config, mode: str) -> Setup:
@@ -85,6 +86,14 @@ class Setup:
         mpc = MPCSettings.from_config(cfg)
         return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg),
                    HorizonGame.build(plant, mpc))
+
+    def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
+        """The weighted game of a weight pair, cached (with its factorisations)."""
+        key = (w_H, w_A)
+        wg = self._games.get(key)
+        if wg is None:
+            wg = self._games[key] = self.game.weighted(w_H, w_A)
+        return wg
 
     @property
     def n_steps(self) -> int:
@@ -140,18 +149,24 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     Parameters
     ----------
     setup
-        The mode's built model (:meth:`Setup.build`).
-    w_hr, w_ar
-        Human's and automation's (initial) weight on the right path.
+        The mode's built model (:meth:`Setup.build`); its weighted games and
+        their factorisations are cached on it across runs.
+    w_hr
+        Human's weight on the right path (w_HL = 1 - w_HR), or full Weights.
+    w_ar
+        Automation's (initial) weight on the right path.
     solver
-        An equilibrium solver object (``solve(wg, d) -> NashResult``).
+        An equilibrium solver: ``solve(wg, d) -> NashResult``; solvers with
+        ``solve_rhs(wg, b)`` (the exact one) skip building the update data.
     plant
         ``"linear"`` (exact ZOH) or ``"nonlinear"``.
     certify
-        Compute the KKT residual and Nash gap of every update.
+        Compute every update's KKT residual and Nash gap (batched after the run).
     policy
-        None (fixed weights) or an object with ``decide(k, history) -> w_AR``
+        None (fixed weights) or an object with ``decide(k, info) -> w_AR``,
         called every ``adapt.hold_steps`` plant steps.
+    progress
+        Called as ``progress(done, total)`` after each update.
 
     Raises
     ------
@@ -164,69 +179,81 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     M = N // spu
     Np, nc = mpc.n_predict, mpc.n_control
     w_H = w_hr if isinstance(w_hr, Weights) else setup.human(w_hr)
-    games: dict[float, WeightedGame] = {}
-
-    def wgame(w: float) -> WeightedGame:
-        if w not in games:
-            games[w] = game.weighted(w_H, setup.automation(w))
-        return games[w]
-
     stepper = setup.make_stepper(plant)
     x, X = stepper.reset()
     solver.reset()
+    fast = hasattr(solver, "solve_rhs")
+    A_off = sc.offset
     xs = np.empty((N, 8))
     Xs = np.empty(N)
     intents = np.empty((N, 2))
-    J = np.empty((M, 2))
-    kkt = np.full(M, np.nan)
-    gap = np.full(M, np.nan)
+    X0s = np.empty((M, 8))
+    Sig = np.empty((M, Np))
+    SG = np.empty((M, 2 * nc))
+    Bs = np.empty((M, 2 * nc))
     resid = np.full(M, np.nan)
     stime = np.empty(M)
     Us = np.empty((M, 2 * nc))
     wars = np.empty(M)
     kpred = np.arange(1, Np + 1) * mpc.dt * setup.params.v_x
+    if plant == "linear":  # X is known in advance: all path windows at once
+        Xu = setup.params.v_x * mpc.sim_dt * spu * np.arange(M)
+        Sig[:] = path_shape(sc, Xu[:, None] + kpred[None, :])
+        SG[:] = Sig @ game.G
     hold = setup.cfg["adapt.hold_steps"]
     cur_w = float(w_ar)
-    tau_hist = np.empty(N)
+    wg = setup.weighted(w_H, setup.automation(cur_w))
     KT = setup.params.K_T
+    Phi = game.Phi
+    tau = np.empty(N)
     for j in range(M):
         k0 = j * spu
         if policy is not None and k0 > 0 and k0 % hold == 0:
-            cur_w = float(policy.decide(k0, {"x": x, "X": X, "tau_T": tau_hist[k0 - hold:k0],
-                                             "w_AR": cur_w, "J": J[:j], "setup": setup}))
-        wg = wgame(cur_w)
-        rR, rL = paths(sc, X + kpred)
-        d = UpdateData(game.Phi @ x, rR, rL)
-        res: NashResult = solver.solve(wg, d)
-        if res.status not in (Status.SOLVED, Status.FALLBACK) or not np.all(np.isfinite(res.U)):
+            cur_w = float(policy.decide(k0, {"x": x, "X": X, "tau_T": tau[k0 - hold:k0],
+                                             "w_AR": cur_w, "w_hr": w_H.w_R, "setup": setup}))
+            wg = setup.weighted(w_H, setup.automation(cur_w))
+        if plant != "linear":
+            Sig[j] = path_shape(sc, X + kpred)
+            SG[j] = Sig[j] @ game.G
+        b = wg.rhs_sigma(SG[j], x, A_off)
+        if fast:
+            res: NashResult = solver.solve_rhs(wg, b)
+        else:
+            r_L = A_off * Sig[j]
+            res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
+        if res.status not in (Status.SOLVED, Status.FALLBACK) or not np.isfinite(res.U).all():
             detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
-            raise SolverError(getattr(solver, "name", "solver"), j, res.status
-                              if res.status not in (Status.SOLVED, Status.FALLBACK)
-                              else Status.NONFINITE, detail)
+            st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
+                else Status.NONFINITE
+            raise SolverError(getattr(solver, "name", "solver"), j, st, detail)
         U = res.U
-        Us[j] = U
-        wars[j] = cur_w
+        X0s[j], Bs[j], Us[j], wars[j] = x, b, U, cur_w
         stime[j] = res.solve_time
         resid[j] = res.residual_norm
-        if certify:
-            cert = wg.certificate(U, d)
-            J[j] = cert.costs
-            kkt[j], gap[j] = cert.kkt_residual, cert.nash_gap
-        else:
-            J[j] = wg.costs(U, d)
         u = np.array([U[0], U[nc], 0.0])
         bx, bX = stepper.advance(u, spu)
-        if not np.all(np.isfinite(bx)):
+        if not np.isfinite(bx[-1]).all():
             raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
         sl = slice(k0, k0 + spu)
-        xs[sl], Xs[sl] = bx, bX
-        intents[sl] = u[:2]
-        tau_hist[sl] = KT * (bx[:, 0] - bx[:, 2])
+        xs[sl], Xs[sl], intents[sl] = bx, bX, u[:2]
+        tau[sl] = KT * (bx[:, 0] - bx[:, 2])
         x, X = bx[-1], float(bX[-1])
         if progress is not None:
             progress(j + 1, M)
+    J = np.empty((M, 2))
+    kkt = np.full(M, np.nan)
+    gap = np.full(M, np.nan)
+    S = X0s @ Phi.T
+    R = A_off * Sig
+    for w in np.unique(wars):
+        rows = np.flatnonzero(wars == w)
+        g = setup.weighted(w_H, setup.automation(float(w)))
+        if certify:
+            J[rows], kkt[rows], gap[rows] = g.certify_batch(Us[rows], S[rows], R[rows], Bs[rows])
+        else:
+            J[rows] = g.costs_batch(Us[rows], S[rows], R[rows])
     t = np.arange(1, N + 1) * mpc.sim_dt
-    out = RunResult(t, xs, Xs, tau_hist, intents, np.arange(M) * mpc.dt, J, kkt, gap, resid,
+    out = RunResult(t, xs, Xs, tau, intents, np.arange(M) * mpc.dt, J, kkt, gap, resid,
                     stime, Us, wars)
     out.metrics = metrics(setup, out, w_H)
     return out

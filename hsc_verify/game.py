@@ -71,6 +71,11 @@ class HorizonGame:
         """[G_H, G_A], (N_p, 2 N_c)."""
         return np.hstack([self.G_H, self.G_A])
 
+    @cached_property
+    def GtPhi(self) -> np.ndarray:
+        """G' Phi, (2 N_c, 8): maps the state to the free-response part of b."""
+        return self.G.T @ self.Phi
+
     def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
         """The weighted potential game of one pair of weight sets."""
         return WeightedGame(self, w_H, w_A)
@@ -126,6 +131,8 @@ class WeightedGame:
     w_A: Weights
     M: np.ndarray = field(init=False)
     active: tuple[bool, bool] = field(init=False)
+    coef: np.ndarray = field(init=False, repr=False)
+    GtPhi: np.ndarray = field(init=False, repr=False)
     _qp: BoxQP = field(init=False, repr=False)
     _br: tuple[BoxQP | None, BoxQP | None] = field(init=False, repr=False)
 
@@ -147,6 +154,11 @@ class WeightedGame:
                     M[si, sj] = Gs[i].T @ Gs[j]
             M[si, si] += eps * np.eye(nc)
         self.M = M
+        # b = coef * [sigma' G_H, sigma' G_A] - GtPhi x  (paths r_L = -r_R = A sigma)
+        self.coef = np.concatenate([
+            np.full(nc, (w.w_L - w.w_R) / w.q if act else 0.0)
+            for w, act in zip(ws, self.active, strict=True)])
+        self.GtPhi = g.GtPhi * np.repeat(np.array(self.active, float), nc)[:, None]
         tm = g.theta_max
         self._qp = BoxQP(M, tm)
         self._br = tuple(
@@ -177,6 +189,10 @@ class WeightedGame:
         if self.active[1]:
             b[nc:] = self.game.G_A.T @ (rA - d.s)
         return b
+
+    def rhs_sigma(self, sG: np.ndarray, x: np.ndarray, offset: float) -> np.ndarray:
+        """b from the path shape projected on G (sG = sigma' G, (2 N_c,)) and the state."""
+        return self.coef * offset * sG - self.GtPhi @ x
 
     def residual(self, U: np.ndarray, d: UpdateData) -> np.ndarray:
         """F(U) = M U - b: the gradients of J_H/q_H and J_A/q_A, halved."""
@@ -226,3 +242,57 @@ class WeightedGame:
             V[i * nc:(i + 1) * nc] = self.best_response(i, U, d)
             gaps.append(max(0.0, J[i] - self.costs(V, d)[i]))
         return Certificate(kkt, max(gaps), (gaps[0], gaps[1]), J)
+
+    # ------------------------------------------------------------ batches
+    def costs_batch(self, U: np.ndarray, S: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """(J_H, J_A) for K updates: U (K, 2N_c), free responses S (K, N_p), r_L = R (K, N_p)."""
+        Y = S + U @ self.game.G.T
+        eR = np.einsum("ij,ij->i", Y + R, Y + R)
+        eL = np.einsum("ij,ij->i", Y - R, Y - R)
+        nc, blk = self.game.n_control, self.game.block
+        out = np.empty((U.shape[0], 2))
+        for i, w in enumerate((self.w_H, self.w_A)):
+            Ui = U[:, i * nc:(i + 1) * nc]
+            out[:, i] = w.w_R * eR + w.w_L * eL + w.w_theta * blk * np.einsum("ij,ij->i", Ui, Ui)
+        return out
+
+    def certify_batch(self, U: np.ndarray, S: np.ndarray, R: np.ndarray, B: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Costs, KKT natural residuals and Nash gaps of K candidates at once.
+
+        Parameters
+        ----------
+        U
+            Candidates (K, 2 N_c), rad.
+        S, R
+            Free responses Phi x0 and the left path r_L = -r_R, (K, N_p), m.
+        B
+            The potential QP's right-hand sides (K, 2 N_c).
+
+        The best responses are exact: each agent's own box QP, solved in
+        batches per guessed working set and verified by its KKT conditions
+        (rows that fail the guess are solved by the full active-set method).
+        """
+        g, nc, tm = self.game, self.game.n_control, self.game.theta_max
+        J = self.costs_batch(U, S, R)
+        Z = U - (U @ self.M.T - B)
+        if tm is not None:
+            Z = np.clip(Z, -tm, tm)
+        kkt = np.abs(U - Z).max(axis=1)
+        gaps = np.zeros((U.shape[0], 2))
+        Gs = (g.G_H, g.G_A)
+        for i in range(2):
+            if not self.active[i]:
+                continue
+            si = slice(i * nc, (i + 1) * nc)
+            sj = slice((1 - i) * nc, (2 - i) * nc)
+            rhs = B[:, si] - U[:, sj] @ (Gs[1 - i].T @ Gs[i])
+            Ui = U[:, si]
+            W = (np.sign(Ui) * (np.abs(Ui) >= tm * (1 - 1e-9))).astype(np.int8) if tm \
+                else np.zeros_like(Ui, dtype=np.int8)
+            qp = self._br[i]
+            assert qp is not None
+            V = U.copy()
+            V[:, si] = qp.solve_many(rhs, W)
+            gaps[:, i] = np.maximum(0.0, J[:, i] - self.costs_batch(V, S, R)[:, i])
+        return J, kkt, gaps.max(axis=1)

@@ -30,8 +30,18 @@ class ExactSolver:
         self._working = None
 
     def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
+        return self.solve_rhs(wg, wg.rhs(d))
+
+    def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
+        """Solve the potential QP for right-hand side b (warm working set)."""
         t0 = time.perf_counter()
-        r = wg.qp.solve(wg.rhs(d), working=self._working)
+        qp = wg.qp
+        if self._working is not None and qp.theta_max is not None:
+            x = qp.try_working_set(b, self._working)
+            if x is not None:
+                return NashResult(np.clip(x, -qp.theta_max, qp.theta_max), Status.SOLVED, 1,
+                                  time.perf_counter() - t0)
+        r = qp.solve(b, working=self._working)
         el = time.perf_counter() - t0
         if r.status is not QPStatus.SOLVED:
             st = Status.NONFINITE if r.status is QPStatus.NONFINITE else Status.MAX_ITER
