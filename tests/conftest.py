@@ -1,0 +1,56 @@
+"""Shared test configuration: hypothesis profiles and common fixtures.
+
+Profiles (select with ``HYPOTHESIS_PROFILE=name``; ``CI=true`` selects ``ci``):
+
+- ``default``: 25 examples, no deadline (run times vary with machine load);
+- ``ci``: as default, derandomized, and failing examples printed as a blob;
+- ``slow``: 300 examples, for a thorough run (``-m slow`` or by hand).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, settings
+
+_COMMON = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow]}
+settings.register_profile("default", max_examples=25, **_COMMON)
+settings.register_profile("ci", max_examples=25, derandomize=True, print_blob=True, **_COMMON)
+settings.register_profile("slow", max_examples=300, **_COMMON)
+
+
+def _profile() -> str:
+    name = os.environ.get("HYPOTHESIS_PROFILE")
+    if name:
+        return name
+    if os.environ.get("CI", "").lower() in ("true", "1", "yes"):
+        return "ci"
+    return "default"
+
+
+settings.load_profile(_profile())
+
+#: Repository root (tests/ is directly below it).
+REPO = Path(__file__).resolve().parents[1]
+#: The shared specification and reference values, beside the repository.
+SHARED = REPO.parent / "shared"
+
+
+@pytest.fixture(scope="session")
+def cfg():
+    """The default configuration (models/default.toml), validated."""
+    from hsc_verify.config import load_config
+
+    return load_config()
+
+
+@pytest.fixture(scope="session")
+def cli() -> Path:
+    """Path of the installed ``hsc-verify`` console script of this interpreter."""
+    path = Path(sys.executable).parent / "hsc-verify"
+    if not path.exists():
+        pytest.skip(f"console script {path} is not installed (pip install -e .)")
+    return path
