@@ -71,6 +71,26 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--fast", action="store_true",
                    help="fewer closed-loop runs (for smoke tests)")
 
+    mp = sub.add_parser("map", help="convention map (NetCDF data set + figures)")
+    _common(mp)
+    mp.add_argument("--mode", default="all", choices=(*MODES, "all"))
+    mp.add_argument("--grid", type=int, default=None, help="points per weight axis (map.grid)")
+    mp.add_argument("--out", required=True, metavar="FILE.nc")
+    mp.add_argument("--backend", choices=("loky", "dask", "sequential"), default="loky")
+    mp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
+    mp.add_argument("--jobs", type=int, default=-1, help="workers (-1: all cores)")
+
+    rp = sub.add_parser("reproduce", help="the paper's figures and tables with a claims report")
+    _common(rp)
+    rp.add_argument("--out", required=True, metavar="DIR")
+    rp.add_argument("--grid", type=int, default=None, help="map grid (map.grid)")
+
+    for name, hlp in (("stability", "closed-loop spectral radius with Lyapunov certificates"),
+                      ("passivity", "KYP passivity of the column ports")):
+        an = sub.add_parser(name, help=hlp)
+        _common(an)
+        an.add_argument("--out", required=True, metavar="DIR")
+
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
     _common(b)
     b.add_argument("--repeat", type=int, default=7, help="runs per timing (median)")
@@ -140,6 +160,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .crosscheck import run_crosscheck
 
             return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
+        if args.command == "map":
+            from .maps import map_command
+
+            return map_command(cfg, args)
+        if args.command == "reproduce":
+            from .reproduce import reproduce_command
+
+            return reproduce_command(cfg, args)
+        if args.command == "stability":
+            from .stability import stability_command
+
+            return stability_command(cfg, args)
+        if args.command == "passivity":
+            from .passivity import passivity_command
+
+            return passivity_command(cfg, args)
         if args.command == "benchmark":
             from .benchmark import run_benchmark
 
