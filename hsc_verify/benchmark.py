@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import Config
 from .closedloop import Setup, make_solver, run
+from .config import Config
 
 __all__ = ["run_benchmark"]
 

@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--backend", choices=("loky", "dask", "sequential"), default="loky")
     mp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
     mp.add_argument("--jobs", type=int, default=-1, help="workers (-1: all cores)")
+    mp.add_argument("--no-mirror", action="store_true",
+                    help="run every grid point instead of using the mirror symmetry y -> -y")
+    mp.add_argument("--values", action="store_true",
+                    help="also draw the paper-style surfaces of V = -J (<stem>_V.png)")
 
     rp = sub.add_parser("reproduce", help="the paper's figures and tables with a claims report")
     _common(rp)

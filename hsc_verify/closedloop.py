@@ -297,7 +297,7 @@ def make_solver(name: str, cfg: Config) -> Any:
     if name == "stacked":
         return StackedSolver()
     if name == "ibr":
-        from .solvers.ibr import IBRSolver, IBRSettings
+        from .solvers.ibr import IBRSettings, IBRSolver
 
         return IBRSolver(IBRSettings.from_config(cfg))
     if name == "cgmres":

@@ -19,9 +19,9 @@ from types import MappingProxyType
 from typing import Any
 
 __all__ = [
+    "SCHEMA",
     "Config",
     "ConfigError",
-    "SCHEMA",
     "load_config",
     "models_dir",
     "parse_set",

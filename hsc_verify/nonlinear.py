@@ -44,8 +44,8 @@ from .params import Impedances, PlantParams
 from .plant import INPUTS, OUTPUTS, STATES
 
 __all__ = [
-    "G",
     "STATES9",
+    "G",
     "NonlinearStepper",
     "casadi_jacobian",
     "casadi_output_jacobian",

@@ -9,11 +9,11 @@ from typing import TYPE_CHECKING
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Rectangle
 
-from .scenario import paths  # noqa: E402
+from .scenario import paths
 
 if TYPE_CHECKING:
     from .closedloop import RunResult, Setup

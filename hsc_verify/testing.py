@@ -11,6 +11,22 @@ test a controller of their own against the same invariants::
 
 Every strategy yields objects that pass the configuration rules (physically
 valid values, in SI units).
+
+For convention maps (``hsc_verify.maps``)::
+
+    from hsc_verify.testing import map_overrides, symmetric_weight_axes, weight_axes
+
+    @given(map_overrides(), weight_axes(), weight_axes())
+    def test_identity(overrides, w_hr, w_ar):
+        ds = compute_map(cfg.with_values(overrides), ("neutral",), w_hr=w_hr, w_ar=w_ar,
+                         backend="sequential")
+        ...
+
+``weight_axes`` gives random (strictly increasing) grids on [0, 1],
+``symmetric_weight_axes`` grids symmetric about 1/2 (so that mirror and
+role-swap comparisons fall on grid points), ``map_overrides`` a dict of
+random valid ``Config.with_values`` overrides of the parameters a map depends
+on, and ``interaction_thresholds`` the three ``map.eps_*`` thresholds.
 """
 
 from __future__ import annotations
@@ -24,9 +40,13 @@ __all__ = [
     "conventions",
     "impedances",
     "intents",
+    "interaction_thresholds",
+    "map_overrides",
     "modes",
     "plant_params",
     "states",
+    "symmetric_weight_axes",
+    "weight_axes",
     "weights",
 ]
 
@@ -97,3 +117,60 @@ def states(scale: float = 1.0) -> st.SearchStrategy[np.ndarray]:
 def intents(theta_max: float = 1.0) -> st.SearchStrategy[tuple[float, float]]:
     """(theta_H, theta_A) within the bound, rad."""
     return st.tuples(st.floats(-theta_max, theta_max), st.floats(-theta_max, theta_max))
+
+
+def weight_axes(min_size: int = 2, max_size: int = 4, corners: bool = False
+                ) -> st.SearchStrategy[np.ndarray]:
+    """A strictly increasing grid axis of weights in [0, 1] (spacing >= 0.01).
+
+    With ``corners`` the axis always contains 0 and 1.
+    """
+    pts = st.lists(st.integers(0, 100), min_size=min_size, max_size=max_size, unique=True)
+
+    def build(v: list[int]) -> np.ndarray:
+        s = set(v) | ({0, 100} if corners else set())
+        return np.array(sorted(s), dtype=float) / 100.0
+
+    return pts.map(build).filter(lambda a: a.size >= min_size)
+
+
+def symmetric_weight_axes(min_size: int = 2, max_size: int = 5) -> st.SearchStrategy[np.ndarray]:
+    """A grid axis symmetric about 1/2 (w in the axis iff 1 - w is), exactly in floating point."""
+    half = st.lists(st.integers(0, 49), min_size=1, max_size=max(1, max_size // 2), unique=True)
+
+    def build(v: tuple[list[int], bool]) -> np.ndarray:
+        lo = np.array(sorted(v[0]), dtype=float) / 100.0
+        mid = np.array([0.5]) if v[1] else np.empty(0)
+        return np.concatenate([lo, mid, (1.0 - lo)[::-1]])
+
+    return st.tuples(half, st.booleans()).map(build).filter(
+        lambda a: min_size <= a.size <= max_size)
+
+
+@st.composite
+def map_overrides(draw: st.DrawFn, bounds: bool = True) -> dict:
+    """Random valid configuration overrides of what a convention map depends on.
+
+    Column stiffness K_T (200-5000 N m/rad), speed (12-30 m/s), human impedance
+    around (3, 0.5), the three modes' impedance ratios (log-uniform 0.05-20),
+    both effort weights (0.2-5) and the intent bound (0.5-2 rad, or none when
+    ``bounds`` is False or drawn so). Keys are ``Config`` keys.
+    """
+    out = {
+        "plant.K_T": draw(_around(1000.0, 5.0)),
+        "plant.v_x": draw(st.floats(12.0, 30.0)),
+        "human.k": draw(_around(3.0, 2.0)),
+        "human.b": draw(_around(0.5, 2.0)),
+        "human.w_theta": draw(_around(1.0, 5.0)),
+        "automation.w_theta": draw(_around(1.0, 5.0)),
+    }
+    for mode in MODES:
+        out[f"modes.{mode}"] = float(np.exp(draw(st.floats(np.log(0.05), np.log(20.0)))))
+    out["mpc.theta_max"] = draw(st.sampled_from([1.0, 0.5, 2.0, None])) if bounds else None
+    return out
+
+
+def interaction_thresholds(max_eps: float = 0.5) -> st.SearchStrategy[dict]:
+    """``eps_undecided``, ``eps_comp``, ``eps_coop`` keyword arguments in [0, max_eps]."""
+    e = st.floats(0.0, max_eps)
+    return st.fixed_dictionaries({"eps_undecided": e, "eps_comp": e, "eps_coop": e})

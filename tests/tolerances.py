@@ -58,3 +58,92 @@ ZOH_STEPPER_RTOL = 1e-12
 # solutions agree to QP_VS_CLARABEL_RTOL, the plant is stable and contracts them.
 CLOSED_LOOP_SOLVER_RTOL = 1e-6
 # The reference cases carry their own tolerances (cases.json "tolerance").
+
+# --- plant models (test_plant.py, test_nonlinear.py) ----------------------------
+# Hand-built A, B, C vs CasADi's algorithmic Jacobian vs control.linearize of the
+# NumPy right-hand side (model.md: relative 1e-6). Row-scaled: each row's
+# difference over that row's largest entry. linearize's forward differences
+# (eps = 1e-8) leave ~C/(3 mu F_z) * eps / v_x ~ 1e-8 from the Fiala |a| a term.
+JACOBIAN_RTOL = 1e-6
+LINEARIZE_EPS = 1e-8
+# NumPy vs CasADi right-hand side at the same point: two transcriptions of the
+# same formulas, so only rounding differs. Relative 1e-11 per entry, plus an
+# absolute 1e-9 (entry's unit) for entries that cancel: the column rows add
+# terms up to ~1e5 rad/s^2, whose rounding is ~1e-11.
+RHS_TRANSCRIPTION_RTOL = 1e-11
+RHS_TRANSCRIPTION_ATOL = 1e-9
+# ZOH vs the continuous response at the sample instants (model.md; brief ~1e-9):
+# one expm of a block matrix vs forced_response / quadrature, rounding only.
+ZOH_CONTINUOUS_RTOL = 1e-9
+# Closed-form steady states vs the DC solution of the column block: one 4x4
+# solve, cond <= ~1e6 for the random parameter sets.
+STEADY_STATE_RTOL = 1e-10
+# model.md's quoted poles: half a unit in the last quoted digit (rad/s).
+TORSION_POLE_ATOL = 0.05     # rad/s, vs -22.7 +- 426.1j
+VEHICLE_POLE_ATOL = 0.005    # rad/s, vs -8.10 +- 5.78j
+EULER_RADIUS_ATOL = 0.005    # -, vs 1.28
+# CVODES vs SciPy Radau, both at rtol 1e-8 / atol 1e-10: global errors of a few
+# 1e-9 rad in the angles; lateral position to 1e-5 m (1e3 rtol), tau_T (a
+# difference of two angles times K_T = 1e3) to 1e-4 N m (1e4 rtol).
+INTEGRATOR_Y_ATOL = 1e-5      # m
+INTEGRATOR_TAU_ATOL = 1e-4    # N m
+# NonlinearStepper blocks vs one CVODES run over the same grid: restarts every
+# block add local errors ~rtol |x| each; 1e-5 m over a few seconds.
+STEPPER_Y_ATOL = 1e-5         # m
+# Order of max |y_nl - y_lin| in the intent amplitude (model.md: 2 +- 0.2).
+ORDER_ATOL = 0.2
+
+# --- iterated best response and C/GMRES (test_ibr.py, test_cgmres.py) ----------
+# IBR run to convergence vs the exact equilibrium, rad: each best response is a
+# Clarabel solve at tol 1e-12, accurate to ~2e-9 rad (the plateau seen in
+# ibr_study); 50x margin for the accumulated sweeps.
+IBR_VS_EXACT_ATOL = 1e-7
+# Fitted IBR contraction (unbounded game) vs the spectral radius of the
+# Gauss-Seidel iteration matrix M_AA^-1 M_AH M_HH^-1 M_HA: the fit is over a
+# geometric tail, whose subdominant modes bias it by a few 1e-3.
+IBR_RATE_RTOL = 2e-2
+# One C/GMRES update with exact GMRES (k_max = number of unknowns) on the
+# linear (unbounded) residual gives F_k = (1 - zeta dt) F_{k-1} up to GMRES's
+# stopping residual and rounding of M U - b (|b| ~ 1e3): relative to the norm
+# of the update's right-hand side.
+CGMRES_RATE_RTOL = 1e-8
+# C/GMRES after its Newton-GMRES initial solve vs the stacked solve (unbounded
+# game): Newton stops at |F| <= 1e-12 |b| and cond(M) <= ~30.
+CGMRES_UNBOUNDED_RTOL = 1e-8
+# C/GMRES's Newton-GMRES barrier solve vs an independent dense Newton on the
+# same barrier problem, rad: both stop at |F_bar| ~ 1e-12 |b|; the barrier
+# Hessian (up to ~1e6) amplifies that to ~1e-10 near the bounds.
+CGMRES_BARRIER_ATOL = 1e-8
+# Forward-difference (literal) vs split Jacobian-vector products: the literal
+# form loses ~eps |F| / h ~ 1e-16 * 1e3 / 1e-6 = 1e-7 relative per product;
+# after Newton and a few continuation updates the solutions agree to ~1e-7 rad.
+CGMRES_JVP_ATOL = 1e-6
+# The brief's closed-loop acceptance of C/GMRES against the exact solver on the
+# linear plant: |delta y_at_obstacle| <= 0.05 m, mean_J_H and mean_J_A within 2 %.
+CGMRES_Y_ATOL = 0.05       # m
+CGMRES_COST_RTOL = 0.02
+
+# --- convention maps (test_maps.py, test_conventions.py) -------------------------
+# A map point against `simulate --json` at the same weights: the same run code;
+# points filled in by mirror symmetry are runs at 1 - w, which differs from the
+# grid's w by an ulp (see MIRROR_RTOL); relative to max(1, |value|).
+MAP_VS_SIMULATE_RTOL = 1e-9
+# Extremum comparisons on a map ("smallest at the matched corners"): the two
+# matched (or opposite) corners are mirror images, equal to MIRROR_RTOL; a
+# relative slack of 1e-9 keeps a rounding tie from deciding the verdict.
+MAP_EXTREMUM_RTOL = 1e-9
+# conventions.md property 4: in the neutral mode the opposite corners lie
+# within 2 % of the map's maximum J_coop (the spec's number).
+NEUTRAL_FLAT_FRACTION = 0.02
+# Property 6: the role-swap asymmetry comes from the column's compliance, so it
+# scales like 1/K_T (measured: x0.10 per decade, 3.4e-2 -> 3.4e-3 -> 3.4e-4 for
+# J_coop). Required: at least x1/5 per decade of K_T.
+ROLE_SWAP_DECADE_FACTOR = 0.2
+# Property 7: assistive vs active-safety maps with roles swapped, relative to
+# max J_coop (measured 6e-5 on the default parameters; 15x margin).
+DUALITY_RTOL = 1e-3
+# Property 8 / Figs 5-7: "follows a path" = |y - path| at the obstacle within
+# 0.5 m (m; the clearance margin is 1.7 m, the cases measured are < 0.1 m off).
+PATH_FOLLOW_ATOL = 0.5     # m
+# "Several times": conflict / agreement ratio of max |tau_T| (measured 5.5).
+SEVERAL_TIMES = 3.0

@@ -62,7 +62,7 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
         for d in sample_updates(st, r, 10 if not fast else 45):
             b = wg.rhs(d)
             xa = wg.qp.solve(b).x
-            xc, status, _ = solve_box_qp_clarabel(wg.M, b, wg.game.theta_max)
+            xc, _, _ = solve_box_qp_clarabel(wg.M, b, wg.game.theta_max)
             worst_b = max(worst_b, _rel(xa, xc))
             bu = wgu.rhs(d)
             xau = wgu.qp.solve(bu).x
@@ -102,32 +102,36 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
     from ..solvers.ibr import ibr_study
 
     sec = Section("Iterated best response (the paper's procedure)",
-                  "IBR alternates each agent's own QP (Clarabel) from a cold start. Its "
+                  "IBR alternates each agent's own QP (Clarabel) from a cold start (U = 0), at "
+                  "updates 50, 150 and 250 of each exact reference run. Its "
                   "contraction factor is close to 1, so the paper's 5 sweeps stop far from the "
                   "equilibrium: this is a finding, shown, not hidden.")
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
     rows = ["| mode | w_HR | w_AR | median dist. after 5 sweeps [rad] | max dist. after 5 "
-            "[rad] | median sweeps to 1e-8 | median contraction |", "|---|---|---|---|---|---|---|"]
-    n_iter = 400 if not fast else 150
+            "[rad] | median sweeps to 1e-8 (extrapolated if not reached) | "
+            "median contraction |", "|---|---|---|---|---|---|---|"]
+    n_iter = 60 if not fast else 20
     all_d5: list[float] = []
+    picks = (50, 150, 250) if not fast else (150,)
     for (mode, whr, war), r in runs.items():
         st = setups[mode]
         wg = st.weighted(st.human(whr), st.automation(war))
         d5, nconv, rho = [], [], []
-        for i, d in enumerate(sample_updates(st, r, 45)):
+        ups = sample_updates(st, r, 1)
+        for j in picks:
+            d = ups[j]
             Ustar = wg.qp.solve(wg.rhs(d)).x
             study = ibr_study(wg, d, Ustar, n_iter)
-            dist = np.asarray(study["distance"])
+            dist = np.asarray(study.distances)
             d5.append(float(dist[4]))
-            hit = np.flatnonzero(dist <= 1e-8)
-            nconv.append(int(hit[0]) + 1 if hit.size else np.inf)
-            rho.append(float(study["contraction"]))
-            if i == 5 and whr == 0.2:
+            nconv.append(float(study.sweeps_to_tol_estimate))
+            rho.append(float(study.contraction))
+            if j == 150 and whr == 0.2:
                 ax.semilogy(np.arange(1, dist.size + 1), np.maximum(dist, 1e-16),
-                            label=f"{mode} ({whr:g},{war:g}) update {i * 45}")
+                            label=f"{mode} ({whr:g},{war:g}) update {j}")
         all_d5 += d5
         rows.append(f"| {mode} | {whr:g} | {war:g} | {np.median(d5):.3g} | {np.max(d5):.3g} | "
-                    f"{np.median(nconv):.0f} | {np.median(rho):.4f} |")
+                    f"{np.median(nconv):.0f} | {np.nanmedian(rho):.4f} |")
     ax.axvline(5, color="k", ls=":", label="paper: 5 sweeps")
     ax.set_xlabel("IBR sweep")
     ax.set_ylabel("max |U_k − U*| [rad]")

@@ -24,8 +24,15 @@ each box. Its zero lies strictly inside the box: a component whose exact
 equilibrium sits on a bound with multiplier lambda_i = |(M U - b)_i| ends
 about mu / lambda_i inside it, and an interior component moves by
 O(mu |U_i| / (theta^2 M_ii)). This displacement is the price of the barrier
-and is what the cross-check measures against the exact solver. With
-theta_max = None (the unbounded game) there is no barrier and F_bar = F.
+and is what the cross-check measures against the exact solver; as in any
+barrier method it costs each agent a Nash gap of about 2 q_i mu per component
+held at a bound (the duality gap m mu). With theta_max = None (the unbounded
+game) there is no barrier and F_bar = F.
+
+Measured on the twelve reference cases (linear plant, defaults): the largest
+|delta y_at_obstacle| against the exact solver is 0.015 m with mu = 1e-3 and
+0.0015 m with mu = 1e-4, mean costs within 0.65 % and 0.06 %; the error is
+the barrier's, not GMRES's (k_max = 5 or 20 changes it by < 1e-4 m).
 
 The continuation (discrete time, the ZOH prediction model of the game)
 ---------------------------------------------------------------------
@@ -39,10 +46,12 @@ this gives F_bar(U_k; d_k) = (1 - zeta dt) F_{k-1}: the residual decays at the
 rate (1 - zeta dt) per update, hence 0 < zeta dt < 2. zeta dt = 1 makes each
 update one (inexact) Newton step on the new data.
 
-The linear system is solved by matrix-free GMRES (Arnoldi with classical
-Gram-Schmidt and one re-orthogonalisation, Givens rotations, x0 = 0,
-``k_max`` iterations, no restart; it stops earlier only when the Krylov space
-is exhausted or the residual estimate is below ``gmres_rtol`` relative).
+The linear system is solved by matrix-free GMRES (:func:`gmres`: Arnoldi
+with classical Gram-Schmidt and a conditional second pass, Givens rotations,
+x0 = 0, ``k_max`` iterations, no restart; it stops earlier only when the
+Krylov space is exhausted or the residual estimate is below ``gmres_rtol``
+relative). All buffers are preallocated; one iteration is about twenty NumPy
+calls on 40-vectors.
 Jacobian-vector products are the forward difference of F_bar with step
 h = ``fd_step`` along the unit Arnoldi vector v:
 
@@ -53,7 +62,11 @@ the second line being the same quotient evaluated without the cancellation of
 the linear part (exactly equal in exact arithmetic; ``jvp="fd"`` evaluates the
 first line literally and is kept for the cross-check). Near a bound the step
 is reduced to h = min(fd_step, distance to the nearest bound / 2) so that
-U + h v stays inside the box (|v_i| <= 1).
+U + h v stays inside the box (|v_i| <= 1). The forward difference errs by
+about 1.5 h / delta relative on the curvature of a component at distance
+delta from its bound, so with bounds the residual's decay rate deviates from
+1 - zeta dt by up to zeta dt * 1.5 h / delta (5e-4 at the default h = 1e-6 in
+the tests); on the unbounded (linear) residual the rate is exact.
 
 Diagonal scaling (left Jacobi preconditioning)
 ----------------------------------------------
@@ -65,7 +78,11 @@ iterations cannot resolve a dozen such isolated eigenvalues. With
 diagonal of J (M_ii plus the analytic barrier curvature at U_{k-1}). This is
 a left diagonal scaling of the linear system's residual only: dU, the
 continuation and the reported |F| are unchanged; only how far k_max GMRES
-iterations get changes. ``scaling=False`` is plain Ohtsuka.
+iterations get changes. ``scaling=False`` is plain Ohtsuka: on the reference
+cases it stops with RESIDUAL_GROWTH in 5 of 12 runs (|F| > 1e3 after 2 to
+61 updates), which is why scaling is on. The scaled matrix has a unit
+diagonal; Arnoldi runs on it shifted by -1 (same Krylov space, see
+:func:`gmres`).
 
 Step cut (fraction to the boundary, componentwise)
 --------------------------------------------------
@@ -78,6 +95,15 @@ and additionally |U_i| <= theta (1 - 1e-12). So U stays strictly inside and
 the barrier finite. The initial Newton-GMRES solve (first update, or after
 :meth:`CGMRESSolver.reset` or a fallback) starts at U = 0 and uses the same
 cut followed by backtracking (halving) until |F_bar| decreases.
+
+Reported every update
+---------------------
+``residual_norm`` = |F_bar|_2 after the update; ``info`` holds
+``residual_barrier`` (the same), ``residual_plain`` = |M U - b|_2 (at a
+bounded equilibrium this is the norm of the bound multipliers, not zero),
+``gmres_iterations``, ``gmres_residual`` (GMRES's estimate for the scaled
+system), ``step_cut`` (components cut), ``fd_step`` (the h used), ``newton``
+(True on an initial solve, with ``newton_iterations``) and ``update``.
 
 Guards
 ------
@@ -93,6 +119,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -119,7 +146,8 @@ class CGMRESSettings:
     zeta_dt
         Continuation rate zeta * dt, 0 < zeta_dt < 2 (1 = one Newton step per update).
     barrier
-        Log-barrier weight mu for the bounds (rad^2-scaled residual units).
+        Log-barrier weight mu for the bounds, in the units of the potential
+        (the zero of F_bar sits about mu / lambda_i inside an active bound).
     fd_step
         Forward-difference step h of the Jacobian-vector product.
     newton_iters
@@ -188,37 +216,67 @@ class GMRESWorkspace:
     def __init__(self, n: int, k: int) -> None:
         self.n, self.k = n, k
         self.V = np.zeros((k + 1, n))
-        self.w = np.empty(n)
         self.x = np.empty(n)
 
 
-def gmres(matvec, r0: np.ndarray, k_max: int, ws: GMRESWorkspace, rtol: float = 0.0
-          ) -> tuple[np.ndarray, float, int]:
-    """Matrix-free GMRES from x0 = 0 for A x = r0, at most ``k_max`` iterations, no restart.
+#: Rounding unit of one Gram-Schmidt pass (a few machine epsilons).
+_EPS = 4.0 * np.finfo(float).eps
+#: Below this fraction of |B v|^2 left after a pass the Pythagorean norm is not trusted.
+_PYTH = 1e-4
+
+
+def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_max: int,
+          ws: GMRESWorkspace, rtol: float = 0.0, shift: float = 0.0,
+          orth_tol: float = 1e-10) -> tuple[np.ndarray, float, int]:
+    """Matrix-free GMRES from x0 = 0 for A x = r0: at most ``k_max`` iterations, no restart.
+
+    Arnoldi with classical Gram-Schmidt: one product with the basis gives the
+    projections h = V' B v and |B v|^2, and the new norm follows by
+    Pythagoras. A second Gram-Schmidt pass (with the norm measured directly)
+    is made *selectively*: one classical pass leaves the new vector
+    non-orthogonal to the basis by about (omega + eps) |B v| / h_{j+1,j}, with
+    omega the basis's own loss so far; the estimate omega is carried along and
+    the second pass is made when it would exceed ``orth_tol`` (default 1e-10),
+    or when Pythagoras cancels (|w|^2 < 1e-4 |B v|^2). This keeps the basis
+    orthonormal to ``orth_tol`` (checked in the tests up to 40 iterations on
+    matrices with condition numbers ~1e6) while skipping most second passes
+    in the short, well-scaled continuation solves. The Hessenberg matrix is
+    reduced by Givens rotations as it grows, which gives the residual norm at
+    every iteration without forming x.
+
+    Shifted Arnoldi: the Krylov spaces of A and B = A - shift I coincide, so
+    the basis is built with B and ``shift`` is added back to the Hessenberg
+    diagonal. For a Jacobi-scaled matrix (unit diagonal) ``shift = 1`` removes
+    the part of A v along v, so Gram-Schmidt cancels little and the
+    re-orthogonalisation is rarely needed; the iterates are those of GMRES
+    on A (mathematically identical for any shift).
 
     Parameters
     ----------
     matvec
-        ``matvec(v, out)`` writes A v into ``out`` (v has unit norm).
+        ``matvec(v, out)`` writes B v = A v - shift v into ``out`` (v has unit norm).
     r0
         Right-hand side (the initial residual).
     k_max
-        Iteration limit (<= the workspace's k).
+        Iteration limit (at most the workspace's k).
     ws
         Preallocated workspace.
     rtol
-        Stop when the residual estimate is <= rtol * |r0|.
+        Stop early when the residual estimate is <= rtol * |r0|.
+    shift
+        The shift of ``matvec`` (0: matvec is A v).
+    orth_tol
+        Largest admissible estimated loss of orthogonality of the basis.
 
     Returns
     -------
-    x (a view of the workspace buffer; copy it to keep it), the residual
-    estimate |r0 - A x|_2 from the Givens recurrence, the iterations used.
+    x (a view of the workspace buffer: copy it to keep it), the residual
+    estimate |r0 - A x|_2, the iterations used.
     """
-    V, w = ws.V, ws.w
+    V, x = ws.V, ws.x
     beta = math.sqrt(float(r0 @ r0))
-    x = ws.x
     if beta == 0.0 or not math.isfinite(beta):
-        x[:] = 0.0 if beta == 0.0 else np.nan
+        x.fill(0.0 if beta == 0.0 else np.nan)
         return x, beta, 0
     np.multiply(r0, 1.0 / beta, out=V[0])
     cs: list[float] = []
@@ -226,53 +284,65 @@ def gmres(matvec, r0: np.ndarray, k_max: int, ws: GMRESWorkspace, rtol: float = 
     R: list[list[float]] = []  # columns of the triangular factor
     g = [beta]
     tol = rtol * beta
+    omega = 0.0  # estimated loss of orthogonality of the basis
     m = 0
-    for j in range(k_max):
+    for j in range(min(k_max, ws.k)):
+        w = V[j + 1]
         matvec(V[j], w)
         Vj = V[: j + 1]
-        h = Vj @ w
+        # one product gives the projections h = Vj w and |w|^2
+        hw = V[: j + 2] @ w
+        h = hw[: j + 1]
         w -= h @ Vj
-        h2 = Vj @ w  # re-orthogonalisation (CGS2)
-        w -= h2 @ Vj
-        h += h2
-        hn = math.sqrt(float(w @ w))
+        hh = float(h @ h)
+        ww = float(hw[j + 1])
+        hn2 = ww - hh  # |w - Vj h|^2 if Vj is orthonormal
+        if not math.isfinite(hn2):
+            x.fill(np.nan)
+            return x, float("nan"), j + 1
+        loss = (omega + _EPS) * math.sqrt(ww / hn2) if hn2 > 0.0 else math.inf
+        if loss > orth_tol or hn2 < _PYTH * ww:  # second pass, norm measured directly
+            h2 = Vj @ w
+            w -= h2 @ Vj
+            np.add(h, h2, out=h)
+            hn = math.sqrt(float(w @ w))
+            loss = _EPS * (1.0 + math.sqrt(ww) / hn) if hn > 0.0 else 0.0
+        else:
+            hn = math.sqrt(hn2)
+        omega = max(omega, loss)
         col = h.tolist()
+        col[j] += shift
         for i in range(j):
-            a, b = col[i], col[i + 1]
-            col[i] = cs[i] * a + sn[i] * b
-            col[i + 1] = -sn[i] * a + cs[i] * b
+            a, c = col[i], col[i + 1]
+            col[i] = cs[i] * a + sn[i] * c
+            col[i + 1] = cs[i] * c - sn[i] * a
         a = col[j]
         r = math.hypot(a, hn)
-        if r == 0.0 or not math.isfinite(r):
-            if not math.isfinite(r):
-                x[:] = np.nan
-                return x, float("nan"), j + 1
-            break  # A v = 0: nothing more to gain
-        c, s = a / r, hn / r
+        if r == 0.0:
+            break  # A v = 0 in the Krylov space: nothing more to gain
+        c, sg = a / r, hn / r
         cs.append(c)
-        sn.append(s)
+        sn.append(sg)
         col[j] = r
         R.append(col)
         gj = g[j]
         g[j] = c * gj
-        g.append(-s * gj)
+        g.append(-sg * gj)
         m = j + 1
-        if abs(g[j + 1]) <= tol or hn <= 1e-14 * r:
-            break
-        if j + 1 < k_max:
-            np.multiply(w, 1.0 / hn, out=V[j + 1])
-    # back substitution R y = g
-    y = [0.0] * m
+        if abs(g[m]) <= tol or hn <= 1e-14 * r:
+            break  # converged, or the Krylov space is invariant (exact solution)
+        w *= 1.0 / hn
+    if m == 0:
+        x.fill(0.0)
+        return x, beta, 0
+    y = [0.0] * m  # back substitution R y = g
     for i in range(m - 1, -1, -1):
         acc = g[i]
         for l in range(i + 1, m):
             acc -= R[l][i] * y[l]
         y[i] = acc / R[i][i]
-    if m:
-        np.matmul(np.asarray(y), V[:m], out=x)
-    else:
-        x[:] = 0.0
-    return x, abs(g[m]) if m < len(g) else abs(g[-1]), m
+    np.matmul(np.asarray(y), V[:m], out=x)
+    return x, abs(g[m]), m
 
 
 # ----------------------------------------------------------------- solver
@@ -284,27 +354,61 @@ class _GameData:
         self.M = np.ascontiguousarray(wg.M)
         self.Mdiag = self.M.diagonal().copy()
         self.Dinv_plain = 1.0 / self.Mdiag
+        self.DM_shifted = self.Dinv_plain[:, None] * self.M - np.eye(self.M.shape[0])
+        tm = wg.game.theta_max
+        self.tm = None if tm is None else float(tm)
+        self.th2 = None if tm is None else float(tm) ** 2
+
+
+class _Point:
+    """The residual pieces at one U: plain F = M U - b, F_bar, phi = U / (theta^2 - U^2)."""
+
+    __slots__ = ("F", "Fp", "U", "U2", "den", "phi")
+
+    def __init__(self, gd: _GameData, U: np.ndarray, b: np.ndarray, mu2: float) -> None:
+        self.U = U
+        Fp = gd.M @ U
+        Fp -= b
+        self.Fp = Fp
+        if gd.th2 is None:
+            self.F = Fp
+            self.U2 = self.den = self.phi = None
+        else:
+            self.U2 = U2 = U * U
+            self.den = den = gd.th2 - U2
+            self.phi = phi = U / den
+            self.F = Fp + mu2 * phi
 
 
 class CGMRESSolver:
-    """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring)."""
+    """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
+
+    ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
+    update after construction, :meth:`reset` or a fallback is the initial
+    Newton-GMRES solve from U = 0. ``update_index`` counts the updates since
+    the last reset (the index named in a :class:`SolverError`).
+    """
 
     name = "cgmres"
 
     def __init__(self, settings: CGMRESSettings | None = None) -> None:
         self.settings = settings or CGMRESSettings()
+        s = self.settings
+        self._mu2 = 2.0 * s.barrier
         self._exact = ExactSolver()
         self._gd: _GameData | None = None
         self._ws: GMRESWorkspace | None = None
         self._ws_newton: GMRESWorkspace | None = None
-        self.reset()
+        self.update_index = 0
+        self._U: np.ndarray | None = None
+        self._F: np.ndarray | None = None
 
     # -------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
         self.update_index = 0
-        self._U: np.ndarray | None = None
-        self._F: np.ndarray | None = None
+        self._U = None
+        self._F = None
         self._exact.reset()
 
     def _game(self, wg: WeightedGame) -> _GameData:
@@ -316,108 +420,102 @@ class CGMRESSolver:
             if self._ws is None or self._ws.n != n:
                 self._ws = GMRESWorkspace(n, s.k_max)
                 self._ws_newton = GMRESWorkspace(n, s.newton_k_max)
-                self._buf = [np.empty(n) for _ in range(6)]
+                self._bw, self._bs, self._DM = np.empty(n), np.empty(n), np.empty((n, n))
+                # writable view of the diagonal of _DM
+                self._DMdiag = np.lib.stride_tricks.as_strided(
+                    self._DM, shape=(n,), strides=((n + 1) * self._DM.itemsize,))
         return gd
 
-    # ----------------------------------------------------- residual pieces
     def residual(self, wg: WeightedGame, U: np.ndarray, d: UpdateData) -> np.ndarray:
-        """F_bar(U; d), the barrier-augmented residual (= F without bounds)."""
-        F = wg.M @ U - wg.rhs(d)
-        tm = wg.game.theta_max
-        if tm is not None:
-            F += 2.0 * self.settings.barrier * U / (tm * tm - U * U)
-        return F
+        """F_bar(U; d), the barrier-augmented residual (F itself without bounds)."""
+        return _Point(_GameData(wg), np.asarray(U, float), wg.rhs(d), self._mu2).F
 
-    def _resid(self, M: np.ndarray, U: np.ndarray, b: np.ndarray, th2: float | None,
-           out: np.ndarray) -> np.ndarray:
-        np.matmul(M, U, out=out)
-        out -= b
-        if th2 is not None:
-            out += (2.0 * self.settings.barrier) * U / (th2 - U * U)
-        return out
+    # ------------------------------------------------------- linear system
+    def _system(self, gd: _GameData, P: _Point, b: np.ndarray
+                ) -> tuple[Callable[[np.ndarray, np.ndarray], None], np.ndarray | None, float,
+                           float]:
+        """The shifted, scaled Jacobian-vector product at P, D^-1 (or None), step h, shift.
 
-    def _make_jvp(self, gd: _GameData, U: np.ndarray, FU: np.ndarray, b: np.ndarray,
-                  th2: float | None, Dinv: np.ndarray | None, tm: float | None):
-        """The (scaled) forward-difference Jacobian-vector product at U, and the step h."""
+        The product is D^-1 J v - shift v with shift = 1 when scaled (the
+        scaled Jacobian has a unit diagonal) and 0 otherwise; see :func:`gmres`.
+        """
         s = self.settings
-        M = gd.M
+        U, mu2, M = P.U, self._mu2, gd.M
         h = s.fd_step
-        if tm is not None:
-            dist = tm - float(np.max(np.abs(U)))
-            h = min(h, 0.5 * dist)
-        bw, bs, bp = self._buf[0], self._buf[1], self._buf[2]
-        if th2 is None:
+        bw, bs = self._bw, self._bs
+        shift = 1.0 if s.scaling else 0.0
+        if gd.th2 is None:
+            Dinv = gd.Dinv_plain if s.scaling else None
             if s.jvp == "split":
-                def jvp(v: np.ndarray, out: np.ndarray) -> None:
-                    np.matmul(M, v, out=out)
-                    if Dinv is not None:
-                        out *= Dinv
-            else:
-                FUb = FU + b
-                inv_h = 1.0 / h
+                A = gd.DM_shifted if s.scaling else M
 
                 def jvp(v: np.ndarray, out: np.ndarray) -> None:
+                    np.matmul(A, v, out=out)
+
+                return jvp, Dinv, h, shift
+        else:
+            th2, tm = gd.th2, gd.tm
+            h = min(h, 0.5 * (tm - math.sqrt(float(P.U2.max()))))
+            if s.scaling:
+                curv = th2 + P.U2
+                curv /= P.den
+                curv /= P.den
+                curv *= mu2
+                curv += gd.Mdiag
+                Dinv = np.reciprocal(curv, out=curv)
+            else:
+                Dinv = None
+            if s.jvp == "split":
+                if Dinv is None:
+                    A, cD = M, mu2 / h
+                else:
+                    A = np.multiply(Dinv[:, None], M, out=self._DM)
+                    self._DMdiag -= shift
+                    cD = Dinv * (mu2 / h)
+                phiU = P.phi
+
+                def jvp(v: np.ndarray, out: np.ndarray) -> None:
+                    # D^-1 [M v + 2 mu (phi(U + h v) - phi(U)) / h] - shift v
+                    np.matmul(A, v, out=out)
                     np.multiply(v, h, out=bw)
                     np.add(bw, U, out=bw)
-                    np.matmul(M, bw, out=out)
-                    out -= FUb
-                    out *= inv_h
-                    if Dinv is not None:
-                        out *= Dinv
-            return jvp, h
-        c = 2.0 * s.barrier / h
-        if s.jvp == "split":
-            np.multiply(U, U, out=bp)
-            np.subtract(th2, bp, out=bp)
-            np.divide(U, bp, out=bp)  # phi(U)
-            phiU = bp
+                    np.multiply(bw, bw, out=bs)
+                    np.subtract(th2, bs, out=bs)
+                    np.divide(bw, bs, out=bs)
+                    np.subtract(bs, phiU, out=bs)
+                    np.multiply(bs, cD, out=bs)
+                    np.add(out, bs, out=out)
 
-            def jvp(v: np.ndarray, out: np.ndarray) -> None:
-                np.matmul(M, v, out=out)
-                np.multiply(v, h, out=bw)
-                np.add(bw, U, out=bw)
-                np.multiply(bw, bw, out=bs)
-                np.subtract(th2, bs, out=bs)
-                np.divide(bw, bs, out=bs)
-                np.subtract(bs, phiU, out=bs)
-                np.multiply(bs, c, out=bs)
-                out += bs
-                if Dinv is not None:
-                    out *= Dinv
-        else:
-            F0 = FU.copy()
-            inv_h = 1.0 / h
+                return jvp, Dinv, h, shift
+        # literal forward difference (F_bar(U + h v) - F_bar(U)) / h
+        F0, inv_h = P.F, 1.0 / h
 
-            def jvp(v: np.ndarray, out: np.ndarray) -> None:
-                np.multiply(v, h, out=bw)
-                np.add(bw, U, out=bw)
-                self._resid(M, bw, b, th2, out)
-                out -= F0
-                out *= inv_h
-                if Dinv is not None:
-                    out *= Dinv
-        return jvp, h
+        def jvp_fd(v: np.ndarray, out: np.ndarray) -> None:
+            np.multiply(v, h, out=bw)
+            np.add(bw, U, out=bw)
+            out[:] = _Point(gd, bw, b, mu2).F
+            np.subtract(out, F0, out=out)
+            np.multiply(out, inv_h, out=out)
+            if Dinv is not None:
+                np.multiply(out, Dinv, out=out)
+                np.subtract(out, v, out=out)
 
-    def _scaling(self, gd: _GameData, U: np.ndarray, th2: float | None) -> np.ndarray | None:
-        if not self.settings.scaling:
-            return None
-        if th2 is None:
-            return gd.Dinv_plain
-        U2 = U * U
-        den = th2 - U2
-        return 1.0 / (gd.Mdiag + (2.0 * self.settings.barrier) * (th2 + U2) / (den * den))
+        return jvp_fd, Dinv, h, shift
 
-    def _cut(self, U_prev: np.ndarray, U_new: np.ndarray, tm: float | None) -> int:
-        """Fraction-to-the-boundary cut of U_new in place; returns the number of cut components."""
+    def _cut(self, gd: _GameData, U_prev: np.ndarray, U_raw: np.ndarray) -> tuple[np.ndarray, int]:
+        """Fraction-to-the-boundary cut (module docstring); returns U and the cut count."""
+        tm = gd.tm
         if tm is None:
-            return 0
+            return U_raw, 0
         f = 1.0 - self.settings.boundary_fraction
-        hi = np.minimum(tm - f * (tm - U_prev), tm * _INNER)
-        lo = np.maximum(-tm + f * (tm + U_prev), -tm * _INNER)
-        n = int(np.count_nonzero(U_new > hi) + np.count_nonzero(U_new < lo))
-        if n:
-            np.clip(U_new, lo, hi, out=U_new)
-        return n
+        base = U_prev * f
+        hi = base + (1.0 - f) * tm
+        np.minimum(hi, tm * _INNER, out=hi)
+        lo = np.subtract(base, (1.0 - f) * tm, out=base)
+        np.maximum(lo, -tm * _INNER, out=lo)
+        U = np.minimum(U_raw, hi, out=hi)
+        np.maximum(U, lo, out=U)
+        return U, int(np.count_nonzero(U != U_raw))
 
     # ------------------------------------------------------------- solve
     def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
@@ -427,30 +525,34 @@ class CGMRESSolver:
 
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
         """One update for the potential QP's right-hand side b (the data enter only there)."""
-        return self._solve(wg, np.asarray(b, dtype=float), time.perf_counter())
+        t0 = time.perf_counter()
+        return self._solve(wg, np.asarray(b, dtype=float), t0)
 
     def _solve(self, wg: WeightedGame, b: np.ndarray, t0: float) -> NashResult:
         k = self.update_index
         self.update_index = k + 1
+        gd = self._game(wg)
         try:
             if self._U is None:
-                U, F, info = self._newton(wg, b)
+                P, info = self._newton(gd, b)
             else:
-                U, F, info = self._continue(wg, b)
-            rn = self._check(U, F, k)
+                P, info = self._continue(gd, b)
+            rn = self._check(P, k)
         except SolverError as err:
             if not self.settings.fallback:
                 raise
             return self._fall_back(wg, b, t0, k, err)
-        self._U, self._F = U, F
+        self._U, self._F = P.U, P.F
+        info["residual_barrier"] = rn
+        info["residual_plain"] = rn if P.F is P.Fp else math.sqrt(float(P.Fp @ P.Fp))
         info["update"] = k
-        return NashResult(U.copy(), Status.SOLVED, info["iterations"], time.perf_counter() - t0,
-                          rn, info)
+        return NashResult(P.U.copy(), Status.SOLVED, info["iterations"],
+                          time.perf_counter() - t0, rn, info)
 
-    def _check(self, U: np.ndarray, F: np.ndarray, k: int) -> float:
-        rn = math.sqrt(float(F @ F))
-        if not math.isfinite(rn) or not np.all(np.isfinite(U)):
-            what = "the moves U" if not np.all(np.isfinite(U)) else "the residual F"
+    def _check(self, P: _Point, k: int) -> float:
+        rn = math.sqrt(float(P.F @ P.F))
+        if not math.isfinite(rn):
+            what = "the moves U" if not np.isfinite(P.U).all() else "the residual F"
             raise SolverError(self.name, k, Status.NONFINITE, f"in {what}")
         if rn > self.settings.residual_bound:
             raise SolverError(self.name, k, Status.RESIDUAL_GROWTH,
@@ -461,78 +563,56 @@ class CGMRESSolver:
     def _fall_back(self, wg: WeightedGame, b: np.ndarray, t0: float, k: int,
                    err: SolverError) -> NashResult:
         r = self._exact.solve_rhs(wg, b)
-        self._U = self._F = None  # re-initialise by Newton-GMRES at the next update
+        self._U = self._F = None  # the next update re-initialises by Newton-GMRES
         info = dict(r.info)
         info.update(fallback_reason=str(err), update=k)
         status = Status.FALLBACK if r.status is Status.SOLVED else r.status
-        res = np.nan
-        if np.all(np.isfinite(r.U)):
-            res = float(np.linalg.norm(wg.M @ r.U - b))
+        res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
         return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, info)
 
-    def _info(self, U: np.ndarray, F: np.ndarray, M: np.ndarray, b: np.ndarray,
-              th2: float | None) -> tuple[float, float]:
-        rb = math.sqrt(float(F @ F))
-        if th2 is None:
-            return rb, rb
-        Fp = M @ U - b
-        return rb, math.sqrt(float(Fp @ Fp))
-
-    def _continue(self, wg: WeightedGame, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    def _continue(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
         s = self.settings
-        gd = self._game(wg)
-        tm = wg.game.theta_max
-        th2 = None if tm is None else tm * tm
         U_prev, F_prev = self._U, self._F
         assert U_prev is not None and F_prev is not None
-        F0 = self._resid(gd.M, U_prev, b, th2, np.empty_like(b))
-        rhs = (1.0 - s.zeta_dt) * F_prev - F0
-        Dinv = self._scaling(gd, U_prev, th2)
-        jvp, h = self._make_jvp(gd, U_prev, F0, b, th2, Dinv, tm)
-        r0 = rhs if Dinv is None else rhs * Dinv
-        dU, gres, it = gmres(jvp, r0, s.k_max, self._ws, s.gmres_rtol)
-        U = U_prev + dU
-        ncut = self._cut(U_prev, U, tm)
-        F = self._resid(gd.M, U, b, th2, np.empty_like(b))
-        rb, rp = self._info(U, F, gd.M, b, th2)
+        P0 = _Point(gd, U_prev, b, self._mu2)
+        if s.zeta_dt == 1.0:
+            rhs = -P0.F
+        else:
+            rhs = (1.0 - s.zeta_dt) * F_prev
+            rhs -= P0.F
+        jvp, Dinv, h, shift = self._system(gd, P0, b)
+        if Dinv is not None:
+            rhs *= Dinv
+        dU, gres, it = gmres(jvp, rhs, s.k_max, self._ws, s.gmres_rtol, shift)
+        U, ncut = self._cut(gd, U_prev, U_prev + dU)
+        P = _Point(gd, U, b, self._mu2)
         info = {"iterations": it, "gmres_iterations": it, "gmres_residual": gres,
-                "residual_barrier": rb, "residual_plain": rp, "step_cut": ncut,
-                "fd_step": h, "newton": False}
-        return U, F, info
+                "step_cut": ncut, "fd_step": h, "newton": False}
+        return P, info
 
-    def _newton(self, wg: WeightedGame, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict]:
+    def _newton(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
         s = self.settings
-        gd = self._game(wg)
-        tm = wg.game.theta_max
-        th2 = None if tm is None else tm * tm
-        n = b.shape[0]
-        U = np.zeros(n)
-        F = self._resid(gd.M, U, b, th2, np.empty(n))
-        fn = math.sqrt(float(F @ F))
+        mu2 = self._mu2
+        P = _Point(gd, np.zeros(b.shape[0]), b, mu2)
+        fn = math.sqrt(float(P.F @ P.F))
         tol = s.newton_tol * max(1.0, math.sqrt(float(b @ b)))
-        it_total = 0
-        it = 0
-        for it in range(1, s.newton_iters + 1):  # noqa: B007
-            if not math.isfinite(fn) or fn <= tol:
-                it -= 1
-                break
-            Dinv = self._scaling(gd, U, th2)
-            jvp, _ = self._make_jvp(gd, U, F, b, th2, Dinv, tm)
-            r0 = -F if Dinv is None else -F * Dinv
-            dU, _, gi = gmres(jvp, r0, s.newton_k_max, self._ws_newton, s.gmres_rtol)
+        it_total = n_newton = 0
+        while n_newton < s.newton_iters and math.isfinite(fn) and fn > tol:
+            n_newton += 1
+            jvp, Dinv, _, shift = self._system(gd, P, b)
+            r0 = -P.F if Dinv is None else -P.F * Dinv
+            dU, _, gi = gmres(jvp, r0, s.newton_k_max, self._ws_newton, s.gmres_rtol, shift)
             it_total += gi
             dU = dU.copy()
             alpha = 1.0
-            for _ in range(40):
-                Ut = U + alpha * dU
-                self._cut(U, Ut, tm)
-                Ft = self._resid(gd.M, Ut, b, th2, np.empty(n))
-                ft = math.sqrt(float(Ft @ Ft))
-                if ft <= (1.0 - 1e-4 * alpha) * fn or not math.isfinite(ft):
+            for _ in range(40):  # fraction-to-the-boundary cut, then halving
+                U, _ = self._cut(gd, P.U, P.U + alpha * dU)
+                Pt = _Point(gd, U, b, mu2)
+                ft = math.sqrt(float(Pt.F @ Pt.F))
+                if not math.isfinite(ft) or ft <= (1.0 - 1e-4 * alpha) * fn:
                     break
                 alpha *= 0.5
-            U, F, fn = Ut, Ft, ft
-        rb, rp = self._info(U, F, gd.M, b, th2)
+            P, fn = Pt, ft
         info = {"iterations": it_total, "gmres_iterations": it_total, "newton": True,
-                "newton_iterations": it, "residual_barrier": rb, "residual_plain": rp}
-        return U, F, info
+                "newton_iterations": n_newton}
+        return P, info

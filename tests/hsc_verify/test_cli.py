@@ -1,0 +1,165 @@
+"""Tests of :mod:`hsc_verify.cli`: ``hsc-verify simulate`` and its exit statuses.
+
+Oracles: interface.md (the keys and types of the JSON, nothing else on stdout,
+one-line errors, exit statuses 2 and 3) and the shared reference cases run
+through the real console script. Configuration refusals through the command
+line are in ``test_config.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsc_verify import cli as cli_module
+from hsc_verify import closedloop
+from hsc_verify.solvers.status import NashResult, Status
+from tests import reference
+
+#: interface.md, "The JSON of simulate --json".
+REQUIRED_KEYS = (
+    "mode", "w_hr", "w_ar", "solver", "plant", "y_at_obstacle", "min_clearance",
+    "collision", "max_abs_tau_t", "rms_tau_t", "mean_J_H", "mean_J_A", "mean_J_coop",
+    "mean_J_comp", "max_kkt_residual", "max_nash_gap",
+)
+NUMBER_KEYS = tuple(k for k in REQUIRED_KEYS
+                    if k not in ("mode", "solver", "plant", "collision"))
+
+CASES = reference.cases()
+#: Two reference cases through the real console script: a collision and a clear pass.
+CLI_CASES = [c for c in CASES if reference.parse_args(c) in
+             (("neutral", 1.0, 0.0), ("active_safety", 0.2, 0.8))]
+
+
+def check_json_object(text: str) -> dict:
+    """stdout is exactly one JSON object with the interface's keys and types."""
+    assert text.endswith("\n") and text.count("\n") == 1, repr(text[:200])
+    obj = json.loads(text)
+    assert isinstance(obj, dict)
+    missing = [k for k in REQUIRED_KEYS if k not in obj]
+    assert not missing, missing
+    assert isinstance(obj["collision"], bool)
+    for k in NUMBER_KEYS:
+        v = obj[k]
+        assert isinstance(v, int | float) and not isinstance(v, bool), (k, v)
+        assert np.isfinite(v), (k, v)
+    for k in ("mode", "solver", "plant"):
+        assert isinstance(obj[k], str)
+    return obj
+
+
+@pytest.mark.skipif(not CLI_CASES, reason=reference.SKIP_REASON)
+def test_simulate_json_through_console_script(cli: Path) -> None:
+    procs = [(subprocess.Popen([str(cli), "simulate", *c["args"], "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), c)
+             for c in CLI_CASES]
+    for p, case in procs:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        assert "Traceback" not in err
+        obj = check_json_object(out)
+        mode, w_hr, w_ar = reference.parse_args(case)
+        assert (obj["mode"], obj["w_hr"], obj["w_ar"]) == (mode, w_hr, w_ar)
+        assert (obj["solver"], obj["plant"]) == ("exact", "linear")
+        bad = reference.mismatches(obj, case["expected"], reference.tolerance())
+        assert not bad, "; ".join(bad)
+        assert obj["max_nash_gap"] <= 1e-6 * max(1.0, abs(obj["mean_J_H"]),
+                                                  abs(obj["mean_J_A"]))
+
+
+def _main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    try:
+        status = cli_module.main(argv)
+    except SystemExit as exc:
+        status = exc.code if isinstance(exc.code, int) else 1
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+@pytest.mark.skipif(not CASES, reason=reference.SKIP_REASON)
+@pytest.mark.parametrize("case", CASES[-3:], ids=[reference.case_id(c) for c in CASES[-3:]])
+def test_simulate_json_in_process_matches_reference(case: dict,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, err = _main(["simulate", *case["args"], "--json"], capsys)
+    assert status == 0, err
+    obj = check_json_object(out)
+    bad = reference.mismatches(obj, case["expected"], reference.tolerance())
+    assert not bad, "; ".join(bad)
+
+
+def test_simulate_defaults_from_config(capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --w-hr/--w-ar the weights come from the configuration (human 0.2/0.8,
+    automation w_R = 0.8); --set changes them."""
+    status, out, _ = _main(["simulate", "--mode", "neutral", "--json"], capsys)
+    assert status == 0
+    obj = check_json_object(out)
+    assert obj["w_hr"] == 0.2 and obj["w_ar"] == 0.8
+    status, out, _ = _main(["simulate", "--mode", "neutral", "--json", "--set",
+                            "automation.w_R=0.3", "--set", "human.w_R=0.6"], capsys)
+    assert status == 0
+    obj2 = check_json_object(out)
+    assert obj2["w_hr"] == 0.6 and obj2["w_ar"] == 0.3
+    assert obj2["mean_J_H"] != obj["mean_J_H"]
+
+
+def test_simulate_clarabel_solver_and_set_override(capsys: pytest.CaptureFixture[str]) -> None:
+    args = ["simulate", "--mode", "assistive", "--w-hr", "1", "--w-ar", "0", "--json"]
+    s1, out1, _ = _main([*args, "--solver", "clarabel"], capsys)
+    s2, out2, _ = _main(args, capsys)
+    assert s1 == s2 == 0
+    a, b = check_json_object(out1), check_json_object(out2)
+    assert a["solver"] == "clarabel"
+    assert a["mean_J_H"] == pytest.approx(b["mean_J_H"], rel=1e-6)
+    s3, out3, _ = _main([*args, "--set", "plant.v_x=15"], capsys)
+    assert s3 == 0
+    assert check_json_object(out3)["y_at_obstacle"] != b["y_at_obstacle"]
+
+
+def test_simulate_human_readable_output(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, err = _main(["simulate", "--mode", "neutral", "--w-hr", "1", "--w-ar", "1",
+                              "--quiet"], capsys)
+    assert status == 0, err
+    lines = out.strip().splitlines()
+    keys = {ln.split(":", 1)[0].strip() for ln in lines}
+    assert set(REQUIRED_KEYS) <= keys
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(out)
+
+
+class _FailAt3:
+    name = "fake"
+
+    def __init__(self) -> None:
+        self.j = 0
+
+    def reset(self) -> None:
+        self.j = 0
+
+    def solve(self, wg, d) -> NashResult:
+        self.j += 1
+        if self.j == 4:
+            return NashResult(np.full(2 * wg.game.n_control, np.nan), Status.SOLVED)
+        return NashResult(np.zeros(2 * wg.game.n_control), Status.SOLVED)
+
+
+def test_solver_failure_is_one_line_and_exit_3(monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """interface: a solver failure is one line on stderr and exit status 3."""
+    monkeypatch.setattr(closedloop, "make_solver", lambda name, cfg: _FailAt3())
+    status, out, err = _main(["simulate", "--mode", "neutral", "--json"], capsys)
+    assert status == 3
+    assert out == ""
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert "at update 3" in err and "fake" in err and "non-finite" in err
+
+
+def test_help_exits_zero(capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, _ = _main(["simulate", "--help"], capsys)
+    assert status == 0
+    for opt in ("--mode", "--w-hr", "--w-ar", "--solver", "--plant", "--policy", "--json",
+                "--config", "--set"):
+        assert opt in out
