@@ -10,6 +10,7 @@ validated as a whole before any computation. A refusal raises
 from __future__ import annotations
 
 import math
+import numbers
 import os
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
@@ -17,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
+
+import numpy as np
 
 __all__ = [
     "SCHEMA",
@@ -51,7 +54,14 @@ Rule = Callable[[str, Any], Any]
 
 
 def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return isinstance(v, (numbers.Integral, numbers.Real)) and not isinstance(v, (bool, np.bool_))
+
+
+def _to_float(key: str, v: Any) -> float:
+    try:
+        return float(v)
+    except OverflowError:
+        raise ConfigError(key, v, "must be finite (too large for a float)") from None
 
 
 def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None,
@@ -61,7 +71,7 @@ def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None
     def rule(key: str, v: Any) -> float:
         if not _is_number(v):
             raise ConfigError(key, v, f"must be a number{what}")
-        v = float(v)
+        v = _to_float(key, v)
         if not math.isfinite(v):
             raise ConfigError(key, v, "must be finite")
         if lo is not None and (v <= lo if lo_open else v < lo):
@@ -73,12 +83,14 @@ def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None
     return rule
 
 
-def _int(lo: int) -> Rule:
+def _int(lo: int, hi: int | None = None) -> Rule:
     def rule(key: str, v: Any) -> int:
-        if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
             raise ConfigError(key, v, "must be an integer")
         if v < lo:
             raise ConfigError(key, v, f"must be an integer >= {lo}")
+        if hi is not None and v > hi:
+            raise ConfigError(key, v, f"must be an integer <= {hi}")
         return int(v)
 
     return rule
@@ -114,7 +126,7 @@ def _interval(key: str, v: Any) -> tuple[float, float]:
     if (not isinstance(v, (list, tuple)) or len(v) != 2
             or not all(_is_number(e) for e in v)):
         raise ConfigError(key, v, "must be a list of two numbers [start, end]")
-    a, b = float(v[0]), float(v[1])
+    a, b = _to_float(key, v[0]), _to_float(key, v[1])
     if not (math.isfinite(a) and math.isfinite(b)):
         raise ConfigError(key, v, "must be finite")
     if not b > a:
@@ -172,8 +184,8 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "scenario.duration": (POS, "run duration, s"),
     "mpc.dt": (POS, "game update and prediction step, s"),
     "mpc.sim_dt": (POS, "plant step, s"),
-    "mpc.n_predict": (_int(1), "prediction steps N_p"),
-    "mpc.n_control": (_int(1), "control moves N_c"),
+    "mpc.n_predict": (_int(1, 5000), "prediction steps N_p"),
+    "mpc.n_control": (_int(1, 1000), "control moves N_c"),
     "mpc.theta_max": (_none_or(POS), "intent bound, rad, or 'none'"),
     "cgmres.k_max": (_int(1), "GMRES iterations per update"),
     "cgmres.zeta_dt": (_num(0.0, True, 2.0, True), "continuation rate zeta*dt"),
@@ -229,6 +241,10 @@ def _read_toml(path: Path) -> dict[str, Any]:
         raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
     except IsADirectoryError:
         raise ConfigError("--config", str(path), "is a directory, not a TOML file") from None
+    except UnicodeDecodeError:
+        raise ConfigError("--config", str(path), "not UTF-8 text (TOML must be UTF-8)") from None
+    except OSError as exc:
+        raise ConfigError("--config", str(path), f"cannot be read ({exc.strerror})") from None
 
 
 def parse_set(item: str) -> tuple[str, Any]:
@@ -241,6 +257,8 @@ def parse_set(item: str) -> tuple[str, Any]:
     key, text = item.split("=", 1)
     key = key.strip()
     text = text.strip()
+    if not key:
+        raise ConfigError("--set", item, "a key is required before '='")
     if not text:
         raise ConfigError(key, text, "a value is required after '='")
     try:

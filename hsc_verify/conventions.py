@@ -33,8 +33,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .config import Config
 
 __all__ = [
     "BOUNDARY_TOL",
@@ -127,9 +131,8 @@ def interaction_classes(w_HR: np.ndarray, w_AR: np.ndarray, eps_undecided: float
     return out
 
 
-def thresholds(cfg: Mapping[str, float] | object) -> dict[str, float]:
-    """The thresholds of a configuration as keyword arguments of :func:`interaction_class`."""
-    get = cfg.__getitem__  # Config and plain mappings alike
-    return {"eps_undecided": float(get("map.eps_undecided")),
-            "eps_comp": float(get("map.eps_comp")),
-            "eps_coop": float(get("map.eps_coop"))}
+def thresholds(cfg: Config | Mapping[str, Any]) -> dict[str, float]:
+    """A configuration's thresholds ``map.eps_*`` as keywords of :func:`interaction_class`."""
+    return {"eps_undecided": float(cfg["map.eps_undecided"]),
+            "eps_comp": float(cfg["map.eps_comp"]),
+            "eps_coop": float(cfg["map.eps_coop"])}

@@ -17,15 +17,15 @@ from typing import TYPE_CHECKING
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import LogNorm, SymLogNorm  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.colors import LogNorm, SymLogNorm
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
-from .conventions import interaction_class  # noqa: E402
-from .plotting import draw_scene  # noqa: E402
-from .scenario import preferred_path  # noqa: E402
+from .conventions import interaction_class
+from .plotting import draw_scene
+from .scenario import preferred_path
 
 if TYPE_CHECKING:
     import xarray as xr

@@ -131,7 +131,9 @@ class Weights:
     w_theta: float = 1.0
 
     def __post_init__(self) -> None:
-        _check(self, "human")
+        for name in ("w_R", "w_L", "w_theta"):  # same rules for both agents
+            rule = SCHEMA[f"human.{name}"][0]
+            object.__setattr__(self, name, rule(f"weight {name}", getattr(self, name)))
 
     @property
     def q(self) -> float:

@@ -75,6 +75,7 @@ __all__ = [
     "passivity_verdict",
     "port_system",
     "reduce_structural",
+    "riccati_certificate",
     "scaled",
     "smat",
     "svec",
@@ -346,8 +347,16 @@ class LMIResult:
         The same in the original coordinates (signs must agree: congruence).
     round_tol
         Rounding scale of the eigenvalues: 100 (n + 1) eps max(|L|_2, |P|_2).
+    schur_max, schur_tol
+        λ_max of the Schur complement A'P + PA + (PB − C') R⁻¹ (PB − C')' with
+        R = D + D' − 2ν (scaled coordinates) and its rounding scale. With R ≻ 0,
+        L ≺ 0 ⇔ this complement ≺ 0; it is the rounding-robust form of the
+        test, because λ_max(L) itself shrinks like |R|² when R is small.
     iterations, solve_time
         Clarabel's iterations and time, s.
+    source
+        ``clarabel`` or ``riccati`` (a strict certificate polished by the
+        Riccati equation of the same inequality, see :func:`riccati_certificate`).
     """
 
     status: str
@@ -360,15 +369,20 @@ class LMIResult:
     lam_max_L_orig: float
     lam_min_P_orig: float
     round_tol: float
+    schur_max: float
+    schur_tol: float
     iterations: int
     solve_time: float
+    source: str = "clarabel"
 
     @property
     def strict(self) -> bool:
-        """L(P, ν) ≺ 0 and P ≻ 0, both beyond rounding, in both coordinate systems."""
-        r = self.round_tol
-        return (self.lam_max_L < -r and self.lam_min_P > r
-                and self.lam_max_L_orig < 0 and self.lam_min_P_orig > 0)
+        """L(P, ν) ≺ 0 and P ≻ 0 beyond rounding (Schur-complement form, scaled coordinates).
+
+        Also requires P ≻ 0 in the original coordinates (a congruence keeps the sign).
+        """
+        return (math.isfinite(self.schur_max) and self.schur_max < -self.schur_tol
+                and self.lam_min_P > self.round_tol and self.lam_min_P_orig > 0)
 
 
 def _solve_sdp(q: np.ndarray, lin: list[tuple[np.ndarray, float]],
@@ -419,7 +433,8 @@ def _kyp_terms(S: Scaled) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
 
 
 def _recheck(S: Scaled, status: str, value: float, nu: float, P_s: np.ndarray, it: int,
-             el: float) -> LMIResult:
+             el: float, source: str = "clarabel") -> LMIResult:
+    P_s = 0.5 * (P_s + P_s.T)
     L = kyp_matrix(S.A, S.B, S.C, S.D, P_s, nu)
     P = S.unscale(P_s)
     A = S.T @ S.A @ np.diag(1.0 / np.diag(S.T)) * S.omega0
@@ -427,12 +442,54 @@ def _recheck(S: Scaled, status: str, value: float, nu: float, P_s: np.ndarray, i
     C = S.C @ np.diag(1.0 / np.diag(S.T))
     Lo = kyp_matrix(A, B, C, S.D, P, nu)
     n = L.shape[0]
-    r = 100 * n * np.finfo(float).eps * max(float(np.linalg.norm(L, 2)),
-                                            float(np.linalg.norm(P_s, 2)), 1.0)
+    eps = np.finfo(float).eps
+    r = 100 * n * eps * max(float(np.linalg.norm(L, 2)), float(np.linalg.norm(P_s, 2)), 1.0)
+    R = S.D + S.D.T - 2.0 * nu * np.eye(S.D.shape[0])
+    if np.all(np.linalg.eigvalsh(R) > 0):
+        Y = P_s @ S.B - S.C.T
+        X = S.A.T @ P_s + P_s @ S.A
+        Q = Y @ np.linalg.solve(R, Y.T)
+        Sc = X + Q
+        smax = float(np.max(np.linalg.eigvalsh(0.5 * (Sc + Sc.T))))
+        stol = 100 * n * eps * (float(np.linalg.norm(X, 2)) + float(np.linalg.norm(Q, 2)) + 1.0)
+    else:
+        smax, stol = float("nan"), float("nan")
     return LMIResult(status, value, nu, P_s, P, float(np.max(np.linalg.eigvalsh(L))),
                      float(np.min(np.linalg.eigvalsh(P_s))),
                      float(np.max(np.linalg.eigvalsh(Lo))), float(np.min(np.linalg.eigvalsh(P))),
-                     r, it, el)
+                     r, smax, stol, it, el, source)
+
+
+def riccati_certificate(sys: PortSystem, nu: float, S: Scaled | None = None,
+                        eps_list: tuple[float, ...] = (1e-8, 1e-9, 1e-10, 1e-11, 1e-12)
+                        ) -> LMIResult | None:
+    """A strict KYP certificate for G − ν from the Riccati equation of the inequality.
+
+    With R = D + D' − 2ν ≻ 0 the LMI L(P, ν) ≺ 0 is equivalent to the Riccati
+    inequality A'P + PA + (PB − C')R⁻¹(B'P − C) ≺ 0. Its equation with
+    right-hand side −εI is solved by ``scipy.linalg.solve_continuous_are``
+    (X = −P, s = C'); the first ε whose solution passes the re-check
+    (P ≻ 0, complement ≺ 0 beyond rounding) is returned. Used when the
+    interior-point margin is below Clarabel's tolerance (strictly proper
+    passive ports: the margin of G + δ is ~δ² small).
+    """
+    from scipy.linalg import solve_continuous_are
+
+    S = S or scaled(sys)
+    R = S.D + S.D.T - 2.0 * nu * np.eye(S.D.shape[0])
+    if not np.all(np.linalg.eigvalsh(R) > 0):
+        return None
+    n = S.A.shape[0]
+    t0 = time.perf_counter()
+    for eps in eps_list:
+        try:
+            X = solve_continuous_are(S.A, S.B, -eps * np.eye(n), R, s=S.C.T)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        res = _recheck(S, "riccati", eps, nu, -X, 0, time.perf_counter() - t0, "riccati")
+        if res.strict:
+            return res
+    return None
 
 
 def ifp_index_lmi(sys: PortSystem, S: Scaled | None = None) -> LMIResult:
@@ -631,6 +688,10 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     nu = idx.value
     at0 = margin_lmi(sys, 0.0, S)
     below = margin_lmi(sys, nu - delta, S)
+    if not below.strict:
+        polished = riccati_certificate(sys, nu - delta, S)
+        if polished is not None:
+            below = polished
     above = margin_lmi(sys, nu + delta, S)
     wit = _witness_below(sys, sw, -delta)
     above_w = _witness_below(sys, sw, nu + delta)
@@ -643,7 +704,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         e2 = float(np.max(np.linalg.eigvalsh(0.5 * (Q + Q.T)))) / float(np.linalg.norm(Q, 2))
         energy = (e1, e2)
     pbh = _pbh_margin(S.A, S.B, S.C)
-    ok_solve = idx.status == "Solved"
+    ok_solve = idx.status in ("Solved", "AlmostSolved")
     if not stable:
         verdict, reason = "inconclusive", "A is not Hurwitz: the sweep's index theory needs a " \
             "stable realization"

@@ -221,8 +221,6 @@ class GMRESWorkspace:
 
 #: Rounding unit of one Gram-Schmidt pass (a few machine epsilons).
 _EPS = 4.0 * np.finfo(float).eps
-#: Below this fraction of |B v|^2 left after a pass the Pythagorean norm is not trusted.
-_PYTH = 1e-4
 
 
 def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_max: int,
@@ -231,18 +229,17 @@ def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_ma
     """Matrix-free GMRES from x0 = 0 for A x = r0: at most ``k_max`` iterations, no restart.
 
     Arnoldi with classical Gram-Schmidt: one product with the basis gives the
-    projections h = V' B v and |B v|^2, and the new norm follows by
-    Pythagoras. A second Gram-Schmidt pass (with the norm measured directly)
-    is made *selectively*: one classical pass leaves the new vector
-    non-orthogonal to the basis by about (omega + eps) |B v| / h_{j+1,j}, with
-    omega the basis's own loss so far; the estimate omega is carried along and
-    the second pass is made when it would exceed ``orth_tol`` (default 1e-10),
-    or when Pythagoras cancels (|w|^2 < 1e-4 |B v|^2). This keeps the basis
-    orthonormal to ``orth_tol`` (checked in the tests up to 40 iterations on
-    matrices with condition numbers ~1e6) while skipping most second passes
-    in the short, well-scaled continuation solves. The Hessenberg matrix is
-    reduced by Givens rotations as it grows, which gives the residual norm at
-    every iteration without forming x.
+    projections h = V' B v and |B v|^2. A second Gram-Schmidt pass is made
+    *selectively*: one classical pass leaves the new vector non-orthogonal to
+    the basis by at most about (omega + eps) |B v| / |w| (w the projected
+    vector, omega the basis's own loss so far); this estimate is carried
+    along and the second pass is made when it would exceed ``orth_tol``
+    (default 1e-10). The basis then stays orthonormal to about ``orth_tol``
+    (checked in the tests up to 40 iterations, on matrices with condition
+    numbers up to ~1e6), while the short, well-scaled continuation solves
+    skip most second passes. The Hessenberg matrix is reduced by Givens
+    rotations as it grows, which gives the residual norm at every iteration
+    without forming x.
 
     Shifted Arnoldi: the Krylov spaces of A and B = A - shift I coincide, so
     the basis is built with B and ``shift`` is added back to the Hessenberg
@@ -293,22 +290,20 @@ def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_ma
         # one product gives the projections h = Vj w and |w|^2
         hw = V[: j + 2] @ w
         h = hw[: j + 1]
-        w -= h @ Vj
-        hh = float(h @ h)
         ww = float(hw[j + 1])
-        hn2 = ww - hh  # |w - Vj h|^2 if Vj is orthonormal
-        if not math.isfinite(hn2):
+        w -= h @ Vj
+        hn = math.sqrt(float(w @ w))
+        if not math.isfinite(hn):
             x.fill(np.nan)
             return x, float("nan"), j + 1
-        loss = (omega + _EPS) * math.sqrt(ww / hn2) if hn2 > 0.0 else math.inf
-        if loss > orth_tol or hn2 < _PYTH * ww:  # second pass, norm measured directly
+        loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
+        if loss > orth_tol:  # second pass
             h2 = Vj @ w
             w -= h2 @ Vj
             np.add(h, h2, out=h)
-            hn = math.sqrt(float(w @ w))
-            loss = _EPS * (1.0 + math.sqrt(ww) / hn) if hn > 0.0 else 0.0
-        else:
-            hn = math.sqrt(hn2)
+            hn2 = math.sqrt(float(w @ w))
+            loss = _EPS * (1.0 + hn / hn2) if hn2 > 0.0 else 0.0
+            hn = hn2
         omega = max(omega, loss)
         col = h.tolist()
         col[j] += shift

@@ -337,7 +337,7 @@ BAD: list[Bad] = [
     _b("key_without_section", "v_x=20", "v_x", "20", UNK),
     _b("key_wrong_case", "plant.k_t=1000", "plant.k_t", "1000", UNK),
     _b("key_too_deep", "plant.tyre.mu=1", "plant.tyre.mu", "1", UNK),
-    _b("empty_key", "=5", "", "5", UNK),
+    _b("empty_key", "=5", "--set", "'=5'", "a key is required"),
     # wrong types
     _b("string_for_number", "plant.m=heavy", "plant.m", "'heavy'", NUM),
     _b("quoted_number_for_number", 'plant.m="1385"', "plant.m", "'1385'", NUM),
@@ -603,7 +603,7 @@ def test_convention_weight_outside_unit_interval_refused(w: float) -> None:
         (lambda: PlantParams(K_T=-1.0), "plant.K_T"),
         (lambda: PlantParams(J_S=math.nan), "plant.J_S"),
         (lambda: Impedances(k_A=-3.0), "impedance k_A"),
-        (lambda: Weights(-0.1, 0.5), "human.w_R"),
+        (lambda: Weights(-0.1, 0.5), "weight w_R"),
         (lambda: Scenario(ramp_up=(70.0, 20.0)), "scenario.ramp_up"),
         (lambda: MPCSettings(n_control=30), "mpc.n_control"),
         (lambda: MPCSettings(sim_dt=0.003), "mpc.sim_dt"),
@@ -757,19 +757,13 @@ def test_random_bad_value_refused_by_with_values(item: tuple[str, Any]) -> None:
     assert ei.value.key == key
 
 
-# ----------------------------------------------------------- library bugs (strict xfail)
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="BUG config._num: float(v) of a huge TOML integer raises "
-                          "OverflowError instead of ConfigError")
+# ------------------------------------------- former library bugs (regression tests)
 def test_huge_integer_refused_cleanly() -> None:
     with pytest.raises(ConfigError) as ei:
         load_config(sets=["plant.m=1" + "0" * 400])
     assert ei.value.key == "plant.m"
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError,
-                   reason="BUG config._read_toml: a non-UTF-8 file raises UnicodeDecodeError "
-                          "instead of ConfigError")
 def test_non_utf8_config_file_refused_cleanly(tmp_path: Path) -> None:
     f = tmp_path / "binary.toml"
     f.write_bytes(b"\xff\xfe\x00[plant]\n")
@@ -778,16 +772,10 @@ def test_non_utf8_config_file_refused_cleanly(tmp_path: Path) -> None:
     assert ei.value.key == "--config"
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="BUG config._num (see test_huge_integer_refused_cleanly): the CLI "
-                          "prints a traceback")
 def test_huge_integer_refused_by_cli(capsys: pytest.CaptureFixture[str]) -> None:
     _check_cli_refusal(*_main(["simulate", "--set", "plant.m=1" + "0" * 400], capsys))
 
 
-@pytest.mark.xfail(strict=True, raises=UnicodeDecodeError,
-                   reason="BUG config._read_toml (see test_non_utf8_config_file_refused_"
-                          "cleanly): the CLI prints a traceback")
 def test_non_utf8_config_file_refused_by_cli(tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     f = tmp_path / "binary.toml"
@@ -795,10 +783,6 @@ def test_non_utf8_config_file_refused_by_cli(tmp_path: Path,
     _check_cli_refusal(*_main(["simulate", "--config", str(f)], capsys))
 
 
-@pytest.mark.xfail(strict=True, raises=pytest.fail.Exception,
-                   reason="GAP config SCHEMA: mpc.n_predict has no upper bound; 1e30 steps is "
-                          "accepted and HorizonGame.build then fails with a traceback "
-                          "(ValueError: Maximum allowed dimension exceeded)")
 def test_absurd_horizon_refused_before_computation() -> None:
     with pytest.raises(ConfigError) as ei:
         load_config(sets=["mpc.n_predict=1" + "0" * 30, "mpc.n_control=1"])

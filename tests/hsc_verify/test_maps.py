@@ -289,9 +289,10 @@ def test_weight_grid_is_exactly_symmetric() -> None:
     for n in (2, 3, 5, 21, 40):
         w = weight_grid(n)
         assert w[0] == 0.0 and w[-1] == 1.0 and np.all(np.diff(w) > 0)
-        assert np.all(w[::-1] == 1.0 - w)  # the mirror of a grid point is the grid point
+        k = (n + 1) // 2  # the mirror of a lower-half point is exactly the grid point
+        assert all(w[n - 1 - i] == 1.0 - w[i] for i in range(k))
         np.testing.assert_allclose(w, np.arange(n) / (n - 1), rtol=0, atol=1e-15)
-    with pytest.raises(ConfigError, match="map.grid"):
+    with pytest.raises(ConfigError, match=r"map\.grid"):
         weight_grid(1)
 
 
