@@ -144,7 +144,8 @@ def _map_legend(fig: plt.Figure, ds: xr.Dataset) -> None:
                             f"({_class_label(ds, MARKED_W_HR, w)})")
                for w, c in zip(MARKED_W_AR, MARKED_COLORS, strict=True)]
     handles.append(Patch(fc="white", ec="k", hatch="////", label="collision"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+    ncol = len(handles) if ds.sizes["mode"] >= 3 else 2
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, 0.005))
 
 
@@ -168,9 +169,11 @@ def plot_map_heatmaps(ds: xr.Dataset, path: str | Path, title: str | None = None
     modes = [str(m) for m in ds["mode"].values]
     n = len(modes)
     # a fixed layout: constrained layout costs more than the drawing itself here
-    fig, axs = plt.subplots(2, n, figsize=(4.6 * n, 9.0), squeeze=False)
-    fig.subplots_adjust(left=0.17 / n, right=1 - 0.2 / n, bottom=0.09, top=0.91,
-                        wspace=0.5, hspace=0.28)
+    width = max(4.6 * n, 7.0)
+    fig, axs = plt.subplots(2, n, figsize=(width, 9.0 + (0.4 if n < 3 else 0.0)),
+                            squeeze=False)
+    fig.subplots_adjust(left=0.78 / width, right=1 - 0.92 / width,
+                        bottom=0.09 if n >= 3 else 0.12, top=0.91, wspace=0.5, hspace=0.28)
     for k, mode in enumerate(modes):
         rho = float(ds["rho"].sel(mode=mode))
         for r, (var, what) in enumerate((("J_coop", "cooperative cost $J_{coop}$"),
@@ -183,7 +186,8 @@ def plot_map_heatmaps(ds: xr.Dataset, path: str | Path, title: str | None = None
             ax.set_ylabel(_LABEL_AR, fontsize=8)
     _map_legend(fig, ds)
     g = ds.sizes
-    fig.suptitle(title or (f"Convention maps (costs J; low $J_{{coop}}$ = good): "
+    sep = ": " if n >= 3 else "\n"
+    fig.suptitle(title or (f"Convention maps (costs J; low $J_{{coop}}$ = good){sep}"
                            f"{g['w_HR']} × {g['w_AR']} grid, exact equilibrium, linear plant"),
                  fontsize=11)
     return _savefig(fig, path)

@@ -493,8 +493,9 @@ def map_command(cfg: Config, args: argparse.Namespace) -> int:
     figs = [plot_map_heatmaps(ds, f"{stem}_J.png")]
     if getattr(args, "values", False):
         figs.append(plot_map_values(ds, f"{stem}_V.png"))
-    print(f"wrote {out} ({ds.sizes['mode']} modes x {ds.sizes['w_HR']} x {ds.sizes['w_AR']}, "
-          f"{ds.attrs['n_runs']} runs in {ds.attrs['wall_seconds']:.1f} s, "
+    nm = ds.sizes["mode"]
+    print(f"wrote {out} ({nm} mode{'s' if nm != 1 else ''} x {ds.sizes['w_HR']} x "
+          f"{ds.sizes['w_AR']}, {ds.attrs['n_runs']} runs in {ds.attrs['wall_seconds']:.1f} s, "
           f"{1e3 * ds.attrs['seconds_per_run']:.1f} ms per run)")
     for f in figs:
         print(f"wrote {f}")

@@ -593,7 +593,7 @@ def frequency_sweep(sys: PortSystem, n_points: int = 20000) -> Sweep:
 
 def _witness_below(sys: PortSystem, sw: Sweep, level: float) -> tuple[float, float] | None:
     """A frequency ω with Re G(jω) < level (recomputed), or None."""
-    cands = [sw.w_min_finite] + list(sw.w[np.argsort(sw.re)[:5]])
+    cands = [sw.w_min_finite, *sw.w[np.argsort(sw.re)[:5]]]
     hi = float(sw.w[-1])
     cands += [hi * 10**k for k in range(1, 4)]  # towards the omega -> inf limit
     for w in cands:
@@ -736,9 +736,10 @@ def hand_energy_run(params: PlantParams, z: Impedances, amplitude: float, omega:
 
     The hand torque τ(t) = amplitude · sin(ω t) (N·m, rad/s) is applied through
     the simulator's own human channel with b_H = 0 and θ_H = θ_SW + τ/k_H, so
-    that k_H (θ_H − θ_SW) − b_H ω_SW = τ exactly (:func:`hsc_verify.nonlinear.rhs_numpy`,
-    which also applies ``plant.motor_torque_limit`` and the trail torque).
-    Integrated with SciPy's Radau; W(t) = ∫ τ ω_SW dt (J) is a tenth state.
+    that k_H (θ_H − θ_SW) − b_H ω_SW = τ exactly. The right-hand side is the
+    production model :func:`hsc_verify.nonlinear.casadi_rhs` (which applies
+    ``plant.motor_torque_limit`` and the trail torque), integrated by CVODES
+    (BDF) with W(t) = ∫ τ ω_SW dt (J) and t as two more states.
 
     Returns
     -------
@@ -746,29 +747,28 @@ def hand_energy_run(params: PlantParams, z: Impedances, amplitude: float, omega:
         ``t`` (s), ``W`` (J), ``tau_M`` (N·m, the automation's impedance torque
         after the limit), ``x`` (N, 9).
     """
-    from scipy.integrate import solve_ivp
+    import casadi as ca
 
-    from .nonlinear import rhs_numpy
+    from .nonlinear import _cvodes_opts, casadi_rhs
 
     zh = Impedances(z.k_H, 0.0, z.k_A, z.b_A)
-
-    def f(t: float, s: np.ndarray) -> np.ndarray:
-        tau = amplitude * math.sin(omega * t)
-        u = np.array([s[0] + tau / zh.k_H, 0.0, 0.0])
-        dx = rhs_numpy(params, zh, s[:9], u)
-        return np.append(dx, tau * s[1])
-
-    t_eval = np.linspace(0.0, duration, max(200, int(duration * omega / (2 * math.pi) * 60)))
-    sol = solve_ivp(f, (0.0, duration), np.zeros(10), method="Radau", t_eval=t_eval,
-                    rtol=rtol, atol=atol)
-    if not sol.success:
-        raise RuntimeError(f"hand_energy_run: Radau failed: {sol.message}")
-    x = sol.y[:9].T
+    f = casadi_rhs(params, zh)
+    s = ca.SX.sym("s", 11)  # 9 states, W, t
+    tau = amplitude * ca.sin(omega * s[10])
+    xd = f(s[:9], ca.vertcat(s[0] + tau / zh.k_H, 0.0, 0.0))
+    ode = {"x": s, "ode": ca.vertcat(xd, tau * s[1], 1.0)}
+    n_out = max(200, int(duration * omega / (2 * math.pi) * 80))
+    t = np.linspace(0.0, duration, n_out + 1)
+    integ = ca.integrator("hand_energy", "cvodes", ode, 0.0, list(t[1:]),
+                          _cvodes_opts(rtol, atol))
+    traj = np.array(integ(x0=np.zeros(11))["xf"]).T
+    traj = np.vstack([np.zeros((1, 11)), traj])
+    x = traj[:, :9]
     n = params.belt_ratio
     tm = zh.k_A * (-n * x[:, 2]) - n * zh.b_A * x[:, 3]
     if params.motor_torque_limit is not None:
         tm = np.clip(tm, -params.motor_torque_limit, params.motor_torque_limit)
-    return {"t": sol.t, "W": sol.y[9], "tau_M": tm, "x": x}
+    return {"t": t, "W": traj[:, 9], "tau_M": tm, "x": x}
 
 
 def _storage_saturated(params: PlantParams, z: Impedances, x: np.ndarray) -> np.ndarray:
@@ -1148,8 +1148,8 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
         "hand port) persists for small amplitudes — a torque limit cannot restore passivity — "
         "and a saturated impedance acts, at large amplitude, like a weaker one (the effective "
         "k_A shrinks), which with the trail torque is below ρ_z,crit. The runs use the "
-        f"nonlinear simulator (hsc_verify.nonlinear.rhs_numpy; tyre = linear, limit L = {L:g} "
-        "N·m), a sinusoidal hand torque from rest, SciPy Radau (rtol 1e-10, atol 1e-12), and "
+        f"nonlinear simulator (hsc_verify.nonlinear.casadi_rhs; tyre = linear, limit L = {L:g} "
+        "N·m), a sinusoidal hand torque from rest, CVODES BDF (rtol 1e-10, atol 1e-12), and "
         "report the supplied energy W(T) = ∫τ ω_SW dt: passivity from rest requires W(T) ≥ 0 "
         "for all T, so a run with W(T) < 0 beyond the integration error is a (numerical) "
         "counterexample, while W ≥ 0 on a run is no proof."))

@@ -117,9 +117,11 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
 
     sec = Section("Iterated best response (the paper's procedure)",
                   "IBR alternates each agent's own QP (Clarabel) from a cold start (U = 0), at "
-                  "updates 50, 150 and 250 of each exact reference run. Its "
-                  "contraction factor is close to 1, so the paper's 5 sweeps stop far from the "
-                  "equilibrium: this is a finding, shown, not hidden.")
+                  "updates 50, 150 and 250 of each exact reference run, and the paper's 5 sweeps "
+                  "are compared with the exact equilibrium: a finding, shown, not hidden. game.md "
+                  "expects contraction factors often above 0.99; the factors measured here are "
+                  "in the table (the Gauss–Seidel sweep of this potential game contracts faster "
+                  "than that in most cases; the slowest are the agreeing neutral cases).")
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
     rows = ["| mode | w_HR | w_AR | median dist. after 5 sweeps [rad] | max dist. after 5 "
             "[rad] | median sweeps to 1e-8 (extrapolated if not reached) | "

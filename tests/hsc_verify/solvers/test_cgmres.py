@@ -95,7 +95,7 @@ def test_make_solver_builds_cgmres(cfg):
 
 
 # --------------------------------------------------------------------- GMRES
-@settings(deadline=None, max_examples=30)
+@settings(deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30), k=st.integers(1, 30))
 def test_gmres_is_the_minimal_residual_over_the_krylov_space(seed, n, k):
     rng = np.random.default_rng(seed)
@@ -123,6 +123,24 @@ def test_gmres_is_the_minimal_residual_over_the_krylov_space(seed, n, k):
         np.testing.assert_allclose(x, np.linalg.solve(A, r0), rtol=1e-8, atol=1e-10)
 
 
+@settings(deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), decades=st.floats(0.0, 6.0), shift=st.sampled_from([0, 1]))
+def test_gmres_basis_stays_orthonormal_on_ill_conditioned_systems(seed, decades, shift):
+    """The selective second Gram-Schmidt pass keeps the basis orthonormal (40 iterations)."""
+    rng = np.random.default_rng(seed)
+    n = 40
+    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+    A = Q @ np.diag(np.logspace(0, decades, n)) @ Q.T + 0.1 * rng.standard_normal((n, n))
+    r0 = rng.standard_normal(n)
+    ws = GMRESWorkspace(n, n)
+    x, _, m = gmres(lambda v, out: np.matmul(A - shift * np.eye(n), v, out=out), r0, n, ws,
+                    rtol=1e-14, shift=float(shift))
+    V = ws.V[:m]
+    assert np.max(np.abs(V @ V.T - np.eye(m))) <= 1e-9
+    cond = np.linalg.cond(A)
+    np.testing.assert_allclose(A @ x, r0, rtol=0, atol=1e-12 * cond * np.linalg.norm(r0))
+
+
 def test_gmres_zero_and_nonfinite_right_hand_side():
     ws = GMRESWorkspace(3, 3)
     A = np.eye(3)
@@ -137,7 +155,7 @@ def test_gmres_zero_and_nonfinite_right_hand_side():
 
 
 # ----------------------------------------------------- continuation rate
-@settings(deadline=None, max_examples=10)
+@settings(deadline=None)
 @given(x=states(), X0=st.floats(0.0, 140.0), w_H=weights(convention=True),
        w_A=weights(convention=True), mode=modes(), zdt=st.floats(0.1, 1.9))
 def test_residual_decays_at_rate_one_minus_zeta_dt_on_moving_data(x, X0, w_H, w_A, mode, zdt):
@@ -195,7 +213,7 @@ def test_barrier_residual_decays_at_rate_on_the_bounded_game(h):
 
 
 # --------------------------------------------------------------- accuracy
-@settings(deadline=None, max_examples=15)
+@settings(deadline=None)
 @given(x=states(), X0=st.floats(0.0, 160.0), w_H=weights(convention=True),
        w_A=weights(convention=True), mode=modes())
 def test_matches_the_stacked_solve_on_the_unbounded_game(x, X0, w_H, w_A, mode):
@@ -236,7 +254,7 @@ def _dense_barrier_newton(wg: WeightedGame, b: np.ndarray, mu: float) -> np.ndar
     return U
 
 
-@settings(deadline=None, max_examples=10)
+@settings(deadline=None)
 @given(x=states(), X0=st.floats(0.0, 160.0), w_H=weights(convention=True),
        w_A=weights(convention=True), mode=modes())
 def test_newton_init_solves_the_barrier_problem(x, X0, w_H, w_A, mode):

@@ -75,7 +75,7 @@ def test_make_solver_builds_ibr(cfg):
 
 
 # --------------------------------------------------------------- convergence
-@settings(deadline=None, max_examples=15)
+@settings(deadline=None)
 @given(x=states(), X0=st.floats(0.0, 160.0), w_H=weights(convention=True),
        w_A=weights(convention=True), mode=modes(), bounded=st.booleans())
 def test_ibr_converges_to_the_exact_equilibrium(x, X0, w_H, w_A, mode, bounded):
@@ -97,7 +97,7 @@ def test_ibr_converges_to_the_exact_equilibrium(x, X0, w_H, w_A, mode, bounded):
         assert np.max(np.abs(res.U)) <= setup.mpc.theta_max * (1 + 1e-9)
 
 
-@settings(deadline=None, max_examples=6)
+@settings(deadline=None)
 @given(x=states(), X0=st.floats(0.0, 160.0), w_H=weights(convention=True),
        w_A=weights(convention=True), mode=modes())
 def test_study_rate_is_the_gauss_seidel_spectral_radius(x, X0, w_H, w_A, mode):
