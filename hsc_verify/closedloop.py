@@ -54,6 +54,10 @@ class LinearStepper:
         self.X = 0.0
         return self.x, self.X
 
+    def block_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(P, Q) with the block's stacked states = P x + Q [theta_H, theta_A] (tau_V = 0)."""
+        return self._P, self._Q[:, :2]
+
     def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Hold u = [theta_H, theta_A, tau_V] for n plant steps; return samples."""
         if n != self.n_block:
@@ -186,7 +190,6 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     A_off = sc.offset
     xs = np.empty((N, 8))
     Xs = np.empty(N)
-    intents = np.empty((N, 2))
     X0s = np.empty((M, 8))
     Sig = np.empty((M, Np))
     SG = np.empty((M, 2 * nc))
@@ -205,14 +208,18 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     wg = setup.weighted(w_H, setup.automation(cur_w))
     KT = setup.params.K_T
     Phi = game.Phi
-    tau = np.empty(N)
+    ui = np.empty((M, 2))
+    linear = plant == "linear"
+    if linear:
+        P_blk, Q_blk = stepper.block_matrices()
     for j in range(M):
         k0 = j * spu
         if policy is not None and k0 > 0 and k0 % hold == 0:
-            cur_w = float(policy.decide(k0, {"x": x, "X": X, "tau_T": tau[k0 - hold:k0],
+            win = xs[k0 - hold:k0]
+            cur_w = float(policy.decide(k0, {"x": x, "X": X, "tau_T": KT * (win[:, 0] - win[:, 2]),
                                              "w_AR": cur_w, "w_hr": w_H.w_R, "setup": setup}))
             wg = setup.weighted(w_H, setup.automation(cur_w))
-        if plant != "linear":
+        if not linear:
             Sig[j] = path_shape(sc, X + kpred)
             SG[j] = Sig[j] @ game.G
         b = wg.rhs_sigma(SG[j], x, A_off)
@@ -221,25 +228,43 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         else:
             r_L = A_off * Sig[j]
             res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
-        if res.status not in (Status.SOLVED, Status.FALLBACK) or not np.isfinite(res.U).all():
+        U = res.U
+        if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
+                or not np.isfinite(U).all():
             detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
             st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
                 else Status.NONFINITE
             raise SolverError(getattr(solver, "name", "solver"), j, st, detail)
-        U = res.U
-        X0s[j], Bs[j], Us[j], wars[j] = x, b, U, cur_w
+        X0s[j] = x
+        Bs[j] = b
+        Us[j] = U
+        wars[j] = cur_w
         stime[j] = res.solve_time
         resid[j] = res.residual_norm
-        u = np.array([U[0], U[nc], 0.0])
-        bx, bX = stepper.advance(u, spu)
-        if not np.isfinite(bx[-1]).all():
-            raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
-        sl = slice(k0, k0 + spu)
-        xs[sl], Xs[sl], intents[sl] = bx, bX, u[:2]
-        tau[sl] = KT * (bx[:, 0] - bx[:, 2])
-        x, X = bx[-1], float(bX[-1])
+        uj = ui[j]
+        uj[0], uj[1] = U[0], U[nc]
+        if linear:  # the whole block of ZOH steps is one product (LinearStepper.advance)
+            bx = (P_blk @ x + Q_blk @ uj).reshape(spu, 8)
+            xs[k0:k0 + spu] = bx
+            x = bx[-1]
+        else:
+            bx, bX = stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
+            if not np.isfinite(bx[-1]).all():
+                raise SolverError("plant", j, Status.NONFINITE,
+                                  "state after the update's plant steps")
+            xs[k0:k0 + spu] = bx
+            Xs[k0:k0 + spu] = bX
+            x, X = bx[-1], bX[-1]
         if progress is not None:
             progress(j + 1, M)
+    if linear:
+        Xs[:] = setup.params.v_x * mpc.sim_dt * np.arange(1, N + 1)
+    X = float(X)
+    if not np.isfinite(xs).all():
+        bad = int(np.flatnonzero(~np.isfinite(xs).all(axis=1))[0]) // spu
+        raise SolverError("plant", bad, Status.NONFINITE, "state after the update's plant steps")
+    tau = KT * (xs[:, 0] - xs[:, 2])
+    intents = np.repeat(ui, spu, axis=0)
     J = np.empty((M, 2))
     kkt = np.full(M, np.nan)
     gap = np.full(M, np.nan)

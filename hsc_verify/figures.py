@@ -23,6 +23,7 @@ from matplotlib.colors import LogNorm, SymLogNorm
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from .atomic import atomic_path
 from .conventions import interaction_class
 from .plotting import draw_scene
 from .scenario import preferred_path
@@ -54,23 +55,13 @@ _LABEL_AR = "$w_{AR}$ (automation weight on right path)"
 
 
 def _savefig(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
-    """Save atomically (temporary file in the same directory, then rename)."""
-    import os
-    import tempfile
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
+    """Save as PNG atomically (:mod:`hsc_verify.atomic`) and close the figure."""
     try:
-        fig.savefig(tmp, dpi=dpi, format="png")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format="png")
     finally:
         plt.close(fig)
-    return path
+    return Path(path)
 
 
 def _edges(c: np.ndarray) -> np.ndarray:
@@ -246,7 +237,8 @@ def plot_map_values(ds: xr.Dataset, path: str | Path, title: str | None = None) 
 
 def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult]],
                       path: str | Path, ds: xr.Dataset | None = None,
-                      title: str | None = None, eps: dict[str, float] | None = None) -> Path:
+                      title: str | None = None, eps: dict[str, float] | None = None,
+                      prefix: str = "") -> Path:
     """One mode's marked cases (the paper's Figs 5-7): y and tau_T for each w_AR.
 
     Parameters
@@ -265,6 +257,8 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
         Figure title.
     eps
         Interaction-class thresholds (default: from ``setup.cfg``).
+    prefix
+        Put before the default title (e.g. ``"Fig. 5: "``).
 
     Returns
     -------
@@ -337,7 +331,7 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
                + [v.get_label() for v in vehicle], loc="outside lower center",
                ncol=min(9, len(keep) + len(vehicle)), fontsize=8, frameon=False)
     rho = setup.impedances.ratio
-    fig.suptitle(title or (f"{MODE_TITLES.get(setup.mode, setup.mode)} mode "
+    fig.suptitle(title or (f"{prefix}{MODE_TITLES.get(setup.mode, setup.mode)} mode "
                            f"($z_A$ = {rho:g} $z_H$): human prefers the right path "
                            "($w_{HR}$ = 1, $r_R$ below the obstacle)"), fontsize=11)
     return _savefig(fig, path)

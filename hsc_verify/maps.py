@@ -30,7 +30,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -38,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .atomic import atomic_path
 from .blas import blas_threads
 from .config import Config, ConfigError, validate
 from .conventions import CLASSES, interaction_classes, thresholds
@@ -273,7 +273,7 @@ def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | N
                                    return_as="generator_unordered")(calls)
         return
     if backend == "loky":
-        jobs = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
+        jobs = joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
         jobs = min(jobs, n_tasks)
         if jobs == 1:
             yield from _execute(calls, "sequential", 1, None, None, n_tasks)
@@ -291,7 +291,7 @@ def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | N
             if scheduler:
                 client = Client(scheduler, set_as_default=False)
             else:
-                workers = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
+                workers = joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                        processes=True, dashboard_address=None)
                 own.append(cluster)
@@ -431,19 +431,11 @@ def write_netcdf(ds: xr.Dataset, path: str | os.PathLike[str], engine: str | Non
     An interrupt or error leaves any previous file at ``path`` untouched and no
     temporary file behind. ``engine`` defaults to ``h5netcdf`` (else ``netcdf4``).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if engine is None:
         engine = _default_engine()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine=engine)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return Path(path)
 
 
 def _default_engine() -> str:

@@ -67,6 +67,7 @@ __all__ = [
     "Sweep",
     "energy_certificate",
     "frequency_sweep",
+    "ifp_index",
     "ifp_index_lmi",
     "kyp_matrix",
     "margin_lmi",
@@ -662,12 +663,39 @@ class PassivityResult:
         return self.below.strict and self.above_witness is not None
 
 
+def _cap_ok(r: LMIResult) -> bool:
+    """The (non-strict) LMI solution r passes the re-check to :data:`NONSTRICT_TOL`."""
+    return bool(r.lam_max_L <= NONSTRICT_TOL and r.lam_min_P >= -NONSTRICT_TOL)
+
+
+def ifp_index(sys: PortSystem, S: Scaled | None = None
+              ) -> tuple[float, LMIResult, LMIResult]:
+    """The IFP index: the LMI maximum, or its upper limit when that is attained.
+
+    No ν above ν_cap = λ_min(D + D')/2 can satisfy the LMI (its (2,2) block
+    would be positive), and for D = 0 the optimum of a passive port sits
+    exactly at that limit, where the LMI is degenerate (its zero (2,2) entry
+    forces PB = C') and the interior-point iterates stop ~1e-7 short. So the
+    margin LMI is also solved at ν_cap: when its solution passes the re-check
+    to :data:`NONSTRICT_TOL` the index is ν_cap, else the LMI maximum.
+
+    Returns
+    -------
+    (index, the maximisation's result, the margin LMI at ν_cap)
+    """
+    S = S or scaled(sys)
+    idx = ifp_index_lmi(sys, S)
+    cap = float(np.min(np.linalg.eigvalsh(0.5 * (S.D + S.D.T))))
+    at_cap = margin_lmi(sys, cap, S)
+    return (cap if _cap_ok(at_cap) else idx.value), idx, at_cap
+
+
 def passivity_verdict(sys: PortSystem, delta: float = DELTA,
                       energy_P: np.ndarray | None = None) -> PassivityResult:
     """Decide passivity of one port; every verdict carries its certificate or witness.
 
-    ``passive``: the LMI index is ≥ −δ, the margin LMI at ν = 0 is feasible to
-    :data:`NONSTRICT_TOL` (re-checked λ_max(L(P, 0)), P ⪰ 0), G + δ has a strict
+    ``passive``: the KYP LMI at ν = 0 is feasible to :data:`NONSTRICT_TOL`
+    (re-checked λ_max L(P, 0) and λ_min P with numpy), G + δ has a strict
     certificate, and the sweep finds no ω with Re G(jω) < −δ.
     ``not passive``: a witness ω with Re G(jω) < −δ (recomputed), and the LMI
     index < −δ. Otherwise ``inconclusive`` (also for an unstable A).
@@ -684,9 +712,8 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     S = scaled(sys)
     stable = bool(np.max(np.linalg.eigvals(sys.A).real) < 0)
     sw = frequency_sweep(sys)
-    idx = ifp_index_lmi(sys, S)
-    nu = idx.value
-    at0 = margin_lmi(sys, 0.0, S)
+    nu, idx, at_cap = ifp_index(sys, S)
+    at0 = at_cap if at_cap.nu == 0.0 else margin_lmi(sys, 0.0, S)
     below = margin_lmi(sys, nu - delta, S)
     if not below.strict:
         polished = riccati_certificate(sys, nu - delta, S)
@@ -708,17 +735,16 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     if not stable:
         verdict, reason = "inconclusive", "A is not Hurwitz: the sweep's index theory needs a " \
             "stable realization"
-    elif wit is not None and nu < -delta:
+    elif wit is not None and idx.value < -delta:
         verdict = "not passive"
         reason = (f"witness ω = {wit[0]:.6g} rad/s with Re G(jω) = {wit[1]:.6g} < 0; "
                   f"LMI index ν* = {nu:.6g}")
-    elif (ok_solve and nu >= -delta and at0.lam_max_L <= NONSTRICT_TOL
-          and at0.lam_min_P >= -NONSTRICT_TOL and below.strict and wit is None):
+    elif ok_solve and _cap_ok(at0) and below.strict and wit is None:
         verdict = "passive"
         reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_TOL:g} (λ_max L(P,0) = "
                   f"{at0.lam_max_L:.2g}, λ_min P = {at0.lam_min_P:.3g}); strict certificate "
-                  f"for G + {delta - nu:.3g} (λ_max L = {below.lam_max_L:.3g}); "
-                  f"min Re G(jω) = {sw.re_min_finite:.3g}")
+                  f"for G − ({nu - delta:.3g}) (Schur complement λ_max = "
+                  f"{below.schur_max:.3g}); min Re G(jω) = {sw.re_min_finite:.3g}")
     else:
         verdict = "inconclusive"
         reason = (f"ν* = {nu:.3g} ({idx.status}), sweep ν = {sw.nu:.3g}, "
@@ -822,7 +848,7 @@ def _fig_sweeps(out: Path, results: dict[tuple[str, str, str], PassivityResult])
                                 f"Re G = {res.witness[1]:.3g}", res.witness,
                                 textcoords="offset points", xytext=(10, -25), fontsize=8)
             ax.axhline(0, color="k", lw=0.7)
-            ax.set_yscale("symlog", linthresh=1e-2)
+            ax.set_yscale("symlog", linthresh=1e-3)
             ax.set_xlabel("ω [rad/s]")
             ax.set_ylabel("Re G(jω) [rad/s per N·m] (symlog)")
             ax.set_title(f"{port} port{' (+ motor_added, dashed)' if port == 'motor' else ''}, "
@@ -861,9 +887,15 @@ def _fig_ratio(out: Path, data: dict[str, Any]) -> str:
 
 def _fig_energy(out: Path, runs: list[dict[str, Any]]) -> str:
     plt = _plt()
-    fig, axs = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4.4), constrained_layout=True)
-    axs = np.atleast_1d(axs)
-    for ax, r in zip(axs, runs, strict=True):
+    import textwrap
+
+    ncol = 2
+    nrow = math.ceil(len(runs) / ncol)
+    fig, axs = plt.subplots(nrow, ncol, figsize=(12, 4.2 * nrow), constrained_layout=True)
+    axs = np.atleast_1d(axs).ravel()
+    for ax in axs[len(runs):]:
+        ax.set_visible(False)
+    for ax, r in zip(axs, runs, strict=False):
         ax.plot(r["t"], r["W"] * 1e3, color="k", lw=1.3, label="supplied W(t) = ∫τ ω_SW dt")
         if "E" in r:
             ax.plot(r["t"], r["E"] * 1e3, color="tab:green", lw=1.0, ls="--",
@@ -871,7 +903,7 @@ def _fig_energy(out: Path, runs: list[dict[str, Any]]) -> str:
         ax.axhline(0, color="0.5", lw=0.7)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("energy [mJ]")
-        ax.set_title(r["title"], fontsize=9)
+        ax.set_title("\n".join(textwrap.wrap(r["title"], 70)), fontsize=9)
         ax.legend(fontsize=7, loc="best")
     fig.savefig(out / "passivity_energy.png", dpi=110)
     plt.close(fig)
@@ -989,22 +1021,30 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
 
     # ---- section 2: verdicts
     s_v = Section("Passivity verdicts with certificates and witnesses", intro=(
-        "ν* is the LMI's input-feedforward index (max ν with L(P, ν) ⪯ 0, P ⪰ 0; G − ν* is "
-        "passive). The sweep is Re G(jω) on a 20 000-point log grid around the poles, its "
+        "ν* is the input-feedforward index (max ν with L(P, ν) ⪯ 0, P ⪰ 0; G − ν* is "
+        "passive). No ν > λ_min(D + D')/2 = 0 is feasible, and at that limit the LMI is "
+        "degenerate (the zero (2,2) entry forces PB = C'), so Clarabel's maximisation stops "
+        "~1e-7 short (column 'LMI max ν (raw)', status AlmostSolved); the margin LMI is then "
+        "solved at ν = 0 itself and, when its solution passes the re-check, ν* = 0. The "
+        "sweep is Re G(jω) on a 20 000-point log grid around the poles, its "
         "minimum refined by a bounded Brent search; its infimum includes the ω → ∞ limit "
         "Re D = 0. Certificates are re-checked with numpy eigvalsh after the solve: "
         "λ_max L(P,0) for the verdict's LMI at ν = 0 (non-strict because D = 0: its (2,2) "
-        "entry is 0), and the strict certificate of G − (ν* − δ) (λ_max L < 0 and P ≻ 0 beyond "
-        f"rounding, in both the scaled and the original coordinates). Tightness, δ = {DELTA:g} "
+        "entry is 0), and the strict certificate of G − (ν* − δ): P ≻ 0 and, since its (2,2) "
+        "block R = −2(ν* − δ) > 0, the Schur complement A'P + PA + (PB − C')R⁻¹(B'P − C) ≺ 0 "
+        "beyond its rounding scale (equivalent to L ≺ 0 and robust where λ_max L itself is "
+        "~1e-12; λ_max L is listed too). The certificate comes from Clarabel's margin LMI, "
+        "or, when that margin is below the solver's tolerance, from the Riccati equation of "
+        f"the same inequality (column 'source'). Tightness, δ = {DELTA:g} "
         "rad/s per N·m: G − (ν* − δ) has the strict certificate, and G − (ν* + δ) has a "
         "witness frequency where Re G(jω) − (ν* + δ) < 0, so no certificate can exist for it "
         "(the margin LMI at ν* + δ is also reported: t* < 0). For road torque none the "
         "column's mechanical energy is an exact storage: PB = C' and A'P + PA ⪯ 0 (the "
         "damping), checked as well."))
-    rows = ["| port | mode | road torque | **verdict** | IFP index ν* (LMI) | sweep inf Re G "
-            "| at ω [rad/s] | witness ω (Re G < 0) | λ_max L(P,0) | λ_min P | ν*−δ: t*, λ_max L "
-            "| ν*+δ: t*, witness ω, Re G−ν*−δ | energy cert. |PB−C'|, λ_max(A'P+PA)/‖·‖ | "
-            "Clarabel |", "|---" * 14 + "|"]
+    rows = ["| port | mode | road torque | **verdict** | IFP index ν* | LMI max ν (raw) | "
+            "sweep inf Re G | at ω [rad/s] | witness ω (Re G < 0) | λ_max L(P,0) | λ_min P | "
+            "ν*−δ: source, Schur λ_max (tol), λ_max L | ν*+δ: t*, witness ω, Re G−ν*−δ | "
+            "energy cert. |PB−C'|, λ_max(A'P+PA)/‖·‖ | Clarabel |", "|---" * 15 + "|"]
     for (port, mode, rt), r in results.items():
         wit = ("—" if r.witness is None
                else f"{r.witness[0]:.6g} ({r.witness[1]:.4g})")
@@ -1012,9 +1052,10 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
               else f"{r.above_witness[0]:.4g}, {r.above_witness[1]:.2g}")
         en = ("—" if r.energy is None else f"{r.energy[0]:.1g}, {r.energy[1]:.1g}")
         rows.append(
-            f"| {port} | {mode} | {rt} | **{r.verdict}** | {r.index:.7g} | {r.sweep.nu:.7g} | "
-            f"{_fmt(r.sweep.w_min, '.5g')} | {wit} | {r.at_zero.lam_max_L:.2g} | "
-            f"{r.at_zero.lam_min_P:.3g} | {r.below.value:.2g}, {r.below.lam_max_L:.2g} | "
+            f"| {port} | {mode} | {rt} | **{r.verdict}** | {r.index:.7g} | "
+            f"{r.index_lmi.value:.3g} | {r.sweep.nu:.7g} | {_fmt(r.sweep.w_min, '.5g')} | {wit} | "
+            f"{r.at_zero.lam_max_L:.2g} | {r.at_zero.lam_min_P:.3g} | {r.below.source}, "
+            f"{r.below.schur_max:.2g} ({r.below.schur_tol:.1g}), {r.below.lam_max_L:.2g} | "
             f"{r.above.value:.2g}, {aw} | {en} | {r.index_lmi.status}, "
             f"{r.index_lmi.iterations} it |")
         name = f"{port}/{mode}/{rt}"
@@ -1028,9 +1069,10 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
         s_v.checks.append(Check(
             f"{name}: tight to δ (strict certificate at ν*−δ, witness at ν*+δ)",
             r.below.lam_max_L, "< 0", r.tight,
-            f"ν*−δ: t* = {r.below.value:.3g}, λ_max L = {r.below.lam_max_L:.3g} (orig. coords "
-            f"{r.below.lam_max_L_orig:.3g}), λ_min P = {r.below.lam_min_P:.3g}, rounding "
-            f"{r.below.round_tol:.1g}; ν*+δ: {aw}, margin LMI t* = {r.above.value:.3g} "
+            f"ν*−δ ({r.below.source}): Schur complement λ_max = {r.below.schur_max:.3g} "
+            f"(rounding {r.below.schur_tol:.1g}), λ_max L = {r.below.lam_max_L:.3g} (orig. "
+            f"coords {r.below.lam_max_L_orig:.3g}), λ_min P = {r.below.lam_min_P:.3g}; ν*+δ: "
+            f"witness (ω, Re G − ν* − δ) = {aw}, margin LMI t* = {r.above.value:.3g} "
             f"({r.above.status})"))
         if r.verdict == "passive":
             s_v.checks.append(Check(
@@ -1089,10 +1131,10 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
             ps = port_system(p, Impedances.from_ratio(cfg["human.k"], cfg["human.b"],
                                                       float(rr)), "hand")
             sw = frequency_sweep(ps, 5000)
-            lm = ifp_index_lmi(ps)
+            nu = ifp_index(ps)[0]
             sv.append(sw.nu)
-            lv.append(lm.value)
-            n_agree += abs(sw.nu - lm.value) <= DELTA
+            lv.append(nu)
+            n_agree += abs(sw.nu - nu) <= DELTA
         qd[f"sweep_{rt}"], qd[f"lmi_{rt}"] = np.array(sv), np.array(lv)
     s_q.checks.append(Check("LMI index = sweep index on every ratio (both road torques)",
                             float(n_agree), f"{2 * ratios.size}", n_agree == 2 * ratios.size,
@@ -1114,15 +1156,18 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
             mid = math.sqrt(a * b)
             a, b = (mid, b) if idx_tr(mid) < -DELTA else (a, mid)
         rc = math.sqrt(a * b)
-        ps_a = port_system(p_tr, Impedances.from_ratio(cfg["human.k"], cfg["human.b"], a),
-                           "hand")
-        ps_b = port_system(p_tr, Impedances.from_ratio(cfg["human.k"], cfg["human.b"], b),
-                           "hand")
-        ra, rb = passivity_verdict(ps_a), passivity_verdict(ps_b)
+        lo, hi = rc * 0.99, rc * 1.01
+        ra = passivity_verdict(port_system(
+            p_tr, Impedances.from_ratio(cfg["human.k"], cfg["human.b"], lo), "hand"))
+        rb = passivity_verdict(port_system(
+            p_tr, Impedances.from_ratio(cfg["human.k"], cfg["human.b"], hi), "hand"))
         s_q.checks.append(Check(
-            "trail: critical ratio bracketed by a witness below and a certificate above",
-            rc, "finding", True, f"ρ_z,crit ≈ {rc:.6g} (k_A ≈ {rc * cfg['human.k']:.4g} N·m/rad): "
-            f"at {a:.6g} {ra.verdict} ({ra.reason}); at {b:.6g} {rb.verdict}", finding=True))
+            "trail: critical ratio bracketed by a witness (−1 %) and a certificate (+1 %)",
+            rc, "finding", ra.verdict == "not passive" and rb.verdict == "passive",
+            f"ρ_z,crit ≈ {rc:.6g} (k_A ≈ {rc * cfg['human.k']:.4g} N·m/rad, b_A ≈ "
+            f"{rc * cfg['human.b']:.4g} N·m·s/rad); at {lo:.5g}: {ra.verdict} ({ra.reason}); "
+            f"at {hi:.5g}: {rb.verdict}", finding=ra.verdict == "not passive"
+            and rb.verdict == "passive"))
     qd["rho_crit"] = rc
     s_q.data.update(qd)
     s_q.figures.append((_fig_ratio(out, qd),
@@ -1161,47 +1206,68 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
     ps0 = port_system(p_tr0, Impedances.from_ratio(cfg["human.k"], cfg["human.b"], 1e-3), "hand")
     sw0 = frequency_sweep(ps0, 5000)
     specs = [
-        ("none", "neutral", L, 3.0, 5.0, "road none, neutral, limit {L} N·m, τ = 3 N·m at 5 "
-         "rad/s (saturating): proven passive"),
-        ("trail", "assistive", L, 0.05, w_wit, "road trail, assistive, limit {L} N·m, τ = 0.05 "
-         "N·m at the linear witness ω = {w:.3g} rad/s (below the limit)"),
-        ("trail", "neutral", L, 3.0, sw0.w_min_finite, "road trail, neutral (linearly "
-         "passive), limit {L} N·m, τ = 3 N·m at ω = {w:.3g} rad/s (saturating)"),
-        ("trail", "neutral", None, 3.0, sw0.w_min_finite, "road trail, neutral, no limit, "
-         "τ = 3 N·m at ω = {w:.3g} rad/s (linear reference)"),
+        ("none", "neutral", L, 3.0, 5.0, "proof",
+         "road none, neutral, limit {L} N·m, τ = 3 N·m at 5 rad/s (saturating)"),
+        ("trail", "assistive", L, 0.05, w_wit, "witness",
+         "road trail, assistive, limit {L} N·m, τ = 0.05 N·m at the linear witness "
+         "ω = {w:.3g} rad/s (below the limit)"),
+        ("trail", "neutral", L, 3.0, sw0.w_min_finite, "open",
+         "road trail, neutral (linearly passive), limit {L} N·m, τ = 3 N·m at "
+         "ω = {w:.3g} rad/s (saturating)"),
+        ("trail", "neutral", None, 3.0, sw0.w_min_finite, "lmi",
+         "road trail, neutral, no limit, τ = 3 N·m at ω = {w:.3g} rad/s (linear reference)"),
     ]
     rows = ["| road torque | mode | limit [N·m] | τ amplitude [N·m] | ω [rad/s] | T [s] | "
-            "min_t W(t) [mJ] | W(T) [mJ] | max |τ_M| [N·m] | saturated | result |",
-            "|---" * 11 + "|"]
-    for rt, mode, lim, amp, w, title in specs:
+            "min_t W(t) [mJ] | W(T) [mJ] | linear ½a²Re G(jω)·T [mJ] | integration error "
+            "[mJ] | max |τ_M| [N·m] | saturated | result |", "|---" * 13 + "|"]
+    for rt, mode, lim, amp, w, kind, title in specs:
         c = cfg.with_values({"plant.road_torque": rt, "plant.tyre": "linear",
                              "plant.motor_torque_limit": "none" if lim is None else lim})
         p = PlantParams.from_config(c)
         z = Impedances.for_mode(c, mode)
         T = st.energy_periods * 2 * math.pi / w
         run = hand_energy_run(p, z, amp, w, T)
+        coarse = hand_energy_run(p, z, amp, w, T, rtol=1e-8, atol=1e-10)
+        ierr = float(np.max(np.abs(np.interp(run["t"], coarse["t"], coarse["W"]) - run["W"])))
+        lin = 0.5 * amp**2 * float(port_system(p, z, "hand").response(np.array([w])).real[0]) * T
         run["title"] = title.format(L=lim, w=w)
         if rt == "none":
             run["E"] = _storage_saturated(p, z, run["x"])
         runs.append(run)
         wmin = float(np.min(run["W"]))
         sat = bool(lim is not None and np.max(np.abs(run["tau_M"])) >= lim * (1 - 1e-9))
-        res = ("W ≥ 0 (consistent with the proof)" if wmin >= -1e-9 else
-               "W < 0: not passive (numerical counterexample)")
+        if wmin < -10 * ierr - 1e-9:
+            res = "W < 0: not passive (numerical counterexample)"
+        else:
+            res = {"proof": "W ≥ 0, consistent with the proof", "lmi": "W ≥ 0, consistent "
+                   "with the LMI verdict"}.get(kind, "W ≥ 0 on this run (no proof)")
         rows.append(f"| {rt} | {mode} | {_fmt(lim, 'g')} | {amp:g} | {w:.4g} | {T:.3g} | "
-                    f"{wmin * 1e3:.4g} | {run['W'][-1] * 1e3:.4g} | "
-                    f"{np.max(np.abs(run['tau_M'])):.3g} | {sat} | {res} |")
-        if rt == "none":
-            gap = float(np.max(run["E"] - run["W"]))
+                    f"{wmin * 1e3:.4g} | {run['W'][-1] * 1e3:.4g} | {lin * 1e3:.4g} | "
+                    f"{ierr * 1e3:.1g} | {np.max(np.abs(run['tau_M'])):.3g} | {sat} | {res} |")
+        name = f"{rt}/{mode}, limit {_fmt(lim, 'g')} N·m, τ = {amp:g} N·m at {w:.3g} rad/s"
+        if kind == "proof":
+            later = run["t"] > 0.05 * T
+            gap = float(np.max(run["E"][later] - run["W"][later]))
+            tol = 10 * ierr + 1e-9
             s_t.checks.append(Check(
-                f"{rt}/{mode}, limit {lim}: stored energy never exceeds the supplied energy",
-                gap, 1e-6, gap <= 1e-6 and wmin >= -1e-9,
-                f"max (E − W) = {gap:.2g} J (≤ 0 by the proof, up to integration error); "
-                f"min W = {wmin:.3g} J; saturated: {sat}", unit="J"))
+                f"{name}: stored energy never exceeds the supplied energy",
+                gap, tol, gap <= tol and wmin >= -tol,
+                f"max over t > {0.05 * T:.2g} s of E − W = {gap:.3g} J (≤ 0 by the proof; "
+                f"tolerance 10 × the integration error {ierr:.1g} J); dissipated by T: "
+                f"{run['W'][-1] - run['E'][-1]:.4g} J; min W = {wmin:.3g} J; saturated: {sat}",
+                unit="J"))
+        elif kind == "witness":
+            rel = abs(run["W"][-1] - lin) / abs(lin)
+            s_t.checks.append(Check(
+                f"{name}: W(T) < 0 and near the linear prediction", rel, 0.25,
+                wmin < -10 * ierr and rel <= 0.25,
+                f"W(T) = {run['W'][-1] * 1e3:.4g} mJ vs ½a²Re G(jω)T = {lin * 1e3:.4g} mJ "
+                "(the difference is the start-up transient); the limit is never reached, so "
+                "the linear witness carries over: the limit cannot restore passivity"))
         else:
             s_t.checks.append(Check(
-                f"{rt}/{mode}, limit {lim}, τ = {amp:g} N·m at {w:.3g} rad/s: min W(t)",
-                wmin * 1e3, "finding", True, res + f"; saturated: {sat}", unit="mJ",
+                f"{name}: min W(t)", wmin * 1e3, "finding", True,
+                res + f"; integration error {ierr:.1g} J; saturated: {sat}", unit="mJ",
                 finding=True))
     s_t.tables.append("\n".join(rows))
     s_t.data["energy_runs"] = [{"title": r["title"], "min_W": float(np.min(r["W"])),

@@ -335,8 +335,8 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         The JSON payload written to ``reproduce.json``.
     """
     from . import __version__
+    from .atomic import atomic_write_text
     from .closedloop import Setup
-    from .crosscheck.checks import atomic_write_text
     from .figures import plot_map_heatmaps, plot_map_values, plot_marked_cases
     from .maps import compute_map, role_swap_asymmetry, write_netcdf
 
@@ -365,7 +365,7 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         name = f"fig{n}_{mode}.png"
         setup = Setup.build(cfg, mode)
         rows = [r for r in runs[mode] if r[0] == 1.0]
-        plot_marked_cases(setup, rows, out / name, ds=ds)
+        plot_marked_cases(setup, rows, out / name, ds=ds, prefix=f"Fig. {n}: ")
         figs.append((name, f"Fig. {n}: {mode} mode, w_HR = 1 and w_AR = 0, 0.5, 1"))
     wall = time.perf_counter() - t0
     ok = all(c.as_expected for c in claims)

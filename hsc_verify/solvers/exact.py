@@ -39,8 +39,8 @@ class ExactSolver:
         if self._working is not None and qp.theta_max is not None:
             x = qp.try_working_set(b, self._working)
             if x is not None:
-                return NashResult(np.clip(x, -qp.theta_max, qp.theta_max), Status.SOLVED, 1,
-                                  time.perf_counter() - t0)
+                # |x| <= theta_max (1 + 1e-12) is verified; bound components are exact
+                return NashResult(x, Status.SOLVED, 1, time.perf_counter() - t0)
         r = qp.solve(b, working=self._working)
         el = time.perf_counter() - t0
         if r.status is not QPStatus.SOLVED:

@@ -18,6 +18,7 @@ Oracles:
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -135,9 +136,10 @@ def test_p2_lateral_trajectory_is_mirrored(ov: dict, w: tuple[float, float], mod
     assert np.max(np.abs(r.tau_T + m.tau_T)) <= MIRROR_RTOL * max(1.0, np.max(np.abs(r.tau_T)))
 
 
-def test_p2_mirror_filled_map_equals_the_full_map() -> None:
+def test_p2_mirror_filled_map_equals_the_full_map(capsys: pytest.CaptureFixture[str]) -> None:
     cfg = _cfg()
-    half = _sweep(cfg, ("active_safety",), grid=5, mirror=True)
+    half = compute_map(cfg, ("active_safety",), 5, backend="sequential", progress=True)
+    assert "13/13" in capsys.readouterr().err  # the tqdm bar, on stderr
     full = _sweep(cfg, ("active_safety",), grid=5, mirror=False)
     assert half.attrs["mirror_symmetry_used"] == 1 and full.attrs["mirror_symmetry_used"] == 0
     assert half.attrs["n_runs"] == 13 and full.attrs["n_runs"] == 25
@@ -311,6 +313,9 @@ def test_write_is_atomic_under_interrupt(tmp_path: Path, default_map5: xr.Datase
     target = tmp_path / "maps.nc"
     write_netcdf(default_map5, target)
     before = target.read_bytes()
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert target.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0o600
 
     def half_written(self, path, *args, **kwargs):
         Path(path).write_bytes(b"CDF\x01 partial")
@@ -334,9 +339,12 @@ def test_dask_local_cluster_gives_the_sequential_map() -> None:
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster, set_as_default=False) as client:
         ds = compute_map(cfg, ("neutral", "assistive"), 3, backend="dask", client=client)
+        by_address = compute_map(cfg, ("neutral", "assistive"), 3, backend="dask",
+                                 scheduler=cluster.scheduler_address)
     assert ds.attrs["backend"] == "dask"
     for name in MAP_VARIABLES:
         np.testing.assert_array_equal(ds[name].values, ref[name].values, err_msg=name)
+        np.testing.assert_array_equal(by_address[name].values, ref[name].values, err_msg=name)
 
 
 # ------------------------------------------------------------ the real command line
