@@ -245,24 +245,19 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         uj[0], uj[1] = U[0], U[nc]
         if linear:  # the whole block of ZOH steps is one product (LinearStepper.advance)
             bx = (P_blk @ x + Q_blk @ uj).reshape(spu, 8)
-            xs[k0:k0 + spu] = bx
-            x = bx[-1]
         else:
             bx, bX = stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
-            if not np.isfinite(bx[-1]).all():
-                raise SolverError("plant", j, Status.NONFINITE,
-                                  "state after the update's plant steps")
-            xs[k0:k0 + spu] = bx
             Xs[k0:k0 + spu] = bX
-            x, X = bx[-1], bX[-1]
+            X = bX[-1]
+        xs[k0:k0 + spu] = bx
+        x = bx[-1]
+        if not np.isfinite(x).all():  # linear: non-finite anywhere in the block ends here
+            raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
         if progress is not None:
             progress(j + 1, M)
     if linear:
         Xs[:] = setup.params.v_x * mpc.sim_dt * np.arange(1, N + 1)
     X = float(X)
-    if not np.isfinite(xs).all():
-        bad = int(np.flatnonzero(~np.isfinite(xs).all(axis=1))[0]) // spu
-        raise SolverError("plant", bad, Status.NONFINITE, "state after the update's plant steps")
     tau = KT * (xs[:, 0] - xs[:, 2])
     intents = np.repeat(ui, spu, axis=0)
     J = np.empty((M, 2))

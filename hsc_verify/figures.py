@@ -10,8 +10,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 import matplotlib
@@ -48,7 +49,8 @@ MARKED_W_HR: float = 1.0
 MARKED_W_AR: tuple[float, float, float] = (0.0, 0.5, 1.0)
 #: Their colours, as in the paper (uncooperative blue, undecided orange, cooperative red).
 MARKED_COLORS: tuple[str, str, str] = ("tab:blue", "tab:orange", "tab:red")
-MODE_TITLES = {"assistive": "assistive", "neutral": "neutral", "active_safety": "active safety"}
+MODE_TITLES: Mapping[str, str] = MappingProxyType(
+    {"assistive": "assistive", "neutral": "neutral", "active_safety": "active safety"})
 
 _LABEL_HR = "$w_{HR}$ (human weight on right path)"
 _LABEL_AR = "$w_{AR}$ (automation weight on right path)"

@@ -33,6 +33,7 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -42,6 +43,7 @@ from .blas import blas_threads
 from .config import Config, ConfigError, validate
 from .conventions import CLASSES, interaction_classes, thresholds
 from .params import MODES
+from .solvers.status import SolverError
 
 if TYPE_CHECKING:  # xarray is imported lazily: sweep workers do not need it
     import xarray as xr
@@ -64,7 +66,7 @@ __all__ = [
 ]
 
 #: Data-set variable -> (run metric, units, long name).
-MAP_VARIABLES: Mapping[str, tuple[str, str, str]] = {
+MAP_VARIABLES: Mapping[str, tuple[str, str, str]] = MappingProxyType({
     "J_H": ("mean_J_H", "1",
             "human's equilibrium horizon cost J_H*, mean over the updates (m^2 and rad^2 "
             "terms with dimensionless weights)"),
@@ -79,11 +81,11 @@ MAP_VARIABLES: Mapping[str, tuple[str, str, str]] = {
     "max_nash_gap": ("max_nash_gap", "1",
                      "max over the updates of the Nash gap max_i [J_i(U) - min_V J_i(V, U_-i)]"),
     "y_at_obstacle": ("y_at_obstacle", "m", "lateral position y at the plant step nearest X_obs"),
-}
+})
 
 #: Sign a variable takes at the mirror point (1 - w_HR, 1 - w_AR).
-MIRRORED_SIGN: Mapping[str, float] = {k: (-1.0 if k == "y_at_obstacle" else 1.0)
-                                      for k in MAP_VARIABLES}
+MIRRORED_SIGN: Mapping[str, float] = MappingProxyType(
+    {k: (-1.0 if k == "y_at_obstacle" else 1.0) for k in MAP_VARIABLES})
 
 _NAMES = tuple(MAP_VARIABLES)
 _SYM_ATOL = 1e-12
@@ -128,6 +130,11 @@ def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequen
         :data:`MAP_VARIABLES` (``collision`` as 0.0/1.0, a missing Nash gap as NaN).
     seconds : float
         Wall time of the task, s.
+
+    Raises
+    ------
+    SolverError
+        A run failed; the message names the map point and the update.
     """
     from .closedloop import Setup, make_solver, run
 
@@ -138,7 +145,12 @@ def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequen
         setup = Setup.build(cfg, mode)
         sol = make_solver(solver, cfg)
         for j, w_ar in enumerate(w_ars):
-            m = run(setup, float(w_hr), float(w_ar), sol, "linear", certify=True).metrics
+            try:
+                m = run(setup, float(w_hr), float(w_ar), sol, "linear", certify=True).metrics
+            except SolverError as exc:
+                err = SolverError(exc.solver, exc.update, exc.status, _where(mode, w_hr, w_ar))
+                err.point = (mode, float(w_hr), float(w_ar))
+                raise err from exc
             for k, name in enumerate(_NAMES):
                 v = m[MAP_VARIABLES[name][0]]
                 out[j, k] = np.nan if v is None else float(v)
@@ -238,6 +250,9 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
               desc="map", leave=False) as bar:
         for mi, i, cols, vals, secs in _execute(calls(), backend, n_jobs, scheduler, client,
                                                 len(tasks)):
+            if vals is None:
+                name, update, status, point = secs
+                raise SolverError(name, update, status, _where(*point))
             values[mi, i, cols] = vals
             task_seconds += secs
             bar.update(len(cols))
@@ -257,10 +272,21 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
 
 
 def _indexed(mi: int, i: int, cols: list[int], cfg_values: Mapping[str, Any], mode: str,
-             w_hr: float, w_ars: list[float], solver: str
-             ) -> tuple[int, int, list[int], np.ndarray, float]:
-    vals, secs = run_row(cfg_values, mode, w_hr, w_ars, solver)
+             w_hr: float, w_ars: list[float], solver: str) -> tuple[Any, ...]:
+    """A task: run_row with its indices; a solver failure comes back as data.
+
+    (SolverError does not survive pickling, so a worker returns its fields and
+    the main process raises it again.)
+    """
+    try:
+        vals, secs = run_row(cfg_values, mode, w_hr, w_ars, solver)
+    except SolverError as exc:
+        return mi, i, cols, None, (exc.solver, exc.update, exc.status, exc.point)
     return mi, i, cols, vals, secs
+
+
+def _where(mode: str, w_hr: float, w_ar: float) -> str:
+    return f"map point {mode}, w_HR = {w_hr:g}, w_AR = {w_ar:g}"
 
 
 def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | None,

@@ -22,8 +22,10 @@ import json
 import math
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -35,7 +37,8 @@ from .params import MODES
 __all__ = ["Claim", "reproduce", "reproduce_command"]
 
 #: Figure number of each mode's marked cases in the paper.
-FIGURE_OF_MODE = {"neutral": 5, "assistive": 6, "active_safety": 7}
+FIGURE_OF_MODE: Mapping[str, int] = MappingProxyType(
+    {"neutral": 5, "assistive": 6, "active_safety": 7})
 #: K_T values (N m/rad) of the role-swap study (property 6).
 ROLE_SWAP_K_T = (1e3, 1e4, 1e5)
 #: Grid of the role-swap study maps (small: the asymmetry is smooth in the weights).
