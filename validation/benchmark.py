@@ -1,0 +1,33 @@
+"""Print (and save) the solver timings of ``hsc-verify benchmark`` as JSON.
+
+Usage: ``python validation/benchmark.py [--out validation/reports/benchmark.json] [--repeat 9]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+
+from hsc_verify.benchmark import run_benchmark
+from hsc_verify.config import load_config
+
+
+@dataclass(frozen=True)
+class Args:
+    out: str = "validation/reports/benchmark.json"
+    """where the JSON is written (it is also printed)"""
+    repeat: int = 9
+    """runs per whole-run timing; the median is reported"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=Args.out)
+    ap.add_argument("--repeat", type=int, default=Args.repeat)
+    a = Args(**vars(ap.parse_args(argv)))
+    return run_benchmark(load_config(), repeat=a.repeat, out=a.out)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

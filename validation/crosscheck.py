@@ -1,0 +1,42 @@
+"""Write the model and solver cross-check report (same as ``hsc-verify crosscheck``).
+
+Usage: ``python validation/crosscheck.py [--out validation/reports/crosscheck] [--fast]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, fields
+
+from hsc_verify.config import load_config
+from hsc_verify.crosscheck import run_crosscheck
+
+
+@dataclass(frozen=True)
+class Args:
+    out: str = "validation/reports/crosscheck"
+    """directory of the report (Markdown, JSON, PNG figures)"""
+    config: str | None = None
+    """TOML file or preset name loaded over the defaults"""
+    fast: bool = False
+    """fewer samples and closed-loop runs (smoke test)"""
+
+
+def parse(argv: list[str] | None = None) -> Args:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for f in fields(Args):
+        if f.type in (bool, "bool"):
+            ap.add_argument(f"--{f.name}", action="store_true")
+        else:
+            ap.add_argument(f"--{f.name}", default=f.default)
+    return Args(**vars(ap.parse_args(argv)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse(argv)
+    return run_crosscheck(load_config(a.config), a.out, fast=a.fast)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
