@@ -25,7 +25,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from .atomic import atomic_path
-from .conventions import interaction_class
+from .conventions import interaction_class, thresholds
 from .plotting import draw_scene
 from .scenario import preferred_path
 
@@ -267,8 +267,6 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
     pathlib.Path
         The file written.
     """
-    from .conventions import thresholds
-
     eps = eps or thresholds(setup.cfg)
     nrow = len(runs)
     with_map = ds is not None

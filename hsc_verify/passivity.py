@@ -66,6 +66,7 @@ __all__ = [
     "PortSystem",
     "Sweep",
     "energy_certificate",
+    "energy_strict_certificate",
     "frequency_sweep",
     "ifp_index",
     "ifp_index_lmi",
@@ -79,6 +80,7 @@ __all__ = [
     "riccati_certificate",
     "scaled",
     "smat",
+    "strict_certificate",
     "svec",
 ]
 
@@ -87,8 +89,10 @@ PORTS: tuple[str, ...] = ("hand", "motor", "motor_added")
 #: Tightness step of the IFP index (units of G: rad/s per N m), the brief's 1e-6.
 DELTA = 1e-6
 #: Largest eigenvalue of L(P, 0) admitted for the non-strict certificate at
-#: nu = 0, in the scaled coordinates (entries of L are O(1) there).
-NONSTRICT_TOL = 1e-7
+#: nu = 0, relative to the size of the LMI's terms (LMIResult.L_scale): the
+#: interior-point solution of a non-strictly feasible LMI is feasible to about
+#: its tolerance times the data's size.
+NONSTRICT_RTOL = 1e-7
 #: Clarabel tolerances (gap and feasibility).
 SOLVER_TOL = 1e-10
 
@@ -300,17 +304,21 @@ class Scaled:
 
 
 def scaled(sys: PortSystem) -> Scaled:
-    """Balance A by a diagonal similarity (powers of 2) and scale time by the fastest pole.
+    """Balance A by a diagonal similarity (powers of 2) and rescale time.
 
     The torsion-bar mode (~426 rad/s) makes the angle and rate states differ
-    by that factor; balancing equalises them and ω0 = max|λ(A)| brings the
-    entries of A to O(1).
+    by that factor; balancing equalises them. Time is then scaled by
+    ω0 = sqrt(max|λ| · min|λ|), the geometric mean of the torsion mode and the
+    slowest pole, which puts the pole magnitudes symmetrically around 1
+    (scaling by the torsion mode alone left the slow modes at ~1e-3 and the
+    interior-point solver failing on some parameter sets).
     """
     _, (s, _perm) = matrix_balance(sys.A, permute=False, separate=True)
     T = np.diag(s)
     Ti = np.diag(1.0 / s)
-    w0 = float(np.max(np.abs(np.linalg.eigvals(sys.A))))
-    w0 = w0 if w0 > 0 else 1.0
+    mags = np.abs(np.linalg.eigvals(sys.A))
+    mags = mags[mags > 0]
+    w0 = float(math.sqrt(np.max(mags) * np.min(mags))) if mags.size else 1.0
     return Scaled(Ti @ sys.A @ T / w0, Ti @ sys.B / w0, sys.C @ T, sys.D, T, w0)
 
 
@@ -348,6 +356,9 @@ class LMIResult:
         The same in the original coordinates (signs must agree: congruence).
     round_tol
         Rounding scale of the eigenvalues: 100 (n + 1) eps max(|L|_2, |P|_2).
+    L_scale
+        Size of the LMI's terms, max(|A'P + PA|, |PB|, |C|, |D + D'|) (2-norms): the
+        non-strict certificate is accepted when λ_max L ≤ NONSTRICT_RTOL · L_scale.
     schur_max, schur_tol
         λ_max of the Schur complement A'P + PA + (PB − C') R⁻¹ (PB − C')' with
         R = D + D' − 2ν (scaled coordinates) and its rounding scale. With R ≻ 0,
@@ -356,8 +367,9 @@ class LMIResult:
     iterations, solve_time
         Clarabel's iterations and time, s.
     source
-        ``clarabel`` or ``riccati`` (a strict certificate polished by the
-        Riccati equation of the same inequality, see :func:`riccati_certificate`).
+        ``clarabel``, ``riccati`` (a strict certificate polished by the Riccati
+        equation of the same inequality, :func:`riccati_certificate`) or
+        ``energy+lyapunov`` (:func:`energy_strict_certificate`).
     """
 
     status: str
@@ -372,6 +384,7 @@ class LMIResult:
     round_tol: float
     schur_max: float
     schur_tol: float
+    L_scale: float
     iterations: int
     solve_time: float
     source: str = "clarabel"
@@ -455,10 +468,35 @@ def _recheck(S: Scaled, status: str, value: float, nu: float, P_s: np.ndarray, i
         stol = 100 * n * eps * (float(np.linalg.norm(X, 2)) + float(np.linalg.norm(Q, 2)) + 1.0)
     else:
         smax, stol = float("nan"), float("nan")
+    scale = max(float(np.linalg.norm(S.A.T @ P_s + P_s @ S.A, 2)),
+                float(np.linalg.norm(P_s @ S.B, 2)), float(np.linalg.norm(S.C, 2)),
+                float(np.linalg.norm(S.D + S.D.T, 2)))
     return LMIResult(status, value, nu, P_s, P, float(np.max(np.linalg.eigvalsh(L))),
                      float(np.min(np.linalg.eigvalsh(P_s))),
                      float(np.max(np.linalg.eigvalsh(Lo))), float(np.min(np.linalg.eigvalsh(P))),
-                     r, smax, stol, it, el, source)
+                     r, smax, stol, scale, it, el, source)
+
+
+def energy_strict_certificate(S: Scaled, P_energy: np.ndarray, nu: float
+                              ) -> LMIResult | None:
+    """Strict certificate for G − ν (ν < D) from an exact storage P_E plus a Lyapunov term.
+
+    With P_E B = C' and A'P_E + P_E A ⪯ 0 exactly (the mechanical energy) and
+    A'X + XA = −I, P = P_E + εX with ε = (D − ν)/|XB|² makes the Schur
+    complement ⪯ −ε/2 I (scaled coordinates): the quadratic term is at most ε/2.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    R = S.D + S.D.T - 2.0 * nu * np.eye(S.D.shape[0])
+    if not np.all(np.linalg.eigvalsh(R) > 0):
+        return None
+    T = S.T
+    P0 = S.omega0 * T.T @ P_energy @ T  # inverse of Scaled.unscale
+    X = solve_continuous_lyapunov(S.A.T, -np.eye(S.A.shape[0]))
+    XB = X @ S.B
+    eps = float(np.min(np.linalg.eigvalsh(R))) / max(float(np.linalg.norm(XB, 2)) ** 2, 1e-300)
+    res = _recheck(S, "energy", eps, nu, P0 + eps * X, 0, 0.0, "energy+lyapunov")
+    return res if res.strict else None
 
 
 def riccati_certificate(sys: PortSystem, nu: float, S: Scaled | None = None,
@@ -628,8 +666,8 @@ class PassivityResult:
     stable
         max Re λ(A) < 0.
     energy
-        For road torque none: (|PB − C'|_max, λ_max(A'P + PA)) of the physical
-        energy certificate, else None.
+        For road torque none: (|PB − C'|_max / |C|_max, λ_max(A'P + PA) / (|P| |A|))
+        of the physical energy certificate (both ≤ rounding), else None.
     pbh
         PBH minimality margins (controllable, observable).
     """
@@ -664,39 +702,100 @@ class PassivityResult:
 
 
 def _cap_ok(r: LMIResult) -> bool:
-    """The (non-strict) LMI solution r passes the re-check to :data:`NONSTRICT_TOL`."""
-    return bool(r.lam_max_L <= NONSTRICT_TOL and r.lam_min_P >= -NONSTRICT_TOL)
+    """The (non-strict) LMI solution r passes the re-check to :data:`NONSTRICT_RTOL`."""
+    tol = NONSTRICT_RTOL * r.L_scale
+    return bool(np.all(np.isfinite(r.P_s)) and r.lam_max_L <= tol
+                and r.lam_min_P >= -NONSTRICT_RTOL * float(np.linalg.norm(r.P_s, 2)))
 
 
-def ifp_index(sys: PortSystem, S: Scaled | None = None
-              ) -> tuple[float, LMIResult, LMIResult]:
-    """The IFP index: the LMI maximum, or its upper limit when that is attained.
+def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None = None,
+                     tol: float = 1e-10) -> float:
+    """The ν where the margin t*(ν) of :func:`margin_lmi` changes sign, by bisection.
+
+    Below the index G − ν is strictly passive (t* > 0), above it the LMI is
+    infeasible (t* < 0); t* is a well-posed optimum, so this refines the
+    maximisation's ν (whose optimum is where the LMI turns singular) and
+    replaces it when Clarabel fails on it. The bracket starts at ``guess`` ±
+    1e-5 (or below the cap) and is widened by doubling.
+    """
+    def feasible(nu: float) -> bool:
+        return margin_lmi(sys, nu, S).value > 0.0
+
+    step = 1e-5
+    hi = cap if guess is None else min(cap, guess + step)
+    lo = (cap - 1.0) if guess is None else guess - step
+    for _ in range(60):
+        if feasible(lo):
+            break
+        lo, step = lo - 2 * step, 2 * step
+    for _ in range(60):
+        if hi >= cap or not feasible(hi):
+            break
+        hi += step
+    while hi - lo > tol * max(1.0, abs(lo)):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def strict_certificate(sys: PortSystem, nu: float, S: Scaled | None = None,
+                       energy_P: np.ndarray | None = None) -> LMIResult:
+    """The best attempt at a strict certificate for G − ν (check ``.strict``).
+
+    Clarabel's margin LMI first; when its margin is below the solver's
+    accuracy, the Riccati equation of the same inequality
+    (:func:`riccati_certificate`), then an exact storage plus a Lyapunov term
+    (:func:`energy_strict_certificate`, when ``energy_P`` is given).
+    """
+    S = S or scaled(sys)
+    res = margin_lmi(sys, nu, S)
+    if res.strict:
+        return res
+    alt = riccati_certificate(sys, nu, S)
+    if alt is not None:
+        return alt
+    if energy_P is not None:
+        alt = energy_strict_certificate(S, energy_P, nu)
+        if alt is not None:
+            return alt
+    return res
+
+
+def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
+              energy_P: np.ndarray | None = None) -> tuple[float, LMIResult, LMIResult]:
+    """The IFP index ν*, to within δ, with the strict certificate of G − (ν* − δ).
 
     No ν above ν_cap = λ_min(D + D')/2 can satisfy the LMI (its (2,2) block
-    would be positive), and for D = 0 the optimum of a passive port sits
-    exactly at that limit, where the LMI is degenerate (its zero (2,2) entry
-    forces PB = C') and the interior-point iterates stop ~1e-7 short. So the
-    margin LMI is also solved at ν_cap: when its solution passes the re-check
-    to :data:`NONSTRICT_TOL` the index is ν_cap, else the LMI maximum.
+    would be positive). For D = 0 the optimum of a passive port sits exactly
+    at that limit, where the LMI is degenerate (its zero (2,2) entry forces
+    PB = C') and Clarabel's maximisation stops short (or fails). So: when
+    G − (ν_cap − δ) has a strict certificate (:func:`strict_certificate`),
+    ν* = ν_cap; otherwise ν* is where the margin t*(ν) of :func:`margin_lmi`
+    changes sign, by bisection from the maximisation's value
+    (:func:`_index_bisection`), and the certificate is sought at ν* − δ.
 
     Returns
     -------
-    (index, the maximisation's result, the margin LMI at ν_cap)
+    (ν*, the maximisation's result, the certificate attempt at ν* − δ)
     """
     S = S or scaled(sys)
     idx = ifp_index_lmi(sys, S)
     cap = float(np.min(np.linalg.eigvalsh(0.5 * (S.D + S.D.T))))
-    at_cap = margin_lmi(sys, cap, S)
-    return (cap if _cap_ok(at_cap) else idx.value), idx, at_cap
+    below = strict_certificate(sys, cap - delta, S, energy_P)
+    if below.strict:
+        return cap, idx, below
+    ok = idx.status in ("Solved", "AlmostSolved") and math.isfinite(idx.value)
+    nu = _index_bisection(sys, S, cap, idx.value if ok else None)
+    return nu, idx, strict_certificate(sys, nu - delta, S, energy_P)
 
 
 def passivity_verdict(sys: PortSystem, delta: float = DELTA,
                       energy_P: np.ndarray | None = None) -> PassivityResult:
     """Decide passivity of one port; every verdict carries its certificate or witness.
 
-    ``passive``: the KYP LMI at ν = 0 is feasible to :data:`NONSTRICT_TOL`
-    (re-checked λ_max L(P, 0) and λ_min P with numpy), G + δ has a strict
-    certificate, and the sweep finds no ω with Re G(jω) < −δ.
+    ``passive``: ν* ≥ −δ with the strict certificate of G − (ν* − δ), the KYP
+    LMI at ν = 0 feasible to :data:`NONSTRICT_RTOL` (re-checked λ_max L(P, 0)
+    and λ_min P with numpy), and no ω in the sweep with Re G(jω) < −δ.
     ``not passive``: a witness ω with Re G(jω) < −δ (recomputed), and the LMI
     index < −δ. Otherwise ``inconclusive`` (also for an unstable A).
 
@@ -707,18 +806,14 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     delta
         Tightness step and decision margin, rad/s per N·m.
     energy_P
-        An exact storage matrix to re-check as well (:func:`energy_certificate`).
+        An exact storage matrix (:func:`energy_certificate`): re-checked, and
+        used to build a strict certificate when the solver's margin is too small.
     """
     S = scaled(sys)
     stable = bool(np.max(np.linalg.eigvals(sys.A).real) < 0)
     sw = frequency_sweep(sys)
-    nu, idx, at_cap = ifp_index(sys, S)
-    at0 = at_cap if at_cap.nu == 0.0 else margin_lmi(sys, 0.0, S)
-    below = margin_lmi(sys, nu - delta, S)
-    if not below.strict:
-        polished = riccati_certificate(sys, nu - delta, S)
-        if polished is not None:
-            below = polished
+    nu, idx, below = ifp_index(sys, S, delta, energy_P)
+    at0 = margin_lmi(sys, 0.0, S)
     above = margin_lmi(sys, nu + delta, S)
     wit = _witness_below(sys, sw, -delta)
     above_w = _witness_below(sys, sw, nu + delta)
@@ -728,28 +823,29 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         Pm = energy_P
         e1 = float(np.max(np.abs(Pm @ sys.B - sys.C.T)) / np.max(np.abs(sys.C)))
         Q = sys.A.T @ Pm + Pm @ sys.A
-        e2 = float(np.max(np.linalg.eigvalsh(0.5 * (Q + Q.T)))) / float(np.linalg.norm(Q, 2))
+        # rounding scale of A'P + PA: |P| |A| (the damping itself may be far smaller)
+        e2 = float(np.max(np.linalg.eigvalsh(0.5 * (Q + Q.T)))) / (
+            float(np.linalg.norm(Pm, 2)) * float(np.linalg.norm(sys.A, 2)))
         energy = (e1, e2)
     pbh = _pbh_margin(S.A, S.B, S.C)
-    ok_solve = idx.status in ("Solved", "AlmostSolved")
     if not stable:
         verdict, reason = "inconclusive", "A is not Hurwitz: the sweep's index theory needs a " \
             "stable realization"
-    elif wit is not None and idx.value < -delta:
+    elif wit is not None and nu < -delta:
         verdict = "not passive"
         reason = (f"witness ω = {wit[0]:.6g} rad/s with Re G(jω) = {wit[1]:.6g} < 0; "
                   f"LMI index ν* = {nu:.6g}")
-    elif ok_solve and _cap_ok(at0) and below.strict and wit is None:
+    elif nu >= -delta and below.strict and _cap_ok(at0) and wit is None:
         verdict = "passive"
-        reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_TOL:g} (λ_max L(P,0) = "
+        reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_RTOL:g}·|L| (λ_max L(P,0) = "
                   f"{at0.lam_max_L:.2g}, λ_min P = {at0.lam_min_P:.3g}); strict certificate "
-                  f"for G − ({nu - delta:.3g}) (Schur complement λ_max = "
+                  f"for G − ({nu - delta:.3g}) ({below.source}, Schur complement λ_max = "
                   f"{below.schur_max:.3g}); min Re G(jω) = {sw.re_min_finite:.3g}")
     else:
         verdict = "inconclusive"
-        reason = (f"ν* = {nu:.3g} ({idx.status}), sweep ν = {sw.nu:.3g}, "
-                  f"witness {'found' if wit else 'none'}, strict certificate below: "
-                  f"{below.strict}")
+        reason = (f"ν* = {nu:.3g} (maximisation: {idx.status}), sweep ν = {sw.nu:.3g}, "
+                  f"witness {'found' if wit else 'none'}, strict certificate at ν* − δ: "
+                  f"{below.strict}, LMI at 0 within tolerance: {_cap_ok(at0)}")
     return PassivityResult(sys, verdict, reason, nu, idx, at0, below, above, sw, wit, above_wit,
                            stable, energy, pbh, delta)
 
@@ -1035,7 +1131,9 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
         "beyond its rounding scale (equivalent to L ≺ 0 and robust where λ_max L itself is "
         "~1e-12; λ_max L is listed too). The certificate comes from Clarabel's margin LMI, "
         "or, when that margin is below the solver's tolerance, from the Riccati equation of "
-        f"the same inequality (column 'source'). Tightness, δ = {DELTA:g} "
+        "the same inequality or from the exact energy storage plus a Lyapunov term (column "
+        "'source'). The verdict 'passive' rests on the LMI at ν = 0, not on tightness. "
+        f"Tightness, δ = {DELTA:g} "
         "rad/s per N·m: G − (ν* − δ) has the strict certificate, and G − (ν* + δ) has a "
         "witness frequency where Re G(jω) − (ν* + δ) < 0, so no certificate can exist for it "
         "(the margin LMI at ν* + δ is also reported: t* < 0). For road torque none the "
@@ -1044,7 +1142,7 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
     rows = ["| port | mode | road torque | **verdict** | IFP index ν* | LMI max ν (raw) | "
             "sweep inf Re G | at ω [rad/s] | witness ω (Re G < 0) | λ_max L(P,0) | λ_min P | "
             "ν*−δ: source, Schur λ_max (tol), λ_max L | ν*+δ: t*, witness ω, Re G−ν*−δ | "
-            "energy cert. |PB−C'|, λ_max(A'P+PA)/‖·‖ | Clarabel |", "|---" * 15 + "|"]
+            "energy cert. |PB−C'|, λ_max(A'P+PA)/(‖P‖‖A‖) | Clarabel |", "|---" * 15 + "|"]
     for (port, mode, rt), r in results.items():
         wit = ("—" if r.witness is None
                else f"{r.witness[0]:.6g} ({r.witness[1]:.4g})")
@@ -1075,18 +1173,19 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
             f"witness (ω, Re G − ν* − δ) = {aw}, margin LMI t* = {r.above.value:.3g} "
             f"({r.above.status})"))
         if r.verdict == "passive":
+            rel = r.at_zero.lam_max_L / r.at_zero.L_scale
             s_v.checks.append(Check(
-                f"{name}: certificate at ν = 0 re-checked (λ_max L(P,0))",
-                r.at_zero.lam_max_L, NONSTRICT_TOL,
-                r.at_zero.lam_max_L <= NONSTRICT_TOL and r.at_zero.lam_min_P >= 0,
-                f"λ_min P = {r.at_zero.lam_min_P:.3g}; original coordinates λ_max L = "
-                f"{r.at_zero.lam_max_L_orig:.2g}"))
+                f"{name}: certificate at ν = 0 re-checked (λ_max L(P,0) / |L|)",
+                rel, NONSTRICT_RTOL, rel <= NONSTRICT_RTOL and r.at_zero.lam_min_P >= 0,
+                f"λ_max L(P,0) = {r.at_zero.lam_max_L:.2g}, |L| = {r.at_zero.L_scale:.3g}, "
+                f"λ_min P = {r.at_zero.lam_min_P:.3g} (scaled coordinates); original "
+                f"coordinates λ_max L = {r.at_zero.lam_max_L_orig:.2g}"))
         if r.energy is not None:
             s_v.checks.append(Check(
                 f"{name}: mechanical energy is an exact KYP certificate",
                 max(r.energy[0], r.energy[1]), 1e-12,
                 r.energy[0] <= 1e-12 and r.energy[1] <= 1e-12,
-                f"|PB − C'| = {r.energy[0]:.1g}, λ_max(A'P + PA)/‖A'P + PA‖ = {r.energy[1]:.1g} "
+                f"|PB − C'| = {r.energy[0]:.1g}, λ_max(A'P + PA)/(‖P‖‖A‖) = {r.energy[1]:.1g} "
                 "(≤ 0 up to rounding)"))
     s_v.tables.append("\n".join(rows))
     s_v.data["results"] = {
@@ -1128,10 +1227,10 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
                                                      "plant.motor_torque_limit": "none"}))
         sv, lv = [], []
         for rr in ratios:
-            ps = port_system(p, Impedances.from_ratio(cfg["human.k"], cfg["human.b"],
-                                                      float(rr)), "hand")
+            zr = Impedances.from_ratio(cfg["human.k"], cfg["human.b"], float(rr))
+            ps = port_system(p, zr, "hand")
             sw = frequency_sweep(ps, 5000)
-            nu = ifp_index(ps)[0]
+            nu = ifp_index(ps, energy_P=energy_certificate(p, zr, "hand"))[0]
             sv.append(sw.nu)
             lv.append(nu)
             n_agree += abs(sw.nu - nu) <= DELTA
@@ -1257,13 +1356,18 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
                 f"{run['W'][-1] - run['E'][-1]:.4g} J; min W = {wmin:.3g} J; saturated: {sat}",
                 unit="J"))
         elif kind == "witness":
-            rel = abs(run["W"][-1] - lin) / abs(lin)
+            per = 2 * math.pi / w
+            k = max(1, int(st.energy_periods // 2))
+            dW = float(run["W"][-1] - np.interp(T - k * per, run["t"], run["W"]))
+            dlin = lin * k * per / T
+            rel = abs(dW - dlin) / abs(dlin)
             s_t.checks.append(Check(
-                f"{name}: W(T) < 0 and near the linear prediction", rel, 0.25,
-                wmin < -10 * ierr and rel <= 0.25,
-                f"W(T) = {run['W'][-1] * 1e3:.4g} mJ vs ½a²Re G(jω)T = {lin * 1e3:.4g} mJ "
-                "(the difference is the start-up transient); the limit is never reached, so "
-                "the linear witness carries over: the limit cannot restore passivity"))
+                f"{name}: W(T) < 0 and the steady power matches the linear witness", rel, 0.1,
+                wmin < -10 * ierr and rel <= 0.1,
+                f"over the last {k} period(s) ΔW = {dW * 1e3:.4g} mJ vs ½a²Re G(jω)·{k}·2π/ω = "
+                f"{dlin * 1e3:.4g} mJ; W(T) = {run['W'][-1] * 1e3:.4g} mJ (with the start-up "
+                "transient); the limit is never reached, so the linear witness carries over: "
+                "the limit cannot restore passivity"))
         else:
             s_t.checks.append(Check(
                 f"{name}: min W(t)", wmin * 1e3, "finding", True,

@@ -108,7 +108,7 @@ def _marked_runs(cfg: Config) -> dict[str, list[tuple[float, float, Any]]]:
 
 def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]],
             swap: dict[float, dict[str, float]]) -> tuple[list[Claim], list[dict[str, Any]]]:
-    from .maps import corner_values, duality_size
+    from .maps import corner_values, duality_size, role_swap_asymmetry
     from .scenario import preferred_path
 
     eps = thresholds(cfg)
@@ -296,8 +296,12 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
     ks = sorted(swap)
     sizes = [swap[k]["coop"] + swap[k]["comp"] for k in ks]
     mono = all(sizes[i + 1] < sizes[i] for i in range(len(sizes) - 1))
+    full = role_swap_asymmetry(ds, "neutral")
     desc = "; ".join(f"K_T = {k:g}: coop {swap[k]['coop']:.2g}, comp {swap[k]['comp']:.2g}"
-                     for k in ks)
+                     for k in ks) + (f" ({ROLE_SWAP_GRID} × {ROLE_SWAP_GRID} grid); on the "
+                                     f"{ds.sizes['w_HR']} × {ds.sizes['w_AR']} map at K_T = "
+                                     f"{cfg['plant.K_T']:g}: coop {full['coop']:.2g}, comp "
+                                     f"{full['comp']:.2g}")
     claims.append(Claim(
         "P6.role-swap", "conventions.md property 6",
         "neutral: J_coop(a, b) ≈ J_coop(b, a) and J_comp(a, b) ≈ −J_comp(b, a), the "
@@ -381,6 +385,7 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         "claims": [asdict(c) | {"as_expected": c.as_expected} for c in claims],
         "marked_points": table,
         "role_swap": {f"{k:g}": v for k, v in swap.items()},
+        "role_swap_default_map": role_swap_asymmetry(ds, "neutral"),
         "map": {"grid": int(ds.sizes["w_HR"]), "n_runs": int(ds.attrs["n_runs"]),
                 "wall_seconds": t_map, "seconds_per_run": float(ds.attrs["seconds_per_run"]),
                 "mirror_symmetry_used": int(ds.attrs["mirror_symmetry_used"])},

@@ -29,7 +29,8 @@ import pytest
 import xarray as xr
 from hypothesis import given, settings
 
-from hsc_verify import __version__
+from hsc_verify import __version__, closedloop
+from hsc_verify import cli as cli_module
 from hsc_verify.blas import blas_threads
 from hsc_verify.closedloop import Setup, run
 from hsc_verify.config import ConfigError, load_config, validate
@@ -48,6 +49,7 @@ from hsc_verify.maps import (
 from hsc_verify.params import MODES
 from hsc_verify.scenario import preferred_path
 from hsc_verify.solvers.exact import ExactSolver
+from hsc_verify.solvers.status import NashResult, SolverError, Status
 from hsc_verify.testing import (
     conventions,
     map_overrides,
@@ -55,6 +57,7 @@ from hsc_verify.testing import (
     symmetric_weight_axes,
     weight_axes,
 )
+from tests import reference
 from tests.tolerances import (
     DUALITY_RTOL,
     MAP_EXTREMUM_RTOL,
@@ -139,7 +142,7 @@ def test_p2_lateral_trajectory_is_mirrored(ov: dict, w: tuple[float, float], mod
 def test_p2_mirror_filled_map_equals_the_full_map(capsys: pytest.CaptureFixture[str]) -> None:
     cfg = _cfg()
     half = compute_map(cfg, ("active_safety",), 5, backend="sequential", progress=True)
-    assert "13/13" in capsys.readouterr().err  # the tqdm bar, on stderr
+    assert "/13 [" in capsys.readouterr().err  # the tqdm bar (13 runs), on stderr
     full = _sweep(cfg, ("active_safety",), grid=5, mirror=False)
     assert half.attrs["mirror_symmetry_used"] == 1 and full.attrs["mirror_symmetry_used"] == 0
     assert half.attrs["n_runs"] == 13 and full.attrs["n_runs"] == 25
@@ -347,6 +350,38 @@ def test_dask_local_cluster_gives_the_sequential_map() -> None:
         np.testing.assert_array_equal(by_address[name].values, ref[name].values, err_msg=name)
 
 
+class _NaNAtUpdate2:
+    """A solver that returns NaN moves at its third update (after a reset)."""
+
+    name = "fake"
+
+    def __init__(self) -> None:
+        self.j = 0
+
+    def reset(self) -> None:
+        self.j = 0
+
+    def solve(self, wg, d) -> NashResult:
+        self.j += 1
+        fill = np.nan if self.j == 3 else 0.0
+        return NashResult(np.full(2 * wg.game.n_control, fill), Status.SOLVED)
+
+
+def test_solver_failure_names_the_map_point_and_exits_3(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        tmp_path: Path) -> None:
+    monkeypatch.setattr(closedloop, "make_solver", lambda name, cfg: _NaNAtUpdate2())
+    with pytest.raises(SolverError, match=r"fake failed at update 2.*map point neutral, "
+                                          r"w_HR = 0, w_AR = 0\)"):
+        compute_map(_cfg(), ("neutral",), 2, backend="sequential")
+    out = tmp_path / "m.nc"
+    status = cli_module.main(["map", "--mode", "neutral", "--grid", "2", "--backend",
+                              "sequential", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert status == 3 and err.count("\n") == 1 and "map point neutral" in err
+    assert not out.exists()
+
+
 # ------------------------------------------------------------ the real command line
 @pytest.fixture(scope="module")
 def cli_map(tmp_path_factory: pytest.TempPathFactory, cli: Path) -> Path:
@@ -399,6 +434,23 @@ def test_cli_map_agrees_with_simulate_json(cli_map: Path, cli: Path, mode: str, 
         else:
             ref = sim[metric]
             assert abs(float(ds[name]) - ref) <= MAP_VS_SIMULATE_RTOL * max(1.0, abs(ref)), name
+
+
+REF_CASES = [c for c in reference.cases() if reference.parse_args(c)[1] == 1.0]
+
+
+@pytest.mark.skipif(not REF_CASES, reason=reference.SKIP_REASON)
+def test_cli_map_matches_the_independent_reference_at_the_marked_points(cli_map: Path) -> None:
+    """The shared cases at w_HR = 1 (an independent implementation of the spec)."""
+    ds = open_map(cli_map)
+    tol = reference.tolerance()
+    for case in REF_CASES:
+        mode, w_hr, w_ar = reference.parse_args(case)
+        d = ds.sel(mode=mode, w_HR=w_hr, w_AR=w_ar)
+        got = {metric: (bool(d[name]) if name == "collision" else float(d[name]))
+               for name, (metric, _, _) in MAP_VARIABLES.items()}
+        bad = reference.mismatches(got, case["expected"], tol)
+        assert not bad, (reference.case_id(case), bad)
 
 
 def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> None:
