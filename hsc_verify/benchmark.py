@@ -72,6 +72,8 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
         upd.append(UpdateData(setup.game.Phi @ x0, -rL, rL))
     per: dict[str, float] = {}
 
+    inner: list[float] = []
+
     def per_update(solver, warm: bool) -> float:
         ts = []
         solver.reset()
@@ -79,13 +81,16 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
             if not warm:
                 solver.reset()
             t0 = time.perf_counter()
-            solver.solve(wg, d)
+            r = solver.solve(wg, d)
             ts.append(time.perf_counter() - t0)
+            if "clarabel_solve_time" in r.info:
+                inner.append(r.info["clarabel_solve_time"])
         return float(np.median(ts))
 
     per["exact_warm"] = per_update(ExactSolver(), True)
     per["exact_cold"] = per_update(ExactSolver(), False)
     per["clarabel"] = per_update(ClarabelSolver(), False)
+    per["clarabel_internal_solve_time"] = float(np.median(inner))
     ibr1 = IBRSolver(IBRSettings(max_iter=1, tol=cfg["ibr.tol"]))
     per["ibr_one_sweep"] = per_update(ibr1, True)
     # C/GMRES along its own closed loop (its warm start is its previous update)
@@ -93,12 +98,15 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
     per["cgmres"] = float(np.median(cg.solve_time[1:]))
     res["update_s"] = per
     res["update_ratio_cgmres_over_clarabel"] = per["cgmres"] / per["clarabel"]
+    res["update_ratio_cgmres_over_clarabel_internal"] = (
+        per["cgmres"] / per["clarabel_internal_solve_time"])
     res["update_ratio_clarabel_over_exact"] = per["clarabel"] / per["exact_warm"]
     res["targets"] = {
         "exact_run_le_20ms": runs["exact"] <= 0.020,
         "exact_run_15x_faster_than_clarabel": runs["clarabel"] / runs["exact"] >= 15,
         "cgmres_update_le_200us": per["cgmres"] <= 200e-6,
         "cgmres_le_0.3_clarabel": per["cgmres"] <= 0.3 * per["clarabel"],
+        "cgmres_le_0.3_clarabel_internal": per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
     }
     text = json.dumps(res, indent=1)
     sys.stdout.write(text + "\n")

@@ -156,6 +156,10 @@ def _bar():
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from .blas import set_blas_threads
+
+    # every product here is small (40 x 40): BLAS threads only add synchronisation
+    set_blas_threads(1)
     try:
         cfg = _load(args)
         if args.command == "simulate":

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-__all__ = ["Check", "Section", "write_report"]
+from ..atomic import atomic_write_text
+
+__all__ = ["Check", "Section", "atomic_write_text", "write_report"]
 
 
 @dataclass
@@ -61,19 +61,6 @@ def _jsonable(v: Any) -> Any:
     if hasattr(v, "tolist"):
         return _jsonable(v.tolist())
     return v
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write via a temporary file and rename: no half-written file on interrupt."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_report(out: Path, title: str, sections: list[Section], meta: dict[str, Any],

@@ -61,8 +61,8 @@ class ClarabelSolver:
 
     def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
         t0 = time.perf_counter()
-        x, status, _ = solve_box_qp_clarabel(wg.M, wg.rhs(d), wg.game.theta_max, self.tol)
+        x, status, inner = solve_box_qp_clarabel(wg.M, wg.rhs(d), wg.game.theta_max, self.tol)
         el = time.perf_counter() - t0
         ok = status in ("Solved", "AlmostSolved") and np.all(np.isfinite(x))
         return NashResult(x, Status.SOLVED if ok else Status.QP_FAILED, 1, el,
-                          info={"clarabel_status": status})
+                          info={"clarabel_status": status, "clarabel_solve_time": inner})

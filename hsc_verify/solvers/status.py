@@ -28,9 +28,14 @@ class SolverError(RuntimeError):
         self.solver = solver
         self.update = update
         self.status = status
+        self.detail = detail
         where = f" at update {update}" if update is not None else ""
         extra = f" ({detail})" if detail else ""
         super().__init__(f"{solver} failed{where}: {status.value}{extra}")
+
+    def __reduce__(self) -> tuple:
+        """Picklable (it crosses process boundaries in parallel sweeps)."""
+        return (SolverError, (self.solver, self.update, self.status, self.detail))
 
 
 @dataclass
