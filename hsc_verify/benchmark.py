@@ -106,7 +106,8 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
         "exact_run_15x_faster_than_clarabel": runs["clarabel"] / runs["exact"] >= 15,
         "cgmres_update_le_200us": per["cgmres"] <= 200e-6,
         "cgmres_le_0.3_clarabel": per["cgmres"] <= 0.3 * per["clarabel"],
-        "cgmres_le_0.3_clarabel_internal": per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
+        "cgmres_le_0.3_clarabel_internal":
+            per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
     }
     text = json.dumps(res, indent=1)
     sys.stdout.write(text + "\n")
