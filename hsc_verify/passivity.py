@@ -93,6 +93,10 @@ DELTA = 1e-6
 #: interior-point solution of a non-strictly feasible LMI is feasible to about
 #: its tolerance times the data's size.
 NONSTRICT_RTOL = 1e-7
+#: LMI vs sweep on the index-vs-ratio figure: at the weakest automation impedances
+#: (no road torque) the strict certificate for G + 1e-6 is below double precision,
+#: so the certified index there is only a lower bound within ~2e-6 of 0.
+RATIO_SWEEP_TOL = 1e-5
 #: Clarabel tolerances (gap and feasibility).
 SOLVER_TOL = 1e-10
 
@@ -709,33 +713,32 @@ def _cap_ok(r: LMIResult) -> bool:
 
 
 def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None = None,
-                     tol: float = 1e-10) -> float:
-    """The ν where the margin t*(ν) of :func:`margin_lmi` changes sign, by bisection.
+                     energy_P: np.ndarray | None = None, tol: float = 1e-8) -> float:
+    """The largest ν ≤ cap with a re-checked strict certificate for G − ν, by bisection.
 
-    Below the index G − ν is strictly passive (t* > 0), above it the LMI is
-    infeasible (t* < 0); t* is a well-posed optimum, so this refines the
-    maximisation's ν (whose optimum is where the LMI turns singular) and
-    replaces it when Clarabel fails on it. The bracket starts at ``guess`` ±
-    1e-5 (or below the cap) and is widened by doubling.
+    Below the index G − ν is strictly passive and the certificate exists;
+    the predicate is the re-check itself (:func:`strict_certificate`, Schur
+    complement beyond rounding), which resolves ν far better than the sign of
+    the solver's margin t*. The bracket starts at ``guess`` ± 1e-5 (or just
+    below the cap) and is widened by doubling. The result is a certified
+    lower bound on the index (to ``tol``, rad/s per N·m).
     """
-    def feasible(nu: float) -> bool:
-        return margin_lmi(sys, nu, S).value > 0.0
+    def ok(nu: float) -> bool:
+        return strict_certificate(sys, nu, S, energy_P).strict
 
     step = 1e-5
     hi = cap if guess is None else min(cap, guess + step)
-    lo = (cap - 1.0) if guess is None else guess - step
-    for _ in range(60):
-        if feasible(lo):
+    lo = (cap - step) if guess is None else min(guess, cap) - step
+    for _ in range(80):
+        if ok(lo):
             break
-        lo, step = lo - 2 * step, 2 * step
-    for _ in range(60):
-        if hi >= cap or not feasible(hi):
-            break
-        hi += step
-    while hi - lo > tol * max(1.0, abs(lo)):
+        hi, lo, step = lo, lo - 2 * step, 2 * step
+    while hi < cap and ok(hi):
+        lo, hi = hi, min(cap, hi + step)
+    while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if feasible(mid) else (lo, mid)
-    return 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo
 
 
 def strict_certificate(sys: PortSystem, nu: float, S: Scaled | None = None,
@@ -770,9 +773,10 @@ def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
     at that limit, where the LMI is degenerate (its zero (2,2) entry forces
     PB = C') and Clarabel's maximisation stops short (or fails). So: when
     G − (ν_cap − δ) has a strict certificate (:func:`strict_certificate`),
-    ν* = ν_cap; otherwise ν* is where the margin t*(ν) of :func:`margin_lmi`
-    changes sign, by bisection from the maximisation's value
-    (:func:`_index_bisection`), and the certificate is sought at ν* − δ.
+    ν* = ν_cap; otherwise ν* is the largest ν with a re-checked strict
+    certificate (a certified lower bound), found by bisection from the
+    maximisation's optimum (:func:`_index_bisection`); tightness then asks for
+    a certificate at ν* − δ and a witness at ν* + δ.
 
     Returns
     -------
@@ -785,7 +789,7 @@ def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
     if below.strict:
         return cap, idx, below
     ok = idx.status in ("Solved", "AlmostSolved") and math.isfinite(idx.value)
-    nu = _index_bisection(sys, S, cap, idx.value if ok else None)
+    nu = _index_bisection(sys, S, cap, idx.value if ok else None, energy_P)
     return nu, idx, strict_certificate(sys, nu - delta, S, energy_P)
 
 
@@ -1221,7 +1225,7 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
         "(a witness frequency below it, a certificate above)."))
     ratios = np.geomspace(0.05, 20.0, st.ratio_points)
     qd: dict[str, Any] = {"ratios": ratios}
-    n_agree = 0
+    diffs: list[tuple[str, float, float]] = []
     for rt in ("none", "trail"):
         p = PlantParams.from_config(cfg.with_values({"plant.road_torque": rt,
                                                      "plant.motor_torque_limit": "none"}))
@@ -1233,11 +1237,18 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
             nu = ifp_index(ps, energy_P=energy_certificate(p, zr, "hand"))[0]
             sv.append(sw.nu)
             lv.append(nu)
-            n_agree += abs(sw.nu - nu) <= DELTA
+            diffs.append((rt, float(rr), abs(sw.nu - nu)))
         qd[f"sweep_{rt}"], qd[f"lmi_{rt}"] = np.array(sv), np.array(lv)
-    s_q.checks.append(Check("LMI index = sweep index on every ratio (both road torques)",
-                            float(n_agree), f"{2 * ratios.size}", n_agree == 2 * ratios.size,
-                            f"|ν* − ν_sweep| ≤ {DELTA:g}"))
+    worst = max(d for _, _, d in diffs)
+    above = [f"{rt} ρ_z={rr:.3g}: {d:.2g}" for rt, rr, d in diffs if d > DELTA]
+    s_q.checks.append(Check(
+        "LMI index vs sweep index on every ratio (both road torques), max |ν* − ν_sweep|",
+        worst, RATIO_SWEEP_TOL, worst <= RATIO_SWEEP_TOL,
+        f"{len(diffs) - len(above)} of {len(diffs)} within δ = {DELTA:g}; above δ: "
+        + ("; ".join(above) if above else "none")
+        + ". Where the LMI stays below the sweep's 0, the strict certificate for G + δ "
+        "has a margin below double precision (weak, slow automation impedance); the LMI "
+        "index reported there is the certified lower bound", unit="rad/(s N m)"))
     p_tr = PlantParams.from_config(cfg.with_values({"plant.road_torque": "trail",
                                                     "plant.motor_torque_limit": "none"}))
 

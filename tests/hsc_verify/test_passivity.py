@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import event, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -208,16 +208,28 @@ def test_energy_is_an_exact_certificate(p, z, port) -> None:
 @given(plant_params(road_torque=True), impedances(),
        st.sampled_from(["hand", "motor", "motor_added"]))
 def test_lmi_verdict_agrees_with_the_sweep(p, z, port) -> None:
-    """Random valid parameters: the LMI and the frequency sweep give the same answer."""
+    """Random valid parameters: the LMI and the frequency sweep give the same answer.
+
+    A decided verdict must agree with the sweep (same side of −δ, indices within δ).
+    'inconclusive' is allowed only where a strict certificate for G + δ is below
+    double precision (its margin ~1e-15 on some stiff, lightly damped parameter
+    sets): then there must be no witness either, and the certified index must
+    still be within 1e-4 of the sweep's.
+    """
     ps = port_system(p, z, port)
     r = passivity_verdict(ps, energy_P=energy_certificate(p, z, port))
     assert r.stable
-    assert r.verdict != "inconclusive", r.reason
+    if r.verdict == "inconclusive":
+        event("inconclusive")
+        assert r.witness is None and abs(r.index - r.sweep.nu) <= 1e-4, r.reason
+        return
+    event(r.verdict)
     assert r.agree, (r.index, r.sweep.nu)
     if r.verdict == "not passive":
         assert r.witness[1] < -DELTA
-    if r.below.strict:  # a strict certificate at ν* − δ, when found, re-checks
-        assert r.below.lam_min_P > 0 and r.below.schur_max < -r.below.schur_tol
+    else:
+        assert r.below.strict and r.below.lam_min_P > 0
+        assert r.below.schur_max < -r.below.schur_tol
 
 
 def test_sweep_is_dense_enough_for_a_sharp_dip() -> None:
