@@ -465,7 +465,8 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify reproduce --out DIR [--grid N]``; exit 1 when a verdict is unexpected."""
     if args.grid is not None:
         cfg = cfg.with_values({"map.grid": args.grid})
-    progress = not getattr(args, "quiet", False) and sys.stderr.isatty()
+    quiet = getattr(args, "quiet", False)
+    progress = not quiet and sys.stderr.isatty()
     p = reproduce(cfg, args.out, progress=progress)
     out = Path(args.out)
     print(f"{p['n_hold']} of {p['n_claims']} claims hold"
@@ -475,4 +476,41 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
     print(f"wrote {out / 'reproduce.json'}")
     for f in p["figures"]:
         print(f"wrote {out / f}")
-    return 0 if p["all_as_expected"] else 1
+    ok_extra = _analyses(cfg, out, p, quiet)
+    return 0 if (p["all_as_expected"] and ok_extra) else 1
+
+
+def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
+    """Add the model/solver cross-check and the stability and passivity reports.
+
+    Each is written in its own subdirectory; ``reproduce.md`` and
+    ``reproduce.json`` gain a section that links them with their verdicts.
+    """
+    from .atomic import atomic_write_text
+    from .crosscheck import run_crosscheck
+    from .passivity import passivity_report
+    from .stability import stability_report
+
+    results: dict[str, dict[str, Any]] = {}
+    rc = run_crosscheck(cfg, out / "crosscheck", quiet=quiet)
+    results["crosscheck"] = {"passed": rc == 0, "report": "crosscheck/crosscheck.md"}
+    for name, fn in (("stability", stability_report), ("passivity", passivity_report)):
+        ok, secs, meta = fn(cfg, out / name, quiet=quiet)
+        n = sum(len(sec.checks) for sec in secs)
+        nfail = sum(1 for sec in secs for c in sec.checks if not (c.passed or c.finding))
+        results[name] = {"passed": ok, "checks": n, "failed": nfail,
+                         "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
+    for name, r in results.items():
+        print(f"{name}: {'all checks passed' if r['passed'] else 'CHECKS FAILED'}; "
+              f"wrote {out / r['report']}")
+    lines = ["", "## Cross-check, stability and passivity reports", "",
+             "| report | verdict | link |", "|---|---|---|"]
+    for name, r in results.items():
+        extra = f" ({r['checks']} checks, {r['failed']} failed)" if "checks" in r else ""
+        lines.append(f"| {name} | {'✓ all pass' if r['passed'] else '✗ failures'}{extra} | "
+                     f"[{r['report']}]({r['report']}) |")
+    md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
+    atomic_write_text(out / "reproduce.md", md)
+    payload["reports"] = results
+    atomic_write_text(out / "reproduce.json", json.dumps(_jsonable(payload), indent=1))
+    return all(r["passed"] for r in results.values())
