@@ -12,16 +12,12 @@ Usage::
 
 from __future__ import annotations
 
-import argparse
-import ast
-import dataclasses
-import inspect
-import itertools
 import sys
 import time
 from dataclasses import dataclass, field
 
 from hsc_verify.config import load_config
+from hsc_verify.scriptargs import parse_dataclass_args
 from hsc_verify.stability import StabilitySettings, stability_report
 
 
@@ -51,34 +47,9 @@ class Args:
     """no progress output"""
 
 
-def _field_docs(cls: type) -> dict[str, str]:
-    """The string literal under each field of a dataclass (its help text)."""
-    body = ast.parse(inspect.getsource(cls)).body[0].body  # type: ignore[attr-defined]
-    docs = {}
-    for a, b in itertools.pairwise(body):
-        if (isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
-                and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)):
-            docs[a.target.id] = str(b.value.value)
-    return docs
-
-
 def parse_args(argv: list[str] | None = None) -> Args:
-    """Build an argparse parser from the fields of :class:`Args` and parse ``argv``."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    docs = _field_docs(Args)
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-        hlp = docs.get(f.name, "") + (f" (default: {default})" if default not in ([], None)
-                                      else "")
-        if f.type in ("bool", bool):
-            ap.add_argument(flag, action="store_true", default=default, help=hlp)
-        elif f.name == "sets":
-            ap.add_argument(flag, action="append", default=[], metavar="KEY=VALUE", help=hlp)
-        else:
-            typ = {"int": int, "float": float}.get(str(f.type), str)
-            ap.add_argument(flag, type=typ, default=default, help=hlp)
-    return Args(**vars(ap.parse_args(argv)))
+    """Parse the command line into :class:`Args`."""
+    return parse_dataclass_args(Args, argv, __doc__.splitlines()[0])
 
 
 def main(argv: list[str] | None = None) -> int:

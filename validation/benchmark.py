@@ -5,12 +5,12 @@ Usage: ``python validation/benchmark.py [--out validation/reports/benchmark.json
 
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 
 from hsc_verify.benchmark import run_benchmark
 from hsc_verify.config import load_config
+from hsc_verify.scriptargs import parse_dataclass_args
 
 
 @dataclass(frozen=True)
@@ -22,10 +22,7 @@ class Args:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=Args.out)
-    ap.add_argument("--repeat", type=int, default=Args.repeat)
-    a = Args(**vars(ap.parse_args(argv)))
+    a = parse_dataclass_args(Args, argv, __doc__.splitlines()[0])
     return run_benchmark(load_config(), repeat=a.repeat, out=a.out)
 
 

@@ -5,12 +5,12 @@ Usage: ``python validation/crosscheck.py [--out validation/reports/crosscheck] [
 
 from __future__ import annotations
 
-import argparse
 import sys
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from hsc_verify.config import load_config
 from hsc_verify.crosscheck import run_crosscheck
+from hsc_verify.scriptargs import parse_dataclass_args
 
 
 @dataclass(frozen=True)
@@ -24,13 +24,7 @@ class Args:
 
 
 def parse(argv: list[str] | None = None) -> Args:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    for f in fields(Args):
-        if f.type in (bool, "bool"):
-            ap.add_argument(f"--{f.name}", action="store_true")
-        else:
-            ap.add_argument(f"--{f.name}", default=f.default)
-    return Args(**vars(ap.parse_args(argv)))
+    return parse_dataclass_args(Args, argv, __doc__.splitlines()[0])
 
 
 def main(argv: list[str] | None = None) -> int:
