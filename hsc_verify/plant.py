@@ -10,11 +10,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.linalg import expm
 
 from .params import Impedances, PlantParams
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "INPUTS",
@@ -91,6 +95,8 @@ class LinearPlant:
     @property
     def sys(self) -> control.StateSpace:
         """The python-control ``StateSpace`` with named signals."""
+        import control  # imported here: it costs ~1 s, and runs never need it
+
         return control.ss(self.A, self.B, self.C, self.D, states=list(STATES),
                           inputs=list(INPUTS), outputs=list(OUTPUTS), name="hsc_linear")
 
