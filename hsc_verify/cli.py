@@ -46,6 +46,32 @@ def _unit_interval(name: str):
     return parse
 
 
+def _positive_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        if v < 1:
+            raise argparse.ArgumentTypeError(f"{name} = {text}: must be >= 1")
+        return v
+
+    return parse
+
+
+def _nonneg_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        if not 0 <= v < 2**32:
+            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [0, 2^32)")
+        return v
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hsc-verify", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -61,7 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
     s.add_argument("--policy", choices=("fixed", "rule", "ddpg"), default=None,
                    help="intent-adaptation policy (default: adapt.policy)")
-    s.add_argument("--checkpoint", metavar="DIR", help="DDPG checkpoint for --policy ddpg")
+    s.add_argument("--checkpoint", metavar="DIR",
+                   help="DDPG checkpoint for --policy ddpg (default: models/ddpg_default)")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
 
@@ -94,6 +121,22 @@ def build_parser() -> argparse.ArgumentParser:
         an = sub.add_parser(name, help=hlp)
         _common(an)
         an.add_argument("--out", required=True, metavar="DIR")
+
+    tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
+                        "(resumes when DIR holds a training)")
+    _common(tr)
+    tr.add_argument("--out", required=True, metavar="DIR",
+                    help="checkpoint directory (created; resumed if it holds train_state/)")
+    tr.add_argument("--episodes", type=_positive_int("--episodes"), default=None,
+                    help="total training episodes (default: adapt.episodes)")
+    tr.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+                    help="training seed (default: adapt.seed)")
+
+    ev = sub.add_parser("evaluate", help="the Figs 9/10 evaluation of a DDPG checkpoint")
+    _common(ev)
+    ev.add_argument("--checkpoint", metavar="DIR", default=None,
+                    help="checkpoint directory (default: models/ddpg_default)")
+    ev.add_argument("--out", required=True, metavar="DIR")
 
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
     _common(b)
@@ -136,6 +179,18 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     else:
         for k, v in out.items():
             print(f"{k:>18}: {v}")
+    return 0
+
+
+def _train(args: argparse.Namespace, cfg: Config) -> int:
+    from .ddpg import train
+
+    r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet)
+    ev = r.final_eval or {}
+    what = f"resumed at episode {r.resumed_from}, " if r.resumed_from else ""
+    print(f"trained {r.episodes_done} episodes ({what}{r.session_s:.1f} s this session, "
+          f"{r.elapsed_s:.1f} s of training in all) into {args.out}; validation: mean return "
+          f"{ev.get('mean_return', float('nan')):.4f}, {ev.get('collisions', '?')} collisions")
     return 0
 
 
@@ -184,6 +239,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .passivity import passivity_command
 
             return passivity_command(cfg, args)
+        if args.command == "train":
+            return _train(args, cfg)
+        if args.command == "evaluate":
+            from .evaluate import evaluate_command
+
+            return evaluate_command(cfg, args)
         if args.command == "benchmark":
             from .benchmark import run_benchmark
 

@@ -216,7 +216,9 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         k0 = j * spu
         if policy is not None and k0 > 0 and k0 % hold == 0:
             win = xs[k0 - hold:k0]
-            cur_w = float(policy.decide(k0, {"x": x, "X": X, "tau_T": KT * (win[:, 0] - win[:, 2]),
+            X_k0 = setup.params.v_x * mpc.sim_dt * k0 if linear else X  # X after step k0
+            cur_w = float(policy.decide(k0, {"x": x, "X": X_k0,
+                                             "tau_T": KT * (win[:, 0] - win[:, 2]),
                                              "w_AR": cur_w, "w_hr": w_H.w_R, "setup": setup}))
             wg = setup.weighted(w_H, setup.automation(cur_w))
         if not linear:

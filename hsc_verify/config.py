@@ -71,13 +71,14 @@ def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None
     def rule(key: str, v: Any) -> float:
         if not _is_number(v):
             raise ConfigError(key, v, f"must be a number{what}")
+        orig = v
         v = _to_float(key, v)
         if not math.isfinite(v):
-            raise ConfigError(key, v, "must be finite")
+            raise ConfigError(key, orig, "must be finite")
         if lo is not None and (v <= lo if lo_open else v < lo):
-            raise ConfigError(key, v, f"must be {'>' if lo_open else '>='} {lo:g}{what}")
+            raise ConfigError(key, orig, f"must be {'>' if lo_open else '>='} {lo:g}{what}")
         if hi is not None and (v >= hi if hi_open else v > hi):
-            raise ConfigError(key, v, f"must be {'<' if hi_open else '<='} {hi:g}{what}")
+            raise ConfigError(key, orig, f"must be {'<' if hi_open else '<='} {hi:g}{what}")
         return v
 
     return rule
@@ -206,6 +207,24 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "adapt.policy": (_choice("fixed", "rule", "ddpg"), "intent-adaptation policy"),
     "adapt.hold_steps": (_int(1), "plant steps between decisions"),
     "adapt.reward_scale": (POS, "reward scaling, -"),
+    # DDPG training (adaptation.md, the paper's Table 1)
+    "adapt.episodes": (_int(1, 10**7), "DDPG training episodes (runs of the scenario)"),
+    "adapt.seed": (_int(0, 2**32 - 1), "seed of the DDPG training"),
+    "adapt.hidden": (_int(1, 4096), "units per hidden layer of actor and critic"),
+    "adapt.layers": (_int(1, 16), "hidden layers of actor and critic"),
+    "adapt.lr_actor": (POS, "Adam learning rate of the actor"),
+    "adapt.lr_critic": (POS, "Adam learning rate of the critic"),
+    "adapt.gamma": (_num(0.0, lo_open=True, hi=1.0), "discount factor, in (0, 1]"),
+    "adapt.batch": (_int(1, 10**6), "minibatch size"),
+    "adapt.buffer": (_int(1, 10**8), "replay buffer capacity, transitions"),
+    "adapt.learning_starts": (_int(1, 10**8), "transitions stored before learning starts"),
+    "adapt.tau": (_num(0.0, lo_open=True, hi=1.0), "soft target update factor, in (0, 1]"),
+    "adapt.ou_theta": (_num(0.0, hi=1.0), "OU noise mean attraction per decision, in [0, 1]"),
+    "adapt.ou_sigma": (NONNEG, "OU noise standard deviation per decision, in w_AR units"),
+    "adapt.updates_per_step": (_int(1, 1000), "gradient steps (critic and actor) per decision"),
+    "adapt.mirror": (_bool, "also store each transition's mirror image (y -> -y)"),
+    "adapt.eval_every": (_int(1), "episodes between evaluations of the greedy policy"),
+    "adapt.checkpoint_every": (_int(1), "episodes between resumable checkpoints"),
 })
 
 

@@ -9,7 +9,6 @@ simulator is independent and is checked against it.
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 import numpy as np

@@ -650,6 +650,9 @@ CHOICES: dict[str, tuple[str, ...]] = {
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
 UPPER_OPEN: dict[str, float] = {"cgmres.zeta_dt": 2.0, "sim.rtol": 1.0}
+#: Numeric keys with a closed upper bound (adaptation.md: a discount factor and
+#: a soft-update factor in (0, 1]; the OU mean attraction per decision in [0, 1]).
+UPPER_CLOSED: dict[str, float] = {"adapt.gamma": 1.0, "adapt.tau": 1.0, "adapt.ou_theta": 1.0}
 
 
 def _accepts(key: str, v: Any) -> bool:
@@ -679,9 +682,11 @@ def test_schema_kinds_are_covered(cfg: Config) -> None:
     for k, opts in CHOICES.items():
         assert all(_accepts(k, o) for o in opts), k
     big = {k for k, v in kinds.items() if v == "number" and not _accepts(k, 1e6)}
-    assert big == set(UPPER_OPEN)
+    assert big == set(UPPER_OPEN) | set(UPPER_CLOSED)
     for k, hi in UPPER_OPEN.items():
         assert _accepts(k, hi * (1 - 1e-9)) and not _accepts(k, hi)
+    for k, hi in UPPER_CLOSED.items():
+        assert _accepts(k, hi) and not _accepts(k, hi * (1 + 1e-9))
 
 
 _ANY_JUNK = st.one_of(
@@ -726,6 +731,9 @@ def _bad_values(key: str, default: Any) -> st.SearchStrategy[Any]:
     if key in UPPER_OPEN:
         hi = UPPER_OPEN[key]
         options += [st.floats(hi, 1e300), st.integers(math.ceil(hi), 10**6)]
+    if key in UPPER_CLOSED:
+        hi = UPPER_CLOSED[key]
+        options += [st.floats(hi, 1e300, exclude_min=True), st.integers(math.floor(hi) + 1, 10**6)]
     if none_ok:
         options = [o.filter(lambda v: v is not None) for o in options]
     return st.one_of(options)

@@ -1,0 +1,189 @@
+"""Tests of :mod:`hsc_verify.adaptation`: the fixed, rule and ddpg policies.
+
+Oracles: adaptation.md (eq. 11 typed from the spec: six bands of 1/3 N m on
+[0, 2), 0 from 2 N m on; decisions at k = 200, 400, ... with the previous
+window's tau_T; the fixed policy never changes w_AR), the closed loop's own
+time histories (the position handed to the policy), and the environment
+(the ddpg policy inside ``run`` takes the actions the actor takes in the
+environment).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hsc_verify.adaptation import (
+    DDPGPolicy,
+    FixedPolicy,
+    RulePolicy,
+    default_checkpoint,
+    make_policy,
+    rule_weight,
+)
+from hsc_verify.closedloop import Setup, run
+from hsc_verify.config import ConfigError
+from hsc_verify.solvers.exact import ExactSolver
+
+EPS = 1e-9
+
+
+# ------------------------------------------------------------------ eq. 11
+@pytest.mark.parametrize(("tau_bar", "want"), [
+    (0.0, 1.0),
+    (1 / 3 - EPS, 1.0),
+    (1 / 3, 5 / 6),
+    (2 / 3 - EPS, 5 / 6),
+    (2 / 3, 4 / 6),
+    (1.0 - EPS, 4 / 6),
+    (1.0, 3 / 6),
+    (4 / 3, 2 / 6),
+    (5 / 3 - EPS, 2 / 6),
+    (5 / 3, 1 / 6),
+    (2.0 - EPS, 1 / 6),
+    (2.0, 0.0),
+    (2.0 + EPS, 0.0),
+    (50.0, 0.0),
+    (1e300, 0.0),
+    (math.inf, 0.0),
+])
+def test_rule_bands_at_their_edges(tau_bar: float, want: float) -> None:
+    """w_AR = 1 - floor(3 tau)/6 for tau < 2 N m, else 0 (adaptation.md)."""
+    assert rule_weight(tau_bar) == pytest.approx(want, abs=1e-15)
+
+
+def test_rule_takes_six_values_on_zero_to_two() -> None:
+    taus = np.linspace(0, 2, 6001)[:-1]
+    vals = sorted({rule_weight(float(t)) for t in taus})
+    assert vals == pytest.approx([1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6, 1.0])
+
+
+@pytest.mark.parametrize("bad", [-1e-12, -1.0, math.nan])
+def test_rule_refuses_negative_or_nan(bad: float) -> None:
+    with pytest.raises(ValueError, match="tau_bar"):
+        rule_weight(bad)
+
+
+def test_rule_policy_uses_mean_abs_of_the_window() -> None:
+    """tau-bar is the mean of |tau_T|: a window of +-0.5 N m is in band [1/3, 2/3)."""
+    pol = RulePolicy()
+    win = np.array([0.5, -0.5] * 100)
+    assert pol.decide(200, {"tau_T": win, "w_AR": 0.8}) == pytest.approx(5 / 6)
+    assert pol.decide(200, {"tau_T": -win * 5, "w_AR": 0.8}) == 0.0  # 2.5 N m
+
+
+# ------------------------------------------------------------------ in the loop
+@pytest.fixture(scope="module")
+def neutral(cfg) -> Setup:
+    return Setup.build(cfg, "neutral")
+
+
+def test_fixed_policy_is_the_run_without_policy(neutral: Setup) -> None:
+    a = run(neutral, 0.2, 0.8, ExactSolver(), certify=False)
+    b = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=FixedPolicy())
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(b.w_AR, 0.8)
+    assert a.metrics == b.metrics
+
+
+class Recorder:
+    """Records the info of each decision; returns the rule's weight."""
+
+    def __init__(self) -> None:
+        self.infos: list[tuple[int, dict]] = []
+
+    def decide(self, k: int, info: dict) -> float:
+        self.infos.append((k, {key: (np.copy(v) if isinstance(v, np.ndarray) else v)
+                               for key, v in info.items()}))
+        return rule_weight(float(np.mean(np.abs(info["tau_T"]))))
+
+
+def test_rule_in_the_loop_uses_the_previous_window(neutral: Setup) -> None:
+    rec = Recorder()
+    r = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=rec)
+    ks = [k for k, _ in rec.infos]
+    assert ks == list(range(200, 4500, 200))
+    for j, (k, info) in enumerate(rec.infos):
+        np.testing.assert_array_equal(info["tau_T"], r.tau_T[k - 200:k])
+        np.testing.assert_array_equal(info["x"], r.x[k - 1])
+        # the position after plant step k (the hook once passed X = 0 on the linear plant)
+        assert info["X"] == r.X[k - 1]
+        want = rule_weight(float(np.mean(np.abs(r.tau_T[k - 200:k]))))
+        np.testing.assert_array_equal(r.w_AR[k // 10:(k + 200) // 10], want)
+        if j:
+            assert info["w_AR"] == r.w_AR[k // 10 - 1]
+    rule = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=RulePolicy())
+    np.testing.assert_array_equal(rule.x, r.x)
+
+
+def test_make_policy_names(cfg) -> None:
+    assert isinstance(make_policy("fixed", cfg), FixedPolicy)
+    assert isinstance(make_policy("rule", cfg), RulePolicy)
+    with pytest.raises(ConfigError, match="--policy"):
+        make_policy("ppo", cfg)
+
+
+needs_default = pytest.mark.skipif(not (default_checkpoint() / "policy.json").exists(),
+                                   reason="models/ddpg_default is not present")
+
+
+@needs_default
+def test_ddpg_default_checkpoint_loads_and_decides(cfg, neutral: Setup) -> None:
+    pol = make_policy("ddpg", cfg)
+    assert isinstance(pol, DDPGPolicy)
+    assert pol.sidecar["settings"]["hold_steps"] == cfg["adapt.hold_steps"]
+    r = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
+    assert len(pol.decisions) == 22
+    assert all(0.0 <= w <= 1.0 for _, w in pol.decisions)
+    assert r.w_AR[-1] == pol.decisions[-1][1]
+
+
+@needs_default
+def test_ddpg_policy_does_not_read_the_human_weights(cfg, neutral: Setup) -> None:
+    pol = make_policy("ddpg", cfg)
+    rng = np.random.default_rng(1)
+    info = {"x": rng.standard_normal(8) * 0.1, "X": 40.0, "tau_T": rng.standard_normal(200),
+            "w_AR": 0.7, "w_hr": 0.2, "setup": neutral}
+    a = pol.decide(200, info)
+    b = pol.decide(200, {**info, "w_hr": 0.9})
+    assert a == b
+
+
+@needs_default
+def test_ddpg_in_run_takes_the_actors_environment_actions(cfg) -> None:
+    """The policy inside run() and the actor in the environment see the same observations."""
+    import torch
+
+    from hsc_verify.env import AdaptationEnv
+
+    pol = make_policy("ddpg", cfg)
+    env = AdaptationEnv(cfg)
+    obs, _ = env.reset(options={"mode": "active_safety", "w_hr": 0.2, "w_ar0": 0.8})
+    acts, done = [], False
+    while not done:
+        with torch.no_grad():
+            a = float(pol.actor(torch.from_numpy(obs[None]))[0, 0])
+        acts.append(a)
+        obs, _, done, _, info = env.step(np.array([a], np.float32))
+    pol.reset()
+    r = run(Setup.build(cfg, "active_safety"), 0.2, 0.8, ExactSolver(), certify=False,
+            policy=pol)
+    assert [w for _, w in pol.decisions] == acts
+    np.testing.assert_array_equal(r.x, env.result().x)
+    assert r.metrics["int_abs_tau_t"] == info["metrics"]["int_abs_tau_t"]
+
+
+def test_simulate_policy_rule_through_the_cli(cli) -> None:
+    import json
+    import subprocess
+
+    p = subprocess.run([str(cli), "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar",
+                        "0.8", "--policy", "rule", "--json"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    obj = json.loads(p.stdout)
+    assert obj["policy"] == "rule"
+    assert any(obj["final_w_AR"] == pytest.approx(v) for v in (0, 1 / 6, 2 / 6, 3 / 6, 4 / 6,
+                                                               5 / 6, 1))

@@ -1,0 +1,402 @@
+"""Tests of :mod:`hsc_verify.ddpg`, :mod:`hsc_verify.checkpoint` and :mod:`hsc_verify.evaluate`.
+
+Oracles: the DDPG update written out by hand on toy networks (critic target
+y = r + gamma (1 - d) Q_trg(S', pi_trg(S')) from the *target* networks, the
+soft update theta' <- tau theta + (1 - tau) theta', the chain rule of the
+deterministic policy gradient and its ascent direction); the safetensors
+format (a pickle, a torch.save archive, a truncated or altered file are
+refused and never unpickled); the real console script (a tiny training,
+its evaluation, its resumption, which must equal an uninterrupted training bit
+for bit); the committed default checkpoint and its committed evaluation table.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from hsc_verify.adaptation import default_checkpoint
+from hsc_verify.checkpoint import CheckpointError, load_tensors
+from hsc_verify.config import load_config
+from hsc_verify.ddpg import (
+    Actor,
+    Critic,
+    DDPGAgent,
+    DDPGSettings,
+    OUNoise,
+    ReplayBuffer,
+    load_actor,
+    save_policy,
+    soft_update,
+    train,
+)
+from hsc_verify.env import FEATURES, EpisodeDistribution, ObservationScaling
+
+REPO = Path(__file__).resolve().parents[2]
+COMMITTED_EVAL = REPO / "validation" / "reports" / "evaluate" / "evaluation.json"
+TINY = ["--set", "adapt.learning_starts=20", "--set", "adapt.eval_every=2",
+        "--set", "adapt.checkpoint_every=1", "--set", "adapt.batch=16"]
+
+
+def _np_mlp(net: torch.nn.Sequential, x: np.ndarray) -> np.ndarray:
+    """Forward pass of a Linear/ReLU stack by hand in float64 numpy."""
+    h = x.astype(np.float64)
+    for m in net:
+        if isinstance(m, torch.nn.Linear):
+            h = h @ m.weight.detach().double().numpy().T + m.bias.detach().double().numpy()
+        elif isinstance(m, torch.nn.ReLU):
+            h = np.maximum(h, 0.0)
+    return h
+
+
+def _perturb(net: torch.nn.Module, seed: int) -> None:
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in net.parameters():
+            p.add_(0.3 * torch.randn(p.shape, generator=g))
+
+
+@pytest.fixture
+def toy() -> DDPGAgent:
+    s = DDPGSettings(hidden=5, layers=2, gamma=0.9, tau=0.01, seed=3, lr_actor=1e-3)
+    ag = DDPGAgent(4, s)
+    # make targets differ from the online networks, and outputs non-trivial
+    for net, seed in ((ag.actor, 1), (ag.critic, 2), (ag.actor_target, 3),
+                      (ag.critic_target, 4)):
+        _perturb(net, seed)
+    return ag
+
+
+def test_critic_target_uses_the_target_networks(toy: DDPGAgent) -> None:
+    g = torch.Generator().manual_seed(0)
+    s2 = torch.randn(6, 4, generator=g)
+    r = torch.randn(6, 1, generator=g)
+    d = torch.tensor([[0.0], [1.0], [0.0], [0.0], [1.0], [0.0]])
+    y = toy.critic_target_values(r, s2, d).double().numpy()
+    # by hand: a' = sigmoid(actor_target(s2)), y = r + gamma (1 - d) Q_trg(s2, a')
+    S2 = s2.numpy()
+    a2 = 1.0 / (1.0 + np.exp(-_np_mlp(toy.actor_target.net, S2)))
+    q2 = _np_mlp(toy.critic_target.net, np.hstack([S2, a2]))
+    want = r.numpy() + 0.9 * (1.0 - d.numpy()) * q2
+    np.testing.assert_allclose(y, want, rtol=1e-5, atol=1e-6)
+    # and not from the online networks
+    a2o = 1.0 / (1.0 + np.exp(-_np_mlp(toy.actor.net, S2)))
+    q2o = _np_mlp(toy.critic.net, np.hstack([S2, a2o]))
+    assert not np.allclose(y, r.numpy() + 0.9 * (1.0 - d.numpy()) * q2o, atol=1e-3)
+    # terminal rows are the reward alone
+    np.testing.assert_allclose(y[[1, 4]], r.numpy()[[1, 4]], rtol=1e-6)
+
+
+def test_soft_update_by_hand() -> None:
+    src, tgt = Critic(3, 4, 1), Critic(3, 4, 1)
+    _perturb(src, 5)
+    before = [p.detach().clone() for p in tgt.parameters()]
+    soft_update(tgt, src, 0.01)
+    for p_t, p_s, p0 in zip(tgt.parameters(), src.parameters(), before, strict=True):
+        want = 0.01 * p_s.detach().double() + 0.99 * p0.double()
+        np.testing.assert_allclose(p_t.detach().double().numpy(), want.numpy(), rtol=1e-6,
+                                   atol=1e-7)
+
+
+def test_actor_gradient_is_the_chain_rule_and_increases_q(toy: DDPGAgent) -> None:
+    g = torch.Generator().manual_seed(1)
+    S = torch.randn(32, 4, generator=g)
+    # the gradient of -mean Q(S, pi(S)) w.r.t. rho equals -mean dQ/dA . dpi/drho
+    params = list(toy.actor.parameters())
+    loss = -toy.critic(S, toy.actor(S)).mean()
+    g_auto = torch.autograd.grad(loss, params)
+    A = toy.actor(S).detach().requires_grad_(True)
+    dQdA = torch.autograd.grad(toy.critic(S, A).sum(), A)[0]  # (32, 1)
+    g_chain = [torch.zeros_like(p) for p in params]
+    for i in range(S.shape[0]):
+        gi = torch.autograd.grad(toy.actor(S[i:i + 1])[0, 0], params)
+        for acc, gp in zip(g_chain, gi, strict=True):
+            acc -= dQdA[i, 0] * gp / S.shape[0]
+    for a, b in zip(g_auto, g_chain, strict=True):
+        np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=1e-4, atol=1e-7)
+    # one small actor step on that loss increases Q(S, pi(S))
+    with torch.no_grad():
+        q0 = float(toy.critic(S, toy.actor(S)).mean())
+    opt = torch.optim.SGD(toy.actor.parameters(), lr=1e-2)
+    opt.zero_grad()
+    (-toy.critic(S, toy.actor(S)).mean()).backward()
+    opt.step()
+    with torch.no_grad():
+        assert float(toy.critic(S, toy.actor(S)).mean()) > q0
+
+
+def test_update_moves_actor_and_critic_and_targets_softly(toy: DDPGAgent) -> None:
+    g = torch.Generator().manual_seed(2)
+    batch = (torch.randn(16, 4, generator=g), torch.rand(16, 1, generator=g),
+             torch.randn(16, 1, generator=g), torch.randn(16, 4, generator=g),
+             torch.zeros(16, 1))
+    a0 = [p.detach().clone() for p in toy.actor.parameters()]
+    t0 = [p.detach().clone() for p in toy.critic_target.parameters()]
+    lc, la = toy.update(batch)
+    assert np.isfinite(lc) and np.isfinite(la)
+    assert any(not torch.equal(p, q) for p, q in zip(toy.actor.parameters(), a0, strict=True))
+    for p_t, p_s, p0 in zip(toy.critic_target.parameters(), toy.critic.parameters(), t0,
+                            strict=True):
+        torch.testing.assert_close(p_t, 0.01 * p_s + 0.99 * p0, rtol=1e-5, atol=1e-6)
+
+
+def test_ou_noise_recursion() -> None:
+    n = OUNoise(theta=0.15, sigma=0.1)
+    rng, ref = np.random.default_rng(4), np.random.default_rng(4)
+    x = 0.0
+    for _ in range(50):
+        x = x + 0.15 * (0.0 - x) + 0.1 * ref.standard_normal()
+        assert n.sample(rng) == pytest.approx(x, abs=1e-15)
+    n.reset()
+    assert n.x == 0.0
+
+
+def test_replay_buffer_is_circular_and_round_trips() -> None:
+    b = ReplayBuffer(5, 2)
+    for i in range(7):
+        b.add(np.full(2, i, np.float32), i / 10, -i, np.full(2, i + 1, np.float32), i == 6)
+    assert len(b) == 5 and b.ptr == 2
+    assert sorted(b.obs[:, 0].tolist()) == [2, 3, 4, 5, 6]
+    c = ReplayBuffer.from_arrays(b.arrays())
+    for k in ("obs", "act", "rew", "next_obs", "done"):
+        np.testing.assert_array_equal(getattr(c, k), getattr(b, k))
+    assert (c.ptr, c.size, c.capacity) == (b.ptr, b.size, b.capacity)
+    s = b.sample(np.random.default_rng(0), 64)
+    assert s[0].shape == (64, 2) and s[0].dtype == torch.float32
+
+
+# ---------------------------------------------------------------- checkpoints
+@pytest.fixture
+def ckpt(tmp_path: Path, cfg) -> Path:
+    torch.manual_seed(0)
+    actor = Actor(len(FEATURES), 100, 3)
+    _perturb(actor, 9)
+    save_policy(tmp_path / "ck", actor, ObservationScaling.from_config(cfg),
+                DDPGSettings.from_config(cfg), EpisodeDistribution(), 7, cfg)
+    return tmp_path / "ck"
+
+
+def test_checkpoint_round_trip(ckpt: Path) -> None:
+    actor, _scaling, side = load_actor(ckpt)
+    assert side["format"].startswith("hsc_verify.ddpg.policy/")
+    assert side["episodes_done"] == 7
+    assert set(side["versions"]) >= {"torch", "safetensors", "numpy", "hsc_verify"}
+    assert side["observation"]["features"][15] == "w_AR"
+    assert (ckpt / "actor.safetensors").stat().st_size < 150_000
+    torch.manual_seed(0)
+    ref = Actor(len(FEATURES), 100, 3)
+    _perturb(ref, 9)
+    x = torch.randn(10, len(FEATURES))
+    torch.testing.assert_close(actor(x), ref(x), rtol=0, atol=0)
+
+
+class _Boom:
+    """Unpickling this would create a marker file: it must never happen."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (Path.touch, (Path(self.path),))
+
+
+def test_pickle_file_is_refused_and_never_unpickled(ckpt: Path, tmp_path: Path) -> None:
+    marker = tmp_path / "UNPICKLED"
+    (ckpt / "actor.safetensors").write_bytes(pickle.dumps(_Boom(str(marker))))
+    with pytest.raises(CheckpointError, match="pickle") as ei:
+        load_actor(ckpt)
+    assert "\n" not in str(ei.value)
+    assert not marker.exists()
+    # a pickle given as the file itself, without a sidecar
+    lone = tmp_path / "policy.pt"
+    lone.write_bytes(pickle.dumps(_Boom(str(marker)), protocol=2))
+    with pytest.raises(CheckpointError, match="pickle"):
+        load_actor(lone)
+    assert not marker.exists()
+
+
+def test_torch_save_archive_is_refused(ckpt: Path) -> None:
+    torch.save(Actor(len(FEATURES), 100, 3).state_dict(), ckpt / "actor.safetensors")
+    with pytest.raises(CheckpointError, match="zip archive"):
+        load_actor(ckpt)
+
+
+def test_truncated_or_corrupted_safetensors_are_refused(ckpt: Path) -> None:
+    w = ckpt / "actor.safetensors"
+    good = w.read_bytes()
+    w.write_bytes(good[: len(good) // 2])  # truncated
+    with pytest.raises(CheckpointError, match=r"truncated|corrupted"):
+        load_actor(ckpt)
+    with pytest.raises(CheckpointError):
+        load_tensors(w)  # without the sidecar's hash: the header does not fit
+    bad = bytearray(good)
+    bad[-5] ^= 0xFF  # one flipped data byte: only the hash sees it
+    w.write_bytes(bytes(bad))
+    with pytest.raises(CheckpointError, match="SHA-256"):
+        load_actor(ckpt)
+    hdr = bytearray(good)
+    hdr[8:10] = b"[x"  # broken JSON header, sizes intact
+    w.write_bytes(bytes(hdr))
+    with pytest.raises(CheckpointError):
+        load_tensors(w)
+    w.write_bytes(b"")
+    with pytest.raises(CheckpointError, match="too short"):
+        load_tensors(w)
+
+
+def test_malformed_sidecar_is_refused(ckpt: Path) -> None:
+    side = ckpt / "policy.json"
+    d = json.loads(side.read_text())
+    d["format"] = "something/else"
+    side.write_text(json.dumps(d))
+    with pytest.raises(CheckpointError, match="format"):
+        load_actor(ckpt)
+    side.write_text("{not json")
+    with pytest.raises(CheckpointError, match="JSON"):
+        load_actor(ckpt)
+    side.unlink()
+    with pytest.raises(CheckpointError, match="not found"):
+        load_actor(ckpt)
+
+
+def test_cli_refuses_a_pickled_checkpoint_in_one_line(cli: Path, ckpt: Path) -> None:
+    (ckpt / "actor.safetensors").write_bytes(pickle.dumps({"a": 1}))
+    p = subprocess.run([str(cli), "simulate", "--policy", "ddpg", "--checkpoint", str(ckpt),
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stdout == ""
+    assert p.stderr.count("\n") == 1 and "pickle" in p.stderr, p.stderr
+
+
+# ------------------------------------------------------------------ training
+def test_same_seed_same_policy_other_seed_other(tmp_path: Path) -> None:
+    cfg = load_config(sets=TINY[1::2])
+    a = train(cfg, tmp_path / "a", episodes=2, seed=5, quiet=True)
+    b = train(cfg, tmp_path / "b", episodes=2, seed=5, quiet=True)
+    c = train(cfg, tmp_path / "c", episodes=2, seed=6, quiet=True)
+    ta, tb, tc = (load_tensors(d.out / "actor.safetensors") for d in (a, b, c))
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
+    assert not all(torch.equal(ta[k], tc[k]) for k in ta)
+    assert a.log["episode"]["return"] == b.log["episode"]["return"]
+
+
+def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> None:
+    """3 episodes, evaluate them, resume to 5: equal to 5 episodes in one go."""
+    out = tmp_path / "ck"
+    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "3", "--seed", "2",
+                        *TINY], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "it" in p.stderr or "ep" in p.stderr  # the tqdm bar is on stderr
+    for f in ("actor.safetensors", "policy.json", "training.json", "learning_curve.png",
+              "train_state/networks.safetensors", "train_state/replay.npz",
+              "train_state/state.json"):
+        assert (out / f).is_file(), f
+    side = json.loads((out / "policy.json").read_text())
+    assert side["episodes_done"] == 3 and side["settings"]["seed"] == 2
+    ev = tmp_path / "ev"
+    e = subprocess.Popen([str(cli), "evaluate", "--checkpoint", str(out), "--out", str(ev)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # resume (while the evaluation of the 3-episode checkpoint runs)
+    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "5", "--seed", "2",
+                        "--quiet", *TINY], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "resumed at episode 3" in p.stdout
+    cfg = load_config(sets=TINY[1::2])
+    straight = train(cfg, tmp_path / "straight", episodes=5, seed=2, quiet=True)
+    ta = load_tensors(out / "actor.safetensors")
+    tb = load_tensors(straight.out / "actor.safetensors")
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
+    la = json.loads((out / "train_state" / "state.json").read_text())["log"]["episode"]
+    assert la["return"] == straight.log["episode"]["return"]
+    # other learning settings on the same directory are refused (exit 2, one line)
+    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "6", "--seed", "3",
+                        "--quiet", *TINY], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "adapt.seed" in p.stderr
+    _, se = e.communicate(timeout=300)
+    assert e.returncode == 0, se
+    for f in ("evaluation.json", "evaluation.md", "fig9_neutral.png", "fig10.png",
+              "fig10_mirrored.png", "held_out.png"):
+        assert (ev / f).is_file(), f
+    res = json.loads((ev / "evaluation.json").read_text())
+    assert {r["policy"] for r in res["rows"]} == {"fixed", "rule", "ddpg", "agree"}
+    assert res["checkpoint"]["episodes_done"] == 3
+
+
+# -------------------------------------------------- the committed default checkpoint
+needs_default = pytest.mark.skipif(
+    not ((default_checkpoint() / "policy.json").exists() and COMMITTED_EVAL.exists()),
+    reason="models/ddpg_default or its committed evaluation is not present")
+
+
+def _close(a, b, rtol: float = 1e-6, atol: float = 1e-9) -> bool:
+    if isinstance(a, bool) or a is None or isinstance(a, str):
+        return a == b
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_close(x, y, rtol, atol) for x, y in zip(a, b,
+                                                                               strict=True))
+    return abs(a - b) <= atol + rtol * abs(b)
+
+
+@needs_default
+def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
+    from hsc_verify.evaluate import evaluate
+
+    committed = json.loads(COMMITTED_EVAL.read_text())
+    res = evaluate(cfg, default_checkpoint(), tmp_path / "ev")
+    assert res["checkpoint"]["sha256"] == committed["checkpoint"]["sha256"]
+    assert len(res["rows"]) == len(committed["rows"])
+    for new, old in zip(res["rows"], committed["rows"], strict=True):
+        for k, v in old.items():
+            assert _close(new[k], v), (old["group"], old["mode"], old["policy"], k, new[k], v)
+    assert [c["holds"] for c in res["claims"]] == [c["holds"] for c in committed["claims"]]
+
+
+@needs_default
+def test_simulate_policy_ddpg_uses_the_default_checkpoint(cli: Path) -> None:
+    committed = json.loads(COMMITTED_EVAL.read_text())
+    row = next(r for r in committed["rows"] if r["group"] == "fig10"
+               and r["mode"] == "neutral" and r["policy"] == "ddpg")
+    p = subprocess.run([str(cli), "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar",
+                        "0.8", "--policy", "ddpg", "--json"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    obj = json.loads(p.stdout)
+    assert obj["policy"] == "ddpg"
+    for k in ("int_abs_tau_t", "rms_lat_err_human", "final_w_AR", "min_clearance"):
+        assert _close(obj[k], row[k]), k
+
+
+def test_interrupted_training_checkpoints_and_resumes_exactly(cli: Path, tmp_path: Path) -> None:
+    """SIGINT: the episode is finished, the state saved, exit 130; resuming equals no interrupt."""
+    import signal
+    import time
+
+    out = tmp_path / "ck"
+    p = subprocess.Popen([str(cli), "train", "--out", str(out), "--episodes", "2000", "--seed",
+                          "4", "--quiet", *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    state = out / "train_state" / "state.json"
+    t0 = time.monotonic()
+    while not state.exists() and time.monotonic() - t0 < 120:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "hsc-verify: interrupted"
+    done = json.loads(state.read_text())["episode"]
+    assert 1 <= done < 2000
+    assert json.loads((out / "policy.json").read_text())["episodes_done"] == done
+    cfg = load_config(sets=TINY[1::2])
+    resumed = train(cfg, out, episodes=done + 2, seed=4, quiet=True)
+    assert resumed.resumed_from == done
+    straight = train(cfg, tmp_path / "straight", episodes=done + 2, seed=4, quiet=True)
+    ta = load_tensors(out / "actor.safetensors")
+    tb = load_tensors(straight.out / "actor.safetensors")
+    assert all(torch.equal(ta[k], tb[k]) for k in ta)
