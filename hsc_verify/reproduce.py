@@ -494,6 +494,14 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     results: dict[str, dict[str, Any]] = {}
     rc = run_crosscheck(cfg, out / "crosscheck", quiet=quiet)
     results["crosscheck"] = {"passed": rc == 0, "report": "crosscheck/crosscheck.md"}
+    from .evaluate import evaluate
+
+    ev = evaluate(cfg, None, out / "evaluate", progress=False)
+    n_ok = sum(c["holds"] for c in ev["claims"])
+    # the paper's Figs 9/10 claims are findings: a failing one is reported, not an error
+    results["evaluate (Figs 9, 10)"] = {
+        "passed": True, "report": "evaluate/evaluation.md",
+        "summary": f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)"}
     for name, fn in (("stability", stability_report), ("passivity", passivity_report)):
         ok, secs, meta = fn(cfg, out / name, quiet=quiet)
         n = sum(len(sec.checks) for sec in secs)
@@ -501,14 +509,17 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
         results[name] = {"passed": ok, "checks": n, "failed": nfail,
                          "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
     for name, r in results.items():
-        print(f"{name}: {'all checks passed' if r['passed'] else 'CHECKS FAILED'}; "
-              f"wrote {out / r['report']}")
-    lines = ["", "## Cross-check, stability and passivity reports", "",
+        verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
+        print(f"{name}: {verdict}; wrote {out / r['report']}")
+    lines = ["", "## Figs 9–10, cross-check, stability and passivity reports", "",
              "| report | verdict | link |", "|---|---|---|"]
     for name, r in results.items():
-        extra = f" ({r['checks']} checks, {r['failed']} failed)" if "checks" in r else ""
-        lines.append(f"| {name} | {'✓ all pass' if r['passed'] else '✗ failures'}{extra} | "
-                     f"[{r['report']}]({r['report']}) |")
+        if "summary" in r:
+            verdict = r["summary"]
+        else:
+            extra = f" ({r['checks']} checks, {r['failed']} failed)" if "checks" in r else ""
+            verdict = ("✓ all pass" if r["passed"] else "✗ failures") + extra
+        lines.append(f"| {name} | {verdict} | [{r['report']}]({r['report']}) |")
     md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
     atomic_write_text(out / "reproduce.md", md)
     payload["reports"] = results
