@@ -206,6 +206,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     hold = setup.cfg["adapt.hold_steps"]
     cur_w = float(w_ar)
     wg = setup.weighted(w_H, setup.automation(cur_w))
+    coefA, GtPhi = wg.coef * A_off, wg.GtPhi
     KT = setup.params.K_T
     Phi = game.Phi
     ui = np.empty((M, 2))
@@ -221,10 +222,11 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
                                              "tau_T": KT * (win[:, 0] - win[:, 2]),
                                              "w_AR": cur_w, "w_hr": w_H.w_R, "setup": setup}))
             wg = setup.weighted(w_H, setup.automation(cur_w))
+            coefA, GtPhi = wg.coef * A_off, wg.GtPhi
         if not linear:
             Sig[j] = path_shape(sc, X + kpred)
             SG[j] = Sig[j] @ game.G
-        b = wg.rhs_sigma(SG[j], x, A_off)
+        b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A_off)
         if fast:
             res: NashResult = solver.solve_rhs(wg, b)
         else:
@@ -232,7 +234,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
             res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
         U = res.U
         if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
-                or not np.isfinite(U).all():
+                or not math.isfinite(U @ U):  # NaN or inf anywhere (or |U| > 1e154)
             detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
             st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
                 else Status.NONFINITE
@@ -253,7 +255,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
             X = bX[-1]
         xs[k0:k0 + spu] = bx
         x = bx[-1]
-        if not np.isfinite(x).all():  # linear: non-finite anywhere in the block ends here
+        if not math.isfinite(x @ x):  # linear: non-finite anywhere in the block ends here
             raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
         if progress is not None:
             progress(j + 1, M)
