@@ -234,7 +234,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
             res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
         U = res.U
         if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
-                or not math.isfinite(U @ U):  # NaN or inf anywhere (or |U| > 1e154)
+                or not np.isfinite(U).all():
             detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
             st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
                 else Status.NONFINITE
@@ -255,7 +255,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
             X = bX[-1]
         xs[k0:k0 + spu] = bx
         x = bx[-1]
-        if not math.isfinite(x @ x):  # linear: non-finite anywhere in the block ends here
+        if not math.isfinite(x @ x):  # non-finite (or |x| > 1e154): the plant blew up
             raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
         if progress is not None:
             progress(j + 1, M)
