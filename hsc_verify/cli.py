@@ -8,6 +8,7 @@ status 3; ``crosscheck`` exits 1 when a check fails.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
 from collections.abc import Sequence
@@ -219,36 +220,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = _load(args)
         if args.command == "simulate":
             return _simulate(args, cfg)
+        if args.command == "train":
+            return _train(args, cfg)
         if args.command == "crosscheck":
             from .crosscheck import run_crosscheck
 
             return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
-        if args.command == "map":
-            from .maps import map_command
-
-            return map_command(cfg, args)
-        if args.command == "reproduce":
-            from .reproduce import reproduce_command
-
-            return reproduce_command(cfg, args)
-        if args.command == "stability":
-            from .stability import stability_command
-
-            return stability_command(cfg, args)
-        if args.command == "passivity":
-            from .passivity import passivity_command
-
-            return passivity_command(cfg, args)
-        if args.command == "train":
-            return _train(args, cfg)
-        if args.command == "evaluate":
-            from .evaluate import evaluate_command
-
-            return evaluate_command(cfg, args)
         if args.command == "benchmark":
             from .benchmark import run_benchmark
 
             return run_benchmark(cfg, repeat=args.repeat, out=args.out)
+        # the rest: hsc_verify.<module>.<command>_command(cfg, args), imported on demand
+        module = {"map": "maps"}.get(args.command, args.command)
+        command = getattr(importlib.import_module(f".{module}", __package__),
+                          f"{args.command}_command")
+        return command(cfg, args)
     except ConfigError as exc:
         sys.stderr.write(f"hsc-verify: error: {exc}\n")
         return 2
@@ -262,7 +248,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             sys.stderr.write(f"hsc-verify: error: {exc}\n")
             return 3
         raise
-    return 0
 
 
 if __name__ == "__main__":
