@@ -7,6 +7,7 @@ j = 0..N/steps_per_update - 1 at plant steps k = j * steps_per_update.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -20,7 +21,7 @@ from .plant import IY, LinearPlant, linear_plant, zoh
 from .scenario import clearance_metrics, path_shape, preferred_path
 from .solvers.status import NashResult, SolverError, Status
 
-__all__ = ["LinearStepper", "RunResult", "Setup", "run", "simulate"]
+__all__ = ["LinearStepper", "RunResult", "Setup", "SteppedRun", "Window", "run", "simulate"]
 
 
 class Stepper(Protocol):
@@ -145,6 +146,272 @@ class RunResult:
         return self.x[:, IY]
 
 
+@dataclass(frozen=True)
+class Window:
+    """The samples and updates of one window of plant steps [k0, k1).
+
+    Attributes
+    ----------
+    k0, k1
+        First plant step of the window and the step after its last.
+    x
+        (k1 - k0, 8) states after plant steps k0 + 1..k1.
+    tau_T
+        (k1 - k0,) torque-sensor readings K_T (theta_SW - theta_S), N m.
+    J
+        (n_updates, 2) equilibrium costs J_H*, J_A* of the window's updates.
+    w_AR
+        The automation's weight in force during the window.
+    """
+
+    k0: int
+    k1: int
+    x: np.ndarray
+    tau_T: np.ndarray
+    J: np.ndarray
+    w_AR: float
+
+
+class SteppedRun:
+    """The closed loop of one mode, advanced a window of plant steps at a time.
+
+    This is the one closed-loop engine: :func:`run` drives it (with an optional
+    adaptation policy between windows), and the reinforcement-learning
+    environment drives it decision by decision.
+
+    Parameters
+    ----------
+    setup
+        The mode's built model.
+    solver
+        Equilibrium solver (default: a new :class:`~hsc_verify.solvers.exact.ExactSolver`);
+        ``solve_rhs(wg, b)`` is used when it has one, else ``solve(wg, d)``.
+    plant
+        ``"linear"`` (exact ZOH; the path windows are known in advance) or
+        ``"nonlinear"`` (the simulator of :mod:`hsc_verify.nonlinear`).
+    weighted
+        Provider of the weighted game of a weight pair. Default: a private
+        cache of ``cache_size`` entries, least recently used evicted (a
+        continuous policy makes a new weight at every decision); :func:`run`
+        passes the Setup's cache, which keeps factorisations across runs.
+    cache_size
+        Size of the default cache.
+    """
+
+    def __init__(self, setup: Setup, solver: Any = None, plant: str = "linear",
+                 weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
+                 cache_size: int = 64) -> None:
+        if solver is None:
+            from .solvers.exact import ExactSolver
+
+            solver = ExactSolver()
+        self.setup = setup
+        self.solver = solver
+        self.plant = plant
+        self.cache_size = int(cache_size)
+        self._provider = weighted
+        mpc, sc, game = setup.mpc, setup.scenario, setup.game
+        self.spu = mpc.steps_per_update
+        self.n_steps = setup.n_steps
+        self.n_updates = self.n_steps // self.spu
+        M, Np = self.n_updates, mpc.n_predict
+        self._kpred = np.arange(1, Np + 1) * mpc.dt * setup.params.v_x
+        self._stepper = setup.make_stepper(plant)
+        self._linear = plant == "linear"
+        if self._linear:  # X is known in advance: every path window at once
+            Xu = setup.params.v_x * mpc.sim_dt * self.spu * np.arange(M)
+            self._Sig0 = path_shape(sc, Xu[:, None] + self._kpred[None, :])
+            self._SG0 = self._Sig0 @ game.G
+            self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
+            self._P, self._Q = self._stepper.block_matrices()
+        self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
+        self._fast = hasattr(solver, "solve_rhs")
+        self.w_H: Weights | None = None
+
+    # ------------------------------------------------------------------ state
+    def reset(self, w_hr: float | Weights, w_ar: float) -> None:
+        """Start a run: zero state at X = 0, human weights ``w_hr``, automation ``w_ar``."""
+        s = self.setup
+        self.w_H = w_hr if isinstance(w_hr, Weights) else s.human(float(w_hr))
+        self.solver.reset()
+        M, N, nc, Np = self.n_updates, self.n_steps, s.mpc.n_control, s.mpc.n_predict
+        self.k = 0
+        self.x, X0 = self._stepper.reset()
+        self._X = float(X0)
+        self._xs = np.empty((N, 8))
+        if self._linear:
+            self._Xs, self._Sig, self._SG = self._Xs0, self._Sig0, self._SG0
+        else:
+            self._Xs = np.empty(N)
+            self._Sig = np.empty((M, Np))
+            self._SG = np.empty((M, 2 * nc))
+        self._X0s = np.empty((M, 8))
+        self._Bs = np.empty((M, 2 * nc))
+        self._Us = np.empty((M, 2 * nc))
+        self._resid = np.full(M, np.nan)
+        self._stime = np.empty(M)
+        self._wars = np.empty(M)
+        self._J = np.empty((M, 2))
+        self._ui = np.empty((M, 2))
+        self.w_AR = float(w_ar)
+
+    @property
+    def done(self) -> bool:
+        """True when all N plant steps have been taken."""
+        return self.k >= self.n_steps
+
+    @property
+    def X(self) -> float:
+        """Longitudinal position after plant step k, m (0 at the start)."""
+        if self._linear:
+            return float(self._Xs[self.k - 1]) if self.k > 0 else 0.0
+        return self._X
+
+    def _weighted(self, w_ar: float) -> WeightedGame:
+        assert self.w_H is not None
+        w_A = self.setup.automation(w_ar)
+        if self._provider is not None:
+            return self._provider(self.w_H, w_A)
+        key = (self.w_H, w_A)
+        wg = self._games.get(key)
+        if wg is None:
+            wg = self.setup.game.weighted(*key)
+            self._games[key] = wg
+            if len(self._games) > self.cache_size:
+                self._games.popitem(last=False)
+        else:
+            self._games.move_to_end(key)
+        return wg
+
+    # ---------------------------------------------------------------- advance
+    def advance(self, n_steps: int, w_ar: float | None = None,
+                progress: Callable[[int, int], None] | None = None) -> Window:
+        """Take ``n_steps`` plant steps (a whole number of updates; fewer at the end).
+
+        Parameters
+        ----------
+        n_steps
+            Plant steps to take; fewer are taken when the run ends first.
+        w_ar
+            The automation's weight from the first update of this window on
+            (None keeps the current one).
+        progress
+            Called as ``progress(updates done, total)`` after each update.
+
+        Raises
+        ------
+        SolverError
+            When an update's solve fails or the plant state becomes non-finite.
+        """
+        if self.w_H is None:
+            raise RuntimeError("call reset() before advance()")
+        if self.done:
+            raise RuntimeError("the run has ended; call reset()")
+        spu = self.spu
+        if n_steps <= 0 or n_steps % spu:
+            raise ValueError(f"n_steps = {n_steps}: must be a positive multiple of {spu}")
+        if w_ar is not None:
+            self.w_AR = float(w_ar)
+        wg = self._weighted(self.w_AR)
+        s = self.setup
+        nc, M = s.mpc.n_control, self.n_updates
+        A_off = s.scenario.offset
+        game = s.game
+        Phi = game.Phi
+        coefA, GtPhi = wg.coef * A_off, wg.GtPhi
+        linear, fast, solver = self._linear, self._fast, self.solver
+        xs, Sig, SG, ui = self._xs, self._Sig, self._SG, self._ui
+        X0s, Bs, Us = self._X0s, self._Bs, self._Us
+        if linear:
+            P, Q = self._P, self._Q
+        k0 = self.k
+        j0 = k0 // spu
+        j1 = min(M, (k0 + n_steps) // spu)
+        x, X = self.x, self._X
+        for j in range(j0, j1):
+            if not linear:
+                Sig[j] = path_shape(s.scenario, X + self._kpred)
+                SG[j] = Sig[j] @ game.G
+            b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A_off)
+            if fast:
+                res: NashResult = solver.solve_rhs(wg, b)
+            else:
+                r_L = A_off * Sig[j]
+                res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
+            U = res.U
+            if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
+                    or not np.isfinite(U).all():
+                detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
+                st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
+                    else Status.NONFINITE
+                raise SolverError(getattr(solver, "name", "solver"), j, st, detail)
+            X0s[j] = x
+            Bs[j] = b
+            Us[j] = U
+            self._wars[j] = self.w_AR
+            self._stime[j] = res.solve_time
+            self._resid[j] = res.residual_norm
+            uj = ui[j]
+            uj[0], uj[1] = U[0], U[nc]
+            kj = j * spu
+            if linear:  # the whole block of ZOH steps is one product
+                bx = (P @ x + Q @ uj).reshape(spu, 8)
+            else:
+                bx, bX = self._stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
+                self._Xs[kj:kj + spu] = bX
+                X = float(bX[-1])
+            xs[kj:kj + spu] = bx
+            x = bx[-1]
+            if not math.isfinite(x @ x):  # non-finite (or |x| > 1e154): the plant blew up
+                raise SolverError("plant", j, Status.NONFINITE,
+                                  "state after the update's plant steps")
+            if progress is not None:
+                progress(j + 1, M)
+        self.x, self._X = x, X
+        k1 = j1 * spu
+        self.k = k1
+        rows = slice(j0, j1)
+        self._J[rows] = wg.costs_batch(Us[rows], X0s[rows] @ Phi.T, A_off * Sig[rows])
+        win = xs[k0:k1]
+        return Window(k0, k1, win, s.params.K_T * (win[:, 0] - win[:, 2]), self._J[rows],
+                      self.w_AR)
+
+    # ----------------------------------------------------------------- result
+    def result(self, certify: bool = False) -> RunResult:
+        """The finished run as a :class:`RunResult` with its metrics.
+
+        Parameters
+        ----------
+        certify
+            Compute every update's KKT residual and Nash gap (batched per
+            weight set, exact per-agent best responses); otherwise NaN.
+        """
+        if not self.done:
+            raise RuntimeError(f"the run is at plant step {self.k} of {self.n_steps}")
+        s = self.setup
+        N, M = self.n_steps, self.n_updates
+        assert self.w_H is not None
+        J = self._J.copy()
+        kkt = np.full(M, np.nan)
+        gap = np.full(M, np.nan)
+        if certify:
+            S = self._X0s @ s.game.Phi.T
+            R = s.scenario.offset * self._Sig
+            for w in np.unique(self._wars):
+                rows = np.flatnonzero(self._wars == w)
+                g = self._weighted(float(w))
+                J[rows], kkt[rows], gap[rows] = g.certify_batch(
+                    self._Us[rows], S[rows], R[rows], self._Bs[rows])
+        xs = self._xs.copy()
+        tau = s.params.K_T * (xs[:, 0] - xs[:, 2])
+        t = np.arange(1, N + 1) * s.mpc.sim_dt
+        out = RunResult(t, xs, self._Xs.copy(), tau, np.repeat(self._ui, self.spu, axis=0),
+                        np.arange(M) * s.mpc.dt, J, kkt, gap, self._resid.copy(),
+                        self._stime.copy(), self._Us.copy(), self._wars.copy())
+        out.metrics = metrics(s, out, self.w_H)
+        return out
+
+
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: str = "linear",
         certify: bool = True, policy: Any = None, progress: Callable[[int, int], None] | None = None
         ) -> RunResult:
@@ -168,7 +435,9 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         Compute every update's KKT residual and Nash gap (batched after the run).
     policy
         None (fixed weights) or an object with ``decide(k, info) -> w_AR``,
-        called every ``adapt.hold_steps`` plant steps.
+        called every ``adapt.hold_steps`` plant steps; ``info`` holds the
+        state ``x``, position ``X``, the window's ``tau_T``, the current
+        ``w_AR``, the human's ``w_hr`` and the ``setup``.
     progress
         Called as ``progress(done, total)`` after each update.
 
@@ -177,110 +446,20 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     SolverError
         When an update's solve fails (names the update and the cause).
     """
-    mpc, sc, game = setup.mpc, setup.scenario, setup.game
-    spu = mpc.steps_per_update
-    N = setup.n_steps
-    M = N // spu
-    Np, nc = mpc.n_predict, mpc.n_control
-    w_H = w_hr if isinstance(w_hr, Weights) else setup.human(w_hr)
-    stepper = setup.make_stepper(plant)
-    x, X = stepper.reset()
-    solver.reset()
-    fast = hasattr(solver, "solve_rhs")
-    A_off = sc.offset
-    xs = np.empty((N, 8))
-    Xs = np.empty(N)
-    X0s = np.empty((M, 8))
-    Sig = np.empty((M, Np))
-    SG = np.empty((M, 2 * nc))
-    Bs = np.empty((M, 2 * nc))
-    resid = np.full(M, np.nan)
-    stime = np.empty(M)
-    Us = np.empty((M, 2 * nc))
-    wars = np.empty(M)
-    kpred = np.arange(1, Np + 1) * mpc.dt * setup.params.v_x
-    if plant == "linear":  # X is known in advance: all path windows at once
-        Xu = setup.params.v_x * mpc.sim_dt * spu * np.arange(M)
-        Sig[:] = path_shape(sc, Xu[:, None] + kpred[None, :])
-        SG[:] = Sig @ game.G
-    hold = setup.cfg["adapt.hold_steps"]
-    cur_w = float(w_ar)
-    wg = setup.weighted(w_H, setup.automation(cur_w))
-    coefA, GtPhi = wg.coef * A_off, wg.GtPhi
-    KT = setup.params.K_T
-    Phi = game.Phi
-    ui = np.empty((M, 2))
-    linear = plant == "linear"
-    if linear:
-        P_blk, Q_blk = stepper.block_matrices()
-    for j in range(M):
-        k0 = j * spu
-        if policy is not None and k0 > 0 and k0 % hold == 0:
-            win = xs[k0 - hold:k0]
-            X_k0 = setup.params.v_x * mpc.sim_dt * k0 if linear else X  # X after step k0
-            cur_w = float(policy.decide(k0, {"x": x, "X": X_k0,
-                                             "tau_T": KT * (win[:, 0] - win[:, 2]),
-                                             "w_AR": cur_w, "w_hr": w_H.w_R, "setup": setup}))
-            wg = setup.weighted(w_H, setup.automation(cur_w))
-            coefA, GtPhi = wg.coef * A_off, wg.GtPhi
-        if not linear:
-            Sig[j] = path_shape(sc, X + kpred)
-            SG[j] = Sig[j] @ game.G
-        b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A_off)
-        if fast:
-            res: NashResult = solver.solve_rhs(wg, b)
-        else:
-            r_L = A_off * Sig[j]
-            res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
-        U = res.U
-        if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
-                or not np.isfinite(U).all():
-            detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
-            st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
-                else Status.NONFINITE
-            raise SolverError(getattr(solver, "name", "solver"), j, st, detail)
-        X0s[j] = x
-        Bs[j] = b
-        Us[j] = U
-        wars[j] = cur_w
-        stime[j] = res.solve_time
-        resid[j] = res.residual_norm
-        uj = ui[j]
-        uj[0], uj[1] = U[0], U[nc]
-        if linear:  # the whole block of ZOH steps is one product (LinearStepper.advance)
-            bx = (P_blk @ x + Q_blk @ uj).reshape(spu, 8)
-        else:
-            bx, bX = stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
-            Xs[k0:k0 + spu] = bX
-            X = bX[-1]
-        xs[k0:k0 + spu] = bx
-        x = bx[-1]
-        if not math.isfinite(x @ x):  # non-finite (or |x| > 1e154): the plant blew up
-            raise SolverError("plant", j, Status.NONFINITE, "state after the update's plant steps")
-        if progress is not None:
-            progress(j + 1, M)
-    if linear:
-        Xs[:] = setup.params.v_x * mpc.sim_dt * np.arange(1, N + 1)
-    X = float(X)
-    tau = KT * (xs[:, 0] - xs[:, 2])
-    intents = np.repeat(ui, spu, axis=0)
-    J = np.empty((M, 2))
-    kkt = np.full(M, np.nan)
-    gap = np.full(M, np.nan)
-    S = X0s @ Phi.T
-    R = A_off * Sig
-    for w in np.unique(wars):
-        rows = np.flatnonzero(wars == w)
-        g = setup.weighted(w_H, setup.automation(float(w)))
-        if certify:
-            J[rows], kkt[rows], gap[rows] = g.certify_batch(Us[rows], S[rows], R[rows], Bs[rows])
-        else:
-            J[rows] = g.costs_batch(Us[rows], S[rows], R[rows])
-    t = np.arange(1, N + 1) * mpc.sim_dt
-    out = RunResult(t, xs, Xs, tau, intents, np.arange(M) * mpc.dt, J, kkt, gap, resid,
-                    stime, Us, wars)
-    out.metrics = metrics(setup, out, w_H)
-    return out
+    sr = SteppedRun(setup, solver, plant, weighted=setup.weighted)
+    sr.reset(w_hr, w_ar)
+    if policy is None:
+        sr.advance(sr.n_steps, progress=progress)
+    else:
+        hold = setup.cfg["adapt.hold_steps"]
+        win = sr.advance(hold, progress=progress)
+        while not sr.done:
+            assert sr.w_H is not None
+            w = float(policy.decide(sr.k, {"x": sr.x, "X": sr.X, "tau_T": win.tau_T,
+                                           "w_AR": sr.w_AR, "w_hr": sr.w_H.w_R,
+                                           "setup": setup}))
+            win = sr.advance(hold, w, progress)
+    return sr.result(certify)
 
 
 def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:

@@ -65,10 +65,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .closedloop import Setup
+from .closedloop import Setup, SteppedRun, Window
 from .config import Config, load_config
 from .params import MODES, Impedances
-from .stepwise import SteppedRun, Window
 
 __all__ = [
     "FEATURES",

@@ -32,11 +32,10 @@ import numpy as np
 
 from .atomic import atomic_write_text
 from .checkpoint import write_json
-from .closedloop import RunResult, Setup, run
+from .closedloop import RunResult, Setup, Window, run
 from .config import Config, models_dir
 from .env import HELD_OUT_W_HR, EpisodeDistribution, window_reward
 from .params import MODES
-from .stepwise import Window
 
 __all__ = ["CASES", "POLICIES", "evaluate", "evaluate_command", "run_case"]
 

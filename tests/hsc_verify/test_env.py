@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.env` and :mod:`hsc_verify.stepwise`.
+"""Tests of :mod:`hsc_verify.env` and :mod:`hsc_verify.closedloop`.
 
 Oracles: Gymnasium's own ``check_env``; :func:`hsc_verify.closedloop.run` (the
 window-by-window loop must reproduce it bit for bit with the same decisions);
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from hsc_verify.closedloop import Setup, run
+from hsc_verify.closedloop import Setup, SteppedRun, run
 from hsc_verify.env import (
     FEATURES,
     HELD_OUT_W_HR,
@@ -25,7 +25,6 @@ from hsc_verify.env import (
 )
 from hsc_verify.params import MODES
 from hsc_verify.solvers.exact import ExactSolver
-from hsc_verify.stepwise import SteppedRun
 
 
 @pytest.fixture(scope="module")
