@@ -57,19 +57,11 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
     res["run_ratio_clarabel_over_exact"] = runs["clarabel"] / runs["exact"]
     # per-update timings along the reference trajectory's updates
     wg = setup.weighted(setup.human(w_hr), setup.automation(w_ar))
-    from .game import UpdateData
-    from .scenario import path_shape
+    from .closedloop import run_update_data
     from .solvers.clarabel_qp import ClarabelSolver
     from .solvers.exact import ExactSolver
 
-    kpred = np.arange(1, setup.mpc.n_predict + 1) * setup.mpc.dt * setup.params.v_x
-    upd = []
-    for j in range(0, len(ref.t_update), 5):
-        k = j * setup.mpc.steps_per_update
-        x0 = np.zeros(8) if k == 0 else ref.x[k - 1]
-        X0 = 0.0 if k == 0 else ref.X[k - 1]
-        rL = setup.scenario.offset * path_shape(setup.scenario, X0 + kpred)
-        upd.append(UpdateData(setup.game.Phi @ x0, -rL, rL))
+    upd = run_update_data(setup, ref, 5)
     per: dict[str, float] = {}
 
     inner: list[float] = []

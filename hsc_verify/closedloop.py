@@ -21,7 +21,8 @@ from .plant import IY, LinearPlant, linear_plant, zoh
 from .scenario import clearance_metrics, path_shape, preferred_path
 from .solvers.status import NashResult, SolverError, Status
 
-__all__ = ["LinearStepper", "RunResult", "Setup", "SteppedRun", "Window", "run", "simulate"]
+__all__ = ["LinearStepper", "RunResult", "Setup", "SteppedRun", "Window", "run",
+           "run_update_data", "simulate"]
 
 
 class Stepper(Protocol):
@@ -99,6 +100,16 @@ class Setup:
         if wg is None:
             wg = self._games[key] = self.game.weighted(w_H, w_A)
         return wg
+
+    @property
+    def prediction_X(self) -> np.ndarray:
+        """Offsets v_x k dt (k = 1..N_p) of the prediction points from X0, m."""
+        return np.arange(1, self.mpc.n_predict + 1) * self.mpc.dt * self.params.v_x
+
+    def update_data(self, x0: np.ndarray, X0: float) -> UpdateData:
+        """The game data of an update at lateral state x0 and position X0 (m)."""
+        r_L = self.scenario.offset * path_shape(self.scenario, X0 + self.prediction_X)
+        return UpdateData(self.game.Phi @ x0, -r_L, r_L)
 
     @property
     def n_steps(self) -> int:
@@ -214,8 +225,8 @@ class SteppedRun:
         self.spu = mpc.steps_per_update
         self.n_steps = setup.n_steps
         self.n_updates = self.n_steps // self.spu
-        M, Np = self.n_updates, mpc.n_predict
-        self._kpred = np.arange(1, Np + 1) * mpc.dt * setup.params.v_x
+        M = self.n_updates
+        self._kpred = setup.prediction_X
         self._stepper = setup.make_stepper(plant)
         self._linear = plant == "linear"
         if self._linear:  # X is known in advance: every path window at once
@@ -460,6 +471,18 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
                                            "setup": setup}))
             win = sr.advance(hold, w, progress)
     return sr.result(certify)
+
+
+def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateData]:
+    """The game data (state, paths) of every ``every``-th update of a finished run."""
+    out = []
+    for j in range(0, len(r.t_update), every):
+        k = j * setup.mpc.steps_per_update
+        if k == 0:
+            out.append(setup.update_data(np.zeros(8), 0.0))
+        else:
+            out.append(setup.update_data(r.x[k - 1], float(r.X[k - 1])))
+    return out
 
 
 def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:

@@ -9,12 +9,11 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ..closedloop import RunResult, Setup, make_solver
+from ..closedloop import RunResult, Setup, make_solver, run_update_data
 from ..closedloop import run as closed_run
 from ..config import Config, load_config
 from ..game import UpdateData
 from ..params import MODES
-from ..scenario import path_shape
 from ..solvers.clarabel_qp import solve_box_qp_clarabel
 from ..solvers.exact import ExactSolver
 from .checks import Check, Section
@@ -28,16 +27,7 @@ REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.
 
 def sample_updates(setup: Setup, r: RunResult, every: int = 10) -> list[UpdateData]:
     """Update data (state, paths) at every ``every``-th update of a run."""
-    sc, mpc = setup.scenario, setup.mpc
-    kpred = np.arange(1, mpc.n_predict + 1) * mpc.dt * setup.params.v_x
-    out = []
-    for j in range(0, len(r.t_update), every):
-        k = j * mpc.steps_per_update
-        x0 = np.zeros(8) if k == 0 else r.x[k - 1]
-        X0 = 0.0 if k == 0 else float(r.X[k - 1])
-        rL = sc.offset * path_shape(sc, X0 + kpred)
-        out.append(UpdateData(setup.game.Phi @ x0, -rL, rL))
-    return out
+    return run_update_data(setup, r, every)
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:

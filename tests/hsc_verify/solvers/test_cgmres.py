@@ -26,7 +26,6 @@ from hypothesis import strategies as st
 from hsc_verify.closedloop import Setup, make_solver, run
 from hsc_verify.config import ConfigError, load_config
 from hsc_verify.game import UpdateData, WeightedGame
-from hsc_verify.scenario import paths
 from hsc_verify.solvers.cgmres import CGMRESSettings, CGMRESSolver, GMRESWorkspace, gmres
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.status import SolverError, Status
@@ -50,10 +49,7 @@ def _setup(mode: str, bounded: bool) -> Setup:
 
 
 def _data(setup: Setup, x: np.ndarray, X0: float) -> UpdateData:
-    mpc = setup.mpc
-    kpred = np.arange(1, mpc.n_predict + 1) * mpc.dt * setup.params.v_x
-    rR, rL = paths(setup.scenario, X0 + kpred)
-    return UpdateData(setup.game.Phi @ x, rR, rL)
+    return setup.update_data(x, X0)
 
 
 def _exact_gmres_settings(**kw) -> CGMRESSettings:
