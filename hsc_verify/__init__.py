@@ -8,11 +8,13 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .closedloop import RunResult, Setup, run, simulate
 from .config import Config, ConfigError, load_config
-from .game import Certificate, HorizonGame, UpdateData, WeightedGame
+from .game.horizon import HorizonGame
+from .game.potential import Certificate, UpdateData, WeightedGame
 from .params import MODES, Impedances, MPCSettings, PlantParams, Scenario, Weights
-from .plant import LinearPlant, linear_plant, zoh
+from .plant.discrete import zoh
+from .plant.linear import LinearPlant, linear_plant
+from .sim.engine import RunResult, Setup, run, simulate
 
 __all__ = [
     "MODES",

@@ -17,7 +17,17 @@ from typing import Any, NoReturn
 from .config import Config, ConfigError, load_config
 from .params import MODES
 
-__all__ = ["main"]
+__all__ = ["COMMANDS", "main"]
+
+#: The report commands: name -> "module:function" (relative to the package),
+#: each called as ``function(cfg, args)`` and imported only when used.
+COMMANDS: dict[str, str] = {
+    "map": "maps.sweep:map_command",
+    "reproduce": "reports.reproduce:reproduce_command",
+    "stability": "analysis.stability:stability_command",
+    "passivity": "analysis.passivity:passivity_command",
+    "evaluate": "reports.evaluate:evaluate_command",
+}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -151,13 +161,13 @@ def _load(args: argparse.Namespace) -> Config:
 
 
 def _simulate(args: argparse.Namespace, cfg: Config) -> int:
-    from .closedloop import Setup, finite_or_none, make_solver, run
     from .params import Weights
+    from .sim.engine import Setup, finite_or_none, make_solver, run
 
     policy_name = args.policy or cfg["adapt.policy"]
     policy = None
     if policy_name != "fixed":
-        from .adaptation import make_policy  # issue 5
+        from .adapt.policies import make_policy
 
         policy = make_policy(policy_name, cfg, args.checkpoint)
     setup = Setup.build(cfg, args.mode)
@@ -171,7 +181,7 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
                            "solver": args.solver, "plant": args.plant, "policy": policy_name}
     out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
     if args.plot:
-        from .plotting import plot_run
+        from .reports.plots import plot_run
 
         plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={w_H.w_R:g}, w_AR={w_ar:g}, "
                  f"{args.solver}, {args.plant} plant")
@@ -184,7 +194,7 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
 
 
 def _train(args: argparse.Namespace, cfg: Config) -> int:
-    from .ddpg import train
+    from .adapt.ddpg import train
 
     r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet)
     ev = r.final_eval or {}
@@ -212,7 +222,7 @@ def _bar():
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .blas import set_blas_threads
+    from .util.blas import set_blas_threads
 
     # every product here is small (40 x 40): BLAS threads only add synchronisation
     set_blas_threads(1)
@@ -223,17 +233,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "train":
             return _train(args, cfg)
         if args.command == "crosscheck":
-            from .crosscheck import run_crosscheck
+            from .reports.crosscheck import run_crosscheck
 
             return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
         if args.command == "benchmark":
-            from .benchmark import run_benchmark
+            from .reports.benchmark import run_benchmark
 
             return run_benchmark(cfg, repeat=args.repeat, out=args.out)
-        # the rest: hsc_verify.<module>.<command>_command(cfg, args), imported on demand
-        module = {"map": "maps"}.get(args.command, args.command)
-        command = getattr(importlib.import_module(f".{module}", __package__),
-                          f"{args.command}_command")
+        # the rest: the report module's command, imported on demand
+        module, func = COMMANDS[args.command].split(":")
+        command = getattr(importlib.import_module(f".{module}", __package__), func)
         return command(cfg, args)
     except ConfigError as exc:
         sys.stderr.write(f"hsc-verify: error: {exc}\n")

@@ -12,7 +12,7 @@ test a controller of their own against the same invariants::
 Every strategy yields objects that pass the configuration rules (physically
 valid values, in SI units).
 
-For convention maps (``hsc_verify.maps``)::
+For convention maps (``hsc_verify.maps.sweep``)::
 
     from hsc_verify.testing import map_overrides, symmetric_weight_axes, weight_axes
 

@@ -8,9 +8,9 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 
-from hsc_verify.benchmark import run_benchmark
 from hsc_verify.config import load_config
-from hsc_verify.scriptargs import parse_dataclass_args
+from hsc_verify.reports.benchmark import run_benchmark
+from hsc_verify.util.scriptargs import parse_dataclass_args
 
 
 @dataclass(frozen=True)

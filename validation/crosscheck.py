@@ -9,8 +9,8 @@ import sys
 from dataclasses import dataclass
 
 from hsc_verify.config import load_config
-from hsc_verify.crosscheck import run_crosscheck
-from hsc_verify.scriptargs import parse_dataclass_args
+from hsc_verify.reports.crosscheck import run_crosscheck
+from hsc_verify.util.scriptargs import parse_dataclass_args
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ stationarity residual is (game.md)
 
     F(U; d) = [grad_{U_H} J_H / q_H ; grad_{U_A} J_A / q_A] / 2 = M U - b(d),
 
-:meth:`~hsc_verify.game.WeightedGame.residual`, one matrix-vector product with
+:meth:`~hsc_verify.game.potential.WeightedGame.residual`, one matrix-vector product with
 ``b = wg.rhs(d)`` computed once per update.
 
 Bounds: a documented log barrier (not Ohtsuka's dummy inputs)
@@ -125,7 +125,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ..config import SCHEMA, Config, ConfigError
-from ..game import UpdateData, WeightedGame
+from ..game.potential import UpdateData, WeightedGame
 from .exact import ExactSolver
 from .status import NashResult, SolverError, Status
 

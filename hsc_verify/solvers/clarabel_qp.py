@@ -8,7 +8,7 @@ import clarabel
 import numpy as np
 from scipy import sparse
 
-from ..game import UpdateData, WeightedGame
+from ..game.potential import UpdateData, WeightedGame
 from .status import NashResult, Status
 
 __all__ = ["ClarabelSolver", "solve_box_qp_clarabel"]

@@ -2,7 +2,7 @@
 
 Equal to the Clarabel reference to solver precision (tests check 1e-8
 relative); each weight set's reduced factorisations are cached on its
-:class:`~hsc_verify.boxqp.BoxQP`.
+:class:`~hsc_verify.numerics.boxqp.BoxQP`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import time
 
 import numpy as np
 
-from ..boxqp import QPStatus
-from ..game import UpdateData, WeightedGame
+from ..game.potential import UpdateData, WeightedGame
+from ..numerics.boxqp import QPStatus
 from .status import NashResult, Status
 
 __all__ = ["ExactSolver", "StackedSolver"]

@@ -37,7 +37,7 @@ import numpy as np
 from scipy import sparse
 
 from ..config import SCHEMA, Config, ConfigError
-from ..game import UpdateData, WeightedGame
+from ..game.potential import UpdateData, WeightedGame
 from .status import NashResult, Status
 
 __all__ = ["IBRSettings", "IBRSolver", "IBRStudy", "ibr_study"]

@@ -44,7 +44,7 @@ class NashResult:
 
     ``residual_norm`` is the solver's own stationarity measure (|F| for
     C/GMRES, the step for IBR); the independent certificate is computed by
-    :meth:`hsc_verify.game.WeightedGame.certificate`.
+    :meth:`hsc_verify.game.potential.WeightedGame.certificate`.
     """
 
     U: np.ndarray

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.adaptation`: the fixed, rule and ddpg policies.
+"""Tests of :mod:`hsc_verify.adapt.policies`: the fixed, rule and ddpg policies.
 
 Oracles: adaptation.md (eq. 11 typed from the spec: six bands of 1/3 N m on
 [0, 2), 0 from 2 N m on; decisions at k = 200, 400, ... with the previous
@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from hsc_verify.adaptation import (
+from hsc_verify.adapt.policies import (
     DDPGPolicy,
     FixedPolicy,
     RulePolicy,
@@ -23,8 +23,8 @@ from hsc_verify.adaptation import (
     make_policy,
     rule_weight,
 )
-from hsc_verify.closedloop import Setup, run
 from hsc_verify.config import ConfigError
+from hsc_verify.sim.engine import Setup, run
 from hsc_verify.solvers.exact import ExactSolver
 
 EPS = 1e-9
@@ -156,7 +156,7 @@ def test_ddpg_in_run_takes_the_actors_environment_actions(cfg) -> None:
     """The policy inside run() and the actor in the environment see the same observations."""
     import torch
 
-    from hsc_verify.env import AdaptationEnv
+    from hsc_verify.adapt.env import AdaptationEnv
 
     pol = make_policy("ddpg", cfg)
     env = AdaptationEnv(cfg)

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.boxqp`: the active-set box QP  min 1/2 x'Mx - b'x, |x| <= t.
+"""Tests of :mod:`hsc_verify.numerics.boxqp`: the active-set box QP  min 1/2 x'Mx - b'x, |x| <= t.
 
 Oracles, strongest first:
 
@@ -27,7 +27,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hsc_verify.boxqp import BoxQP, BoxQPResult, QPStatus
+from hsc_verify.numerics.boxqp import BoxQP, BoxQPResult, QPStatus
 from hsc_verify.solvers.clarabel_qp import solve_box_qp_clarabel
 from tests.tolerances import (
     QP_ENUM_RTOL,

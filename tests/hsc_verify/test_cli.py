@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hsc_verify import cli as cli_module
-from hsc_verify import closedloop
+from hsc_verify.sim import engine as closedloop
 from hsc_verify.solvers.status import NashResult, Status
 from tests import reference
 

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.closedloop`: whole runs of the obstacle scenario.
+"""Tests of :mod:`hsc_verify.sim.engine`: whole runs of the obstacle scenario.
 
 Oracles: the reference cases computed by an independent implementation
 (../shared/reference/cases.json, within their stated tolerances); the
@@ -18,10 +18,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hsc_verify.closedloop import LinearStepper, RunResult, Setup, make_solver, run, simulate
 from hsc_verify.config import load_config
 from hsc_verify.params import Impedances
-from hsc_verify.plant import IY, linear_plant, zoh
+from hsc_verify.plant.discrete import zoh
+from hsc_verify.plant.linear import IY, linear_plant
+from hsc_verify.sim.engine import LinearStepper, RunResult, Setup, make_solver, run, simulate
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.status import NashResult, SolverError, Status
 from hsc_verify.testing import conventions, impedances, modes, plant_params, states

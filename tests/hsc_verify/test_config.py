@@ -584,7 +584,7 @@ def test_bad_mode_refused_by_the_library(cfg: Config) -> None:
         Impedances.for_mode(cfg, "sport")
     assert ei.value.key == "--mode"
     assert "'sport'" in str(ei.value) and all(m in str(ei.value) for m in MODES)
-    from hsc_verify.closedloop import Setup
+    from hsc_verify.sim.engine import Setup
 
     with pytest.raises(ConfigError):
         Setup.build(cfg, "sport")

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.conventions`: the interaction classes of the paper's §3.1.
+"""Tests of :mod:`hsc_verify.maps.conventions`: the interaction classes of the paper's §3.1.
 
 Oracles: the definitions of conventions.md written out again here with the
 weights w_L = 1 - w_R spelled out (both alternatives of each condition), the
@@ -15,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hsc_verify.config import load_config
-from hsc_verify.conventions import (
+from hsc_verify.maps.conventions import (
     BOUNDARY_TOL,
     CLASSES,
     class_code,

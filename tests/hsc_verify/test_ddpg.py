@@ -1,4 +1,5 @@
-"""Tests of :mod:`hsc_verify.ddpg`, :mod:`hsc_verify.checkpoint` and :mod:`hsc_verify.evaluate`.
+"""Tests of :mod:`hsc_verify.adapt.ddpg`, :mod:`~hsc_verify.adapt.checkpoint`
+and :mod:`hsc_verify.reports.evaluate`.
 
 Oracles: the DDPG update written out by hand on toy networks (critic target
 y = r + gamma (1 - d) Q_trg(S', pi_trg(S')) from the *target* networks, the
@@ -21,10 +22,8 @@ import numpy as np
 import pytest
 import torch
 
-from hsc_verify.adaptation import default_checkpoint
-from hsc_verify.checkpoint import CheckpointError, load_tensors
-from hsc_verify.config import load_config
-from hsc_verify.ddpg import (
+from hsc_verify.adapt.checkpoint import CheckpointError, load_tensors
+from hsc_verify.adapt.ddpg import (
     Actor,
     Critic,
     DDPGAgent,
@@ -36,7 +35,9 @@ from hsc_verify.ddpg import (
     soft_update,
     train,
 )
-from hsc_verify.env import FEATURES, EpisodeDistribution, ObservationScaling
+from hsc_verify.adapt.env import FEATURES, EpisodeDistribution, ObservationScaling
+from hsc_verify.adapt.policies import default_checkpoint
+from hsc_verify.config import load_config
 
 REPO = Path(__file__).resolve().parents[2]
 COMMITTED_EVAL = REPO / "validation" / "reports" / "evaluate" / "evaluation.json"
@@ -345,7 +346,7 @@ def _close(a, b, rtol: float = 1e-6, atol: float = 1e-9) -> bool:
 
 @needs_default
 def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
-    from hsc_verify.evaluate import evaluate
+    from hsc_verify.reports.evaluate import evaluate
 
     committed = json.loads(COMMITTED_EVAL.read_text())
     res = evaluate(cfg, default_checkpoint(), tmp_path / "ev")

@@ -1,6 +1,6 @@
-"""Tests of :mod:`hsc_verify.env` and :mod:`hsc_verify.closedloop`.
+"""Tests of :mod:`hsc_verify.adapt.env` and :mod:`hsc_verify.sim.engine`.
 
-Oracles: Gymnasium's own ``check_env``; :func:`hsc_verify.closedloop.run` (the
+Oracles: Gymnasium's own ``check_env``; :func:`hsc_verify.sim.engine.run` (the
 window-by-window loop must reproduce it bit for bit with the same decisions);
 adaptation.md's eq. 10 recomputed here plant step by plant step from a
 finished run; the y -> -y mirror symmetry (conventions.md, property 2); the
@@ -15,8 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from hsc_verify.closedloop import Setup, SteppedRun, run
-from hsc_verify.env import (
+from hsc_verify.adapt.env import (
     FEATURES,
     HELD_OUT_W_HR,
     AdaptationEnv,
@@ -24,6 +23,7 @@ from hsc_verify.env import (
     mirror_observation,
 )
 from hsc_verify.params import MODES
+from hsc_verify.sim.engine import Setup, SteppedRun, run
 from hsc_verify.solvers.exact import ExactSolver
 
 

@@ -1,4 +1,6 @@
-"""Tests of :mod:`hsc_verify.game`: condensed prediction, costs, the potential QP, certificates.
+"""Tests of :mod:`hsc_verify.game.horizon` and :mod:`hsc_verify.game.potential`.
+
+Condensed prediction, costs, the potential QP, certificates.
 
 Oracles, strongest first:
 
@@ -26,10 +28,11 @@ from hypothesis import strategies as st
 from scipy.signal import cont2discrete
 
 from hsc_verify.config import load_config
-from hsc_verify.game import Certificate, HorizonGame, UpdateData, WeightedGame
+from hsc_verify.game.horizon import HorizonGame
+from hsc_verify.game.potential import Certificate, UpdateData, WeightedGame
 from hsc_verify.params import MODES, Impedances, MPCSettings, PlantParams, Scenario, Weights
-from hsc_verify.plant import IY, linear_plant
-from hsc_verify.scenario import paths
+from hsc_verify.plant.linear import IY, linear_plant
+from hsc_verify.scenario.obstacle import paths
 from hsc_verify.solvers.clarabel_qp import ClarabelSolver, solve_box_qp_clarabel
 from hsc_verify.solvers.exact import ExactSolver, StackedSolver
 from hsc_verify.solvers.status import Status

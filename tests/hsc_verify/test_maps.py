@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.maps` (and the map figures): conventions.md properties 1-8.
+"""Tests of :mod:`hsc_verify.maps.sweep` (and the map figures): conventions.md properties 1-8.
 
 Oracles:
 
@@ -29,13 +29,11 @@ import pytest
 import xarray as xr
 from hypothesis import given, settings
 
-from hsc_verify import __version__, closedloop
 from hsc_verify import cli as cli_module
-from hsc_verify.blas import blas_threads
-from hsc_verify.closedloop import Setup, run
+from hsc_verify._version import __version__
 from hsc_verify.config import ConfigError, load_config, validate
-from hsc_verify.conventions import CLASSES, interaction_class
-from hsc_verify.maps import (
+from hsc_verify.maps.conventions import CLASSES, interaction_class
+from hsc_verify.maps.sweep import (
     MAP_VARIABLES,
     MIRRORED_SIGN,
     compute_map,
@@ -47,7 +45,9 @@ from hsc_verify.maps import (
     write_netcdf,
 )
 from hsc_verify.params import MODES
-from hsc_verify.scenario import preferred_path
+from hsc_verify.scenario.obstacle import preferred_path
+from hsc_verify.sim import engine as closedloop
+from hsc_verify.sim.engine import Setup, run
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.status import NashResult, SolverError, Status
 from hsc_verify.testing import (
@@ -57,6 +57,7 @@ from hsc_verify.testing import (
     symmetric_weight_axes,
     weight_axes,
 )
+from hsc_verify.util.blas import blas_threads
 from tests import reference
 from tests.tolerances import (
     DUALITY_RTOL,

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.nonlinear` (the CasADi simulator and its NumPy twin).
+"""Tests of :mod:`hsc_verify.plant.nonlinear` (the CasADi simulator and its NumPy twin).
 
 Oracles: the hand-built linear model (plant.py) for the Jacobian identity of
 model.md; the independent NumPy transcription and SciPy's Radau for the
@@ -18,9 +18,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hsc_verify import nonlinear as nl
 from hsc_verify.params import Impedances, PlantParams
-from hsc_verify.plant import INPUTS, IY, OUTPUTS, STATES, linear_plant, zoh
+from hsc_verify.plant import nonlinear as nl
+from hsc_verify.plant.discrete import zoh
+from hsc_verify.plant.linear import INPUTS, IY, OUTPUTS, STATES, linear_plant
 from hsc_verify.testing import impedances, plant_params, states
 from tests import tolerances as tol
 

@@ -13,8 +13,7 @@ from hypothesis import event, given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hsc_verify.params import Impedances, PlantParams
-from hsc_verify.passivity import (
+from hsc_verify.analysis.passivity import (
     DELTA,
     PassivitySettings,
     PortSystem,
@@ -31,7 +30,8 @@ from hsc_verify.passivity import (
     smat,
     svec,
 )
-from hsc_verify.plant import STATES, linear_plant
+from hsc_verify.params import Impedances, PlantParams
+from hsc_verify.plant.linear import STATES, linear_plant
 from hsc_verify.testing import impedances, plant_params
 
 # An exact (closed-form) storage is checked to rounding: |PB - C'| relative to |C| and

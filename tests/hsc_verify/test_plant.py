@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.plant` (the hand-built linear model).
+"""Tests of :mod:`hsc_verify.plant.linear` (the hand-built linear model).
 
 Oracles: model.md's quoted poles and steady-state closed forms, typed in here;
 independent computations of the same quantity (python-control's continuous
@@ -19,7 +19,8 @@ from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
 from hsc_verify.params import Impedances, PlantParams
-from hsc_verify.plant import INPUTS, OUTPUTS, STATES, linear_plant, zoh
+from hsc_verify.plant.discrete import zoh
+from hsc_verify.plant.linear import INPUTS, OUTPUTS, STATES, linear_plant
 from hsc_verify.testing import impedances, intents, plant_params
 from tests import tolerances as tol
 

@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.reproduce`: the Figs 4-7 report is complete and consistent.
+"""Tests of :mod:`hsc_verify.reports.reproduce`: the Figs 4-7 report is complete and consistent.
 
 Oracles: the list of §4 claims (Figs 4-7) and of conventions.md properties the
 report must decide; the marked runs recomputed here; the Markdown table has a
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from hsc_verify.blas import blas_threads
-from hsc_verify.closedloop import Setup, run
 from hsc_verify.config import load_config
-from hsc_verify.reproduce import reproduce
+from hsc_verify.reports.reproduce import reproduce
+from hsc_verify.sim.engine import Setup, run
 from hsc_verify.solvers.exact import ExactSolver
+from hsc_verify.util.blas import blas_threads
 from tests.tolerances import MAP_VS_SIMULATE_RTOL
 
 #: Every claim the report must decide (Fig. 4 per mode, Figs 5-7, properties).

@@ -11,11 +11,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hsc_verify.closedloop import Setup
-from hsc_verify.game import HorizonGame
-from hsc_verify.params import MPCSettings, Scenario, Weights
-from hsc_verify.plant import STATES, linear_plant, zoh
-from hsc_verify.stability import (
+from hsc_verify.analysis.stability import (
     StabilitySettings,
     block_matrices,
     closed_loop,
@@ -26,11 +22,16 @@ from hsc_verify.stability import (
     stability_report,
     zero_reference,
 )
+from hsc_verify.game.horizon import HorizonGame
+from hsc_verify.params import MPCSettings, Scenario, Weights
+from hsc_verify.plant.discrete import zoh
+from hsc_verify.plant.linear import STATES, linear_plant
+from hsc_verify.sim.engine import Setup
 from hsc_verify.testing import conventions, impedances, plant_params
 
 # Stein solution of an 8x8 loop: backward error a few eps (see stability.LYAP_BACKWARD_TOL).
 BACKWARD_TOL = 1e-13
-# The closed-loop matrix vs hsc_verify.closedloop.run: same law, rounding only.
+# The closed-loop matrix vs hsc_verify.sim.engine.run: same law, rounding only.
 PROPAGATION_RTOL = 1e-8
 
 
@@ -158,7 +159,7 @@ def test_simulated_run_equals_closed_loop_matrix(cfg) -> None:
 
 
 def test_zero_reference_config_has_no_path(cfg) -> None:
-    from hsc_verify.scenario import path_shape
+    from hsc_verify.scenario.obstacle import path_shape
 
     c = zero_reference(cfg, 30.0)
     sc = Scenario.from_config(c)

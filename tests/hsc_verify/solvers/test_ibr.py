@@ -17,10 +17,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hsc_verify.closedloop import Setup, make_solver, run
 from hsc_verify.config import ConfigError, load_config
-from hsc_verify.game import UpdateData, WeightedGame
+from hsc_verify.game.potential import UpdateData, WeightedGame
 from hsc_verify.params import Weights
+from hsc_verify.sim.engine import Setup, make_solver, run
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.ibr import IBRSettings, IBRSolver, IBRStudy, ibr_study
 from hsc_verify.solvers.status import Status

@@ -1,0 +1,352 @@
+"""A Gymnasium environment over the closed loop: one step is one decision window.
+
+The automation's adaptation problem of adaptation.md as a Markov decision
+process. An episode is one run of the obstacle scenario (9 s, linear plant,
+exact equilibrium). The run starts with the automation at its initial weight;
+after the first window of ``adapt.hold_steps`` = 200 plant steps (0.4 s) the
+agent sees the first observation, and each :meth:`AdaptationEnv.step` applies
+a new w_AR from the game update at that plant step on (k = 200, 400, ...,
+4400) and runs the loop to the next decision: 22 decisions, the last window
+100 plant steps long. The episode then *terminates* (the scenario is over; no
+bootstrapping past it).
+
+Observation (17 float32 features, each scaled to order one; the scaling is
+stored with every checkpoint, see :class:`ObservationScaling`):
+
+====  ==================  ==============================================
+idx   feature             scaling
+====  ==================  ==============================================
+0-7   plant state x       x_i / s_i, s = [0.5 rad, 2 rad/s, 0.5 rad,
+                          2 rad/s, 0.1 m/s, 0.1 rad/s, 0.05 rad, 2 m]
+                          (about twice each state's standard deviation
+                          over random runs of all modes)
+8-11  p = [k_H, b_H,      log10(p / p_ref), p_ref = [human.k, human.b,
+      k_A, b_A]           human.k, human.b]: 0 for the human, log10 rho
+                          (-1, 0, 1) for the automation
+12    progress            X / scenario.obstacle_x
+13    mean tau_T          mean of tau_T over the last window / 2 N m
+14    mean abs(tau_T)     mean of abs(tau_T) over the last window / 2 N m
+                          (the rule policy's input)
+15    w_AR                the automation's weight in force (in [0, 1])
+16    intent_gap          mean tau_T (k_H + k_A) / (k_H k_A), rad: the
+                          steady-state estimate of theta_H - theta_A
+                          (model.md: tau_T = k_H k_A/(k_H + k_A)
+                          (theta_H - theta_A)), comparable across modes
+====  ==================  ==============================================
+
+Features 13-16 go beyond the paper's S = [x; p]; they are available to a
+real automation (its own torque sensor, its own weight and the impedances).
+The human's weights are never observed.
+
+Every feature is clipped to [-100, 100] (:data:`OBS_BOUND`; never reached in
+practice, the largest scaled values are below 15).
+
+Action: w_AR in [0, 1] (``Box(0, 1, (1,))``; values outside are clipped).
+
+Reward of a decision (adaptation.md, the paper's eq. 10): the mean over the
+window's plant steps of -100 |J_coop| - 100 |J_comp| - |tau_T|, with J_coop,
+J_comp of the game update in force at each step, times ``adapt.reward_scale``.
+
+Episode distribution (:class:`EpisodeDistribution`): the mode uniformly from
+the three; the human's w_HR uniform on [0.05, 0.35] or on [0.65, 0.95] (side
+chosen with probability 1/2: a decided human preferring the left or the
+right path); the automation's initial w_AR uniform on [0, 1], so both
+directions of conflict (automation right of the human and left of it) occur.
+The held-out humans of the evaluation, :data:`HELD_OUT_W_HR`, lie outside
+that support.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ..config import Config, load_config
+from ..params import MODES, Impedances
+from ..sim.engine import Setup, SteppedRun, Window
+
+__all__ = [
+    "FEATURES",
+    "HELD_OUT_W_HR",
+    "OBS_BOUND",
+    "AdaptationEnv",
+    "EpisodeDistribution",
+    "ObservationScaling",
+    "mirror_observation",
+    "window_reward",
+]
+
+#: Names of the observation features, in order.
+FEATURES: tuple[str, ...] = (
+    "theta_SW", "omega_SW", "theta_S", "omega_S", "v_y", "r", "psi", "y",
+    "log10_k_H", "log10_b_H", "log10_k_A", "log10_b_A",
+    "progress", "mean_tau_T", "mean_abs_tau_T", "w_AR", "intent_gap",
+)
+#: Bound of every observation feature (the observation is clipped to it; scaled
+#: features stay below 15 in practice).
+OBS_BOUND = 100.0
+#: Sign of each feature under the mirror y -> -y (w_AR maps to 1 - w_AR).
+_MIRROR_SIGN = np.array([-1] * 8 + [1] * 5 + [-1, 1, 1, -1], dtype=np.float32)
+
+#: Human weights w_HR of the evaluation's held-out humans: outside the training
+#: support [0.05, 0.35] and [0.65, 0.95] (fully decided, and nearly undecided).
+HELD_OUT_W_HR: tuple[float, ...] = (0.0, 0.4, 0.6, 1.0)
+
+
+@dataclass(frozen=True)
+class ObservationScaling:
+    """How the observation is built from what the automation measures.
+
+    Attributes
+    ----------
+    x_scale
+        Divisors of the eight plant states (rad, rad/s, rad, rad/s, m/s,
+        rad/s, rad, m).
+    p_ref
+        Reference impedances [k_H, b_H, k_A, b_A] (N m/rad, N m s/rad); the
+        features are log10(p / p_ref).
+    tau_scale
+        Divisor of the window means of tau_T and abs(tau_T), N m.
+    """
+
+    x_scale: tuple[float, ...] = (0.5, 2.0, 0.5, 2.0, 0.1, 0.1, 0.05, 2.0)
+    p_ref: tuple[float, ...] = (3.0, 0.5, 3.0, 0.5)
+    tau_scale: float = 2.0
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> ObservationScaling:
+        """Default scaling with p_ref = [human.k, human.b, human.k, human.b]."""
+        k, b = cfg["human.k"], cfg["human.b"]
+        return cls(p_ref=(k, b, k, b))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"features": list(FEATURES), **{k: (list(v) if isinstance(v, tuple) else v)
+                                              for k, v in asdict(self).items()},
+                "definition": (
+                    "x_i / x_scale_i (8 plant states); log10(p / p_ref) for p = [k_H, b_H, k_A, "
+                    "b_A]; X / scenario.obstacle_x; mean tau_T / tau_scale and mean abs(tau_T) "
+                    "/ tau_scale over the last window; w_AR in force; mean tau_T (k_H + k_A) / "
+                    "(k_H k_A) in rad (steady-state theta_H - theta_A); all clipped to "
+                    f"[-{OBS_BOUND:g}, {OBS_BOUND:g}], float32")}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ObservationScaling:
+        """Inverse of :meth:`to_dict` (raises ValueError on a malformed dict)."""
+        if list(d.get("features", [])) != list(FEATURES):
+            raise ValueError(f"observation features {d.get('features')} are not {list(FEATURES)}")
+        xs = tuple(float(v) for v in d["x_scale"])
+        pr = tuple(float(v) for v in d["p_ref"])
+        ts = float(d["tau_scale"])
+        if len(xs) != 8 or len(pr) != 4 or not all(v > 0 for v in (*xs, *pr, ts)):
+            raise ValueError("observation scaling: 8 state and 4 impedance scales, all > 0")
+        return cls(xs, pr, ts)
+
+    def observe(self, x: np.ndarray, X: float, tau_window: np.ndarray, w_AR: float,
+                impedances: Impedances, obstacle_x: float) -> np.ndarray:
+        """The observation vector (float32, length 17, see the module docstring).
+
+        Parameters
+        ----------
+        x
+            Plant state (8,) after the last plant step.
+        X
+            Longitudinal position after the last plant step, m.
+        tau_window
+            tau_T over the last window of plant steps, N m.
+        w_AR
+            The automation's weight in force.
+        impedances
+            The mode's impedances.
+        obstacle_x
+            Obstacle position, m.
+        """
+        tau = np.asarray(tau_window, dtype=float)
+        p = np.array(impedances.as_array(), dtype=float)
+        obs = np.empty(len(FEATURES), dtype=np.float64)
+        obs[:8] = np.asarray(x, dtype=float) / np.array(self.x_scale)
+        obs[8:12] = np.log10(p / np.array(self.p_ref))
+        obs[12] = X / obstacle_x
+        obs[13] = tau.mean() / self.tau_scale
+        obs[14] = np.abs(tau).mean() / self.tau_scale
+        obs[15] = w_AR
+        # steady-state estimate of theta_H - theta_A from the torque (model.md:
+        # tau_T = k_H k_A / (k_H + k_A) (theta_H - theta_A)), rad
+        kH, kA = impedances.k_H, impedances.k_A
+        obs[16] = tau.mean() * (kH + kA) / (kH * kA)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+def mirror_observation(obs: np.ndarray) -> np.ndarray:
+    """The observation of the mirrored run (y -> -y, w_AR -> 1 - w_AR).
+
+    The scenario and the plant are symmetric under y -> -y (conventions.md,
+    property 2): a run with weights (1 - w_HR, 1 - w_AR) is the mirror image
+    of the run with (w_HR, w_AR) and has the same costs and abs(tau_T).
+    """
+    out = np.asarray(obs, dtype=np.float32) * _MIRROR_SIGN
+    out[..., 15] = 1.0 - out[..., 15]
+    return out
+
+
+def window_reward(win: Window, spu: int, scale: float) -> float:
+    """Reward of a decision window (adaptation.md, eq. 10).
+
+    The mean over the window's plant steps of -100 |J_coop| - 100 |J_comp| -
+    |tau_T|, where each plant step's J is that of the game update in force at
+    it (each update holds for ``spu`` plant steps), times ``scale``.
+    """
+    J = win.J
+    coop = 0.5 * (J[:, 0] + J[:, 1])
+    comp = 0.5 * (J[:, 0] - J[:, 1])
+    per_step = np.repeat(-100.0 * np.abs(coop) - 100.0 * np.abs(comp), spu) - np.abs(win.tau_T)
+    return float(scale * per_step.mean())
+
+
+@dataclass(frozen=True)
+class EpisodeDistribution:
+    """How training episodes draw the mode, the human and the automation's start.
+
+    Attributes
+    ----------
+    modes
+        Modes drawn uniformly.
+    w_hr_bands
+        The human's w_HR: a band chosen uniformly, then uniform in it.
+    w_ar0_range
+        The automation's initial w_AR, uniform.
+    """
+
+    modes: tuple[str, ...] = MODES
+    w_hr_bands: tuple[tuple[float, float], ...] = ((0.05, 0.35), (0.65, 0.95))
+    w_ar0_range: tuple[float, float] = (0.0, 1.0)
+
+    def sample(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One episode's case: {"mode", "w_hr", "w_ar0"}."""
+        mode = self.modes[int(rng.integers(len(self.modes)))]
+        lo, hi = self.w_hr_bands[int(rng.integers(len(self.w_hr_bands)))]
+        w_hr = float(rng.uniform(lo, hi))
+        w_ar0 = float(rng.uniform(*self.w_ar0_range))
+        return {"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0}
+
+    def contains(self, w_hr: float) -> bool:
+        """True when w_hr lies in the support of the human's distribution."""
+        return any(lo <= w_hr <= hi for lo, hi in self.w_hr_bands)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"modes": list(self.modes), "w_hr_bands": [list(b) for b in self.w_hr_bands],
+                "w_ar0_range": list(self.w_ar0_range)}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EpisodeDistribution:
+        """Inverse of :meth:`to_dict`."""
+        return cls(tuple(d["modes"]), tuple((float(a), float(b)) for a, b in d["w_hr_bands"]),
+                   (float(d["w_ar0_range"][0]), float(d["w_ar0_range"][1])))
+
+
+@dataclass
+class _Episode:
+    mode: str
+    w_hr: float
+    w_ar0: float
+    ret: float = 0.0
+    decisions: list[float] = field(default_factory=list)
+
+
+class AdaptationEnv(gym.Env):
+    """The automation's intent adaptation as a Gymnasium environment.
+
+    Parameters
+    ----------
+    cfg
+        Configuration (default: the defaults file).
+    distribution
+        Episode distribution (default: :class:`EpisodeDistribution`).
+    scaling
+        Observation scaling (default: :meth:`ObservationScaling.from_config`).
+
+    Notes
+    -----
+    ``reset(options={"mode": M, "w_hr": a, "w_ar0": b})`` runs one given case
+    instead of drawing one. ``info`` of the terminal step holds the run's
+    metrics (collision, clearance, ...) under ``"metrics"``; the human's
+    weights appear only in ``info["case"]`` of :meth:`reset`, for logging.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's API)
+
+    def __init__(self, cfg: Config | None = None,
+                 distribution: EpisodeDistribution | None = None,
+                 scaling: ObservationScaling | None = None) -> None:
+        super().__init__()
+        self.cfg = load_config() if cfg is None else cfg
+        self.hold = int(self.cfg["adapt.hold_steps"])
+        self.reward_scale = float(self.cfg["adapt.reward_scale"])
+        self.distribution = distribution or EpisodeDistribution()
+        self.scaling = scaling or ObservationScaling.from_config(self.cfg)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (len(FEATURES),),
+                                                np.float32)
+        self.action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        self._runs: dict[str, SteppedRun] = {}
+        self._sr: SteppedRun | None = None
+        self._ep: _Episode | None = None
+
+    def loop(self, mode: str) -> SteppedRun:
+        """The mode's resumable closed loop (built on first use)."""
+        sr = self._runs.get(mode)
+        if sr is None:
+            sr = self._runs[mode] = SteppedRun(Setup.build(self.cfg, mode))
+        return sr
+
+    def _obs(self, win: Window) -> np.ndarray:
+        sr = self._sr
+        assert sr is not None
+        s = sr.setup
+        return self.scaling.observe(sr.x, sr.X, win.tau_T, sr.w_AR, s.impedances,
+                                    s.scenario.obstacle_x)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: draw (or take from ``options``) a case, run the first window."""
+        super().reset(seed=seed)
+        if options:
+            case = {"mode": str(options["mode"]), "w_hr": float(options["w_hr"]),
+                    "w_ar0": float(options["w_ar0"])}
+            if case["mode"] not in MODES:
+                raise ValueError(f"mode = {case['mode']!r}: must be one of {', '.join(MODES)}")
+        else:
+            case = self.distribution.sample(self.np_random)
+        self._sr = self.loop(case["mode"])
+        self._sr.reset(case["w_hr"], case["w_ar0"])
+        win = self._sr.advance(self.hold)
+        self._ep = _Episode(case["mode"], case["w_hr"], case["w_ar0"])
+        return self._obs(win), {"case": case, "k": self._sr.k}
+
+    def step(self, action: Sequence[float] | np.ndarray
+             ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Apply w_AR = action from the current plant step and run one window."""
+        if self._sr is None or self._ep is None or self._sr.done:
+            raise RuntimeError("call reset() before step()")
+        a = float(np.asarray(action, dtype=float).reshape(-1)[0])
+        if not np.isfinite(a):
+            raise ValueError(f"action = {a}: must be finite")
+        a = min(1.0, max(0.0, a))
+        win = self._sr.advance(self.hold, a)
+        reward = window_reward(win, self._sr.spu, self.reward_scale)
+        self._ep.ret += reward
+        self._ep.decisions.append(a)
+        terminated = self._sr.done
+        info: dict[str, Any] = {"k": self._sr.k, "w_AR": a}
+        if terminated:
+            info["metrics"] = self._sr.result().metrics
+            info["return"] = self._ep.ret
+        return self._obs(win), reward, terminated, False, info
+
+    def result(self) -> Any:
+        """The finished episode's :class:`~hsc_verify.sim.engine.RunResult`."""
+        if self._sr is None:
+            raise RuntimeError("no episode has been run")
+        return self._sr.result()

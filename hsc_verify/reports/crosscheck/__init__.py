@@ -1,0 +1,39 @@
+"""``hsc-verify crosscheck``: the model and solver cross-check report."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ...config import Config
+from .._report import Check, Section, write_report
+
+__all__ = ["Check", "Section", "run_crosscheck"]
+
+
+def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool = False) -> int:
+    """Run every cross-check, write the report in ``out``; 0 if all pass, else 1."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import game, model
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sections: list[Section] = []
+    for name, mod in (("model", model), ("game", game)):
+        if not quiet:
+            sys.stderr.write(f"crosscheck: {name} checks...\n")
+        sections += mod.run(cfg, out, fast=fast)
+    from ..._version import __version__
+
+    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
+            "fast": fast}
+    ok = write_report(out, "hsc_verify cross-check report", sections, meta)
+    nfail = sum(1 for s in sections for c in s.checks if not (c.passed or c.finding))
+    if not quiet:
+        sys.stderr.write(f"crosscheck: {'all checks passed' if ok else f'{nfail} check(s) FAILED'}"
+                         f"; report in {out / 'crosscheck.md'}\n")
+    return 0 if ok else 1

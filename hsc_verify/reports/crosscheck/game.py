@@ -1,0 +1,282 @@
+"""Solver cross-checks of the game: exact vs Clarabel vs stacked, IBR, C/GMRES,
+the ``paper_literal`` horizon finding, linear vs nonlinear plant in closed loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from ...config import Config, load_config
+from ...game.potential import UpdateData
+from ...params import MODES
+from ...sim.engine import RunResult, Setup, make_solver, run_update_data
+from ...sim.engine import run as closed_run
+from ...solvers.clarabel_qp import solve_box_qp_clarabel
+from ...solvers.exact import ExactSolver
+from .._report import Check, Section
+
+__all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
+
+#: The paper's Figs 5-7 points and the Fig. 10 conflict, in every mode.
+REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.0, 1.0),
+                                                     (0.2, 0.8))
+
+
+def sample_updates(setup: Setup, r: RunResult, every: int = 10) -> list[UpdateData]:
+    """Update data (state, paths) at every ``every``-th update of a run."""
+    return run_update_data(setup, r, every)
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b)) / max(1e-12, np.max(np.abs(b))))
+
+
+def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
+                   fast: bool) -> Section:
+    sec = Section("Exact equilibrium: active set vs Clarabel vs stacked solve",
+                  "The fast active-set solver and Clarabel solve the same weighted-potential "
+                  "QP independently; without bounds both are compared with one linear solve of "
+                  "the stacked stationarity system. Samples: every 10th update of the exact "
+                  "closed-loop runs of the reference points in all modes.")
+    worst_b, worst_p, worst_u, worst_res = 0.0, 0.0, 0.0, 0.0
+    n = n_unpolished = 0
+    ucfg = cfg.with_values({"mpc.theta_max": "none"})
+    for (mode, whr, war), r in runs.items():
+        st = setups[mode]
+        wg = st.weighted(st.human(whr), st.automation(war))
+        su = Setup.build(ucfg, mode)
+        wgu = su.weighted(su.human(whr), su.automation(war))
+        tm = wg.game.theta_max
+        for d in sample_updates(st, r, 10 if not fast else 45):
+            b = wg.rhs(d)
+            xa = wg.qp.solve(b).x
+            xc, _, _ = solve_box_qp_clarabel(wg.M, b, tm)
+            worst_b = max(worst_b, _rel(xa, xc))
+            worst_res = max(worst_res, wg.qp.natural_residual(xc, b))
+            # polish: Clarabel's own active set, re-solved exactly and KKT-verified
+            Wc = (np.sign(xc) * (np.abs(xc) >= tm * (1 - 1e-6))).astype(np.int8)
+            xp = wg.qp.try_working_set(b, Wc)
+            if xp is None:
+                n_unpolished += 1
+                xp = xc
+            worst_p = max(worst_p, _rel(xa, xp))
+            bu = wgu.rhs(d)
+            xau = wgu.qp.solve(bu).x
+            xcu, _, _ = solve_box_qp_clarabel(wgu.M, bu, None)
+            xs = np.linalg.solve(wgu.M, bu)
+            worst_u = max(worst_u, _rel(xau, xs), _rel(xcu, xs))
+            n += 1
+    sec.checks.append(Check("bounded: active set vs Clarabel's active set re-solved exactly "
+                            "(polished), max rel |ΔU|", worst_p, 1e-8, worst_p <= 1e-8,
+                            f"{n} updates; {n_unpolished} not polishable"))
+    sec.checks.append(Check("bounded: active set vs raw Clarabel (tol 1e-12), max rel |ΔU|",
+                            worst_b, "reported", True,
+                            f"bounded by Clarabel's own accuracy: its worst natural residual "
+                            f"is {worst_res:.2g} rad (the active set's is ~1e-13)",
+                            finding=True))
+    sec.checks.append(Check("unbounded: active set and Clarabel vs stacked solve, max rel |ΔU|",
+                            worst_u, 1e-8, worst_u <= 1e-8, f"{n} updates"))
+    return sec
+
+
+def _certificate_section(runs: dict[Any, RunResult]) -> Section:
+    sec = Section("Certificates of the exact closed-loop runs (reference points)",
+                  "Every update's candidate is certified by exact best responses of each agent "
+                  "(Nash gap) and by the natural residual of the stationarity system. Tolerance "
+                  "1e-6·max(1, |J|).")
+    rows = ["| mode | w_HR | w_AR | max Nash gap | max KKT residual | mean J_H | mean J_A |"
+            " y at obstacle [m] | collision |", "|---|---|---|---|---|---|---|---|---|"]
+    for (mode, whr, war), r in runs.items():
+        m = r.metrics
+        tol = 1e-6 * max(1.0, float(np.max(np.abs(r.J))))
+        sec.checks.append(Check(f"Nash gap {mode} ({whr:g}, {war:g})", m["max_nash_gap"], tol,
+                                m["max_nash_gap"] <= tol))
+        rows.append(f"| {mode} | {whr:g} | {war:g} | {m['max_nash_gap']:.2e} | "
+                    f"{m['max_kkt_residual']:.2e} | {m['mean_J_H']:.4g} | {m['mean_J_A']:.4g} | "
+                    f"{m['y_at_obstacle']:.3f} | {m['collision']} |")
+    sec.tables.append("\n".join(rows))
+    return sec
+
+
+def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult], out: Path,
+                 fast: bool) -> Section:
+    from ...solvers.ibr import ibr_study
+
+    sec = Section("Iterated best response (the paper's procedure)",
+                  "IBR alternates each agent's own QP (Clarabel) from a cold start (U = 0), at "
+                  "updates 50, 150 and 250 of each exact reference run, and the paper's 5 sweeps "
+                  "are compared with the exact equilibrium: a finding, shown, not hidden. game.md "
+                  "expects contraction factors often above 0.99; the factors measured here are "
+                  "in the table (the Gauss–Seidel sweep of this potential game contracts faster "
+                  "than that in most cases; the slowest are the agreeing neutral cases).")
+    fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+    rows = ["| mode | w_HR | w_AR | median dist. after 5 sweeps [rad] | max dist. after 5 "
+            "[rad] | median sweeps to 1e-8 (extrapolated if not reached) | "
+            "median contraction |", "|---|---|---|---|---|---|---|"]
+    n_iter = 60 if not fast else 20
+    all_d5: list[float] = []
+    picks = (50, 150, 250) if not fast else (150,)
+    for (mode, whr, war), r in runs.items():
+        st = setups[mode]
+        wg = st.weighted(st.human(whr), st.automation(war))
+        d5, nconv, rho = [], [], []
+        ups = sample_updates(st, r, 1)
+        for j in picks:
+            d = ups[j]
+            Ustar = wg.qp.solve(wg.rhs(d)).x
+            study = ibr_study(wg, d, Ustar, n_iter)
+            dist = np.asarray(study.distances)
+            d5.append(float(dist[4]))
+            nconv.append(float(study.sweeps_to_tol_estimate))
+            rho.append(float(study.contraction))
+            if j == 150 and whr == 0.2:
+                ax.semilogy(np.arange(1, dist.size + 1), np.maximum(dist, 1e-16),
+                            label=f"{mode} ({whr:g},{war:g}) update {j}")
+        all_d5 += d5
+        rows.append(f"| {mode} | {whr:g} | {war:g} | {np.median(d5):.3g} | {np.max(d5):.3g} | "
+                    f"{np.median(nconv):.0f} | {np.nanmedian(rho):.4f} |")
+    ax.axvline(5, color="k", ls=":", label="paper: 5 sweeps")
+    ax.set_xlabel("IBR sweep")
+    ax.set_ylabel("max |U_k − U*| [rad]")
+    ax.set_title("IBR distance to the exact equilibrium")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.savefig(out / "ibr_convergence.png", dpi=110)
+    plt.close(fig)
+    sec.figures.append(("ibr_convergence.png", "IBR distance to the exact equilibrium per sweep"))
+    sec.tables.append("\n".join(rows))
+    sec.checks.append(Check("IBR after the paper's 5 sweeps: worst distance to U*",
+                            float(np.max(all_d5)), "reported", True,
+                            "a finding: the paper's procedure is not at the equilibrium",
+                            "rad", finding=True))
+    # closed-loop IBR vs exact on the conflict case of each mode
+    for mode in MODES:
+        r_ex = runs[(mode, 0.2, 0.8)]
+        r_ibr = closed_run(setups[mode], 0.2, 0.8, make_solver("ibr", cfg))
+        dy = abs(r_ibr.metrics["y_at_obstacle"] - r_ex.metrics["y_at_obstacle"])
+        sec.checks.append(Check(f"closed loop IBR(5) vs exact, {mode} (0.2, 0.8): |Δy_obs|",
+                                dy, "reported", True,
+                                f"max Nash gap of IBR run {r_ibr.metrics['max_nash_gap']:.3g}",
+                                "m", finding=True))
+    return sec
+
+
+def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
+                    out: Path) -> Section:
+    sec = Section("C/GMRES vs the exact equilibrium",
+                  "C/GMRES (matrix-free GMRES, continuation, log barrier for the bounds) is run "
+                  "in closed loop for every reference point; per update its residual ‖F‖ and "
+                  "its distance to the exact equilibrium at the same state are recorded, and the "
+                  "whole runs are compared with the exact runs (|Δy at obstacle| ≤ 0.05 m, mean "
+                  "costs within 2 %).")
+    rows = ["| mode | w_HR | w_AR | Δy_obs [m] | ΔJ_H rel | ΔJ_A rel | max ‖F‖ | "
+            "max |U−U*| [rad] | median |U−U*| |", "|---|---|---|---|---|---|---|---|---|"]
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6), constrained_layout=True, sharex=True)
+    for (mode, whr, war), r_ex in runs.items():
+        st = setups[mode]
+        r_cg = closed_run(st, whr, war, make_solver("cgmres", cfg))
+        wg = st.weighted(st.human(whr), st.automation(war))
+        # distance to the exact equilibrium at C/GMRES's own states
+        du = []
+        for j, d in enumerate(sample_updates(st, r_cg, 1)):
+            du.append(float(np.max(np.abs(r_cg.U[j] - wg.qp.solve(wg.rhs(d)).x))))
+        du = np.asarray(du)
+        me, mc = r_ex.metrics, r_cg.metrics
+        dy = abs(mc["y_at_obstacle"] - me["y_at_obstacle"])
+        dJH = abs(mc["mean_J_H"] / me["mean_J_H"] - 1)
+        dJA = abs(mc["mean_J_A"] / me["mean_J_A"] - 1)
+        ok = dy <= 0.05 and dJH <= 0.02 and dJA <= 0.02
+        sec.checks.append(Check(f"C/GMRES closed loop {mode} ({whr:g}, {war:g})",
+                                max(dy, dJH, dJA), "Δy ≤ 0.05 m, ΔJ ≤ 2 %", ok,
+                                f"Δy {dy:.3g} m, ΔJ_H {dJH:.2%}, ΔJ_A {dJA:.2%}"))
+        rows.append(f"| {mode} | {whr:g} | {war:g} | {dy:.3g} | {dJH:.2e} | {dJA:.2e} | "
+                    f"{np.nanmax(r_cg.residual):.2e} | {du.max():.2e} | {np.median(du):.2e} |")
+        if whr == 0.2:
+            axs[0].semilogy(r_cg.t_update, r_cg.residual, label=mode)
+            axs[1].semilogy(r_cg.t_update, np.maximum(du, 1e-16), label=mode)
+    axs[0].set_ylabel("‖F‖ after the update")
+    axs[0].set_title("C/GMRES per update, conflict case (w_HR, w_AR) = (0.2, 0.8)")
+    axs[1].set_ylabel("max |U − U*| [rad]")
+    axs[1].set_xlabel("t [s]")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.savefig(out / "cgmres_per_update.png", dpi=110)
+    plt.close(fig)
+    sec.figures.append(("cgmres_per_update.png", "C/GMRES residual and distance to the exact "
+                        "equilibrium per update"))
+    sec.tables.append("\n".join(rows))
+    return sec
+
+
+def _paper_literal_section(cfg: Config, out: Path) -> Section:
+    lit = load_config("paper_literal", overrides={
+        k: v for k, v in cfg.values.items() if not k.startswith("mpc.")})
+    sec = Section("The paper's literal horizon (preset `paper_literal`)",
+                  "N_p = 100 steps at 2 ms is 0.2 s (4 m) of preview. game.md states that with "
+                  "it, even when both agents agree, the vehicle is less than 0.5 m off the "
+                  "centre line at the obstacle and collides.")
+    runs = []
+    for whr in (1.0, 0.0):
+        st = Setup.build(lit, "neutral")
+        r = closed_run(st, whr, whr, ExactSolver())
+        m = r.metrics
+        ok = abs(m["y_at_obstacle"]) < 0.5 and m["collision"]
+        sec.checks.append(Check(f"paper_literal, agreement w_HR = w_AR = {whr:g}: |y at obstacle|",
+                                abs(m["y_at_obstacle"]), "< 0.5 and collision", ok,
+                                f"collision={m['collision']}, clearance "
+                                f"{m['min_clearance']:.2f} m", "m"))
+        runs.append((f"paper_literal agree ({whr:g},{whr:g})", r, st))
+    from ..plots import plot_runs
+
+    dflt = Setup.build(cfg, "neutral")
+    r_d = closed_run(dflt, 1.0, 1.0, ExactSolver())
+    plot_runs(dflt, [("default horizon (2 s)", r_d), (runs[0][0], runs[0][1])],
+              out / "paper_literal.png", "Agreement (w_HR = w_AR = 1), neutral mode: "
+              "default vs the paper's literal horizon")
+    sec.figures.append(("paper_literal.png", "default horizon vs paper_literal"))
+    return sec
+
+
+def _nonlinear_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
+                       fast: bool) -> Section:
+    sec = Section("Linear vs nonlinear plant in closed loop",
+                  "The same exact-equilibrium controllers (linear prediction model) drive the "
+                  "nonlinear simulator (Fiala tyres, global kinematics, CVODES). The difference "
+                  "is a property of the model, reported, not a tolerance on a solver.")
+    rows = ["| mode | w_HR | w_AR | y_obs linear | y_obs nonlinear | Δ [m] | max|τ_T| lin | "
+            "nonlin | collision lin/nonlin |", "|---|---|---|---|---|---|---|---|---|"]
+    pts = list(runs.items()) if not fast else list(runs.items())[:3]
+    for (mode, whr, war), r in pts:
+        rn = closed_run(setups[mode], whr, war, ExactSolver(), plant="nonlinear")
+        a, b = r.metrics, rn.metrics
+        rows.append(f"| {mode} | {whr:g} | {war:g} | {a['y_at_obstacle']:.3f} | "
+                    f"{b['y_at_obstacle']:.3f} | {abs(a['y_at_obstacle'] - b['y_at_obstacle']):.3f}"
+                    f" | {a['max_abs_tau_t']:.3f} | {b['max_abs_tau_t']:.3f} | "
+                    f"{a['collision']}/{b['collision']} |")
+        sec.checks.append(Check(f"nonlinear closed loop {mode} ({whr:g}, {war:g}) certified",
+                                b["max_nash_gap"], 1e-6 * max(1.0, b["mean_J_H"], b["mean_J_A"]),
+                                b["max_nash_gap"] <= 1e-6 * max(1.0, float(np.max(rn.J)))))
+        sec.checks.append(Check(f"linear vs nonlinear |Δy_obs| {mode} ({whr:g}, {war:g})",
+                                abs(a["y_at_obstacle"] - b["y_at_obstacle"]), "reported", True,
+                                "", "m", finding=True))
+    sec.tables.append("\n".join(rows))
+    return sec
+
+
+def run(cfg: Config, out: Path, fast: bool = False) -> list[Section]:
+    """All game cross-check sections."""
+    setups = {m: Setup.build(cfg, m) for m in MODES}
+    runs: dict[Any, RunResult] = {}
+    for mode in MODES:
+        for whr, war in REFERENCE_POINTS:
+            runs[(mode, whr, war)] = closed_run(setups[mode], whr, war, ExactSolver())
+    secs = [_exact_section(cfg, setups, runs, fast), _certificate_section(runs)]
+    secs.append(_ibr_section(cfg, setups, runs, out, fast))
+    secs.append(_cgmres_section(cfg, setups, runs, out))
+    secs.append(_paper_literal_section(cfg, out))
+    secs.append(_nonlinear_section(cfg, setups, runs, fast))
+    return secs

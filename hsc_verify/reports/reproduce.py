@@ -1,0 +1,527 @@
+"""``hsc-verify reproduce``: the paper's Figs 4-7 and a report of its §4 claims.
+
+Writes into ``--out DIR``:
+
+- ``maps.nc``: the convention map of all three modes (:mod:`hsc_verify.maps.sweep`);
+- ``fig4_maps.png`` (J_coop / J_comp heat maps, collision region, marked
+  points) and ``fig4_values.png`` (the paper's view, V = -J surfaces);
+- ``fig5_neutral.png``, ``fig6_assistive.png``, ``fig7_active_safety.png``: the
+  three marked cases (w_HR = 1; w_AR = 0, 0.5, 1) of each mode;
+- ``reproduce.md`` and ``reproduce.json``: every claim of the paper's §4 about
+  Figs 4-7 and the properties of conventions.md on the default map, each with
+  the number that decides it, its criterion, the verdict (✓/✗) and whether that
+  verdict is the one the specification expects.
+
+Exit status 0 when every verdict is the expected one, 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from ..config import Config
+from ..maps.conventions import interaction_class, thresholds
+from ..params import MODES
+
+__all__ = ["Claim", "reproduce", "reproduce_command"]
+
+#: Figure number of each mode's marked cases in the paper.
+FIGURE_OF_MODE: Mapping[str, int] = MappingProxyType(
+    {"neutral": 5, "assistive": 6, "active_safety": 7})
+#: K_T values (N m/rad) of the role-swap study (property 6).
+ROLE_SWAP_K_T = (1e3, 1e4, 1e5)
+#: Grid of the role-swap study maps (small: the asymmetry is smooth in the weights).
+ROLE_SWAP_GRID = 5
+#: "Follows a path": |y - path| at the obstacle within this, m (a third of the
+#: 1.8 m clearance margin of the 3.5 m offset; the cases measured are < 0.1 m).
+PATH_TOL = 0.5
+#: "Several times": conflict / agreement ratio of max |tau_T| at least this.
+SEVERAL = 3.0
+
+
+@dataclass
+class Claim:
+    """One claim: where it comes from, the deciding number, the criterion and the verdict."""
+
+    id: str
+    source: str
+    claim: str
+    measured: str
+    criterion: str
+    holds: bool
+    expected: bool = True
+    note: str = ""
+    value: float | None = None
+
+    @property
+    def as_expected(self) -> bool:
+        return self.holds == self.expected
+
+    def row(self) -> str:
+        def cell(text: str) -> str:
+            return text.replace("|", "\\|")
+
+        mark = "✓" if self.holds else "✗"
+        exp = "" if self.as_expected else " **(unexpected)**"
+        if not self.expected:
+            exp += " (expected ✗: " + (self.note or "see note") + ")"
+        return (f"| {self.id} | {cell(self.source)} | {cell(self.claim)} | "
+                f"{cell(self.measured)} | {cell(self.criterion)} | {mark}{cell(exp)} |")
+
+
+def _fmt(v: float, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return str(v)
+    return f"{v:.{digits}g}"
+
+
+def _marked_runs(cfg: Config) -> dict[str, list[tuple[float, float, Any]]]:
+    """For each mode the three marked runs (w_HR = 1) and their mirror images."""
+    from ..sim.engine import Setup, run
+    from ..solvers.exact import ExactSolver
+    from ..util.blas import blas_threads
+    from .maps import MARKED_W_AR, MARKED_W_HR
+
+    out: dict[str, list[tuple[float, float, Any]]] = {}
+    with blas_threads(1):
+        for mode in MODES:
+            setup = Setup.build(cfg, mode)
+            rows = []
+            for w_ar in MARKED_W_AR:
+                rows.append((MARKED_W_HR, w_ar, run(setup, MARKED_W_HR, w_ar, ExactSolver())))
+                rows.append((1.0 - MARKED_W_HR, 1.0 - w_ar,
+                             run(setup, 1.0 - MARKED_W_HR, 1.0 - w_ar, ExactSolver())))
+            out[mode] = rows
+    return out
+
+
+def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]],
+            swap: dict[float, dict[str, float]]) -> tuple[list[Claim], list[dict[str, Any]]]:
+    from ..maps.sweep import corner_values, duality_size, role_swap_asymmetry
+    from ..scenario.obstacle import preferred_path
+
+    eps = thresholds(cfg)
+    sc_x = cfg["scenario.obstacle_x"]
+    claims: list[Claim] = []
+    table: list[dict[str, Any]] = []
+
+    def marked(mode: str) -> list[tuple[float, float, Any]]:
+        return [r for r in runs[mode] if r[0] == 1.0]
+
+    # ---- Fig. 4: the maps
+    from ..params import Scenario
+
+    sc = Scenario.from_config(cfg)
+    for mode in MODES:
+        c = corner_values(ds, mode, "J_coop")
+        jmin = float(ds["J_coop"].sel(mode=mode).min())
+        jmax = float(ds["J_coop"].sel(mode=mode).max())
+        matched = min(c["00"], c["11"])
+        claims.append(Claim(
+            f"4.coop-best.{mode}", "Fig. 4, §4",
+            f"{mode}: the cooperative surface is best (V_coop max, J_coop min) at the matched "
+            "corners (0, 0) and (1, 1)",
+            f"J_coop(0,0) = {_fmt(c['00'])}, J_coop(1,1) = {_fmt(c['11'])}; map min "
+            f"{_fmt(jmin)}", "matched corners hold the map's minimum",
+            matched <= jmin * (1 + 1e-9) + 1e-12, value=matched))
+        opp = max(c["01"], c["10"])
+        if mode == "neutral":
+            gap = 1.0 - opp / jmax
+            claims.append(Claim(
+                f"4.coop-worst.{mode}", "conventions.md property 4",
+                "neutral: both intents saturate in conflict, the opposite corners lie within "
+                "2 % of the map's maximum J_coop",
+                f"J_coop(0,1) = {_fmt(opp)}, map max {_fmt(jmax)} ({100 * gap:.2f} % below)",
+                "≤ 2 % below the maximum", gap <= 0.02, value=gap))
+        else:
+            claims.append(Claim(
+                f"4.coop-worst.{mode}", "conventions.md property 4",
+                f"{mode}: J_coop is largest at the opposite corners (0, 1), (1, 0)",
+                f"J_coop(0,1) = {_fmt(c['01'])}, J_coop(1,0) = {_fmt(c['10'])}; map max "
+                f"{_fmt(jmax)}", "opposite corners hold the map's maximum",
+                opp >= jmax * (1 - 1e-9), value=opp))
+        p = corner_values(ds, mode, "J_comp")
+        amax = float(np.abs(ds["J_comp"].sel(mode=mode)).max())
+        popp = max(abs(p["01"]), abs(p["10"]))
+        claims.append(Claim(
+            f"4.comp-extreme.{mode}", "Fig. 4, §4",
+            f"{mode}: the competitive surface is extreme (|J_comp| largest) at the opposite "
+            "corners (0, 1), (1, 0)",
+            f"|J_comp(0,1)| = {_fmt(abs(p['01']))}, |J_comp(1,0)| = {_fmt(abs(p['10']))}; "
+            f"map max |J_comp| {_fmt(amax)}", "opposite corners hold the map's max |J_comp|",
+            popp >= amax * (1 - 1e-9), expected=(mode != "neutral"),
+            note=("conventions.md property 5 claims it for the assistive and active-safety "
+                  "modes only: in the neutral mode the intents cancel at the corners and "
+                  "|J_comp| peaks next to the matched corners") if mode == "neutral" else "",
+            value=popp / amax if amax else None))
+    for mode, sign, who in (("assistive", -1, "the human prevails: J_comp < 0"),
+                            ("active_safety", 1, "the automation prevails: J_comp > 0")):
+        p = corner_values(ds, mode, "J_comp")
+        claims.append(Claim(
+            f"4.comp-sign.{mode}", "conventions.md property 5",
+            f"{mode}: at the opposite corners {who}",
+            f"J_comp(0,1) = {_fmt(p['01'])}, J_comp(1,0) = {_fmt(p['10'])}",
+            "sign " + ("< 0" if sign < 0 else "> 0") + " at both",
+            all(sign * p[k] > 0 for k in ("01", "10")), value=p["10"]))
+
+    # ---- Figs 5-7: the marked cases
+    def row_of(mode: str, w_ar: float) -> Any:
+        return next(r for h, a, r in marked(mode) if abs(a - w_ar) < 1e-12)
+
+    for mode in MODES:
+        for w_hr, w_ar, r in marked(mode):
+            m = r.metrics
+            rH = float(preferred_path(sc, sc_x, w_hr, 1 - w_hr))
+            rA = float(preferred_path(sc, sc_x, w_ar, 1 - w_ar))
+            table.append({"mode": mode, "figure": FIGURE_OF_MODE[mode], "w_HR": w_hr,
+                          "w_AR": w_ar, "class": interaction_class(w_hr, w_ar, **eps),
+                          "y_at_obstacle": m["y_at_obstacle"], "human_path": rH,
+                          "automation_path": rA, "collision": m["collision"],
+                          "min_clearance": m["min_clearance"],
+                          "max_abs_tau_t": m["max_abs_tau_t"], "rms_tau_t": m["rms_tau_t"],
+                          "J_coop": m["mean_J_coop"], "J_comp": m["mean_J_comp"],
+                          "max_nash_gap": m["max_nash_gap"]})
+    n0, nh, n1 = (row_of("neutral", w).metrics for w in (0.0, 0.5, 1.0))
+    claims.append(Claim(
+        "5.conflict-collides", "Fig. 5, §4",
+        "neutral, opposite intents (w_AR = 0): the commands cancel and the vehicle hits "
+        "the obstacle",
+        f"collision = {n0['collision']}, y at obstacle {n0['y_at_obstacle']:+.2f} m, "
+        f"clearance {n0['min_clearance']:.2f} m", "collision", bool(n0["collision"]),
+        value=n0["min_clearance"]))
+    ratio = min(n0["max_abs_tau_t"], nh["max_abs_tau_t"]) / max(n1["max_abs_tau_t"], 1e-300)
+    claims.append(Claim(
+        "5.agree-small-torque", "Fig. 5, §4",
+        "neutral, same intent (w_AR = w_HR = 1): τ_T much smaller than in the uncooperative "
+        "and undecided cases",
+        f"max |τ_T| = {n1['max_abs_tau_t']:.3g} N·m vs {n0['max_abs_tau_t']:.3g} and "
+        f"{nh['max_abs_tau_t']:.3g} N·m (ratio {ratio:.3g})", f"ratio ≥ {SEVERAL:g}",
+        ratio >= SEVERAL, value=ratio))
+    dev = abs(nh["y_at_obstacle"] - float(preferred_path(sc, sc_x, 1.0, 0.0)))
+    claims.append(Claim(
+        "5.undecided", "Fig. 5, §4",
+        "neutral, undecided automation (w_AR = 0.5): τ_T is not zero and the vehicle is "
+        "not on the right path",
+        f"max |τ_T| = {nh['max_abs_tau_t']:.3g} N·m; |y − r_R| at the obstacle "
+        f"{dev:.2f} m", f"max |τ_T| > 0.1 N·m and |y − r_R| > {PATH_TOL:g} m",
+        nh["max_abs_tau_t"] > 0.1 and dev > PATH_TOL, value=dev))
+    scale = float(ds["J_coop"].sel(mode="neutral").max())
+    dcomp = abs(n0["mean_J_comp"] - nh["mean_J_comp"]) / scale
+    claims.append(Claim(
+        "5.comp-similar", "Fig. 5, §4",
+        "neutral: the competitive values of the uncooperative and undecided points are "
+        "approximately the same (their cooperative values differ)",
+        f"J_comp = {n0['mean_J_comp']:.3g} vs {nh['mean_J_comp']:.3g} "
+        f"(difference {100 * dcomp:.1f} % of max J_coop); J_coop = "
+        f"{n0['mean_J_coop']:.4g} vs {nh['mean_J_coop']:.4g}",
+        "difference ≤ 10 % of the map's max J_coop", dcomp <= 0.10, value=dcomp,
+        note="the paper gives no number; the criterion is ours"))
+    a_rows = marked("assistive")
+    devH = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, h, 1 - h)))
+               for h, _, r in a_rows)
+    coll = any(r.metrics["collision"] for _, _, r in a_rows)
+    claims.append(Claim(
+        "6.follows-human", "Fig. 6, §4",
+        "assistive: in all three cases the vehicle follows the human's path",
+        f"max |y − r̄_H| at the obstacle {devH:.3f} m; any collision: {coll}",
+        f"≤ {PATH_TOL:g} m and no collision", devH <= PATH_TOL and not coll, value=devH))
+    tau_a = max(r.metrics["max_abs_tau_t"] for _, _, r in a_rows)
+    tau_conf = min(row_of("neutral", 0.0).metrics["max_abs_tau_t"],
+                   row_of("active_safety", 0.0).metrics["max_abs_tau_t"])
+    claims.append(Claim(
+        "6.small-torque", "Fig. 6, §4",
+        "assistive: the differential torque is relatively small in all three cases",
+        f"max |τ_T| ≤ {tau_a:.3g} N·m vs {tau_conf:.3g} N·m in the neutral/active-safety "
+        "conflicts", f"≤ 1/{SEVERAL:g} of the smaller conflict torque",
+        tau_a <= tau_conf / SEVERAL, value=tau_a / tau_conf))
+    s_rows = marked("active_safety")
+    devA = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, a, 1 - a)))
+               for _, a, r in s_rows)
+    und = row_of("active_safety", 0.5).metrics
+    claims.append(Claim(
+        "7.follows-automation", "Fig. 7, §4",
+        "active safety: in all three cases the vehicle follows the automation's path",
+        f"max |y − r̄_A| at the obstacle {devA:.3f} m", f"≤ {PATH_TOL:g} m",
+        devA <= PATH_TOL, value=devA,
+        note=("the undecided automation's path is the centre line, so that case collides "
+              f"(clearance {und['min_clearance']:.2f} m)") if und["collision"] else ""))
+    s0, s1 = (row_of("active_safety", w).metrics for w in (0.0, 1.0))
+    rs = s0["max_abs_tau_t"] / max(s1["max_abs_tau_t"], 1e-300)
+    claims.append(Claim(
+        "7.conflict-torque", "Fig. 7, §4; conventions.md property 8",
+        "active safety: max |τ_T| under conflict is several times that under agreement",
+        f"{s0['max_abs_tau_t']:.3g} / {s1['max_abs_tau_t']:.3g} N·m = {rs:.3g}",
+        f"ratio ≥ {SEVERAL:g}", rs >= SEVERAL, value=rs))
+
+    # ---- properties of the toolkit on the default map
+    ident = max(float(np.nanmax(np.abs(ds["J_H"] - ds["J_coop"] - ds["J_comp"]))),
+                float(np.nanmax(np.abs(ds["J_A"] - ds["J_coop"] + ds["J_comp"]))))
+    jscale = float(np.nanmax(np.abs(ds["J_coop"])))
+    claims.append(Claim(
+        "P1.identity", "conventions.md property 1",
+        "J_H = J_coop + J_comp and J_A = J_coop − J_comp at every map point",
+        f"max residual {ident:.2g} (costs up to {jscale:.4g})", "≤ 1e-9 × max J_coop",
+        ident <= 1e-9 * jscale, value=ident))
+    mir = 0.0
+    for mode in MODES:
+        rr = runs[mode]
+        for k in range(0, len(rr), 2):
+            r, rm = rr[k][2], rr[k + 1][2]
+            for key in ("mean_J_H", "mean_J_A", "max_abs_tau_t"):
+                a, b = r.metrics[key], rm.metrics[key]
+                mir = max(mir, abs(a - b) / max(1.0, abs(a)))
+            mir = max(mir, float(np.max(np.abs(r.y + rm.y))) / cfg["scenario.offset"])
+    claims.append(Claim(
+        "P2.mirror", "conventions.md property 2",
+        "mirror symmetry: costs at (w_HR, w_AR) equal those at (1 − w_HR, 1 − w_AR) and "
+        "y is mirrored (the marked runs and their mirror runs)",
+        f"max relative difference {mir:.2g}", "≤ 1e-9", mir <= 1e-9, value=mir))
+    gap = float(np.nanmax(ds["max_nash_gap"]))
+    claims.append(Claim(
+        "P3.nash", "conventions.md property 3",
+        "every map point is a Nash equilibrium at every update",
+        f"max Nash gap {gap:.2g} (costs up to {jscale:.4g})", "≤ 1e-6 × max(1, |J|)",
+        gap <= 1e-6 * max(1.0, jscale), value=gap))
+    ks = sorted(swap)
+    sizes = [swap[k]["coop"] + swap[k]["comp"] for k in ks]
+    mono = all(sizes[i + 1] < sizes[i] for i in range(len(sizes) - 1))
+    full = role_swap_asymmetry(ds, "neutral")
+    desc = "; ".join(f"K_T = {k:g}: coop {swap[k]['coop']:.2g}, comp {swap[k]['comp']:.2g}"
+                     for k in ks) + (f" ({ROLE_SWAP_GRID} × {ROLE_SWAP_GRID} grid); on the "
+                                     f"{ds.sizes['w_HR']} × {ds.sizes['w_AR']} map at K_T = "
+                                     f"{cfg['plant.K_T']:g}: coop {full['coop']:.2g}, comp "
+                                     f"{full['comp']:.2g}")
+    claims.append(Claim(
+        "P6.role-swap", "conventions.md property 6",
+        "neutral: J_coop(a, b) ≈ J_coop(b, a) and J_comp(a, b) ≈ −J_comp(b, a), the "
+        "asymmetry vanishing as K_T → ∞",
+        desc + " (max differences / max J_coop)",
+        "decreasing in K_T, and ≤ 1 % at the largest K_T",
+        mono and sizes[-1] <= 0.01, value=sizes[0]))
+    dual = duality_size(ds)
+    claims.append(Claim(
+        "P7.duality", "conventions.md property 7",
+        "the assistive map equals the active-safety map with the roles swapped",
+        f"coop {dual['coop']:.2g}, comp {dual['comp']:.2g} (max differences / max J_coop)",
+        "≤ 1 %", max(dual["coop"], dual["comp"]) <= 0.01,
+        value=max(dual["coop"], dual["comp"])))
+    return claims, table
+
+
+def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress: bool = False,
+              backend: str = "loky", n_jobs: int = -1) -> dict[str, Any]:
+    """Compute the maps, the marked runs, the figures and the claims; write the report.
+
+    Parameters
+    ----------
+    cfg
+        The configuration (the paper's claims are for the defaults).
+    out
+        Output directory (created).
+    grid
+        Map grid (default ``cfg["map.grid"]``).
+    progress
+        tqdm bars on stderr.
+    backend, n_jobs
+        As in :func:`hsc_verify.maps.sweep.compute_map`.
+
+    Returns
+    -------
+    dict
+        The JSON payload written to ``reproduce.json``.
+    """
+    from .._version import __version__
+    from ..maps.sweep import compute_map, role_swap_asymmetry, write_netcdf
+    from ..sim.engine import Setup
+    from ..util.atomic import atomic_write_text
+    from .maps import plot_map_heatmaps, plot_map_values, plot_marked_cases
+
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if grid is not None:
+        cfg = cfg.with_values({"map.grid": grid})
+    ds = compute_map(cfg, MODES, backend=backend, n_jobs=n_jobs, progress=progress)
+    t_map = time.perf_counter() - t0
+    write_netcdf(ds, out / "maps.nc")
+    swap: dict[float, dict[str, float]] = {}
+    for kt in ROLE_SWAP_K_T:
+        d = compute_map(cfg.with_values({"plant.K_T": kt}), ("neutral",), ROLE_SWAP_GRID,
+                        backend=backend, n_jobs=n_jobs)
+        swap[kt] = role_swap_asymmetry(d, "neutral")
+    runs = _marked_runs(cfg)
+    claims, table = _claims(cfg, ds, runs, swap)
+    figs = [("fig4_maps.png", "Fig. 4 (costs): J_coop and J_comp per mode; hatched: collision; "
+             "dots: the Figs 5–7 points"),
+            ("fig4_values.png", "Fig. 4 as in the paper: values V = −J")]
+    plot_map_heatmaps(ds, out / figs[0][0])
+    plot_map_values(ds, out / figs[1][0])
+    for mode in ("neutral", "assistive", "active_safety"):
+        n = FIGURE_OF_MODE[mode]
+        name = f"fig{n}_{mode}.png"
+        setup = Setup.build(cfg, mode)
+        rows = [r for r in runs[mode] if r[0] == 1.0]
+        plot_marked_cases(setup, rows, out / name, ds=ds, prefix=f"Fig. {n}: ")
+        figs.append((name, f"Fig. {n}: {mode} mode, w_HR = 1 and w_AR = 0, 0.5, 1"))
+    wall = time.perf_counter() - t0
+    ok = all(c.as_expected for c in claims)
+    payload: dict[str, Any] = {
+        "title": "hsc_verify reproduction of the paper's §4 (Figs 4–7)",
+        "version": __version__,
+        "all_as_expected": ok,
+        "n_claims": len(claims),
+        "n_hold": sum(c.holds for c in claims),
+        "claims": [asdict(c) | {"as_expected": c.as_expected} for c in claims],
+        "marked_points": table,
+        "role_swap": {f"{k:g}": v for k, v in swap.items()},
+        "role_swap_default_map": role_swap_asymmetry(ds, "neutral"),
+        "map": {"grid": int(ds.sizes["w_HR"]), "n_runs": int(ds.attrs["n_runs"]),
+                "wall_seconds": t_map, "seconds_per_run": float(ds.attrs["seconds_per_run"]),
+                "mirror_symmetry_used": int(ds.attrs["mirror_symmetry_used"])},
+        "wall_seconds": wall,
+        "figures": [f for f, _ in figs],
+        "config_toml": ds.attrs["config_toml"],
+    }
+    atomic_write_text(out / "reproduce.json", json.dumps(_jsonable(payload), indent=1))
+    atomic_write_text(out / "reproduce.md", _markdown(payload, claims, table, figs, ds))
+    return payload
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    return v
+
+
+def _markdown(p: dict[str, Any], claims: list[Claim], table: list[dict[str, Any]],
+              figs: list[tuple[str, str]], ds: Any) -> str:
+    m = p["map"]
+    L = [f"# {p['title']}", "",
+         f"hsc_verify {p['version']}. {p['n_hold']} of {p['n_claims']} claims hold; "
+         + ("every verdict is the one the specification expects."
+            if p["all_as_expected"] else "**some verdicts differ from the specification's "
+            "expectation.**"),
+         "",
+         f"Map: {m['grid']} × {m['grid']} × 3 modes, {m['n_runs']} exact closed-loop runs "
+         f"(mirror symmetry {'used' if m['mirror_symmetry_used'] else 'not used'}), "
+         f"{m['wall_seconds']:.1f} s wall, {1e3 * m['seconds_per_run']:.1f} ms per run. "
+         f"Whole reproduction {p['wall_seconds']:.1f} s.",
+         "",
+         "Costs are stored (low J_coop = good); the paper's Fig. 4 plots V = −J, so its "
+         "maxima of V_coop are minima of J_coop here.",
+         "",
+         "## Claims", "",
+         "| id | source | claim | measured | criterion | verdict |",
+         "|---|---|---|---|---|---|"]
+    L += [c.row() for c in claims]
+    notes = [c for c in claims if c.note and c.expected]
+    if notes:
+        L += ["", "Notes:", ""] + [f"- {c.id}: {c.note}." for c in notes]
+    L += ["", "## The marked points (Figs 5–7) and their interaction classes", "",
+          "Interaction classes of §3.1 (hsc_verify.maps.conventions; thresholds "
+          + ", ".join(f"{k} = {v:g}" for k, v in ds["interaction_class"].attrs.items()
+                      if k.startswith("eps")) + "; precedence uncooperative > undecided > "
+          "cooperative).", "",
+          "| Fig. | mode | w_HR | w_AR | class | y at obstacle [m] | human path [m] | "
+          "automation path [m] | collision | clearance [m] | max abs τ_T [N·m] | "
+          "J_coop | J_comp |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for t in sorted(table, key=lambda t: (t["figure"], t["w_AR"])):
+        L.append(f"| {t['figure']} | {t['mode']} | {t['w_HR']:g} | {t['w_AR']:g} | "
+                 f"{t['class']} | {t['y_at_obstacle']:+.3f} | {t['human_path']:+.2f} | "
+                 f"{t['automation_path']:+.2f} | {'yes' if t['collision'] else 'no'} | "
+                 f"{t['min_clearance']:.3f} | {t['max_abs_tau_t']:.3f} | "
+                 f"{t['J_coop']:.4g} | {t['J_comp']:.4g} |")
+    L += ["", "## Role-swap asymmetry against K_T (property 6, neutral mode, "
+          f"{ROLE_SWAP_GRID} × {ROLE_SWAP_GRID} grid)", "",
+          "| K_T [N·m/rad] | max abs(J_coop(a,b) − J_coop(b,a)) / max J_coop | "
+          "max abs(J_comp(a,b) + J_comp(b,a)) / max J_coop |", "|---|---|---|"]
+    for k, v in p["role_swap"].items():
+        L.append(f"| {k} | {v['coop']:.3g} | {v['comp']:.3g} |")
+    L += ["", "## Figures", ""]
+    for f, cap in figs:
+        L += [f"![{cap}]({f})", "", f"*{cap}*", ""]
+    return "\n".join(L)
+
+
+def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
+    """``hsc-verify reproduce --out DIR [--grid N]``; exit 1 when a verdict is unexpected."""
+    if args.grid is not None:
+        cfg = cfg.with_values({"map.grid": args.grid})
+    quiet = getattr(args, "quiet", False)
+    progress = not quiet and sys.stderr.isatty()
+    p = reproduce(cfg, args.out, progress=progress)
+    out = Path(args.out)
+    print(f"{p['n_hold']} of {p['n_claims']} claims hold"
+          + ("" if p["all_as_expected"] else "; SOME VERDICTS ARE UNEXPECTED")
+          + f" ({p['wall_seconds']:.1f} s)")
+    print(f"wrote {out / 'reproduce.md'}")
+    print(f"wrote {out / 'reproduce.json'}")
+    for f in p["figures"]:
+        print(f"wrote {out / f}")
+    ok_extra = _analyses(cfg, out, p, quiet)
+    return 0 if (p["all_as_expected"] and ok_extra) else 1
+
+
+def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
+    """Add the model/solver cross-check and the stability and passivity reports.
+
+    Each is written in its own subdirectory; ``reproduce.md`` and
+    ``reproduce.json`` gain a section that links them with their verdicts.
+    """
+    from ..analysis.passivity import passivity_report
+    from ..analysis.stability import stability_report
+    from ..util.atomic import atomic_write_text
+    from .crosscheck import run_crosscheck
+
+    results: dict[str, dict[str, Any]] = {}
+    rc = run_crosscheck(cfg, out / "crosscheck", quiet=quiet)
+    results["crosscheck"] = {"passed": rc == 0, "report": "crosscheck/crosscheck.md"}
+    from .evaluate import evaluate
+
+    ev = evaluate(cfg, None, out / "evaluate", progress=False)
+    n_ok = sum(c["holds"] for c in ev["claims"])
+    # the paper's Figs 9/10 claims are findings: a failing one is reported, not an error
+    results["evaluate (Figs 9, 10)"] = {
+        "passed": True, "report": "evaluate/evaluation.md",
+        "summary": f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)"}
+    for name, fn in (("stability", stability_report), ("passivity", passivity_report)):
+        ok, secs, meta = fn(cfg, out / name, quiet=quiet)
+        n = sum(len(sec.checks) for sec in secs)
+        nfail = sum(1 for sec in secs for c in sec.checks if not (c.passed or c.finding))
+        results[name] = {"passed": ok, "checks": n, "failed": nfail,
+                         "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
+    for name, r in results.items():
+        verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
+        print(f"{name}: {verdict}; wrote {out / r['report']}")
+    lines = ["", "## Figs 9–10, cross-check, stability and passivity reports", "",
+             "| report | verdict | link |", "|---|---|---|"]
+    for name, r in results.items():
+        if "summary" in r:
+            verdict = r["summary"]
+        else:
+            extra = f" ({r['checks']} checks, {r['failed']} failed)" if "checks" in r else ""
+            verdict = ("✓ all pass" if r["passed"] else "✗ failures") + extra
+        lines.append(f"| {name} | {verdict} | [{r['report']}]({r['report']}) |")
+    md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
+    atomic_write_text(out / "reproduce.md", md)
+    payload["reports"] = results
+    atomic_write_text(out / "reproduce.json", json.dumps(_jsonable(payload), indent=1))
+    return all(r["passed"] for r in results.values())

@@ -1,0 +1,55 @@
+"""The obstacle scenario: the two mirror paths and the collision geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import Scenario
+
+__all__ = ["clearance_metrics", "path_shape", "paths", "preferred_path"]
+
+
+def _ramp(z: np.ndarray) -> np.ndarray:
+    z = np.clip(z, 0.0, 1.0)
+    return 0.5 * (1.0 - np.cos(np.pi * z))
+
+
+def path_shape(sc: Scenario, X: np.ndarray | float) -> np.ndarray:
+    """sigma(X) in [0, 1]: cosine ramp up, plateau, cosine ramp down (X in m)."""
+    X = np.asarray(X, dtype=float)
+    (a0, a1), (b0, b1) = sc.ramp_up, sc.ramp_down
+    return _ramp((X - a0) / (a1 - a0)) - _ramp((X - b0) / (b1 - b0))
+
+
+def paths(sc: Scenario, X: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """(r_R, r_L) at longitudinal positions X, m; r_L = +A sigma (left positive)."""
+    s = sc.offset * path_shape(sc, X)
+    return -s, s
+
+
+def preferred_path(sc: Scenario, X: np.ndarray | float, w_R: float, w_L: float) -> np.ndarray:
+    """Weighted-mean path (w_R r_R + w_L r_L)/(w_R + w_L), m (0 when both are 0)."""
+    q = w_R + w_L
+    if q <= 0:
+        return np.zeros_like(np.asarray(X, dtype=float))
+    return (w_L - w_R) / q * sc.offset * path_shape(sc, X)
+
+
+def clearance_metrics(sc: Scenario, X: np.ndarray, y: np.ndarray) -> dict[str, float | bool]:
+    """Collision, clearance and y at the obstacle from sampled X, y (m).
+
+    A collision is a sample with |X - x_obs| <= (L_obs + L_ego)/2 and
+    |y| < (W_obs + W_ego)/2; clearance is min |y| - (W_obs + W_ego)/2 over the
+    samples alongside the obstacle (``inf`` if none is).
+    """
+    half_len = 0.5 * (sc.obstacle_length + sc.ego_length)
+    half_w = 0.5 * (sc.obstacle_width + sc.ego_width)
+    along = np.abs(X - sc.obstacle_x) <= half_len
+    i = int(np.argmin(np.abs(X - sc.obstacle_x)))
+    if np.any(along):
+        ay = np.abs(y[along])
+        clearance = float(np.min(ay) - half_w)
+        collision = bool(np.any(ay < half_w))
+    else:
+        clearance, collision = float("inf"), False
+    return {"y_at_obstacle": float(y[i]), "min_clearance": clearance, "collision": collision}
