@@ -48,13 +48,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import clarabel
 import numpy as np
-import scipy.sparse as sp
 from scipy.linalg import matrix_balance
 from scipy.optimize import minimize_scalar
 
 from ..config import Config
+from ..numerics.clarabel_ import smat, solve_sdp, svec
 from ..params import MODES, Impedances, PlantParams
 from ..plant.linear import STATES, linear_plant
 from ..reports._report import Check, Section, write_report
@@ -99,38 +98,6 @@ NONSTRICT_RTOL = 1e-7
 RATIO_SWEEP_TOL = 1e-5
 #: Clarabel tolerances (gap and feasibility).
 SOLVER_TOL = 1e-10
-
-
-# ------------------------------------------------------------ vectorisation
-def svec(S: np.ndarray) -> np.ndarray:
-    """Clarabel's vectorisation of a symmetric matrix (``PSDTriangleConeT``).
-
-    The upper triangle, column by column — (0,0), (0,1), (1,1), (0,2), (1,2),
-    (2,2), … — with the off-diagonal entries scaled by √2, so that
-    svec(X)·svec(Y) = trace(XY).
-    """
-    S = np.asarray(S, dtype=float)
-    n = S.shape[0]
-    rows, cols = np.triu_indices(n)
-    order = np.lexsort((rows, cols))  # column-major
-    rows, cols = rows[order], cols[order]
-    scale = np.where(rows == cols, 1.0, math.sqrt(2.0))
-    return S[rows, cols] * scale
-
-
-def smat(v: np.ndarray, n: int) -> np.ndarray:
-    """Inverse of :func:`svec`: the symmetric n × n matrix of a vector of length n(n+1)/2."""
-    v = np.asarray(v, dtype=float)
-    if v.size != n * (n + 1) // 2:
-        raise ValueError(f"vector of length {v.size} is not svec of a {n} x {n} matrix")
-    rows, cols = np.triu_indices(n)
-    order = np.lexsort((rows, cols))
-    rows, cols = rows[order], cols[order]
-    S = np.zeros((n, n))
-    vals = np.where(rows == cols, v, v / math.sqrt(2.0))
-    S[rows, cols] = vals
-    S[cols, rows] = vals
-    return S
 
 
 def _basis(n: int) -> list[np.ndarray]:
@@ -405,30 +372,8 @@ class LMIResult:
 
 def _solve_sdp(q: np.ndarray, lin: list[tuple[np.ndarray, float]],
                psd: list[tuple[np.ndarray, list[np.ndarray]]]) -> tuple[str, np.ndarray, Any]:
-    """min q'x s.t. g'x ≤ h for (g, h) in lin, F0 + Σ x_i F_i ⪯ 0 for (F0, [F_i]) in psd."""
-    rows_A: list[np.ndarray] = []
-    b: list[np.ndarray] = []
-    cones: list[Any] = []
-    if lin:
-        rows_A.append(np.array([g for g, _ in lin]))
-        b.append(np.array([h for _, h in lin]))
-        cones.append(clarabel.NonnegativeConeT(len(lin)))
-    for F0, Fs in psd:
-        # s = svec(-F0 - sum x_i F_i) = b - A x  in the PSD cone
-        rows_A.append(np.column_stack([svec(F) for F in Fs]))
-        b.append(svec(-F0))
-        cones.append(clarabel.PSDTriangleConeT(F0.shape[0]))
-    Amat = sp.csc_matrix(np.vstack(rows_A))
-    st = clarabel.DefaultSettings()
-    st.verbose = False
-    st.tol_gap_abs = st.tol_gap_rel = SOLVER_TOL
-    st.tol_feas = SOLVER_TOL
-    st.max_iter = 300
-    nv = q.size
-    solver = clarabel.DefaultSolver(sp.csc_matrix((nv, nv)), q, Amat, np.concatenate(b),
-                                    cones, st)
-    sol = solver.solve()
-    return str(sol.status), np.array(sol.x), sol
+    """The KYP SDPs on Clarabel's PSD cone at :data:`SOLVER_TOL` (numerics.clarabel_)."""
+    return solve_sdp(q, lin, psd, tol=SOLVER_TOL, max_iter=300)
 
 
 def _kyp_terms(S: Scaled) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:

@@ -29,7 +29,7 @@ __all__ = ["LinearStepper", "RunResult", "Setup", "SteppedRun", "Window", "run",
 class Stepper(Protocol):
     """A plant the closed loop can step with inputs held over a block of steps."""
 
-    def reset(self) -> tuple[np.ndarray, float]: ...
+    def reset(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]: ...
 
     def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -45,8 +45,9 @@ class LinearStepper:
         self.x = np.zeros(NX)
         self.X = 0.0
 
-    def reset(self) -> tuple[np.ndarray, float]:
-        self.x = np.zeros(8)
+    def reset(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Restart at X = 0 from rest, or from the lateral state ``x0`` (NX,)."""
+        self.x = np.zeros(NX) if x0 is None else np.array(x0, dtype=float).reshape(NX)
         self.X = 0.0
         return self.x, self.X
 
@@ -58,7 +59,7 @@ class LinearStepper:
         """Hold u = [theta_H, theta_A, tau_V] for n plant steps; return samples."""
         if n != self.n_block:
             raise ValueError(f"n = {n}: this stepper advances blocks of {self.n_block}")
-        xs = (self._P @ self.x + self._Q @ u).reshape(n, 8)
+        xs = (self._P @ self.x + self._Q @ u).reshape(n, NX)
         Xs = self.X + self.v_x * self.sim_dt * np.arange(1, n + 1)
         self.x, self.X = xs[-1], float(Xs[-1])
         return xs, Xs
@@ -132,7 +133,7 @@ class RunResult:
     """Time histories and metrics of one closed-loop run (time-major)."""
 
     t: np.ndarray          # (N,) s
-    x: np.ndarray          # (N, 8) lateral states
+    x: np.ndarray          # (N, NX) lateral states
     X: np.ndarray          # (N,) m
     tau_T: np.ndarray      # (N,) N m
     intents: np.ndarray    # (N, 2) rad, held intents theta_H, theta_A
@@ -160,7 +161,7 @@ class Window:
     k0, k1
         First plant step of the window and the step after its last.
     x
-        (k1 - k0, 8) states after plant steps k0 + 1..k1.
+        (k1 - k0, NX) states after plant steps k0 + 1..k1.
     tau_T
         (k1 - k0,) torque-sensor readings K_T (theta_SW - theta_S), N m.
     J
@@ -234,23 +235,31 @@ class SteppedRun:
         self.w_H: Weights | None = None
 
     # ------------------------------------------------------------------ state
-    def reset(self, w_hr: float | Weights, w_ar: float) -> None:
-        """Start a run: zero state at X = 0, human weights ``w_hr``, automation ``w_ar``."""
+    def reset(self, w_hr: float | Weights, w_ar: float, x0: np.ndarray | None = None) -> None:
+        """Start a run at X = 0: human weights ``w_hr``, automation ``w_ar``.
+
+        The lateral state starts at rest, or at ``x0`` (NX,) when given.
+        """
         s = self.setup
         self.w_H = w_hr if isinstance(w_hr, Weights) else s.human(float(w_hr))
         self.solver.reset()
         M, N, nc, Np = self.n_updates, self.n_steps, s.mpc.n_control, s.mpc.n_predict
         self.k = 0
-        self.x, X0 = self._stepper.reset()
+        if x0 is None:
+            self.x, X0 = self._stepper.reset()
+        elif self._linear:
+            self.x, X0 = self._stepper.reset(x0)
+        else:
+            self.x, X0 = self._stepper.reset(np.append(np.asarray(x0, float).reshape(NX), 0.0))
         self._X = float(X0)
-        self._xs = np.empty((N, 8))
+        self._xs = np.empty((N, NX))
         if self._linear:
             self._Xs, self._Sig, self._SG = self._Xs0, self._Sig0, self._SG0
         else:
             self._Xs = np.empty(N)
             self._Sig = np.empty((M, Np))
             self._SG = np.empty((M, 2 * nc))
-        self._X0s = np.empty((M, 8))
+        self._X0s = np.empty((M, NX))
         self._Bs = np.empty((M, 2 * nc))
         self._Us = np.empty((M, 2 * nc))
         self._resid = np.full(M, np.nan)
@@ -360,7 +369,7 @@ class SteppedRun:
             uj[0], uj[1] = U[0], U[nc]
             kj = j * spu
             if linear:  # the whole block of ZOH steps is one product
-                bx = (P @ x + Q @ uj).reshape(spu, 8)
+                bx = (P @ x + Q @ uj).reshape(spu, NX)
             else:
                 bx, bX = self._stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
                 self._Xs[kj:kj + spu] = bX
@@ -418,8 +427,9 @@ class SteppedRun:
 
 
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: str = "linear",
-        certify: bool = True, policy: Any = None, progress: Callable[[int, int], None] | None = None
-        ) -> RunResult:
+        certify: bool = True, policy: Any = None,
+        progress: Callable[[int, int], None] | None = None,
+        x0: np.ndarray | None = None) -> RunResult:
     """One closed-loop run of the obstacle scenario.
 
     Parameters
@@ -445,6 +455,8 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         ``w_AR``, the human's ``w_hr`` and the ``setup``.
     progress
         Called as ``progress(done, total)`` after each update.
+    x0
+        Initial lateral state (NX,), default at rest.
 
     Raises
     ------
@@ -452,7 +464,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         When an update's solve fails (names the update and the cause).
     """
     sr = SteppedRun(setup, solver, plant, weighted=setup.weighted)
-    sr.reset(w_hr, w_ar)
+    sr.reset(w_hr, w_ar, x0)
     if policy is None:
         sr.advance(sr.n_steps, progress=progress)
     else:
@@ -473,7 +485,7 @@ def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateDa
     for j in range(0, len(r.t_update), every):
         k = j * setup.mpc.steps_per_update
         if k == 0:
-            out.append(setup.update_data(np.zeros(8), 0.0))
+            out.append(setup.update_data(np.zeros(NX), 0.0))
         else:
             out.append(setup.update_data(r.x[k - 1], float(r.X[k - 1])))
     return out

@@ -32,12 +32,11 @@ import time
 from dataclasses import dataclass, fields
 from itertools import pairwise
 
-import clarabel
 import numpy as np
-from scipy import sparse
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
+from ..numerics.clarabel_ import BoxQPClarabel
 from .status import NashResult, Status
 
 __all__ = ["IBRSettings", "IBRSolver", "IBRStudy", "ibr_study"]
@@ -78,46 +77,8 @@ class IBRSettings:
         return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
 
 
-def _clarabel_settings(tol: float) -> clarabel.DefaultSettings:
-    s = clarabel.DefaultSettings()
-    s.verbose = False
-    s.tol_gap_abs = tol
-    s.tol_gap_rel = tol
-    s.tol_feas = tol
-    s.tol_ktratio = max(1e-10, tol)
-    s.max_threads = 1
-    return s
-
-
-class _AgentQP:
-    """One agent's best-response QP as a Clarabel problem with an updatable linear term."""
-
-    def __init__(self, H: np.ndarray, theta_max: float | None, tol: float) -> None:
-        n = H.shape[0]
-        P = sparse.triu(sparse.csc_matrix(H), format="csc")
-        if theta_max is None:
-            A = sparse.csc_matrix((0, n))
-            h = np.zeros(0)
-            cones: list = []
-        else:
-            A = sparse.vstack([sparse.eye(n), -sparse.eye(n)], format="csc")
-            h = np.full(2 * n, float(theta_max))
-            cones = [clarabel.NonnegativeConeT(2 * n)]
-        self.solver = clarabel.DefaultSolver(P, np.zeros(n), A, h, cones,
-                                             _clarabel_settings(tol))
-        self.updatable = bool(self.solver.is_data_update_allowed())
-        self._P, self._A, self._h, self._cones, self._tol = P, A, h, cones, tol
-
-    def solve(self, rhs: np.ndarray) -> tuple[np.ndarray, str]:
-        """argmin 1/2 u'Hu - rhs'u over the box; returns (u, Clarabel status)."""
-        q = -np.asarray(rhs, dtype=float)
-        if self.updatable:
-            self.solver.update(q=q)
-        else:  # pragma: no cover - clarabel builds without data updates
-            self.solver = clarabel.DefaultSolver(self._P, q, self._A, self._h, self._cones,
-                                                 _clarabel_settings(self._tol))
-        sol = self.solver.solve()
-        return np.asarray(sol.x, dtype=float), str(sol.status)
+#: One agent's best-response QP (Clarabel, updatable linear term).
+_AgentQP = BoxQPClarabel
 
 
 class _Sweeper:
