@@ -2,7 +2,7 @@
 
 CleanRL-style: every knob is a field of :class:`Args` and a command-line flag
 of the same name; the work is done by
-:func:`hsc_verify.analysis.passivity.passivity_report`, the same function as
+:func:`hsc_verify.reports.passivity.passivity_report`, the same function as
 ``hsc-verify passivity --out DIR``.
 
 Usage::
@@ -16,8 +16,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from hsc_verify.analysis.passivity import PassivitySettings, passivity_report
 from hsc_verify.config import load_config
+from hsc_verify.reports.passivity import PassivitySettings, passivity_report
 from hsc_verify.util.scriptargs import parse_dataclass_args
 
 

@@ -2,7 +2,7 @@
 
 CleanRL-style: every knob is a field of :class:`Args` and a command-line flag
 of the same name (``--weight-grid 21``); the work is done by
-:func:`hsc_verify.analysis.stability.stability_report`, the same function as
+:func:`hsc_verify.reports.stability.stability_report`, the same function as
 ``hsc-verify stability --out DIR``.
 
 Usage::
@@ -16,8 +16,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from hsc_verify.analysis.stability import StabilitySettings, stability_report
 from hsc_verify.config import load_config
+from hsc_verify.reports.stability import StabilitySettings, stability_report
 from hsc_verify.util.scriptargs import parse_dataclass_args
 
 

@@ -1,40 +1,122 @@
 """hsc_verify: haptic shared control, the agents' Nash equilibrium, and proofs of its numbers.
 
-Public entry points: :func:`load_config`, :class:`PlantParams`,
-:func:`linear_plant`, :class:`HorizonGame`, :class:`Setup`, :func:`run`.
+The names below are the public API and stay stable. The data flow is
+``config`` → ``plant`` (continuous model, :class:`DiscretePlant`) → ``game``
+(horizon game, potential QP, certificates) → ``solvers`` (one contract,
+:class:`AbstractNashSolver`) → ``sim`` (:class:`Setup`, :func:`run`) →
+``maps`` · ``estimate`` · ``adapt`` · ``analysis`` → ``reports``.
+
+Examples
+--------
+>>> import hsc_verify as hv
+>>> cfg = hv.load_config()
+>>> r = hv.simulate(cfg, "neutral", w_hr=0.2, w_ar=0.2)
+>>> r.metrics["collision"]
+False
+
+The analysis entry points (stability and passivity) are imported on first
+use, so ``import hsc_verify`` stays light.
 """
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from typing import Any
 
-from .config import Config, ConfigError, load_config
-from .game.horizon import HorizonGame
-from .game.potential import Certificate, UpdateData, WeightedGame
-from .params import MODES, Impedances, MPCSettings, PlantParams, Scenario, Weights
-from .plant.discrete import zoh
-from .plant.linear import LinearPlant, linear_plant
-from .sim.engine import RunResult, Setup, run, simulate
+from ._version import __version__ as __version__
+from .adapt.policies import make_policy as make_policy
+from .api import simulate as simulate
+from .config import Config as Config
+from .config import ConfigError as ConfigError
+from .config import load_config as load_config
+from .game.horizon import HorizonGame as HorizonGame
+from .game.potential import Certificate as Certificate
+from .game.potential import UpdateData as UpdateData
+from .game.potential import WeightedGame as WeightedGame
+from .maps.sweep import compute_map as compute_map
+from .params import MODES as MODES
+from .params import Impedances as Impedances
+from .params import MPCSettings as MPCSettings
+from .params import PlantParams as PlantParams
+from .params import Weights as Weights
+from .plant.discrete import DiscretePlant as DiscretePlant
+from .plant.discrete import zoh as zoh
+from .plant.linear import LinearPlant as LinearPlant
+from .plant.linear import linear_plant as linear_plant
+from .scenario.obstacle import Scenario as Scenario
+from .sim import RunResult as RunResult
+from .sim import Setup as Setup
+from .sim import SteppedRun as SteppedRun
+from .sim import run as run
+from .solvers import SOLVERS as SOLVERS
+from .solvers import AbstractNashSolver as AbstractNashSolver
+from .solvers import make_solver as make_solver
+from .solvers.status import NashResult as NashResult
+from .solvers.status import SolverError as SolverError
+from .solvers.status import Status as Status
+
+#: Analysis entry points, imported from :mod:`hsc_verify.analysis` on first use.
+_LAZY: dict[str, str] = {
+    name: "analysis" for name in (
+        "StabilityVerdict", "PassivityVerdict", "closed_loop", "lyapunov_certificate",
+        "simulate_decay", "plant_poles", "port_system", "frequency_sweep", "ifp_index",
+        "passivity_verdict")
+}
 
 __all__ = [
     "MODES",
+    "SOLVERS",
+    "AbstractNashSolver",
     "Certificate",
     "Config",
     "ConfigError",
+    "DiscretePlant",
     "HorizonGame",
     "Impedances",
     "LinearPlant",
     "MPCSettings",
+    "NashResult",
+    "PassivityVerdict",
     "PlantParams",
     "RunResult",
     "Scenario",
     "Setup",
+    "SolverError",
+    "StabilityVerdict",
+    "Status",
+    "SteppedRun",
     "UpdateData",
     "WeightedGame",
     "Weights",
+    "__version__",
+    "closed_loop",
+    "compute_map",
+    "frequency_sweep",
+    "ifp_index",
     "linear_plant",
     "load_config",
+    "lyapunov_certificate",
+    "make_policy",
+    "make_solver",
+    "passivity_verdict",
+    "plant_poles",
+    "port_system",
     "run",
     "simulate",
+    "simulate_decay",
     "zoh",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    """Import an analysis entry point on first use (PEP 562)."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))

@@ -22,10 +22,10 @@ __all__ = ["COMMANDS", "main"]
 #: The report commands: name -> "module:function" (relative to the package),
 #: each called as ``function(cfg, args)`` and imported only when used.
 COMMANDS: dict[str, str] = {
-    "map": "maps.sweep:map_command",
+    "map": "reports.maps:map_command",
     "reproduce": "reports.reproduce:reproduce_command",
-    "stability": "analysis.stability:stability_command",
-    "passivity": "analysis.passivity:passivity_command",
+    "stability": "reports.stability:stability_command",
+    "passivity": "reports.passivity:passivity_command",
     "evaluate": "reports.evaluate:evaluate_command",
 }
 
@@ -162,7 +162,8 @@ def _load(args: argparse.Namespace) -> Config:
 
 def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     from .params import Weights
-    from .sim.engine import Setup, finite_or_none, make_solver, run
+    from .sim import Setup, finite_or_none, run
+    from .solvers import Status, make_solver, paper_accept
 
     policy_name = args.policy or cfg["adapt.policy"]
     policy = None
@@ -175,8 +176,10 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
            if args.w_hr is None else setup.human(args.w_hr))
     w_ar = cfg["automation.w_R"] if args.w_ar is None else args.w_ar
     progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _bar()
+    # the paper's IBR is a fixed number of sweeps: its iteration limit is accepted
+    accept = paper_accept(args.solver)
     r = run(setup, w_H, w_ar, make_solver(args.solver, cfg), args.plant, policy=policy,
-            progress=progress)
+            progress=progress, accept=accept)
     out: dict[str, Any] = {"mode": args.mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
                            "solver": args.solver, "plant": args.plant, "policy": policy_name}
     out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
@@ -190,13 +193,19 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     else:
         for k, v in out.items():
             print(f"{k:>18}: {v}")
+        if Status.MAX_ITER in accept:
+            print(f"{'note':>18}: {args.solver} ran the paper's procedure, "
+                  f"{cfg['ibr.max_iter']} sweeps per update; updates that stop at that "
+                  "limit before ibr.tol are accepted (see max_nash_gap)")
     return 0
 
 
 def _train(args: argparse.Namespace, cfg: Config) -> int:
-    from .adapt.ddpg import train
+    from .adapt.train import train
+    from .reports.plots import plot_learning_curve
 
-    r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet)
+    r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet,
+              plot=plot_learning_curve)
     ev = r.final_eval or {}
     what = f"resumed at episode {r.resumed_from}, " if r.resumed_from else ""
     print(f"trained {r.episodes_done} episodes ({what}{r.session_s:.1f} s this session, "

@@ -135,6 +135,13 @@ def _interval(key: str, v: Any) -> tuple[float, float]:
     return (a, b)
 
 
+def _game_assumption(key: str, v: Any) -> str:
+    """``"true"`` (TOML's bare ``true`` accepted) or ``"belief"``."""
+    if v is True or (isinstance(v, str) and v in ("true", "belief")):
+        return "true" if v is True else v
+    raise ConfigError(key, v, "must be one of 'true', 'belief'")
+
+
 POS = _num(0.0, lo_open=True)
 NONNEG = _num(0.0)
 FINITE = _num()
@@ -225,6 +232,24 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "adapt.mirror": (_bool, "also store each transition's mirror image (y -> -y)"),
     "adapt.eval_every": (_int(1), "episodes between evaluations of the greedy policy"),
     "adapt.checkpoint_every": (_int(1), "episodes between resumable checkpoints"),
+    # sensors and estimation (estimation.md)
+    "sensors.sigma_tau": (POS, "torque-sensor noise sigma, N m"),
+    "sensors.sigma_theta": (POS, "shaft-encoder noise sigma on theta_S, rad"),
+    "sensors.sigma_omega": (POS, "shaft-rate noise sigma on omega_S, rad/s"),
+    "sensors.sigma_r": (POS, "gyro noise sigma on the yaw rate r, rad/s"),
+    "sensors.sigma_psi": (POS, "yaw-angle noise sigma, rad"),
+    "sensors.sigma_y": (POS, "lane-camera noise sigma on y, m"),
+    "sensors.noise": (_bool, "add the sensors' noise (only when estimation is on)"),
+    "sensors.seed": (_int(0, 2**32 - 1), "seed of the sensor noise"),
+    "estimation.enabled": (_bool, "sensors, state filter and intent filter on"),
+    "estimation.q_column": (POS, "process-noise density on omega_SW' and omega_S', rad^2/s^3"),
+    "estimation.q_theta_H": (POS, "random-walk density of the human's intent, rad^2/s"),
+    "estimation.p0": (POS, "initial covariance P0 = p0 I of the state filter"),
+    "estimation.n_hypotheses": (_int(3, 100_000), "grid points of the w_HR hypotheses"),
+    "estimation.prune_nats": (_none_or(POS), "prune hypotheses this far below the best, or 'none'"),
+    "estimation.drift": (NONNEG, "std of the w_HR random walk per decision, -"),
+    "estimation.automation_game": (_game_assumption, "what the automation's game assumes"),
+    "estimation.point": (_choice("hybrid", "mean", "map"), "point estimate of w_HR for infer"),
 })
 
 
@@ -358,6 +383,10 @@ def _cross_checks(v: dict[str, Any]) -> None:
     if v["adapt.hold_steps"] % round(v["mpc.dt"] / v["mpc.sim_dt"]) != 0:
         raise ConfigError("adapt.hold_steps", v["adapt.hold_steps"],
                           "must be a whole number of game updates (mpc.dt / mpc.sim_dt)")
+    if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
+        raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
+                          f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"
+                          " (pruned hypotheses never return)")
 
 
 def load_config(config: str | os.PathLike[str] | None = None,

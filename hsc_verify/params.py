@@ -1,8 +1,9 @@
 """Frozen parameter objects, validated at construction with the config rules.
 
-Physics (:class:`PlantParams`, :class:`Impedances`, :class:`Weights`,
-:class:`Scenario`) is kept apart from numerics (:class:`MPCSettings` and the
-solver settings in their own modules).
+Physics (:class:`PlantParams`, :class:`Impedances`, :class:`Weights`) is kept
+apart from numerics (:class:`MPCSettings` and the solver settings in their own
+modules). The obstacle scenario's :class:`~hsc_verify.scenario.obstacle.Scenario`
+lives with its geometry in :mod:`hsc_verify.scenario.obstacle`.
 """
 
 from __future__ import annotations
@@ -17,16 +18,21 @@ __all__ = [
     "Impedances",
     "MPCSettings",
     "PlantParams",
-    "Scenario",
     "Weights",
+    "check_fields",
 ]
 
 #: The interaction modes, in the order used everywhere.
 MODES: tuple[str, ...] = ("assistive", "neutral", "active_safety")
 
 
-def _check(obj: Any, section: str, rename: dict[str, str] | None = None) -> None:
-    """Run each field's schema rule; store the normalised value."""
+def check_fields(obj: Any, section: str, rename: dict[str, str] | None = None) -> None:
+    """Run the schema rule of each field of the frozen dataclass ``obj``; store the result.
+
+    A field ``f`` is checked with the rule of the key ``<section>.<f>``
+    (``rename`` maps a field name to another key name); fields without a key
+    are left as they are.
+    """
     rename = rename or {}
     for f in fields(obj):
         key = f"{section}.{rename.get(f.name, f.name)}"
@@ -64,7 +70,7 @@ class PlantParams:
     mu: float = 1.0
 
     def __post_init__(self) -> None:
-        _check(self, "plant")
+        check_fields(self, "plant")
 
     @property
     def J1(self) -> float:
@@ -149,32 +155,6 @@ class Weights:
 
 
 @dataclass(frozen=True)
-class Scenario:
-    """The obstacle scenario of game.md (lengths m, duration s)."""
-
-    offset: float = 3.5
-    ramp_up: tuple[float, float] = (20.0, 70.0)
-    ramp_down: tuple[float, float] = (110.0, 160.0)
-    obstacle_x: float = 90.0
-    obstacle_length: float = 4.5
-    obstacle_width: float = 1.8
-    ego_length: float = 4.5
-    ego_width: float = 1.8
-    duration: float = 9.0
-    name: str = "obstacle"
-
-    def __post_init__(self) -> None:
-        _check(self, "scenario")
-        if self.ramp_up[1] > self.ramp_down[0]:
-            raise ConfigError("scenario.ramp_down", list(self.ramp_down),
-                              "must start at or after the end of scenario.ramp_up")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> Scenario:
-        return cls(**cfg.section("scenario"))
-
-
-@dataclass(frozen=True)
 class MPCSettings:
     """Horizon and timing of the agents' MPC (game.md)."""
 
@@ -185,7 +165,7 @@ class MPCSettings:
     theta_max: float | None = 1.0
 
     def __post_init__(self) -> None:
-        _check(self, "mpc")
+        check_fields(self, "mpc")
         if self.n_predict % self.n_control:
             raise ConfigError("mpc.n_control", self.n_control,
                               f"must divide mpc.n_predict = {self.n_predict}")

@@ -147,3 +147,11 @@ DUALITY_RTOL = 1e-3
 PATH_FOLLOW_ATOL = 0.5     # m
 # "Several times": conflict / agreement ratio of max |tau_T| (measured 5.5).
 SEVERAL_TIMES = 3.0
+
+# --- the solver contract (solvers/test_base.py) ----------------------------------
+# Nash gap of an approximate solver's answer (``exact = False``: the paper's 5
+# IBR sweeps, C/GMRES's barrier) on one bounded update, relative to max(1, |J_i|):
+# measured 2e-5 for C/GMRES (its barrier price, ~2 q_i mu per component held at
+# a bound, 24 such components) and 4e-14 for IBR on the neutral (0.2, 0.8) update
+# of the test; 50x margin. Exact solvers are held to NASH_GAP_RTOL.
+APPROX_NASH_GAP_RTOL = 1e-3

@@ -67,7 +67,7 @@ import numpy as np
 
 from ..config import Config, load_config
 from ..params import MODES, Impedances
-from ..sim.engine import Setup, SteppedRun, Window
+from ..sim import Setup, SteppedRun, Window
 
 __all__ = [
     "FEATURES",
@@ -346,7 +346,7 @@ class AdaptationEnv(gym.Env):
         return self._obs(win), reward, terminated, False, info
 
     def result(self) -> Any:
-        """The finished episode's :class:`~hsc_verify.sim.engine.RunResult`."""
+        """The finished episode's :class:`~hsc_verify.sim.result.RunResult`."""
         if self._sr is None:
             raise RuntimeError("no episode has been run")
         return self._sr.result()

@@ -1,1 +1,70 @@
-"""analysis."""
+"""Stability and passivity analyses: results with certificates, no figures or reports.
+
+- :mod:`.stability`: the unbounded Nash closed loop, its Lyapunov
+  certificates, simulated decay runs and the plant's poles;
+- :mod:`.ports`: the steering column's one-port systems (reduced, scaled);
+- :mod:`.kyp`: KYP LMIs on Clarabel and their re-checked certificates;
+- :mod:`.passivity`: the passivity verdict, frequency sweeps, energy runs;
+- :mod:`.verdicts`: the verdict enums (their values are the report text).
+
+The reports built on them live in :mod:`hsc_verify.reports.stability` and
+:mod:`hsc_verify.reports.passivity`.
+"""
+
+from .kyp import LMIResult as LMIResult
+from .kyp import ifp_index_lmi as ifp_index_lmi
+from .kyp import kyp_matrix as kyp_matrix
+from .kyp import margin_lmi as margin_lmi
+from .kyp import strict_certificate as strict_certificate
+from .passivity import PassivityResult as PassivityResult
+from .passivity import Sweep as Sweep
+from .passivity import frequency_sweep as frequency_sweep
+from .passivity import hand_energy_run as hand_energy_run
+from .passivity import ifp_index as ifp_index
+from .passivity import passivity_verdict as passivity_verdict
+from .ports import PORTS as PORTS
+from .ports import PortSystem as PortSystem
+from .ports import energy_certificate as energy_certificate
+from .ports import port_system as port_system
+from .stability import ClosedLoop as ClosedLoop
+from .stability import DecayRun as DecayRun
+from .stability import LyapunovCertificate as LyapunovCertificate
+from .stability import block_matrices as block_matrices
+from .stability import closed_loop as closed_loop
+from .stability import lyapunov_certificate as lyapunov_certificate
+from .stability import nash_feedback as nash_feedback
+from .stability import plant_poles as plant_poles
+from .stability import simulate_decay as simulate_decay
+from .stability import zero_reference as zero_reference
+from .verdicts import PassivityVerdict as PassivityVerdict
+from .verdicts import StabilityVerdict as StabilityVerdict
+
+__all__ = [
+    "PORTS",
+    "ClosedLoop",
+    "DecayRun",
+    "LMIResult",
+    "LyapunovCertificate",
+    "PassivityResult",
+    "PassivityVerdict",
+    "PortSystem",
+    "StabilityVerdict",
+    "Sweep",
+    "block_matrices",
+    "closed_loop",
+    "energy_certificate",
+    "frequency_sweep",
+    "hand_energy_run",
+    "ifp_index",
+    "ifp_index_lmi",
+    "kyp_matrix",
+    "lyapunov_certificate",
+    "margin_lmi",
+    "nash_feedback",
+    "passivity_verdict",
+    "plant_poles",
+    "port_system",
+    "simulate_decay",
+    "strict_certificate",
+    "zero_reference",
+]

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..params import MPCSettings, Weights
-from ..plant.linear import IY, LinearPlant
+from ..plant.linear import IY, NX, LinearPlant
 
 if TYPE_CHECKING:
     from .potential import WeightedGame
@@ -29,9 +29,22 @@ class HorizonGame:
     """Condensed prediction with move blocking on the ZOH model at ``mpc.dt``.
 
     y = Phi x0 + G_H U_H + G_A U_A, y_k after k = 1..N_p prediction steps.
+
+    Attributes
+    ----------
+    Phi
+        (N_p, NX) free response of y to the state x0.
+    G_H, G_A
+        (N_p, N_c) responses of y to each agent's blocked moves, m/rad.
+    block
+        Prediction steps per move (N_p / N_c).
+    theta_max
+        Bound on |U|, rad (None: the unbounded game).
+    dt
+        Prediction step, s.
     """
 
-    Phi: np.ndarray  # (N_p, 8)
+    Phi: np.ndarray  # (N_p, NX)
     G_H: np.ndarray  # (N_p, N_c)
     G_A: np.ndarray  # (N_p, N_c)
     block: int
@@ -40,11 +53,21 @@ class HorizonGame:
 
     @classmethod
     def build(cls, plant: LinearPlant, mpc: MPCSettings) -> HorizonGame:
-        Ad, Bd = plant.discretize(mpc.dt)
+        """The condensed prediction of ``plant``'s exact ZOH model at ``mpc.dt``.
+
+        Parameters
+        ----------
+        plant
+            The linear plant (discretised by :meth:`LinearPlant.discrete`).
+        mpc
+            Horizon N_p, moves N_c, step dt and the bound theta_max.
+        """
+        dp = plant.discrete(mpc.dt)
+        Ad, Bd = dp.Ad, dp.Bd
         Np, Nc, blk = mpc.n_predict, mpc.n_control, mpc.block
-        c = np.zeros(8)
+        c = np.zeros(NX)
         c[IY] = 1.0
-        Phi = np.empty((Np, 8))
+        Phi = np.empty((Np, NX))
         # impulse responses h_j = c Ad^j B for the two intents
         h = np.empty((Np, 2))
         row = c.copy()
@@ -75,7 +98,7 @@ class HorizonGame:
 
     @cached_property
     def GtPhi(self) -> np.ndarray:
-        """G' Phi, (2 N_c, 8): maps the state to the free-response part of b."""
+        """G' Phi, (2 N_c, NX): maps the state to the free-response part of b."""
         return self.G.T @ self.Phi
 
     def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:

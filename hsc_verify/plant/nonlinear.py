@@ -6,8 +6,10 @@ tau_V] (rad, rad, N m). The forward speed v_x is constant (a speed controller
 that is not modelled holds it).
 
 The model is written once symbolically in CasADi (:func:`casadi_rhs`); that
-expression is what the production integrator (:class:`NonlinearStepper`,
-CVODES) and the Jacobian (:func:`casadi_jacobian`) use. A second,
+expression is what the production integrator
+(:class:`hsc_verify.sim.steppers.NonlinearStepper`, CVODES, built from
+:func:`casadi_ode` and :func:`cvodes_options`) and the Jacobian
+(:func:`casadi_jacobian`) use. A second,
 independent plain-NumPy transcription of the same equations
 (:func:`rhs_numpy`) drives the SciPy integration (:func:`simulate_scipy`) and
 the python-control system (:func:`nonlinear_iosys`), so that the two
@@ -46,11 +48,12 @@ from .linear import INPUTS, OUTPUTS, STATES
 __all__ = [
     "STATES9",
     "G",
-    "NonlinearStepper",
     "casadi_jacobian",
+    "casadi_ode",
     "casadi_output_jacobian",
     "casadi_outputs",
     "casadi_rhs",
+    "cvodes_options",
     "nonlinear_iosys",
     "outputs_numpy",
     "rhs_numpy",
@@ -171,81 +174,33 @@ def casadi_output_jacobian(params: PlantParams, impedances: Impedances, x9: np.n
     return np.array(C), np.array(D)
 
 
-def _cvodes_opts(rtol: float, atol: float) -> dict[str, Any]:
+def cvodes_options(rtol: float, atol: float) -> dict[str, Any]:
+    """The CVODES options of every integration of the model (BDF, direct Newton).
+
+    Parameters
+    ----------
+    rtol, atol
+        Relative and absolute tolerances; 0 < rtol < 1 and atol > 0.
+
+    Raises
+    ------
+    ValueError
+        For tolerances outside those ranges.
+    """
     if not (0.0 < rtol < 1.0 and atol > 0.0):
         raise ValueError(f"rtol = {rtol}, atol = {atol}: need 0 < rtol < 1 and atol > 0")
     return {"reltol": float(rtol), "abstol": float(atol), "max_num_steps": 200_000,
             "linear_multistep_method": "bdf", "newton_scheme": "direct"}
 
 
-class NonlinearStepper:
-    """Steps the nonlinear plant with CVODES, inputs held over a block of steps.
+def casadi_ode(params: PlantParams, impedances: Impedances) -> dict[str, Any]:
+    """The model as CasADi's ODE problem ``{"x": x9, "p": u3, "ode": xdot}``.
 
-    Implements the closed loop's ``Stepper`` protocol: :meth:`reset` and
-    :meth:`advance` return the eight lateral states and the longitudinal
-    position X separately.
-
-    Parameters
-    ----------
-    params, impedances
-        Plant parameters and impedances.
-    sim_dt
-        Output step, s (> 0).
-    n_block
-        Steps per block (>= 1); the integrator for this block is built once.
-    rtol, atol
-        CVODES relative and absolute tolerances.
+    The input u3 = [theta_H, theta_A, tau_V] is the integrator's parameter,
+    held over each integration (``casadi.integrator(name, "cvodes", ode, ...)``).
     """
-
-    def __init__(self, params: PlantParams, impedances: Impedances, sim_dt: float,
-                 n_block: int, rtol: float = 1e-8, atol: float = 1e-10) -> None:
-        if not (math.isfinite(sim_dt) and sim_dt > 0):
-            raise ValueError(f"sim_dt = {sim_dt}: must be a positive finite step (s)")
-        if int(n_block) != n_block or n_block < 1:
-            raise ValueError(f"n_block = {n_block}: must be a positive integer")
-        self.params, self.impedances = params, impedances
-        self.sim_dt, self.n_block = float(sim_dt), int(n_block)
-        self._opts = _cvodes_opts(rtol, atol)
-        x, u, xdot, _ = _model_sx(params, impedances)
-        self._dae = {"x": x, "p": u, "ode": xdot}
-        self._integrators: dict[int, ca.Function] = {}
-        self._integrator(self.n_block)
-        self._x9 = np.zeros(9)
-
-    def _integrator(self, n: int) -> ca.Function:
-        if n not in self._integrators:
-            tout = [self.sim_dt * k for k in range(1, n + 1)]
-            self._integrators[n] = ca.integrator(f"hsc_block{n}", "cvodes", self._dae, 0.0,
-                                                 tout, self._opts)
-        return self._integrators[n]
-
-    @property
-    def state(self) -> np.ndarray:
-        """The full nine-state vector (a copy)."""
-        return self._x9.copy()
-
-    def reset(self, x9: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """Restart at rest (or at ``x9``); return (lateral states (8,), X in m)."""
-        self._x9 = np.zeros(9) if x9 is None else np.asarray(x9, float).reshape(9).copy()
-        return self._x9[:8].copy(), float(self._x9[8])
-
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hold u = [theta_H, theta_A, tau_V] (rad, rad, N m) for n steps of ``sim_dt``.
-
-        Returns
-        -------
-        xs : ndarray (n, 8)
-            Lateral states after each step.
-        Xs : ndarray (n,)
-            Longitudinal position after each step, m.
-        """
-        if int(n) != n or n < 1:
-            raise ValueError(f"n = {n}: must be a positive integer number of steps")
-        u = np.asarray(u, float).reshape(3)
-        res = self._integrator(int(n))(x0=self._x9, p=u)
-        traj = np.array(res["xf"]).T  # (n, 9)
-        self._x9 = traj[-1].copy()
-        return traj[:, :8], traj[:, 8].copy()
+    x, u, xdot, _ = _model_sx(params, impedances)
+    return {"x": x, "p": u, "ode": xdot}
 
 
 def _check_grid(t_grid: np.ndarray, u_steps: np.ndarray, x0: np.ndarray | None
@@ -284,9 +239,8 @@ def simulate_cvodes(params: PlantParams, impedances: Impedances, t_grid: np.ndar
         The states at every grid time, the first row x0.
     """
     t, U, x = _check_grid(t_grid, u_steps, x0)
-    xs, uu, xdot, _ = _model_sx(params, impedances)
-    dae = {"x": xs, "p": uu, "ode": xdot}
-    opts = _cvodes_opts(rtol, atol)
+    dae = casadi_ode(params, impedances)
+    opts = cvodes_options(rtol, atol)
     cache: dict[tuple[float, ...], ca.Function] = {}
     out = np.empty((t.size, 9))
     out[0] = x

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..util.atomic import atomic_write_text
+from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Section", "atomic_write_text", "write_report"]
+__all__ = ["Check", "Section", "atomic_write_text", "n_failed", "write_report"]
 
 
 @dataclass
@@ -51,16 +51,9 @@ class Section:
     data: dict[str, Any] = field(default_factory=dict)
 
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if hasattr(v, "tolist"):
-        return _jsonable(v.tolist())
-    return v
+def n_failed(sections: list[Section]) -> int:
+    """How many checks of ``sections`` failed (a finding never fails)."""
+    return sum(1 for s in sections for c in s.checks if not (c.passed or c.finding))
 
 
 def write_report(out: Path, title: str, sections: list[Section], meta: dict[str, Any],
@@ -68,7 +61,7 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
     """Write ``stem.md`` and ``stem.json`` in ``out``; return True if all checks passed."""
     all_ok = all(c.passed or c.finding for s in sections for c in s.checks)
     n = sum(len(s.checks) for s in sections)
-    nfail = sum(1 for s in sections for c in s.checks if not (c.passed or c.finding))
+    nfail = n_failed(sections)
     lines = [f"# {title}", "", f"{n} checks, {nfail} failed. " + " ".join(
         f"{k}: {v}." for k, v in meta.items() if isinstance(v, (str, int, float))), ""]
     for s in sections:
@@ -89,5 +82,5 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
                "sections": [{"title": s.title, "checks": [asdict(c) for c in s.checks],
                              "data": s.data, "figures": [f for f, _ in s.figures]}
                             for s in sections]}
-    atomic_write_text(out / f"{stem}.json", json.dumps(_jsonable(payload), indent=1))
+    atomic_write_text(out / f"{stem}.json", json.dumps(jsonable(payload), indent=1))
     return all_ok

@@ -19,7 +19,10 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
-from ..sim.engine import Setup, make_solver, run
+from ..sim import Setup, run, run_update_data
+from ..solvers import ClarabelSolver, ExactSolver, IBRSolver, make_solver, paper_accept
+from ..solvers.clarabel_qp import ClarabelStats
+from ..solvers.ibr import IBRSettings
 
 __all__ = ["run_benchmark"]
 
@@ -36,8 +39,6 @@ def _median_time(fn, repeat: int) -> tuple[float, list[float]]:
 def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
                   mode: str = "neutral", w_hr: float = 0.2, w_ar: float = 0.8) -> int:
     """Measure and print the JSON; return 0."""
-    from ..solvers.ibr import IBRSettings, IBRSolver
-
     setup = Setup.build(cfg, mode)
     res: dict[str, Any] = {"case": {"mode": mode, "w_hr": w_hr, "w_ar": w_ar},
                            "repeat": repeat, "python": platform.python_version(),
@@ -52,15 +53,12 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
     for name in ("clarabel", "cgmres", "ibr"):
         rr = max(1, repeat // 3) if name != "cgmres" else repeat
         runs[name], _ = _median_time(
-            lambda n=name: run(setup, w_hr, w_ar, make_solver(n, cfg), certify=False), rr)
+            lambda n=name: run(setup, w_hr, w_ar, make_solver(n, cfg), certify=False,
+                               accept=paper_accept(n)), rr)
     res["run_s"] = runs
     res["run_ratio_clarabel_over_exact"] = runs["clarabel"] / runs["exact"]
     # per-update timings along the reference trajectory's updates
     wg = setup.weighted(setup.human(w_hr), setup.automation(w_ar))
-    from ..sim.engine import run_update_data
-    from ..solvers.clarabel_qp import ClarabelSolver
-    from ..solvers.exact import ExactSolver
-
     upd = run_update_data(setup, ref, 5)
     per: dict[str, float] = {}
 
@@ -75,8 +73,8 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
             t0 = time.perf_counter()
             r = solver.solve(wg, d)
             ts.append(time.perf_counter() - t0)
-            if "clarabel_solve_time" in r.info:
-                inner.append(r.info["clarabel_solve_time"])
+            if isinstance(r.stats, ClarabelStats):
+                inner.append(r.stats.clarabel_solve_time)
         return float(np.median(ts))
 
     per["exact_warm"] = per_update(ExactSolver(), True)

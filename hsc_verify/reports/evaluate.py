@@ -34,7 +34,7 @@ from ..adapt.checkpoint import write_json
 from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution, window_reward
 from ..config import Config, models_dir
 from ..params import MODES
-from ..sim.engine import RunResult, Setup, Window, run
+from ..sim import RunResult, Setup, Window, run
 from ..util.atomic import atomic_write_text
 
 __all__ = ["CASES", "POLICIES", "evaluate", "evaluate_command", "run_case"]

@@ -1,4 +1,6 @@
-"""Figures of convention maps and of the paper's marked cases (Figs 4-7), PNG via Agg.
+"""Figures of convention maps and of the paper's marked cases (Figs 4-7), and ``hsc-verify map``.
+
+PNG via Agg.
 
 - :func:`plot_map_heatmaps`: J_coop and J_comp per mode as heat maps, the
   collision region hatched and outlined, the three marked points of Figs 5-7
@@ -6,10 +8,13 @@
 - :func:`plot_map_values`: the paper-style surfaces of the values V = -J.
 - :func:`plot_marked_cases`: one mode's three marked runs as time histories
   (y with both paths and the obstacle, tau_T), beside the mode's maps.
+- :func:`map_command`: ``hsc-verify map`` (sweep, NetCDF data set, figures).
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
@@ -24,7 +29,11 @@ from matplotlib.colors import LogNorm, SymLogNorm
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from ..config import Config, ConfigError
 from ..maps.conventions import interaction_class, thresholds
+from ..maps.dataset import write_netcdf
+from ..maps.sweep import compute_map
+from ..params import MODES
 from ..scenario.obstacle import preferred_path
 from ..util.atomic import atomic_path
 from .plots import draw_scene
@@ -32,13 +41,14 @@ from .plots import draw_scene
 if TYPE_CHECKING:
     import xarray as xr
 
-    from ..sim.engine import RunResult, Setup
+    from ..sim import RunResult, Setup
 
 __all__ = [
     "MARKED_COLORS",
     "MARKED_W_AR",
     "MARKED_W_HR",
     "MODE_TITLES",
+    "map_command",
     "plot_map_heatmaps",
     "plot_map_values",
     "plot_marked_cases",
@@ -335,3 +345,39 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
                            f"($z_A$ = {rho:g} $z_H$): human prefers the right path "
                            "($w_{HR}$ = 1, $r_R$ below the obstacle)"), fontsize=11)
     return _savefig(fig, path)
+
+
+# --------------------------------------------------------------- command
+def map_command(cfg: Config, args: argparse.Namespace) -> int:
+    """``hsc-verify map``: sweep, write the NetCDF data set and the PNG figures beside it.
+
+    Files: ``OUT`` (the data set), ``<stem>_J.png`` (J_coop and J_comp heat
+    maps per mode) and, with ``--values``, ``<stem>_V.png`` (the paper-style
+    value surfaces V = -J). Prints one line per file on stdout.
+    """
+    if args.grid is not None:
+        cfg = cfg.with_values({"map.grid": args.grid})
+    if args.jobs is not None and args.jobs != -1 and args.jobs < 1:
+        raise ConfigError("--jobs", args.jobs, "must be -1 (all cores) or >= 1")
+    if args.scheduler and args.backend != "dask":
+        raise ConfigError("--scheduler", args.scheduler, "needs --backend dask")
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise ConfigError("--out", str(out), "is a directory; give a file name such as maps.nc")
+    modes = MODES if args.mode == "all" else (args.mode,)
+    progress = not getattr(args, "quiet", False) and sys.stderr.isatty()
+    ds = compute_map(cfg, modes, backend=args.backend, n_jobs=args.jobs,
+                     scheduler=args.scheduler, mirror=not getattr(args, "no_mirror", False),
+                     progress=progress)
+    write_netcdf(ds, out)
+    stem = out.with_suffix("")
+    figs = [plot_map_heatmaps(ds, f"{stem}_J.png")]
+    if getattr(args, "values", False):
+        figs.append(plot_map_values(ds, f"{stem}_V.png"))
+    nm = ds.sizes["mode"]
+    print(f"wrote {out} ({nm} mode{'s' if nm != 1 else ''} x {ds.sizes['w_HR']} x "
+          f"{ds.sizes['w_AR']}, {ds.attrs['n_runs']} runs in {ds.attrs['wall_seconds']:.1f} s, "
+          f"{1e3 * ds.attrs['seconds_per_run']:.1f} ms per run)")
+    for f in figs:
+        print(f"wrote {f}")
+    return 0

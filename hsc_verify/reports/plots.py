@@ -1,10 +1,10 @@
-"""Figures of closed-loop runs (matplotlib, Agg backend, PNG)."""
+"""Figures of closed-loop runs and of a DDPG training (matplotlib, Agg backend, PNG)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -16,9 +16,10 @@ from matplotlib.patches import Rectangle
 from ..scenario.obstacle import paths
 
 if TYPE_CHECKING:
-    from ..sim.engine import RunResult, Setup
+    from ..adapt.ddpg import DDPGSettings
+    from ..sim import RunResult, Setup
 
-__all__ = ["draw_scene", "plot_run", "plot_runs"]
+__all__ = ["draw_scene", "plot_learning_curve", "plot_run", "plot_runs"]
 
 
 def draw_scene(ax: plt.Axes, setup: Setup, X_max: float) -> None:
@@ -85,3 +86,57 @@ def plot_runs(setup: Setup, runs: Sequence[tuple[str, RunResult]], path: str | P
 def plot_run(setup: Setup, r: RunResult, path: str | Path, title: str = "") -> Path:
     """One run (see :func:`plot_runs`)."""
     return plot_runs(setup, [("run", r)], path, title)
+
+
+def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) -> Path:
+    """Training returns (raw and 50-episode mean) and the greedy validation returns.
+
+    ``log`` is a training log (:attr:`hsc_verify.adapt.train.TrainSummary.log`)
+    and ``s`` its settings; this is the ``plot`` that ``hsc-verify train``
+    gives to :func:`hsc_verify.adapt.train.train`.
+    """
+    from ..adapt.train import VALIDATION_CASES  # deferred: it imports torch
+
+    e = log["episode"]
+    R = np.asarray(e["return"], dtype=float)
+    fig, axs = plt.subplots(2, 1, figsize=(8, 6.5), constrained_layout=True, sharex=True)
+    ep = np.arange(1, R.size + 1)
+    axs[0].plot(ep, R, color="0.75", lw=0.5, label="training episode return (with noise)")
+    if R.size:
+        k = min(50, R.size)
+        ma = np.convolve(R, np.ones(k) / k, mode="valid")
+        axs[0].plot(ep[k - 1:], ma, color="tab:blue", lw=1.5, label=f"{k}-episode mean")
+    if log["eval"]:
+        ev = log["eval"]
+        axs[0].plot([v["episode"] for v in ev], [v["mean_return"] for v in ev], "o-",
+                    color="tab:red", ms=3, label=f"greedy, {len(VALIDATION_CASES)} "
+                    "validation cases (mean)")
+        axs[1].plot([v["episode"] for v in ev], [v["mean_abs_w_err"] for v in ev], "o-",
+                    ms=3, color="tab:green",
+                    label="validation: mean |w_AR - w_HR| of the decisions before the obstacle")
+        ax2 = axs[1].twinx()
+        ax2.step([v["episode"] for v in ev], [v["collisions"] for v in ev], where="post",
+                 color="tab:red", label="validation collisions")
+        ax2.set_ylabel(f"validation collisions (of {len(VALIDATION_CASES)})", color="tab:red")
+        ax2.set_ylim(-0.2, len(VALIDATION_CASES) + 0.2)
+    ref = log.get("agree_reference")
+    if ref:
+        axs[0].axhline(ref["mean_return"], color="k", ls=":", lw=1,
+                       label="validation cases, agree bound (w_AR = w_HR from k = 200)")
+    if R.size > 20:  # the first, untrained episodes would squash the axis
+        lo = min([float(np.percentile(R, 1))] + [v["mean_return"] for v in log["eval"]])
+        hi = float(R.max())
+        axs[0].set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
+    axs[0].set_ylabel(f"return (reward_scale {s.reward_scale:g})")
+    wall = sum(e["wall_s"])
+    axs[0].set_title(f"DDPG learning curve (seed {s.seed}, {R.size} episodes, "
+                     f"{s.updates_per_step} update(s) per decision, {wall:.0f} s of episodes)")
+    axs[1].set_ylabel("|w_AR - w_HR|")
+    axs[1].set_xlabel("episode")
+    for ax in axs:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

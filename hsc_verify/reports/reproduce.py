@@ -2,7 +2,8 @@
 
 Writes into ``--out DIR``:
 
-- ``maps.nc``: the convention map of all three modes (:mod:`hsc_verify.maps.sweep`);
+- ``maps.nc``: the convention map of all three modes (:mod:`hsc_verify.maps.sweep`,
+  :mod:`hsc_verify.maps.dataset`);
 - ``fig4_maps.png`` (J_coop / J_comp heat maps, collision region, marked
   points) and ``fig4_values.png`` (the paper's view, V = -J surfaces);
 - ``fig5_neutral.png``, ``fig6_assistive.png``, ``fig7_active_safety.png``: the
@@ -33,6 +34,8 @@ import numpy as np
 from ..config import Config
 from ..maps.conventions import interaction_class, thresholds
 from ..params import MODES
+from ..scenario.obstacle import Scenario, preferred_path
+from ..util.jsonable import jsonable
 
 __all__ = ["Claim", "reproduce", "reproduce_command"]
 
@@ -88,7 +91,7 @@ def _fmt(v: float, digits: int = 3) -> str:
 
 def _marked_runs(cfg: Config) -> dict[str, list[tuple[float, float, Any]]]:
     """For each mode the three marked runs (w_HR = 1) and their mirror images."""
-    from ..sim.engine import Setup, run
+    from ..sim import Setup, run
     from ..solvers.exact import ExactSolver
     from ..util.blas import blas_threads
     from .maps import MARKED_W_AR, MARKED_W_HR
@@ -106,23 +109,22 @@ def _marked_runs(cfg: Config) -> dict[str, list[tuple[float, float, Any]]]:
     return out
 
 
-def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]],
-            swap: dict[float, dict[str, float]]) -> tuple[list[Claim], list[dict[str, Any]]]:
-    from ..maps.sweep import corner_values, duality_size, role_swap_asymmetry
-    from ..scenario.obstacle import preferred_path
+def _marked(runs: dict[str, list[tuple[float, float, Any]]], mode: str
+            ) -> list[tuple[float, float, Any]]:
+    """The mode's three marked runs (w_HR = 1), without their mirror images."""
+    return [r for r in runs[mode] if r[0] == 1.0]
 
-    eps = thresholds(cfg)
-    sc_x = cfg["scenario.obstacle_x"]
+
+def _row_of(runs: dict[str, list[tuple[float, float, Any]]], mode: str, w_ar: float) -> Any:
+    """The mode's marked run with automation weight ``w_ar``."""
+    return next(r for h, a, r in _marked(runs, mode) if abs(a - w_ar) < 1e-12)
+
+
+def _claims_fig4(ds: Any) -> list[Claim]:
+    """Fig. 4 and conventions.md properties 4-5: the maps' corners."""
+    from ..maps.properties import corner_values
+
     claims: list[Claim] = []
-    table: list[dict[str, Any]] = []
-
-    def marked(mode: str) -> list[tuple[float, float, Any]]:
-        return [r for r in runs[mode] if r[0] == 1.0]
-
-    # ---- Fig. 4: the maps
-    from ..params import Scenario
-
-    sc = Scenario.from_config(cfg)
     for mode in MODES:
         c = corner_values(ds, mode, "J_coop")
         jmin = float(ds["J_coop"].sel(mode=mode).min())
@@ -174,13 +176,17 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
             f"J_comp(0,1) = {_fmt(p['01'])}, J_comp(1,0) = {_fmt(p['10'])}",
             "sign " + ("< 0" if sign < 0 else "> 0") + " at both",
             all(sign * p[k] > 0 for k in ("01", "10")), value=p["10"]))
+    return claims
 
-    # ---- Figs 5-7: the marked cases
-    def row_of(mode: str, w_ar: float) -> Any:
-        return next(r for h, a, r in marked(mode) if abs(a - w_ar) < 1e-12)
 
+def _marked_table(cfg: Config, sc: Scenario,
+                  runs: dict[str, list[tuple[float, float, Any]]]) -> list[dict[str, Any]]:
+    """One row per marked point (Figs 5-7): class, paths at the obstacle, metrics."""
+    eps = thresholds(cfg)
+    sc_x = cfg["scenario.obstacle_x"]
+    table: list[dict[str, Any]] = []
     for mode in MODES:
-        for w_hr, w_ar, r in marked(mode):
+        for w_hr, w_ar, r in _marked(runs, mode):
             m = r.metrics
             rH = float(preferred_path(sc, sc_x, w_hr, 1 - w_hr))
             rA = float(preferred_path(sc, sc_x, w_ar, 1 - w_ar))
@@ -192,7 +198,15 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
                           "max_abs_tau_t": m["max_abs_tau_t"], "rms_tau_t": m["rms_tau_t"],
                           "J_coop": m["mean_J_coop"], "J_comp": m["mean_J_comp"],
                           "max_nash_gap": m["max_nash_gap"]})
-    n0, nh, n1 = (row_of("neutral", w).metrics for w in (0.0, 0.5, 1.0))
+    return table
+
+
+def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+    """Fig. 5: the neutral mode's marked cases."""
+    sc_x = cfg["scenario.obstacle_x"]
+    claims: list[Claim] = []
+    n0, nh, n1 = (_row_of(runs, "neutral", w).metrics for w in (0.0, 0.5, 1.0))
     claims.append(Claim(
         "5.conflict-collides", "Fig. 5, §4",
         "neutral, opposite intents (w_AR = 0): the commands cancel and the vehicle hits "
@@ -227,52 +241,66 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
         f"{n0['mean_J_coop']:.4g} vs {nh['mean_J_coop']:.4g}",
         "difference ≤ 10 % of the map's max J_coop", dcomp <= 0.10, value=dcomp,
         note="the paper gives no number; the criterion is ours"))
-    a_rows = marked("assistive")
+    return claims
+
+
+def _claims_fig6(cfg: Config, sc: Scenario,
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+    """Fig. 6: the assistive mode's marked cases."""
+    sc_x = cfg["scenario.obstacle_x"]
+    a_rows = _marked(runs, "assistive")
     devH = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, h, 1 - h)))
                for h, _, r in a_rows)
     coll = any(r.metrics["collision"] for _, _, r in a_rows)
-    claims.append(Claim(
-        "6.follows-human", "Fig. 6, §4",
-        "assistive: in all three cases the vehicle follows the human's path",
-        f"max |y − r̄_H| at the obstacle {devH:.3f} m; any collision: {coll}",
-        f"≤ {PATH_TOL:g} m and no collision", devH <= PATH_TOL and not coll, value=devH))
     tau_a = max(r.metrics["max_abs_tau_t"] for _, _, r in a_rows)
-    tau_conf = min(row_of("neutral", 0.0).metrics["max_abs_tau_t"],
-                   row_of("active_safety", 0.0).metrics["max_abs_tau_t"])
-    claims.append(Claim(
-        "6.small-torque", "Fig. 6, §4",
-        "assistive: the differential torque is relatively small in all three cases",
-        f"max |τ_T| ≤ {tau_a:.3g} N·m vs {tau_conf:.3g} N·m in the neutral/active-safety "
-        "conflicts", f"≤ 1/{SEVERAL:g} of the smaller conflict torque",
-        tau_a <= tau_conf / SEVERAL, value=tau_a / tau_conf))
-    s_rows = marked("active_safety")
+    tau_conf = min(_row_of(runs, "neutral", 0.0).metrics["max_abs_tau_t"],
+                   _row_of(runs, "active_safety", 0.0).metrics["max_abs_tau_t"])
+    return [
+        Claim("6.follows-human", "Fig. 6, §4",
+              "assistive: in all three cases the vehicle follows the human's path",
+              f"max |y − r̄_H| at the obstacle {devH:.3f} m; any collision: {coll}",
+              f"≤ {PATH_TOL:g} m and no collision", devH <= PATH_TOL and not coll,
+              value=devH),
+        Claim("6.small-torque", "Fig. 6, §4",
+              "assistive: the differential torque is relatively small in all three cases",
+              f"max |τ_T| ≤ {tau_a:.3g} N·m vs {tau_conf:.3g} N·m in the "
+              "neutral/active-safety conflicts", f"≤ 1/{SEVERAL:g} of the smaller conflict "
+              "torque", tau_a <= tau_conf / SEVERAL, value=tau_a / tau_conf),
+    ]
+
+
+def _claims_fig7(cfg: Config, sc: Scenario,
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+    """Fig. 7: the active-safety mode's marked cases."""
+    sc_x = cfg["scenario.obstacle_x"]
+    s_rows = _marked(runs, "active_safety")
     devA = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, a, 1 - a)))
                for _, a, r in s_rows)
-    und = row_of("active_safety", 0.5).metrics
-    claims.append(Claim(
-        "7.follows-automation", "Fig. 7, §4",
-        "active safety: in all three cases the vehicle follows the automation's path",
-        f"max |y − r̄_A| at the obstacle {devA:.3f} m", f"≤ {PATH_TOL:g} m",
-        devA <= PATH_TOL, value=devA,
-        note=("the undecided automation's path is the centre line, so that case collides "
-              f"(clearance {und['min_clearance']:.2f} m)") if und["collision"] else ""))
-    s0, s1 = (row_of("active_safety", w).metrics for w in (0.0, 1.0))
+    und = _row_of(runs, "active_safety", 0.5).metrics
+    s0, s1 = (_row_of(runs, "active_safety", w).metrics for w in (0.0, 1.0))
     rs = s0["max_abs_tau_t"] / max(s1["max_abs_tau_t"], 1e-300)
-    claims.append(Claim(
-        "7.conflict-torque", "Fig. 7, §4; conventions.md property 8",
-        "active safety: max |τ_T| under conflict is several times that under agreement",
-        f"{s0['max_abs_tau_t']:.3g} / {s1['max_abs_tau_t']:.3g} N·m = {rs:.3g}",
-        f"ratio ≥ {SEVERAL:g}", rs >= SEVERAL, value=rs))
+    return [
+        Claim("7.follows-automation", "Fig. 7, §4",
+              "active safety: in all three cases the vehicle follows the automation's path",
+              f"max |y − r̄_A| at the obstacle {devA:.3f} m", f"≤ {PATH_TOL:g} m",
+              devA <= PATH_TOL, value=devA,
+              note=("the undecided automation's path is the centre line, so that case "
+                    f"collides (clearance {und['min_clearance']:.2f} m)")
+              if und["collision"] else ""),
+        Claim("7.conflict-torque", "Fig. 7, §4; conventions.md property 8",
+              "active safety: max |τ_T| under conflict is several times that under agreement",
+              f"{s0['max_abs_tau_t']:.3g} / {s1['max_abs_tau_t']:.3g} N·m = {rs:.3g}",
+              f"ratio ≥ {SEVERAL:g}", rs >= SEVERAL, value=rs),
+    ]
 
-    # ---- properties of the toolkit on the default map
+
+def _claims_identity_mirror_nash(cfg: Config, ds: Any,
+                                 runs: dict[str, list[tuple[float, float, Any]]]
+                                 ) -> list[Claim]:
+    """conventions.md properties 1-3 on the default map and the marked runs."""
     ident = max(float(np.nanmax(np.abs(ds["J_H"] - ds["J_coop"] - ds["J_comp"]))),
                 float(np.nanmax(np.abs(ds["J_A"] - ds["J_coop"] + ds["J_comp"]))))
     jscale = float(np.nanmax(np.abs(ds["J_coop"])))
-    claims.append(Claim(
-        "P1.identity", "conventions.md property 1",
-        "J_H = J_coop + J_comp and J_A = J_coop − J_comp at every map point",
-        f"max residual {ident:.2g} (costs up to {jscale:.4g})", "≤ 1e-9 × max J_coop",
-        ident <= 1e-9 * jscale, value=ident))
     mir = 0.0
     for mode in MODES:
         rr = runs[mode]
@@ -282,17 +310,28 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
                 a, b = r.metrics[key], rm.metrics[key]
                 mir = max(mir, abs(a - b) / max(1.0, abs(a)))
             mir = max(mir, float(np.max(np.abs(r.y + rm.y))) / cfg["scenario.offset"])
-    claims.append(Claim(
-        "P2.mirror", "conventions.md property 2",
-        "mirror symmetry: costs at (w_HR, w_AR) equal those at (1 − w_HR, 1 − w_AR) and "
-        "y is mirrored (the marked runs and their mirror runs)",
-        f"max relative difference {mir:.2g}", "≤ 1e-9", mir <= 1e-9, value=mir))
     gap = float(np.nanmax(ds["max_nash_gap"]))
-    claims.append(Claim(
-        "P3.nash", "conventions.md property 3",
-        "every map point is a Nash equilibrium at every update",
-        f"max Nash gap {gap:.2g} (costs up to {jscale:.4g})", "≤ 1e-6 × max(1, |J|)",
-        gap <= 1e-6 * max(1.0, jscale), value=gap))
+    return [
+        Claim("P1.identity", "conventions.md property 1",
+              "J_H = J_coop + J_comp and J_A = J_coop − J_comp at every map point",
+              f"max residual {ident:.2g} (costs up to {jscale:.4g})", "≤ 1e-9 × max J_coop",
+              ident <= 1e-9 * jscale, value=ident),
+        Claim("P2.mirror", "conventions.md property 2",
+              "mirror symmetry: costs at (w_HR, w_AR) equal those at (1 − w_HR, 1 − w_AR) and "
+              "y is mirrored (the marked runs and their mirror runs)",
+              f"max relative difference {mir:.2g}", "≤ 1e-9", mir <= 1e-9, value=mir),
+        Claim("P3.nash", "conventions.md property 3",
+              "every map point is a Nash equilibrium at every update",
+              f"max Nash gap {gap:.2g} (costs up to {jscale:.4g})", "≤ 1e-6 × max(1, |J|)",
+              gap <= 1e-6 * max(1.0, jscale), value=gap),
+    ]
+
+
+def _claims_swap_duality(cfg: Config, ds: Any, swap: dict[float, dict[str, float]]
+                         ) -> list[Claim]:
+    """conventions.md properties 6 (role swap against K_T) and 7 (duality of the modes)."""
+    from ..maps.properties import duality_size, role_swap_asymmetry
+
     ks = sorted(swap)
     sizes = [swap[k]["coop"] + swap[k]["comp"] for k in ks]
     mono = all(sizes[i + 1] < sizes[i] for i in range(len(sizes) - 1))
@@ -302,20 +341,33 @@ def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]
                                      f"{ds.sizes['w_HR']} × {ds.sizes['w_AR']} map at K_T = "
                                      f"{cfg['plant.K_T']:g}: coop {full['coop']:.2g}, comp "
                                      f"{full['comp']:.2g}")
-    claims.append(Claim(
-        "P6.role-swap", "conventions.md property 6",
-        "neutral: J_coop(a, b) ≈ J_coop(b, a) and J_comp(a, b) ≈ −J_comp(b, a), the "
-        "asymmetry vanishing as K_T → ∞",
-        desc + " (max differences / max J_coop)",
-        "decreasing in K_T, and ≤ 1 % at the largest K_T",
-        mono and sizes[-1] <= 0.01, value=sizes[0]))
     dual = duality_size(ds)
-    claims.append(Claim(
-        "P7.duality", "conventions.md property 7",
-        "the assistive map equals the active-safety map with the roles swapped",
-        f"coop {dual['coop']:.2g}, comp {dual['comp']:.2g} (max differences / max J_coop)",
-        "≤ 1 %", max(dual["coop"], dual["comp"]) <= 0.01,
-        value=max(dual["coop"], dual["comp"])))
+    return [
+        Claim("P6.role-swap", "conventions.md property 6",
+              "neutral: J_coop(a, b) ≈ J_coop(b, a) and J_comp(a, b) ≈ −J_comp(b, a), the "
+              "asymmetry vanishing as K_T → ∞",
+              desc + " (max differences / max J_coop)",
+              "decreasing in K_T, and ≤ 1 % at the largest K_T",
+              mono and sizes[-1] <= 0.01, value=sizes[0]),
+        Claim("P7.duality", "conventions.md property 7",
+              "the assistive map equals the active-safety map with the roles swapped",
+              f"coop {dual['coop']:.2g}, comp {dual['comp']:.2g} (max differences / max "
+              "J_coop)", "≤ 1 %", max(dual["coop"], dual["comp"]) <= 0.01,
+              value=max(dual["coop"], dual["comp"])),
+    ]
+
+
+def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]],
+            swap: dict[float, dict[str, float]]) -> tuple[list[Claim], list[dict[str, Any]]]:
+    """Every claim, in report order (Figs 4, 5, 6, 7, then properties), and the marked table."""
+    sc = Scenario.from_config(cfg)
+    claims = _claims_fig4(ds)
+    table = _marked_table(cfg, sc, runs)
+    claims += _claims_fig5(cfg, sc, ds, runs)
+    claims += _claims_fig6(cfg, sc, runs)
+    claims += _claims_fig7(cfg, sc, runs)
+    claims += _claims_identity_mirror_nash(cfg, ds, runs)
+    claims += _claims_swap_duality(cfg, ds, swap)
     return claims, table
 
 
@@ -342,8 +394,10 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         The JSON payload written to ``reproduce.json``.
     """
     from .._version import __version__
-    from ..maps.sweep import compute_map, role_swap_asymmetry, write_netcdf
-    from ..sim.engine import Setup
+    from ..maps.dataset import write_netcdf
+    from ..maps.properties import role_swap_asymmetry
+    from ..maps.sweep import compute_map
+    from ..sim import Setup
     from ..util.atomic import atomic_write_text
     from .maps import plot_map_heatmaps, plot_map_values, plot_marked_cases
 
@@ -393,21 +447,9 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         "figures": [f for f, _ in figs],
         "config_toml": ds.attrs["config_toml"],
     }
-    atomic_write_text(out / "reproduce.json", json.dumps(_jsonable(payload), indent=1))
+    atomic_write_text(out / "reproduce.json", json.dumps(jsonable(payload), indent=1))
     atomic_write_text(out / "reproduce.md", _markdown(payload, claims, table, figs, ds))
     return payload
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, (np.floating, np.integer, np.bool_)):
-        return v.item()
-    return v
 
 
 def _markdown(p: dict[str, Any], claims: list[Claim], table: list[dict[str, Any]],
@@ -486,10 +528,11 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     Each is written in its own subdirectory; ``reproduce.md`` and
     ``reproduce.json`` gain a section that links them with their verdicts.
     """
-    from ..analysis.passivity import passivity_report
-    from ..analysis.stability import stability_report
     from ..util.atomic import atomic_write_text
+    from ._report import n_failed
     from .crosscheck import run_crosscheck
+    from .passivity import passivity_report
+    from .stability import stability_report
 
     results: dict[str, dict[str, Any]] = {}
     rc = run_crosscheck(cfg, out / "crosscheck", quiet=quiet)
@@ -505,7 +548,7 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     for name, fn in (("stability", stability_report), ("passivity", passivity_report)):
         ok, secs, meta = fn(cfg, out / name, quiet=quiet)
         n = sum(len(sec.checks) for sec in secs)
-        nfail = sum(1 for sec in secs for c in sec.checks if not (c.passed or c.finding))
+        nfail = n_failed(secs)
         results[name] = {"passed": ok, "checks": n, "failed": nfail,
                          "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
     for name, r in results.items():
@@ -523,5 +566,5 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
     atomic_write_text(out / "reproduce.md", md)
     payload["reports"] = results
-    atomic_write_text(out / "reproduce.json", json.dumps(_jsonable(payload), indent=1))
+    atomic_write_text(out / "reproduce.json", json.dumps(jsonable(payload), indent=1))
     return all(r["passed"] for r in results.values())

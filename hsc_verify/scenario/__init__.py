@@ -1,1 +1,1 @@
-"""scenario."""
+"""Scenarios (game.md): the obstacle scenario's parameters, paths and collision geometry."""

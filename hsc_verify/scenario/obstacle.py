@@ -1,12 +1,41 @@
-"""The obstacle scenario: the two mirror paths and the collision geometry."""
+"""The obstacle scenario: its parameters, the two mirror paths and the collision geometry."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from ..params import Scenario
+from ..config import Config, ConfigError
+from ..params import check_fields
 
-__all__ = ["clearance_metrics", "path_shape", "paths", "preferred_path"]
+__all__ = ["Scenario", "clearance_metrics", "path_shape", "paths", "preferred_path"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """The obstacle scenario of game.md (lengths m, duration s)."""
+
+    offset: float = 3.5
+    ramp_up: tuple[float, float] = (20.0, 70.0)
+    ramp_down: tuple[float, float] = (110.0, 160.0)
+    obstacle_x: float = 90.0
+    obstacle_length: float = 4.5
+    obstacle_width: float = 1.8
+    ego_length: float = 4.5
+    ego_width: float = 1.8
+    duration: float = 9.0
+    name: str = "obstacle"
+
+    def __post_init__(self) -> None:
+        check_fields(self, "scenario")
+        if self.ramp_up[1] > self.ramp_down[0]:
+            raise ConfigError("scenario.ramp_down", list(self.ramp_down),
+                              "must start at or after the end of scenario.ramp_up")
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> Scenario:
+        return cls(**cfg.section("scenario"))
 
 
 def _ramp(z: np.ndarray) -> np.ndarray:

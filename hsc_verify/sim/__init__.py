@@ -1,1 +1,36 @@
-"""sim."""
+"""The closed loop: the mode's model, the plant steppers, the engine and its results.
+
+:class:`Setup` (:mod:`.setup`) is a mode's model, built once;
+:class:`LinearStepper` and :class:`NonlinearStepper` (:mod:`.steppers`) step
+the plant; :class:`SteppedRun`, :func:`run` and :func:`simulate`
+(:mod:`.engine`) run the closed loop; :class:`RunResult`, :class:`Window` and
+:func:`metrics` (:mod:`.result`) are what a run gives.
+"""
+
+from .engine import SteppedRun as SteppedRun
+from .engine import run as run
+from .engine import run_update_data as run_update_data
+from .engine import simulate as simulate
+from .result import RunResult as RunResult
+from .result import Window as Window
+from .result import finite_or_none as finite_or_none
+from .result import metrics as metrics
+from .setup import Setup as Setup
+from .steppers import LinearStepper as LinearStepper
+from .steppers import NonlinearStepper as NonlinearStepper
+from .steppers import Stepper as Stepper
+
+__all__ = [
+    "LinearStepper",
+    "NonlinearStepper",
+    "RunResult",
+    "Setup",
+    "SteppedRun",
+    "Stepper",
+    "Window",
+    "finite_or_none",
+    "metrics",
+    "run",
+    "run_update_data",
+    "simulate",
+]

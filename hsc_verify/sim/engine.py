@@ -1,4 +1,17 @@
-"""Closed-loop runs: the game solved every ``mpc.dt``, the plant stepped at ``mpc.sim_dt``.
+"""The closed-loop engine: the game solved every ``mpc.dt``, the plant stepped at ``mpc.sim_dt``.
+
+:class:`SteppedRun` is the one closed loop, advanced a window of plant steps
+at a time; :func:`run` drives it (fixed weights or an adaptation policy) and
+certifies every update after the run; :func:`simulate` builds the mode's
+model and runs once. The model is :class:`~hsc_verify.sim.setup.Setup`, the
+plants are :mod:`hsc_verify.sim.steppers`, the outcome is
+:class:`~hsc_verify.sim.result.RunResult`.
+
+Every update's solve goes through the solver contract
+(:meth:`~hsc_verify.solvers.base.AbstractNashSolver.solve_rhs` with the right-hand
+side formed here); its status must be one the run accepts (``accept``,
+default :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT`: solved, or the exact
+fallback's), else the run stops with a :class:`SolverError` naming the update.
 
 Time-major arrays throughout: samples k = 1..N after each plant step; updates
 j = 0..N/steps_per_update - 1 at plant steps k = j * steps_per_update.
@@ -9,173 +22,23 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from ..config import Config
-from ..game.horizon import HorizonGame
 from ..game.potential import UpdateData, WeightedGame
-from ..params import Impedances, MPCSettings, PlantParams, Scenario, Weights
-from ..plant.linear import IY, NU, NX, LinearPlant, linear_plant
-from ..scenario.obstacle import clearance_metrics, path_shape, preferred_path
-from ..solvers.status import NashResult, SolverError, Status
+from ..params import Weights
+from ..plant.linear import NX
+from ..scenario.obstacle import path_shape
+from ..solvers import make_solver
+from ..solvers.base import AbstractNashSolver
+from ..solvers.exact import ExactSolver
+from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
+from .result import RunResult, Window, metrics
+from .setup import Setup
 
-__all__ = ["LinearStepper", "RunResult", "Setup", "SteppedRun", "Window", "run",
-           "run_update_data", "simulate"]
-
-
-class Stepper(Protocol):
-    """A plant the closed loop can step with inputs held over a block of steps."""
-
-    def reset(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]: ...
-
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]: ...
-
-
-class LinearStepper:
-    """Exact ZOH steps of the linear plant; a block of n steps is one product."""
-
-    def __init__(self, plant: LinearPlant, sim_dt: float, n_block: int) -> None:
-        self.v_x, self.sim_dt, self.n_block = plant.params.v_x, sim_dt, n_block
-        P, Q = plant.discrete(sim_dt).held(n_block)
-        self._P = P.reshape(n_block * NX, NX)
-        self._Q = Q.reshape(n_block * NX, NU)
-        self.x = np.zeros(NX)
-        self.X = 0.0
-
-    def reset(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-        """Restart at X = 0 from rest, or from the lateral state ``x0`` (NX,)."""
-        self.x = np.zeros(NX) if x0 is None else np.array(x0, dtype=float).reshape(NX)
-        self.X = 0.0
-        return self.x, self.X
-
-    def block_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(P, Q) with the block's stacked states = P x + Q [theta_H, theta_A] (tau_V = 0)."""
-        return self._P, self._Q[:, :2]
-
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hold u = [theta_H, theta_A, tau_V] for n plant steps; return samples."""
-        if n != self.n_block:
-            raise ValueError(f"n = {n}: this stepper advances blocks of {self.n_block}")
-        xs = (self._P @ self.x + self._Q @ u).reshape(n, NX)
-        Xs = self.X + self.v_x * self.sim_dt * np.arange(1, n + 1)
-        self.x, self.X = xs[-1], float(Xs[-1])
-        return xs, Xs
-
-
-@dataclass(frozen=True, eq=False)
-class Setup:
-    """Everything a run of one mode needs, built once (the mode's model)."""
-
-    cfg: Config
-    mode: str
-    params: PlantParams
-    impedances: Impedances
-    plant: LinearPlant
-    mpc: MPCSettings
-    scenario: Scenario
-    game: HorizonGame
-    _games: dict = field(default_factory=dict, repr=False, compare=False)
-
-    @classmethod
-    def build(cls, cfg: Config, mode: str) -> Setup:
-        params = PlantParams.from_config(cfg)
-        z = Impedances.for_mode(cfg, mode)
-        plant = linear_plant(params, z)
-        mpc = MPCSettings.from_config(cfg)
-        return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg),
-                   HorizonGame.build(plant, mpc))
-
-    def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
-        """The weighted game of a weight pair, cached (with its factorisations)."""
-        key = (w_H, w_A)
-        wg = self._games.get(key)
-        if wg is None:
-            wg = self._games[key] = self.game.weighted(w_H, w_A)
-        return wg
-
-    @property
-    def prediction_X(self) -> np.ndarray:
-        """Offsets v_x k dt (k = 1..N_p) of the prediction points from X0, m."""
-        return np.arange(1, self.mpc.n_predict + 1) * self.mpc.dt * self.params.v_x
-
-    def update_data(self, x0: np.ndarray, X0: float) -> UpdateData:
-        """The game data of an update at lateral state x0 and position X0 (m)."""
-        r_L = self.scenario.offset * path_shape(self.scenario, X0 + self.prediction_X)
-        return UpdateData(self.game.Phi @ x0, -r_L, r_L)
-
-    @property
-    def n_steps(self) -> int:
-        return round(self.scenario.duration / self.mpc.sim_dt)
-
-    def human(self, w_hr: float) -> Weights:
-        return Weights.convention(w_hr, self.cfg["human.w_theta"])
-
-    def automation(self, w_ar: float) -> Weights:
-        return Weights.convention(w_ar, self.cfg["automation.w_theta"])
-
-    def make_stepper(self, kind: str) -> Stepper:
-        if kind == "linear":
-            return LinearStepper(self.plant, self.mpc.sim_dt, self.mpc.steps_per_update)
-        if kind == "nonlinear":
-            from ..plant.nonlinear import NonlinearStepper
-
-            return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
-                                    self.mpc.steps_per_update,
-                                    rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
-        raise ValueError(f"plant = {kind!r}: must be 'linear' or 'nonlinear'")
-
-
-@dataclass
-class RunResult:
-    """Time histories and metrics of one closed-loop run (time-major)."""
-
-    t: np.ndarray          # (N,) s
-    x: np.ndarray          # (N, NX) lateral states
-    X: np.ndarray          # (N,) m
-    tau_T: np.ndarray      # (N,) N m
-    intents: np.ndarray    # (N, 2) rad, held intents theta_H, theta_A
-    t_update: np.ndarray   # (M,) s
-    J: np.ndarray          # (M, 2) equilibrium costs J_H*, J_A*
-    kkt: np.ndarray        # (M,)
-    gap: np.ndarray        # (M,)
-    residual: np.ndarray   # (M,) solver's own residual
-    solve_time: np.ndarray  # (M,) s
-    U: np.ndarray          # (M, 2 N_c) the solutions
-    w_AR: np.ndarray       # (M,) automation weight in force at each update
-    metrics: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def y(self) -> np.ndarray:
-        return self.x[:, IY]
-
-
-@dataclass(frozen=True)
-class Window:
-    """The samples and updates of one window of plant steps [k0, k1).
-
-    Attributes
-    ----------
-    k0, k1
-        First plant step of the window and the step after its last.
-    x
-        (k1 - k0, NX) states after plant steps k0 + 1..k1.
-    tau_T
-        (k1 - k0,) torque-sensor readings K_T (theta_SW - theta_S), N m.
-    J
-        (n_updates, 2) equilibrium costs J_H*, J_A* of the window's updates.
-    w_AR
-        The automation's weight in force during the window.
-    """
-
-    k0: int
-    k1: int
-    x: np.ndarray
-    tau_T: np.ndarray
-    J: np.ndarray
-    w_AR: float
+__all__ = ["SteppedRun", "run", "run_update_data", "simulate"]
 
 
 class SteppedRun:
@@ -191,7 +54,7 @@ class SteppedRun:
         The mode's built model.
     solver
         Equilibrium solver (default: a new :class:`~hsc_verify.solvers.exact.ExactSolver`);
-        ``solve_rhs(wg, b)`` is used when it has one, else ``solve(wg, d)``.
+        each update calls its ``solve_rhs(wg, b)``.
     plant
         ``"linear"`` (exact ZOH; the path windows are known in advance) or
         ``"nonlinear"`` (the simulator of :mod:`hsc_verify.plant.nonlinear`).
@@ -202,17 +65,29 @@ class SteppedRun:
         passes the Setup's cache, which keeps factorisations across runs.
     cache_size
         Size of the default cache.
+    accept
+        The solver statuses an update may end with (default
+        :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT`: solved, or the exact
+        fallback's); pass :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`
+        to run a fixed-iteration procedure such as the paper's 5 IBR sweeps.
+
+    Raises
+    ------
+    TypeError
+        When ``solver`` is not an :class:`~hsc_verify.solvers.base.AbstractNashSolver`.
     """
 
-    def __init__(self, setup: Setup, solver: Any = None, plant: str = "linear",
+    def __init__(self, setup: Setup, solver: AbstractNashSolver | None = None,
+                 plant: str = "linear",
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
-                 cache_size: int = 64) -> None:
+                 cache_size: int = 64, accept: frozenset[Status] | None = None) -> None:
         if solver is None:
-            from ..solvers.exact import ExactSolver
-
             solver = ExactSolver()
+        if not isinstance(solver, AbstractNashSolver):
+            raise TypeError(f"solver = {solver!r}: must be an AbstractNashSolver")
         self.setup = setup
         self.solver = solver
+        self.accept = ACCEPT_DEFAULT if accept is None else frozenset(accept)
         self.plant = plant
         self.cache_size = int(cache_size)
         self._provider = weighted
@@ -231,7 +106,6 @@ class SteppedRun:
             self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
             self._P, self._Q = self._stepper.block_matrices()
         self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
-        self._fast = hasattr(solver, "solve_rhs")
         self.w_H: Weights | None = None
 
     # ------------------------------------------------------------------ state
@@ -333,7 +207,7 @@ class SteppedRun:
         game = s.game
         Phi = game.Phi
         coefA, GtPhi = wg.coef * A_off, wg.GtPhi
-        linear, fast, solver = self._linear, self._fast, self.solver
+        linear, solver, accept = self._linear, self.solver, self.accept
         xs, Sig, SG, ui = self._xs, self._Sig, self._SG, self._ui
         X0s, Bs, Us = self._X0s, self._Bs, self._Us
         if linear:
@@ -347,18 +221,10 @@ class SteppedRun:
                 Sig[j] = path_shape(s.scenario, X + self._kpred)
                 SG[j] = Sig[j] @ game.G
             b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A_off)
-            if fast:
-                res: NashResult = solver.solve_rhs(wg, b)
-            else:
-                r_L = A_off * Sig[j]
-                res = solver.solve(wg, UpdateData(Phi @ x, -r_L, r_L))
+            res = solver.solve_rhs(wg, b)
             U = res.U
-            if (res.status is not Status.SOLVED and res.status is not Status.FALLBACK) \
-                    or not np.isfinite(U).all():
-                detail = ", ".join(f"{k}={v}" for k, v in res.info.items())
-                st = res.status if res.status not in (Status.SOLVED, Status.FALLBACK) \
-                    else Status.NONFINITE
-                raise SolverError(getattr(solver, "name", "solver"), j, st, detail)
+            if res.status not in accept or not np.isfinite(U).all():
+                raise self._refusal(res, j)
             X0s[j] = x
             Bs[j] = b
             Us[j] = U
@@ -389,6 +255,12 @@ class SteppedRun:
         win = xs[k0:k1]
         return Window(k0, k1, win, s.params.K_T * (win[:, 0] - win[:, 2]), self._J[rows],
                       self.w_AR)
+
+    def _refusal(self, res: NashResult, j: int) -> SolverError:
+        """The error of update j's refused result: its status, or NONFINITE when accepted."""
+        detail = res.stats.describe() if res.stats is not None else ""
+        st = res.status if res.status not in self.accept else Status.NONFINITE
+        return SolverError(self.solver.name, j, st, detail)
 
     # ----------------------------------------------------------------- result
     def result(self, certify: bool = False) -> RunResult:
@@ -426,10 +298,10 @@ class SteppedRun:
         return out
 
 
-def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: str = "linear",
-        certify: bool = True, policy: Any = None,
+def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSolver,
+        plant: str = "linear", certify: bool = True, policy: Any = None,
         progress: Callable[[int, int], None] | None = None,
-        x0: np.ndarray | None = None) -> RunResult:
+        x0: np.ndarray | None = None, accept: frozenset[Status] | None = None) -> RunResult:
     """One closed-loop run of the obstacle scenario.
 
     Parameters
@@ -442,8 +314,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
     w_ar
         Automation's (initial) weight on the right path.
     solver
-        An equilibrium solver: ``solve(wg, d) -> NashResult``; solvers with
-        ``solve_rhs(wg, b)`` (the exact one) skip building the update data.
+        An equilibrium solver (:class:`~hsc_verify.solvers.base.AbstractNashSolver`).
     plant
         ``"linear"`` (exact ZOH) or ``"nonlinear"``.
     certify
@@ -457,13 +328,18 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: Any, plant: st
         Called as ``progress(done, total)`` after each update.
     x0
         Initial lateral state (NX,), default at rest.
+    accept
+        The solver statuses an update may end with (see :class:`SteppedRun`);
+        the paper's 5-sweep IBR needs
+        :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`.
 
     Raises
     ------
     SolverError
-        When an update's solve fails (names the update and the cause).
+        When an update's solve fails or ends with a status not accepted (names
+        the update and the cause).
     """
-    sr = SteppedRun(setup, solver, plant, weighted=setup.weighted)
+    sr = SteppedRun(setup, solver, plant, weighted=setup.weighted, accept=accept)
     sr.reset(w_hr, w_ar, x0)
     if policy is None:
         sr.advance(sr.n_steps, progress=progress)
@@ -491,64 +367,15 @@ def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateDa
     return out
 
 
-def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
-    """The metrics of game.md and adaptation.md for a finished run."""
-    sc = setup.scenario
-    m: dict[str, Any] = dict(clearance_metrics(sc, r.X, r.y))
-    tau = r.tau_T
-    m["max_abs_tau_t"] = float(np.max(np.abs(tau)))
-    m["rms_tau_t"] = float(np.sqrt(np.mean(tau**2)))
-    mj = r.J.mean(axis=0)
-    m["mean_J_H"], m["mean_J_A"] = float(mj[0]), float(mj[1])
-    m["mean_J_coop"] = float((mj[0] + mj[1]) / 2)
-    m["mean_J_comp"] = float((mj[0] - mj[1]) / 2)
-    m["max_kkt_residual"] = _nanmax(r.kkt)
-    m["max_nash_gap"] = _nanmax(r.gap)
-    m["final_w_AR"] = float(r.w_AR[-1])
-    m["int_abs_tau_t"] = float(np.sum(np.abs(tau)) * setup.mpc.sim_dt)
-    rbar = preferred_path(sc, r.X, w_H.w_R, w_H.w_L)
-    m["rms_lat_err_human"] = float(np.sqrt(np.mean((r.y - rbar) ** 2)))
-    return m
-
-
-def _nanmax(a: np.ndarray) -> float | None:
-    if a.size == 0 or np.all(np.isnan(a)):
-        return None
-    return float(np.nanmax(a))
-
-
-def make_solver(name: str, cfg: Config) -> Any:
-    """Solver object by CLI name: exact, clarabel, ibr, cgmres, stacked."""
-    from ..solvers.clarabel_qp import ClarabelSolver
-    from ..solvers.exact import ExactSolver, StackedSolver
-
-    if name == "exact":
-        return ExactSolver()
-    if name == "clarabel":
-        return ClarabelSolver()
-    if name == "stacked":
-        return StackedSolver()
-    if name == "ibr":
-        from ..solvers.ibr import IBRSettings, IBRSolver
-
-        return IBRSolver(IBRSettings.from_config(cfg))
-    if name == "cgmres":
-        from ..solvers.cgmres import CGMRESSettings, CGMRESSolver
-
-        return CGMRESSolver(CGMRESSettings.from_config(cfg))
-    raise ValueError(f"solver = {name!r}: must be exact, clarabel, ibr, cgmres or stacked")
-
-
 def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float, solver: str = "exact",
-             plant: str = "linear", certify: bool = True, policy: Any = None) -> RunResult:
-    """Build the mode's model and run once (convenience for the CLI and scripts)."""
+             plant: str = "linear", certify: bool = True, policy: Any = None,
+             accept: frozenset[Status] | None = None) -> RunResult:
+    """Build the mode's model and run once (convenience for scripts).
+
+    ``solver`` is a name of :data:`hsc_verify.solvers.SOLVERS`; the other
+    arguments are those of :func:`run` (``accept=paper_accept("ibr")`` runs
+    the paper's IBR procedure).
+    """
     setup = Setup.build(cfg, mode)
-    return run(setup, w_hr, w_ar, make_solver(solver, cfg), plant, certify, policy)
-
-
-def finite_or_none(v: Any) -> Any:
-    """JSON-safe number: non-finite floats become None (never a silent NaN)."""
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
-
+    return run(setup, w_hr, w_ar, make_solver(solver, cfg), plant, certify, policy,
+               accept=accept)

@@ -46,7 +46,8 @@ this gives F_bar(U_k; d_k) = (1 - zeta dt) F_{k-1}: the residual decays at the
 rate (1 - zeta dt) per update, hence 0 < zeta dt < 2. zeta dt = 1 makes each
 update one (inexact) Newton step on the new data.
 
-The linear system is solved by matrix-free GMRES (:func:`gmres`: Arnoldi
+The linear system is solved by matrix-free GMRES
+(:func:`hsc_verify.numerics.gmres.gmres`: Arnoldi
 with classical Gram-Schmidt and a conditional second pass, Givens rotations,
 x0 = 0, ``k_max`` iterations, no restart; it stops earlier only when the
 Krylov space is exhausted or the residual estimate is below ``gmres_rtol``
@@ -82,7 +83,7 @@ iterations get changes. ``scaling=False`` is plain Ohtsuka: on the reference
 cases it stops with RESIDUAL_GROWTH in 5 of 12 runs (|F| > 1e3 after 2 to
 61 updates), which is why scaling is on. The scaled matrix has a unit
 diagonal; Arnoldi runs on it shifted by -1 (same Krylov space, see
-:func:`gmres`).
+:func:`~hsc_verify.numerics.gmres.gmres`).
 
 Step cut (fraction to the boundary, componentwise)
 --------------------------------------------------
@@ -98,8 +99,8 @@ cut followed by backtracking (halving) until |F_bar| decreases.
 
 Reported every update
 ---------------------
-``residual_norm`` = |F_bar|_2 after the update; ``info`` holds
-``residual_barrier`` (the same), ``residual_plain`` = |M U - b|_2 (at a
+``residual_norm`` = |F_bar|_2 after the update; ``stats``
+(:class:`CGMRESStats`) holds ``residual_barrier`` (the same), ``residual_plain`` = |M U - b|_2 (at a
 bounded equilibrium this is the norm of the bound multipliers, not zero),
 ``gmres_iterations``, ``gmres_residual`` (GMRES's estimate for the scaled
 system), ``step_cut`` (components cut), ``fd_step`` (the h used), ``newton``
@@ -112,7 +113,7 @@ update, raises :class:`~hsc_verify.solvers.status.SolverError` naming the
 cause (:attr:`Status.NONFINITE` / :attr:`Status.RESIDUAL_GROWTH`) and the
 update index (counted from the last reset), unless ``fallback`` is true: then
 the exact active-set solution is returned with :attr:`Status.FALLBACK` and
-``info['fallback_reason']``, and the next update re-initialises by Newton-GMRES.
+``stats.fallback_reason``, and the next update re-initialises by Newton-GMRES.
 """
 
 from __future__ import annotations
@@ -126,10 +127,12 @@ import numpy as np
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
+from ..numerics.gmres import GMRESWorkspace, gmres
+from .base import AbstractNashSolver
 from .exact import ExactSolver
-from .status import NashResult, SolverError, Status
+from .status import NashResult, SolverError, SolverStats, Status
 
-__all__ = ["CGMRESSettings", "CGMRESSolver", "GMRESWorkspace", "gmres"]
+__all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
 
 #: Largest admissible |U_i| / theta_max (keeps the barrier finite).
 _INNER = 1.0 - 1e-12
@@ -209,135 +212,47 @@ class CGMRESSettings:
         return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
 
 
-# ------------------------------------------------------------------ GMRES
-class GMRESWorkspace:
-    """Preallocated Arnoldi basis and buffers for systems of size n, up to k iterations."""
+@dataclass(frozen=True)
+class CGMRESStats(SolverStats):
+    """One C/GMRES update (module docstring, "Reported every update").
 
-    def __init__(self, n: int, k: int) -> None:
-        self.n, self.k = n, k
-        self.V = np.zeros((k + 1, n))
-        self.x = np.empty(n)
-
-
-#: Rounding unit of one Gram-Schmidt pass (a few machine epsilons).
-_EPS = 4.0 * np.finfo(float).eps
-
-
-def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_max: int,
-          ws: GMRESWorkspace, rtol: float = 0.0, shift: float = 0.0,
-          orth_tol: float = 1e-10) -> tuple[np.ndarray, float, int]:
-    """Matrix-free GMRES from x0 = 0 for A x = r0: at most ``k_max`` iterations, no restart.
-
-    Arnoldi with classical Gram-Schmidt: one product with the basis gives the
-    projections h = V' B v and |B v|^2. A second Gram-Schmidt pass is made
-    *selectively*: one classical pass leaves the new vector non-orthogonal to
-    the basis by at most about (omega + eps) |B v| / |w| (w the projected
-    vector, omega the basis's own loss so far); this estimate is carried
-    along and the second pass is made when it would exceed ``orth_tol``
-    (default 1e-10). The basis then stays orthonormal to about ``orth_tol``
-    (checked in the tests up to 40 iterations, on matrices with condition
-    numbers up to ~1e6), while the short, well-scaled continuation solves
-    skip most second passes. The Hessenberg matrix is reduced by Givens
-    rotations as it grows, which gives the residual norm at every iteration
-    without forming x.
-
-    Shifted Arnoldi: the Krylov spaces of A and B = A - shift I coincide, so
-    the basis is built with B and ``shift`` is added back to the Hessenberg
-    diagonal. For a Jacobi-scaled matrix (unit diagonal) ``shift = 1`` removes
-    the part of A v along v, so Gram-Schmidt cancels little and the
-    re-orthogonalisation is rarely needed; the iterates are those of GMRES
-    on A (mathematically identical for any shift).
-
-    Parameters
+    Attributes
     ----------
-    matvec
-        ``matvec(v, out)`` writes B v = A v - shift v into ``out`` (v has unit norm).
-    r0
-        Right-hand side (the initial residual).
-    k_max
-        Iteration limit (at most the workspace's k).
-    ws
-        Preallocated workspace.
-    rtol
-        Stop early when the residual estimate is <= rtol * |r0|.
-    shift
-        The shift of ``matvec`` (0: matvec is A v).
-    orth_tol
-        Largest admissible estimated loss of orthogonality of the basis.
-
-    Returns
-    -------
-    x (a view of the workspace buffer: copy it to keep it), the residual
-    estimate |r0 - A x|_2, the iterations used.
+    update
+        The update's index since the last reset.
+    newton
+        True on an initial Newton-GMRES solve.
+    gmres_iterations
+        GMRES iterations of the update (summed over Newton steps).
+    residual_barrier
+        |F_bar|_2 after the update (= ``residual_norm``).
+    residual_plain
+        |M U - b|_2 after the update.
+    gmres_residual
+        GMRES's residual estimate for the scaled system (continuation only).
+    step_cut
+        Components cut by the fraction-to-the-boundary rule (continuation only).
+    fd_step
+        The forward-difference step h used (continuation only).
+    newton_iterations
+        Newton steps of an initial solve.
+    fallback_reason
+        The guard failure that made the exact solver answer, or None.
+    exact
+        The exact solver's statistics after a fallback, or None.
     """
-    V, x = ws.V, ws.x
-    beta = math.sqrt(float(r0 @ r0))
-    if beta == 0.0 or not math.isfinite(beta):
-        x.fill(0.0 if beta == 0.0 else np.nan)
-        return x, beta, 0
-    np.multiply(r0, 1.0 / beta, out=V[0])
-    cs: list[float] = []
-    sn: list[float] = []
-    R: list[list[float]] = []  # columns of the triangular factor
-    g = [beta]
-    tol = rtol * beta
-    omega = 0.0  # estimated loss of orthogonality of the basis
-    m = 0
-    for j in range(min(k_max, ws.k)):
-        w = V[j + 1]
-        matvec(V[j], w)
-        Vj = V[: j + 1]
-        # one product gives the projections h = Vj w and |w|^2
-        hw = V[: j + 2] @ w
-        h = hw[: j + 1]
-        ww = float(hw[j + 1])
-        w -= h @ Vj
-        hn = math.sqrt(float(w @ w))
-        if not math.isfinite(hn):
-            x.fill(np.nan)
-            return x, float("nan"), j + 1
-        loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
-        if loss > orth_tol:  # second pass
-            h2 = Vj @ w
-            w -= h2 @ Vj
-            np.add(h, h2, out=h)
-            hn2 = math.sqrt(float(w @ w))
-            loss = _EPS * (1.0 + hn / hn2) if hn2 > 0.0 else 0.0
-            hn = hn2
-        omega = max(omega, loss)
-        col = h.tolist()
-        col[j] += shift
-        for i in range(j):
-            a, c = col[i], col[i + 1]
-            col[i] = cs[i] * a + sn[i] * c
-            col[i + 1] = cs[i] * c - sn[i] * a
-        a = col[j]
-        r = math.hypot(a, hn)
-        if r == 0.0:
-            break  # A v = 0 in the Krylov space: nothing more to gain
-        c, sg = a / r, hn / r
-        cs.append(c)
-        sn.append(sg)
-        col[j] = r
-        R.append(col)
-        gj = g[j]
-        g[j] = c * gj
-        g.append(-sg * gj)
-        m = j + 1
-        if abs(g[m]) <= tol or hn <= 1e-14 * r:
-            break  # converged, or the Krylov space is invariant (exact solution)
-        w *= 1.0 / hn
-    if m == 0:
-        x.fill(0.0)
-        return x, beta, 0
-    y = [0.0] * m  # back substitution R y = g
-    for i in range(m - 1, -1, -1):
-        acc = g[i]
-        for l in range(i + 1, m):
-            acc -= R[l][i] * y[l]
-        y[i] = acc / R[i][i]
-    np.matmul(np.asarray(y), V[:m], out=x)
-    return x, abs(g[m]), m
+
+    update: int
+    newton: bool
+    gmres_iterations: int = 0
+    residual_barrier: float = math.nan
+    residual_plain: float = math.nan
+    gmres_residual: float = math.nan
+    step_cut: int = 0
+    fd_step: float = math.nan
+    newton_iterations: int = 0
+    fallback_reason: str | None = None
+    exact: SolverStats | None = None
 
 
 # ----------------------------------------------------------------- solver
@@ -375,16 +290,23 @@ class _Point:
             self.F = Fp + mu2 * phi
 
 
-class CGMRESSolver:
+class CGMRESSolver(AbstractNashSolver):
     """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
 
     ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
     update after construction, :meth:`reset` or a fallback is the initial
     Newton-GMRES solve from U = 0. ``update_index`` counts the updates since
     the last reset (the index named in a :class:`SolverError`).
+
+    Parameters
+    ----------
+    settings
+        The numerics (default: :class:`CGMRESSettings`' defaults).
     """
 
     name = "cgmres"
+    exact = False
+    warm_start = True
 
     def __init__(self, settings: CGMRESSettings | None = None) -> None:
         self.settings = settings or CGMRESSettings()
@@ -397,6 +319,11 @@ class CGMRESSolver:
         self.update_index = 0
         self._U: np.ndarray | None = None
         self._F: np.ndarray | None = None
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> CGMRESSolver:
+        """The solver with the ``cgmres.*`` settings of ``cfg``."""
+        return cls(CGMRESSettings.from_config(cfg))
 
     # -------------------------------------------------------------- state
     def reset(self) -> None:
@@ -432,7 +359,8 @@ class CGMRESSolver:
         """The shifted, scaled Jacobian-vector product at P, D^-1 (or None), step h, shift.
 
         The product is D^-1 J v - shift v with shift = 1 when scaled (the
-        scaled Jacobian has a unit diagonal) and 0 otherwise; see :func:`gmres`.
+        scaled Jacobian has a unit diagonal) and 0 otherwise; see
+        :func:`~hsc_verify.numerics.gmres.gmres`.
         """
         s = self.settings
         U, mu2, M = P.U, self._mu2, gd.M
@@ -513,36 +441,35 @@ class CGMRESSolver:
         return U, int(np.count_nonzero(U != U_raw))
 
     # ------------------------------------------------------------- solve
-    def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
-        """One update for the update data d (b = wg.rhs(d))."""
-        t0 = time.perf_counter()
-        return self._solve(wg, wg.rhs(d), t0)
-
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
-        """One update for the potential QP's right-hand side b (the data enter only there)."""
-        t0 = time.perf_counter()
-        return self._solve(wg, np.asarray(b, dtype=float), t0)
+        """One update for the potential QP's right-hand side b (the data enter only there).
 
-    def _solve(self, wg: WeightedGame, b: np.ndarray, t0: float) -> NashResult:
+        Raises
+        ------
+        SolverError
+            On a guard failure (non-finite values, |F_bar| past
+            ``residual_bound``) unless ``fallback`` is set.
+        """
+        t0 = time.perf_counter()
+        b = np.asarray(b, dtype=float)
         k = self.update_index
         self.update_index = k + 1
         gd = self._game(wg)
         try:
             if self._U is None:
-                P, info = self._newton(gd, b)
+                P, rec = self._newton(gd, b)
             else:
-                P, info = self._continue(gd, b)
+                P, rec = self._continue(gd, b)
             rn = self._check(P, k)
         except SolverError as err:
             if not self.settings.fallback:
                 raise
             return self._fall_back(wg, b, t0, k, err)
         self._U, self._F = P.U, P.F
-        info["residual_barrier"] = rn
-        info["residual_plain"] = rn if P.F is P.Fp else math.sqrt(float(P.Fp @ P.Fp))
-        info["update"] = k
-        return NashResult(P.U.copy(), Status.SOLVED, info["iterations"],
-                          time.perf_counter() - t0, rn, info)
+        plain = rn if P.F is P.Fp else math.sqrt(float(P.Fp @ P.Fp))
+        stats = CGMRESStats(update=k, residual_barrier=rn, residual_plain=plain, **rec)
+        return NashResult(P.U.copy(), Status.SOLVED, stats.gmres_iterations,
+                          time.perf_counter() - t0, rn, stats)
 
     def _check(self, P: _Point, k: int) -> float:
         rn = math.sqrt(float(P.F @ P.F))
@@ -559,11 +486,10 @@ class CGMRESSolver:
                    err: SolverError) -> NashResult:
         r = self._exact.solve_rhs(wg, b)
         self._U = self._F = None  # the next update re-initialises by Newton-GMRES
-        info = dict(r.info)
-        info.update(fallback_reason=str(err), update=k)
+        stats = CGMRESStats(update=k, newton=False, fallback_reason=str(err), exact=r.stats)
         status = Status.FALLBACK if r.status is Status.SOLVED else r.status
         res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
-        return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, info)
+        return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, stats)
 
     def _continue(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
         s = self.settings
@@ -581,9 +507,9 @@ class CGMRESSolver:
         dU, gres, it = gmres(jvp, rhs, s.k_max, self._ws, s.gmres_rtol, shift)
         U, ncut = self._cut(gd, U_prev, U_prev + dU)
         P = _Point(gd, U, b, self._mu2)
-        info = {"iterations": it, "gmres_iterations": it, "gmres_residual": gres,
-                "step_cut": ncut, "fd_step": h, "newton": False}
-        return P, info
+        rec = {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut, "fd_step": h,
+               "newton": False}
+        return P, rec
 
     def _newton(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
         s = self.settings
@@ -608,6 +534,5 @@ class CGMRESSolver:
                     break
                 alpha *= 0.5
             P, fn = Pt, ft
-        info = {"iterations": it_total, "gmres_iterations": it_total, "newton": True,
-                "newton_iterations": n_newton}
-        return P, info
+        rec = {"gmres_iterations": it_total, "newton": True, "newton_iterations": n_newton}
+        return P, rec

@@ -8,28 +8,55 @@ relative); each weight set's reduced factorisations are cached on its
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.boxqp import QPStatus
-from .status import NashResult, Status
+from .base import AbstractNashSolver
+from .status import NashResult, SolverStats, Status
 
-__all__ = ["ExactSolver", "StackedSolver"]
+__all__ = ["ExactSolver", "ExactStats", "StackedSolver"]
 
 
-class ExactSolver:
-    """Active-set solve of the potential QP, warm-started from the last update."""
+@dataclass(frozen=True)
+class ExactStats(SolverStats):
+    """One active-set solve.
+
+    Attributes
+    ----------
+    qp_status
+        The box QP's outcome (:class:`~hsc_verify.numerics.boxqp.QPStatus` value).
+    warm_hit
+        True when the previous update's working set was verified optimal as it
+        stood (no active-set iteration).
+    """
+
+    qp_status: str
+    warm_hit: bool = False
+
+
+_WARM_HIT = ExactStats(QPStatus.SOLVED.value, True)
+_SOLVED = ExactStats(QPStatus.SOLVED.value, False)
+
+
+class ExactSolver(AbstractNashSolver):
+    """Active-set solve of the potential QP, warm-started from the last update's working set."""
 
     name = "exact"
+    exact = True
+    warm_start = True
 
     def __init__(self) -> None:
         self._working: np.ndarray | None = None
 
     def reset(self) -> None:
+        """Forget the working set (the next update solves from scratch)."""
         self._working = None
 
     def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
+        """One update for the update data d; ``solve_time`` is the QP solve's only."""
         return self.solve_rhs(wg, wg.rhs(d))
 
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
@@ -40,28 +67,30 @@ class ExactSolver:
             x = qp.try_working_set(b, self._working)
             if x is not None:
                 # |x| <= theta_max (1 + 1e-12) is verified; bound components are exact
-                return NashResult(x, Status.SOLVED, 1, time.perf_counter() - t0)
+                return NashResult(x, Status.SOLVED, 1, time.perf_counter() - t0,
+                                  stats=_WARM_HIT)
         r = qp.solve(b, working=self._working)
         el = time.perf_counter() - t0
         if r.status is not QPStatus.SOLVED:
             st = Status.NONFINITE if r.status is QPStatus.NONFINITE else Status.MAX_ITER
-            return NashResult(r.x, st, r.iterations, el, info={"qp_status": r.status.value})
+            return NashResult(r.x, st, r.iterations, el, stats=ExactStats(r.status.value))
         self._working = r.working
-        return NashResult(r.x, Status.SOLVED, r.iterations, el)
+        return NashResult(r.x, Status.SOLVED, r.iterations, el, stats=_SOLVED)
 
 
-class StackedSolver:
+class StackedSolver(AbstractNashSolver):
     """The unbounded game: one linear solve of the stacked stationarity system."""
 
     name = "stacked"
+    exact = True
+    warm_start = False
+    bounds = False
 
-    def reset(self) -> None:
-        pass
-
-    def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
+    def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
+        """Solve M U = b (refused when the game is bounded)."""
         if wg.game.theta_max is not None:
             raise ValueError("mpc.theta_max is set: the stacked solve is the unbounded game only")
         t0 = time.perf_counter()
-        x = np.linalg.solve(wg.M, wg.rhs(d))
+        x = np.linalg.solve(wg.M, b)
         st = Status.SOLVED if np.all(np.isfinite(x)) else Status.NONFINITE
         return NashResult(x, st, 1, time.perf_counter() - t0)

@@ -18,11 +18,14 @@ Each update is warm-started from the previous update's solution and runs at
 most ``max_iter`` sweeps (the paper: 5), stopping earlier when a sweep moves U
 by less than ``tol`` (inf-norm, rad). Gauss-Seidel on this game converges
 linearly, often with a contraction factor above 0.99 (game.md), so 5 sweeps
-are generally *not* the equilibrium: the result is returned with
-:attr:`Status.SOLVED` (the procedure ran as specified) and
-``info['converged']`` says whether the step tolerance was met; the
-certificate's Nash gap says how far it is. :func:`ibr_study` measures the
-distance to the exact equilibrium sweep by sweep.
+are generally *not* the equilibrium. The status says so: :attr:`Status.SOLVED`
+only when a sweep met the step tolerance, :attr:`Status.MAX_ITER` when the
+sweeps ran out first (``stats.converged`` is the same fact). The paper's
+fixed 5-sweep procedure therefore ends at ``MAX_ITER`` by design, and who
+runs it accepts that explicitly (``accept=ACCEPT_ITERATION_LIMIT`` on
+:func:`hsc_verify.sim.engine.run`); the certificate's Nash gap says how far
+the result is from the equilibrium. :func:`ibr_study` measures the distance
+to the exact equilibrium sweep by sweep.
 """
 
 from __future__ import annotations
@@ -37,9 +40,10 @@ import numpy as np
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.clarabel_ import BoxQPClarabel
-from .status import NashResult, Status
+from .base import AbstractNashSolver
+from .status import NashResult, SolverStats, Status
 
-__all__ = ["IBRSettings", "IBRSolver", "IBRStudy", "ibr_study"]
+__all__ = ["IBRSettings", "IBRSolver", "IBRStats", "IBRStudy", "ibr_study"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +79,29 @@ class IBRSettings:
     def from_config(cls, cfg: Config) -> IBRSettings:
         sec = cfg.section("ibr")
         return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
+
+
+@dataclass(frozen=True)
+class IBRStats(SolverStats):
+    """The sweeps of one IBR update.
+
+    Attributes
+    ----------
+    converged
+        True when a sweep moved U by less than ``tol`` (the status is then SOLVED).
+    step_norms
+        |U_k - U_{k-1}|_inf after each sweep, rad.
+    contraction_last, contraction_median
+        Last and median ratio of successive step norms (nan with fewer than two).
+    qp_status
+        The failed best response (agent and Clarabel status), or None.
+    """
+
+    converged: bool
+    step_norms: tuple[float, ...]
+    contraction_last: float
+    contraction_median: float
+    qp_status: str | None = None
 
 
 #: One agent's best-response QP (Clarabel, updatable linear term).
@@ -120,15 +147,28 @@ def _contraction(steps: list[float]) -> tuple[float, float]:
     return r[-1], float(np.median(r))
 
 
-class IBRSolver:
-    """Iterated best response, warm-started from the previous update (module docstring)."""
+class IBRSolver(AbstractNashSolver):
+    """Iterated best response, warm-started from the previous update (module docstring).
+
+    Parameters
+    ----------
+    settings
+        Sweeps, step tolerance and inner QP tolerance (default: the paper's 5 sweeps).
+    """
 
     name = "ibr"
+    exact = False
+    warm_start = True
 
     def __init__(self, settings: IBRSettings | None = None) -> None:
         self.settings = settings or IBRSettings()
         self._sweepers: dict[int, _Sweeper] = {}
         self._U: np.ndarray | None = None
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> IBRSolver:
+        """The solver with the ``ibr.*`` settings of ``cfg``."""
+        return cls(IBRSettings.from_config(cfg))
 
     def reset(self) -> None:
         """Forget the warm start (the next update starts from U = 0)."""
@@ -142,17 +182,18 @@ class IBRSolver:
             sw = self._sweepers[id(wg)] = _Sweeper(wg, self.settings.qp_tol)
         return sw
 
-    def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
-        """One update for the update data d."""
-        t0 = time.perf_counter()
-        return self._solve(wg, wg.rhs(d), t0)
-
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
-        """One update for the potential QP's right-hand side b."""
-        t0 = time.perf_counter()
-        return self._solve(wg, np.asarray(b, dtype=float), t0)
+        """One update for the potential QP's right-hand side b.
 
-    def _solve(self, wg: WeightedGame, b: np.ndarray, t0: float) -> NashResult:
+        Returns
+        -------
+        NashResult
+            ``SOLVED`` when a sweep moved U by less than ``tol``, ``MAX_ITER``
+            after ``max_iter`` sweeps without (the paper's procedure),
+            ``QP_FAILED`` / ``NONFINITE`` on a failed best response.
+        """
+        t0 = time.perf_counter()
+        b = np.asarray(b, dtype=float)
         s = self.settings
         sw = self._sweeper(wg)
         n = 2 * sw.nc
@@ -171,18 +212,16 @@ class IBRSolver:
                 converged = True
                 break
         last, med = _contraction(steps)
-        info = {"iterations": len(steps), "step_norms": steps, "contraction_last": last,
-                "contraction_median": med, "converged": converged}
+        stats = IBRStats(converged, tuple(steps), last, med, failure)
         el = time.perf_counter() - t0
         if failure is not None:
-            info["qp_status"] = failure
             return NashResult(U, Status.QP_FAILED, len(steps), el,
-                              steps[-1] if steps else float("nan"), info)
+                              steps[-1] if steps else float("nan"), stats)
         if not np.isfinite(U).all():
-            return NashResult(U, Status.NONFINITE, len(steps), el, float("nan"), info)
+            return NashResult(U, Status.NONFINITE, len(steps), el, float("nan"), stats)
         self._U = U
-        return NashResult(U.copy(), Status.SOLVED, len(steps), el,
-                          steps[-1] if steps else 0.0, info)
+        return NashResult(U.copy(), Status.SOLVED if converged else Status.MAX_ITER,
+                          len(steps), el, steps[-1] if steps else 0.0, stats)
 
 
 @dataclass(frozen=True)

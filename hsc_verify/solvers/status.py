@@ -1,13 +1,20 @@
-"""Result type and status enum shared by the equilibrium solvers."""
+"""Result type, status enum and statistics base shared by the equilibrium solvers.
+
+A :class:`NashResult` carries the candidate moves, a :class:`Status` whose
+value is the message, and the solver's own record of the update as a frozen
+:class:`SolverStats` subclass (one per solver, layout §4.5, in the manner of
+lineax's ``Solution(value, result, stats)``).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from enum import Enum
 
 import numpy as np
 
-__all__ = ["NashResult", "SolverError", "Status"]
+__all__ = ["ACCEPT_DEFAULT", "ACCEPT_ITERATION_LIMIT", "NashResult", "SolverError", "SolverStats",
+           "Status"]
 
 
 class Status(Enum):
@@ -19,6 +26,15 @@ class Status(Enum):
     QP_FAILED = "the QP solver did not report a solution"
     RESIDUAL_GROWTH = "the stationarity residual grew past its bound"
     FALLBACK = "solved by the exact fallback after a guard failure"
+
+
+#: The statuses a closed loop accepts by default: a solution, or the exact
+#: fallback's after a guard failure.
+ACCEPT_DEFAULT: frozenset[Status] = frozenset({Status.SOLVED, Status.FALLBACK})
+
+#: The default plus :attr:`Status.MAX_ITER`: for procedures that stop after a
+#: fixed number of iterations by specification (the paper's 5 IBR sweeps).
+ACCEPT_ITERATION_LIMIT: frozenset[Status] = ACCEPT_DEFAULT | {Status.MAX_ITER}
 
 
 class SolverError(RuntimeError):
@@ -38,13 +54,36 @@ class SolverError(RuntimeError):
         return (SolverError, (self.solver, self.update, self.status, self.detail))
 
 
+@dataclass(frozen=True)
+class SolverStats:
+    """Base of the per-solver statistics of one update (each solver adds its fields)."""
+
+    def describe(self) -> str:
+        """The fields as ``name=value, ...`` (the detail of a :class:`SolverError`)."""
+        return ", ".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self))
+
+
 @dataclass
 class NashResult:
     """A candidate equilibrium U = [U_H; U_A] (rad) with its solve record.
 
-    ``residual_norm`` is the solver's own stationarity measure (|F| for
-    C/GMRES, the step for IBR); the independent certificate is computed by
-    :meth:`hsc_verify.game.potential.WeightedGame.certificate`.
+    Attributes
+    ----------
+    U
+        The candidate moves (2 N_c,), rad.
+    status
+        The outcome.
+    iterations
+        The solver's iterations (active-set steps, sweeps, GMRES iterations).
+    solve_time
+        Wall time of the solve, s.
+    residual_norm
+        The solver's own stationarity measure (|F| for C/GMRES, the last step
+        for IBR); the independent certificate is computed by
+        :meth:`hsc_verify.game.potential.WeightedGame.certificate`.
+    stats
+        The solver's statistics of the update (its :class:`SolverStats`
+        subclass), or None when it has none to report.
     """
 
     U: np.ndarray
@@ -52,4 +91,4 @@ class NashResult:
     iterations: int = 0
     solve_time: float = 0.0
     residual_norm: float = float("nan")
-    info: dict = field(default_factory=dict)
+    stats: SolverStats | None = None

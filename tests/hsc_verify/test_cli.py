@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 
 from hsc_verify import cli as cli_module
-from hsc_verify.sim import engine as closedloop
+from hsc_verify import solvers
+from hsc_verify.solvers.base import AbstractNashSolver
 from hsc_verify.solvers.status import NashResult, Status
 from tests import reference
 
@@ -130,8 +131,10 @@ def test_simulate_human_readable_output(capsys: pytest.CaptureFixture[str]) -> N
         json.loads(out)
 
 
-class _FailAt3:
+class _FailAt3(AbstractNashSolver):
     name = "fake"
+    exact = True
+    warm_start = True
 
     def __init__(self) -> None:
         self.j = 0
@@ -139,7 +142,7 @@ class _FailAt3:
     def reset(self) -> None:
         self.j = 0
 
-    def solve(self, wg, d) -> NashResult:
+    def solve_rhs(self, wg, b) -> NashResult:
         self.j += 1
         if self.j == 4:
             return NashResult(np.full(2 * wg.game.n_control, np.nan), Status.SOLVED)
@@ -149,7 +152,8 @@ class _FailAt3:
 def test_solver_failure_is_one_line_and_exit_3(monkeypatch: pytest.MonkeyPatch,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     """interface: a solver failure is one line on stderr and exit status 3."""
-    monkeypatch.setattr(closedloop, "make_solver", lambda name, cfg: _FailAt3())
+    # _simulate builds its solver with hsc_verify.solvers.make_solver
+    monkeypatch.setattr(solvers, "make_solver", lambda name, cfg: _FailAt3())
     status, out, err = _main(["simulate", "--mode", "neutral", "--json"], capsys)
     assert status == 3
     assert out == ""

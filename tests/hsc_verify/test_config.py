@@ -28,7 +28,8 @@ from hypothesis import strategies as st
 
 from hsc_verify import cli as cli_module
 from hsc_verify.config import SCHEMA, Config, ConfigError, load_config, models_dir, parse_set
-from hsc_verify.params import MODES, Impedances, MPCSettings, PlantParams, Scenario, Weights
+from hsc_verify.params import MODES, Impedances, MPCSettings, PlantParams, Weights
+from hsc_verify.scenario.obstacle import Scenario
 
 # ----------------------------------------------------------------------------- spec values
 #: Every number the specification fixes, with its config key (model.md Table 1,
@@ -584,7 +585,7 @@ def test_bad_mode_refused_by_the_library(cfg: Config) -> None:
         Impedances.for_mode(cfg, "sport")
     assert ei.value.key == "--mode"
     assert "'sport'" in str(ei.value) and all(m in str(ei.value) for m in MODES)
-    from hsc_verify.sim.engine import Setup
+    from hsc_verify.sim import Setup
 
     with pytest.raises(ConfigError):
         Setup.build(cfg, "sport")
@@ -646,6 +647,8 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "plant.tyre": ("fiala", "linear"),
     "scenario.name": ("obstacle",),
     "adapt.policy": ("fixed", "rule", "ddpg"),
+    "estimation.automation_game": ("true", "belief"),  # estimation.md (TOML's bare true too)
+    "estimation.point": ("hybrid", "mean", "map"),
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
@@ -704,7 +707,8 @@ def _bad_values(key: str, default: Any) -> st.SearchStrategy[Any]:
     if kind == "choice":
         opts = CHOICES[key]
         return st.one_of(st.text(max_size=12).filter(lambda s: s not in opts),
-                         st.floats(), st.integers(-10, 10), st.booleans(), _ANY_JUNK)
+                         st.floats(), st.integers(-10, 10),
+                         st.booleans().filter(lambda v: not _accepts(key, v)), _ANY_JUNK)
     if kind == "int":
         lo = min(n for n in range(-3, 10) if _accepts(key, n))
         return st.one_of(st.integers(max_value=lo - 1), st.floats(), st.booleans(),

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ...config import Config
-from .._report import Check, Section, write_report
+from .._report import Check, Section, n_failed, write_report
 
 __all__ = ["Check", "Section", "run_crosscheck"]
 
@@ -32,7 +32,7 @@ def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool
     meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
             "fast": fast}
     ok = write_report(out, "hsc_verify cross-check report", sections, meta)
-    nfail = sum(1 for s in sections for c in s.checks if not (c.passed or c.finding))
+    nfail = n_failed(sections)
     if not quiet:
         sys.stderr.write(f"crosscheck: {'all checks passed' if ok else f'{nfail} check(s) FAILED'}"
                          f"; report in {out / 'crosscheck.md'}\n")

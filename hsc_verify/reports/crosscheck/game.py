@@ -12,8 +12,9 @@ import numpy as np
 from ...config import Config, load_config
 from ...game.potential import UpdateData
 from ...params import MODES
-from ...sim.engine import RunResult, Setup, make_solver, run_update_data
-from ...sim.engine import run as closed_run
+from ...sim import RunResult, Setup, run_update_data
+from ...sim import run as closed_run
+from ...solvers import ACCEPT_ITERATION_LIMIT, make_solver
 from ...solvers.clarabel_qp import solve_box_qp_clarabel
 from ...solvers.exact import ExactSolver
 from .._report import Check, Section
@@ -155,7 +156,8 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
     # closed-loop IBR vs exact on the conflict case of each mode
     for mode in MODES:
         r_ex = runs[(mode, 0.2, 0.8)]
-        r_ibr = closed_run(setups[mode], 0.2, 0.8, make_solver("ibr", cfg))
+        r_ibr = closed_run(setups[mode], 0.2, 0.8, make_solver("ibr", cfg),
+                           accept=ACCEPT_ITERATION_LIMIT)  # the paper's 5 sweeps, as specified
         dy = abs(r_ibr.metrics["y_at_obstacle"] - r_ex.metrics["y_at_obstacle"])
         sec.checks.append(Check(f"closed loop IBR(5) vs exact, {mode} (0.2, 0.8): |Δy_obs|",
                                 dy, "reported", True,

@@ -21,6 +21,7 @@ from ...params import MODES, Impedances, MPCSettings, PlantParams
 from ...plant import nonlinear as nl
 from ...plant.discrete import zoh
 from ...plant.linear import IY, OUTPUTS, LinearPlant, linear_plant
+from ...sim.steppers import NonlinearStepper
 from .._report import Check, Section
 
 __all__ = ["run"]
@@ -562,7 +563,7 @@ def _integrator_checks(p: PlantParams, z: Impedances, mpc: MPCSettings, rtol: fl
               f"times K_T); vs a CVODES rtol 1e-12 reference: CVODES {e_c:.1e}, "
               f"Radau {e_s:.1e} N m", "N m"),
     ]
-    stp = nl.NonlinearStepper(p, z, dt, mpc.steps_per_update, rtol=rtol, atol=atol)
+    stp = NonlinearStepper(p, z, dt, mpc.steps_per_update, rtol=rtol, atol=atol)
     stp.reset()
     spu = mpc.steps_per_update
     traj = []

@@ -1,9 +1,9 @@
-"""Tests of :mod:`hsc_verify.solvers.cgmres`: GMRES, the continuation, the barrier, guards.
+"""Tests of :mod:`hsc_verify.solvers.cgmres`: the continuation, the barrier, guards.
+
+(The GMRES kernel itself is tested in ``tests/hsc_verify/numerics/test_gmres.py``.)
 
 Oracles:
 
-- GMRES: a dense solve (k = n) and, for k < n, the minimal residual over the
-  Krylov space computed independently (QR of the Krylov matrix, least squares);
 - the continuation's defining property on the linear (unbounded) residual:
   with exact GMRES, F(U_k; d_k) = (1 - zeta dt) F(U_{k-1}; d_{k-1}) as vectors,
   F evaluated by WeightedGame.residual;
@@ -25,8 +25,9 @@ from hypothesis import strategies as st
 
 from hsc_verify.config import ConfigError, load_config
 from hsc_verify.game.potential import UpdateData, WeightedGame
-from hsc_verify.sim.engine import Setup, make_solver, run
-from hsc_verify.solvers.cgmres import CGMRESSettings, CGMRESSolver, GMRESWorkspace, gmres
+from hsc_verify.sim import Setup, run
+from hsc_verify.solvers import make_solver
+from hsc_verify.solvers.cgmres import CGMRESSettings, CGMRESSolver, CGMRESStats
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.status import SolverError, Status
 from hsc_verify.testing import modes, states, weights
@@ -88,66 +89,6 @@ def test_settings_refused_naming_field_and_rule(field, value, rule):
 def test_make_solver_builds_cgmres(cfg):
     s = make_solver("cgmres", cfg)
     assert isinstance(s, CGMRESSolver) and s.settings == CGMRESSettings.from_config(cfg)
-
-
-# --------------------------------------------------------------------- GMRES
-@settings(deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30), k=st.integers(1, 30))
-def test_gmres_is_the_minimal_residual_over_the_krylov_space(seed, n, k):
-    rng = np.random.default_rng(seed)
-    A = rng.standard_normal((n, n)) + n * np.eye(n)  # nonsymmetric, nonsingular
-    r0 = rng.standard_normal(n)
-    k = min(k, n)
-    ws = GMRESWorkspace(n, k)
-    x, res, m = gmres(lambda v, out: np.matmul(A, v, out=out), r0, k, ws)
-    x = x.copy()
-    assert m <= k
-    true_res = np.linalg.norm(r0 - A @ x)
-    assert res == pytest.approx(true_res, rel=1e-6, abs=1e-12 * np.linalg.norm(r0))
-    # independent oracle: min |r0 - A Q y| over the Krylov basis Q
-    K = np.empty((n, m))
-    v = r0 / np.linalg.norm(r0)
-    for j in range(m):
-        K[:, j] = v
-        v = A @ v
-        v /= np.linalg.norm(v)
-    Q, _ = np.linalg.qr(K)
-    y = np.linalg.lstsq(A @ Q, r0, rcond=None)[0]
-    best = np.linalg.norm(r0 - A @ Q @ y)
-    assert true_res <= best * (1 + 1e-6) + 1e-10 * np.linalg.norm(r0)
-    if m == n or k == n:
-        np.testing.assert_allclose(x, np.linalg.solve(A, r0), rtol=1e-8, atol=1e-10)
-
-
-@settings(deadline=None)
-@given(seed=st.integers(0, 2**32 - 1), decades=st.floats(0.0, 6.0), shift=st.sampled_from([0, 1]))
-def test_gmres_basis_stays_orthonormal_on_ill_conditioned_systems(seed, decades, shift):
-    """The selective second Gram-Schmidt pass keeps the basis orthonormal (40 iterations)."""
-    rng = np.random.default_rng(seed)
-    n = 40
-    Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
-    A = Q @ np.diag(np.logspace(0, decades, n)) @ Q.T + 0.1 * rng.standard_normal((n, n))
-    r0 = rng.standard_normal(n)
-    ws = GMRESWorkspace(n, n)
-    x, _, m = gmres(lambda v, out: np.matmul(A - shift * np.eye(n), v, out=out), r0, n, ws,
-                    rtol=1e-14, shift=float(shift))
-    V = ws.V[:m]
-    assert np.max(np.abs(V @ V.T - np.eye(m))) <= 1e-9
-    cond = np.linalg.cond(A)
-    np.testing.assert_allclose(A @ x, r0, rtol=0, atol=1e-12 * cond * np.linalg.norm(r0))
-
-
-def test_gmres_zero_and_nonfinite_right_hand_side():
-    ws = GMRESWorkspace(3, 3)
-    A = np.eye(3)
-
-    def mv(v, out):
-        np.matmul(A, v, out=out)
-
-    x, res, m = gmres(mv, np.zeros(3), 3, ws)
-    assert m == 0 and res == 0.0 and np.all(x == 0.0)
-    x, res, m = gmres(mv, np.array([1.0, np.nan, 0.0]), 3, ws)
-    assert m == 0 and np.isnan(x).all()
 
 
 # ----------------------------------------------------- continuation rate
@@ -217,7 +158,7 @@ def test_matches_the_stacked_solve_on_the_unbounded_game(x, X0, w_H, w_A, mode):
     wg = setup.weighted(w_H, w_A)
     d = _data(setup, x, X0)
     res = CGMRESSolver().solve(wg, d)
-    assert res.status is Status.SOLVED and res.info["newton"]
+    assert res.status is Status.SOLVED and res.stats.newton
     ref = np.linalg.solve(wg.M, wg.rhs(d))
     np.testing.assert_allclose(res.U, ref, rtol=0,
                                atol=CGMRES_UNBOUNDED_RTOL * max(1.0, np.max(np.abs(ref))))
@@ -227,7 +168,7 @@ def test_matches_the_stacked_solve_on_the_unbounded_game(x, X0, w_H, w_A, mode):
     for k in range(1, 4):
         dk = _data(setup, x, X0 + 0.4 * k)
         r = solver.solve(wg, dk)
-        assert r.info["gmres_iterations"] <= 10
+        assert r.stats.gmres_iterations <= 10
         Uk = np.linalg.solve(wg.M, wg.rhs(dk))
         assert np.max(np.abs(r.U - Uk)) <= 1e-3 * max(1.0, np.max(np.abs(Uk)))
 
@@ -290,19 +231,20 @@ def test_solve_rhs_equals_solve():
         np.testing.assert_array_equal(a.solve(wg, d).U, b.solve_rhs(wg, wg.rhs(d)).U)
 
 
-def test_info_reports_both_residuals_every_update():
+def test_stats_report_both_residuals_every_update():
     setup = _setup("neutral", bounded=True)
     wg = setup.weighted(setup.human(0.2), setup.automation(0.8))
     solver = CGMRESSolver()
     for k in range(3):
         d = _data(setup, np.zeros(8), 80.0 + 0.4 * k)
         r = solver.solve(wg, d)
-        assert r.info["update"] == k
-        assert r.info["newton"] == (k == 0)
+        assert isinstance(r.stats, CGMRESStats)
+        assert r.stats.update == k
+        assert r.stats.newton == (k == 0)
         Fbar = solver.residual(wg, r.U, d)
         assert r.residual_norm == pytest.approx(np.linalg.norm(Fbar), rel=1e-9, abs=1e-12)
-        assert r.info["residual_barrier"] == r.residual_norm
-        assert r.info["residual_plain"] == pytest.approx(
+        assert r.stats.residual_barrier == r.residual_norm
+        assert r.stats.residual_plain == pytest.approx(
             np.linalg.norm(wg.residual(r.U, d)), rel=1e-9, abs=1e-12)
 
 
@@ -357,12 +299,12 @@ def test_fallback_returns_the_exact_solution():
     solver = CGMRESSolver(CGMRESSettings(residual_bound=1e-30, fallback=True))
     res = solver.solve(wg, d)
     assert res.status is Status.FALLBACK
-    assert "residual" in res.info["fallback_reason"] and "update 0" in res.info["fallback_reason"]
+    assert "residual" in res.stats.fallback_reason and "update 0" in res.stats.fallback_reason
     np.testing.assert_array_equal(res.U, ExactSolver().solve(wg, d).U)
     # a NaN update falls back too, and the exact solver reports the failure
     bad = _data(setup, np.full(8, np.nan), 60.4)
     r2 = solver.solve(wg, bad)
-    assert r2.status is Status.NONFINITE and "update 1" in r2.info["fallback_reason"]
+    assert r2.status is Status.NONFINITE and "update 1" in r2.stats.fallback_reason
 
 
 def test_fallback_then_reinitialises():
@@ -372,7 +314,7 @@ def test_fallback_then_reinitialises():
     bad = _data(setup, np.full(8, np.nan), 60.4)
     assert solver.solve(wg, bad).status is Status.NONFINITE
     good = solver.solve(wg, _data(setup, np.zeros(8), 60.8))
-    assert good.status is Status.SOLVED and good.info["newton"]
+    assert good.status is Status.SOLVED and good.stats.newton
 
 
 # ------------------------------------------------------------- closed loop

@@ -20,9 +20,11 @@ from hypothesis import strategies as st
 from hsc_verify.config import ConfigError, load_config
 from hsc_verify.game.potential import UpdateData, WeightedGame
 from hsc_verify.params import Weights
-from hsc_verify.sim.engine import Setup, make_solver, run
+from hsc_verify.plant.linear import NX
+from hsc_verify.sim import Setup, run
+from hsc_verify.solvers import ACCEPT_ITERATION_LIMIT, make_solver
 from hsc_verify.solvers.exact import ExactSolver
-from hsc_verify.solvers.ibr import IBRSettings, IBRSolver, IBRStudy, ibr_study
+from hsc_verify.solvers.ibr import IBRSettings, IBRSolver, IBRStats, IBRStudy, ibr_study
 from hsc_verify.solvers.status import Status
 from hsc_verify.testing import modes, states, weights
 from tests.tolerances import IBR_RATE_RTOL, IBR_VS_EXACT_ATOL
@@ -68,6 +70,7 @@ def test_settings_refused_naming_the_field(field, value, key):
 def test_make_solver_builds_ibr(cfg):
     s = make_solver("ibr", cfg)
     assert isinstance(s, IBRSolver) and s.settings == IBRSettings.from_config(cfg)
+    assert IBRSolver.from_config(cfg).settings == s.settings
 
 
 # --------------------------------------------------------------- convergence
@@ -84,11 +87,12 @@ def test_ibr_converges_to_the_exact_equilibrium(x, X0, w_H, w_A, mode, bounded):
     res = solver.solve(wg, d)
     assert res.status is Status.SOLVED
     np.testing.assert_allclose(res.U, ref.U, rtol=0, atol=IBR_VS_EXACT_ATOL)
-    info = res.info
-    assert info["iterations"] == len(info["step_norms"]) <= 500
+    stats = res.stats
+    assert isinstance(stats, IBRStats) and stats.converged
+    assert res.iterations == len(stats.step_norms) <= 500
     # the step norms contract: the median ratio of successive steps is < 1
-    if info["iterations"] >= 3:
-        assert info["contraction_median"] < 1.0
+    if res.iterations >= 3:
+        assert stats.contraction_median < 1.0
     if bounded:
         assert np.max(np.abs(res.U)) <= setup.mpc.theta_max * (1 + 1e-9)
 
@@ -145,22 +149,40 @@ def test_study_refuses_bad_arguments():
 
 
 # ----------------------------------------------------------- the procedure
-def test_paper_procedure_five_sweeps_and_info():
+def test_paper_procedure_five_sweeps_and_stats():
     setup = _setup("neutral", bounded=True)
     wg = setup.weighted(setup.human(0.2), setup.automation(0.8))
     d = _data(setup, np.zeros(8), 60.0)
     res = IBRSolver().solve(wg, d)
-    info = res.info
-    assert res.status is Status.SOLVED
-    assert 1 <= info["iterations"] <= 5 == IBRSettings().max_iter
-    steps = info["step_norms"]
-    assert len(steps) == info["iterations"] == res.iterations
+    stats = res.stats
+    assert isinstance(stats, IBRStats)
+    # SOLVED only when a sweep met the step tolerance; the paper's 5 sweeps end at MAX_ITER
+    assert res.status is (Status.SOLVED if stats.converged else Status.MAX_ITER)
+    assert 1 <= res.iterations <= 5 == IBRSettings().max_iter
+    steps = stats.step_norms
+    assert len(steps) == res.iterations
     assert res.residual_norm == steps[-1]
     if len(steps) >= 2:
-        assert info["contraction_last"] == pytest.approx(steps[-1] / steps[-2])
+        assert stats.contraction_last == pytest.approx(steps[-1] / steps[-2])
         ratios = [b / a for a, b in pairwise(steps)]
-        assert info["contraction_median"] == pytest.approx(float(np.median(ratios)))
-    assert info["converged"] == (steps[-1] < IBRSettings().tol)
+        assert stats.contraction_median == pytest.approx(float(np.median(ratios)))
+    assert stats.converged == (steps[-1] < IBRSettings().tol)
+    assert stats.qp_status is None
+
+
+def test_too_few_sweeps_report_the_iteration_limit():
+    """Sweeps that stop before the step tolerance give MAX_ITER, with the moves kept."""
+    setup = _setup("neutral", bounded=True)
+    wg = setup.weighted(setup.human(1.0), setup.automation(1.0))
+    d = _data(setup, np.zeros(NX), 60.0)
+    few = IBRSolver(IBRSettings(max_iter=2)).solve(wg, d)
+    assert few.status is Status.MAX_ITER and few.iterations == 2
+    assert few.stats.converged is False and np.isfinite(few.U).all()
+    assert few.residual_norm == few.stats.step_norms[-1] >= IBRSettings().tol
+    # the same game run to the tolerance is SOLVED
+    many = IBRSolver(IBRSettings(max_iter=1000, tol=1e-9)).solve(wg, d)
+    assert many.status is Status.SOLVED and many.stats.converged is True
+    assert many.iterations > 2
 
 
 def test_gauss_seidel_order_h_first_then_a():
@@ -184,7 +206,7 @@ def test_warm_start_from_previous_update():
     first = solver.solve(wg, d)
     second = solver.solve(wg, d)
     assert first.iterations > 10
-    assert second.info["step_norms"][0] < 1e-8  # starts at the previous solution
+    assert second.stats.step_norms[0] < 1e-8  # starts at the previous solution
     solver.reset()
     again = solver.solve(wg, d)
     assert again.iterations == first.iterations  # reset: cold start again
@@ -220,6 +242,7 @@ def test_nonfinite_data_is_reported_not_hidden():
 def test_closed_loop_ibr_reference_case(cfg):
     setup = Setup.build(cfg, "assistive")
     ref = run(setup, 0.2, 0.8, ExactSolver())
-    res = run(setup, 0.2, 0.8, IBRSolver(IBRSettings.from_config(cfg)))
+    res = run(setup, 0.2, 0.8, IBRSolver(IBRSettings.from_config(cfg)),
+              accept=ACCEPT_ITERATION_LIMIT)  # the paper's 5 sweeps, as specified
     assert abs(res.metrics["y_at_obstacle"] - ref.metrics["y_at_obstacle"]) <= 1e-3
     assert res.metrics["mean_J_H"] == pytest.approx(ref.metrics["mean_J_H"], rel=1e-3)

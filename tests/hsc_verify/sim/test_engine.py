@@ -6,11 +6,13 @@ definitions of the metrics in game.md recomputed here from the time histories;
 the y -> -y mirror symmetry of scenario and plant (conventions.md, property 2);
 statements of game.md checked as numbers (agreement clears the obstacle, the
 paper's literal horizon collides, unbounded intents escalate to ~16 rad and
-~48 N m); repeated single ZOH steps for the block stepper.
+~48 N m); injected solver results for the failure paths and the statuses a
+run accepts.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
@@ -19,20 +21,25 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hsc_verify.config import load_config
-from hsc_verify.params import Impedances
-from hsc_verify.plant.discrete import zoh
-from hsc_verify.plant.linear import IY, linear_plant
-from hsc_verify.sim.engine import LinearStepper, RunResult, Setup, make_solver, run, simulate
-from hsc_verify.solvers.exact import ExactSolver
-from hsc_verify.solvers.status import NashResult, SolverError, Status
-from hsc_verify.testing import conventions, impedances, modes, plant_params, states
+from hsc_verify.plant.linear import IY, NX
+from hsc_verify.sim import RunResult, Setup, SteppedRun, run, simulate
+from hsc_verify.solvers import (
+    ACCEPT_DEFAULT,
+    ACCEPT_ITERATION_LIMIT,
+    AbstractNashSolver,
+    ExactSolver,
+    IBRSolver,
+    make_solver,
+    paper_accept,
+)
+from hsc_verify.solvers.status import NashResult, SolverError, SolverStats, Status
+from hsc_verify.testing import conventions, modes
 from tests import reference
 from tests.tolerances import (
     CLOSED_LOOP_SOLVER_RTOL,
     KKT_ATOL,
     MIRROR_RTOL,
     NASH_GAP_RTOL,
-    ZOH_STEPPER_RTOL,
 )
 
 CASES = reference.cases()
@@ -128,7 +135,7 @@ def test_time_grid_and_held_intents() -> None:
     s = setup("neutral")
     r = reference_run("neutral", 1.0, 0.0)
     N, M, nc = 4500, 450, 20
-    assert r.t.shape == (N,) and r.x.shape == (N, 8) and r.J.shape == (M, 2)
+    assert r.t.shape == (N,) and r.x.shape == (N, NX) and r.J.shape == (M, 2)
     np.testing.assert_allclose(r.t, np.arange(1, N + 1) * 0.002, rtol=1e-15)
     np.testing.assert_allclose(r.t_update, np.arange(M) * 0.02, rtol=1e-15)
     np.testing.assert_allclose(r.X, 20.0 * r.t, rtol=1e-12)
@@ -233,70 +240,18 @@ def test_mirror_symmetry_with_certificates(mode: str, w: tuple[float, float], so
     assert a.metrics["max_nash_gap"] <= NASH_GAP_RTOL * max(1.0, float(np.max(np.abs(a.J))))
 
 
-# ---------------------------------------------------------------------- ZOH stepper
-@given(plant_params(), impedances(), states(), st.sampled_from([1, 2, 5, 10]),
-       st.sampled_from([0.001, 0.002, 0.005]),
-       st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-2, 2)))
-def test_block_stepper_equals_repeated_single_steps(p, z, x0, n, h, u) -> None:
-    plant = linear_plant(p, z)
-    stp = LinearStepper(plant, h, n)
-    assert stp.reset()[1] == 0.0
-    stp.x, stp.X = x0.copy(), 5.0
-    u = np.asarray(u)
-    Ad, Bd = zoh(plant.A, plant.B, h)
-    xs_ref = np.empty((2 * n, 8))
-    x = x0.copy()
-    for k in range(2 * n):
-        x = Ad @ x + Bd @ u
-        xs_ref[k] = x
-    xs1, Xs1 = stp.advance(u, n)
-    xs2, Xs2 = stp.advance(u, n)
-    got = np.vstack([xs1, xs2])
-    scale = max(1.0, float(np.max(np.abs(xs_ref))))
-    assert np.max(np.abs(got - xs_ref)) <= ZOH_STEPPER_RTOL * scale
-    np.testing.assert_allclose(np.concatenate([Xs1, Xs2]),
-                               5.0 + p.v_x * h * np.arange(1, 2 * n + 1), rtol=1e-13)
-    # the semigroup property: n steps of h are one ZOH step of n h
-    Adn, Bdn = zoh(plant.A, plant.B, n * h)
-    one = Adn @ x0 + Bdn @ u
-    assert np.max(np.abs(xs1[-1] - one)) <= 1e-10 * max(1.0, float(np.max(np.abs(one))))
-    np.testing.assert_array_equal(stp.x, xs2[-1])
-
-
-def test_stepper_refuses_other_block_lengths() -> None:
-    s = setup("neutral")
-    stp = LinearStepper(s.plant, 0.002, 10)
-    with pytest.raises(ValueError, match="blocks of 10"):
-        stp.advance(np.zeros(3), 5)
-
-
-def test_stepper_reset_and_steady_state() -> None:
-    """Holding intents long enough reaches the plant's exact steady column state."""
-    s = setup("neutral")
-    stp = s.make_stepper("linear")
-    x, X = stp.reset()
-    np.testing.assert_array_equal(x, 0.0)
-    assert X == 0.0
-    plant = linear_plant(s.params, Impedances(3.0, 0.5, 3.0, 0.5))
-    th_H, th_A = 0.05, -0.05
-    for _ in range(300):  # 6 s; the column settles in well under a second
-        xs, _ = stp.advance(np.array([th_H, th_A, 0.0]), 10)
-    ss = plant.steady_state(th_H, th_A)
-    assert xs[-1, 2] == pytest.approx(ss["theta_S"], abs=1e-9)
-    assert s.params.K_T * (xs[-1, 0] - xs[-1, 2]) == pytest.approx(ss["tau_T"], rel=1e-6)
-    # equal impedances, opposite intents: the shaft stays centred (model.md's rigid
-    # limit theta_S = 0), up to the torsion bar's compliance k_H / K_T = 3e-3
-    assert plant.steady_state_rigid(th_H, th_A)["theta_S"] == 0.0
-    assert abs(xs[-1, 2]) <= 3e-3 * abs(th_H)
-    with pytest.raises(ValueError):
-        s.make_stepper("rigid")
-
-
 # ------------------------------------------------------------------ failure paths
-class FakeSolver:
+@dataclass(frozen=True)
+class InjectedStats(SolverStats):
+    why: str = "injected"
+
+
+class FakeSolver(AbstractNashSolver):
     """Returns the exact solution, except at update ``fail_at`` where it returns ``bad``."""
 
     name = "fake"
+    exact = True
+    warm_start = True
 
     def __init__(self, fail_at: int, U_bad: float | None, status: Status) -> None:
         self.fail_at, self.U_bad, self.status = fail_at, U_bad, status
@@ -307,14 +262,14 @@ class FakeSolver:
         self.calls = 0
         self.exact.reset()
 
-    def solve(self, wg, d) -> NashResult:
+    def solve_rhs(self, wg, b) -> NashResult:
         j = self.calls
         self.calls += 1
-        r = self.exact.solve(wg, d)
+        r = self.exact.solve_rhs(wg, b)
         if j != self.fail_at:
             return r
         U = r.U if self.U_bad is None else np.full_like(r.U, self.U_bad)
-        return NashResult(U, self.status, 7, 0.0, info={"why": "injected"})
+        return NashResult(U, self.status, 7, 0.0, stats=InjectedStats())
 
 
 @pytest.mark.parametrize(
@@ -345,6 +300,54 @@ def test_fallback_status_is_accepted() -> None:
     s = setup("neutral")
     r = run(s, 1.0, 0.0, FakeSolver(4, None, Status.FALLBACK), certify=False)
     assert r.metrics["collision"] is True
+
+
+def test_iteration_limit_refused_by_default_and_accepted_when_told() -> None:
+    """A MAX_ITER update stops the run (SolverError) unless the caller accepts it."""
+    s = setup("neutral")
+    assert ACCEPT_DEFAULT == {Status.SOLVED, Status.FALLBACK}
+    with pytest.raises(SolverError) as ei:
+        run(s, 1.0, 0.0, FakeSolver(17, None, Status.MAX_ITER), certify=False)
+    assert ei.value.status is Status.MAX_ITER and ei.value.update == 17
+    r = run(s, 1.0, 0.0, FakeSolver(17, None, Status.MAX_ITER), certify=False,
+            accept=ACCEPT_ITERATION_LIMIT)
+    ref = run(s, 1.0, 0.0, ExactSolver(), certify=False)
+    np.testing.assert_array_equal(r.x, ref.x)
+    # accepting a status never accepts non-finite moves
+    with pytest.raises(SolverError) as ei:
+        run(s, 1.0, 0.0, FakeSolver(3, np.nan, Status.MAX_ITER), certify=False,
+            accept=ACCEPT_ITERATION_LIMIT)
+    assert ei.value.status is Status.NONFINITE and ei.value.update == 3
+
+
+def test_paper_ibr_needs_the_explicit_acceptance(cfg) -> None:
+    """The paper's 5 sweeps end at MAX_ITER: refused by default, run with paper_accept."""
+    s = setup("neutral")
+    with pytest.raises(SolverError) as ei:
+        run(s, 0.2, 0.8, make_solver("ibr", cfg), certify=False)
+    assert ei.value.solver == "ibr" and ei.value.status is Status.MAX_ITER
+    assert "converged=False" in str(ei.value)
+    assert paper_accept("ibr") == ACCEPT_ITERATION_LIMIT
+    assert paper_accept("exact") == paper_accept("cgmres") == ACCEPT_DEFAULT
+    r = run(s, 0.2, 0.8, IBRSolver.from_config(cfg), certify=False, accept=paper_accept("ibr"))
+    assert np.isfinite(r.x).all() and r.U.shape == (450, 2 * s.mpc.n_control)
+    sr = SteppedRun(s, make_solver("ibr", cfg), accept=ACCEPT_ITERATION_LIMIT)
+    assert sr.accept == ACCEPT_ITERATION_LIMIT
+    assert SteppedRun(s).accept == ACCEPT_DEFAULT
+
+
+def test_engine_refuses_objects_outside_the_solver_contract() -> None:
+    class DuckSolver:
+        name = "duck"
+
+        def reset(self) -> None:
+            pass
+
+        def solve(self, wg, d):  # pragma: no cover - never called
+            raise AssertionError
+
+    with pytest.raises(TypeError, match="AbstractNashSolver"):
+        run(setup("neutral"), 1.0, 0.0, DuckSolver())
 
 
 def test_plant_blow_up_is_reported() -> None:

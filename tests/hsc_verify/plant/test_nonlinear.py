@@ -161,36 +161,6 @@ def test_trail_torque_opposes_front_force() -> None:
 
 
 # ----------------------------------------------------------------------------- integration
-def test_rest_stays_at_rest_and_x_advances() -> None:
-    p, z = PlantParams(), Impedances()
-    st_ = nl.NonlinearStepper(p, z, 0.002, 10)
-    x, X = st_.reset()
-    assert np.all(x == 0) and x.shape == (8,) and X == 0.0
-    xs, Xs = st_.advance(np.zeros(3), 10)
-    assert xs.shape == (10, 8) and Xs.shape == (10,)
-    assert np.all(xs == 0)
-    np.testing.assert_allclose(Xs, p.v_x * 0.002 * np.arange(1, 11), rtol=1e-9)
-
-
-def test_stepper_matches_grid_simulation() -> None:
-    p, z = PlantParams(), Impedances()
-    dt, nb, nblocks = 0.002, 10, 100
-    rng = np.random.default_rng(3)
-    ub = rng.uniform(-0.2, 0.2, (nblocks, 3))
-    U = np.repeat(ub, nb, axis=0)
-    t = np.arange(nb * nblocks + 1) * dt
-    ref = nl.simulate_cvodes(p, z, t, U, rtol=1e-12, atol=1e-14)
-    st_ = nl.NonlinearStepper(p, z, dt, nb)
-    st_.reset()
-    out = np.vstack([np.column_stack(st_.advance(ub[j], nb)) for j in range(nblocks)])
-    assert np.max(np.abs(out[:, IY] - ref[1:, IY])) <= tol.STEPPER_Y_ATOL
-    assert np.max(np.abs(out[:, 8] - ref[1:, 8])) <= tol.STEPPER_Y_ATOL
-    np.testing.assert_allclose(st_.state, ref[-1], atol=1e-5)
-    # a block of another length works too
-    xs, _ = st_.advance(np.zeros(3), 3)
-    assert xs.shape == (3, 8)
-
-
 def test_cvodes_and_scipy_agree() -> None:
     p = PlantParams(road_torque="trail")
     z = Impedances.from_ratio(3.0, 0.5, 10.0)
@@ -257,19 +227,6 @@ def test_casadi_rhs_is_a_function() -> None:
 
 
 # ----------------------------------------------------------------------------- errors
-def test_stepper_rejects_bad_arguments() -> None:
-    p, z = PlantParams(), Impedances()
-    with pytest.raises(ValueError, match="sim_dt"):
-        nl.NonlinearStepper(p, z, 0.0, 10)
-    with pytest.raises(ValueError, match="n_block"):
-        nl.NonlinearStepper(p, z, 0.002, 0)
-    with pytest.raises(ValueError, match="rtol"):
-        nl.NonlinearStepper(p, z, 0.002, 10, rtol=0.0)
-    st_ = nl.NonlinearStepper(p, z, 0.002, 10)
-    with pytest.raises(ValueError, match="n = 0"):
-        st_.advance(np.zeros(3), 0)
-
-
 def test_simulate_rejects_bad_grids() -> None:
     p, z = PlantParams(), Impedances()
     t = np.linspace(0, 0.1, 11)

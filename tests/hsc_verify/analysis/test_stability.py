@@ -1,9 +1,11 @@
 """Closed-loop stability (issue 6): certificates on known systems, the loop's construction,
-agreement with the real closed-loop code, and property tests over random parameters."""
+agreement with the real closed-loop code, and property tests over random parameters.
+
+The numbers of :mod:`hsc_verify.analysis.stability`; the report's smoke tests are in
+``tests/hsc_verify/reports/test_stability.py``."""
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np
@@ -12,21 +14,23 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hsc_verify.analysis.stability import (
-    StabilitySettings,
     block_matrices,
+    certified_closed_loop,
     closed_loop,
     empirical_rate,
     lyapunov_certificate,
     nash_feedback,
+    rate_tolerance,
     simulate_decay,
-    stability_report,
     zero_reference,
 )
+from hsc_verify.analysis.verdicts import StabilityVerdict
 from hsc_verify.game.horizon import HorizonGame
-from hsc_verify.params import MPCSettings, Scenario, Weights
+from hsc_verify.params import MPCSettings, Weights
 from hsc_verify.plant.discrete import zoh
 from hsc_verify.plant.linear import STATES, linear_plant
-from hsc_verify.sim.engine import Setup
+from hsc_verify.scenario.obstacle import Scenario
+from hsc_verify.sim import Setup
 from hsc_verify.testing import conventions, impedances, plant_params
 
 # Stein solution of an 8x8 loop: backward error a few eps (see stability.LYAP_BACKWARD_TOL).
@@ -185,27 +189,48 @@ def test_lyapunov_verdict_agrees_with_eigenvalues(cfg, p, z, trail) -> None:
     assert c.backward_error < BACKWARD_TOL
 
 
-# ----------------------------------------------------------- the report
-def test_small_report_is_complete(cfg, tmp_path) -> None:
-    st_ = StabilitySettings(weight_grid=3, effort_grid=3, speeds=(5.0, 40.0, 3),
-                            ratios=(0.05, 20.0, 3), decay_duration=10.0,
-                            literal_duration=30.0, pole_points=10)
-    ok, secs, _ = stability_report(cfg, tmp_path, st_)
-    for f in ("stability.md", "stability.json", "stability_decay.png", "stability_weight_maps.png",
-              "stability_speed_ratio.png", "stability_plant_poles.png"):
-        assert (tmp_path / f).stat().st_size > 0
-    data = json.loads((tmp_path / "stability.json").read_text())
-    assert data["passed"] == ok
-    ver = next(s for s in data["sections"] if s["title"].startswith("Verdicts"))
-    assert {v["verdict"] for v in ver["data"].values()} == {"stable", "unstable"}
-    assert ok, [c.name for s in secs for c in s.checks if not (c.passed or c.finding)]
+# ------------------------------------------------------------ after the split
+def test_block_matrices_equal_the_hand_recursion(setups) -> None:
+    """DiscretePlant.block reproduces the former hand loop bit for bit."""
+    s = setups["neutral"]
+    A_blk, B_blk = block_matrices(s.plant, s.mpc.sim_dt, s.mpc.steps_per_update)
+    Ad, Bd = zoh(s.plant.A, s.plant.B, s.mpc.sim_dt)
+    A_ref, B_ref = np.eye(len(STATES)), np.zeros((len(STATES), 2))
+    for _ in range(s.mpc.steps_per_update):
+        B_ref = Ad @ B_ref + Bd[:, :2]
+        A_ref = Ad @ A_ref
+    assert np.array_equal(A_blk, A_ref) and np.array_equal(B_blk, B_ref)
+    assert B_blk.flags.c_contiguous
 
 
-@pytest.mark.slow
-def test_cli_stability(cli, tmp_path) -> None:
-    import subprocess
+def test_verdicts_are_typed_and_compare_as_text() -> None:
+    c = lyapunov_certificate(np.array([[0.5]]))
+    assert c.verdict is StabilityVerdict.STABLE and c.verdict == "stable"
+    assert f"{c.verdict}" == "stable" and c.summary().startswith("stable: ")
+    assert lyapunov_certificate(np.array([[1.5]])).verdict is StabilityVerdict.UNSTABLE
+    assert lyapunov_certificate(np.array([[1.0]])).verdict is StabilityVerdict.INCONCLUSIVE
 
-    r = subprocess.run([str(cli), "stability", "--out", str(tmp_path), "--quiet"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert (tmp_path / "stability.md").exists()
+
+def test_certified_closed_loop_is_the_loop_and_its_certificate(setups) -> None:
+    s = setups["active_safety"]
+    w_H, w_A = s.human(0.2), s.automation(0.8)
+    cl, cert = certified_closed_loop(s, w_H, w_A)
+    ref = closed_loop(s, w_H, w_A)
+    assert np.array_equal(cl.A_cl, ref.A_cl)
+    assert cert.spectral_radius == ref.spectral_radius and cert.agrees
+
+
+def test_decay_run_starts_from_x0(cfg) -> None:
+    """The engine's x0 start: the first update's state is A_cl x0 (no private stepper)."""
+    x0 = np.array([0.0, 0.2, 0.0, 0.0, 0.1, 0.0, 0.0, -0.5])
+    d = simulate_decay(cfg, "assistive", x0, 0.5, 0.5, duration=0.4)
+    s = Setup.build(zero_reference(cfg, 0.4), "assistive")
+    cl = closed_loop(s, s.human(0.5), s.automation(0.5))
+    assert d.norms.size == 20
+    assert d.norms[0] == pytest.approx(np.linalg.norm(cl.A_cl @ x0), rel=1e-10)
+    assert d.propagation_error <= PROPAGATION_RTOL
+
+
+def test_rate_tolerance_shrinks_with_the_run_length() -> None:
+    assert rate_tolerance(0.99, 1000) < rate_tolerance(0.99, 100)
+    assert rate_tolerance(0.99, 10**9) == pytest.approx(0.02 * abs(math.log(0.99)))

@@ -14,7 +14,7 @@ import pytest
 
 from hsc_verify.config import load_config
 from hsc_verify.reports.reproduce import reproduce
-from hsc_verify.sim.engine import Setup, run
+from hsc_verify.sim import Setup, run
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.util.blas import blas_threads
 from tests.tolerances import MAP_VS_SIMULATE_RTOL

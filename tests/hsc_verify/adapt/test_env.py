@@ -23,7 +23,7 @@ from hsc_verify.adapt.env import (
     mirror_observation,
 )
 from hsc_verify.params import MODES
-from hsc_verify.sim.engine import Setup, SteppedRun, run
+from hsc_verify.sim import Setup, SteppedRun, run
 from hsc_verify.solvers.exact import ExactSolver
 
 

@@ -1,12 +1,7 @@
-"""Tests of :mod:`hsc_verify.game.horizon` and :mod:`hsc_verify.game.potential`.
-
-Condensed prediction, costs, the potential QP, certificates.
+"""Tests of :mod:`hsc_verify.game.potential`: costs, the potential QP, certificates.
 
 Oracles, strongest first:
 
-- the ZOH model stepped one prediction step at a time with move-blocked inputs,
-  discretised independently (``scipy.signal.cont2discrete``), for the
-  prediction matrices;
 - the cost of game.md eq. 3 written out here, its decomposition
   J_i = q_i |y - rbar_i|^2 + w_itheta (N_p/N_c) |U_i|^2 + const, central finite
   differences (exact for quadratics up to rounding) for the gradients, and the
@@ -19,171 +14,35 @@ Oracles, strongest first:
 
 from __future__ import annotations
 
-from functools import cache
-
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.signal import cont2discrete
 
-from hsc_verify.config import load_config
-from hsc_verify.game.horizon import HorizonGame
 from hsc_verify.game.potential import Certificate, UpdateData, WeightedGame
-from hsc_verify.params import MODES, Impedances, MPCSettings, PlantParams, Scenario, Weights
-from hsc_verify.plant.linear import IY, linear_plant
-from hsc_verify.scenario.obstacle import paths
+from hsc_verify.params import MODES, Weights
+from hsc_verify.scenario.obstacle import Scenario
 from hsc_verify.solvers.clarabel_qp import ClarabelSolver, solve_box_qp_clarabel
 from hsc_verify.solvers.exact import ExactSolver, StackedSolver
 from hsc_verify.solvers.status import Status
-from hsc_verify.testing import impedances, plant_params, states, weights
+from hsc_verify.testing import states, weights
+from tests.hsc_verify.game.cases import (
+    agrees_with_clarabel,
+    cost_eq3,
+    default_game,
+    game_cases,
+    rel,
+    update_data,
+    with_bound,
+)
 from tests.tolerances import (
     BEST_RESPONSE_RTOL,
-    DISCRETISATION_RTOL,
     FD_GRADIENT_RTOL,
     KKT_ATOL,
     NASH_GAP_RTOL,
-    PREDICTION_ATOL,
     QP_VS_CLARABEL_RTOL,
     STACKED_RTOL,
 )
-
-
-# ------------------------------------------------------------------------------ helpers
-@cache
-def default_game(mode: str, theta_max: float | None = 1.0) -> HorizonGame:
-    cfg = load_config()
-    z = Impedances.for_mode(cfg, mode)
-    plant = linear_plant(PlantParams.from_config(cfg), z)
-    return HorizonGame.build(plant, MPCSettings(theta_max=theta_max))
-
-
-def with_bound(g: HorizonGame, theta_max: float | None) -> HorizonGame:
-    return HorizonGame(g.Phi, g.G_H, g.G_A, g.block, theta_max, g.dt)
-
-
-def update_data(g: HorizonGame, x0: np.ndarray, X0: float, scenario: bool, seed: int
-                ) -> UpdateData:
-    """Paths of the obstacle scenario at X0 + v_x k dt, or random references."""
-    Np = g.n_predict
-    if scenario:
-        rR, rL = paths(Scenario(), X0 + np.arange(1, Np + 1) * g.dt * 20.0)
-    else:
-        rng = np.random.default_rng(seed)
-        rR, rL = rng.normal(size=Np) * 3.0, rng.normal(size=Np) * 3.0
-    return UpdateData(g.Phi @ x0, rR, rL)
-
-
-def rel(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(a - b)) / max(1.0, float(np.max(np.abs(b)))))
-
-
-def natural_vec(M: np.ndarray, b: np.ndarray, x: np.ndarray, tm: float | None) -> np.ndarray:
-    z = x - (M @ x - b)
-    return x - (np.clip(z, -tm, tm) if tm is not None else z)
-
-
-def agrees_with_clarabel(M: np.ndarray, b: np.ndarray, x: np.ndarray, xc: np.ndarray,
-                         tm: float | None, rtol: float) -> bool:
-    """|x - xc| within rtol relative, or within the distance Clarabel's own natural
-    residual allows (error bound (1 + L)/mu |r(xc)|; interior-point solutions lose
-    accuracy at nearly degenerate bounds)."""
-    if tm is not None:
-        xc = np.clip(xc, -tm, tm)
-    err = float(np.linalg.norm(x - xc))
-    ev = np.linalg.eigvalsh(M)
-    bound = (1 + ev[-1]) / ev[0] * float(np.linalg.norm(natural_vec(M, b, xc, tm)))
-    return err <= max(rtol * max(1.0, float(np.linalg.norm(x))), bound)
-
-
-def cost_eq3(g: HorizonGame, w: Weights, i: int, U: np.ndarray, d: UpdateData) -> float:
-    """game.md eq. 3 written out: sum over k of the path errors plus the effort of
-    every prediction step (a held move counts N_p/N_c times)."""
-    nc = g.n_control
-    y = d.s + g.G_H @ U[:nc] + g.G_A @ U[nc:]
-    Ui = U[i * nc:(i + 1) * nc]
-    theta_per_step = np.repeat(Ui, g.block)
-    return float(w.w_R * np.sum((y - d.r_R) ** 2) + w.w_L * np.sum((y - d.r_L) ** 2)
-                 + w.w_theta * np.sum(theta_per_step**2))
-
-
-@st.composite
-def game_cases(draw: st.DrawFn, bounded: bool | None = None, scenario: bool | None = None):
-    """(WeightedGame, UpdateData) over modes or random impedances, weights, states, bounds;
-    the references are the scenario's mirror paths or (``scenario=False``) random."""
-    if draw(st.booleans()):
-        base = default_game(draw(st.sampled_from(MODES)))
-    else:
-        z = draw(impedances())
-        base = HorizonGame.build(linear_plant(PlantParams(), z), MPCSettings())
-    if bounded is None:
-        bounded = draw(st.booleans())
-    tm = draw(st.floats(0.05, 3.0)) if bounded else None
-    g = with_bound(base, tm)
-    w_H, w_A = draw(weights()), draw(weights())
-    x0 = draw(states())
-    if scenario is None:
-        scenario = draw(st.booleans())
-    d = update_data(g, x0, draw(st.floats(0.0, 200.0)), scenario,
-                    draw(st.integers(0, 2**32 - 1)))
-    return g.weighted(w_H, w_A), d
-
-
-# ------------------------------------------------------------------ prediction matrices
-@given(plant_params(), impedances(), states(), st.sampled_from([1, 2, 4, 5, 10]),
-       st.sampled_from([1, 2, 5]), st.sampled_from([0.002, 0.01, 0.02, 0.05]),
-       st.integers(0, 2**32 - 1))
-def test_prediction_equals_direct_zoh_simulation(p, z, x0, nc, blk, dt, seed) -> None:
-    plant = linear_plant(p, z)
-    mpc = MPCSettings(dt=dt, sim_dt=dt, n_predict=nc * blk, n_control=nc)
-    g = HorizonGame.build(plant, mpc)
-    Ad, Bd, *_ = cont2discrete((plant.A, plant.B, np.eye(8), np.zeros((8, 3))), dt, "zoh")
-    Ad_p, Bd_p = plant.discretize(dt)
-    assert rel(Ad_p, Ad) <= DISCRETISATION_RTOL
-    assert rel(Bd_p, Bd) <= DISCRETISATION_RTOL
-    rng = np.random.default_rng(seed)
-    U_H, U_A = rng.uniform(-1, 1, nc), rng.uniform(-1, 1, nc)
-    x = x0.copy()
-    y = np.empty(mpc.n_predict)
-    for k in range(mpc.n_predict):
-        u = np.array([U_H[k // blk], U_A[k // blk], 0.0])
-        x = Ad @ x + Bd @ u
-        y[k] = x[IY]
-    pred = g.Phi @ x0 + g.G_H @ U_H + g.G_A @ U_A
-    assert np.max(np.abs(pred - y)) <= PREDICTION_ATOL * max(1.0, float(np.max(np.abs(y))))
-    wg = g.weighted(Weights(0.5, 0.5), Weights(0.5, 0.5))
-    d = UpdateData(g.Phi @ x0, np.zeros_like(y), np.zeros_like(y))
-    np.testing.assert_allclose(wg.predict(np.concatenate([U_H, U_A]), d), pred, rtol=0,
-                               atol=1e-12 * max(1.0, float(np.max(np.abs(y)))))
-
-
-def test_prediction_shapes_and_block() -> None:
-    g = default_game("neutral")
-    assert g.Phi.shape == (100, 8)
-    assert g.G_H.shape == g.G_A.shape == (100, 20)
-    assert g.G.shape == (100, 40)
-    assert g.block == 5 and g.n_control == 20 and g.n_predict == 100
-    assert g.dt == 0.02 and g.theta_max == 1.0
-    # causality: y_k depends only on moves started before step k
-    for k in range(100):
-        assert np.all(g.G_H[k, (k // 5) + 1:] == 0.0)
-        assert np.all(g.G_A[k, (k // 5) + 1:] == 0.0)
-    # the intents act through the column and the vehicle (high relative degree):
-    # one step after a move y has barely moved compared to its effect at the end
-    assert abs(g.G_H[0, 0]) < 1e-4 * abs(g.G_H[-1].sum())
-    assert abs(g.G_A[0, 0]) < 1e-4 * abs(g.G_A[-1].sum())
-
-
-@pytest.mark.parametrize("mode", MODES)
-def test_intent_influence_ratio_is_impedance_ratio(mode: str) -> None:
-    """model.md: steady theta_S = (k_H th_H + k_A th_A)/(k_H + k_A), so an intent held
-    over the whole horizon moves y in the ratio k_H : k_A = 1 : rho (the 2 s horizon
-    is near steady state; the column's flexibility and transients leave < 2 %)."""
-    rho = load_config()[f"modes.{mode}"]
-    g = default_game(mode)
-    gh, ga = g.G_H[-1].sum(), g.G_A[-1].sum()
-    assert gh > 0 and ga > 0  # a positive intent steers left (ISO 8855)
-    assert ga / gh == pytest.approx(rho, rel=0.02)
 
 
 # ------------------------------------------------------------------------ cost identities
@@ -453,43 +312,6 @@ def test_unbounded_best_response_closed_form(case, i, seed) -> None:
     U = np.random.default_rng(seed).uniform(-1.0, 1.0, 2 * wg.game.n_control)
     H, c = own_qp(wg, i, U, d)
     assert rel(wg.best_response(i, U, d), np.linalg.solve(H, c)) <= STACKED_RTOL
-
-
-# --------------------------------------------------------------------- solver objects
-def test_stacked_solver_refuses_bounded_game() -> None:
-    g = default_game("neutral")
-    wg = g.weighted(Weights(0.2, 0.8), Weights(0.8, 0.2))
-    d = update_data(g, np.zeros(8), 0.0, True, 0)
-    with pytest.raises(ValueError, match="theta_max"):
-        StackedSolver().solve(wg, d)
-
-
-def test_exact_solver_warm_start_across_updates() -> None:
-    """Warm-started from the previous update's working set: same answer as a cold solve."""
-    g = default_game("neutral")
-    wg = g.weighted(Weights(1.0, 0.0), Weights(0.0, 1.0))
-    warm, cold = ExactSolver(), ExactSolver()
-    rng = np.random.default_rng(1)
-    peak = 0.0
-    for X0 in np.linspace(0.0, 150.0, 8):
-        d = update_data(g, rng.uniform(-0.3, 0.3, 8), float(X0), True, 0)
-        cold.reset()
-        a, b = warm.solve(wg, d), cold.solve(wg, d)
-        assert a.status is b.status is Status.SOLVED
-        assert rel(a.U, b.U) <= 1e-10
-        peak = max(peak, float(np.max(np.abs(a.U))))
-    # opposite intents in the neutral mode saturate at the bound (game.md), so the
-    # working sets really change between these updates
-    assert peak == 1.0
-
-
-def test_exact_solver_reports_nonfinite_data() -> None:
-    g = default_game("neutral")
-    wg = g.weighted(Weights(0.2, 0.8), Weights(0.8, 0.2))
-    s = g.Phi @ np.zeros(8)
-    s[3] = np.nan
-    r = ExactSolver().solve(wg, UpdateData(s, np.zeros(100), np.zeros(100)))
-    assert r.status is Status.NONFINITE
 
 
 # ------------------------------------------------------- batched forms used in runs

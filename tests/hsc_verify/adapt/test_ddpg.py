@@ -1,5 +1,5 @@
-"""Tests of :mod:`hsc_verify.adapt.ddpg`, :mod:`~hsc_verify.adapt.checkpoint`
-and :mod:`hsc_verify.reports.evaluate`.
+"""Tests of :mod:`hsc_verify.adapt.ddpg`, :mod:`~hsc_verify.adapt.train`,
+:mod:`~hsc_verify.adapt.checkpoint` and :mod:`hsc_verify.reports.evaluate`.
 
 Oracles: the DDPG update written out by hand on toy networks (critic target
 y = r + gamma (1 - d) Q_trg(S', pi_trg(S')) from the *target* networks, the
@@ -33,13 +33,13 @@ from hsc_verify.adapt.ddpg import (
     load_actor,
     save_policy,
     soft_update,
-    train,
 )
 from hsc_verify.adapt.env import FEATURES, EpisodeDistribution, ObservationScaling
 from hsc_verify.adapt.policies import default_checkpoint
+from hsc_verify.adapt.train import train
 from hsc_verify.config import load_config
 
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[3]
 COMMITTED_EVAL = REPO / "validation" / "reports" / "evaluate" / "evaluation.json"
 TINY = ["--set", "adapt.learning_starts=20", "--set", "adapt.eval_every=2",
         "--set", "adapt.checkpoint_every=1", "--set", "adapt.batch=16"]

@@ -24,7 +24,7 @@ from hsc_verify.adapt.policies import (
     rule_weight,
 )
 from hsc_verify.config import ConfigError
-from hsc_verify.sim.engine import Setup, run
+from hsc_verify.sim import Setup, run
 from hsc_verify.solvers.exact import ExactSolver
 
 EPS = 1e-9

@@ -1,0 +1,479 @@
+"""DDPG training of the intent-adaptation policy: the loop, its resumable state, validation.
+
+The agent and its parts are in :mod:`hsc_verify.adapt.ddpg`; this module runs
+the paper's Algorithm 1 with them (:func:`train`), one environment decision
+per time step.
+
+Reproducibility: ``torch.manual_seed(seed)`` before the networks are built;
+every later random draw (episode cases, noise, minibatches) comes from numpy
+Generators seeded from the same seed; one thread, deterministic algorithms.
+Training resumes exactly: a checkpoint holds the networks, the optimizers'
+moments, the replay buffer, both generators' states and the log, so an
+interrupted and resumed training equals an uninterrupted one bit for bit.
+
+Directory written by :func:`train` (``--out DIR``):
+
+- ``actor.safetensors`` + ``policy.json``: the policy checkpoint (see
+  :mod:`hsc_verify.adapt.checkpoint`);
+- ``training.json``: the log (per episode and per evaluation);
+- ``learning_curve.png``, drawn by the ``plot`` callable given to
+  :func:`train` (``hsc-verify train`` passes
+  :func:`hsc_verify.reports.plots.plot_learning_curve`; figures are drawn in
+  ``reports/``, never here);
+- ``train_state/``: what resuming needs (``networks.safetensors``,
+  ``replay.npz``, ``state.json``); ``train`` on a directory holding it resumes.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import numpy as np
+import torch
+
+from ..config import Config, ConfigError
+from ..params import MODES
+from ..util.jsonable import jsonable
+from .checkpoint import (
+    SIDECAR,
+    CheckpointError,
+    load_tensors,
+    read_json,
+    save_tensors,
+    sha256_file,
+    write_json,
+)
+from .ddpg import DDPGAgent, DDPGSettings, OUNoise, ReplayBuffer, save_policy
+from .env import FEATURES, AdaptationEnv, mirror_observation
+
+__all__ = [
+    "STATE_DIR",
+    "STATE_FORMAT",
+    "VALIDATION_CASES",
+    "TrainSummary",
+    "evaluate_greedy",
+    "train",
+]
+
+#: Greedy-policy validation cases of the learning curve: (mode, w_HR, w_AR0),
+#: humans from the training support whose own path clears the obstacle, the
+#: automation starting on the opposite side; none is an evaluation case (those
+#: use w_HR = 0.2, 0.8 and held-out humans).
+VALIDATION_CASES: tuple[tuple[str, float, float], ...] = tuple(
+    (m, w, round(1.0 - w, 10)) for m in MODES for w in (0.1, 0.15, 0.85, 0.9))
+
+#: The resumable state's directory inside ``--out`` and its format tag.
+STATE_DIR = "train_state"
+STATE_FORMAT = "hsc_verify.ddpg.train_state/1"
+
+#: ``plot(log, path, settings)``: draws the learning curve (reports/plots.py).
+LearningCurvePlot = Callable[[dict[str, Any], Path, DDPGSettings], Any]
+
+
+@dataclass
+class TrainSummary:
+    """What a (possibly resumed) training did."""
+
+    out: Path
+    episodes_done: int
+    resumed_from: int
+    elapsed_s: float
+    session_s: float
+    final_eval: dict[str, Any] | None
+    log: dict[str, Any] = field(repr=False, default_factory=dict)
+
+
+@contextmanager
+def _torch_determinism() -> Iterator[None]:
+    """One thread and deterministic algorithms, restored afterwards."""
+    n = torch.get_num_threads()
+    det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(n)
+        torch.use_deterministic_algorithms(det)
+
+
+class _StopFlag:
+    """First SIGINT: finish the episode, checkpoint, stop. Second: interrupt at once."""
+
+    def __init__(self) -> None:
+        self.stop = False
+        self._old: Any = None
+
+    def __enter__(self) -> _StopFlag:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.stop:
+            raise KeyboardInterrupt
+        self.stop = True
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def evaluate_greedy(env: AdaptationEnv, agent: DDPGAgent | None,
+                    cases: tuple[tuple[str, float, float], ...] = VALIDATION_CASES
+                    ) -> dict[str, Any]:
+    """Run the greedy actor on fixed cases; mean return, collisions, weight error.
+
+    ``agent=None`` runs the agree bound (w_AR = w_HR at every decision; the
+    first window still runs with the case's w_AR0). The weight error is the
+    mean of abs(w_AR - w_HR) over the decisions before the obstacle.
+    """
+    rets, cols, errs = [], 0, []
+    for mode, w_hr, w_ar0 in cases:
+        obs, _ = env.reset(options={"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0})
+        ret, done, info = 0.0, False, {}
+        ws = []
+        while not done:
+            a = agent.act(obs) if agent is not None else w_hr
+            obs, r, done, _, info = env.step(np.array([a], np.float32))
+            ws.append(info["w_AR"])
+            ret += r
+        rets.append(ret)
+        cols += int(info["metrics"]["collision"])
+        # weights of the decisions up to the obstacle (k = 200 .. 2200, X <= 88 m)
+        errs.append(float(np.mean(np.abs(np.array(ws[:11]) - w_hr))))
+    return {"mean_return": float(np.mean(rets)), "collisions": cols,
+            "mean_abs_w_err": float(np.mean(errs)), "returns": [float(r) for r in rets]}
+
+
+def _new_log() -> dict[str, Any]:
+    return {"episode": {k: [] for k in ("return", "mode", "w_hr", "w_ar0", "collision",
+                                        "final_w_AR", "critic_loss", "actor_loss", "wall_s")},
+            "eval": [], "sessions": []}
+
+
+def _rng_state(g: np.random.Generator) -> dict[str, Any]:
+    return g.bit_generator.state
+
+
+def _rng_from(state: dict[str, Any]) -> np.random.Generator:
+    if state.get("bit_generator") != "PCG64":
+        raise ValueError(f"bit generator {state.get('bit_generator')!r} is not PCG64")
+    bg = np.random.PCG64()
+    bg.state = state
+    return np.random.Generator(bg)
+
+
+def _save_state(out: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationEnv,
+                rng: np.random.Generator, noise: OUNoise, episode: int, log: dict[str, Any],
+                settings: DDPGSettings, cfg: Config, elapsed: float) -> None:
+    """Write ``train_state/`` atomically (a new directory swapped in)."""
+    new, cur, old = out / f".{STATE_DIR}.new", out / STATE_DIR, out / f".{STATE_DIR}.old"
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir(parents=True)
+    t = agent.tensors()
+    t["torch_rng"] = torch.get_rng_state()
+    save_tensors(t, new / "networks.safetensors")
+    np.savez(new / "replay.npz", **buf.arrays())
+    write_json(new / "state.json", {
+        "format": STATE_FORMAT,
+        "episode": episode,
+        "settings": settings.to_dict(),
+        "config": {k: jsonable(v) for k, v in sorted(cfg.values.items())},
+        "env_rng": _rng_state(env.np_random),
+        "agent_rng": _rng_state(rng),
+        "ou": {"x": noise.x},
+        "opt_groups": agent.opt_groups(),
+        "elapsed_s": elapsed,
+        "networks_sha256": sha256_file(new / "networks.safetensors"),
+        "replay_sha256": sha256_file(new / "replay.npz"),
+        "log": log,
+    })
+    shutil.rmtree(old, ignore_errors=True)
+    if cur.exists():
+        cur.rename(old)
+    new.rename(cur)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _load_state(out: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor], ReplayBuffer] | None:
+    cur, old = out / STATE_DIR, out / f".{STATE_DIR}.old"
+    d = cur if cur.is_dir() else (old if old.is_dir() else None)
+    if d is None:
+        return None
+    st = read_json(d / "state.json")
+    t = load_tensors(d / "networks.safetensors", sha256=st.get("networks_sha256"))
+    rp = d / "replay.npz"
+    if sha256_file(rp) != st.get("replay_sha256"):
+        raise CheckpointError(rp, "SHA-256 does not match state.json (corrupted)")
+    try:
+        with np.load(rp, allow_pickle=False) as z:
+            buf = ReplayBuffer.from_arrays({k: z[k] for k in z.files})
+    except Exception as exc:
+        raise CheckpointError(rp, f"is not a valid replay file ({exc})") from None
+    return st, t, buf
+
+
+@dataclass
+class _Session:
+    """What a training carries from episode to episode besides the agent."""
+
+    buf: ReplayBuffer
+    rng: np.random.Generator  # exploration noise and minibatches
+    noise: OUNoise
+    start: int  # episodes done when this session started
+    elapsed: float  # seconds of training so far (all sessions)
+    log: dict[str, Any]
+
+
+def _settings(cfg: Config, episodes: int | None, seed: int | None
+              ) -> tuple[Config, DDPGSettings]:
+    """The configuration with the command line's episodes and seed, and its settings."""
+    over: dict[str, Any] = {}
+    if episodes is not None:
+        over["adapt.episodes"] = episodes
+    if seed is not None:
+        over["adapt.seed"] = seed
+    if over:
+        cfg = cfg.with_values(over)
+    return cfg, DDPGSettings.from_config(cfg)
+
+
+def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings) -> _Session:
+    """A new training: empty buffer, generators from the seed, the agree reference."""
+    from gymnasium.utils import seeding
+
+    if (out / SIDECAR).exists():
+        raise ConfigError("--out", str(out), "holds a policy checkpoint without "
+                          "train_state/: cannot resume (choose a new directory)")
+    buf = ReplayBuffer(s.buffer, len(FEATURES))
+    rng = np.random.default_rng([s.seed, 1])  # noise and minibatches
+    env.np_random = seeding.np_random(s.seed)[0]  # the episode draws
+    noise = OUNoise(s.ou_theta, s.ou_sigma)
+    log = _new_log()
+    log["agree_reference"] = evaluate_greedy(env, None)
+    return _Session(buf, rng, noise, 0, 0.0, log)
+
+
+def _resume(out: Path, loaded: tuple[dict[str, Any], dict[str, torch.Tensor], ReplayBuffer],
+            env: AdaptationEnv, agent: DDPGAgent, s: DDPGSettings, cfg: Config) -> _Session:
+    """Continue the training in ``out``: same settings and configuration, or a refusal."""
+    st, tens, buf = loaded
+    try:
+        prev = DDPGSettings(**st["settings"])
+    except TypeError as exc:
+        raise CheckpointError(out / STATE_DIR / "state.json",
+                              f"malformed settings ({exc})") from None
+    if prev.learning_keys() != s.learning_keys():
+        diff = [k for k, v in s.learning_keys().items() if prev.learning_keys()[k] != v]
+        k = diff[0]
+        raise ConfigError(f"adapt.{k}", getattr(s, k),
+                          f"{out} holds a training with adapt.{k} = "
+                          f"{getattr(prev, k)}: resume with the same settings or "
+                          "choose a new --out")
+    now = {k: jsonable(v) for k, v in sorted(cfg.values.items())
+           if not k.startswith("adapt.")}
+    then = {k: v for k, v in st["config"].items() if not k.startswith("adapt.")}
+    if now != then:
+        k = next(k for k in now if now[k] != then.get(k))
+        raise ConfigError(k, now[k], f"{out} was trained with {k} = {then.get(k)}: "
+                          "resume with the same configuration or choose a new --out")
+    torch.set_rng_state(tens.pop("torch_rng"))
+    agent.load(tens, st["opt_groups"])
+    rng = _rng_from(st["agent_rng"])
+    env.np_random = _rng_from(st["env_rng"])
+    noise = OUNoise(s.ou_theta, s.ou_sigma, x=float(st["ou"]["x"]))
+    return _Session(buf, rng, noise, int(st["episode"]), float(st["elapsed_s"]), st["log"])
+
+
+def _episode(env: AdaptationEnv, agent: DDPGAgent, ses: _Session, s: DDPGSettings
+             ) -> tuple[dict[str, Any], float, dict[str, Any], list[float], list[float]]:
+    """One noisy episode with its gradient steps: (case, return, metrics, losses)."""
+    obs, info = env.reset()
+    case = info["case"]
+    ses.noise.reset()
+    ret, done, lcs, las = 0.0, False, [], []
+    buf = ses.buf
+    while not done:
+        a = min(1.0, max(0.0, agent.act(obs) + ses.noise.sample(ses.rng)))
+        obs2, r, done, _, sinfo = env.step(np.array([a], np.float32))
+        a32 = float(np.float32(a))
+        buf.add(obs, a32, r, obs2, done)
+        if s.mirror:  # the exact mirror image is a transition of the same MDP
+            buf.add(mirror_observation(obs), 1.0 - a32, r, mirror_observation(obs2), done)
+        if len(buf) >= s.learning_starts:
+            for _ in range(s.updates_per_step):
+                lc, la = agent.update(buf.sample(ses.rng, s.batch))
+                lcs.append(lc)
+                las.append(la)
+        ret += r
+        obs = obs2
+    return case, ret, sinfo["metrics"], lcs, las
+
+
+def _record(e: dict[str, list[Any]], case: dict[str, Any], ret: float, m: dict[str, Any],
+            lcs: list[float], las: list[float], t_ep: float) -> None:
+    """Append one episode to the per-episode log (its wall time measured from ``t_ep``)."""
+    e["return"].append(ret)
+    e["mode"].append(case["mode"])
+    e["w_hr"].append(case["w_hr"])
+    e["w_ar0"].append(case["w_ar0"])
+    e["collision"].append(bool(m["collision"]))
+    e["final_w_AR"].append(float(m["final_w_AR"]))
+    e["critic_loss"].append(float(np.mean(lcs)) if lcs else None)
+    e["actor_loss"].append(float(np.mean(las)) if las else None)
+    e["wall_s"].append(time.perf_counter() - t_ep)
+
+
+def _postfix(e: dict[str, list[Any]], last_eval: dict[str, Any] | None) -> dict[str, Any]:
+    """The progress bar's numbers: mean of the last 50 returns, the last validation."""
+    n = min(50, len(e["return"]))
+    post = {"ret50": f"{np.mean(e['return'][-n:]):.3f}"}
+    if last_eval:
+        post["val"] = f"{last_eval['mean_return']:.3f}"
+        post["val_coll"] = last_eval["collisions"]
+    return post
+
+
+def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int | None = None,
+          quiet: bool = False, stream: TextIO | None = None,
+          plot: LearningCurvePlot | None = None) -> TrainSummary:
+    """Train (or resume training) the DDPG policy; write the checkpoint into ``out``.
+
+    Parameters
+    ----------
+    cfg
+        Configuration (``adapt.*`` keys give the settings).
+    out
+        Output directory; if it holds ``train_state/`` the training resumes
+        (the learning settings and the configuration must be the same).
+    episodes
+        Total episodes (overrides ``adapt.episodes``).
+    seed
+        Seed (overrides ``adapt.seed``).
+    quiet
+        No progress bar.
+    stream
+        Where the progress bar goes (default stderr).
+    plot
+        Called as ``plot(log, out / "learning_curve.png", settings)`` at the
+        end of the session (``hsc-verify train`` passes
+        :func:`hsc_verify.reports.plots.plot_learning_curve`); None draws nothing.
+
+    Raises
+    ------
+    ConfigError
+        When ``out`` holds a training with other settings, or a checkpoint is
+        refused.
+    KeyboardInterrupt
+        After an interrupt, once the state is checkpointed.
+    """
+    from tqdm import tqdm
+
+    cfg, s = _settings(cfg, episodes, seed)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "exists and is not a directory")
+    out.mkdir(parents=True, exist_ok=True)
+    env = AdaptationEnv(cfg)
+    session_t0 = time.perf_counter()
+    with _torch_determinism():
+        agent = DDPGAgent(len(FEATURES), s)
+        loaded = _load_state(out)
+        ses = _fresh(out, env, s) if loaded is None else _resume(out, loaded, env, agent, s, cfg)
+        start, log = ses.start, ses.log
+        log["sessions"].append({"start_episode": start, "target_episodes": s.episodes,
+                                "load_avg_start": _loadavg()})
+        ep = start
+        last_eval = log["eval"][-1] if log["eval"] else None
+        bar = tqdm(total=s.episodes, initial=start, unit="ep", file=stream or sys.stderr,
+                   disable=quiet, dynamic_ncols=True, leave=True)
+        t_mark = time.perf_counter()
+        with _StopFlag() as flag:
+            while ep < s.episodes and not flag.stop:
+                t_ep = time.perf_counter()
+                case, ret, m, lcs, las = _episode(env, agent, ses, s)
+                ep += 1
+                _record(log["episode"], case, ret, m, lcs, las, t_ep)
+                if ep % s.eval_every == 0 or ep == s.episodes:
+                    last_eval = {"episode": ep, **evaluate_greedy(env, agent)}
+                    log["eval"].append(last_eval)
+                now_t = time.perf_counter()
+                ses.elapsed += now_t - t_mark
+                t_mark = now_t
+                if (ep % s.checkpoint_every == 0 or flag.stop) and ep < s.episodes:
+                    _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg,
+                                ses.elapsed)
+                bar.update(1)
+                bar.set_postfix(_postfix(log["episode"], last_eval), refresh=False)
+            stopped = flag.stop and ep < s.episodes
+        bar.close()
+        log["sessions"][-1].update({"end_episode": ep, "session_s": time.perf_counter()
+                                    - session_t0, "load_avg_end": _loadavg()})
+        save_policy(out, agent.actor, env.scaling, s, env.distribution, ep, cfg,
+                    extra={"final_validation": last_eval, "training_s": ses.elapsed})
+        _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg, ses.elapsed)
+        write_json(out / "training.json", _compact_log(log, s, ses.elapsed))
+        if plot is not None:
+            plot(log, out / "learning_curve.png", s)
+    if stopped:
+        raise KeyboardInterrupt
+    return TrainSummary(out, ep, start, ses.elapsed, time.perf_counter() - session_t0,
+                        last_eval, log)
+
+
+def _loadavg() -> list[float] | None:
+    try:
+        import os
+
+        return [round(v, 2) for v in os.getloadavg()]
+    except (OSError, AttributeError):
+        return None
+
+
+def _compact_log(log: dict[str, Any], s: DDPGSettings, elapsed: float,
+                 block: int = 50) -> dict[str, Any]:
+    """training.json: the log in blocks of ``block`` episodes, floats rounded.
+
+    The per-episode log is in ``train_state/state.json`` (and drawn in the
+    learning curve); this summary stays small enough to commit.
+    """
+
+    def rnd(v: Any) -> Any:
+        if isinstance(v, float):
+            return float(f"{v:.6g}") if math.isfinite(v) else None
+        if isinstance(v, list):
+            return [rnd(x) for x in v]
+        if isinstance(v, dict):
+            return {k: rnd(x) for k, x in v.items()}
+        return v
+
+    e = log["episode"]
+    n = len(e["return"])
+    blocks = []
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        R = np.asarray(e["return"][a:b], dtype=float)
+        lc = [v for v in e["critic_loss"][a:b] if v is not None]
+        la = [v for v in e["actor_loss"][a:b] if v is not None]
+        blocks.append({"episodes": [a + 1, b], "mean_return": float(R.mean()),
+                       "min_return": float(R.min()), "max_return": float(R.max()),
+                       "collisions": int(sum(e["collision"][a:b])),
+                       "mean_critic_loss": float(np.mean(lc)) if lc else None,
+                       "mean_actor_loss": float(np.mean(la)) if la else None,
+                       "wall_s": float(np.sum(e["wall_s"][a:b]))})
+    return rnd({"settings": s.to_dict(), "training_s": elapsed, "episodes_done": n,
+                "validation_cases": [list(c) for c in VALIDATION_CASES],
+                "agree_reference": log.get("agree_reference"), "eval": log["eval"],
+                "blocks": blocks, "sessions": log["sessions"]})

@@ -1,0 +1,174 @@
+"""Verified batched solves of one box QP for many right-hand sides.
+
+The intent filter solves, at each replayed update, one potential QP per
+hypothesis; they share the Hessian M and differ only in b. For a guessed
+working set W (-1 lower, 0 free, +1 upper per component) the solution is an
+affine map of b, so all rows that share a guess cost one matrix product. Each
+row is then verified by the KKT conditions of the box QP (primal feasibility
+of the free components, signs of the bound multipliers), with the tolerances
+of :meth:`hsc_verify.numerics.boxqp.BoxQP.try_working_set`; a row whose guess
+fails is solved exactly by :meth:`BoxQP.solve` from that guess. The result is
+therefore the exact minimiser for every row, whatever the guesses.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..numerics.boxqp import BoxQP, QPStatus
+
+__all__ = ["BatchBoxQP"]
+
+
+class BatchBoxQP:
+    """Many right-hand sides of ``min 1/2 x'Mx - b'x, |x_i| <= theta_max`` at once.
+
+    Parameters
+    ----------
+    qp
+        The box QP (its Hessian, bound and exact active-set fallback).
+    cache_size
+        Working sets whose affine maps are kept.
+    max_rounds
+        Batched primal-dual active-set rounds before the exact fallback.
+
+    Attributes
+    ----------
+    n_fallback
+        Rows solved by the active-set fallback so far (the guess failed).
+    n_rows
+        Rows solved so far.
+    """
+
+    def __init__(self, qp: BoxQP, cache_size: int = 4096, max_rounds: int = 8) -> None:
+        self.qp = qp
+        self.M = qp.M
+        self.n = qp.n
+        self.theta_max = qp.theta_max
+        self.cache_size = int(cache_size)
+        self.max_rounds = int(max_rounds)
+        self._Minv = np.linalg.inv(self.M)
+        self._MT = np.ascontiguousarray(self.M.T)
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        # weights of the working-set hash (a collision only merges two guesses:
+        # every row is verified against the working set actually used)
+        self._hash = np.random.default_rng(0x5EED).integers(
+            1, 2**62, size=self.n, dtype=np.int64) | 1
+        self.n_fallback = 0
+        self.n_rows = 0
+
+    def _affine(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(T' (n, n), c (n,)) with x = b @ T' + c the minimiser on working set W."""
+        key = W.tobytes()
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        n, M = self.n, self.M
+        T = np.zeros((n, n))
+        c = np.zeros(n)
+        iF = np.flatnonzero(W == 0)
+        iW = np.flatnonzero(W != 0)
+        if iW.size:
+            xW = W[iW] * self.theta_max
+            c[iW] = xW
+            if iF.size:
+                Kinv = np.linalg.inv(M[np.ix_(iF, iF)])
+                T[np.ix_(iF, iF)] = Kinv
+                c[iF] = -Kinv @ (M[np.ix_(iF, iW)] @ xW)
+        else:
+            T[:] = self._Minv
+        hit = (np.ascontiguousarray(T.T), c)
+        if len(self._cache) < self.cache_size:
+            self._cache[key] = hit
+        return hit
+
+    def guess(self, B: np.ndarray) -> np.ndarray:
+        """A working-set guess per row: the bounds the unbounded minimiser violates."""
+        B = np.asarray(B, dtype=float)
+        if self.theta_max is None:
+            return np.zeros(B.shape, np.int8)
+        X = B @ self._Minv.T
+        return (np.sign(X) * (np.abs(X) > self.theta_max)).astype(np.int8)
+
+    def solve(self, B: np.ndarray, W: np.ndarray | None = None
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Exact solutions of all rows of B (K, n).
+
+        Parameters
+        ----------
+        B
+            Right-hand sides (K, n).
+        W
+            Working-set guesses (K, n) in {-1, 0, +1}; default :meth:`guess`.
+
+        Returns
+        -------
+        X, W
+            Solutions (K, n) and their optimal working sets (K, n), int8 (the
+            next update's natural guess).
+
+        Raises
+        ------
+        RuntimeError
+            When the active-set fallback of a row does not solve it.
+
+        Notes
+        -----
+        Rows whose guess fails are corrected in batches for up to
+        ``max_rounds`` rounds of a primal-dual active-set step (every violated
+        bound joins the working set, every bound with a multiplier of the
+        wrong sign leaves it); rows still unsolved then go to the exact
+        active-set method of :class:`~hsc_verify.numerics.boxqp.BoxQP`.
+        """
+        B = np.asarray(B, dtype=float)
+        K, n = B.shape
+        self.n_rows += K
+        if self.theta_max is None:
+            return B @ self._Minv.T, np.zeros((K, n), np.int8)
+        tm = self.theta_max
+        Wout = self.guess(B) if W is None else np.array(W, dtype=np.int8, copy=True)
+        X = np.empty((K, n))
+        tol = 1e-11 * np.maximum(1.0, np.abs(B).max(axis=1))
+        todo = np.arange(K)
+        for _ in range(self.max_rounds):
+            if todo.size == 0:
+                break
+            Bt, Wt = B[todo], Wout[todo]
+            Xt = self._affine_solve(Bt, Wt)
+            Gt = Xt @ self._MT - Bt
+            over = (np.abs(Xt) > tm * (1 + 1e-12)) & (Wt == 0)
+            wrong = (Wt * Gt) > tol[todo, None]
+            bad = over.any(axis=1) | wrong.any(axis=1)
+            X[todo] = np.clip(Xt, -tm, tm)
+            Wn = np.where(wrong, np.int8(0), Wt)
+            Wout[todo] = np.where(over, np.sign(Xt), Wn).astype(np.int8)
+            todo = todo[bad]
+        for k in todo:
+            res = self.qp.solve(B[k], working=Wout[k])
+            if res.status is not QPStatus.SOLVED:
+                raise RuntimeError(f"box QP of row {k}: {res.status.value}")
+            X[k], Wout[k] = res.x, res.working
+            self.n_fallback += 1
+        return X, Wout
+
+    def _affine_solve(self, B: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """Each row's minimiser on its working set (W is overwritten where a hash collides)."""
+        K = B.shape[0]
+        if K == 1:
+            T, c = self._affine(W[0])
+            return B @ T + c
+        keys = W.astype(np.int64) @ self._hash  # wraps modulo 2^64: a hash
+        order = np.argsort(keys, kind="stable")
+        ks = keys[order]
+        cuts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1], [True]]))
+        Bs = B[order]
+        Xs = np.empty_like(Bs)
+        for a, b in itertools.pairwise(cuts):
+            T, c = self._affine(W[order[a]])
+            Xs[a:b] = Bs[a:b] @ T + c
+        W[order] = np.repeat(W[order[cuts[:-1]]], np.diff(cuts), axis=0)
+        X = np.empty_like(Xs)
+        X[order] = Xs
+        return X

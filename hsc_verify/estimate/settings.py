@@ -1,0 +1,144 @@
+"""Settings of the sensors, the state filter and the intent filter (estimation.md).
+
+Each is a frozen dataclass validated with the rules of
+:data:`hsc_verify.config.SCHEMA` (the keys ``sensors.*`` and
+``estimation.*``), so a value refused in a configuration file is refused here
+with the same one-line :class:`~hsc_verify.config.ConfigError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from ..config import SCHEMA, Config, ConfigError
+
+__all__ = ["FilterSettings", "IntentSettings", "SensorSettings"]
+
+
+def _check(obj: Any, section: str) -> None:
+    """Run each field's schema rule (key ``section.field``); store the normalised value."""
+    for f in fields(obj):
+        key = f"{section}.{f.name}"
+        if key in SCHEMA:
+            object.__setattr__(obj, f.name, SCHEMA[key][0](key, getattr(obj, f.name)))
+
+
+def _from(cls: type, cfg: Config, section: str, **extra: Any) -> Any:
+    """An instance from the keys ``section.<field>`` of cfg (and ``extra``)."""
+    sec = cfg.section(section)
+    return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec}, **extra)
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """Noise of the automation's sensors (estimation.md, "Sensors").
+
+    Attributes
+    ----------
+    sigma_tau, sigma_theta, sigma_omega, sigma_r, sigma_psi, sigma_y
+        Standard deviations of tau_T (N m), theta_S (rad), omega_S (rad/s),
+        r (rad/s), psi (rad) and y (m); all > 0 (they form the filter's R).
+    noise
+        Add the noise (``False``: exact readings, the sigmas still form R).
+    seed
+        Seed of the noise generator.
+    """
+
+    sigma_tau: float = 0.02
+    sigma_theta: float = 1e-3
+    sigma_omega: float = 0.02
+    sigma_r: float = 2e-3
+    sigma_psi: float = 2e-3
+    sigma_y: float = 0.05
+    noise: bool = True
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check(self, "sensors")
+
+    @property
+    def sigmas(self) -> np.ndarray:
+        """(6,) standard deviations in the sensor order [tau_T, theta_S, omega_S, r, psi, y]."""
+        return np.array([self.sigma_tau, self.sigma_theta, self.sigma_omega,
+                         self.sigma_r, self.sigma_psi, self.sigma_y])
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> SensorSettings:
+        """The settings of the keys ``sensors.*`` of a validated configuration."""
+        return _from(cls, cfg, "sensors")
+
+
+@dataclass(frozen=True)
+class FilterSettings:
+    """The state filter's process noise and initial covariance (estimation.md).
+
+    Attributes
+    ----------
+    q_column
+        White-noise spectral density on omega_SW' and on omega_S', rad^2/s^3.
+    q_theta_H
+        Random-walk spectral density of the human's intent angle, rad^2/s.
+    p0
+        Initial covariance P0 = p0 I (9 x 9), mixed units (rad^2, (rad/s)^2, ...).
+    """
+
+    q_column: float = 1e-2
+    q_theta_H: float = 1.0
+    p0: float = 1e-4
+
+    def __post_init__(self) -> None:
+        _check(self, "estimation")
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> FilterSettings:
+        """The settings of the keys ``estimation.*`` of a validated configuration."""
+        return _from(cls, cfg, "estimation")
+
+
+@dataclass(frozen=True)
+class IntentSettings:
+    """The grid Bayes filter over w_HR (estimation.md, "Intent inference").
+
+    Attributes
+    ----------
+    n_hypotheses
+        Grid points on [0, 1], both ends included (>= 3).
+    prune_nats
+        Drop hypotheses whose log posterior is this far below the best (they
+        never return), or ``None``; only with ``drift = 0``.
+    drift
+        Standard deviation of the change of w_HR per decision (reflecting
+        random walk between decisions), dimensionless; 0 for a fixed human.
+    automation_game
+        ``"true"``: the automation's moves are those of each hypothesis'
+        complete-information equilibrium; ``"belief"``: they are the moves it
+        applied (known), only the human's move comes from the hypothesis.
+    point
+        The point estimate: ``"hybrid"``, ``"mean"`` or ``"map"``.
+    sigma_tau
+        Nominal torque-sensor noise of the likelihood, N m (``sensors.sigma_tau``).
+    """
+
+    n_hypotheses: int = 101
+    prune_nats: float | None = 30.0
+    drift: float = 0.0
+    automation_game: str = "true"
+    point: str = "hybrid"
+    sigma_tau: float = 0.02
+
+    def __post_init__(self) -> None:
+        _check(self, "estimation")
+        object.__setattr__(self, "sigma_tau",
+                           SCHEMA["sensors.sigma_tau"][0]("sensors.sigma_tau", self.sigma_tau))
+        if self.prune_nats is not None and self.drift > 0:
+            raise ConfigError("estimation.prune_nats", self.prune_nats,
+                              f"must be 'none' when estimation.drift = {self.drift:g} > 0"
+                              " (pruned hypotheses never return)")
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> IntentSettings:
+        """The settings of the keys ``estimation.*`` of a validated configuration."""
+        return _from(cls, cfg, "estimation", sigma_tau=cfg["sensors.sigma_tau"])

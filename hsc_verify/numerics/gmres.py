@@ -1,0 +1,160 @@
+"""Matrix-free GMRES: the Krylov kernel of C/GMRES (layout §4.3).
+
+Knows only a matrix-vector product ``matvec(v, out)`` and a right-hand side,
+in the manner of autogenu's ``detail/matrixfree_gmres.hpp``, kept apart from
+the continuation (:mod:`hsc_verify.solvers.cgmres`). Arnoldi with classical
+Gram-Schmidt and a selective second pass, Givens rotations, x0 = 0, at most
+``k_max`` iterations, no restart; all buffers live in a preallocated
+:class:`GMRESWorkspace`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+__all__ = ["GMRESWorkspace", "gmres"]
+
+
+class GMRESWorkspace:
+    """Preallocated Arnoldi basis and buffers for systems of size n, up to k iterations.
+
+    Parameters
+    ----------
+    n
+        Size of the linear system.
+    k
+        Largest number of iterations :func:`gmres` may run with this workspace.
+    """
+
+    def __init__(self, n: int, k: int) -> None:
+        self.n, self.k = n, k
+        self.V = np.zeros((k + 1, n))
+        self.x = np.empty(n)
+
+
+#: Rounding unit of one Gram-Schmidt pass (a few machine epsilons).
+_EPS = 4.0 * np.finfo(float).eps
+
+
+def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_max: int,
+          ws: GMRESWorkspace, rtol: float = 0.0, shift: float = 0.0,
+          orth_tol: float = 1e-10) -> tuple[np.ndarray, float, int]:
+    """Matrix-free GMRES from x0 = 0 for A x = r0: at most ``k_max`` iterations, no restart.
+
+    Arnoldi with classical Gram-Schmidt: one product with the basis gives the
+    projections h = V' B v and |B v|^2. A second Gram-Schmidt pass is made
+    *selectively*: one classical pass leaves the new vector non-orthogonal to
+    the basis by at most about (omega + eps) |B v| / |w| (w the projected
+    vector, omega the basis's own loss so far); this estimate is carried
+    along and the second pass is made when it would exceed ``orth_tol``
+    (default 1e-10). The basis then stays orthonormal to about ``orth_tol``
+    (checked in the tests up to 40 iterations, on matrices with condition
+    numbers up to ~1e6), while the short, well-scaled continuation solves
+    skip most second passes. The Hessenberg matrix is reduced by Givens
+    rotations as it grows, which gives the residual norm at every iteration
+    without forming x.
+
+    Shifted Arnoldi: the Krylov spaces of A and B = A - shift I coincide, so
+    the basis is built with B and ``shift`` is added back to the Hessenberg
+    diagonal. For a Jacobi-scaled matrix (unit diagonal) ``shift = 1`` removes
+    the part of A v along v, so Gram-Schmidt cancels little and the
+    re-orthogonalisation is rarely needed; the iterates are those of GMRES
+    on A (mathematically identical for any shift).
+
+    Parameters
+    ----------
+    matvec
+        ``matvec(v, out)`` writes B v = A v - shift v into ``out`` (v has unit norm).
+    r0
+        Right-hand side (the initial residual).
+    k_max
+        Iteration limit (at most the workspace's k).
+    ws
+        Preallocated workspace.
+    rtol
+        Stop early when the residual estimate is <= rtol * |r0|.
+    shift
+        The shift of ``matvec`` (0: matvec is A v).
+    orth_tol
+        Largest admissible estimated loss of orthogonality of the basis.
+
+    Returns
+    -------
+    x : numpy.ndarray
+        The solution, a view of the workspace buffer (copy it to keep it).
+    residual : float
+        The residual estimate |r0 - A x|_2.
+    iterations : int
+        The iterations used.
+    """
+    V, x = ws.V, ws.x
+    beta = math.sqrt(float(r0 @ r0))
+    if beta == 0.0 or not math.isfinite(beta):
+        x.fill(0.0 if beta == 0.0 else np.nan)
+        return x, beta, 0
+    np.multiply(r0, 1.0 / beta, out=V[0])
+    cs: list[float] = []
+    sn: list[float] = []
+    R: list[list[float]] = []  # columns of the triangular factor
+    g = [beta]
+    tol = rtol * beta
+    omega = 0.0  # estimated loss of orthogonality of the basis
+    m = 0
+    for j in range(min(k_max, ws.k)):
+        w = V[j + 1]
+        matvec(V[j], w)
+        Vj = V[: j + 1]
+        # one product gives the projections h = Vj w and |w|^2
+        hw = V[: j + 2] @ w
+        h = hw[: j + 1]
+        ww = float(hw[j + 1])
+        w -= h @ Vj
+        hn = math.sqrt(float(w @ w))
+        if not math.isfinite(hn):
+            x.fill(np.nan)
+            return x, float("nan"), j + 1
+        loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
+        if loss > orth_tol:  # second pass
+            h2 = Vj @ w
+            w -= h2 @ Vj
+            np.add(h, h2, out=h)
+            hn2 = math.sqrt(float(w @ w))
+            loss = _EPS * (1.0 + hn / hn2) if hn2 > 0.0 else 0.0
+            hn = hn2
+        omega = max(omega, loss)
+        col = h.tolist()
+        col[j] += shift
+        for i in range(j):
+            a, c = col[i], col[i + 1]
+            col[i] = cs[i] * a + sn[i] * c
+            col[i + 1] = cs[i] * c - sn[i] * a
+        a = col[j]
+        r = math.hypot(a, hn)
+        if r == 0.0:
+            break  # A v = 0 in the Krylov space: nothing more to gain
+        c, sg = a / r, hn / r
+        cs.append(c)
+        sn.append(sg)
+        col[j] = r
+        R.append(col)
+        gj = g[j]
+        g[j] = c * gj
+        g.append(-sg * gj)
+        m = j + 1
+        if abs(g[m]) <= tol or hn <= 1e-14 * r:
+            break  # converged, or the Krylov space is invariant (exact solution)
+        w *= 1.0 / hn
+    if m == 0:
+        x.fill(0.0)
+        return x, beta, 0
+    y = [0.0] * m  # back substitution R y = g
+    for i in range(m - 1, -1, -1):
+        acc = g[i]
+        for l in range(i + 1, m):
+            acc -= R[l][i] * y[l]
+        y[i] = acc / R[i][i]
+    np.matmul(np.asarray(y), V[:m], out=x)
+    return x, abs(g[m]), m

@@ -1,0 +1,105 @@
+"""The model of one interaction mode, built once for any number of closed-loop runs.
+
+A :class:`Setup` holds the mode's plant, MPC settings, scenario and horizon
+game, caches the weighted games (with their factorisations) of the weight
+pairs it has seen, forms an update's game data, and builds the plant
+steppers of :mod:`hsc_verify.sim.steppers`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..config import Config
+from ..game.horizon import HorizonGame
+from ..game.potential import UpdateData, WeightedGame
+from ..params import Impedances, MPCSettings, PlantParams, Weights
+from ..plant.linear import LinearPlant, linear_plant
+from ..scenario.obstacle import Scenario, path_shape
+from .steppers import LinearStepper, NonlinearStepper, Stepper
+
+__all__ = ["Setup"]
+
+
+@dataclass(frozen=True, eq=False)
+class Setup:
+    """Everything a run of one mode needs, built once (the mode's model).
+
+    Attributes
+    ----------
+    cfg
+        The validated configuration.
+    mode
+        The interaction mode.
+    params, impedances, plant
+        Plant parameters, the mode's impedances and the linear plant.
+    mpc
+        Horizon and timing.
+    scenario
+        The obstacle scenario.
+    game
+        The horizon game (prediction model at ``mpc.dt``).
+    """
+
+    cfg: Config
+    mode: str
+    params: PlantParams
+    impedances: Impedances
+    plant: LinearPlant
+    mpc: MPCSettings
+    scenario: Scenario
+    game: HorizonGame
+    _games: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def build(cls, cfg: Config, mode: str) -> Setup:
+        """The model of ``mode`` under ``cfg``."""
+        params = PlantParams.from_config(cfg)
+        z = Impedances.for_mode(cfg, mode)
+        plant = linear_plant(params, z)
+        mpc = MPCSettings.from_config(cfg)
+        return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg),
+                   HorizonGame.build(plant, mpc))
+
+    def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
+        """The weighted game of a weight pair, cached (with its factorisations)."""
+        key = (w_H, w_A)
+        wg = self._games.get(key)
+        if wg is None:
+            wg = self._games[key] = self.game.weighted(w_H, w_A)
+        return wg
+
+    @property
+    def prediction_X(self) -> np.ndarray:
+        """Offsets v_x k dt (k = 1..N_p) of the prediction points from X0, m."""
+        return np.arange(1, self.mpc.n_predict + 1) * self.mpc.dt * self.params.v_x
+
+    def update_data(self, x0: np.ndarray, X0: float) -> UpdateData:
+        """The game data of an update at lateral state x0 and position X0 (m)."""
+        r_L = self.scenario.offset * path_shape(self.scenario, X0 + self.prediction_X)
+        return UpdateData(self.game.Phi @ x0, -r_L, r_L)
+
+    @property
+    def n_steps(self) -> int:
+        """Plant steps of a run (scenario duration / ``mpc.sim_dt``)."""
+        return round(self.scenario.duration / self.mpc.sim_dt)
+
+    def human(self, w_hr: float) -> Weights:
+        """The human's weights for w_HR (w_HL = 1 - w_HR, the configured effort weight)."""
+        return Weights.convention(w_hr, self.cfg["human.w_theta"])
+
+    def automation(self, w_ar: float) -> Weights:
+        """The automation's weights for w_AR (w_AL = 1 - w_AR, the configured effort weight)."""
+        return Weights.convention(w_ar, self.cfg["automation.w_theta"])
+
+    def make_stepper(self, kind: str) -> Stepper:
+        """A plant stepper: ``"linear"`` (exact ZOH) or ``"nonlinear"`` (CVODES)."""
+        if kind == "linear":
+            return LinearStepper(self.plant, self.mpc.sim_dt, self.mpc.steps_per_update)
+        if kind == "nonlinear":
+            return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
+                                    self.mpc.steps_per_update,
+                                    rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
+        raise ValueError(f"plant = {kind!r}: must be 'linear' or 'nonlinear'")

@@ -1,0 +1,86 @@
+"""KYP LMIs (issue 6): Clarabel's vectorisation, the PSD cone, tightness of the index and
+the re-check of certificates (:mod:`hsc_verify.analysis.kyp`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from hsc_verify.analysis.kyp import (
+    _solve_sdp,
+    ifp_index_lmi,
+    kyp_matrix,
+    margin_lmi,
+    strict_certificate,
+)
+from hsc_verify.analysis.passivity import DELTA, passivity_verdict
+from hsc_verify.numerics.clarabel_ import smat, svec
+from tests.hsc_verify.analysis.systems import double_lag, msd
+
+# ---------------------------------------------------------- vectorisation
+sym = arrays(np.float64, (4, 4), elements=st.floats(-10, 10)).map(lambda a: a + a.T)
+
+
+@given(sym, sym)
+def test_svec_roundtrip_and_inner_product(X, Y) -> None:
+    np.testing.assert_allclose(smat(svec(X), 4), X, rtol=0, atol=1e-12)
+    assert svec(X) @ svec(Y) == pytest.approx(np.trace(X @ Y), rel=1e-10, abs=1e-9)
+
+
+def test_svec_order_is_clarabels_column_major_upper_triangle() -> None:
+    S = np.array([[1.0, 2.0, 4.0], [2.0, 3.0, 5.0], [4.0, 5.0, 6.0]])
+    r2 = math.sqrt(2.0)
+    np.testing.assert_allclose(svec(S), [1, 2 * r2, 3, 4 * r2, 5 * r2, 6])
+
+
+def test_clarabel_psd_cone_known_answer() -> None:
+    """max t s.t. t I - S ⪯ 0 is λ_min(S): checks the vectorisation against the solver."""
+    rng = np.random.default_rng(1)
+    S = rng.normal(size=(4, 4))
+    S = S + S.T
+    status, x, _ = _solve_sdp(np.array([-1.0]), [], [(-S, [np.eye(4)])])
+    assert status == "Solved"
+    assert x[0] == pytest.approx(np.linalg.eigvalsh(S)[0], abs=1e-8)
+
+
+# --------------------------------------------------------------- tightness
+def test_tightness_statement_on_a_known_index() -> None:
+    """G - (ν* - δ) has a strict certificate; G - (ν* + δ) has a witness (and fails the LMI)."""
+    G = double_lag()
+    r = passivity_verdict(G)
+    assert r.below.strict
+    assert r.above_witness is not None and r.above_witness[1] < 0
+    assert r.above.value < 0  # the margin LMI cannot reach L ⪯ 0 above the index
+    # one step further the strict certificate is lost
+    far = margin_lmi(G, r.index + 10 * DELTA)
+    assert not far.strict
+
+
+def test_recheck_catches_a_tampered_certificate() -> None:
+    G = msd(1.0, 0.5, 1.0, "velocity")
+    r = passivity_verdict(G)
+    P = r.below.P.copy()
+    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, P, r.below.nu))) < 0
+    bad = P + 0.5 * np.max(np.abs(P)) * np.array([[0.0, 1.0], [1.0, 0.0]])
+    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, bad, r.below.nu))) > 0
+
+
+def test_index_lmi_on_a_known_index() -> None:
+    """The maximisation alone finds the double lag's index -1/8, re-checked feasible."""
+    r = ifp_index_lmi(double_lag())
+    assert r.status in ("Solved", "AlmostSolved")
+    assert r.value == pytest.approx(-0.125, abs=1e-6)
+    assert r.lam_max_L <= 1e-7 * r.L_scale
+
+
+def test_strict_certificate_below_the_index_is_strict_in_both_coordinates() -> None:
+    G = msd(2.0, 0.7, 5.0, "velocity")
+    r = strict_certificate(G, -1e-3)
+    assert r.strict and r.nu == -1e-3
+    assert r.lam_min_P_orig > 0
+    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, r.P, r.nu))) < 0

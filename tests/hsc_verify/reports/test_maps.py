@@ -1,0 +1,101 @@
+"""Smoke tests of ``hsc-verify map`` (:mod:`hsc_verify.reports.maps`), the real command line.
+
+Oracles: the NetCDF file opened in a fresh interpreter; ``hsc-verify simulate
+--json`` at sampled points of the map (one run by the map, two filled in by
+mirror symmetry); the independent reference implementation at the marked
+points; a bad grid refused in one line.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsc_verify._version import __version__
+from hsc_verify.maps import MAP_VARIABLES, open_map
+from hsc_verify.params import MODES
+from tests import reference
+from tests.tolerances import MAP_VS_SIMULATE_RTOL, NASH_GAP_RTOL
+
+
+@pytest.fixture(scope="module")
+def cli_map(tmp_path_factory: pytest.TempPathFactory, cli: Path) -> Path:
+    out = tmp_path_factory.mktemp("map") / "tmp.nc"
+    p = subprocess.run([str(cli), "map", "--mode", "all", "--grid", "3", "--out", str(out),
+                        "--jobs", "2", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr == ""
+    assert f"wrote {out}" in p.stdout
+    return out
+
+
+def test_cli_map_opens_in_a_fresh_interpreter(cli_map: Path) -> None:
+    code = (
+        "import json, sys, xarray as xr\n"
+        f"ds = xr.open_dataset({str(cli_map)!r})\n"
+        "print(json.dumps({'dims': dict(ds.sizes), 'vars': sorted(ds.data_vars),"
+        " 'modes': [str(m) for m in ds['mode'].values],"
+        " 'version': ds.attrs['hsc_verify_version'], 'backend': ds.attrs['backend'],"
+        " 'J': ds['J_coop'].values.tolist()}))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr
+    got = json.loads(p.stdout)
+    assert got["dims"] == {"mode": 3, "w_HR": 3, "w_AR": 3}
+    assert set(MAP_VARIABLES) <= set(got["vars"])
+    assert got["modes"] == list(MODES) and got["version"] == __version__
+    assert got["backend"] == "loky"
+    assert np.all(np.isfinite(got["J"]))
+    assert cli_map.with_name("tmp_J.png").stat().st_size > 10_000
+
+
+SAMPLED = [("active_safety", 0.0, 0.5), ("assistive", 1.0, 0.0), ("neutral", 0.5, 1.0)]
+
+
+@pytest.mark.parametrize(("mode", "w_hr", "w_ar"), SAMPLED)
+def test_cli_map_agrees_with_simulate_json(cli_map: Path, cli: Path, mode: str, w_hr: float,
+                                           w_ar: float) -> None:
+    ds = open_map(cli_map).sel(mode=mode, w_HR=w_hr, w_AR=w_ar)
+    p = subprocess.run([str(cli), "simulate", "--mode", mode, "--w-hr", str(w_hr), "--w-ar",
+                        str(w_ar), "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    sim = json.loads(p.stdout)
+    for name, (metric, _, _) in MAP_VARIABLES.items():
+        if name == "collision":
+            assert bool(ds[name]) == sim[metric]
+        elif name == "max_nash_gap":
+            assert abs(float(ds[name]) - sim[metric]) <= NASH_GAP_RTOL * max(1, sim["mean_J_H"])
+        else:
+            ref = sim[metric]
+            assert abs(float(ds[name]) - ref) <= MAP_VS_SIMULATE_RTOL * max(1.0, abs(ref)), name
+
+
+REF_CASES = [c for c in reference.cases() if reference.parse_args(c)[1] == 1.0]
+
+
+@pytest.mark.skipif(not REF_CASES, reason=reference.SKIP_REASON)
+def test_cli_map_matches_the_independent_reference_at_the_marked_points(cli_map: Path) -> None:
+    """The shared cases at w_HR = 1 (an independent implementation of the spec)."""
+    ds = open_map(cli_map)
+    tol = reference.tolerance()
+    for case in REF_CASES:
+        mode, w_hr, w_ar = reference.parse_args(case)
+        d = ds.sel(mode=mode, w_HR=w_hr, w_AR=w_ar)
+        got = {metric: (bool(d[name]) if name == "collision" else float(d[name]))
+               for name, (metric, _, _) in MAP_VARIABLES.items()}
+        bad = reference.mismatches(got, case["expected"], tol)
+        assert not bad, (reference.case_id(case), bad)
+
+
+def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> None:
+    out = tmp_path / "m.nc"
+    p = subprocess.run([str(cli), "map", "--grid", "1", "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "map.grid = 1" in p.stderr
+    assert not out.exists() and p.stdout == ""

@@ -1,0 +1,164 @@
+"""Tests of :mod:`hsc_verify.solvers.base` and the registry :data:`hsc_verify.solvers.SOLVERS`.
+
+Oracles: the solver-independent certificate of game.md (exact best responses
+for the Nash gap, the KKT natural residual), with the tolerance read from
+each solver's declared ``exact``; ``wg.rhs(d)`` for the data path of
+``solve``; the declared ``bounds`` for the games a solver refuses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cache
+
+import numpy as np
+import pytest
+
+from hsc_verify.config import load_config
+from hsc_verify.plant.linear import NX
+from hsc_verify.sim import Setup
+from hsc_verify.solvers import (
+    SOLVERS,
+    AbstractNashSolver,
+    CGMRESSolver,
+    CGMRESStats,
+    ClarabelSolver,
+    ClarabelStats,
+    ExactSolver,
+    ExactStats,
+    IBRSolver,
+    IBRStats,
+    StackedSolver,
+    make_solver,
+)
+from hsc_verify.solvers.status import NashResult, SolverStats, Status
+from tests.tolerances import APPROX_NASH_GAP_RTOL, KKT_ATOL, NASH_GAP_RTOL
+
+NAMES = sorted(SOLVERS)
+#: The statistics type of each solver's results (the stacked solve has none).
+STATS = {"exact": ExactStats, "clarabel": ClarabelStats, "ibr": IBRStats,
+         "cgmres": CGMRESStats, "stacked": type(None)}
+
+
+@cache
+def _setup(bounded: bool) -> Setup:
+    over = {} if bounded else {"mpc.theta_max": None}
+    return Setup.build(load_config(overrides=over), "neutral")
+
+
+def _case(cls: type[AbstractNashSolver]):
+    """One update of the neutral conflict (0.2, 0.8): bounded unless the solver can't."""
+    s = _setup(cls.bounds)
+    wg = s.weighted(s.human(0.2), s.automation(0.8))
+    return wg, s.update_data(np.zeros(NX), 60.0)
+
+
+# ---------------------------------------------------------------- the registry
+def test_registry_holds_every_solver_under_its_name():
+    assert SOLVERS == {"exact": ExactSolver, "clarabel": ClarabelSolver, "ibr": IBRSolver,
+                       "cgmres": CGMRESSolver, "stacked": StackedSolver}
+    for name, cls in SOLVERS.items():
+        assert cls.name == name
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_solver_declares_the_contract(name):
+    cls = SOLVERS[name]
+    assert issubclass(cls, AbstractNashSolver)
+    for attr in ("exact", "warm_start", "bounds"):
+        assert isinstance(getattr(cls, attr), bool), attr
+    assert not getattr(cls.solve_rhs, "__isabstractmethod__", False)
+
+
+def test_declarations_say_what_each_solver_is():
+    exact = {n for n, c in SOLVERS.items() if c.exact}
+    warm = {n for n, c in SOLVERS.items() if c.warm_start}
+    assert exact == {"exact", "clarabel", "stacked"}
+    assert warm == {"exact", "ibr", "cgmres"}
+    assert {n for n, c in SOLVERS.items() if not c.bounds} == {"stacked"}
+
+
+def test_make_solver_builds_each_and_refuses_unknown_names(cfg):
+    for name, cls in SOLVERS.items():
+        s = make_solver(name, cfg)
+        assert type(s) is cls
+    with pytest.raises(ValueError, match="solver = 'newton'"):
+        make_solver("newton", cfg)
+
+
+def test_the_contract_is_abstract():
+    with pytest.raises(TypeError):
+        AbstractNashSolver()  # type: ignore[abstract]
+
+    class NoSolve(AbstractNashSolver):
+        name, exact, warm_start = "none", True, False
+
+    with pytest.raises(TypeError, match="solve_rhs"):
+        NoSolve()  # type: ignore[abstract]
+
+
+# ------------------------------------------------------------ the certificate
+@pytest.mark.parametrize("name", NAMES)
+def test_each_solver_solves_one_game_to_its_declared_accuracy(cfg, name):
+    """Nash gap within NASH_GAP_RTOL for exact solvers, APPROX_NASH_GAP_RTOL otherwise."""
+    cls = SOLVERS[name]
+    wg, d = _case(cls)
+    solver = make_solver(name, cfg)
+    res = solver.solve(wg, d)
+    assert isinstance(res, NashResult)
+    # the paper's fixed sweeps may stop at the iteration limit; everything else solves
+    ok = {Status.SOLVED, Status.MAX_ITER} if name == "ibr" else {Status.SOLVED}
+    assert res.status in ok
+    assert res.U.shape == (2 * wg.game.n_control,) and np.isfinite(res.U).all()
+    if wg.game.theta_max is not None:
+        assert np.max(np.abs(res.U)) <= wg.game.theta_max * (1 + 1e-9)
+    cert = wg.certificate(res.U, d)
+    rtol = NASH_GAP_RTOL if cls.exact else APPROX_NASH_GAP_RTOL
+    assert cert.is_nash(rtol), (cert.nash_gap, cert.costs)
+    if cls.exact:
+        assert cert.kkt_residual <= KKT_ATOL * 10  # Clarabel's tol 1e-12 leaves ~1e-9
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_solve_is_solve_rhs_of_the_updates_rhs(cfg, name):
+    """The concrete solve(wg, d) is solve_rhs(wg, wg.rhs(d)): the same moves, bit for bit."""
+    wg, d = _case(SOLVERS[name])
+    a = make_solver(name, cfg).solve(wg, d)
+    b = make_solver(name, cfg).solve_rhs(wg, wg.rhs(d))
+    np.testing.assert_array_equal(a.U, b.U)
+    assert a.status is b.status and a.solve_time >= 0.0 and b.solve_time >= 0.0
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_reset_restarts_and_cold_solvers_repeat_themselves(cfg, name):
+    wg, d = _case(SOLVERS[name])
+    solver = make_solver(name, cfg)
+    first = solver.solve(wg, d)
+    second = solver.solve(wg, d)
+    if not SOLVERS[name].warm_start:
+        np.testing.assert_array_equal(first.U, second.U)
+    solver.reset()
+    np.testing.assert_array_equal(solver.solve(wg, d).U, first.U)
+
+
+def test_a_solver_without_bounds_refuses_a_bounded_game(cfg):
+    s = _setup(True)
+    wg = s.weighted(s.human(0.2), s.automation(0.8))
+    d = s.update_data(np.zeros(NX), 60.0)
+    for name, cls in SOLVERS.items():
+        if not cls.bounds:
+            with pytest.raises(ValueError, match="theta_max"):
+                make_solver(name, cfg).solve(wg, d)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_each_solver_reports_its_own_frozen_stats(cfg, name):
+    wg, d = _case(SOLVERS[name])
+    res = make_solver(name, cfg).solve(wg, d)
+    assert type(res.stats) is STATS[name]
+    if res.stats is not None:
+        assert isinstance(res.stats, SolverStats) and dataclasses.is_dataclass(res.stats)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            res.stats.converged = True  # type: ignore[misc]
+        text = res.stats.describe()
+        assert all(f"{f.name}=" in text for f in dataclasses.fields(res.stats))

@@ -1,0 +1,59 @@
+"""Smoke runs of the ``validation/`` scripts with tiny budgets (as cleanrl's tests/test_mujoco.py).
+
+Each script is run as a user runs it (``python validation/<name>.py ...``,
+from the repository root, in a fresh interpreter) and its outputs are read
+back. The budgets are the smallest the scripts offer: ``crosscheck --fast``
+and ``benchmark --repeat 1``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPTS = REPO / "validation"
+
+
+def _run(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, str(SCRIPTS / script), *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("script", ["crosscheck.py", "benchmark.py"])
+def test_script_help_lists_its_dataclass_options(script: str) -> None:
+    p = _run(script, "--help", timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert "--out" in p.stdout and "(default:" in p.stdout
+
+
+def test_crosscheck_script_fast(tmp_path: Path) -> None:
+    out = tmp_path / "crosscheck"
+    p = _run("crosscheck.py", "--fast", "--out", str(out), timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    report = json.loads((out / "crosscheck.json").read_text())
+    assert report["passed"] is True and report["meta"]["fast"] is True
+    assert sum(len(s["checks"]) for s in report["sections"]) > 0
+    md = (out / "crosscheck.md").read_text()
+    assert md.startswith("# hsc_verify cross-check report") and " 0 failed." in md
+    for s in report["sections"]:
+        for f in s["figures"]:
+            assert (out / f).stat().st_size > 0, f
+
+
+def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
+    out = tmp_path / "bench" / "benchmark.json"
+    p = _run("benchmark.py", "--repeat", "1", "--out", str(out), timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert json.loads(p.stdout) == res  # the JSON is printed and written
+    assert res["repeat"] == 1
+    for key in ("exact", "exact_certified", "clarabel", "cgmres", "ibr"):
+        assert res["run_s"][key] > 0, key
+    for key in ("exact_warm", "exact_cold", "clarabel", "ibr_one_sweep", "cgmres"):
+        assert res["update_s"][key] > 0, key
+    assert set(res["targets"]) and all(isinstance(v, bool) for v in res["targets"].values())
