@@ -17,7 +17,12 @@ from typing import Any, NoReturn
 from .config import Config, ConfigError, load_config
 from .params import MODES
 
-__all__ = ["COMMANDS", "main"]
+__all__ = ["COMMANDS", "POLICIES", "main"]
+
+#: The policies of ``simulate --policy`` (:data:`hsc_verify.adapt.policies.POLICY_NAMES`,
+#: repeated here so that building the parser imports nothing heavy; a test
+#: checks they agree).
+POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant")
 
 #: The report commands: name -> "module:function" (relative to the package),
 #: each called as ``function(cfg, args)`` and imported only when used.
@@ -27,6 +32,7 @@ COMMANDS: dict[str, str] = {
     "stability": "reports.stability:stability_command",
     "passivity": "reports.passivity:passivity_command",
     "evaluate": "reports.evaluate:evaluate_command",
+    "estimation": "reports.estimation:estimation_command",
 }
 
 
@@ -96,10 +102,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="automation (initial) weight on the right path; default from config")
     s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel"), default="exact")
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
-    s.add_argument("--policy", choices=("fixed", "rule", "ddpg"), default=None,
-                   help="intent-adaptation policy (default: adapt.policy)")
+    s.add_argument("--policy", choices=POLICIES, default=None,
+                   help="intent-adaptation policy (default: adapt.policy); clairvoyant is the "
+                   "reference that reads w_HR (not deployable)")
     s.add_argument("--checkpoint", metavar="DIR",
                    help="DDPG checkpoint for --policy ddpg (default: models/ddpg_default)")
+    s.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+                   help="sensor-noise seed (overrides sensors.seed; with estimation.enabled)")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
 
@@ -133,6 +142,17 @@ def build_parser() -> argparse.ArgumentParser:
         _common(an)
         an.add_argument("--out", required=True, metavar="DIR")
 
+    es = sub.add_parser("estimation", help="state observer and intent filter: gains, "
+                        "NEES/NIS Monte Carlo, calibration")
+    _common(es)
+    es.add_argument("--out", required=True, metavar="DIR")
+    es.add_argument("--seeds", type=_positive_int("--seeds"), default=None,
+                    help="Monte Carlo seeds per mode (default 50)")
+    es.add_argument("--calibration-runs", type=_positive_int("--calibration-runs"),
+                    default=None, help="infer-policy runs per mode (default 30)")
+    es.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
+    es.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
+
     tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
                         "(resumes when DIR holds a training)")
     _common(tr)
@@ -148,6 +168,14 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--checkpoint", metavar="DIR", default=None,
                     help="checkpoint directory (default: models/ddpg_default)")
     ev.add_argument("--out", required=True, metavar="DIR")
+    ev.add_argument("--seeds", type=_nonneg_int("--seeds"), default=None,
+                    help="sensor-noise seeds per case of the noise-on set (default 16; 0: none)")
+    ev.add_argument("--modes", metavar="LIST", help="standard set: comma-separated modes")
+    ev.add_argument("--humans", metavar="LIST", help="standard set: comma-separated w_HR")
+    ev.add_argument("--no-paper", action="store_true", help="skip the paper's Figs 9/10 part")
+    ev.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
+    ev.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
+    ev.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
 
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
     _common(b)
@@ -162,7 +190,7 @@ def _load(args: argparse.Namespace) -> Config:
 
 def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     from .params import Weights
-    from .sim import Setup, finite_or_none, run
+    from .sim import Setup, run
     from .solvers import Status, make_solver, paper_accept
 
     policy_name = args.policy or cfg["adapt.policy"]
@@ -172,6 +200,13 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
 
         policy = make_policy(policy_name, cfg, args.checkpoint)
     setup = Setup.build(cfg, args.mode)
+    observer = None
+    if cfg["estimation.enabled"]:
+        from .adapt.policies import with_belief
+        from .estimate.observer import make_observer
+
+        observer = make_observer(setup, cfg, args.seed)
+        policy = with_belief(policy, cfg)  # the belief game needs the intent filter
     w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
            if args.w_hr is None else setup.human(args.w_hr))
     w_ar = cfg["automation.w_R"] if args.w_ar is None else args.w_ar
@@ -179,10 +214,8 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     # the paper's IBR is a fixed number of sweeps: its iteration limit is accepted
     accept = paper_accept(args.solver)
     r = run(setup, w_H, w_ar, make_solver(args.solver, cfg), args.plant, policy=policy,
-            progress=progress, accept=accept)
-    out: dict[str, Any] = {"mode": args.mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
-                           "solver": args.solver, "plant": args.plant, "policy": policy_name}
-    out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
+            progress=progress, accept=accept, observer=observer)
+    out = _simulate_json(args, cfg, w_H.w_R, w_ar, policy_name, policy, r)
     if args.plot:
         from .reports.plots import plot_run
 
@@ -198,6 +231,33 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
                   f"{cfg['ibr.max_iter']} sweeps per update; updates that stop at that "
                   "limit before ibr.tol are accepted (see max_nash_gap)")
     return 0
+
+
+def _simulate_json(args: argparse.Namespace, cfg: Config, w_hr: float, w_ar: float,
+                   policy_name: str, policy: Any, r: Any) -> dict[str, Any]:
+    """The object of ``simulate --json`` (interface.md), finite numbers or null."""
+    from .sim import finite_or_none
+
+    out: dict[str, Any] = {"mode": args.mode, "w_hr": w_hr, "w_ar": float(w_ar),
+                           "solver": args.solver, "plant": args.plant, "policy": policy_name}
+    label = getattr(policy, "label", None)
+    if label:
+        out["policy_label"] = label
+    enabled = bool(cfg["estimation.enabled"])
+    out["estimation"] = enabled
+    if enabled:
+        out["automation_game"] = cfg["estimation.automation_game"]
+        out["sensor_noise"] = bool(cfg["sensors.noise"])
+        out["sensor_seed"] = cfg["sensors.seed"] if args.seed is None else args.seed
+    out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
+    est = getattr(policy, "estimate", None)  # the intent filter's (infer, belief tracker)
+    if policy_name == "infer" or est is not None:
+        point = None if est is None else est.point(policy.settings.point)
+        out["w_hr_estimate"] = finite_or_none(None if point is None else float(point))
+        out["w_hr_interval"] = (None if est is None else
+                                [finite_or_none(float(v)) for v in est.interval])
+        out["nis"] = None if est is None else finite_or_none(float(est.nis))
+    return out
 
 
 def _train(args: argparse.Namespace, cfg: Config) -> int:

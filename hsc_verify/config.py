@@ -211,7 +211,8 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "map.eps_undecided": (NONNEG, "threshold epsilon_undecided"),
     "map.eps_comp": (NONNEG, "threshold epsilon_comp"),
     "map.eps_coop": (NONNEG, "threshold epsilon_coop"),
-    "adapt.policy": (_choice("fixed", "rule", "ddpg"), "intent-adaptation policy"),
+    "adapt.policy": (_choice("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"),
+                     "intent-adaptation policy (clairvoyant: the reference that reads w_HR)"),
     "adapt.hold_steps": (_int(1), "plant steps between decisions"),
     "adapt.reward_scale": (POS, "reward scaling, -"),
     # DDPG training (adaptation.md, the paper's Table 1)

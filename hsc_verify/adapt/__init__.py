@@ -1,6 +1,7 @@
 """Intent adaptation (adaptation.md): policies, the Gymnasium environment, DDPG.
 
-- :mod:`~hsc_verify.adapt.policies`: the ``fixed``, ``rule`` and ``ddpg`` policies;
+- :mod:`~hsc_verify.adapt.policies`: the ``fixed``, ``rule``, ``ddpg``, ``bisection``,
+  ``infer`` policies and the ``clairvoyant`` reference (reads w_HR; not deployable);
 - :mod:`~hsc_verify.adapt.env`: :class:`~hsc_verify.adapt.env.AdaptationEnv`;
 - :mod:`~hsc_verify.adapt.checkpoint`: safetensors weights plus a JSON sidecar;
 - :mod:`~hsc_verify.adapt.ddpg`: networks, noise, replay buffer, agent, policy files;

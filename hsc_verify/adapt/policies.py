@@ -1,33 +1,68 @@
-"""The automation's intent-adaptation policies of adaptation.md: fixed, rule, ddpg.
+"""The automation's intent-adaptation policies (adaptation.md, estimation.md).
 
-A policy is an object with ``decide(k, info) -> w_AR`` and ``reset()``;
-:func:`hsc_verify.sim.engine.run` calls ``decide`` every ``adapt.hold_steps``
-plant steps (k = 200, 400, ...) with ``info`` = {"x": state after step k,
-"X": position, "tau_T": tau_T over the previous window, "w_AR": the weight in
-force, "w_hr": the human's w_R, "setup": the mode's Setup}. The new weight is
-used from the game update at that same step. No policy here reads ``w_hr``.
+``fixed``, ``rule`` (the paper's eq. 11), ``ddpg`` (the learned actor),
+``bisection`` (a model-free baseline), ``infer`` (the intent filter's point
+estimate of w_HR) and ``clairvoyant`` (the reference that reads the human's
+true w_HR: not deployable, labelled so everywhere, :data:`POLICY_LABELS`).
+
+A policy is an object with ``decide(k, info)`` and ``reset()``
+(:class:`hsc_verify.sim.observer.Policy`); :func:`hsc_verify.sim.engine.run`
+calls ``reset`` at the start of a run and ``decide`` every
+``adapt.hold_steps`` plant steps (k = 200, 400, ...) with ``info`` =
+{"x": what the automation knows of the state after step k (x-hat with an
+observer), "X": position, "tau_T": the torque readings of the previous
+window, "w_AR": the weight in force, "window": that
+:class:`~hsc_verify.sim.result.Window` (start-state estimate and torque
+reading, path terms, applied moves), "w_HR_belief", "setup": the mode's
+Setup, "w_hr": the human's true w_R}. The new weight is used from the game
+update at that same step. Only ``clairvoyant`` reads ``w_hr``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
+import weakref
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import Config, ConfigError, models_dir
+from ..estimate.intent import IntentEstimate, IntentFilter
+from ..estimate.settings import IntentSettings
+from ..estimate.window import WindowModel
+from ..sim.observer import Decision
 
 __all__ = [
+    "CLAIRVOYANT_LABEL",
     "DEFAULT_CHECKPOINT",
+    "POLICY_LABELS",
+    "POLICY_NAMES",
+    "BeliefTracker",
+    "BisectionPolicy",
+    "ClairvoyantPolicy",
     "DDPGPolicy",
     "FixedPolicy",
+    "InferPolicy",
     "RulePolicy",
     "default_checkpoint",
     "make_policy",
     "rule_weight",
+    "window_model",
+    "with_belief",
 ]
+
+#: The policy names of ``make_policy``, ``--policy`` and ``adapt.policy``.
+POLICY_NAMES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant")
+#: How every table and figure names the clairvoyant reference.
+CLAIRVOYANT_LABEL = "clairvoyant reference (reads w_HR; not deployable)"
+#: The label of each policy in reports.
+POLICY_LABELS: dict[str, str] = {
+    "fixed": "fixed", "rule": "rule (eq. 11)", "ddpg": "ddpg", "bisection": "bisection",
+    "infer": "infer (intent filter)", "clairvoyant": CLAIRVOYANT_LABEL,
+}
 
 #: Directory name of the committed default checkpoint, under ``models/``.
 DEFAULT_CHECKPOINT = "ddpg_default"
@@ -152,16 +187,244 @@ class DDPGPolicy:
         return w
 
 
+class BisectionPolicy:
+    """A model-free baseline (adaptation.md): bisect [lo, hi] on the sign of the torque.
+
+    At each decision, if the mean tau_T over the last ``n_last`` plant steps
+    exceeds ``threshold`` in magnitude, its sign says on which side of w_AR
+    the human's weight lies (tau_T > 0: hi = w_AR, else lo = w_AR) and w_AR
+    moves to the midpoint of [lo, hi]; otherwise w_AR stays.
+
+    Parameters
+    ----------
+    n_last
+        Plant steps of the torque mean (50).
+    threshold
+        Torque below which w_AR stays, N m (0.05).
+    """
+
+    name = "bisection"
+
+    def __init__(self, n_last: int = 50, threshold: float = 0.05) -> None:
+        self.n_last, self.threshold = int(n_last), float(threshold)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the interval [0, 1]."""
+        self.lo, self.hi = 0.0, 1.0
+
+    def decide(self, k: int, info: dict[str, Any]) -> float:
+        """The new w_AR (see the class docstring)."""
+        win = info.get("window")
+        if win is not None and win.k0 == 0:  # the first decision of a run
+            self.reset()
+        w = float(info["w_AR"])
+        tau = float(np.mean(np.asarray(info["tau_T"], dtype=float)[-self.n_last:]))
+        if abs(tau) <= self.threshold:
+            return w
+        if tau > 0:
+            self.hi = w
+        else:
+            self.lo = w
+        return 0.5 * (self.lo + self.hi)
+
+
+#: Window models per Setup (weakly keyed: they die with the Setup).
+_WINDOW_MODELS: weakref.WeakKeyDictionary[Any, WindowModel] = weakref.WeakKeyDictionary()
+
+
+def window_model(setup: Any) -> WindowModel:
+    """The :class:`~hsc_verify.estimate.window.WindowModel` of a Setup, built once."""
+    m = _WINDOW_MODELS.get(setup)
+    if m is None:
+        m = _WINDOW_MODELS[setup] = WindowModel.from_setup(setup)
+    return m
+
+
+class InferPolicy:
+    """w_AR = the intent filter's point estimate of w_HR (estimation.md, ``infer``).
+
+    At each decision the filter (:class:`~hsc_verify.estimate.intent.IntentFilter`
+    on the mode's :class:`~hsc_verify.estimate.window.WindowModel`) assimilates
+    the window just measured: from the automation's state estimate at the
+    window's start (its twist from the torque sensor), the window's path
+    terms, the measured tau_T, the automation's weights in force and, in the
+    ``belief`` game, its applied moves theta_A. Deployable: it reads only
+    what the automation measures and did. With estimation disabled it sees
+    the exact state and tau_T (its likelihood still uses the nominal sigma_tau).
+
+    Parameters
+    ----------
+    settings
+        The intent filter's settings (grid, pruning, drift, ``point``,
+        sigma_tau); its ``automation_game`` is taken from each run (the
+        window tells whether the automation played its belief).
+
+    Attributes
+    ----------
+    estimates
+        The :class:`~hsc_verify.estimate.intent.IntentEstimate` of every
+        decision of the last run (posterior, mean, refined MAP, 95 % interval,
+        NIS of the best hypothesis).
+    decisions
+        (k, w_AR) of every decision of the last run.
+    """
+
+    name = "infer"
+
+    def __init__(self, settings: IntentSettings | None = None) -> None:
+        self.settings = IntentSettings() if settings is None else settings
+        self._filter: IntentFilter | None = None
+        self._key: tuple[int, str] | None = None
+        self.estimates: list[IntentEstimate] = []
+        self.decisions: list[tuple[int, float]] = []
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> InferPolicy:
+        """The policy of the keys ``estimation.*`` and ``sensors.sigma_tau``."""
+        return cls(IntentSettings.from_config(cfg))
+
+    def reset(self) -> None:
+        """Back to the uniform prior; forget the estimates."""
+        if self._filter is not None:
+            self._filter.reset()
+        self.estimates, self.decisions = [], []
+
+    @property
+    def estimate(self) -> IntentEstimate | None:
+        """The last decision's estimate (None before the first)."""
+        return self.estimates[-1] if self.estimates else None
+
+    def _filter_for(self, setup: Any, belief: bool) -> IntentFilter:
+        game = "belief" if belief else "true"
+        key = (id(setup), game)
+        if self._filter is None or self._key != key:
+            st = dataclasses.replace(self.settings, automation_game=game)
+            self._filter, self._key = IntentFilter(window_model(setup), st), key
+        return self._filter
+
+    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+        """Assimilate the window just measured; w_AR = the point estimate."""
+        win = info["window"]
+        setup = info["setup"]
+        filt = self._filter_for(setup, win.w_HR_belief is not None)
+        if win.k0 == 0:  # the first decision of a run
+            self.reset()
+        est = filt.update(win.x_start, win.tau_start, win.SG, win.tau_meas,
+                          setup.automation(win.w_AR), win.moves[:, 1])
+        w = est.point(self.settings.point)
+        self.estimates.append(est)
+        self.decisions.append((k, w))
+        return Decision(w, w_HR_belief=w, estimate=est)
+
+
+class ClairvoyantPolicy:
+    """The clairvoyant reference (estimation.md): it reads the human's true w_HR.
+
+    At the first decision w_AR = w_HR (and, in the ``belief`` game, the
+    automation's belief jumps to the truth; before it, the prior mean); then
+    it stays. No vehicle can run it: it is the yardstick of the other
+    policies, labelled :data:`CLAIRVOYANT_LABEL` everywhere; not a lower bound.
+    """
+
+    name = "clairvoyant"
+    label = CLAIRVOYANT_LABEL
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        """Before the first decision."""
+        self._decided = False
+
+    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+        """w_AR = the true w_HR at the first decision, then unchanged."""
+        win = info.get("window")
+        if win is not None and win.k0 == 0:
+            self.reset()
+        if self._decided:
+            return Decision(float(info["w_AR"]))
+        self._decided = True
+        w = float(info["w_hr"])  # the one policy that reads the human's weight
+        return Decision(w, w_HR_belief=w)
+
+
+class BeliefTracker:
+    """A policy without an intent filter, with the filter run beside it for the belief game.
+
+    In the ``belief`` game (estimation.md) the automation's game uses its
+    current point estimate of w_HR, which only the intent filter gives; this
+    wrapper runs :class:`InferPolicy`'s filter on every window and returns
+    the wrapped policy's w_AR with the filter's estimate as the belief.
+
+    Parameters
+    ----------
+    inner
+        The wrapped policy (its decisions are unchanged).
+    settings
+        The intent filter's settings.
+    """
+
+    def __init__(self, inner: Any, settings: IntentSettings | None = None) -> None:
+        self.inner = inner
+        self.name = getattr(inner, "name", "policy")
+        self.tracker = InferPolicy(settings)
+
+    @property
+    def settings(self) -> IntentSettings:
+        """The intent filter's settings."""
+        return self.tracker.settings
+
+    @property
+    def estimates(self) -> list[IntentEstimate]:
+        """The intent filter's estimate of every decision of the last run."""
+        return self.tracker.estimates
+
+    @property
+    def estimate(self) -> IntentEstimate | None:
+        """The last decision's estimate (None before the first)."""
+        return self.tracker.estimate
+
+    def reset(self) -> None:
+        """Reset the wrapped policy and the filter."""
+        reset = getattr(self.inner, "reset", None)
+        if callable(reset):
+            reset()
+        self.tracker.reset()
+
+    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+        """The wrapped policy's w_AR, the filter's point estimate as the belief."""
+        est = self.tracker.decide(k, info)
+        d = self.inner.decide(k, info)
+        w = d.w_AR if isinstance(d, Decision) else float(d)
+        return Decision(w, w_HR_belief=est.w_HR_belief, estimate=est.estimate)
+
+
+def with_belief(policy: Any, cfg: Config) -> Any:
+    """The policy to run under ``cfg``: wrapped in a :class:`BeliefTracker` when the
+    automation plays its belief (``estimation.enabled`` and ``automation_game =
+    "belief"``) and the policy has no estimate of its own (not infer or
+    clairvoyant); ``None`` (fixed weights) then becomes a tracked :class:`FixedPolicy`."""
+    if not (cfg["estimation.enabled"] and cfg["estimation.automation_game"] == "belief"):
+        return policy
+    if isinstance(policy, InferPolicy | ClairvoyantPolicy | BeliefTracker):
+        return policy
+    return BeliefTracker(FixedPolicy() if policy is None else policy,
+                         IntentSettings.from_config(cfg))
+
+
 def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | None = None
-                ) -> FixedPolicy | RulePolicy | DDPGPolicy:
-    """The policy named ``fixed``, ``rule`` or ``ddpg``.
+                ) -> (FixedPolicy | RulePolicy | DDPGPolicy | BisectionPolicy | InferPolicy
+                      | ClairvoyantPolicy):
+    """The policy of a name of :data:`POLICY_NAMES`.
 
     Parameters
     ----------
     name
         Policy name (``adapt.policy`` values).
     cfg
-        Configuration (``adapt.hold_steps`` must be the checkpoint's for ddpg).
+        Configuration (``adapt.hold_steps`` must be the checkpoint's for
+        ddpg; ``estimation.*`` for infer).
     checkpoint
         DDPG checkpoint directory; default ``models/ddpg_default``.
 
@@ -175,6 +438,12 @@ def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | Non
         return FixedPolicy()
     if name == "rule":
         return RulePolicy()
+    if name == "bisection":
+        return BisectionPolicy()
+    if name == "infer":
+        return InferPolicy.from_config(cfg)
+    if name == "clairvoyant":
+        return ClairvoyantPolicy()
     if name == "ddpg":
         pol = DDPGPolicy.load(checkpoint)
         hold = pol.sidecar.get("settings", {}).get("hold_steps")
@@ -182,4 +451,4 @@ def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | Non
             raise ConfigError("adapt.hold_steps", cfg["adapt.hold_steps"],
                               f"the checkpoint {pol.source} decides every {hold} plant steps")
         return pol
-    raise ConfigError("--policy", name, "must be one of 'fixed', 'rule', 'ddpg'")
+    raise ConfigError("--policy", name, "must be one of " + ", ".join(map(repr, POLICY_NAMES)))

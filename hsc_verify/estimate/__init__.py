@@ -10,10 +10,14 @@
   (:mod:`.batch`).
 - :mod:`.intent`: the grid Bayes filter over w_HR (:class:`IntentFilter`,
   :class:`GridPosterior`, :class:`IntentEstimate`).
+- :mod:`.observer`: the closed loop's observer (:class:`KalmanObserver`, the
+  engine's :class:`~hsc_verify.sim.observer.Observer`; :func:`make_observer`),
+  with the data-independent gain schedule computed once (:class:`GainSchedule`).
 - :mod:`.settings`: the validated ``sensors.*`` and ``estimation.*`` settings.
 
 Placed above ``sim/`` and below ``adapt/`` (design/layout.md); it imports only
-``game/``, ``plant/``, ``numerics/``, ``config`` and ``params``.
+``sim/`` (the observer protocol's types), ``game/``, ``plant/``, ``numerics/``,
+``config`` and ``params``.
 """
 
 from .batch import BatchBoxQP as BatchBoxQP
@@ -23,6 +27,9 @@ from .intent import IntentFilter as IntentFilter
 from .intent import credible_interval as credible_interval
 from .intent import refined_map as refined_map
 from .intent import reflecting_kernel as reflecting_kernel
+from .observer import GainSchedule as GainSchedule
+from .observer import KalmanObserver as KalmanObserver
+from .observer import make_observer as make_observer
 from .sensors import SENSORS as SENSORS
 from .sensors import Sensors as Sensors
 from .sensors import measurement_matrix as measurement_matrix
@@ -44,10 +51,12 @@ __all__ = [
     "AugmentedModel",
     "BatchBoxQP",
     "FilterSettings",
+    "GainSchedule",
     "GridPosterior",
     "IntentEstimate",
     "IntentFilter",
     "IntentSettings",
+    "KalmanObserver",
     "SensorSettings",
     "Sensors",
     "StateFilter",
@@ -55,6 +64,7 @@ __all__ = [
     "WindowReplay",
     "chi2_band",
     "credible_interval",
+    "make_observer",
     "measurement_matrix",
     "noise_covariance",
     "refined_map",

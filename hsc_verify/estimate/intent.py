@@ -95,8 +95,10 @@ def refined_map(h: np.ndarray, logpost: np.ndarray) -> float:
     i = int(np.argmax(logpost))
     c = min(max(i, 1), n - 2)
     a, b, d = logpost[c - 1], logpost[c], logpost[c + 1]
+    if not (np.isfinite(a) and np.isfinite(b) and np.isfinite(d)):
+        return float(h[i])
     curv = a - 2.0 * b + d
-    if not (np.isfinite(a) and np.isfinite(b) and np.isfinite(d)) or not curv < 0:
+    if not curv < 0:
         return float(h[i])
     step = (h[c + 1] - h[c - 1]) / 2.0
     return float(np.clip(h[c] + 0.5 * (a - d) / curv * step, 0.0, 1.0))

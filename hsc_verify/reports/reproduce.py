@@ -523,7 +523,7 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
 
 
 def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
-    """Add the model/solver cross-check and the stability and passivity reports.
+    """Add the model/solver cross-check and the stability, passivity and estimation reports.
 
     Each is written in its own subdirectory; ``reproduce.md`` and
     ``reproduce.json`` gain a section that links them with their verdicts.
@@ -531,6 +531,7 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     from ..util.atomic import atomic_write_text
     from ._report import n_failed
     from .crosscheck import run_crosscheck
+    from .estimation import estimation_report
     from .passivity import passivity_report
     from .stability import stability_report
 
@@ -545,7 +546,8 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     results["evaluate (Figs 9, 10)"] = {
         "passed": True, "report": "evaluate/evaluation.md",
         "summary": f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)"}
-    for name, fn in (("stability", stability_report), ("passivity", passivity_report)):
+    for name, fn in (("stability", stability_report), ("passivity", passivity_report),
+                     ("estimation", estimation_report)):
         ok, secs, meta = fn(cfg, out / name, quiet=quiet)
         n = sum(len(sec.checks) for sec in secs)
         nfail = n_failed(secs)
@@ -554,7 +556,7 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     for name, r in results.items():
         verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
         print(f"{name}: {verdict}; wrote {out / r['report']}")
-    lines = ["", "## Figs 9–10, cross-check, stability and passivity reports", "",
+    lines = ["", "## Figs 9–10, cross-check, stability, passivity and estimation reports", "",
              "| report | verdict | link |", "|---|---|---|"]
     for name, r in results.items():
         if "summary" in r:

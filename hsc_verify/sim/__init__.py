@@ -4,13 +4,20 @@
 :class:`LinearStepper` and :class:`NonlinearStepper` (:mod:`.steppers`) step
 the plant; :class:`SteppedRun`, :func:`run` and :func:`simulate`
 (:mod:`.engine`) run the closed loop; :class:`RunResult`, :class:`Window` and
-:func:`metrics` (:mod:`.result`) are what a run gives.
+:func:`metrics` (:mod:`.result`) are what a run gives; :class:`Observer`,
+:class:`Policy` and :class:`Decision` (:mod:`.observer`) are the seams through
+which estimation and adaptation plug in.
 """
 
 from .engine import SteppedRun as SteppedRun
 from .engine import run as run
 from .engine import run_update_data as run_update_data
 from .engine import simulate as simulate
+from .observer import PRIOR_W_HR as PRIOR_W_HR
+from .observer import Decision as Decision
+from .observer import Observer as Observer
+from .observer import ObserverTrace as ObserverTrace
+from .observer import Policy as Policy
 from .result import RunResult as RunResult
 from .result import Window as Window
 from .result import finite_or_none as finite_or_none
@@ -21,8 +28,13 @@ from .steppers import NonlinearStepper as NonlinearStepper
 from .steppers import Stepper as Stepper
 
 __all__ = [
+    "PRIOR_W_HR",
+    "Decision",
     "LinearStepper",
     "NonlinearStepper",
+    "Observer",
+    "ObserverTrace",
+    "Policy",
     "RunResult",
     "Setup",
     "SteppedRun",

@@ -13,12 +13,25 @@ side formed here); its status must be one the run accepts (``accept``,
 default :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT`: solved, or the exact
 fallback's), else the run stops with a :class:`SolverError` naming the update.
 
+With an :class:`~hsc_verify.sim.observer.Observer` (estimation.md) the
+automation measures the plant after every plant step and keeps its estimate
+x-hat; at each update the automation's move is the first move of the
+equilibrium of *its* game at x-hat (certainty equivalence), the human's that
+of the equilibrium of the human's game at the true x (the human sees the true
+state): two solves per update. With ``automation_game = "belief"`` the
+automation's game also uses its belief about the human's w_HR (the policy's
+:class:`~hsc_verify.sim.observer.Decision`), while the human's game uses the
+true weights on both sides. Without an observer and with the complete-
+information game (the defaults) the run is the single-game loop of game.md,
+bit for bit.
+
 Time-major arrays throughout: samples k = 1..N after each plant step; updates
 j = 0..N/steps_per_update - 1 at plant steps k = j * steps_per_update.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import OrderedDict
 from collections.abc import Callable
@@ -35,7 +48,8 @@ from ..solvers import make_solver
 from ..solvers.base import AbstractNashSolver
 from ..solvers.exact import ExactSolver
 from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
-from .result import RunResult, Window, metrics
+from .observer import PRIOR_W_HR, Decision, Observer, Policy
+from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
 
 __all__ = ["SteppedRun", "run", "run_update_data", "simulate"]
@@ -54,7 +68,9 @@ class SteppedRun:
         The mode's built model.
     solver
         Equilibrium solver (default: a new :class:`~hsc_verify.solvers.exact.ExactSolver`);
-        each update calls its ``solve_rhs(wg, b)``.
+        each update calls its ``solve_rhs(wg, b)``. With two games per update
+        the automation's game is solved by a copy of it (each agent's MPC has
+        its own warm start).
     plant
         ``"linear"`` (exact ZOH; the path windows are known in advance) or
         ``"nonlinear"`` (the simulator of :mod:`hsc_verify.plant.nonlinear`).
@@ -70,6 +86,14 @@ class SteppedRun:
         :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT`: solved, or the exact
         fallback's); pass :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`
         to run a fixed-iteration procedure such as the paper's 5 IBR sweeps.
+    observer
+        The automation's sensors and state estimator, or None (it sees the
+        true state: the run of game.md).
+    automation_game
+        ``"true"`` (complete information) or ``"belief"`` (the automation's
+        game uses its belief about w_HR, :attr:`w_HR_belief`). Default: the
+        configured ``estimation.automation_game`` when an observer is given,
+        else ``"true"``.
 
     Raises
     ------
@@ -80,17 +104,28 @@ class SteppedRun:
     def __init__(self, setup: Setup, solver: AbstractNashSolver | None = None,
                  plant: str = "linear",
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
-                 cache_size: int = 64, accept: frozenset[Status] | None = None) -> None:
+                 cache_size: int = 64, accept: frozenset[Status] | None = None,
+                 observer: Observer | None = None, automation_game: str | None = None) -> None:
         if solver is None:
             solver = ExactSolver()
         if not isinstance(solver, AbstractNashSolver):
             raise TypeError(f"solver = {solver!r}: must be an AbstractNashSolver")
+        if automation_game is None:
+            automation_game = ("true" if observer is None
+                               else setup.cfg["estimation.automation_game"])
+        if automation_game not in ("true", "belief"):
+            raise ValueError(f"automation_game = {automation_game!r}: must be 'true' or 'belief'")
         self.setup = setup
         self.solver = solver
         self.accept = ACCEPT_DEFAULT if accept is None else frozenset(accept)
         self.plant = plant
         self.cache_size = int(cache_size)
         self._provider = weighted
+        self.observer = observer
+        self.belief = automation_game == "belief"
+        #: two games per update (the automation's at x-hat and/or with its belief)
+        self.dual = observer is not None or self.belief
+        self._solver_A = copy.deepcopy(solver) if self.dual else None
         mpc, sc, game = setup.mpc, setup.scenario, setup.game
         self.spu = mpc.steps_per_update
         self.n_steps = setup.n_steps
@@ -107,12 +142,15 @@ class SteppedRun:
             self._P, self._Q = self._stepper.block_matrices()
         self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
         self.w_H: Weights | None = None
+        self.w_HR_belief: float | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self, w_hr: float | Weights, w_ar: float, x0: np.ndarray | None = None) -> None:
         """Start a run at X = 0: human weights ``w_hr``, automation ``w_ar``.
 
-        The lateral state starts at rest, or at ``x0`` (NX,) when given.
+        The lateral state starts at rest, or at ``x0`` (NX,) when given. The
+        observer (if any) restarts from the true initial state, and the
+        belief about w_HR from :data:`~hsc_verify.sim.observer.PRIOR_W_HR`.
         """
         s = self.setup
         self.w_H = w_hr if isinstance(w_hr, Weights) else s.human(float(w_hr))
@@ -142,6 +180,16 @@ class SteppedRun:
         self._J = np.empty((M, 2))
         self._ui = np.empty((M, 2))
         self.w_AR = float(w_ar)
+        if self.dual:
+            assert self._solver_A is not None
+            self._solver_A.reset()
+            self._X0h = np.empty((M, NX))
+            self._Bsa = np.empty((M, 2 * nc))
+            self._Usa = np.empty((M, 2 * nc))
+            self._wbel = np.full(M, np.nan)
+            self.w_HR_belief = PRIOR_W_HR if self.belief else None
+            if self.observer is not None:
+                self.observer.reset(self.x.copy(), N)
 
     @property
     def done(self) -> bool:
@@ -155,12 +203,19 @@ class SteppedRun:
             return float(self._Xs[self.k - 1]) if self.k > 0 else 0.0
         return self._X
 
-    def _weighted(self, w_ar: float) -> WeightedGame:
-        assert self.w_H is not None
+    @property
+    def x_known(self) -> np.ndarray:
+        """What the automation knows of the state: x-hat with an observer, else x."""
+        return self.x if self.observer is None else self.observer.x_hat
+
+    def _weighted(self, w_ar: float, w_H: Weights | None = None) -> WeightedGame:
+        if w_H is None:
+            assert self.w_H is not None
+            w_H = self.w_H
         w_A = self.setup.automation(w_ar)
         if self._provider is not None:
-            return self._provider(self.w_H, w_A)
-        key = (self.w_H, w_A)
+            return self._provider(w_H, w_A)
+        key = (w_H, w_A)
         wg = self._games.get(key)
         if wg is None:
             wg = self.setup.game.weighted(*key)
@@ -171,9 +226,16 @@ class SteppedRun:
             self._games.move_to_end(key)
         return wg
 
+    def _automation_game(self, w_ar: float, w_HR_belief: float | None) -> WeightedGame:
+        """The automation's game: its belief about the human (or the truth), its weights."""
+        if w_HR_belief is None:
+            return self._weighted(w_ar)
+        return self._weighted(w_ar, self.setup.human(w_HR_belief))
+
     # ---------------------------------------------------------------- advance
     def advance(self, n_steps: int, w_ar: float | None = None,
-                progress: Callable[[int, int], None] | None = None) -> Window:
+                progress: Callable[[int, int], None] | None = None,
+                w_hr_belief: float | None = None) -> Window:
         """Take ``n_steps`` plant steps (a whole number of updates; fewer at the end).
 
         Parameters
@@ -185,6 +247,9 @@ class SteppedRun:
             (None keeps the current one).
         progress
             Called as ``progress(updates done, total)`` after each update.
+        w_hr_belief
+            The automation's new belief about w_HR (``belief`` game only; None
+            keeps the current one).
 
         Raises
         ------
@@ -200,6 +265,18 @@ class SteppedRun:
             raise ValueError(f"n_steps = {n_steps}: must be a positive multiple of {spu}")
         if w_ar is not None:
             self.w_AR = float(w_ar)
+        if w_hr_belief is not None and self.belief:
+            self.w_HR_belief = float(w_hr_belief)
+        k0 = self.k
+        j0 = k0 // spu
+        j1 = min(self.n_updates, (k0 + n_steps) // spu)
+        if self.dual:
+            return self._advance_dual(j0, j1, progress)
+        return self._advance_single(j0, j1, progress)
+
+    def _advance_single(self, j0: int, j1: int,
+                        progress: Callable[[int, int], None] | None) -> Window:
+        """Updates j0..j1-1 with one game per update (the run of game.md)."""
         wg = self._weighted(self.w_AR)
         s = self.setup
         nc, M = s.mpc.n_control, self.n_updates
@@ -208,13 +285,9 @@ class SteppedRun:
         Phi = game.Phi
         coefA, GtPhi = wg.coef * A_off, wg.GtPhi
         linear, solver, accept = self._linear, self.solver, self.accept
-        xs, Sig, SG, ui = self._xs, self._Sig, self._SG, self._ui
+        Sig, SG, ui = self._Sig, self._SG, self._ui
         X0s, Bs, Us = self._X0s, self._Bs, self._Us
-        if linear:
-            P, Q = self._P, self._Q
-        k0 = self.k
-        j0 = k0 // spu
-        j1 = min(M, (k0 + n_steps) // spu)
+        P, Q = (self._P, self._Q) if linear else (None, None)
         x, X = self.x, self._X
         for j in range(j0, j1):
             if not linear:
@@ -233,34 +306,124 @@ class SteppedRun:
             self._resid[j] = res.residual_norm
             uj = ui[j]
             uj[0], uj[1] = U[0], U[nc]
-            kj = j * spu
-            if linear:  # the whole block of ZOH steps is one product
-                bx = (P @ x + Q @ uj).reshape(spu, NX)
-            else:
-                bx, bX = self._stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
-                self._Xs[kj:kj + spu] = bX
-                X = float(bX[-1])
-            xs[kj:kj + spu] = bx
-            x = bx[-1]
-            if not math.isfinite(x @ x):  # non-finite (or |x| > 1e154): the plant blew up
-                raise SolverError("plant", j, Status.NONFINITE,
-                                  "state after the update's plant steps")
+            x, X = self._plant_block(j, x, X, P, Q)
             if progress is not None:
                 progress(j + 1, M)
         self.x, self._X = x, X
-        k1 = j1 * spu
-        self.k = k1
         rows = slice(j0, j1)
         self._J[rows] = wg.costs_batch(Us[rows], X0s[rows] @ Phi.T, A_off * Sig[rows])
-        win = xs[k0:k1]
-        return Window(k0, k1, win, s.params.K_T * (win[:, 0] - win[:, 2]), self._J[rows],
-                      self.w_AR)
+        return self._window(j0, j1)
 
-    def _refusal(self, res: NashResult, j: int) -> SolverError:
+    def _plant_block(self, j: int, x: np.ndarray, X: float, P: np.ndarray | None,
+                     Q: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """Hold update j's intents over its plant steps; return the state and X after them."""
+        spu, uj = self.spu, self._ui[j]
+        kj = j * spu
+        if P is not None and Q is not None:  # the whole block of ZOH steps is one product
+            bx = (P @ x + Q @ uj).reshape(spu, NX)
+        else:
+            bx, bX = self._stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
+            self._Xs[kj:kj + spu] = bX
+            X = float(bX[-1])
+        self._xs[kj:kj + spu] = bx
+        x = bx[-1]
+        if not math.isfinite(x @ x):  # non-finite (or |x| > 1e154): the plant blew up
+            raise SolverError("plant", j, Status.NONFINITE,
+                              "state after the update's plant steps")
+        return x, X
+
+    def _advance_dual(self, j0: int, j1: int,
+                      progress: Callable[[int, int], None] | None) -> Window:
+        """Updates j0..j1-1 with the human's game at x and the automation's at x-hat."""
+        wg = self._weighted(self.w_AR)
+        wga = self._automation_game(self.w_AR, self.w_HR_belief)
+        s = self.setup
+        nc, M = s.mpc.n_control, self.n_updates
+        A_off = s.scenario.offset
+        game = s.game
+        coefA, GtPhi = wg.coef * A_off, wg.GtPhi
+        coefAa, GtPhia = wga.coef * A_off, wga.GtPhi
+        linear, solver, accept = self._linear, self.solver, self.accept
+        solver_A, obs = self._solver_A, self.observer
+        assert solver_A is not None
+        Sig, SG, ui = self._Sig, self._SG, self._ui
+        P, Q = (self._P, self._Q) if linear else (None, None)
+        x, X = self.x, self._X
+        wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
+        for j in range(j0, j1):
+            if not linear:
+                Sig[j] = path_shape(s.scenario, X + self._kpred)
+                SG[j] = Sig[j] @ game.G
+            b = coefA * SG[j] - GtPhi @ x
+            res = solver.solve_rhs(wg, b)
+            if res.status not in accept or not np.isfinite(res.U).all():
+                raise self._refusal(res, j)
+            xh = x if obs is None else obs.x_hat
+            if wga is wg and np.array_equal(xh, x):  # the same game at the same state
+                ba, Ua, t_a, r_a = b, res.U, 0.0, res.residual_norm
+            else:
+                ba = coefAa * SG[j] - GtPhia @ xh
+                resa = solver_A.solve_rhs(wga, ba)
+                if resa.status not in accept or not np.isfinite(resa.U).all():
+                    raise self._refusal(resa, j, solver_A)
+                Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
+            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
+            self._X0h[j], self._Bsa[j], self._Usa[j] = xh, ba, Ua
+            self._wars[j], self._wbel[j] = self.w_AR, wbel
+            self._stime[j] = res.solve_time + t_a
+            self._resid[j] = max(res.residual_norm, r_a)
+            uj = ui[j]
+            uj[0], uj[1] = res.U[0], Ua[nc]
+            kj = j * self.spu
+            x, X = self._plant_block(j, x, X, P, Q)
+            if obs is not None:
+                obs.observe(self._xs[kj:kj + self.spu], uj)
+            if progress is not None:
+                progress(j + 1, M)
+        self.x, self._X = x, X
+        rows = slice(j0, j1)
+        R = A_off * Sig[rows]
+        self._J[rows, 0] = wg.costs_batch(self._Us[rows], self._X0s[rows] @ game.Phi.T, R)[:, 0]
+        self._J[rows, 1] = wga.costs_batch(self._Usa[rows], self._X0h[rows] @ game.Phi.T,
+                                           R)[:, 1]
+        return self._window(j0, j1)
+
+    def _window(self, j0: int, j1: int) -> Window:
+        """The Window of updates j0..j1-1 just taken (advances ``k``)."""
+        s, spu = self.setup, self.spu
+        k0, k1 = j0 * spu, j1 * spu
+        self.k = k1
+        rows = slice(j0, j1)
+        win = self._xs[k0:k1]
+        K_T = s.params.K_T
+        tau = K_T * (win[:, 0] - win[:, 2])
+        x_start = (self._X0h if self.dual else self._X0s)[j0].copy()
+        tau_meas, tau_start = tau, K_T * (x_start[0] - x_start[2])
+        if self.observer is not None:
+            meas = self.observer.trace().tau_meas
+            tau_meas = meas[k0:k1].copy()
+            if k0 > 0:
+                tau_start = float(meas[k0 - 1])
+        elif k0 > 0:
+            tau_start = K_T * (self._xs[k0 - 1, 0] - self._xs[k0 - 1, 2])
+        return Window(k0, k1, win, tau, self._J[rows], self.w_AR, tau_meas, x_start,
+                      float(tau_start), self._SG[rows].copy(), self._ui[rows].copy(),
+                      self.w_HR_belief)
+
+    def decision_info(self, win: Window) -> dict[str, Any]:
+        """The ``info`` of a policy decision after window ``win`` (see :func:`run`)."""
+        assert self.w_H is not None
+        return {"x": self.x_known, "X": self.X, "tau_T": win.tau_meas, "w_AR": self.w_AR,
+                "w_hr": self.w_H.w_R, "setup": self.setup, "window": win,
+                "w_HR_belief": self.w_HR_belief}
+
+    def _refusal(self, res: NashResult, j: int,
+                 solver: AbstractNashSolver | None = None) -> SolverError:
         """The error of update j's refused result: its status, or NONFINITE when accepted."""
         detail = res.stats.describe() if res.stats is not None else ""
         st = res.status if res.status not in self.accept else Status.NONFINITE
-        return SolverError(self.solver.name, j, st, detail)
+        name = self.solver.name if solver is None else f"{solver.name} (automation's game)"
+        return SolverError(name, j, st, detail)
 
     # ----------------------------------------------------------------- result
     def result(self, certify: bool = False) -> RunResult:
@@ -270,7 +433,10 @@ class SteppedRun:
         ----------
         certify
             Compute every update's KKT residual and Nash gap (batched per
-            weight set, exact per-agent best responses); otherwise NaN.
+            weight set, exact per-agent best responses); otherwise NaN. With
+            two games per update each equilibrium is certified in its own
+            game (``games_kkt``, ``games_gap``) and ``kkt``, ``gap`` are the
+            maxima over the two.
         """
         if not self.done:
             raise RuntimeError(f"the run is at plant step {self.k} of {self.n_steps}")
@@ -280,28 +446,54 @@ class SteppedRun:
         J = self._J.copy()
         kkt = np.full(M, np.nan)
         gap = np.full(M, np.nan)
-        if certify:
-            S = self._X0s @ s.game.Phi.T
-            R = s.scenario.offset * self._Sig
-            for w in np.unique(self._wars):
-                rows = np.flatnonzero(self._wars == w)
-                g = self._weighted(float(w))
-                J[rows], kkt[rows], gap[rows] = g.certify_batch(
-                    self._Us[rows], S[rows], R[rows], self._Bs[rows])
+        if certify and not self.dual:
+            J, kkt, gap = certify_grouped(
+                lambda key: self._weighted(key[0]), self._wars, self._Us,
+                self._X0s @ s.game.Phi.T, s.scenario.offset * self._Sig, self._Bs)
         xs = self._xs.copy()
         tau = s.params.K_T * (xs[:, 0] - xs[:, 2])
         t = np.arange(1, N + 1) * s.mpc.sim_dt
         out = RunResult(t, xs, self._Xs.copy(), tau, np.repeat(self._ui, self.spu, axis=0),
                         np.arange(M) * s.mpc.dt, J, kkt, gap, self._resid.copy(),
                         self._stime.copy(), self._Us.copy(), self._wars.copy())
+        if self.dual:
+            self._dual_result(out, certify)
         out.metrics = metrics(s, out, self.w_H)
         return out
 
+    def _dual_result(self, out: RunResult, certify: bool) -> None:
+        """Fill a two-game run's automation game, belief, observer trace and certificates."""
+        s, M = self.setup, self.n_updates
+        out.U_automation = self._Usa.copy()
+        if self.belief:
+            out.w_HR_belief = self._wbel.copy()
+        if self.observer is not None:
+            tr = self.observer.trace()
+            out.x_hat, out.theta_H_hat = tr.x_hat.copy(), tr.theta_H_hat.copy()
+            out.nees, out.nis_state = tr.nees.copy(), tr.nis.copy()
+            out.tau_meas = tr.tau_meas.copy()
+        if not certify:
+            return
+        R, Phi = s.scenario.offset * self._Sig, s.game.Phi
+        # the human's game: true state, true weights
+        Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
+                                      self._Us, self._X0s @ Phi.T, R, self._Bs)
+        # the automation's game: at x-hat, with its belief about the human
+        bel = self._wbel if self.belief else np.zeros(M)
+        Ja, ka, ga = certify_grouped(
+            lambda key: self._automation_game(key[0], key[1] if self.belief else None),
+            np.column_stack([self._wars, bel]), self._Usa, self._X0h @ Phi.T, R, self._Bsa)
+        out.J[:, 0], out.J[:, 1] = Jh[:, 0], Ja[:, 1]
+        kk, gg = np.column_stack([kh, ka]), np.column_stack([gh, ga])
+        out.games_kkt, out.games_gap = kk, gg
+        out.kkt, out.gap = kk.max(axis=1), gg.max(axis=1)
+
 
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSolver,
-        plant: str = "linear", certify: bool = True, policy: Any = None,
+        plant: str = "linear", certify: bool = True, policy: Policy | None = None,
         progress: Callable[[int, int], None] | None = None,
-        x0: np.ndarray | None = None, accept: frozenset[Status] | None = None) -> RunResult:
+        x0: np.ndarray | None = None, accept: frozenset[Status] | None = None,
+        observer: Observer | None = None, automation_game: str | None = None) -> RunResult:
     """One closed-loop run of the obstacle scenario.
 
     Parameters
@@ -320,10 +512,17 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
     certify
         Compute every update's KKT residual and Nash gap (batched after the run).
     policy
-        None (fixed weights) or an object with ``decide(k, info) -> w_AR``,
-        called every ``adapt.hold_steps`` plant steps; ``info`` holds the
-        state ``x``, position ``X``, the window's ``tau_T``, the current
-        ``w_AR``, the human's ``w_hr`` and the ``setup``.
+        None (fixed weights) or a :class:`~hsc_verify.sim.observer.Policy`:
+        ``reset()`` (when it has one) at the start, then ``decide(k, info)``
+        every ``adapt.hold_steps`` plant steps, returning the new w_AR or a
+        :class:`~hsc_verify.sim.observer.Decision`. ``info`` holds ``x`` (what
+        the automation knows of the state: x-hat with an observer), the
+        position ``X``, ``tau_T`` (the window's torque readings, measured with
+        an observer), the current ``w_AR``, the ``window``
+        (:class:`~hsc_verify.sim.result.Window`: its start state estimate and
+        torque reading, path terms, applied moves), the current
+        ``w_HR_belief``, the ``setup``, and the human's true ``w_hr``, which no
+        deployable policy reads (only the clairvoyant reference).
     progress
         Called as ``progress(done, total)`` after each update.
     x0
@@ -332,6 +531,9 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         The solver statuses an update may end with (see :class:`SteppedRun`);
         the paper's 5-sweep IBR needs
         :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`.
+    observer, automation_game
+        The automation's state estimator and what its game assumes about the
+        human (see :class:`SteppedRun`).
 
     Raises
     ------
@@ -339,20 +541,26 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         When an update's solve fails or ends with a status not accepted (names
         the update and the cause).
     """
-    sr = SteppedRun(setup, solver, plant, weighted=setup.weighted, accept=accept)
+    sr = SteppedRun(setup, solver, plant, weighted=setup.weighted, accept=accept,
+                    observer=observer, automation_game=automation_game)
     sr.reset(w_hr, w_ar, x0)
+    decisions: list[tuple[int, Decision]] = []
     if policy is None:
         sr.advance(sr.n_steps, progress=progress)
     else:
+        reset = getattr(policy, "reset", None)  # optional: plain decide() objects are policies
+        if callable(reset):
+            reset()
         hold = setup.cfg["adapt.hold_steps"]
         win = sr.advance(hold, progress=progress)
         while not sr.done:
-            assert sr.w_H is not None
-            w = float(policy.decide(sr.k, {"x": sr.x, "X": sr.X, "tau_T": win.tau_T,
-                                           "w_AR": sr.w_AR, "w_hr": sr.w_H.w_R,
-                                           "setup": setup}))
-            win = sr.advance(hold, w, progress)
-    return sr.result(certify)
+            d = policy.decide(sr.k, sr.decision_info(win))
+            dec = d if isinstance(d, Decision) else Decision(float(d))
+            decisions.append((sr.k, dec))
+            win = sr.advance(hold, dec.w_AR, progress, dec.w_HR_belief)
+    out = sr.result(certify)
+    out.decisions = decisions
+    return out
 
 
 def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateData]:
@@ -368,14 +576,17 @@ def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateDa
 
 
 def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float, solver: str = "exact",
-             plant: str = "linear", certify: bool = True, policy: Any = None,
-             accept: frozenset[Status] | None = None) -> RunResult:
+             plant: str = "linear", certify: bool = True, policy: Policy | None = None,
+             accept: frozenset[Status] | None = None,
+             observer: Observer | None = None) -> RunResult:
     """Build the mode's model and run once (convenience for scripts).
 
     ``solver`` is a name of :data:`hsc_verify.solvers.SOLVERS`; the other
     arguments are those of :func:`run` (``accept=paper_accept("ibr")`` runs
-    the paper's IBR procedure).
+    the paper's IBR procedure). The observer is not built here (``sim`` sits
+    below ``estimate``): :func:`hsc_verify.simulate` builds it from
+    ``estimation.enabled``.
     """
     setup = Setup.build(cfg, mode)
     return run(setup, w_hr, w_ar, make_solver(solver, cfg), plant, certify, policy,
-               accept=accept)
+               accept=accept, observer=observer)

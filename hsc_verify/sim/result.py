@@ -17,9 +17,13 @@ from ..plant.linear import IY
 from ..scenario.obstacle import clearance_metrics, preferred_path
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from ..game.potential import WeightedGame
+    from .observer import Decision
     from .setup import Setup
 
-__all__ = ["RunResult", "Window", "finite_or_none", "metrics"]
+__all__ = ["RunResult", "Window", "certify_grouped", "finite_or_none", "metrics"]
 
 
 @dataclass
@@ -55,6 +59,31 @@ class RunResult:
         (M,) automation weight in force at each update.
     metrics
         The metrics of :func:`metrics`.
+    x_hat, theta_H_hat, nees, nis_state, tau_meas
+        With an observer (estimation.md; else None): (N, NX) the automation's
+        state estimates, (N,) its estimates of the human's intent angle (rad),
+        (N,) the NEES of [x, theta_H] against the truth with the filter's
+        covariance (9 dof), (N,) the NIS of the 6 measurements, and (N,) the
+        torque-sensor readings (N m), after each plant step.
+    U_automation
+        (M, 2 N_c) the equilibrium of the automation's own game (at x-hat,
+        with its belief about the human) whose automation part it applied,
+        when it differs from the human's game (an observer or the ``belief``
+        game); else None and both moves come from ``U``. ``U`` is then the
+        equilibrium of the human's game (true state, true weights), whose
+        human part the human applied.
+    w_HR_belief
+        (M,) the human's w_HR assumed in the automation's game at each update
+        (``automation_game = "belief"``; else None).
+    games_kkt, games_gap
+        (M, 2) the certificates of the two games [human's game, automation's
+        game] when there are two (else None); ``kkt`` and ``gap`` are then
+        their maxima, so ``gap`` <= tolerance says that each applied move is
+        the first move of an equilibrium of its own agent's game. ``J`` then
+        holds each agent's equilibrium cost in its own game: J_H* of the
+        human's game and J_A* of the automation's game.
+    decisions
+        (k, Decision) of every policy decision, in order.
     """
 
     t: np.ndarray
@@ -71,6 +100,16 @@ class RunResult:
     U: np.ndarray
     w_AR: np.ndarray
     metrics: dict[str, Any] = field(default_factory=dict)
+    x_hat: np.ndarray | None = None
+    theta_H_hat: np.ndarray | None = None
+    nees: np.ndarray | None = None
+    nis_state: np.ndarray | None = None
+    tau_meas: np.ndarray | None = None
+    U_automation: np.ndarray | None = None
+    w_HR_belief: np.ndarray | None = None
+    games_kkt: np.ndarray | None = None
+    games_gap: np.ndarray | None = None
+    decisions: list[tuple[int, Decision]] = field(default_factory=list)
 
     @property
     def y(self) -> np.ndarray:
@@ -94,6 +133,22 @@ class Window:
         (n_updates, 2) equilibrium costs J_H*, J_A* of the window's updates.
     w_AR
         The automation's weight in force during the window.
+    tau_meas
+        (k1 - k0,) the automation's torque readings (``tau_T`` itself without
+        an observer), N m.
+    x_start
+        (NX,) what the automation knows of the state at plant step k0: its
+        estimate x-hat (the true state without an observer).
+    tau_start
+        The torque reading at plant step k0 (exact without an observer; at
+        k0 = 0 that of ``x_start``), N m.
+    SG
+        (n, 2 N_c) path terms sigma_j' G of the window's n updates.
+    moves
+        (n, 2) applied intents [theta_H, theta_A] of the window's updates, rad.
+    w_HR_belief
+        The human's w_HR in the automation's game during the window (None:
+        complete information).
     """
 
     k0: int
@@ -102,6 +157,33 @@ class Window:
     tau_T: np.ndarray
     J: np.ndarray
     w_AR: float
+    tau_meas: np.ndarray | None = None
+    x_start: np.ndarray | None = None
+    tau_start: float = math.nan
+    SG: np.ndarray | None = None
+    moves: np.ndarray | None = None
+    w_HR_belief: float | None = None
+
+
+def certify_grouped(game_of: Callable[[tuple[float, ...]], WeightedGame], keys: np.ndarray,
+                     U: np.ndarray, S: np.ndarray, R: np.ndarray, B: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Costs (M, 2), KKT residuals (M,) and Nash gaps (M,) of M updates.
+
+    Batched per group of updates with equal ``keys`` (M,) or (M, k) (one
+    weighted game per group, ``game_of(key)``), in ascending order of the keys;
+    U, S, R, B are the candidates, free responses, left paths and right-hand
+    sides of :meth:`~hsc_verify.game.potential.WeightedGame.certify_batch`.
+    """
+    M = U.shape[0]
+    J, kkt, gap = np.empty((M, 2)), np.empty(M), np.empty(M)
+    uniq, inv = np.unique(np.asarray(keys, float).reshape(M, -1), axis=0, return_inverse=True)
+    inv = np.asarray(inv).reshape(-1)
+    for g, key in enumerate(uniq):
+        rows = np.flatnonzero(inv == g)
+        J[rows], kkt[rows], gap[rows] = game_of(tuple(float(v) for v in key)).certify_batch(
+            U[rows], S[rows], R[rows], B[rows])
+    return J, kkt, gap
 
 
 def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
@@ -131,6 +213,11 @@ def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
     m["int_abs_tau_t"] = float(np.sum(np.abs(tau)) * setup.mpc.sim_dt)
     rbar = preferred_path(sc, r.X, w_H.w_R, w_H.w_L)
     m["rms_lat_err_human"] = float(np.sqrt(np.mean((r.y - rbar) ** 2)))
+    if r.x_hat is not None:
+        assert r.nees is not None and r.nis_state is not None
+        m["mean_nees"] = float(np.mean(r.nees))
+        m["mean_nis_state"] = float(np.mean(r.nis_state))
+        m["max_abs_y_error"] = float(np.max(np.abs(r.x_hat[:, IY] - r.y)))
     return m
 
 

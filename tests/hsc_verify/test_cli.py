@@ -167,3 +167,56 @@ def test_help_exits_zero(capsys: pytest.CaptureFixture[str]) -> None:
     for opt in ("--mode", "--w-hr", "--w-ar", "--solver", "--plant", "--policy", "--json",
                 "--config", "--set"):
         assert opt in out
+
+
+# ------------------------------------------------------------ estimation and policies
+EST = ["--set", "estimation.enabled=true"]
+FIG10 = ["simulate", "--mode", "assistive", "--w-hr", "0.2", "--w-ar", "0.8", "--json"]
+
+
+def test_simulate_with_estimation_is_seeded(capsys: pytest.CaptureFixture[str]) -> None:
+    """estimation.md: the sensors are seeded; --seed overrides sensors.seed."""
+    runs = {}
+    for seed in ("3", "3", "4"):
+        status, out, err = _main([*FIG10, *EST, "--seed", seed], capsys)
+        assert status == 0, err
+        runs.setdefault(seed, []).append(check_json_object(out))
+    a, b = runs["3"]
+    c = runs["4"][0]
+    assert a == b and a["estimation"] is True and a["sensor_seed"] == 3
+    assert a["automation_game"] == "true" and a["sensor_noise"] is True
+    assert a["mean_nees"] != c["mean_nees"]
+    for k in ("mean_nees", "mean_nis_state", "max_abs_y_error"):
+        assert np.isfinite(a[k]) and a[k] > 0
+    _, out, _ = _main([*FIG10, *EST, "--set", "sensors.seed=3"], capsys)
+    assert check_json_object(out) == a
+
+
+def test_simulate_estimation_disabled_ignores_the_seed(capsys: pytest.CaptureFixture[str]
+                                                      ) -> None:
+    _, plain, _ = _main(FIG10, capsys)
+    _, seeded, _ = _main([*FIG10, "--seed", "9"], capsys)
+    assert plain == seeded and "mean_nees" not in json.loads(plain)
+
+
+@pytest.mark.parametrize("policy", ["bisection", "clairvoyant", "infer"])
+def test_simulate_new_policies(policy: str, capsys: pytest.CaptureFixture[str]) -> None:
+    status, out, err = _main([*FIG10, "--policy", policy, *EST,
+                              "--set", "estimation.automation_game=belief"], capsys)
+    assert status == 0, err
+    obj = check_json_object(out)
+    assert obj["policy"] == policy and obj["automation_game"] == "belief"
+    if policy == "clairvoyant":
+        assert obj["policy_label"] == "clairvoyant reference (reads w_HR; not deployable)"
+        assert obj["final_w_AR"] == 0.2
+    else:
+        assert "policy_label" not in obj
+    # in the belief game every deployable policy runs with the intent filter
+    assert ("w_hr_estimate" in obj) == (policy != "clairvoyant")
+
+
+def test_simulate_refuses_a_bad_seed(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as e:
+        cli_module.main([*FIG10, "--seed", "-1"])
+    assert e.value.code == 2
+    assert "--seed" in capsys.readouterr().err

@@ -646,7 +646,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "plant.road_torque": ("none", "trail"),
     "plant.tyre": ("fiala", "linear"),
     "scenario.name": ("obstacle",),
-    "adapt.policy": ("fixed", "rule", "ddpg"),
+    "adapt.policy": ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"),
     "estimation.automation_game": ("true", "belief"),  # estimation.md (TOML's bare true too)
     "estimation.point": ("hybrid", "mean", "map"),
 }
