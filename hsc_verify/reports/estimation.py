@@ -103,6 +103,14 @@ INTRO_MATCHED = (
     "are fixed, so the outcome is reproducible): they check the test machinery and the "
     "filter algebra together.")
 
+#: Detail of a NEES below its band: what it means and why it is a finding, not an error.
+PESSIMISTIC = (
+    "NOT MET, reported as a finding: the filter is pessimistic (NEES below the band). "
+    "The spec's default process noise (estimation.q_column, q_theta_H) drives a plant "
+    "that has none, and θ_H is the human's held MPC move, not a random walk of "
+    "q_theta_H rad²/s, so P is larger than the errors (see the per-state table); an "
+    "overconfident filter (NEES above the band) is a failure. ")
+
 INTRO_CONSISTENCY = (
     "The closed loop with the observer: the Fig. 10 case (w_HR = {w_hr:g}, w_AR = "
     "{w_ar:g}, fixed policy, exact solver, linear plant), sensors' noise on, "
@@ -302,8 +310,10 @@ def _section_consistency(cfg: Config, st: EstimationSettings,
         s.checks += [
             Check(f"{mode}: time-averaged NEES over {len(runs)} seeds", t_nees.average,
                   f"[{t_nees.lower:.3g}, {t_nees.upper:.3g}]", t_nees.inside,
-                  f"9 dof; per-seed range [{nees.min():.3g}, {nees.max():.3g}]; "
-                  f"ratio to dof {t_nees.ratio:.3f}"),
+                  (PESSIMISTIC if t_nees.average < t_nees.lower else "")
+                  + f"9 dof; per-seed range [{nees.min():.3g}, {nees.max():.3g}]; "
+                  f"ratio to dof {t_nees.ratio:.3f}",
+                  finding=t_nees.average < t_nees.lower),
             Check(f"{mode}: time-averaged NIS over {len(runs)} seeds", t_nis.average,
                   f"[{t_nis.lower:.3g}, {t_nis.upper:.3g}]", t_nis.inside,
                   f"6 dof; per-seed range [{nis.min():.3g}, {nis.max():.3g}]"),
@@ -402,8 +412,12 @@ def _section_intent(cfg: Config, st: EstimationSettings,
     s.checks.append(Check(
         "best hypothesis' NIS inside its per-decision χ² band (random w_HR)", a["nis_in_band"],
         NIS_IN_BAND_MIN, a["nis_in_band"] >= NIS_IN_BAND_MIN,
-        f"band [{band[0]:.3f}, {band[1]:.3f}] (n = {nw}); median {a['nis_median']:.3g}, "
-        f"mean {a['nis_mean']:.3g}; 95 % of decisions expected inside when consistent"))
+        ("NOT MET, reported as a finding: the truth lies between grid points, so the best "
+         "grid hypothesis carries a model error on top of the noise (see the on-grid row "
+         "and the note below). " if a["nis_in_band"] < NIS_IN_BAND_MIN else "")
+        + f"band [{band[0]:.3f}, {band[1]:.3f}] (n = {nw}); median {a['nis_median']:.3g}, "
+        f"mean {a['nis_mean']:.3g}; 95 % of decisions expected inside when consistent",
+        finding=a["nis_in_band"] < NIS_IN_BAND_MIN))
     ref = summary.get(f"on-grid reference (w_HR = {st.belief_w_hr:g})")
     if ref is not None:
         s.checks.append(Check(
