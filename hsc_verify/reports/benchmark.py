@@ -3,8 +3,12 @@
 Per update: the fast exact solver, a fresh Clarabel solve of the potential QP,
 one IBR sweep, one C/GMRES update; per whole default run (linear plant, 450
 bounded updates, 4,500 plant steps, the mode's model already built) with each
-solver. Medians over repeats, with ratios. Machines here are noisy: compare
-figures from one run only.
+solver. Per whole run with an adaptation policy (exact solver, no
+certificates, decisions every ``adapt.hold_steps``): ``fixed`` against
+``infer`` (the intent filter's replay of every window for all hypotheses, its
+window model already built), with their ratio (target <= 10). Medians over
+repeats, with ratios. Machines here are noisy: compare figures from one run
+only.
 """
 
 from __future__ import annotations
@@ -36,6 +40,39 @@ def _median_time(fn, repeat: int) -> tuple[float, list[float]]:
     return float(np.median(ts)), ts
 
 
+def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
+                ) -> tuple[dict[str, float], dict[str, float]]:
+    """Median seconds of a whole run with the ``fixed`` and with the ``infer`` policy.
+
+    Exact solver, no certificates, estimation off (infer then filters the
+    exact tau_T). *warm*: on the same built model, each policy built once and
+    run once untimed first (its window model and the weighted games of the
+    weights it chooses are then cached, as the solver's factorisations are
+    for the other runs); *cold*: a fresh model and policy for every timed run
+    (every cache empty: model, weighted games, window model).
+
+    Returns
+    -------
+    (warm, cold)
+        {policy name: median seconds}.
+    """
+    from ..adapt.policies import make_policy
+
+    warm: dict[str, float] = {}
+    cold: dict[str, float] = {}
+    for name in ("fixed", "infer"):
+        pol = make_policy(name, cfg)
+        run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False, policy=pol)
+        warm[name], _ = _median_time(
+            lambda p=pol: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False,
+                              policy=p), repeat)
+        cold[name], _ = _median_time(
+            lambda n=name: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
+                               make_solver("exact", cfg), certify=False,
+                               policy=make_policy(n, cfg)), repeat)
+    return warm, cold
+
+
 def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
                   mode: str = "neutral", w_hr: float = 0.2, w_ar: float = 0.8) -> int:
     """Measure and print the JSON; return 0."""
@@ -57,6 +94,11 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
                                accept=paper_accept(n)), rr)
     res["run_s"] = runs
     res["run_ratio_clarabel_over_exact"] = runs["clarabel"] / runs["exact"]
+    warm, cold = policy_runs(cfg, setup, w_hr, w_ar, repeat)
+    res["policy_run_s"] = warm
+    res["run_ratio_infer_over_fixed"] = warm["infer"] / warm["fixed"]
+    res["policy_run_cold_s"] = cold
+    res["run_ratio_infer_over_fixed_cold"] = cold["infer"] / cold["fixed"]
     # per-update timings along the reference trajectory's updates
     wg = setup.weighted(setup.human(w_hr), setup.automation(w_ar))
     upd = run_update_data(setup, ref, 5)
@@ -98,6 +140,8 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
         "cgmres_le_0.3_clarabel": per["cgmres"] <= 0.3 * per["clarabel"],
         "cgmres_le_0.3_clarabel_internal":
             per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
+        "infer_run_le_10x_fixed": res["run_ratio_infer_over_fixed"] <= 10.0,
+        "infer_run_le_10x_fixed_cold": res["run_ratio_infer_over_fixed_cold"] <= 10.0,
     }
     text = json.dumps(res, indent=1)
     sys.stdout.write(text + "\n")

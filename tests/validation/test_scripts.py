@@ -56,4 +56,8 @@ def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
         assert res["run_s"][key] > 0, key
     for key in ("exact_warm", "exact_cold", "clarabel", "ibr_one_sweep", "cgmres"):
         assert res["update_s"][key] > 0, key
+    for part in ("policy_run_s", "policy_run_cold_s"):  # infer against fixed, same process
+        assert res[part]["fixed"] > 0 and res[part]["infer"] > 0, part
+    assert res["run_ratio_infer_over_fixed"] == pytest.approx(
+        res["policy_run_s"]["infer"] / res["policy_run_s"]["fixed"])
     assert set(res["targets"]) and all(isinstance(v, bool) for v in res["targets"].values())

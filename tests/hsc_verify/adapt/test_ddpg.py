@@ -301,7 +301,8 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
     side = json.loads((out / "policy.json").read_text())
     assert side["episodes_done"] == 3 and side["settings"]["seed"] == 2
     ev = tmp_path / "ev"
-    e = subprocess.Popen([str(cli), "evaluate", "--checkpoint", str(out), "--out", str(ev)],
+    e = subprocess.Popen([str(cli), "evaluate", "--checkpoint", str(out), "--out", str(ev),
+                          "--seeds", "0", "--humans", "0.2"],  # the full paper part
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # resume (while the evaluation of the 3-episode checkpoint runs)
     p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "5", "--seed", "2",
@@ -322,10 +323,12 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
     _, se = e.communicate(timeout=300)
     assert e.returncode == 0, se
     for f in ("evaluation.json", "evaluation.md", "fig9_neutral.png", "fig10.png",
-              "fig10_mirrored.png", "held_out.png"):
+              "fig10_mirrored.png", "held_out.png", "ratio_heatmap.png", "w_AR_traces.png"):
         assert (ev / f).is_file(), f
     res = json.loads((ev / "evaluation.json").read_text())
-    assert {r["policy"] for r in res["rows"]} == {"fixed", "rule", "ddpg", "agree"}
+    assert {r["policy"] for r in res["rows"]} == {"fixed", "rule", "ddpg", "agreement"}
+    assert {r["policy"] for r in res["standard"]["rows"]} == {
+        "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"}
     assert res["checkpoint"]["episodes_done"] == 3
 
 
@@ -344,18 +347,51 @@ def _close(a, b, rtol: float = 1e-6, atol: float = 1e-9) -> bool:
     return abs(a - b) <= atol + rtol * abs(b)
 
 
+def _same_rows(new: list[dict], old: list[dict]) -> None:
+    assert len(new) == len(old)
+    for a, b in zip(new, old, strict=True):
+        for k, v in b.items():
+            assert _close(a[k], v), (b.get("group"), b["mode"], b["w_hr"], b["policy"],
+                                     b.get("game"), b.get("seed"), k, a[k], v)
+
+
 @needs_default
 def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
-    from hsc_verify.reports.evaluate import evaluate
+    """Re-run the committed evaluation: the paper part and the noise-off standard set in
+    full, the noise-on set for the first committed seed of the Fig. 10 cases."""
+    from hsc_verify.reports.evaluate import (
+        COLUMNS,
+        EvaluateSettings,
+        Spec,
+        case_seeds,
+        evaluate,
+        run_task,
+    )
 
     committed = json.loads(COMMITTED_EVAL.read_text())
-    res = evaluate(cfg, default_checkpoint(), tmp_path / "ev")
+    st = EvaluateSettings(n_seeds=0)
+    res = evaluate(cfg, default_checkpoint(), tmp_path / "ev", settings=st)
     assert res["checkpoint"]["sha256"] == committed["checkpoint"]["sha256"]
-    assert len(res["rows"]) == len(committed["rows"])
-    for new, old in zip(res["rows"], committed["rows"], strict=True):
-        for k, v in old.items():
-            assert _close(new[k], v), (old["group"], old["mode"], old["policy"], k, new[k], v)
+    _same_rows(res["rows"], committed["rows"])
     assert [c["holds"] for c in res["claims"]] == [c["holds"] for c in committed["claims"]]
+    _same_rows(res["standard"]["rows"], committed["standard"]["rows"])
+    for key, s in committed["standard"]["summary"].items():
+        for k in ("geomean_ratio", "max_ratio", "collisions"):
+            assert _close(res["standard"]["summary"][key][k], s[k]), (key, k)
+    old = {c["id"]: c for c in committed["acceptance"]}
+    for c in res["acceptance"]:
+        if ".noise." not in c["id"]:  # the noise-on claims need the committed seeds
+            assert _close(c["measured"], old[c["id"]]["measured"]), c["id"]
+            assert c["holds"] == old[c["id"]]["holds"], c["id"]
+    # noise on: the committed seeds are the documented generator's; re-run the first
+    nz = committed["noise"]
+    for mode in ("assistive", "neutral", "active_safety"):
+        seeds = case_seeds(nz["base_seed"], mode, 0.2, nz["n_seeds"])
+        rows = [r for r in nz["rows"] if r["mode"] == mode and r["w_hr"] == 0.2]
+        assert list(dict.fromkeys(r["seed"] for r in rows)) == seeds
+        specs = [Spec(mode, 0.2, 0.8, p, g, seeds[0]) for p, g in COLUMNS]
+        again = [row for row, _ in run_task(dict(cfg.values), None, specs)]
+        _same_rows(again, [r for r in rows if r["seed"] == seeds[0]])
 
 
 @needs_default

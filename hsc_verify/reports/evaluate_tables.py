@@ -1,0 +1,436 @@
+"""The tables and claims of ``hsc-verify evaluate`` (adaptation.md, "Evaluation").
+
+From the rows of :mod:`hsc_verify.reports.evaluate` (one per run) this module
+builds, with no simulation of its own:
+
+- the standard set's noise-off table (:func:`standard_table`): per case and
+  column (policy, automation_game) the collision, the clearance, ∫|τ_T| dt
+  and its ratio to the clairvoyant reference of the same case and game; per
+  column the geometric mean and the maximum of the ratio over the ranked
+  cases;
+- the noise-on table (:func:`noise_table`): the same as means over the seeds
+  with 95 % t-intervals; the ratio of a run is taken to the clairvoyant run
+  with the *same seed* (paired), then averaged; per column the geometric
+  mean over the ranked cases is computed per seed index j (the j-th seed of
+  every case: G_j = geomean over cases of ratio(case, seed j)) and reported
+  as the mean of G_j with its t-interval; the maximum is the largest
+  case-mean ratio;
+- the acceptance claims of the intent filter (:func:`acceptance_claims`) and
+  the paper's claims about the learned policy (:func:`paper_claims`), each
+  with the measured value, the bound and the verdict.
+
+The helpers :func:`ratio`, :func:`geomean` and :func:`t_interval` are the only
+arithmetic; the tests check them against hand-computed values.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..params import MODES
+
+__all__ = [
+    "ACCEPTANCE",
+    "acceptance_claims",
+    "column_key",
+    "column_label",
+    "geomean",
+    "noise_table",
+    "paper_claims",
+    "ratio",
+    "standard_table",
+    "t_interval",
+]
+
+#: Confidence level of the intervals over seeds.
+LEVEL = 0.95
+#: Relative slack of "never worse than bisection" (equal runs differ by rounding only).
+TIE_RTOL = 1e-9
+#: The bounds of the acceptance (issue 10): id -> (bound, kind, text).
+#: ``kind`` is ``acceptance`` (required), ``aim`` (reported beside) or
+#: ``extension`` (this evaluation's own: the same bound on more cases).
+ACCEPTANCE: dict[str, tuple[float, str, str]] = {
+    "infer.off.geomean": (1.15, "acceptance", "infer, noise off, complete information: "
+                          "geometric mean of the ratio over the ranked cases"),
+    "infer.off.max": (2.0, "acceptance", "infer, noise off, complete information: maximum "
+                      "of the ratio over the ranked cases"),
+    "infer.fig10.neutral": (1.4, "acceptance", "infer, Fig. 10 case neutral (w_HR = 0.2, "
+                            "w_AR0 = 0.8): ratio"),
+    "infer.fig10.active_safety": (1.03, "acceptance", "infer, Fig. 10 case active_safety: "
+                                  "ratio"),
+    "infer.fig10.assistive": (1.03, "acceptance", "infer, Fig. 10 case assistive: ratio"),
+    "infer.mirrored.neutral": (1.4, "extension", "infer, mirrored Fig. 10 case neutral "
+                               "(w_HR = 0.8, w_AR0 = 0.2): ratio"),
+    "infer.mirrored.active_safety": (1.03, "extension", "infer, mirrored case active_safety: "
+                                     "ratio"),
+    "infer.mirrored.assistive": (1.03, "extension", "infer, mirrored case assistive: ratio"),
+    "infer.vs_bisection": (1.0, "acceptance", "infer never worse than bisection: maximum over "
+                           "the ranked cases of ∫|τ_T| infer / ∫|τ_T| bisection"),
+    "infer.no_extra_collision": (0.0, "acceptance", "infer collides nowhere agreement does "
+                                 "not (noise off, all cases): cases where it does"),
+    "infer.noise.geomean": (1.2, "acceptance", "infer, noise on, complete information: "
+                            "geometric mean of the ratio (mean over seeds)"),
+    "infer.noise.no_extra_collision": (0.0, "extension", "infer, noise on: runs that collide "
+                                       "where agreement with the same seed does not"),
+    "infer.belief.off.geomean": (1.3, "aim", "infer, belief game, noise off: geometric mean "
+                                 "of the ratio (to the clairvoyant in the belief game)"),
+    "infer.belief.noise.geomean": (1.3, "aim", "infer, belief game, noise on: geometric mean "
+                                   "of the ratio (mean over seeds)"),
+}
+
+
+# ------------------------------------------------------------------ helpers
+def ratio(value: float, reference: float) -> float:
+    """value / reference (inf for a zero reference and a positive value, NaN for 0/0)."""
+    if reference == 0.0:
+        return math.nan if value == 0.0 else math.inf
+    return float(value) / float(reference)
+
+
+def geomean(values: Sequence[float]) -> float:
+    """Geometric mean of positive numbers, exp(mean(log v)) (NaN for none)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0:
+        return math.nan
+    with np.errstate(divide="ignore"):
+        return float(np.exp(np.mean(np.log(v))))
+
+
+def t_interval(values: Sequence[float], level: float = LEVEL) -> tuple[float, float, float]:
+    """Mean and two-sided Student-t confidence interval of the mean.
+
+    mean ± t_{(1+level)/2, n-1} s / sqrt(n), s the sample standard deviation
+    (ddof = 1). With one value the interval is (NaN, NaN).
+
+    Returns
+    -------
+    (mean, lo, hi)
+    """
+    from scipy import stats
+
+    v = np.asarray(values, dtype=float)
+    n = v.size
+    if n == 0:
+        return math.nan, math.nan, math.nan
+    m = float(np.mean(v))
+    if n < 2:
+        return m, math.nan, math.nan
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1) * np.std(v, ddof=1) / math.sqrt(n))
+    return m, m - half, m + half
+
+
+def column_key(policy: str, game: str) -> str:
+    """The key of a column in the JSON: ``policy|game``."""
+    return f"{policy}|{game}"
+
+
+def column_label(policy: str, game: str, labels: Mapping[str, str]) -> str:
+    """A column's name in tables and figures (the clairvoyant's full label)."""
+    name = "agreement (w_AR = w_HR from the start)" if policy == "agreement" \
+        else labels.get(policy, policy)
+    return name + (", belief game" if game == "belief" else "")
+
+
+def _reference(policy: str, game: str, columns: Sequence[tuple[str, str]]) -> str:
+    """The clairvoyant column a column is compared with (same game when it is run)."""
+    return column_key("clairvoyant", game if ("clairvoyant", game) in columns else "true")
+
+
+def _ranked(w_hr: float, unranked: Sequence[float]) -> bool:
+    return not any(math.isclose(w_hr, u, abs_tol=1e-12) for u in unranked)
+
+
+def _cases(rows: Sequence[Mapping[str, Any]]) -> list[tuple[str, float, float]]:
+    seen: dict[tuple[str, float, float], None] = {}
+    for r in rows:
+        if r["policy"] != "agreement":
+            seen[(r["mode"], r["w_hr"], r["w_ar0"])] = None
+    return list(seen)
+
+
+def _index(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[Any, ...], Mapping[str, Any]]:
+    """(mode, w_HR, column key, seed) -> row (the agreement row under its case's w_AR0)."""
+    return {(r["mode"], r["w_hr"], column_key(r["policy"], r["game"]), r.get("seed")): r
+            for r in rows}
+
+
+# ------------------------------------------------------------------- tables
+def standard_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str]],
+                   unranked: Sequence[float]) -> dict[str, Any]:
+    """The noise-off table of the standard set and its per-column summary.
+
+    Parameters
+    ----------
+    rows
+        One row per run (keys ``mode, w_hr, w_ar0, policy, game, collision,
+        min_clearance, int_abs_tau_t``), every column of every case.
+    columns
+        (policy, game) of the columns; the clairvoyant ones are the references.
+    unranked
+        w_HR of the cases reported but not ranked.
+
+    Returns
+    -------
+    dict
+        ``table``: per case {mode, w_hr, w_ar0, ranked, cells: {column key:
+        {collision, min_clearance, int_abs_tau_t, ratio}}}; ``summary``: per
+        column {geomean_ratio, max_ratio, max_case, n_ranked, collisions,
+        collisions_where_agreement_does_not}.
+    """
+    idx = _index(rows)
+    table = []
+    for mode, w_hr, w_ar0 in _cases(rows):
+        cells: dict[str, Any] = {}
+        for p, g in columns:
+            r = idx[(mode, w_hr, column_key(p, g), None)]
+            ref = idx[(mode, w_hr, _reference(p, g, columns), None)]
+            cells[column_key(p, g)] = {
+                "collision": bool(r["collision"]), "min_clearance": r["min_clearance"],
+                "int_abs_tau_t": r["int_abs_tau_t"],
+                "ratio": ratio(r["int_abs_tau_t"], ref["int_abs_tau_t"])}
+        table.append({"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0,
+                      "ranked": _ranked(w_hr, unranked), "cells": cells})
+    summary = {}
+    for p, g in columns:
+        ck = column_key(p, g)
+        ranked = [c for c in table if c["ranked"]]
+        rs = [c["cells"][ck]["ratio"] for c in ranked]
+        worst = max(ranked, key=lambda c: c["cells"][ck]["ratio"]) if ranked else None
+        agree = column_key("agreement", "true")
+        extra = [[c["mode"], c["w_hr"]] for c in table if c["cells"][ck]["collision"]
+                 and agree in c["cells"] and not c["cells"][agree]["collision"]]
+        summary[ck] = {"geomean_ratio": geomean(rs), "max_ratio": max(rs) if rs else math.nan,
+                       "max_case": None if worst is None else [worst["mode"], worst["w_hr"]],
+                       "n_ranked": len(rs),
+                       "collisions": sum(c["cells"][ck]["collision"] for c in table),
+                       "collisions_where_agreement_does_not": extra}
+    return {"table": table, "summary": summary}
+
+
+def _stats(v: Sequence[float]) -> dict[str, float]:
+    m, lo, hi = t_interval(v)
+    return {"mean": m, "lo": lo, "hi": hi}
+
+
+def noise_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str]],
+                unranked: Sequence[float]) -> dict[str, Any]:
+    """The noise-on table: means over seeds with 95 % t-intervals, paired ratios.
+
+    Parameters
+    ----------
+    rows
+        One row per run with its ``seed``; every column of every case has
+        the same seeds.
+    columns, unranked
+        As in :func:`standard_table`.
+
+    Returns
+    -------
+    dict
+        ``table``: per case {mode, w_hr, w_ar0, ranked, seeds, cells: {column
+        key: {int_abs_tau_t, ratio, min_clearance: {mean, lo, hi}, ratios
+        (per seed), collisions (count), n}}}; ``summary``: per column
+        {geomean_ratio: {mean, lo, hi} of the per-seed-index geometric means
+        G_j, geomean_per_seed: [G_j], max_ratio (the largest case-mean
+        ratio), max_case, collisions, collisions_where_agreement_does_not
+        ([mode, w_HR, seed] of each)}.
+    """
+    idx = _index(rows)
+    table = []
+    for mode, w_hr, w_ar0 in _cases(rows):
+        seeds = list(dict.fromkeys(r["seed"] for r in rows
+                                   if r["mode"] == mode and r["w_hr"] == w_hr))
+        cells: dict[str, Any] = {}
+        for p, g in columns:
+            ck = column_key(p, g)
+            rr = [idx[(mode, w_hr, ck, s)] for s in seeds]
+            ref = [idx[(mode, w_hr, _reference(p, g, columns), s)] for s in seeds]
+            rat = [ratio(a["int_abs_tau_t"], b["int_abs_tau_t"]) for a, b in
+                   zip(rr, ref, strict=True)]
+            cells[ck] = {"int_abs_tau_t": _stats([r["int_abs_tau_t"] for r in rr]),
+                         "ratio": _stats(rat), "ratios": rat,
+                         "min_clearance": _stats([r["min_clearance"] for r in rr]),
+                         "collisions": sum(bool(r["collision"]) for r in rr),
+                         "collided_seeds": [s for s, r in zip(seeds, rr, strict=True)
+                                            if r["collision"]], "n": len(rr)}
+        table.append({"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0, "seeds": seeds,
+                      "ranked": _ranked(w_hr, unranked), "cells": cells})
+    summary = {}
+    agree = column_key("agreement", "true")
+    for p, g in columns:
+        ck = column_key(p, g)
+        ranked = [c for c in table if c["ranked"]]
+        n = min((len(c["seeds"]) for c in ranked), default=0)
+        per_seed = [geomean([c["cells"][ck]["ratios"][j] for c in ranked]) for j in range(n)]
+        worst = max(ranked, key=lambda c: c["cells"][ck]["ratio"]["mean"]) if ranked else None
+        extra = []
+        for c in table:
+            if agree in c["cells"]:
+                ag = set(c["cells"][agree]["collided_seeds"])
+                extra += [[c["mode"], c["w_hr"], s] for s in c["cells"][ck]["collided_seeds"]
+                          if s not in ag]
+        summary[ck] = {"geomean_ratio": _stats(per_seed), "geomean_per_seed": per_seed,
+                       "max_ratio": (worst["cells"][ck]["ratio"]["mean"] if worst
+                                     else math.nan),
+                       "max_case": None if worst is None else [worst["mode"], worst["w_hr"]],
+                       "n_ranked": len(ranked), "n_seeds": n,
+                       "collisions": sum(c["cells"][ck]["collisions"] for c in table),
+                       "collisions_where_agreement_does_not": extra}
+    return {"table": table, "summary": summary}
+
+
+# ------------------------------------------------------------------- claims
+def _claim(cid: str, measured: float | None, detail: str = "", complete: bool = True,
+           measured_text: str | None = None) -> dict[str, Any]:
+    bound, kind, text = ACCEPTANCE[cid]
+    holds = None if measured is None or not math.isfinite(measured) else bool(
+        measured <= bound * (1 + TIE_RTOL) if cid == "infer.vs_bisection" else measured <= bound)
+    if measured is None:
+        mt = "not evaluated"
+    else:
+        mt = measured_text or f"{measured:.4f}"
+    note = detail if complete else ("on a subset of the standard set; " + detail).rstrip("; ")
+    return {"id": cid, "claim": text, "kind": kind, "measured": measured, "bound": bound,
+            "holds": holds, "measured_text": mt, "bound_text": f"≤ {bound:g}", "note": note}
+
+
+def _at(case: Sequence[Any] | None) -> str:
+    return "" if case is None else f"at {case[0]} w_HR = {case[1]:g}"
+
+
+def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
+                      complete: bool = True) -> list[dict[str, Any]]:
+    """The intent filter's acceptance (issue 10), each claim from the measured tables.
+
+    Parameters
+    ----------
+    standard
+        :func:`standard_table`'s result (``table`` and ``summary``).
+    noise
+        :func:`noise_table`'s result, or None (no noise-on runs: those claims
+        are "not evaluated", ``holds`` None).
+    complete
+        The tables cover the whole standard set (else every note says subset).
+
+    Returns
+    -------
+    list of dict
+        {id, claim, kind, measured, bound, holds (bool, or None when not
+        evaluated), measured_text, bound_text, note}; a claim holds when
+        measured <= bound.
+    """
+    S, T = standard["summary"], standard["table"]
+    out: list[dict[str, Any]] = []
+
+    def add(cid: str, measured: float | None, detail: str = "",
+            text: str | None = None) -> None:
+        out.append(_claim(cid, measured, detail, complete, text))
+
+    inf = S.get("infer|true")
+    add("infer.off.geomean", inf and inf["geomean_ratio"],
+        "" if inf is None else f"over {inf['n_ranked']} ranked cases")
+    add("infer.off.max", inf and inf["max_ratio"], "" if inf is None else _at(inf["max_case"]))
+    for group, w_hr in (("fig10", 0.2), ("mirrored", 0.8)):
+        for mode in ("neutral", "active_safety", "assistive"):
+            case = next((c for c in T if c["mode"] == mode and math.isclose(c["w_hr"], w_hr)),
+                        None)
+            add(f"infer.{group}.{mode}", None if case is None else
+                case["cells"]["infer|true"]["ratio"])
+    worse, worst = [], None
+    for c in T:
+        if not c["ranked"]:
+            continue
+        q = ratio(c["cells"]["infer|true"]["int_abs_tau_t"],
+                  c["cells"]["bisection|true"]["int_abs_tau_t"])
+        worst = q if worst is None else max(worst, q)
+        if q > 1 + TIE_RTOL:
+            worse.append(f"{c['mode']} w_HR = {c['w_hr']:g}: {q:.3f}")
+    add("infer.vs_bisection", worst, "worse in: " + ", ".join(worse) if worse
+        else "no ranked case worse")
+    extra = inf["collisions_where_agreement_does_not"] if inf else None
+    add("infer.no_extra_collision", None if extra is None else float(len(extra)),
+        "; ".join(f"{m} w_HR = {w:g}" for m, w in extra or []),
+        None if extra is None else str(len(extra)))
+    nz = None if noise is None else noise["summary"].get("infer|true")
+    g = None if nz is None else nz["geomean_ratio"]
+    add("infer.noise.geomean", None if g is None else g["mean"],
+        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over "
+        f"{nz['n_seeds']} seeds; max case-mean ratio {nz['max_ratio']:.4f} "
+        + _at(nz["max_case"]))
+    ex = None if nz is None else nz["collisions_where_agreement_does_not"]
+    add("infer.noise.no_extra_collision", None if ex is None else float(len(ex)),
+        "; ".join(f"{m} w_HR = {w:g} seed {s}" for m, w, s in ex or []),
+        None if ex is None else str(len(ex)))
+    b = S.get("infer|belief")
+    add("infer.belief.off.geomean", b and b["geomean_ratio"],
+        "" if b is None else f"max {b['max_ratio']:.4f} " + _at(b["max_case"]))
+    nb = None if noise is None else noise["summary"].get("infer|belief")
+    gb = None if nb is None else nb["geomean_ratio"]
+    add("infer.belief.noise.geomean", None if gb is None else gb["mean"],
+        "" if gb is None else f"95 % CI [{gb['lo']:.4f}, {gb['hi']:.4f}]")
+    return out
+
+
+def _get(rows: Sequence[Mapping[str, Any]], group: str, mode: str, policy: str,
+         w_hr: float | None = None) -> Mapping[str, Any]:
+    for r in rows:
+        if r["group"] == group and r["mode"] == mode and r["policy"] == policy and (
+                w_hr is None or r["w_hr"] == w_hr):
+            return r
+    raise KeyError((group, mode, policy, w_hr))
+
+
+def paper_claims(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The paper's claims about the learned policy, each with a verdict and its numbers."""
+    claims: list[dict[str, Any]] = []
+    pols = ("fixed", "rule", "ddpg", "agreement")
+
+    def add(cid: str, text: str, ok: bool, numbers: dict[str, Any]) -> None:
+        claims.append({"id": cid, "claim": text, "holds": bool(ok), "numbers": numbers})
+
+    for group, label in (("fig10", "Fig. 10 cases (w_HR = 0.2, w_AR0 = 0.8)"),
+                         ("mirrored", "mirrored cases (w_HR = 0.8, w_AR0 = 0.2)")):
+        cols = {m: _get(rows, group, m, "ddpg")["collision"] for m in MODES}
+        clr = {m: _get(rows, group, m, "ddpg")["min_clearance"] for m in MODES}
+        add(f"{group}.no_collision", f"{label}: the learned policy never collides",
+            not any(cols.values()), {"collision": cols, "min_clearance": clr})
+        for mode in ("neutral", "active_safety"):
+            v = {p: _get(rows, group, mode, p)["int_abs_tau_t"] for p in pols}
+            add(f"{group}.{mode}.int_abs_tau", f"{label}, {mode}: the learned policy has a "
+                "lower integral of abs(tau_T) dt than fixed and rule",
+                v["ddpg"] < v["fixed"] and v["ddpg"] < v["rule"],
+                {"int_abs_tau_t": v, "ddpg / min(fixed, rule)": v["ddpg"] / min(v["fixed"],
+                                                                              v["rule"])})
+        v = {p: _get(rows, group, "assistive", p)["rms_lat_err_human"] for p in pols}
+        nums: dict[str, Any] = {"rms_lat_err_human": v, "ddpg - rule [m]": v["ddpg"] - v["rule"]}
+        if abs(v["ddpg"] - v["rule"]) < 1e-3:
+            nums["note"] = "margin below 1 mm: a tie in practice"
+        add(f"{group}.assistive.rms_lat_err", f"{label}, assistive: the learned policy has a "
+            "lower RMS lateral error to the human's path than rule", v["ddpg"] < v["rule"], nums)
+    mir = [c for c in claims if c["id"].startswith("mirrored.")]
+    add("mirrored.all", "the learned policy handles the mirrored cases (every claim above "
+        "holds for them too)", all(c["holds"] for c in mir), {c["id"]: c["holds"] for c in mir})
+    ho = [r for r in rows if r["group"] == "held_out"]
+    ddpg_cols = [(r["mode"], r["w_hr"]) for r in ho if r["policy"] == "ddpg" and r["collision"]]
+    agree_cols = [(r["mode"], r["w_hr"]) for r in ho
+                  if r["policy"] == "agreement" and r["collision"]]
+    add("held_out.no_collision_beyond_agreement", "held-out humans: the learned policy "
+        "collides only where agreement collides too (the human's own path hits the obstacle)",
+        set(ddpg_cols) <= set(agree_cols),
+        {"ddpg_collisions": [list(c) for c in ddpg_cols],
+         "agreement_collisions": [list(c) for c in agree_cols]})
+    tau_cases = [(r["mode"], r["w_hr"]) for r in ho if r["policy"] == "ddpg"
+                 and r["mode"] in ("neutral", "active_safety")]
+    worse = []
+    for mode, w in tau_cases:
+        v = {p: _get(rows, "held_out", mode, p, w)["int_abs_tau_t"] for p in pols[:3]}
+        if not (v["ddpg"] < v["fixed"] and v["ddpg"] < v["rule"]):
+            worse.append([mode, w, v])
+    add("held_out.int_abs_tau", "held-out humans, neutral and active_safety: the learned "
+        "policy has a lower integral of abs(tau_T) dt than fixed and rule in every case",
+        not worse, {"cases": len(tau_cases), "failing": worse})
+    return claims

@@ -1,0 +1,192 @@
+"""Tests of :mod:`hsc_verify.reports.evaluate` and :mod:`~hsc_verify.reports.evaluate_tables`.
+
+Oracles: hand-computed ratios, geometric means and Student-t intervals (the
+closed-form quantiles t_{p, 1} = tan(pi (p - 1/2)) and t_{p, 2} = (2p - 1)
+sqrt(2 / (4 p (1 - p)))); synthetic tables whose acceptance verdicts are known by
+construction (one that passes every claim, one that fails the chosen ones);
+the real console script on a tiny budget, whose rows must equal those of the
+same evaluation run in-process on another backend (the output does not depend
+on the backend or the completion order).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from hsc_verify.adapt.policies import CLAIRVOYANT_LABEL, default_checkpoint
+from hsc_verify.reports.evaluate import COLUMNS, EvaluateSettings, case_seeds, evaluate
+from hsc_verify.reports.evaluate_tables import (
+    acceptance_claims,
+    geomean,
+    noise_table,
+    ratio,
+    standard_table,
+    t_interval,
+)
+
+MODES3 = ("assistive", "neutral", "active_safety")
+HUMANS = (0.2, 0.55, 0.8)
+
+
+# ------------------------------------------------------------------ helpers
+def test_ratio_geomean_and_t_interval_by_hand() -> None:
+    assert ratio(3.0, 2.0) == 1.5
+    assert ratio(1.0, 0.0) == math.inf and math.isnan(ratio(0.0, 0.0))
+    assert geomean([1.0, 4.0, 16.0]) == pytest.approx(4.0, rel=1e-15)
+    assert geomean([2.0]) == pytest.approx(2.0)
+    assert math.isnan(geomean([]))
+    m, lo, hi = t_interval([1.0, 2.0, 3.0])  # s = 1, n = 3
+    t2 = 0.95 * math.sqrt(2 / (4 * 0.975 * 0.025))  # t_{0.975, 2} = 4.3027
+    half = t2 / math.sqrt(3)
+    assert (m, lo, hi) == pytest.approx((2.0, 2.0 - half, 2.0 + half), rel=1e-12)
+    m, lo, hi = t_interval([1.1, 1.2])  # s = 0.05 sqrt(2), n = 2
+    half = math.tan(math.pi * 0.475) * 0.05 * math.sqrt(2) / math.sqrt(2)  # t_{0.975, 1}
+    assert (m, lo, hi) == pytest.approx((1.15, 1.15 - half, 1.15 + half), rel=1e-12)
+    m, lo, hi = t_interval([5.0])
+    assert m == 5.0 and math.isnan(lo) and math.isnan(hi)
+
+
+def test_case_seeds_are_reproducible_prefixes_and_differ_between_cases() -> None:
+    a = case_seeds(7, "neutral", 0.2, 5)
+    assert a == case_seeds(7, "neutral", 0.2, 5)
+    assert case_seeds(7, "neutral", 0.2, 2) == a[:2]
+    assert case_seeds(7, "neutral", 0.8, 5) != a
+    assert case_seeds(7, "assistive", 0.2, 5) != a
+    assert case_seeds(8, "neutral", 0.2, 5) != a
+    assert all(0 <= s < 2**31 for s in a) and len(set(a)) == 5
+
+
+def test_settings_refuse_bad_values_in_one_line() -> None:
+    from hsc_verify.config import ConfigError
+
+    for kw in ({"n_seeds": -1}, {"modes": ("sideways",)}, {"humans": (1.5,)},
+               {"backend": "threads"}, {"humans": ()}):
+        with pytest.raises(ConfigError):
+            EvaluateSettings(**kw)
+
+
+# ------------------------------------------------------- synthetic tables
+def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None = None,
+          infer_collides: tuple[tuple[str, float], ...] = (), scale: float = 1.0
+          ) -> list[dict]:
+    """Rows of every column and case: the clairvoyant's integral is 2 everywhere,
+    infer's 2 * infer[mode] * scale, bisection's 2 * bisection[mode]; every
+    w_HR = 0.55 run collides (agreement too)."""
+    rows = []
+    for mode in MODES3:
+        for w in HUMANS:
+            for p, g in COLUMNS:
+                v = {"infer": infer[mode] * scale, "bisection": bisection[mode],
+                     "agreement": 0.7, "fixed": 5.0, "rule": 5.0, "ddpg": 3.0}.get(p, 1.0)
+                col = w == 0.55 or (p == "infer" and (mode, w) in infer_collides)
+                rows.append({"mode": mode, "w_hr": w, "w_ar0": round(1 - w, 10), "policy": p,
+                             "game": g, "seed": seed, "collision": col,
+                             "min_clearance": -1.0 if col else 0.5,
+                             "int_abs_tau_t": 2.0 * v})
+    return rows
+
+
+def _tables(infer, bisection, collides=(), seed_scales=(1.1 / 1.3, 1.2 / 1.3)):
+    std = standard_table(_rows(infer, bisection, infer_collides=collides), COLUMNS, (0.55,))
+    noisy = []
+    for s, sc in enumerate(seed_scales):
+        noisy += _rows(infer, bisection, seed=100 + s, infer_collides=collides, scale=sc)
+    return std, noise_table(noisy, COLUMNS, (0.55,))
+
+
+def test_tables_of_a_synthetic_set() -> None:
+    infer = {"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0}
+    std, nz = _tables(infer, {m: 1.5 for m in MODES3})
+    s = std["summary"]["infer|true"]
+    assert s["n_ranked"] == 6
+    assert s["geomean_ratio"] == pytest.approx(1.3 ** (2 / 6), rel=1e-12)
+    assert s["max_ratio"] == pytest.approx(1.3) and s["max_case"][0] == "neutral"
+    assert s["collisions"] == 3 and s["collisions_where_agreement_does_not"] == []
+    assert std["summary"]["agreement|true"]["geomean_ratio"] == pytest.approx(0.7)
+    cell = next(c for c in std["table"] if c["mode"] == "neutral" and c["w_hr"] == 0.2)
+    assert cell["ranked"] and cell["cells"]["infer|true"]["ratio"] == pytest.approx(1.3)
+    assert not next(c for c in std["table"] if c["w_hr"] == 0.55)["ranked"]
+    # noise: the per-seed geometric means G_j, their mean and t-interval
+    n = nz["summary"]["infer|true"]
+    G = [1.3 ** (2 / 6) * sc for sc in (1.1 / 1.3, 1.2 / 1.3)]
+    assert n["geomean_per_seed"] == pytest.approx(G, rel=1e-12)
+    m, lo, hi = t_interval(G)
+    assert (n["geomean_ratio"]["mean"], n["geomean_ratio"]["lo"], n["geomean_ratio"]["hi"]) \
+        == pytest.approx((m, lo, hi), rel=1e-12)
+    c = next(c for c in nz["table"] if c["mode"] == "neutral" and c["w_hr"] == 0.2)
+    assert c["seeds"] == [100, 101]
+    assert c["cells"]["infer|true"]["ratios"] == pytest.approx([1.1, 1.2])
+    assert c["cells"]["fixed|true"]["collisions"] == 0
+    assert next(c for c in nz["table"] if c["w_hr"] == 0.55)["cells"]["infer|true"][
+        "collisions"] == 2
+
+
+def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
+    ok = {c["id"]: c for c in acceptance_claims(*_tables(
+        {"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0}, {m: 1.5 for m in MODES3}))}
+    assert all(c["holds"] is True for c in ok.values()), {k: c["measured"] for k, c in
+                                                          ok.items() if not c["holds"]}
+    assert ok["infer.off.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3))
+    assert ok["infer.noise.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3) * 1.15 / 1.3)
+    assert ok["infer.vs_bisection"]["measured"] == pytest.approx(1.3 / 1.5)
+    bad = {c["id"]: c for c in acceptance_claims(*_tables(
+        {"assistive": 1.0, "neutral": 1.5, "active_safety": 1.05},
+        {"assistive": 1.5, "neutral": 1.2, "active_safety": 1.5},
+        collides=(("neutral", 0.2),), seed_scales=(1.3, 1.4)))}
+    failing = {k for k, c in bad.items() if c["holds"] is False}
+    assert failing == {"infer.off.geomean", "infer.fig10.neutral", "infer.fig10.active_safety",
+                       "infer.mirrored.neutral", "infer.mirrored.active_safety",
+                       "infer.vs_bisection", "infer.no_extra_collision",
+                       "infer.noise.geomean", "infer.noise.no_extra_collision",
+                       "infer.belief.noise.geomean"}  # (infer|belief has infer's numbers)
+    assert bad["infer.off.geomean"]["measured"] == pytest.approx((1.5 * 1.05) ** (1 / 3))
+    assert bad["infer.vs_bisection"]["measured"] == pytest.approx(1.25)
+    assert bad["infer.no_extra_collision"]["measured"] == 1.0
+    assert bad["infer.noise.no_extra_collision"]["measured"] == 2.0  # both seeds
+    # without noise-on runs those claims are not evaluated (None), not failed
+    std, _ = _tables({"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0},
+                     {m: 1.5 for m in MODES3})
+    none = {c["id"]: c for c in acceptance_claims(std, None)}
+    assert none["infer.noise.geomean"]["holds"] is None
+    assert none["infer.noise.geomean"]["measured_text"] == "not evaluated"
+
+
+# ---------------------------------------------------------- the real CLI
+needs_default = pytest.mark.skipif(not (default_checkpoint() / "policy.json").exists(),
+                                   reason="models/ddpg_default is not present")
+
+
+@needs_default
+def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
+                                                             tmp_path: Path) -> None:
+    out = tmp_path / "ev"
+    p = subprocess.run([str(cli), "evaluate", "--out", str(out), "--no-paper", "--modes",
+                        "neutral", "--humans", "0.2", "--seeds", "2", "--jobs", "2",
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "intent-filter acceptance (issue 10)" in p.stdout
+    for f in ("evaluation.json", "evaluation.md", "ratio_heatmap.png",
+              "ratio_heatmap_noise.png", "w_AR_traces.png"):
+        assert (out / f).stat().st_size > 0, f
+    res = json.loads((out / "evaluation.json").read_text())
+    std, nz = res["standard"], res["noise"]
+    assert len(std["rows"]) == len(COLUMNS) and len(nz["rows"]) == 2 * len(COLUMNS)
+    assert {r["seed"] for r in nz["rows"]} == set(case_seeds(nz["base_seed"], "neutral", 0.2, 2))
+    assert std["labels"]["clairvoyant|true"] == CLAIRVOYANT_LABEL
+    assert std["table"][0]["cells"]["clairvoyant|true"]["ratio"] == 1.0
+    assert "rows" not in res  # no paper part
+    md = (out / "evaluation.md").read_text()
+    assert CLAIRVOYANT_LABEL in md and "on a subset of the standard set" in md
+    for c in res["acceptance"]:
+        assert c["holds"] in (True, False, None) and c["bound"] >= 0
+    # the same evaluation in this process, sequentially: the same rows bit for bit
+    st = EvaluateSettings(n_seeds=2, modes=("neutral",), humans=(0.2,), paper=False,
+                          backend="sequential")
+    again = evaluate(cfg, None, tmp_path / "seq", settings=st)
+    assert json.loads(json.dumps(again["standard"]["rows"])) == std["rows"]
+    assert json.loads(json.dumps(again["noise"]["rows"])) == nz["rows"]
