@@ -40,6 +40,17 @@ class ConfigError(ValueError):
         self.rule = rule
         super().__init__(f"{key} = {_show(value)}: {rule}")
 
+    def __reduce__(self) -> tuple:
+        """Picklable, subclass kept (a refusal in a sweep worker crosses processes)."""
+        return (_rebuild_config_error, (type(self), self.key, self.value, self.rule))
+
+
+def _rebuild_config_error(cls: type[ConfigError], key: str, value: Any, rule: str
+                          ) -> ConfigError:
+    err = ConfigError.__new__(cls)
+    ConfigError.__init__(err, key, value, rule)
+    return err
+
 
 def _show(value: Any) -> str:
     if isinstance(value, str):

@@ -815,3 +815,17 @@ def test_numpy_scalars_in_overrides() -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_config_errors_survive_pickling() -> None:
+    """A refusal raised in a sweep worker reaches the parent intact (type and message)."""
+    import pickle
+
+    from hsc_verify.adapt.checkpoint import CheckpointError
+
+    for err in (ConfigError("plant.m", -1, "must be > 0"),
+                CheckpointError("/x/policy.json", "obs_dim = 17, expected 21")):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err)
+        assert str(back) == str(err) and (back.key, back.value, back.rule) == (
+            err.key, err.value, err.rule)
