@@ -609,6 +609,9 @@ def estimation_command(cfg: Config, args: argparse.Namespace) -> int:
     ok, secs, meta = estimation_report(cfg, args.out, st, quiet=quiet)
     if not quiet:
         verdict = "all checks passed" if ok else f"{n_failed(secs)} FAILED"
+        unmet = sum(1 for x in secs for c in x.checks if c.finding and not c.passed)
+        if unmet:
+            verdict += f" ({unmet} findings not met, see the report)"
         sys.stderr.write(f"estimation: {verdict} in {meta['elapsed_s']} s; report in "
                          f"{Path(args.out) / 'estimation.md'}\n")
     return 0 if ok else 1

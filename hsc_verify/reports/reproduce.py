@@ -553,6 +553,9 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
         nfail = n_failed(secs)
         results[name] = {"passed": ok, "checks": n, "failed": nfail,
                          "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
+        unmet = sum(1 for sec in secs for c in sec.checks if c.finding and not c.passed)
+        if ok and unmet:  # findings marked NOT MET are reported, not errors
+            results[name]["summary"] = f"all checks passed; {unmet} findings not met"
     for name, r in results.items():
         verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
         print(f"{name}: {verdict}; wrote {out / r['report']}")
