@@ -270,7 +270,9 @@ def _train(args: argparse.Namespace, cfg: Config) -> int:
     what = f"resumed at episode {r.resumed_from}, " if r.resumed_from else ""
     print(f"trained {r.episodes_done} episodes ({what}{r.session_s:.1f} s this session, "
           f"{r.elapsed_s:.1f} s of training in all) into {args.out}; validation: mean return "
-          f"{ev.get('mean_return', float('nan')):.4f}, {ev.get('collisions', '?')} collisions")
+          f"{ev.get('mean_return', float('nan')):.4f}, {ev.get('collisions', '?')} collisions"
+          + (f", ∫|τ_T| / clairvoyant's: geometric mean {ev['geomean_ratio']:.4f}, max "
+             f"{ev['max_ratio']:.4f}" if "geomean_ratio" in ev else ""))
     return 0
 
 

@@ -244,6 +244,11 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "adapt.mirror": (_bool, "also store each transition's mirror image (y -> -y)"),
     "adapt.eval_every": (_int(1), "episodes between evaluations of the greedy policy"),
     "adapt.checkpoint_every": (_int(1), "episodes between resumable checkpoints"),
+    "adapt.action": (_choice("belief_residual", "absolute"),
+                     "actor output -> w_AR: a residual on the belief's mean, or w_AR itself"),
+    "adapt.action_kappa": (NONNEG, "belief_residual: half-range in posterior stds of w_HR"),
+    "adapt.action_floor": (NONNEG, "belief_residual: smallest half-range, w_AR units"),
+    "adapt.equivariant": (_bool, "mirror-equivariant actor: pi(M S) is the mirror of pi(S)"),
     # sensors and estimation (estimation.md)
     "sensors.sigma_tau": (POS, "torque-sensor noise sigma, N m"),
     "sensors.sigma_theta": (POS, "shaft-encoder noise sigma on theta_S, rad"),

@@ -4,9 +4,10 @@ A policy checkpoint is a directory with
 
 - ``actor.safetensors``: the actor's weights (float32 tensors, safetensors
   format: an 8-byte header length, a JSON header, raw little-endian data);
-- ``policy.json``: the sidecar: format tag, network architecture, observation
-  scaling, training settings and episode distribution, package versions and
-  the SHA-256 of the weights file.
+- ``policy.json``: the sidecar: format tag (:data:`FORMAT`; format 1,
+  :data:`FORMAT_V1`, still loads), network architecture, observation
+  scaling, action parameterisation, training settings and episode
+  distribution, package versions and the SHA-256 of the weights file.
 
 Loading reads the JSON with :func:`json.loads` and the tensors with
 :func:`safetensors.torch.load_file`; nothing is ever unpickled (no
@@ -33,6 +34,7 @@ from ..util.atomic import atomic_path, atomic_write_text
 
 __all__ = [
     "FORMAT",
+    "FORMAT_V1",
     "CheckpointError",
     "check_safetensors_file",
     "load_tensors",
@@ -43,8 +45,13 @@ __all__ = [
     "versions",
 ]
 
-#: Format tag written into every policy sidecar.
-FORMAT = "hsc_verify.ddpg.policy/1"
+#: Format tag written into every policy sidecar. Format 2: the observation of
+#: :data:`~hsc_verify.adapt.env.FEATURES` (with the intent filter's belief) and
+#: the sidecar's ``"action"`` parameterisation (:mod:`hsc_verify.adapt.action`).
+FORMAT = "hsc_verify.ddpg.policy/2"
+#: Format 1 (still loaded, acts as before): the 17 features of
+#: :data:`~hsc_verify.adapt.env.FEATURES_V1`, a sigmoid actor whose output is w_AR.
+FORMAT_V1 = "hsc_verify.ddpg.policy/1"
 WEIGHTS = "actor.safetensors"
 SIDECAR = "policy.json"
 

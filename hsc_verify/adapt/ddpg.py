@@ -3,9 +3,13 @@
 Written for this toolkit in torch. Four networks: actor pi(S; rho), critic
 Q(S, A; varrho) and their targets, each a multilayer perceptron with
 ``adapt.layers`` = 3 hidden layers of ``adapt.hidden`` = 100 ReLU units (the
-actor ends in a sigmoid, so w_AR = pi(S) lies in [0, 1]; the critic takes
-[S, A] and ends linearly). The output layers start uniform in +-3e-3
-(Lillicrap et al. 2016), the others with torch's default initialisation.
+actor ends in a tanh, a = pi(S) in [-1, 1], mapped to w_AR by the
+``belief_residual`` parameterisation of :mod:`hsc_verify.adapt.action`; with
+``adapt.action = "absolute"``, and in format-1 checkpoints, it ends in a
+sigmoid and w_AR = pi(S); the critic takes [S, A] and ends linearly). The
+output layers start uniform in +-3e-3 (Lillicrap et al. 2016), so the untrained
+residual actor is the belief's mean; the others use torch's default
+initialisation.
 
 One decision of the environment (:class:`~hsc_verify.adapt.env.AdaptationEnv`, 200
 plant steps) is one time step of the paper's Algorithm 1. At every time step,
@@ -24,7 +28,8 @@ once ``adapt.learning_starts`` = 300 transitions are stored, the agent does
 
 Exploration: an Ornstein-Uhlenbeck process per episode (started at 0),
 n_{k+1} = n_k - theta n_k + sigma N(0, 1) per decision (``adapt.ou_theta``,
-``adapt.ou_sigma``), added to pi(S) and clipped to [0, 1].
+``adapt.ou_sigma``), added to pi(S) and clipped to the actor's range ([-1, 1]
+or [0, 1]); the replay buffer stores that action a, not w_AR.
 
 This module holds the settings, the networks, the noise, the replay buffer,
 the agent and the policy files (:func:`save_policy`, :func:`load_actor`); the
@@ -45,8 +50,10 @@ from torch import nn
 
 from ..config import Config
 from ..util.jsonable import jsonable
+from .action import ActionMap, action_map
 from .checkpoint import (
     FORMAT,
+    FORMAT_V1,
     SIDECAR,
     WEIGHTS,
     CheckpointError,
@@ -57,7 +64,7 @@ from .checkpoint import (
     versions,
     write_json,
 )
-from .env import FEATURES, EpisodeDistribution, ObservationScaling
+from .env import FEATURES, FEATURES_V1, EpisodeDistribution, ObservationScaling, mirror_affine
 
 __all__ = [
     "Actor",
@@ -66,6 +73,7 @@ __all__ = [
     "DDPGSettings",
     "OUNoise",
     "ReplayBuffer",
+    "action_map",
     "load_actor",
     "mlp",
     "save_policy",
@@ -97,6 +105,10 @@ class DDPGSettings:
     checkpoint_every: int = 100
     reward_scale: float = 1e-5
     hold_steps: int = 200
+    action: str = "belief_residual"
+    action_kappa: float = 2.0
+    action_floor: float = 0.0
+    equivariant: bool = True
 
     @classmethod
     def from_config(cls, cfg: Config) -> DDPGSettings:
@@ -111,6 +123,13 @@ class DDPGSettings:
         for k in ("episodes", "eval_every", "checkpoint_every"):
             d.pop(k)
         return d
+
+    @property
+    def action_map(self) -> ActionMap:
+        """The actor's output -> w_AR map of these settings."""
+        if self.action == "absolute":
+            return ActionMap("absolute", 0.0, 0.0)
+        return ActionMap(self.action, self.action_kappa, self.action_floor)
 
 
 # ------------------------------------------------------------------ networks
@@ -129,15 +148,40 @@ def mlp(n_in: int, hidden: int, layers: int, n_out: int) -> nn.Sequential:
 
 
 class Actor(nn.Module):
-    """pi(S): observation -> w_AR in [0, 1] (sigmoid output)."""
+    """pi(S): observation -> a, in [0, 1] (``output="sigmoid"``) or [-1, 1] (``"tanh"``).
 
-    def __init__(self, obs_dim: int, hidden: int = 100, layers: int = 3) -> None:
+    With ``equivariant`` the actor is mirror-equivariant by construction: with
+    f the network and M the observation's mirror (y -> -y,
+    :func:`~hsc_verify.adapt.env.mirror_affine`), the output activation acts
+    on the antisymmetric part of f, pi(S) = g((f(S) - f(M S)) / 2) with g =
+    tanh or sigmoid. Since g(-x) = -g(x) (tanh: the mirrored belief residual
+    is -a) and g(-x) = 1 - g(x) (sigmoid: w -> 1 - w), pi(M S) is exactly the
+    mirror of pi(S): the MDP is symmetric under y -> -y (conventions.md,
+    property 2) and the policy cannot treat a human and their mirror image
+    differently. (Symmetrising after the activation instead, (g(f(S)) -
+    g(f(M S))) / 2, was measured to fail: f drifted to +45 on both sides,
+    saturating g, so the action stayed 0 with no gradient.) The mirror is a
+    fixed buffer, not a parameter.
+    """
+
+    def __init__(self, obs_dim: int, hidden: int = 100, layers: int = 3,
+                 output: str = "sigmoid", equivariant: bool = False) -> None:
         super().__init__()
-        self.obs_dim, self.hidden, self.layers = obs_dim, hidden, layers
+        if output not in ("sigmoid", "tanh"):
+            raise ValueError(f"output = {output!r}: must be 'sigmoid' or 'tanh'")
+        self.obs_dim, self.hidden, self.layers, self.output = obs_dim, hidden, layers, output
+        self.equivariant = bool(equivariant)
         self.net = mlp(obs_dim, hidden, layers, 1)
+        if self.equivariant:
+            P, c = mirror_affine(obs_dim)
+            self.register_buffer("mirror_P", torch.from_numpy(P), persistent=False)
+            self.register_buffer("mirror_c", torch.from_numpy(c), persistent=False)
 
     def forward(self, s: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.net(s))
+        z = self.net(s)
+        if self.equivariant:
+            z = 0.5 * (z - self.net(s @ self.mirror_P.T + self.mirror_c))
+        return torch.tanh(z) if self.output == "tanh" else torch.sigmoid(z)
 
 
 class Critic(nn.Module):
@@ -241,7 +285,7 @@ class DDPGAgent:
     def __init__(self, obs_dim: int, s: DDPGSettings) -> None:
         self.s = s
         torch.manual_seed(s.seed)
-        self.actor = Actor(obs_dim, s.hidden, s.layers)
+        self.actor = Actor(obs_dim, s.hidden, s.layers, s.action_map.output, s.equivariant)
         self.critic = Critic(obs_dim, s.hidden, s.layers)
         self.actor_target = copy.deepcopy(self.actor)
         self.critic_target = copy.deepcopy(self.critic)
@@ -340,10 +384,10 @@ def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
         "weights": WEIGHTS,
         "sha256": sha256_file(w),
         "architecture": {"obs_dim": actor.obs_dim, "hidden": actor.hidden,
-                         "layers": actor.layers, "activation": "relu", "output": "sigmoid",
-                         "dtype": "float32"},
+                         "layers": actor.layers, "activation": "relu", "output": actor.output,
+                         "equivariant": actor.equivariant, "dtype": "float32"},
         "observation": scaling.to_dict(),
-        "action": "w_AR in [0, 1] (automation weight on the right path; w_AL = 1 - w_AR)",
+        "action": settings.action_map.to_dict(),
         "settings": settings.to_dict(),
         "episode_distribution": distribution.to_dict(),
         "episodes_done": episodes_done,
@@ -358,6 +402,11 @@ def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
 
 def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[str, Any]]:
     """The actor, its observation scaling and its sidecar, from a checkpoint.
+
+    Format 2 (:data:`~hsc_verify.adapt.checkpoint.FORMAT`) and format 1
+    (:data:`~hsc_verify.adapt.checkpoint.FORMAT_V1`: 17 features, a sigmoid
+    actor whose output is w_AR) both load; :func:`action_map` of the sidecar
+    says how the actor's output becomes w_AR.
 
     Parameters
     ----------
@@ -375,20 +424,28 @@ def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[
     wpath, spath = policy_paths(checkpoint)
     check_safetensors_file(wpath)  # a pickle given directly is refused before anything else
     side = read_json(spath)
-    if side.get("format") != FORMAT:
-        raise CheckpointError(spath, f"format {side.get('format')!r} is not {FORMAT!r}")
+    fmt = side.get("format")
+    if fmt not in (FORMAT, FORMAT_V1):
+        raise CheckpointError(spath, f"format {fmt!r} is neither {FORMAT!r} nor {FORMAT_V1!r}")
+    want = FEATURES if fmt == FORMAT else FEATURES_V1
     try:
         arch = side["architecture"]
         scaling = ObservationScaling.from_dict(side["observation"])
+        amap = action_map(side)
         obs_dim, hidden, layers = int(arch["obs_dim"]), int(arch["hidden"]), int(arch["layers"])
+        output = str(arch.get("output", "sigmoid"))
+        equivariant = bool(arch.get("equivariant", False))
         sha = str(side["sha256"])
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(spath, f"malformed sidecar ({exc})") from None
-    if obs_dim != len(FEATURES):
-        raise CheckpointError(spath, f"obs_dim = {obs_dim}, this toolkit observes "
-                                     f"{len(FEATURES)} features")
+    if scaling.features != want or obs_dim != len(want):
+        raise CheckpointError(spath, f"obs_dim = {obs_dim} with {len(scaling.features)} "
+                                     f"features: format {fmt} observes {len(want)}")
+    if output != amap.output:
+        raise CheckpointError(spath, f"actor output {output!r} does not fit the action "
+                                     f"{amap.kind!r}")
     tensors = load_tensors(wpath, sha256=sha)
-    actor = Actor(obs_dim, hidden, layers)
+    actor = Actor(obs_dim, hidden, layers, output, equivariant)
     try:
         actor.load_state_dict(tensors, strict=True)
     except RuntimeError as exc:

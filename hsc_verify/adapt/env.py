@@ -10,7 +10,7 @@ a new w_AR from the game update at that plant step on (k = 200, 400, ...,
 100 plant steps long. The episode then *terminates* (the scenario is over; no
 bootstrapping past it).
 
-Observation (17 float32 features, each scaled to order one; the scaling is
+Observation (21 float32 features, each scaled to order one; the scaling is
 stored with every checkpoint, see :class:`ObservationScaling`):
 
 ====  ==================  ==============================================
@@ -19,7 +19,8 @@ idx   feature             scaling
 0-7   plant state x       x_i / s_i, s = [0.5 rad, 2 rad/s, 0.5 rad,
                           2 rad/s, 0.1 m/s, 0.1 rad/s, 0.05 rad, 2 m]
                           (about twice each state's standard deviation
-                          over random runs of all modes)
+                          over random runs of all modes); x-hat when
+                          estimation is enabled
 8-11  p = [k_H, b_H,      log10(p / p_ref), p_ref = [human.k, human.b,
       k_A, b_A]           human.k, human.b]: 0 for the human, log10 rho
                           (-1, 0, 1) for the automation
@@ -32,16 +33,40 @@ idx   feature             scaling
                           steady-state estimate of theta_H - theta_A
                           (model.md: tau_T = k_H k_A/(k_H + k_A)
                           (theta_H - theta_A)), comparable across modes
+17    belief_mean         the intent filter's posterior mean of w_HR
+                          (in [0, 1])
+18    belief_std          its posterior standard deviation / (1/sqrt 12)
+                          (1 for the uniform prior, 0 once collapsed)
+19-20 belief_lo, _hi      its equal-tailed 95 % credible interval (in
+                          [0, 1])
 ====  ==================  ==============================================
 
-Features 13-16 go beyond the paper's S = [x; p]; they are available to a
-real automation (its own torque sensor, its own weight and the impedances).
-The human's weights are never observed.
+Features 13-20 go beyond the paper's S = [x; p]; they are available to a
+real automation (its own torque sensor, its own weight, the impedances and
+its own intent filter). The human's weights are never observed. The belief
+(features 17-20) is that of :class:`~hsc_verify.adapt.belief.WindowBelief`
+after the window just run, exactly the ``infer`` policy's filter
+(estimation.md: grid of ``estimation.n_hypotheses``, pruning
+``estimation.prune_nats``; with estimation enabled it reads x-hat and the
+measured tau_T). Checkpoints of format 1 observe the first 17 features only
+(:data:`FEATURES_V1`).
 
 Every feature is clipped to [-100, 100] (:data:`OBS_BOUND`; never reached in
 practice, the largest scaled values are below 15).
 
-Action: w_AR in [0, 1] (``Box(0, 1, (1,))``; values outside are clipped).
+Action: w_AR in [0, 1] (``Box(0, 1, (1,))``; values outside are clipped). The
+DDPG agent's own action a is mapped to w_AR outside the environment
+(:mod:`hsc_verify.adapt.action`: the belief residual w_AR = clip(m + a
+max(kappa s, floor), 0, 1) around the belief's mean m and std s, read from
+:attr:`AdaptationEnv.estimate`).
+
+Estimation: with ``estimation.enabled = false`` (the default, and the
+training setting) the automation sees the exact state and tau_T, and the
+intent filter reads them (with its nominal sigma_tau). With it enabled the
+loop carries the automation's Kalman observer: the state features are x-hat,
+tau_T is measured (the noise seed of an episode is drawn from the episode
+generator), and the filter reads x-hat and the measured tau_T; in the
+``belief`` game the automation's game uses the filter's point estimate.
 
 Reward of a decision (adaptation.md, the paper's eq. 10): the mean over the
 window's plant steps of -100 |J_coop| - 100 |J_comp| - |tau_T|, with J_coop,
@@ -59,38 +84,53 @@ that support.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from ..config import Config, load_config
+from ..estimate.intent import IntentEstimate
+from ..estimate.observer import make_observer
+from ..estimate.settings import IntentSettings
 from ..params import MODES, Impedances
 from ..sim import Setup, SteppedRun, Window
+from .belief import WindowBelief
 
 __all__ = [
+    "BELIEF_FEATURES",
     "FEATURES",
+    "FEATURES_V1",
     "HELD_OUT_W_HR",
     "OBS_BOUND",
+    "PRIOR_STD",
     "AdaptationEnv",
     "EpisodeDistribution",
     "ObservationScaling",
+    "mirror_affine",
     "mirror_observation",
     "window_reward",
 ]
 
-#: Names of the observation features, in order.
-FEATURES: tuple[str, ...] = (
+#: The observation of checkpoints of format 1 (no belief), in order.
+FEATURES_V1: tuple[str, ...] = (
     "theta_SW", "omega_SW", "theta_S", "omega_S", "v_y", "r", "psi", "y",
     "log10_k_H", "log10_b_H", "log10_k_A", "log10_b_A",
     "progress", "mean_tau_T", "mean_abs_tau_T", "w_AR", "intent_gap",
 )
+#: The intent filter's summary appended to :data:`FEATURES_V1`.
+BELIEF_FEATURES: tuple[str, ...] = ("belief_mean", "belief_std", "belief_lo", "belief_hi")
+#: Names of the observation features, in order (format 2: with the belief).
+FEATURES: tuple[str, ...] = FEATURES_V1 + BELIEF_FEATURES
 #: Bound of every observation feature (the observation is clipped to it; scaled
 #: features stay below 15 in practice).
 OBS_BOUND = 100.0
-#: Sign of each feature under the mirror y -> -y (w_AR maps to 1 - w_AR).
-_MIRROR_SIGN = np.array([-1] * 8 + [1] * 5 + [-1, 1, 1, -1], dtype=np.float32)
+#: Sign of each feature under the mirror y -> -y (w_AR and the belief's mean and
+#: bounds map w to 1 - w, see :func:`mirror_observation`).
+_MIRROR_SIGN = np.array([-1] * 8 + [1] * 5 + [-1, 1, 1, -1] + [1] * 4, dtype=np.float32)
+#: Standard deviation of the uniform prior over [0, 1], the belief_std divisor.
+PRIOR_STD = float(1.0 / np.sqrt(12.0))
 
 #: Human weights w_HR of the evaluation's held-out humans: outside the training
 #: support [0.05, 0.35] and [0.65, 0.95] (fully decided, and nearly undecided).
@@ -111,11 +151,18 @@ class ObservationScaling:
         features are log10(p / p_ref).
     tau_scale
         Divisor of the window means of tau_T and abs(tau_T), N m.
+    features
+        The feature names: :data:`FEATURES` (with the belief) or
+        :data:`FEATURES_V1` (format-1 checkpoints).
+    std_scale
+        Divisor of the belief's standard deviation (:data:`PRIOR_STD`).
     """
 
     x_scale: tuple[float, ...] = (0.5, 2.0, 0.5, 2.0, 0.1, 0.1, 0.05, 2.0)
     p_ref: tuple[float, ...] = (3.0, 0.5, 3.0, 0.5)
     tau_scale: float = 2.0
+    features: tuple[str, ...] = FEATURES
+    std_scale: float = PRIOR_STD
 
     @classmethod
     def from_config(cls, cfg: Config) -> ObservationScaling:
@@ -123,36 +170,50 @@ class ObservationScaling:
         k, b = cfg["human.k"], cfg["human.b"]
         return cls(p_ref=(k, b, k, b))
 
+    @property
+    def with_belief(self) -> bool:
+        """True when the observation carries the intent filter's summary."""
+        return self.features == FEATURES
+
     def to_dict(self) -> dict[str, Any]:
-        return {"features": list(FEATURES), **{k: (list(v) if isinstance(v, tuple) else v)
-                                              for k, v in asdict(self).items()},
-                "definition": (
-                    "x_i / x_scale_i (8 plant states); log10(p / p_ref) for p = [k_H, b_H, k_A, "
-                    "b_A]; X / scenario.obstacle_x; mean tau_T / tau_scale and mean abs(tau_T) "
-                    "/ tau_scale over the last window; w_AR in force; mean tau_T (k_H + k_A) / "
-                    "(k_H k_A) in rad (steady-state theta_H - theta_A); all clipped to "
-                    f"[-{OBS_BOUND:g}, {OBS_BOUND:g}], float32")}
+        d: dict[str, Any] = {"features": list(self.features), "x_scale": list(self.x_scale),
+                             "p_ref": list(self.p_ref), "tau_scale": self.tau_scale}
+        text = ("x_i / x_scale_i (8 plant states); log10(p / p_ref) for p = [k_H, b_H, k_A, "
+                "b_A]; X / scenario.obstacle_x; mean tau_T / tau_scale and mean abs(tau_T) "
+                "/ tau_scale over the last window; w_AR in force; mean tau_T (k_H + k_A) / "
+                "(k_H k_A) in rad (steady-state theta_H - theta_A)")
+        if self.with_belief:
+            d["std_scale"] = self.std_scale
+            text += ("; the intent filter's posterior mean of w_HR, its standard deviation / "
+                     "std_scale, its 95 % credible interval [lo, hi]")
+        d["definition"] = text + f"; all clipped to [-{OBS_BOUND:g}, {OBS_BOUND:g}], float32"
+        return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ObservationScaling:
         """Inverse of :meth:`to_dict` (raises ValueError on a malformed dict)."""
-        if list(d.get("features", [])) != list(FEATURES):
-            raise ValueError(f"observation features {d.get('features')} are not {list(FEATURES)}")
+        feats = tuple(d.get("features", []))
+        if feats not in (FEATURES, FEATURES_V1):
+            raise ValueError(f"observation features {d.get('features')} are neither "
+                             f"{list(FEATURES)} nor the format-1 {list(FEATURES_V1)}")
         xs = tuple(float(v) for v in d["x_scale"])
         pr = tuple(float(v) for v in d["p_ref"])
         ts = float(d["tau_scale"])
-        if len(xs) != 8 or len(pr) != 4 or not all(v > 0 for v in (*xs, *pr, ts)):
+        ss = float(d.get("std_scale", PRIOR_STD))
+        if len(xs) != 8 or len(pr) != 4 or not all(v > 0 for v in (*xs, *pr, ts, ss)):
             raise ValueError("observation scaling: 8 state and 4 impedance scales, all > 0")
-        return cls(xs, pr, ts)
+        return cls(xs, pr, ts, feats, ss)
 
     def observe(self, x: np.ndarray, X: float, tau_window: np.ndarray, w_AR: float,
-                impedances: Impedances, obstacle_x: float) -> np.ndarray:
-        """The observation vector (float32, length 17, see the module docstring).
+                impedances: Impedances, obstacle_x: float,
+                estimate: IntentEstimate | None = None) -> np.ndarray:
+        """The observation vector (float32, see the module docstring).
 
         Parameters
         ----------
         x
-            Plant state (8,) after the last plant step.
+            Plant state (8,) after the last plant step (what the automation
+            knows of it).
         X
             Longitudinal position after the last plant step, m.
         tau_window
@@ -163,10 +224,13 @@ class ObservationScaling:
             The mode's impedances.
         obstacle_x
             Obstacle position, m.
+        estimate
+            The intent filter's belief after the window (required when the
+            features hold the belief).
         """
         tau = np.asarray(tau_window, dtype=float)
         p = np.array(impedances.as_array(), dtype=float)
-        obs = np.empty(len(FEATURES), dtype=np.float64)
+        obs = np.empty(len(self.features), dtype=np.float64)
         obs[:8] = np.asarray(x, dtype=float) / np.array(self.x_scale)
         obs[8:12] = np.log10(p / np.array(self.p_ref))
         obs[12] = X / obstacle_x
@@ -177,19 +241,54 @@ class ObservationScaling:
         # tau_T = k_H k_A / (k_H + k_A) (theta_H - theta_A)), rad
         kH, kA = impedances.k_H, impedances.k_A
         obs[16] = tau.mean() * (kH + kA) / (kH * kA)
+        if self.with_belief:
+            if estimate is None:
+                raise ValueError("this observation holds the belief: give the estimate")
+            obs[17:] = (estimate.mean, estimate.std / self.std_scale, *estimate.interval)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def belief(self, obs: np.ndarray) -> tuple[float, float]:
+        """(posterior mean, posterior standard deviation) read back from an observation."""
+        if not self.with_belief:
+            raise ValueError("this observation has no belief features")
+        o = np.asarray(obs, dtype=np.float64)
+        return float(o[..., 17]), float(o[..., 18]) * self.std_scale
 
 
 def mirror_observation(obs: np.ndarray) -> np.ndarray:
-    """The observation of the mirrored run (y -> -y, w_AR -> 1 - w_AR).
+    """The observation of the mirrored run (y -> -y, w_AR -> 1 - w_AR, w_HR -> 1 - w_HR).
 
     The scenario and the plant are symmetric under y -> -y (conventions.md,
     property 2): a run with weights (1 - w_HR, 1 - w_AR) is the mirror image
-    of the run with (w_HR, w_AR) and has the same costs and abs(tau_T).
+    of the run with (w_HR, w_AR) and has the same costs and abs(tau_T). Its
+    belief is the mirrored posterior: mean -> 1 - mean, the same standard
+    deviation, interval [lo, hi] -> [1 - hi, 1 - lo]. Observations of
+    :data:`FEATURES` or of :data:`FEATURES_V1` (told apart by their length).
     """
-    out = np.asarray(obs, dtype=np.float32) * _MIRROR_SIGN
+    o = np.asarray(obs, dtype=np.float32)
+    n = o.shape[-1]
+    if n not in (len(FEATURES), len(FEATURES_V1)):
+        raise ValueError(f"an observation has {len(FEATURES)} or {len(FEATURES_V1)} "
+                         f"features, not {n}")
+    out = o * _MIRROR_SIGN[:n]
     out[..., 15] = 1.0 - out[..., 15]
+    if n == len(FEATURES):
+        out[..., 17] = 1.0 - o[..., 17]
+        out[..., 19] = 1.0 - o[..., 20]
+        out[..., 20] = 1.0 - o[..., 19]
     return out
+
+
+def mirror_affine(n: int = len(FEATURES)) -> tuple[np.ndarray, np.ndarray]:
+    """(P, c) with mirror_observation(o) = P o + c for observations of n features.
+
+    The mirror is affine (a signed permutation plus the offsets of w -> 1 - w);
+    P and c are read off :func:`mirror_observation` itself (c = mirror(0),
+    column j of P = mirror(e_j) - c), float32.
+    """
+    c = mirror_observation(np.zeros(n, np.float32))
+    P = mirror_observation(np.eye(n, dtype=np.float32)) - c[None, :]
+    return P.T.copy(), c
 
 
 def window_reward(win: Window, spu: int, scale: float) -> float:
@@ -262,7 +361,11 @@ class AdaptationEnv(gym.Env):
     Parameters
     ----------
     cfg
-        Configuration (default: the defaults file).
+        Configuration (default: the defaults file). With
+        ``estimation.enabled`` the automation plays from its Kalman estimate
+        x-hat and measures tau_T with noise (estimation.md; a noise seed per
+        episode drawn from the episode generator), and in the ``belief`` game
+        its game uses the intent filter's point estimate.
     distribution
         Episode distribution (default: :class:`EpisodeDistribution`).
     scaling
@@ -271,9 +374,11 @@ class AdaptationEnv(gym.Env):
     Notes
     -----
     ``reset(options={"mode": M, "w_hr": a, "w_ar0": b})`` runs one given case
-    instead of drawing one. ``info`` of the terminal step holds the run's
-    metrics (collision, clearance, ...) under ``"metrics"``; the human's
-    weights appear only in ``info["case"]`` of :meth:`reset`, for logging.
+    instead of drawing one (``"noise_seed"`` optional). ``info`` of the
+    terminal step holds the run's metrics (collision, clearance, ...) under
+    ``"metrics"``; the human's weights appear only in ``info["case"]`` of
+    :meth:`reset`, for logging. :attr:`estimate` is the intent filter's
+    belief after the last window (the observation's features 17-20).
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's API)
@@ -287,26 +392,34 @@ class AdaptationEnv(gym.Env):
         self.reward_scale = float(self.cfg["adapt.reward_scale"])
         self.distribution = distribution or EpisodeDistribution()
         self.scaling = scaling or ObservationScaling.from_config(self.cfg)
-        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (len(FEATURES),),
-                                                np.float32)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND,
+                                                (len(self.scaling.features),), np.float32)
         self.action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+        self.noise = bool(self.cfg["estimation.enabled"])
+        self.belief = WindowBelief(IntentSettings.from_config(self.cfg))
+        self._point = self.belief.settings.point
         self._runs: dict[str, SteppedRun] = {}
         self._sr: SteppedRun | None = None
         self._ep: _Episode | None = None
+        self.estimate: IntentEstimate | None = None
 
     def loop(self, mode: str) -> SteppedRun:
         """The mode's resumable closed loop (built on first use)."""
         sr = self._runs.get(mode)
         if sr is None:
-            sr = self._runs[mode] = SteppedRun(Setup.build(self.cfg, mode))
+            setup = Setup.build(self.cfg, mode)
+            sr = self._runs[mode] = SteppedRun(setup, observer=make_observer(setup, self.cfg))
         return sr
 
-    def _obs(self, win: Window) -> np.ndarray:
+    def _observe(self, win: Window) -> np.ndarray:
+        """Run the intent filter on the window; the observation after it."""
         sr = self._sr
         assert sr is not None
         s = sr.setup
-        return self.scaling.observe(sr.x, sr.X, win.tau_T, sr.w_AR, s.impedances,
-                                    s.scenario.obstacle_x)
+        est = self.belief.update(win, s) if self.scaling.with_belief or sr.belief else None
+        self.estimate = est
+        return self.scaling.observe(sr.x_known, sr.X, win.tau_meas, sr.w_AR, s.impedances,
+                                    s.scenario.obstacle_x, est)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -317,13 +430,19 @@ class AdaptationEnv(gym.Env):
                     "w_ar0": float(options["w_ar0"])}
             if case["mode"] not in MODES:
                 raise ValueError(f"mode = {case['mode']!r}: must be one of {', '.join(MODES)}")
+            if self.noise:
+                case["noise_seed"] = int(options.get("noise_seed", 0))
         else:
             case = self.distribution.sample(self.np_random)
+            if self.noise:  # drawn only with noise: the noise-off stream is unchanged
+                case["noise_seed"] = int(self.np_random.integers(2**31))
         self._sr = self.loop(case["mode"])
+        if self._sr.observer is not None:
+            self._sr.observer.seed = case["noise_seed"]  # type: ignore[attr-defined]
         self._sr.reset(case["w_hr"], case["w_ar0"])
         win = self._sr.advance(self.hold)
         self._ep = _Episode(case["mode"], case["w_hr"], case["w_ar0"])
-        return self._obs(win), {"case": case, "k": self._sr.k}
+        return self._observe(win), {"case": case, "k": self._sr.k}
 
     def step(self, action: Sequence[float] | np.ndarray
              ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -334,7 +453,10 @@ class AdaptationEnv(gym.Env):
         if not np.isfinite(a):
             raise ValueError(f"action = {a}: must be finite")
         a = min(1.0, max(0.0, a))
-        win = self._sr.advance(self.hold, a)
+        bel = None
+        if self._sr.belief and self.estimate is not None:
+            bel = self.estimate.point(self._point)
+        win = self._sr.advance(self.hold, a, w_hr_belief=bel)
         reward = window_reward(win, self._sr.spu, self.reward_scale)
         self._ep.ret += reward
         self._ep.decisions.append(a)
@@ -343,7 +465,8 @@ class AdaptationEnv(gym.Env):
         if terminated:
             info["metrics"] = self._sr.result().metrics
             info["return"] = self._ep.ret
-        return self._obs(win), reward, terminated, False, info
+        obs = self._observe(win)
+        return obs, reward, terminated, False, info
 
     def result(self) -> Any:
         """The finished episode's :class:`~hsc_verify.sim.result.RunResult`."""

@@ -1,6 +1,7 @@
 """The automation's intent-adaptation policies (adaptation.md, estimation.md).
 
-``fixed``, ``rule`` (the paper's eq. 11), ``ddpg`` (the learned actor),
+``fixed``, ``rule`` (the paper's eq. 11), ``ddpg`` (the learned actor; a
+format-2 checkpoint runs its own intent filter and observes its belief),
 ``bisection`` (a model-free baseline), ``infer`` (the intent filter's point
 estimate of w_HR) and ``clairvoyant`` (the reference that reads the human's
 true w_HR: not deployable, labelled so everywhere, :data:`POLICY_LABELS`).
@@ -20,26 +21,26 @@ update at that same step. Only ``clairvoyant`` reads ``w_hr``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
-import weakref
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..config import Config, ConfigError, models_dir
-from ..estimate.intent import IntentEstimate, IntentFilter
+from ..estimate.intent import IntentEstimate
 from ..estimate.settings import IntentSettings
-from ..estimate.window import WindowModel
 from ..sim.observer import Decision
+from .action import action_map
+from .belief import WindowBelief, window_model
 
 __all__ = [
     "CLAIRVOYANT_LABEL",
     "DEFAULT_CHECKPOINT",
     "POLICY_LABELS",
     "POLICY_NAMES",
+    "PREVIOUS_CHECKPOINT",
     "BeliefTracker",
     "BisectionPolicy",
     "ClairvoyantPolicy",
@@ -49,6 +50,7 @@ __all__ = [
     "RulePolicy",
     "default_checkpoint",
     "make_policy",
+    "previous_checkpoint",
     "rule_weight",
     "window_model",
     "with_belief",
@@ -60,17 +62,26 @@ POLICY_NAMES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", 
 CLAIRVOYANT_LABEL = "clairvoyant reference (reads w_HR; not deployable)"
 #: The label of each policy in reports.
 POLICY_LABELS: dict[str, str] = {
-    "fixed": "fixed", "rule": "rule (eq. 11)", "ddpg": "ddpg", "bisection": "bisection",
+    "fixed": "fixed", "rule": "rule (eq. 11)", "ddpg": "ddpg", "ddpg_previous": "ddpg (previous)",
+    "bisection": "bisection",
     "infer": "infer (intent filter)", "clairvoyant": CLAIRVOYANT_LABEL,
 }
 
 #: Directory name of the committed default checkpoint, under ``models/``.
 DEFAULT_CHECKPOINT = "ddpg_default"
+#: Directory name of the previous default checkpoint (format 1, no belief), under ``models/``.
+PREVIOUS_CHECKPOINT = "ddpg_v1"
 
 
 def default_checkpoint() -> Path:
     """``models/ddpg_default``: the checkpoint trained with the default settings and seed."""
     return models_dir() / DEFAULT_CHECKPOINT
+
+
+def previous_checkpoint() -> Path:
+    """``models/ddpg_v1``: the previous default checkpoint (format 1: 17 features, the
+    actor's output is w_AR), kept so that evaluations rank it beside the new one."""
+    return models_dir() / PREVIOUS_CHECKPOINT
 
 
 class FixedPolicy:
@@ -122,11 +133,18 @@ class RulePolicy:
 
 
 class DDPGPolicy:
-    """The learned deterministic actor: observation -> w_AR in [0, 1].
+    """The learned deterministic actor: observation -> a -> w_AR in [0, 1].
 
     The observation is built exactly as in :class:`hsc_verify.adapt.env.AdaptationEnv`
     (the checkpoint's :class:`~hsc_verify.adapt.env.ObservationScaling`), from what
-    the automation measures; the human's weights are not used.
+    the automation measures; the human's weights are never read. A format-2
+    checkpoint observes the intent filter's belief: the policy runs its own
+    filter (:class:`~hsc_verify.adapt.belief.WindowBelief`, the ``infer``
+    policy's) on every window, and maps the actor's output a to w_AR with the
+    checkpoint's :class:`~hsc_verify.adapt.action.ActionMap` (``belief_residual``:
+    w_AR = clip(m + a max(kappa s, floor), 0, 1) around the posterior mean m,
+    std s); its point estimate is the automation's belief in the ``belief``
+    game. A format-1 checkpoint (17 features, w_AR = a) acts as before.
 
     Parameters
     ----------
@@ -138,20 +156,35 @@ class DDPGPolicy:
         The checkpoint's JSON sidecar (settings, versions...).
     source
         Where it was loaded from.
+    settings
+        The intent filter's settings (format 2; default :class:`IntentSettings`).
     """
 
     name = "ddpg"
 
     def __init__(self, actor: Any, scaling: Any, sidecar: dict[str, Any] | None = None,
-                 source: str | None = None) -> None:
+                 source: str | None = None, settings: IntentSettings | None = None) -> None:
         self.actor = actor
         self.scaling = scaling
         self.sidecar = sidecar or {}
         self.source = source
+        self.action = action_map(self.sidecar)
+        self.belief = WindowBelief(settings) if scaling.with_belief else None
         self.decisions: list[tuple[int, float]] = []
 
+    @property
+    def has_belief(self) -> bool:
+        """True when the policy runs its own intent filter (format 2)."""
+        return self.belief is not None
+
+    @property
+    def estimates(self) -> list[IntentEstimate]:
+        """The intent filter's estimate of every decision of the last run (format 2)."""
+        return self.belief.estimates if self.belief is not None else []
+
     @classmethod
-    def load(cls, checkpoint: str | os.PathLike[str] | None = None) -> DDPGPolicy:
+    def load(cls, checkpoint: str | os.PathLike[str] | None = None,
+             settings: IntentSettings | None = None) -> DDPGPolicy:
         """Load a checkpoint directory (default :func:`default_checkpoint`).
 
         Raises
@@ -164,27 +197,42 @@ class DDPGPolicy:
 
         path = default_checkpoint() if checkpoint is None else Path(checkpoint)
         actor, scaling, side = load_actor(path)
-        return cls(actor, scaling, side, str(path))
+        return cls(actor, scaling, side, str(path), settings)
 
     def reset(self) -> None:
-        """Forget the recorded decisions."""
+        """Forget the recorded decisions (and the belief)."""
         self.decisions = []
+        if self.belief is not None:
+            self.belief.reset()
 
-    def observation(self, info: dict[str, Any]) -> np.ndarray:
-        """The actor's input for one decision's ``info``."""
+    def observation(self, info: dict[str, Any], estimate: IntentEstimate | None = None
+                    ) -> np.ndarray:
+        """The actor's input for one decision's ``info`` (and the belief after its window)."""
         s = info["setup"]
         return self.scaling.observe(info["x"], float(info["X"]), info["tau_T"],
-                                    float(info["w_AR"]), s.impedances, s.scenario.obstacle_x)
+                                    float(info["w_AR"]), s.impedances, s.scenario.obstacle_x,
+                                    estimate)
 
-    def decide(self, k: int, info: dict[str, Any]) -> float:
+    def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
+        """The actor's weight (a :class:`Decision` with the belief for format 2)."""
         import torch
 
-        obs = self.observation(info)
+        est = None
+        if self.belief is not None:
+            win = info["window"]
+            if win.k0 == 0:
+                self.decisions = []
+            est = self.belief.update(win, info["setup"])
+        obs = self.observation(info, est)
         with torch.no_grad():
-            w = float(self.actor(torch.from_numpy(obs[None]))[0, 0])
-        w = min(1.0, max(0.0, w))
+            a = float(self.actor(torch.from_numpy(obs[None]))[0, 0])
+        if est is None:
+            w = self.action.w_AR(a)
+            self.decisions.append((k, w))
+            return w
+        w = self.action.w_AR(a, est.mean, est.std)
         self.decisions.append((k, w))
-        return w
+        return Decision(w, w_HR_belief=est.point(self.belief.settings.point), estimate=est)
 
 
 class BisectionPolicy:
@@ -229,18 +277,6 @@ class BisectionPolicy:
         return 0.5 * (self.lo + self.hi)
 
 
-#: Window models per Setup (weakly keyed: they die with the Setup).
-_WINDOW_MODELS: weakref.WeakKeyDictionary[Any, WindowModel] = weakref.WeakKeyDictionary()
-
-
-def window_model(setup: Any) -> WindowModel:
-    """The :class:`~hsc_verify.estimate.window.WindowModel` of a Setup, built once."""
-    m = _WINDOW_MODELS.get(setup)
-    if m is None:
-        m = _WINDOW_MODELS[setup] = WindowModel.from_setup(setup)
-    return m
-
-
 class InferPolicy:
     """w_AR = the intent filter's point estimate of w_HR (estimation.md, ``infer``).
 
@@ -273,11 +309,18 @@ class InferPolicy:
     name = "infer"
 
     def __init__(self, settings: IntentSettings | None = None) -> None:
-        self.settings = IntentSettings() if settings is None else settings
-        self._filter: IntentFilter | None = None
-        self._key: tuple[int, str] | None = None
-        self.estimates: list[IntentEstimate] = []
+        self.belief = WindowBelief(settings)
         self.decisions: list[tuple[int, float]] = []
+
+    @property
+    def settings(self) -> IntentSettings:
+        """The intent filter's settings."""
+        return self.belief.settings
+
+    @property
+    def estimates(self) -> list[IntentEstimate]:
+        """The intent filter's estimate of every decision of the last run."""
+        return self.belief.estimates
 
     @classmethod
     def from_config(cls, cfg: Config) -> InferPolicy:
@@ -286,34 +329,21 @@ class InferPolicy:
 
     def reset(self) -> None:
         """Back to the uniform prior; forget the estimates."""
-        if self._filter is not None:
-            self._filter.reset()
-        self.estimates, self.decisions = [], []
+        self.belief.reset()
+        self.decisions = []
 
     @property
     def estimate(self) -> IntentEstimate | None:
         """The last decision's estimate (None before the first)."""
-        return self.estimates[-1] if self.estimates else None
-
-    def _filter_for(self, setup: Any, belief: bool) -> IntentFilter:
-        game = "belief" if belief else "true"
-        key = (id(setup), game)
-        if self._filter is None or self._key != key:
-            st = dataclasses.replace(self.settings, automation_game=game)
-            self._filter, self._key = IntentFilter(window_model(setup), st), key
-        return self._filter
+        return self.belief.estimate
 
     def decide(self, k: int, info: dict[str, Any]) -> Decision:
         """Assimilate the window just measured; w_AR = the point estimate."""
         win = info["window"]
-        setup = info["setup"]
-        filt = self._filter_for(setup, win.w_HR_belief is not None)
         if win.k0 == 0:  # the first decision of a run
-            self.reset()
-        est = filt.update(win.x_start, win.tau_start, win.SG, win.tau_meas,
-                          setup.automation(win.w_AR), win.moves[:, 1])
+            self.decisions = []
+        est = self.belief.update(win, info["setup"])
         w = est.point(self.settings.point)
-        self.estimates.append(est)
         self.decisions.append((k, w))
         return Decision(w, w_HR_belief=w, estimate=est)
 
@@ -409,6 +439,8 @@ def with_belief(policy: Any, cfg: Config) -> Any:
         return policy
     if isinstance(policy, InferPolicy | ClairvoyantPolicy | BeliefTracker):
         return policy
+    if getattr(policy, "has_belief", False):  # a DDPG policy with its own filter
+        return policy
     return BeliefTracker(FixedPolicy() if policy is None else policy,
                          IntentSettings.from_config(cfg))
 
@@ -445,7 +477,7 @@ def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | Non
     if name == "clairvoyant":
         return ClairvoyantPolicy()
     if name == "ddpg":
-        pol = DDPGPolicy.load(checkpoint)
+        pol = DDPGPolicy.load(checkpoint, IntentSettings.from_config(cfg))
         hold = pol.sidecar.get("settings", {}).get("hold_steps")
         if hold is not None and hold != cfg["adapt.hold_steps"]:
             raise ConfigError("adapt.hold_steps", cfg["adapt.hold_steps"],

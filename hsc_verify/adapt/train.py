@@ -15,7 +15,11 @@ Directory written by :func:`train` (``--out DIR``):
 
 - ``actor.safetensors`` + ``policy.json``: the policy checkpoint (see
   :mod:`hsc_verify.adapt.checkpoint`);
-- ``training.json``: the log (per episode and per evaluation);
+- ``training.json``: the log (per 50-episode block and per greedy validation:
+  mean return, collisions, mean abs(w_AR - w_HR), and each validation case's
+  ∫|τ_T| dt as a ratio to the clairvoyant reference, w_AR = w_HR from the first
+  decision, run on the same cases at the start: ``agree_reference``, with the
+  geometric mean and the maximum);
 - ``learning_curve.png``, drawn by the ``plot`` callable given to
   :func:`train` (``hsc-verify train`` passes
   :func:`hsc_verify.reports.plots.plot_learning_curve`; figures are drawn in
@@ -53,7 +57,7 @@ from .checkpoint import (
     write_json,
 )
 from .ddpg import DDPGAgent, DDPGSettings, OUNoise, ReplayBuffer, save_policy
-from .env import FEATURES, AdaptationEnv, mirror_observation
+from .env import AdaptationEnv, mirror_observation
 
 __all__ = [
     "STATE_DIR",
@@ -73,7 +77,7 @@ VALIDATION_CASES: tuple[tuple[str, float, float], ...] = tuple(
 
 #: The resumable state's directory inside ``--out`` and its format tag.
 STATE_DIR = "train_state"
-STATE_FORMAT = "hsc_verify.ddpg.train_state/1"
+STATE_FORMAT = "hsc_verify.ddpg.train_state/2"
 
 #: ``plot(log, path, settings)``: draws the learning curve (reports/plots.py).
 LearningCurvePlot = Callable[[dict[str, Any], Path, DDPGSettings], Any]
@@ -130,31 +134,57 @@ class _StopFlag:
             signal.signal(signal.SIGINT, self._old)
 
 
-def evaluate_greedy(env: AdaptationEnv, agent: DDPGAgent | None,
-                    cases: tuple[tuple[str, float, float], ...] = VALIDATION_CASES
-                    ) -> dict[str, Any]:
-    """Run the greedy actor on fixed cases; mean return, collisions, weight error.
+def _decide(env: AdaptationEnv, agent: DDPGAgent, obs: np.ndarray,
+            noise: float = 0.0) -> tuple[float, float]:
+    """(a, w_AR): the actor's output (plus exploration noise, clipped) and its weight.
 
-    ``agent=None`` runs the agree bound (w_AR = w_HR at every decision; the
-    first window still runs with the case's w_AR0). The weight error is the
-    mean of abs(w_AR - w_HR) over the decisions before the obstacle.
+    The ``belief_residual`` map reads the belief the observation summarises
+    (:attr:`AdaptationEnv.estimate`, in float64).
     """
-    rets, cols, errs = [], 0, []
+    amap = agent.s.action_map
+    a = amap.clip(agent.act(obs) + noise)
+    est = env.estimate
+    w = amap.w_AR(a, est.mean, est.std) if amap.residual and est is not None else a
+    return a, w
+
+
+def evaluate_greedy(env: AdaptationEnv, agent: DDPGAgent | None,
+                    cases: tuple[tuple[str, float, float], ...] = VALIDATION_CASES,
+                    reference: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run the greedy actor on fixed cases; mean return, collisions, weight error, ratios.
+
+    ``agent=None`` runs the clairvoyant reference (w_AR = w_HR at every
+    decision; the first window still runs with the case's w_AR0: the
+    ``clairvoyant`` policy of estimation.md). The weight error is the mean of
+    abs(w_AR - w_HR) over the decisions before the obstacle. With the
+    reference's result, each case's ∫|τ_T| dt is also given as a ratio to it,
+    with the geometric mean and the maximum over the cases.
+    """
+    rets, cols, errs, taus = [], 0, [], []
     for mode, w_hr, w_ar0 in cases:
         obs, _ = env.reset(options={"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0})
         ret, done, info = 0.0, False, {}
         ws = []
         while not done:
-            a = agent.act(obs) if agent is not None else w_hr
-            obs, r, done, _, info = env.step(np.array([a], np.float32))
+            w = _decide(env, agent, obs)[1] if agent is not None else w_hr
+            obs, r, done, _, info = env.step(np.array([w]))
             ws.append(info["w_AR"])
             ret += r
         rets.append(ret)
         cols += int(info["metrics"]["collision"])
+        taus.append(float(info["metrics"]["int_abs_tau_t"]))
         # weights of the decisions up to the obstacle (k = 200 .. 2200, X <= 88 m)
         errs.append(float(np.mean(np.abs(np.array(ws[:11]) - w_hr))))
-    return {"mean_return": float(np.mean(rets)), "collisions": cols,
-            "mean_abs_w_err": float(np.mean(errs)), "returns": [float(r) for r in rets]}
+    out: dict[str, Any] = {"mean_return": float(np.mean(rets)), "collisions": cols,
+                           "mean_abs_w_err": float(np.mean(errs)),
+                           "returns": [float(r) for r in rets], "int_abs_tau_t": taus}
+    ref = (reference or {}).get("int_abs_tau_t")
+    if ref is not None and len(ref) == len(taus):
+        ratio = np.asarray(taus) / np.asarray(ref)
+        out.update(ratio_to_clairvoyant=[float(v) for v in ratio],
+                   geomean_ratio=float(np.exp(np.mean(np.log(ratio)))),
+                   max_ratio=float(ratio.max()))
+    return out
 
 
 def _new_log() -> dict[str, Any]:
@@ -213,6 +243,10 @@ def _load_state(out: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor], Rep
     if d is None:
         return None
     st = read_json(d / "state.json")
+    if st.get("format") != STATE_FORMAT:
+        raise CheckpointError(d / "state.json", f"format {st.get('format')!r} is not "
+                              f"{STATE_FORMAT!r}: this training cannot be resumed "
+                              "(choose a new --out)")
     t = load_tensors(d / "networks.safetensors", sha256=st.get("networks_sha256"))
     rp = d / "replay.npz"
     if sha256_file(rp) != st.get("replay_sha256"):
@@ -257,12 +291,12 @@ def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings) -> _Session:
     if (out / SIDECAR).exists():
         raise ConfigError("--out", str(out), "holds a policy checkpoint without "
                           "train_state/: cannot resume (choose a new directory)")
-    buf = ReplayBuffer(s.buffer, len(FEATURES))
+    buf = ReplayBuffer(s.buffer, len(env.scaling.features))
     rng = np.random.default_rng([s.seed, 1])  # noise and minibatches
     env.np_random = seeding.np_random(s.seed)[0]  # the episode draws
     noise = OUNoise(s.ou_theta, s.ou_sigma)
     log = _new_log()
-    log["agree_reference"] = evaluate_greedy(env, None)
+    log["agree_reference"] = evaluate_greedy(env, None)  # the clairvoyant reference
     return _Session(buf, rng, noise, 0, 0.0, log)
 
 
@@ -305,13 +339,15 @@ def _episode(env: AdaptationEnv, agent: DDPGAgent, ses: _Session, s: DDPGSetting
     ses.noise.reset()
     ret, done, lcs, las = 0.0, False, [], []
     buf = ses.buf
+    amap = s.action_map
     while not done:
-        a = min(1.0, max(0.0, agent.act(obs) + ses.noise.sample(ses.rng)))
-        obs2, r, done, _, sinfo = env.step(np.array([a], np.float32))
+        a, w = _decide(env, agent, obs, ses.noise.sample(ses.rng))
+        obs2, r, done, _, sinfo = env.step(np.array([w]))
         a32 = float(np.float32(a))
         buf.add(obs, a32, r, obs2, done)
         if s.mirror:  # the exact mirror image is a transition of the same MDP
-            buf.add(mirror_observation(obs), 1.0 - a32, r, mirror_observation(obs2), done)
+            buf.add(mirror_observation(obs), amap.mirror(a32), r, mirror_observation(obs2),
+                    done)
         if len(buf) >= s.learning_starts:
             for _ in range(s.updates_per_step):
                 lc, la = agent.update(buf.sample(ses.rng, s.batch))
@@ -337,12 +373,15 @@ def _record(e: dict[str, list[Any]], case: dict[str, Any], ret: float, m: dict[s
 
 
 def _postfix(e: dict[str, list[Any]], last_eval: dict[str, Any] | None) -> dict[str, Any]:
-    """The progress bar's numbers: mean of the last 50 returns, the last validation."""
+    """The progress bar's numbers: mean of the last 50 returns, the last validation
+    (mean return, collisions, geometric-mean ratio to the clairvoyant reference)."""
     n = min(50, len(e["return"]))
     post = {"ret50": f"{np.mean(e['return'][-n:]):.3f}"}
     if last_eval:
         post["val"] = f"{last_eval['mean_return']:.3f}"
         post["val_coll"] = last_eval["collisions"]
+        if "geomean_ratio" in last_eval:
+            post["val_ratio"] = f"{last_eval['geomean_ratio']:.3f}"
     return post
 
 
@@ -389,7 +428,7 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
     env = AdaptationEnv(cfg)
     session_t0 = time.perf_counter()
     with _torch_determinism():
-        agent = DDPGAgent(len(FEATURES), s)
+        agent = DDPGAgent(len(env.scaling.features), s)
         loaded = _load_state(out)
         ses = _fresh(out, env, s) if loaded is None else _resume(out, loaded, env, agent, s, cfg)
         start, log = ses.start, ses.log
@@ -407,7 +446,8 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
                 ep += 1
                 _record(log["episode"], case, ret, m, lcs, las, t_ep)
                 if ep % s.eval_every == 0 or ep == s.episodes:
-                    last_eval = {"episode": ep, **evaluate_greedy(env, agent)}
+                    last_eval = {"episode": ep, **evaluate_greedy(
+                        env, agent, reference=log.get("agree_reference"))}
                     log["eval"].append(last_eval)
                 now_t = time.perf_counter()
                 ses.elapsed += now_t - t_mark

@@ -20,8 +20,9 @@ figures. Cases:
 human w_HR in :data:`STANDARD_W_HR` with w_AR0 = 1 - w_HR (21 cases; it holds
 the Fig. 10 and the mirrored cases; the w_HR = 0.55 humans collide even in
 agreement and are reported, not ranked: :data:`UNRANKED_W_HR`), run with
-every column of :data:`COLUMNS`: ``fixed``, ``rule``, ``ddpg``,
-``bisection``, ``infer``, the clairvoyant reference
+every column of :data:`COLUMNS`: ``fixed``, ``rule``, ``ddpg``, ``ddpg
+(previous)`` (the previous default checkpoint ``models/ddpg_v1``, format 1,
+when present), ``bisection``, ``infer``, the clairvoyant reference
 (:data:`~hsc_verify.adapt.policies.CLAIRVOYANT_LABEL`) and ``agreement`` in
 the complete-information game (``estimation.automation_game = true``), and
 ``infer`` and the clairvoyant in the ``belief`` game. Each run's ∫|τ_T| dt is
@@ -36,9 +37,13 @@ noise seed (:mod:`~hsc_verify.reports.evaluate_tables`).
   numbers, so the ratio of a seed's run to the clairvoyant run with the same
   seed is a paired comparison).
 
-The acceptance claims of the intent filter (issue 10) are computed from the
-measured tables (:func:`~hsc_verify.reports.evaluate_tables.acceptance_claims`);
-a ✗ is a finding, not an error: the command exits 0.
+The learned policy's claims (issue 11: it beats bisection on every ranked
+case, its geometric-mean ratio to the clairvoyant is at most 1.4 noise off and
+1.5 noise on, no collision where agreement does not collide, and its distance
+to infer and to the reference: :func:`~hsc_verify.reports.evaluate_claims.project_claims`)
+and the acceptance claims of the intent filter (issue 10,
+:func:`~hsc_verify.reports.evaluate_tables.acceptance_claims`) are computed
+from the measured tables; a ✗ is a finding, not an error: the command exits 0.
 
 Every run is the real closed loop (:func:`hsc_verify.sim.run`, exact
 equilibrium, linear plant, certified: KKT residual and Nash gap per update),
@@ -58,7 +63,9 @@ and the standard set's ``ratio_heatmap.png``, ``ratio_heatmap_noise.png``,
 Run time, measured on 2 cores (loky, an otherwise idle machine): about 15 s
 for the paper part and the noise-off set (with the figures), plus about 7 s
 per noise seed (189 runs); with the default :attr:`EvaluateSettings.n_seeds`
-= 16 the whole command took 113-126 s, within the 3 minutes aimed at (a
+= 16 the whole command took 113-126 s (118-126 s with the ddpg (previous)
+column and the belief-observing ddpg, which runs its own intent filter),
+within the 3 minutes aimed at (a
 loaded machine is slower: with other jobs on both cores 6 seeds took 150 s).
 """
 
@@ -80,6 +87,7 @@ from ..params import MODES
 from ..sim import Setup, run
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
+from .evaluate_claims import project_claims
 from .evaluate_runs import RunTrace, Spec, case_config, episode_return, execute, run_task
 
 __all__ = [
@@ -112,7 +120,8 @@ STANDARD_W_HR: tuple[float, ...] = (0.0, 0.13, 0.2, 0.55, 0.8, 0.87, 1.0)
 UNRANKED_W_HR: tuple[float, ...] = (0.55,)
 #: The columns (policy, automation_game) of the standard set's tables, in order.
 COLUMNS: tuple[tuple[str, str], ...] = (
-    ("fixed", "true"), ("rule", "true"), ("ddpg", "true"), ("bisection", "true"),
+    ("fixed", "true"), ("rule", "true"), ("ddpg", "true"), ("ddpg_previous", "true"),
+    ("bisection", "true"),
     ("infer", "true"), ("clairvoyant", "true"), ("agreement", "true"),
     ("infer", "belief"), ("clairvoyant", "belief"),
 )
@@ -144,6 +153,9 @@ class EvaluateSettings:
         The sweep engine's backend (``loky``, ``dask``, ``sequential``),
         workers (-1: all cores) and Dask scheduler address (see
         :func:`hsc_verify.maps.sweep.compute_map`).
+    previous
+        Rank the previous default checkpoint (``models/ddpg_v1``) as the
+        column ``ddpg (previous)`` when it is present.
     """
 
     n_seeds: int = 16
@@ -154,6 +166,7 @@ class EvaluateSettings:
     backend: str = "loky"
     n_jobs: int = -1
     scheduler: str | None = None
+    previous: bool = True
 
     def __post_init__(self) -> None:
         if int(self.n_seeds) != self.n_seeds or self.n_seeds < 0:
@@ -169,6 +182,15 @@ class EvaluateSettings:
                               "must be 'loky', 'dask' or 'sequential'")
         if not (self.modes and self.humans):
             raise ConfigError("--humans", list(self.humans), "the standard set is empty")
+
+    @property
+    def columns(self) -> tuple[tuple[str, str], ...]:
+        """The standard set's columns: :data:`COLUMNS`, without ``ddpg_previous`` when
+        it is not asked for or its checkpoint is absent."""
+        from ..adapt.policies import previous_checkpoint
+
+        keep = self.previous and (previous_checkpoint() / "policy.json").is_file()
+        return tuple(c for c in COLUMNS if keep or c[0] != "ddpg_previous")
 
     @property
     def cases(self) -> list[tuple[str, float, float]]:
@@ -200,12 +222,13 @@ def plan(settings: EvaluateSettings) -> tuple[list[Spec], list[tuple[str, Spec]]
         for group, mode, w_hr, w_ar0 in PAPER_CASES:
             for pol in PAPER_POLICIES:
                 rows.append((group, Spec(mode, w_hr, w_ar0, pol, trace=group != "held_out")))
+    columns = settings.columns
     for mode, w_hr, w_ar0 in settings.cases:
-        for pol, game in COLUMNS:
+        for pol, game in columns:
             rows.append(("standard", Spec(mode, w_hr, w_ar0, pol, game)))
     for mode, w_hr, w_ar0 in settings.cases:
         for seed in case_seeds(settings.base_seed, mode, w_hr, settings.n_seeds):
-            for pol, game in COLUMNS:
+            for pol, game in columns:
                 rows.append(("noise", Spec(mode, w_hr, w_ar0, pol, game, seed)))
     unique: dict[tuple[Any, ...], Spec] = {}
     for _, sp in rows:
@@ -264,15 +287,21 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
         if trace is not None:
             traces.setdefault((part, sp.mode), {})[sp.policy] = trace
     result: dict[str, Any] = {"checkpoint": _checkpoint_meta(ddpg)}
+    if ("ddpg_previous", "true") in st.columns:
+        from ..adapt.policies import previous_checkpoint
+
+        result["previous_checkpoint"] = _checkpoint_meta(
+            make_policy("ddpg", cfg, previous_checkpoint()))
     if st.paper:
         result.update(_paper_part(cfg, ddpg, parts["paper"]))
-    labels = {f"{p}|{g}": tables.column_label(p, g, POLICY_LABELS) for p, g in COLUMNS}
-    std = tables.standard_table(parts["standard"], COLUMNS, UNRANKED_W_HR)
-    noisy = (tables.noise_table(parts["noise"], COLUMNS, UNRANKED_W_HR)
+    columns = st.columns
+    labels = {f"{p}|{g}": tables.column_label(p, g, POLICY_LABELS) for p, g in columns}
+    std = tables.standard_table(parts["standard"], columns, UNRANKED_W_HR)
+    noisy = (tables.noise_table(parts["noise"], columns, UNRANKED_W_HR)
              if parts["noise"] else None)
     result["standard"] = {
         "cases": [list(c) for c in st.cases], "unranked_w_hr": list(UNRANKED_W_HR),
-        "columns": [list(c) for c in COLUMNS], "labels": labels,
+        "columns": [list(c) for c in columns], "labels": labels,
         "clairvoyant_label": CLAIRVOYANT_LABEL,
         "reference": "each run's ∫|τ_T| dt over the clairvoyant run of the same case, game "
                      "(automation_game) and noise seed", "rows": parts["standard"], **std}
@@ -281,9 +310,11 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
         "seed_generator": SEED_GENERATOR, "rows": parts["noise"], **(noisy or {})}
     result["acceptance"] = tables.acceptance_claims(result["standard"], noisy,
                                                     complete=_complete(st))
+    result["project_claims"] = project_claims(result["standard"], noisy,
+                                              complete=_complete(st))
     result["settings"] = {"n_seeds": st.n_seeds, "base_seed": st.base_seed,
                           "modes": list(st.modes), "humans": list(st.humans),
-                          "paper": st.paper}
+                          "paper": st.paper, "previous": ("ddpg_previous", "true") in columns}
     result["tolerance"] = {"rtol": 1e-6, "note": "evaluate on the same checkpoint reproduces "
                            "every number to this relative tolerance (deterministic closed loop, "
                            "actor and seeded sensors, whatever the backend)"}
@@ -418,6 +449,13 @@ def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:
         n_ok = sum(c["holds"] for c in res["claims"])
         lines.append(f"paper claims (ddpg): {n_ok} of {len(res['claims'])} hold")
         lines += [f"  {'✓' if c['holds'] else '✗'} {c['claim']}" for c in res["claims"]]
+    pc = res["project_claims"]
+    req = [c for c in pc if c["kind"] == "acceptance"]
+    lines.append(f"learned-policy claims (issue 11): {sum(c['holds'] is True for c in req)} "
+                 f"of {len(req)} hold")
+    for c in pc:
+        mark = {True: "✓", False: "✗", None: "–"}[c["holds"]]
+        lines.append(f"  {mark} {c['claim']}: {c['measured_text']} (bound {c['bound_text']})")
     acc = res["acceptance"]
     n_ok = sum(c["holds"] is True for c in acc)
     lines.append(f"intent-filter acceptance (issue 10): {n_ok} of {len(acc)} hold")

@@ -36,7 +36,8 @@ __all__ = ["make_figures", "plot_heatmap", "plot_traces"]
 #: Colour, line style and width of each column (policy|game) in every figure.
 STYLE: dict[str, tuple[str, str, float]] = {
     "fixed|true": ("tab:gray", "-", 1.4), "rule|true": ("tab:orange", "-", 1.4),
-    "ddpg|true": ("tab:green", "-", 1.4), "bisection|true": ("tab:brown", "-", 1.4),
+    "ddpg|true": ("tab:green", "-", 2.0), "ddpg_previous|true": ("tab:olive", "--", 1.2),
+    "bisection|true": ("tab:brown", "-", 1.4),
     "infer|true": ("tab:blue", "-", 2.4), "clairvoyant|true": ("tab:red", "--", 1.6),
     "agreement|true": ("k", ":", 1.6), "infer|belief": ("tab:cyan", "-.", 1.8),
     "clairvoyant|belief": ("tab:pink", (0, (1, 2)), 1.8),
@@ -44,6 +45,7 @@ STYLE: dict[str, tuple[str, str, float]] = {
 #: Short names of the columns on the heat maps' axes.
 SHORT: dict[str, str] = {
     "fixed|true": "fixed", "rule|true": "rule", "ddpg|true": "ddpg",
+    "ddpg_previous|true": "ddpg (previous)",
     "bisection|true": "bisection", "infer|true": "infer",
     "clairvoyant|true": "clairvoyant ref.*", "agreement|true": "agreement",
     "infer|belief": "infer (belief game)", "clairvoyant|belief": "clairvoyant ref.* (belief)",
@@ -164,7 +166,7 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
 
     One row per case w_HR in (0.2, 0.8) present (noise off, every column,
     plus the noise-on infer runs as thin lines), and a last row with the
-    error w_AR - w_HR of infer, infer in the belief game and bisection in the
+    error w_AR - w_HR of ddpg, infer, infer in the belief game and bisection in the
     first case (symmetric log scale: the traces above hide errors of 1e-3).
     """
     rows, nrows = std["rows"], noise.get("rows", [])
@@ -206,7 +208,7 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
                         where="post", color="tab:blue", lw=0.7, alpha=0.4)
         for r in _matching(rows, mode, w0):
             k = column_key(r["policy"], r["game"])
-            if k in ("infer|true", "infer|belief", "bisection|true"):
+            if k in ("infer|true", "infer|belief", "bisection|true", "ddpg|true"):
                 c, ls, lw = STYLE[k]
                 ax.step(*_steps(np.subtract(r["w_AR_decisions"], w0), dt, t_end),
                         where="post", color=c, ls=ls, lw=lw)

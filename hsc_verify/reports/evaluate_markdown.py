@@ -57,6 +57,23 @@ def _acceptance(claims: Sequence[Mapping[str, Any]]) -> list[str]:
     return L
 
 
+def _project(claims: Sequence[Mapping[str, Any]]) -> list[str]:
+    L = ["## This project's claims about the learned policy (issue 11)", "",
+         "The learned policy (ddpg) against the training-free bisection, the intent filter "
+         "(infer) and the clairvoyant reference on the standard case set. *acceptance*: the "
+         "issue's bound, with its verdict; *report*: a distance, measured without a bound. "
+         "Computed from the tables below.", "",
+         "| | claim | measured | bound | kind | note |", "|---|---|---|---|---|---|"]
+    for c in claims:
+        L.append(f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | "
+                 f"{c['bound_text']} | {c['kind']} | {c['note'] or ''} |")
+    req = [c for c in claims if c["kind"] == "acceptance"]
+    ok = sum(c["holds"] is True for c in req)
+    L += ["", f"{ok} of {len(req)} acceptance claims hold; "
+          f"{sum(c['holds'] is None for c in req)} not evaluated.", ""]
+    return L
+
+
 def _standard(std: Mapping[str, Any]) -> list[str]:
     keys = [f"{p}|{g}" for p, g in std["columns"]]
     names = [std["labels"][k] for k in keys]
@@ -205,19 +222,30 @@ def _paper(res: Mapping[str, Any]) -> list[str]:
     return L
 
 
+def _previous(prev: Mapping[str, Any] | None) -> str:
+    if not prev:
+        return ""
+    return (f"; ddpg (previous): `{prev['path']}` (SHA-256 `{str(prev['sha256'])[:16]}…`, "
+            f"{prev['episodes_done']} episodes, seed {prev['seed']})")
+
+
 def report_markdown(res: Mapping[str, Any], figs: Mapping[str, str]) -> str:
     """evaluation.md: claims with verdicts and numbers, tables, figures."""
     ck = res["checkpoint"]
     L = ["# Intent adaptation: evaluation of the policies", ""]
     L.append(f"DDPG checkpoint `{ck['path']}` (SHA-256 `{str(ck['sha256'])[:16]}…`, "
              f"{ck['episodes_done']} episodes, seed {ck['seed']}"
-             + (f", trained in {ck['training_s']:.0f} s" if ck.get("training_s") else "") + ").")
+             + (f", trained in {ck['training_s']:.0f} s" if ck.get("training_s") else "") + ")"
+             + _previous(res.get("previous_checkpoint")) + ".")
     L += ["", "Every run: exact equilibrium (certified: KKT residual and Nash gap per update), "
           "linear plant, decisions every 200 plant steps (0.4 s) from k = 200. Policies: fixed, "
-          "rule (eq. 11), ddpg, bisection, infer (the intent filter's estimate of w_HR) and "
+          "rule (eq. 11), ddpg, ddpg (previous), bisection, infer (the intent filter's "
+          "estimate of w_HR) and "
           f"the {res['standard']['clairvoyant_label']}; agreement is the bound with w_AR = w_HR "
           "from the start. Settings: " + ", ".join(f"{k} = {v}" for k, v in
                                                   res["settings"].items()) + ".", ""]
+    if res.get("project_claims"):
+        L += _project(res["project_claims"])
     L += _acceptance(res["acceptance"])
     L += _standard(res["standard"])
     L += _noise(res["noise"], res["standard"])

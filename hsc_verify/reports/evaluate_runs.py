@@ -46,7 +46,8 @@ class Spec:
     mode, w_hr, w_ar0
         The case (``agreement`` starts, and stays, at w_AR = w_HR).
     policy
-        A policy name of :func:`hsc_verify.adapt.policies.make_policy`, or ``agreement``.
+        A policy name of :func:`hsc_verify.adapt.policies.make_policy`, ``agreement``,
+        or ``ddpg_previous`` (the previous default checkpoint, ``models/ddpg_v1``).
     game
         ``estimation.automation_game`` of the run: ``true`` or ``belief``.
     seed
@@ -137,15 +138,18 @@ def _row(spec: Spec, setup: Setup, r: RunResult, pol: Any) -> dict[str, Any]:
 
 
 def _policy(name: str, cfg: Config, checkpoint: str | None, cache: dict[str, Any]) -> Any:
-    """A fresh policy (a loaded DDPG actor is reused within a task)."""
-    from ..adapt.policies import make_policy
+    """A fresh policy (a loaded DDPG actor is reused within a task; it resets its own
+    belief at each run). ``ddpg_previous`` is the previous default checkpoint
+    (:func:`~hsc_verify.adapt.policies.previous_checkpoint`)."""
+    from ..adapt.policies import make_policy, previous_checkpoint
 
     if name == "agreement":
         return None
-    if name == "ddpg":
-        if "ddpg" not in cache:
-            cache["ddpg"] = make_policy("ddpg", cfg, checkpoint)
-        return cache["ddpg"]
+    if name in ("ddpg", "ddpg_previous"):
+        if name not in cache:
+            cache[name] = make_policy("ddpg", cfg, checkpoint if name == "ddpg"
+                                      else previous_checkpoint())
+        return cache[name]
     return make_policy(name, cfg)
 
 

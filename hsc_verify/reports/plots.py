@@ -89,53 +89,65 @@ def plot_run(setup: Setup, r: RunResult, path: str | Path, title: str = "") -> P
 
 
 def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) -> Path:
-    """Training returns (raw and 50-episode mean) and the greedy validation returns.
+    """Training returns, the greedy validation's returns and its ratio to the clairvoyant.
 
-    ``log`` is a training log (:attr:`hsc_verify.adapt.train.TrainSummary.log`)
-    and ``s`` its settings; this is the ``plot`` that ``hsc-verify train``
-    gives to :func:`hsc_verify.adapt.train.train`.
+    Three panels: the training returns (raw and 50-episode mean) with the
+    greedy validation's mean return; the validation's ∫|τ_T| dt over the
+    clairvoyant reference's (geometric mean and maximum over the validation
+    cases) with its collisions; its mean abs(w_AR - w_HR) before the
+    obstacle. ``log`` is a training log
+    (:attr:`hsc_verify.adapt.train.TrainSummary.log`) and ``s`` its
+    settings; this is the ``plot`` that ``hsc-verify train`` gives to
+    :func:`hsc_verify.adapt.train.train`.
     """
     from ..adapt.train import VALIDATION_CASES  # deferred: it imports torch
 
     e = log["episode"]
     R = np.asarray(e["return"], dtype=float)
-    fig, axs = plt.subplots(2, 1, figsize=(8, 6.5), constrained_layout=True, sharex=True)
+    fig, axs = plt.subplots(3, 1, figsize=(8, 8.5), constrained_layout=True, sharex=True)
     ep = np.arange(1, R.size + 1)
     axs[0].plot(ep, R, color="0.75", lw=0.5, label="training episode return (with noise)")
     if R.size:
         k = min(50, R.size)
         ma = np.convolve(R, np.ones(k) / k, mode="valid")
         axs[0].plot(ep[k - 1:], ma, color="tab:blue", lw=1.5, label=f"{k}-episode mean")
-    if log["eval"]:
-        ev = log["eval"]
-        axs[0].plot([v["episode"] for v in ev], [v["mean_return"] for v in ev], "o-",
-                    color="tab:red", ms=3, label=f"greedy, {len(VALIDATION_CASES)} "
-                    "validation cases (mean)")
-        axs[1].plot([v["episode"] for v in ev], [v["mean_abs_w_err"] for v in ev], "o-",
-                    ms=3, color="tab:green",
-                    label="validation: mean |w_AR - w_HR| of the decisions before the obstacle")
+    n_val = len(VALIDATION_CASES)
+    ev = log["eval"]
+    if ev:
+        x = [v["episode"] for v in ev]
+        axs[0].plot(x, [v["mean_return"] for v in ev], "o-", color="tab:red", ms=3,
+                    label=f"greedy, {n_val} validation cases (mean)")
+        if all("geomean_ratio" in v for v in ev):
+            axs[1].plot(x, [v["geomean_ratio"] for v in ev], "o-", ms=3, color="tab:purple",
+                        label="validation: geometric mean of ∫|τ_T| / clairvoyant's")
+            axs[1].plot(x, [v["max_ratio"] for v in ev], "s--", ms=3, color="tab:purple",
+                        alpha=0.6, label="validation: maximum of the ratio")
+            axs[1].axhline(1.0, color="k", ls=":", lw=1)
         ax2 = axs[1].twinx()
-        ax2.step([v["episode"] for v in ev], [v["collisions"] for v in ev], where="post",
-                 color="tab:red", label="validation collisions")
-        ax2.set_ylabel(f"validation collisions (of {len(VALIDATION_CASES)})", color="tab:red")
-        ax2.set_ylim(-0.2, len(VALIDATION_CASES) + 0.2)
+        ax2.step(x, [v["collisions"] for v in ev], where="post", color="tab:red",
+                 label="validation collisions")
+        ax2.set_ylabel(f"validation collisions (of {n_val})", color="tab:red")
+        ax2.set_ylim(-0.2, n_val + 0.2)
+        axs[2].plot(x, [v["mean_abs_w_err"] for v in ev], "o-", ms=3, color="tab:green",
+                    label="validation: mean |w_AR - w_HR| of the decisions before the obstacle")
     ref = log.get("agree_reference")
     if ref:
         axs[0].axhline(ref["mean_return"], color="k", ls=":", lw=1,
-                       label="validation cases, agree bound (w_AR = w_HR from k = 200)")
+                       label="validation cases, clairvoyant (w_AR = w_HR from k = 200)")
     if R.size > 20:  # the first, untrained episodes would squash the axis
-        lo = min([float(np.percentile(R, 1))] + [v["mean_return"] for v in log["eval"]])
+        lo = min([float(np.percentile(R, 1))] + [v["mean_return"] for v in ev])
         hi = float(R.max())
         axs[0].set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
     axs[0].set_ylabel(f"return (reward_scale {s.reward_scale:g})")
     wall = sum(e["wall_s"])
     axs[0].set_title(f"DDPG learning curve (seed {s.seed}, {R.size} episodes, "
                      f"{s.updates_per_step} update(s) per decision, {wall:.0f} s of episodes)")
-    axs[1].set_ylabel("|w_AR - w_HR|")
-    axs[1].set_xlabel("episode")
+    axs[1].set_ylabel("∫|τ_T| dt / clairvoyant's")
+    axs[2].set_ylabel("|w_AR - w_HR|")
+    axs[2].set_xlabel("episode")
     for ax in axs:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="upper right")
     path = Path(path)
     fig.savefig(path, dpi=110)
     plt.close(fig)

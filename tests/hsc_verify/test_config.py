@@ -649,6 +649,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "adapt.policy": ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"),
     "estimation.automation_game": ("true", "belief"),  # estimation.md (TOML's bare true too)
     "estimation.point": ("hybrid", "mean", "map"),
+    "adapt.action": ("belief_residual", "absolute"),  # adapt/action.py
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).

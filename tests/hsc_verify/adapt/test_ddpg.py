@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 import torch
 
-from hsc_verify.adapt.checkpoint import CheckpointError, load_tensors
+from hsc_verify.adapt.action import ActionMap, action_map
+from hsc_verify.adapt.checkpoint import FORMAT, FORMAT_V1, CheckpointError, load_tensors
 from hsc_verify.adapt.ddpg import (
     Actor,
     Critic,
@@ -34,8 +35,8 @@ from hsc_verify.adapt.ddpg import (
     save_policy,
     soft_update,
 )
-from hsc_verify.adapt.env import FEATURES, EpisodeDistribution, ObservationScaling
-from hsc_verify.adapt.policies import default_checkpoint
+from hsc_verify.adapt.env import FEATURES, FEATURES_V1, EpisodeDistribution, ObservationScaling
+from hsc_verify.adapt.policies import default_checkpoint, previous_checkpoint
 from hsc_verify.adapt.train import train
 from hsc_verify.config import load_config
 
@@ -65,7 +66,8 @@ def _perturb(net: torch.nn.Module, seed: int) -> None:
 
 @pytest.fixture
 def toy() -> DDPGAgent:
-    s = DDPGSettings(hidden=5, layers=2, gamma=0.9, tau=0.01, seed=3, lr_actor=1e-3)
+    s = DDPGSettings(hidden=5, layers=2, gamma=0.9, tau=0.01, seed=3, lr_actor=1e-3,
+                     action="absolute", equivariant=False)  # a plain sigmoid actor on 4 inputs
     ag = DDPGAgent(4, s)
     # make targets differ from the online networks, and outputs non-trivial
     for net, seed in ((ag.actor, 1), (ag.critic, 2), (ag.actor_target, 3),
@@ -172,11 +174,47 @@ def test_replay_buffer_is_circular_and_round_trips() -> None:
     assert s[0].shape == (64, 2) and s[0].dtype == torch.float32
 
 
+@pytest.mark.parametrize("output", ["tanh", "sigmoid"])
+def test_equivariant_actor_is_exactly_mirror_symmetric(output: str) -> None:
+    """pi(M S) = -pi(S) (tanh: the belief residual) or 1 - pi(S) (sigmoid), for any
+    weights; M is the affine mirror of the observation, read off mirror_observation."""
+    from hsc_verify.adapt.env import mirror_affine, mirror_observation
+
+    P, c = mirror_affine()
+    x = np.random.default_rng(3).standard_normal((50, len(FEATURES))).astype(np.float32)
+    np.testing.assert_allclose(x @ P.T + c, mirror_observation(x), atol=1e-6)
+    torch.manual_seed(1)
+    actor = Actor(len(FEATURES), 32, 2, output, equivariant=True)
+    _perturb(actor, 4)
+    with torch.no_grad():
+        a = actor(torch.from_numpy(x))
+        b = actor(torch.from_numpy(mirror_observation(x)))
+    amap = ActionMap("belief_residual") if output == "tanh" else ActionMap("absolute")
+    want = torch.tensor([[amap.mirror(float(v))] for v in a[:, 0]])
+    torch.testing.assert_close(b, want, rtol=0, atol=2e-6)
+    assert "mirror_P" not in actor.state_dict()  # a fixed buffer, not saved
+
+
+def test_action_map_belief_residual() -> None:
+    m = ActionMap("belief_residual", 2.0, 0.0)
+    assert m.w_AR(0.0, 0.3, 0.1) == 0.3 and m.w_AR(0.5, 0.3, 0.1) == pytest.approx(0.4)
+    assert m.w_AR(1.0, 0.3, 0.0) == 0.3  # a collapsed belief leaves no room
+    assert m.w_AR(-1.0, 0.1, 0.2) == 0.0 and m.w_AR(3.0, 0.9, 0.2) == 1.0  # clipped
+    assert ActionMap("belief_residual", 2.0, 0.01).w_AR(1.0, 0.3, 0.0) == pytest.approx(0.31)
+    # the mirror: 1 - w(a, m, s) = w(-a, 1 - m, s)
+    assert 1 - m.w_AR(0.3, 0.2, 0.05) == pytest.approx(m.w_AR(m.mirror(0.3), 0.8, 0.05))
+    assert ActionMap("absolute").w_AR(0.7) == 0.7 and ActionMap("absolute").mirror(0.7) == \
+        pytest.approx(0.3)
+    assert ActionMap.from_dict(m.to_dict()) == m
+    with pytest.raises(ValueError):
+        ActionMap("sideways")
+
+
 # ---------------------------------------------------------------- checkpoints
 @pytest.fixture
 def ckpt(tmp_path: Path, cfg) -> Path:
     torch.manual_seed(0)
-    actor = Actor(len(FEATURES), 100, 3)
+    actor = Actor(len(FEATURES), 100, 3, "tanh")
     _perturb(actor, 9)
     save_policy(tmp_path / "ck", actor, ObservationScaling.from_config(cfg),
                 DDPGSettings.from_config(cfg), EpisodeDistribution(), 7, cfg)
@@ -184,17 +222,62 @@ def ckpt(tmp_path: Path, cfg) -> Path:
 
 
 def test_checkpoint_round_trip(ckpt: Path) -> None:
-    actor, _scaling, side = load_actor(ckpt)
-    assert side["format"].startswith("hsc_verify.ddpg.policy/")
+    actor, scaling, side = load_actor(ckpt)
+    assert side["format"] == FORMAT == "hsc_verify.ddpg.policy/2"
     assert side["episodes_done"] == 7
     assert set(side["versions"]) >= {"torch", "safetensors", "numpy", "hsc_verify"}
     assert side["observation"]["features"][15] == "w_AR"
+    assert scaling.with_belief and side["architecture"]["output"] == "tanh"
+    assert action_map(side) == ActionMap("belief_residual", 2.0, 0.0)
+    assert "belief_mean" in side["action"]["definition"]
     assert (ckpt / "actor.safetensors").stat().st_size < 150_000
     torch.manual_seed(0)
-    ref = Actor(len(FEATURES), 100, 3)
+    ref = Actor(len(FEATURES), 100, 3, "tanh")
     _perturb(ref, 9)
     x = torch.randn(10, len(FEATURES))
     torch.testing.assert_close(actor(x), ref(x), rtol=0, atol=0)
+    assert float(actor(x).detach().abs().max()) <= 1.0
+
+
+def _format_1(tmp_path: Path, cfg) -> Path:
+    """A checkpoint as format 1 wrote it: 17 features, a sigmoid actor, no action entry."""
+    torch.manual_seed(0)
+    actor = Actor(len(FEATURES_V1), 100, 3)
+    _perturb(actor, 3)
+    sc = ObservationScaling.from_config(cfg)
+    old = ObservationScaling(sc.x_scale, sc.p_ref, sc.tau_scale, FEATURES_V1)
+    st = DDPGSettings.from_config(cfg.with_values({"adapt.action": "absolute"}))
+    out = save_policy(tmp_path / "v1", actor, old, st, EpisodeDistribution(), 5, cfg)
+    side = json.loads((out / "policy.json").read_text())
+    side["format"] = FORMAT_V1
+    side["action"] = "w_AR in [0, 1] (automation weight on the right path; w_AL = 1 - w_AR)"
+    (out / "policy.json").write_text(json.dumps(side))
+    return out
+
+
+def test_format_1_checkpoint_loads_and_acts_as_before(tmp_path: Path, cfg) -> None:
+    """w_AR = the sigmoid actor's output on the 17 features; no intent filter is run."""
+    from hsc_verify.adapt.policies import DDPGPolicy
+    from hsc_verify.sim import Setup, SteppedRun
+
+    ck = _format_1(tmp_path, cfg)
+    pol = DDPGPolicy.load(ck)
+    assert pol.action.kind == "absolute" and not pol.has_belief
+    assert pol.scaling.features == FEATURES_V1 and pol.actor.output == "sigmoid"
+    sr = SteppedRun(Setup.build(cfg, "neutral"))
+    sr.reset(0.2, 0.8)
+    win = sr.advance(200)
+    info = sr.decision_info(win)
+    w = pol.decide(200, info)
+    obs = pol.scaling.observe(sr.x, sr.X, win.tau_T, 0.8, sr.setup.impedances, 90.0)
+    z = _np_mlp(pol.actor.net, obs[None])[0, 0]
+    assert isinstance(w, float) and w == pytest.approx(1 / (1 + np.exp(-z)), rel=1e-6)
+    # a format-1 sidecar with format-2 features (or the reverse) is refused
+    side = json.loads((ck / "policy.json").read_text())
+    side["format"] = FORMAT
+    (ck / "policy.json").write_text(json.dumps(side))
+    with pytest.raises(CheckpointError):
+        load_actor(ck)
 
 
 class _Boom:
@@ -300,6 +383,12 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
         assert (out / f).is_file(), f
     side = json.loads((out / "policy.json").read_text())
     assert side["episodes_done"] == 3 and side["settings"]["seed"] == 2
+    assert side["format"] == "hsc_verify.ddpg.policy/2"
+    assert side["action"]["kind"] == "belief_residual"
+    log = json.loads((out / "training.json").read_text())
+    last = log["eval"][-1]  # the greedy validation reports the ratio to the clairvoyant
+    assert len(last["ratio_to_clairvoyant"]) == len(log["validation_cases"])
+    assert last["geomean_ratio"] >= 0.9 and last["max_ratio"] >= last["geomean_ratio"]
     ev = tmp_path / "ev"
     e = subprocess.Popen([str(cli), "evaluate", "--checkpoint", str(out), "--out", str(ev),
                           "--seeds", "0", "--humans", "0.2"],  # the full paper part
@@ -327,9 +416,12 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
         assert (ev / f).is_file(), f
     res = json.loads((ev / "evaluation.json").read_text())
     assert {r["policy"] for r in res["rows"]} == {"fixed", "rule", "ddpg", "agreement"}
+    prev = {"ddpg_previous"} if (previous_checkpoint() / "policy.json").exists() else set()
     assert {r["policy"] for r in res["standard"]["rows"]} == {
-        "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"}
+        "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"} | prev
     assert res["checkpoint"]["episodes_done"] == 3
+    assert {c["id"] for c in res["project_claims"]} >= {"ddpg.vs_bisection",
+                                                        "ddpg.off.geomean"}
 
 
 # -------------------------------------------------- the committed default checkpoint

@@ -16,12 +16,17 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from hsc_verify.adapt.env import (
+    BELIEF_FEATURES,
     FEATURES,
+    FEATURES_V1,
     HELD_OUT_W_HR,
+    PRIOR_STD,
     AdaptationEnv,
     EpisodeDistribution,
+    ObservationScaling,
     mirror_observation,
 )
+from hsc_verify.adapt.policies import InferPolicy
 from hsc_verify.params import MODES
 from hsc_verify.sim import Setup, SteppedRun, run
 from hsc_verify.solvers.exact import ExactSolver
@@ -126,6 +131,51 @@ def test_observation_features_and_scaling(cfg, env: AdaptationEnv) -> None:
     assert obs[15] == pytest.approx(0.8)
     assert np.all(np.abs(obs) < 15)
     assert "w_hr" not in FEATURES and "w_HR" not in FEATURES
+
+
+def test_belief_features_are_the_infer_policys_filter(cfg, env: AdaptationEnv) -> None:
+    """Features 17-20 are the mean, std / PRIOR_STD and 95 % interval of the same
+    intent filter that the infer policy runs, window after window."""
+    assert FEATURES == FEATURES_V1 + BELIEF_FEATURES and len(FEATURES) == 21
+    assert PRIOR_STD == pytest.approx(np.std(np.linspace(0, 1, 100001)), rel=1e-4)
+    pol = InferPolicy.from_config(cfg)
+    r = run(Setup.build(cfg, "neutral"), 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
+    obs, _ = env.reset(options={"mode": "neutral", "w_hr": 0.2, "w_ar0": 0.8})
+    for i, (est, (_, w)) in enumerate(zip(pol.estimates, pol.decisions, strict=True)):
+        want = [est.mean, est.std / PRIOR_STD, *est.interval]
+        np.testing.assert_allclose(obs[17:], want, rtol=1e-6, atol=1e-7, err_msg=str(i))
+        assert env.estimate is not None and env.estimate.mean == est.mean
+        obs, *_ = env.step([w])
+    np.testing.assert_array_equal(env.result().x, r.x)
+    # the prior is wide after the first window (a plateau), then the belief collapses
+    assert pol.estimates[0].std > 0.05 and pol.estimates[-1].std == 0.0
+    assert 0.0 <= obs[19] <= 0.2 <= obs[20] <= 1.0
+
+
+def test_scaling_round_trip_and_the_format_1_observation(cfg) -> None:
+    sc = ObservationScaling.from_config(cfg)
+    assert ObservationScaling.from_dict(sc.to_dict()) == sc and sc.with_belief
+    old = ObservationScaling.from_dict({**sc.to_dict(), "features": list(FEATURES_V1)})
+    assert not old.with_belief and "std_scale" not in old.to_dict()
+    setup = Setup.build(cfg, "neutral")
+    args = (np.zeros(8), 10.0, np.full(200, 0.1), 0.3, setup.impedances, 90.0)
+    assert old.observe(*args).shape == (17,)
+    with pytest.raises(ValueError, match="estimate"):
+        sc.observe(*args)
+    with pytest.raises(ValueError, match="features"):
+        ObservationScaling.from_dict({**sc.to_dict(), "features": ["x"]})
+
+
+def test_mirror_of_the_belief_features() -> None:
+    o = np.arange(21, dtype=np.float32) / 100.0
+    o[17:] = [0.3, 0.5, 0.1, 0.6]
+    m = mirror_observation(o)
+    np.testing.assert_allclose(m[17:], [0.7, 0.5, 0.4, 0.9], atol=1e-7)
+    assert m[15] == pytest.approx(1 - o[15])
+    np.testing.assert_allclose(mirror_observation(m), o, atol=1e-7)  # an involution
+    np.testing.assert_allclose(mirror_observation(o[:17]), m[:17], atol=1e-7)
+    with pytest.raises(ValueError, match="features"):
+        mirror_observation(o[:5])
 
 
 def test_mirror_observation_is_the_mirrored_run(cfg) -> None:

@@ -112,7 +112,8 @@ def test_infer_in_the_belief_game_uses_the_applied_moves(setups) -> None:
                                       "sensors.noise=false"]), "assistive")
     pol = make_policy("infer", s.cfg)
     r = run(s, 0.8, 0.2, ExactSolver(), policy=pol, observer=make_observer(s))
-    assert pol._filter is not None and pol._filter.settings.automation_game == "belief"
+    filt = pol.belief._filter
+    assert filt is not None and filt.settings.automation_game == "belief"
     ws = [d.w_HR_belief for _, d in r.decisions]
     np.testing.assert_array_equal(r.w_HR_belief[20:40], ws[0])
     assert abs(ws[-1] - 0.8) < 0.02

@@ -15,16 +15,18 @@ import math
 import numpy as np
 import pytest
 
+from hsc_verify.adapt.checkpoint import FORMAT
 from hsc_verify.adapt.policies import (
     DDPGPolicy,
     FixedPolicy,
     RulePolicy,
     default_checkpoint,
     make_policy,
+    previous_checkpoint,
     rule_weight,
 )
 from hsc_verify.config import ConfigError
-from hsc_verify.sim import Setup, run
+from hsc_verify.sim import Setup, SteppedRun, run
 from hsc_verify.solvers.exact import ExactSolver
 
 EPS = 1e-9
@@ -125,48 +127,66 @@ def test_make_policy_names(cfg) -> None:
         make_policy("ppo", cfg)
 
 
-needs_default = pytest.mark.skipif(not (default_checkpoint() / "policy.json").exists(),
-                                   reason="models/ddpg_default is not present")
+def _checkpoints() -> list:
+    """The committed default and previous checkpoints (each skipped when absent)."""
+    out = []
+    for name, path in (("default", default_checkpoint()), ("previous", previous_checkpoint())):
+        mark = pytest.mark.skipif(not (path / "policy.json").exists(),
+                                  reason=f"models/{path.name} is not present")
+        out.append(pytest.param(path, id=name, marks=mark))
+    return out
 
 
-@needs_default
-def test_ddpg_default_checkpoint_loads_and_decides(cfg, neutral: Setup) -> None:
-    pol = make_policy("ddpg", cfg)
+@pytest.mark.parametrize("ckpt", _checkpoints())
+def test_ddpg_checkpoint_loads_and_decides(cfg, neutral: Setup, ckpt) -> None:
+    pol = make_policy("ddpg", cfg, ckpt)
     assert isinstance(pol, DDPGPolicy)
     assert pol.sidecar["settings"]["hold_steps"] == cfg["adapt.hold_steps"]
+    assert pol.has_belief == (pol.sidecar["format"] == FORMAT)
     r = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
     assert len(pol.decisions) == 22
     assert all(0.0 <= w <= 1.0 for _, w in pol.decisions)
     assert r.w_AR[-1] == pol.decisions[-1][1]
+    if pol.has_belief:  # the belief_residual map: within kappa posterior stds of the mean
+        k = pol.action.kappa
+        for (_, w), est in zip(pol.decisions, pol.estimates, strict=True):
+            assert abs(w - est.mean) <= k * est.std + 1e-12
 
 
-@needs_default
-def test_ddpg_policy_does_not_read_the_human_weights(cfg, neutral: Setup) -> None:
-    pol = make_policy("ddpg", cfg)
-    rng = np.random.default_rng(1)
-    info = {"x": rng.standard_normal(8) * 0.1, "X": 40.0, "tau_T": rng.standard_normal(200),
-            "w_AR": 0.7, "w_hr": 0.2, "setup": neutral}
+@pytest.mark.parametrize("ckpt", _checkpoints())
+def test_ddpg_policy_does_not_read_the_human_weights(cfg, neutral: Setup, ckpt) -> None:
+    pol = make_policy("ddpg", cfg, ckpt)
+    sr = SteppedRun(neutral)
+    sr.reset(0.2, 0.8)
+    info = sr.decision_info(sr.advance(200))
     a = pol.decide(200, info)
+    pol.reset()
     b = pol.decide(200, {**info, "w_hr": 0.9})
-    assert a == b
+    if pol.has_belief:  # a Decision carrying the belief
+        assert (a.w_AR, a.w_HR_belief) == (b.w_AR, b.w_HR_belief)
+    else:
+        assert a == b
 
 
-@needs_default
-def test_ddpg_in_run_takes_the_actors_environment_actions(cfg) -> None:
-    """The policy inside run() and the actor in the environment see the same observations."""
+@pytest.mark.parametrize("ckpt", _checkpoints())
+def test_ddpg_in_run_takes_the_actors_environment_actions(cfg, ckpt) -> None:
+    """The policy inside run() and the actor in the environment see the same observations
+    and map the actor's output to the same w_AR."""
     import torch
 
     from hsc_verify.adapt.env import AdaptationEnv
 
-    pol = make_policy("ddpg", cfg)
-    env = AdaptationEnv(cfg)
+    pol = make_policy("ddpg", cfg, ckpt)
+    env = AdaptationEnv(cfg, scaling=pol.scaling)
     obs, _ = env.reset(options={"mode": "active_safety", "w_hr": 0.2, "w_ar0": 0.8})
     acts, done = [], False
     while not done:
         with torch.no_grad():
             a = float(pol.actor(torch.from_numpy(obs[None]))[0, 0])
-        acts.append(a)
-        obs, _, done, _, info = env.step(np.array([a], np.float32))
+        est = env.estimate
+        w = pol.action.w_AR(a, est.mean, est.std) if pol.has_belief else a
+        acts.append(w)
+        obs, _, done, _, info = env.step(np.array([w]))
     pol.reset()
     r = run(Setup.build(cfg, "active_safety"), 0.2, 0.8, ExactSolver(), certify=False,
             policy=pol)

@@ -72,8 +72,8 @@ def test_settings_refuse_bad_values_in_one_line() -> None:
 
 # ------------------------------------------------------- synthetic tables
 def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None = None,
-          infer_collides: tuple[tuple[str, float], ...] = (), scale: float = 1.0
-          ) -> list[dict]:
+          infer_collides: tuple[tuple[str, float], ...] = (), scale: float = 1.0,
+          ddpg: float = 3.0) -> list[dict]:
     """Rows of every column and case: the clairvoyant's integral is 2 everywhere,
     infer's 2 * infer[mode] * scale, bisection's 2 * bisection[mode]; every
     w_HR = 0.55 run collides (agreement too)."""
@@ -82,7 +82,8 @@ def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None
         for w in HUMANS:
             for p, g in COLUMNS:
                 v = {"infer": infer[mode] * scale, "bisection": bisection[mode],
-                     "agreement": 0.7, "fixed": 5.0, "rule": 5.0, "ddpg": 3.0}.get(p, 1.0)
+                     "agreement": 0.7, "fixed": 5.0, "rule": 5.0, "ddpg": ddpg,
+                     "ddpg_previous": 2.5}.get(p, 1.0)
                 col = w == 0.55 or (p == "infer" and (mode, w) in infer_collides)
                 rows.append({"mode": mode, "w_hr": w, "w_ar0": round(1 - w, 10), "policy": p,
                              "game": g, "seed": seed, "collision": col,
@@ -154,6 +155,35 @@ def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
     none = {c["id"]: c for c in acceptance_claims(std, None)}
     assert none["infer.noise.geomean"]["holds"] is None
     assert none["infer.noise.geomean"]["measured_text"] == "not evaluated"
+
+
+def test_project_claims_of_a_passing_and_a_failing_table() -> None:
+    from hsc_verify.reports.evaluate_claims import project_claims
+
+    infer = {"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0}
+    bis = {m: 1.5 for m in MODES3}
+
+    def claims(ddpg: float, noisy: float) -> dict:
+        std = standard_table(_rows(infer, bis, ddpg=ddpg), COLUMNS, (0.55,))
+        nz = noise_table(_rows(infer, bis, seed=1, ddpg=noisy)
+                         + _rows(infer, bis, seed=2, ddpg=noisy), COLUMNS, (0.55,))
+        return {c["id"]: c for c in project_claims(std, nz)}
+
+    ok = claims(1.2, 1.45)
+    assert all(c["holds"] is True for c in ok.values() if c["kind"] == "acceptance")
+    assert all(c["holds"] is None and c["bound"] is None for c in ok.values()
+               if c["kind"] == "report")
+    assert ok["ddpg.vs_bisection"]["measured"] == pytest.approx(1.2 / 1.5)
+    assert ok["ddpg.off.geomean"]["measured"] == pytest.approx(1.2)
+    assert ok["ddpg.noise.geomean"]["measured"] == pytest.approx(1.45)
+    assert ok["ddpg.vs_infer.geomean"]["measured"] == pytest.approx(1.2 / 1.3 ** (1 / 3))
+    assert ok["ddpg.vs_infer.range"]["measured"] == pytest.approx(1.2)
+    assert ok["ddpg_previous.off.geomean"]["measured"] == pytest.approx(2.5)
+    bad = claims(1.5, 1.6)  # equal to bisection is not beating it
+    assert bad["ddpg.vs_bisection"]["holds"] is False
+    assert bad["ddpg.off.geomean"]["holds"] is False
+    assert bad["ddpg.noise.geomean"]["holds"] is False
+    assert bad["ddpg.no_extra_collision"]["holds"] is True
 
 
 # ---------------------------------------------------------- the real CLI

@@ -1,0 +1,136 @@
+"""How the DDPG actor's output becomes the automation's weight w_AR.
+
+Two parameterisations, named in every checkpoint's sidecar (``"action"``) and
+told apart by its format (:data:`~hsc_verify.adapt.checkpoint.FORMAT`):
+
+- ``absolute`` (format 1, the paper's): the actor ends in a sigmoid and its
+  output a in [0, 1] *is* w_AR.
+- ``belief_residual`` (format 2, the default): the actor ends in a tanh, a in
+  [-1, 1], and moves w_AR from the intent filter's posterior mean m by at
+  most ``kappa`` posterior standard deviations s (with a floor):
+
+      w_AR = clip(m + a * max(kappa * s, floor), 0, 1).
+
+  The actor chooses where inside the belief to put w_AR: while the posterior
+  is wide (the first window, when both intents sit at their bound and the
+  likelihood is flat over an interval of w_HR) it may move w_AR across most of
+  it; once the posterior has collapsed (s = 0 after pruning) w_AR is the
+  filter's estimate to rounding, where a mismatch of 0.01 already costs about
+  2.5 times the clairvoyant's ∫|τ_T| in the neutral mode. An untrained actor
+  (output layer within +-3e-3) is thus the ``infer`` policy with the mean as
+  its point estimate.
+
+The replay buffer and the critic see a (not w_AR); the mirror image of a
+transition has the action 1 - a (absolute) or -a (belief_residual), because
+under y -> -y the posterior mean maps to 1 - m and s is unchanged.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .checkpoint import FORMAT_V1
+
+__all__ = ["ACTION_KINDS", "ActionMap", "action_map"]
+
+#: The action parameterisations.
+ACTION_KINDS: tuple[str, ...] = ("absolute", "belief_residual")
+
+
+@dataclass(frozen=True)
+class ActionMap:
+    """The actor's output a -> w_AR (see the module docstring).
+
+    Attributes
+    ----------
+    kind
+        ``"absolute"`` or ``"belief_residual"``.
+    kappa
+        Half-width of the residual's range in posterior standard deviations.
+    floor
+        Smallest half-width of the residual's range, in w_AR units.
+    """
+
+    kind: str = "belief_residual"
+    kappa: float = 2.0
+    floor: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in ACTION_KINDS:
+            raise ValueError(f"action kind {self.kind!r}: must be one of "
+                             + ", ".join(map(repr, ACTION_KINDS)))
+        if not (self.kappa >= 0 and self.floor >= 0):
+            raise ValueError("action kappa and floor must be >= 0")
+
+    @property
+    def residual(self) -> bool:
+        """True for ``belief_residual``."""
+        return self.kind == "belief_residual"
+
+    @property
+    def low(self) -> float:
+        """Lower bound of the actor's output a."""
+        return -1.0 if self.residual else 0.0
+
+    @property
+    def high(self) -> float:
+        """Upper bound of the actor's output a."""
+        return 1.0
+
+    @property
+    def output(self) -> str:
+        """The actor's output activation: ``"tanh"`` or ``"sigmoid"``."""
+        return "tanh" if self.residual else "sigmoid"
+
+    def clip(self, a: float) -> float:
+        """a clipped to [low, high]."""
+        return min(self.high, max(self.low, float(a)))
+
+    def w_AR(self, a: float, mean: float = 0.5, std: float = 0.0) -> float:
+        """The weight of action a given the belief's posterior mean and std.
+
+        Parameters
+        ----------
+        a
+            The actor's output (clipped to [low, high]).
+        mean, std
+            The intent filter's posterior mean and standard deviation of
+            w_HR (ignored by ``absolute``).
+        """
+        a = self.clip(a)
+        if not self.residual:
+            return a
+        half = max(self.kappa * float(std), self.floor)
+        return min(1.0, max(0.0, float(mean) + a * half))
+
+    def mirror(self, a: float) -> float:
+        """The action of the mirrored transition (y -> -y)."""
+        return 1.0 - a if not self.residual else -a
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"kind": self.kind}
+        if self.residual:
+            d.update(kappa=self.kappa, floor=self.floor,
+                     definition="w_AR = clip(belief_mean + a * max(kappa * belief_std_raw, "
+                                "floor), 0, 1), a = tanh output in [-1, 1]; belief_std_raw "
+                                "= the posterior standard deviation of w_HR")
+        else:
+            d["definition"] = "w_AR = a, the sigmoid output in [0, 1]"
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ActionMap:
+        """Inverse of :meth:`to_dict` (raises ValueError or KeyError when malformed)."""
+        kind = str(d["kind"])
+        if kind == "absolute":
+            return cls("absolute", 0.0, 0.0)
+        return cls(kind, float(d["kappa"]), float(d["floor"]))
+
+
+def action_map(side: dict[str, Any]) -> ActionMap:
+    """The action parameterisation of a checkpoint's sidecar: ``absolute`` for format 1
+    (and for an empty sidecar), else its ``"action"`` entry."""
+    if not side or side.get("format") == FORMAT_V1:
+        return ActionMap("absolute", 0.0, 0.0)
+    return ActionMap.from_dict(side["action"])
