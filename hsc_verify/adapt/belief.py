@@ -20,7 +20,6 @@ likelihood still uses the nominal sigma_tau).
 from __future__ import annotations
 
 import dataclasses
-import weakref
 from typing import Any
 
 from ..estimate.intent import IntentEstimate, IntentFilter
@@ -29,16 +28,10 @@ from ..estimate.window import WindowModel
 
 __all__ = ["WindowBelief", "window_model"]
 
-#: Window models per Setup (weakly keyed: they die with the Setup).
-_WINDOW_MODELS: weakref.WeakKeyDictionary[Any, WindowModel] = weakref.WeakKeyDictionary()
-
 
 def window_model(setup: Any) -> WindowModel:
     """The :class:`~hsc_verify.estimate.window.WindowModel` of a Setup, built once."""
-    m = _WINDOW_MODELS.get(setup)
-    if m is None:
-        m = _WINDOW_MODELS[setup] = WindowModel.from_setup(setup)
-    return m
+    return setup.derived("window_model", lambda: WindowModel.from_setup(setup))
 
 
 class WindowBelief:

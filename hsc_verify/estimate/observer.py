@@ -37,7 +37,6 @@ Units: those of the augmented state (rad, rad/s, m/s, m) and of the sensors.
 from __future__ import annotations
 
 import dataclasses
-import weakref
 from dataclasses import dataclass
 from typing import Any
 
@@ -136,17 +135,9 @@ class GainSchedule:
         return np.minimum(np.arange(k0, k1), self.n - 1)
 
 
-#: Augmented models per Setup and settings (weakly keyed: they die with the Setup).
-_MODELS: weakref.WeakKeyDictionary[Any, dict[tuple[SensorSettings, FilterSettings],
-                                             AugmentedModel]] = weakref.WeakKeyDictionary()
-#: Gain schedules per model (weakly keyed: they die with their model).
-_SCHEDULES: weakref.WeakKeyDictionary[AugmentedModel, dict[tuple[float, int], GainSchedule]] = \
-    weakref.WeakKeyDictionary()
-
-
 def gain_schedule(model: AugmentedModel, p0: float, n_steps: int) -> GainSchedule:
-    """The :class:`GainSchedule` of (model, p0) for n_steps, computed once and cached."""
-    per = _SCHEDULES.setdefault(model, {})
+    """The :class:`GainSchedule` of (model, p0) for n_steps, computed once and kept on the model."""
+    per = model.schedules
     for (p, n), sched in per.items():
         if p == p0 and (n >= n_steps or sched.frozen):
             return sched
@@ -196,12 +187,9 @@ class KalmanObserver:
         cfg = setup.cfg if cfg is None else cfg
         sensors, noise = SensorSettings.from_config(cfg), FilterSettings.from_config(cfg)
         # the model and its gain schedule are built once per Setup and settings
-        per = _MODELS.setdefault(setup, {})
-        key = (dataclasses.replace(sensors, seed=0, noise=True), noise)
-        model = per.get(key)
-        if model is None:
-            model = per[key] = AugmentedModel.build(setup.plant, setup.mpc.sim_dt, sensors,
-                                                    noise)
+        key = ("augmented_model", dataclasses.replace(sensors, seed=0, noise=True), noise)
+        model = setup.derived(key, lambda: AugmentedModel.build(
+            setup.plant, setup.mpc.sim_dt, sensors, noise))
         return cls(model, sensors, noise.p0, seed)
 
     # --------------------------------------------------------------- protocol

@@ -16,7 +16,7 @@ Units: angles rad, rates rad/s, v_y m/s, y m, tau_T N m.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -125,6 +125,9 @@ class AugmentedModel:
     Q: np.ndarray
     R: np.ndarray
     dt: float
+    #: Gain schedules computed for this model, by (p0, n_steps) (see
+    #: :func:`hsc_verify.estimate.observer.gain_schedule`); not part of its value.
+    schedules: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, plant: LinearPlant, dt: float, sensors: SensorSettings,

@@ -8,7 +8,9 @@ steppers of :mod:`hsc_verify.sim.steppers`.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -19,6 +21,8 @@ from ..params import Impedances, MPCSettings, PlantParams, Weights
 from ..plant.linear import LinearPlant, linear_plant
 from ..scenario.obstacle import Scenario, path_shape
 from .steppers import LinearStepper, NonlinearStepper, Stepper
+
+T = TypeVar("T")
 
 __all__ = ["Setup"]
 
@@ -52,6 +56,7 @@ class Setup:
     scenario: Scenario
     game: HorizonGame
     _games: dict = field(default_factory=dict, repr=False, compare=False)
+    _derived: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, cfg: Config, mode: str) -> Setup:
@@ -70,6 +75,17 @@ class Setup:
         if wg is None:
             wg = self._games[key] = self.game.weighted(w_H, w_A)
         return wg
+
+    def derived(self, key: Hashable, build: Callable[[], T]) -> T:
+        """A value derived from this model, built once by ``build()`` and kept under ``key``.
+
+        The one per-Setup memo of the layers above ``sim/`` (the estimator's
+        augmented model, the intent filter's window model), so that they keep
+        no module-level caches; it lives and dies with the Setup.
+        """
+        if key not in self._derived:
+            self._derived[key] = build()
+        return self._derived[key]
 
     @property
     def prediction_X(self) -> np.ndarray:
