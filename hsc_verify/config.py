@@ -267,6 +267,26 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "estimation.drift": (NONNEG, "std of the w_HR random walk per decision, -"),
     "estimation.automation_game": (_game_assumption, "what the automation's game assumes"),
     "estimation.point": (_choice("hybrid", "mean", "map"), "point estimate of w_HR for infer"),
+    # conflicts beyond the weights (conflicts.md)
+    "perception.human.offset_scale": (NONNEG, "human's path amplitude / scenario.offset, -"),
+    "perception.human.x_shift": (FINITE, "shift of the human's ramps along the road, m"),
+    "perception.human.detect_distance": (_none_or(NONNEG),
+                                         "distance at which the human sees the obstacle, m,"
+                                         " or 'none' (always)"),
+    "perception.human.delay": (_num(0.0, hi=10.0), "human's actuation delay, s"),
+    "perception.automation.offset_scale": (NONNEG,
+                                           "automation's path amplitude / scenario.offset, -"),
+    "perception.automation.x_shift": (FINITE, "shift of the automation's ramps, m"),
+    "perception.automation.detect_distance": (_none_or(NONNEG),
+                                              "distance at which the automation sees the"
+                                              " obstacle, m, or 'none' (always)"),
+    "perception.automation.delay": (_num(0.0, hi=10.0), "automation's actuation delay, s"),
+    "disturbance.kind": (_choice("none", "torque", "crosswind"), "road disturbance"),
+    "disturbance.amplitude": (_num(-1e6, hi=1e6),
+                              "disturbance amplitude: N m (torque) or N (crosswind)"),
+    "disturbance.start": (NONNEG, "disturbance start, s"),
+    "disturbance.duration": (NONNEG, "disturbance duration, s"),
+    "disturbance.lever": (FINITE, "crosswind point of action ahead of the CG, m"),
 })
 
 
@@ -400,6 +420,11 @@ def _cross_checks(v: dict[str, Any]) -> None:
     if v["adapt.hold_steps"] % round(v["mpc.dt"] / v["mpc.sim_dt"]) != 0:
         raise ConfigError("adapt.hold_steps", v["adapt.hold_steps"],
                           "must be a whole number of game updates (mpc.dt / mpc.sim_dt)")
+    for agent in ("human", "automation"):
+        key = f"perception.{agent}.delay"
+        d = v[key] / v["mpc.dt"]
+        if abs(d - round(d)) > 1e-9 * max(1.0, d):
+            raise ConfigError(key, v[key], f"must be a whole number of mpc.dt = {v['mpc.dt']:g}")
     if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"

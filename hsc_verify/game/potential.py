@@ -187,13 +187,24 @@ class WeightedGame:
 
     # ------------------------------------------------------------ batches
     def costs_batch(self, U: np.ndarray, S: np.ndarray, R: np.ndarray) -> np.ndarray:
-        """(J_H, J_A) for K updates: U (K, 2N_c), free responses S (K, N_p), r_L = R (K, N_p)."""
+        """(J_H, J_A) for K updates: U (K, 2N_c), free responses S (K, N_p), r_L = R.
+
+        R is the left path r_L = -r_R, (K, N_p), shared by both agents, or
+        (K, 2, N_p): each agent's own left path as it perceives it
+        (conflicts.md), agent i's cost measured against ``R[:, i]``.
+        """
         Y = S + U @ self.game.G.T
-        eR = np.einsum("ij,ij->i", Y + R, Y + R)
-        eL = np.einsum("ij,ij->i", Y - R, Y - R)
         nc, blk = self.game.n_control, self.game.block
         out = np.empty((U.shape[0], 2))
+        per_agent = R.ndim == 3
+        if not per_agent:
+            eR = np.einsum("ij,ij->i", Y + R, Y + R)
+            eL = np.einsum("ij,ij->i", Y - R, Y - R)
         for i, w in enumerate((self.w_H, self.w_A)):
+            if per_agent:
+                Ri = R[:, i]
+                eR = np.einsum("ij,ij->i", Y + Ri, Y + Ri)
+                eL = np.einsum("ij,ij->i", Y - Ri, Y - Ri)
             Ui = U[:, i * nc:(i + 1) * nc]
             out[:, i] = w.w_R * eR + w.w_L * eL + w.w_theta * blk * np.einsum("ij,ij->i", Ui, Ui)
         return out
@@ -207,7 +218,8 @@ class WeightedGame:
         U
             Candidates (K, 2 N_c), rad.
         S, R
-            Free responses Phi x0 and the left path r_L = -r_R, (K, N_p), m.
+            Free responses Phi x0, (K, N_p), and the left path r_L = -r_R,
+            (K, N_p) or per agent (K, 2, N_p) (see :meth:`costs_batch`), m.
         B
             The potential QP's right-hand sides (K, 2 N_c).
 

@@ -134,15 +134,83 @@ class SteppedRun:
         self._kpred = setup.prediction_X
         self._stepper = setup.make_stepper(plant)
         self._linear = plant == "linear"
+        # conflicts.md: each agent's picture of the obstacle, its delay, the road
+        self._perc = setup.perceptions
+        #: some agent plans with paths other than the scenario's
+        self.perceived = not all(p.is_true for p in self._perc)
+        self._delays = tuple(p.delay_updates(mpc.dt) for p in self._perc)
+        self._A2 = np.array([p.amplitude(sc) for p in self._perc])  # (2,) path amplitudes, m
+        # the amplitude multiplying each entry of b's path term (a scalar: the shared one)
+        self._Avec = np.repeat(self._A2, mpc.n_control) if self.perceived else sc.offset
+        dist = setup.disturbance
+        self._dist = dist.inputs(self.n_steps, mpc.sim_dt) if dist.active(mpc.sim_dt) else None
         if self._linear:  # X is known in advance: every path window at once
             Xu = setup.params.v_x * mpc.sim_dt * self.spu * np.arange(M)
-            self._Sig0 = path_shape(sc, Xu[:, None] + self._kpred[None, :])
-            self._SG0 = self._Sig0 @ game.G
+            if self.perceived:
+                X_upd = setup.params.v_x * np.arange(M) * mpc.dt  # conflicts.md: v_x j dt
+                det = tuple(p.detection_update(sc, X_upd) for p in self._perc)
+                seen = np.column_stack([np.arange(M) >= (M if d is None else d) for d in det])
+                self._Sig0, self._SG0, self._SGa0 = self._perceived_paths(Xu, seen)
+                self._det0 = det
+                self._detX0 = tuple(None if d is None else float(X_upd[d]) for d in det)
+            else:
+                self._Sig0 = path_shape(sc, Xu[:, None] + self._kpred[None, :])
+                self._SG0 = self._Sig0 @ game.G
             self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
             self._P, self._Q = self._stepper.block_matrices()
+            if self._dist is not None:
+                self._W = self._stepper.disturbance_matrix()
         self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
         self.w_H: Weights | None = None
         self.w_HR_belief: float | None = None
+
+    def _perceived_paths(self, X_rows: np.ndarray, seen: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each agent's paths at updates at positions X_rows (K,), m (conflicts.md).
+
+        ``seen`` (K, 2) says whether each agent has detected the obstacle.
+        Returns the path shapes (K, 2, N_p) (zero before detection), the path
+        terms of b, (K, 2 N_c) = [sigma_H' G_H, sigma_A' G_A] (times
+        ``_Avec`` and the weights' coefficient in b), and the automation's
+        picture of both agents' terms s_A sigma_A' G (K, 2 N_c), the one its
+        intent filter replays.
+        """
+        s = self.setup
+        sc, G, nc = s.scenario, s.game.G, s.mpc.n_control
+        Sig = np.empty((X_rows.shape[0], 2, s.mpc.n_predict))
+        for i, p in enumerate(self._perc):
+            Sig[:, i] = p.shape(sc, X_rows[:, None] + self._kpred[None, :])
+            Sig[~seen[:, i], i] = 0.0
+        SG_H, SG_A = Sig[:, 0] @ G, Sig[:, 1] @ G
+        SG = np.hstack([SG_H[:, :nc], SG_A[:, nc:]])
+        return Sig, SG, self._perc[1].offset_scale * SG_A
+
+    def _paths_at(self, j: int, X: float) -> None:
+        """Fill update j's perceived paths at position X (the nonlinear plant), m."""
+        sc = self.setup.scenario
+        for i, p in enumerate(self._perc):
+            if self._det[i] is None and p.sees(sc, X):
+                self._det[i], self._detX[i] = j, float(X)
+        seen = np.array([[d is not None for d in self._det]])
+        Sig, SG, SGa = self._perceived_paths(np.array([X]), seen)
+        self._Sig[j], self._SG[j], self._SGa[j] = Sig[0], SG[0], SGa[0]
+
+    def _apply(self, j: int, u_H: float, u_A: float) -> None:
+        """Update j's applied intents: the first moves computed d updates ago (0 before)."""
+        uj, (dH, dA) = self._ui[j], self._delays
+        if dH == 0 and dA == 0:
+            uj[0], uj[1] = u_H, u_A
+            return
+        f = self._first
+        f[j, 0], f[j, 1] = u_H, u_A
+        uj[0] = f[j - dH, 0] if j >= dH else 0.0
+        uj[1] = f[j - dA, 1] if j >= dA else 0.0
+
+    def _R(self, rows: slice) -> np.ndarray:
+        """The left paths r_L of updates ``rows`` for the costs: shared (K, N_p) or (K, 2, N_p)."""
+        if self.perceived:
+            return self._Sig[rows] * self._A2[None, :, None]
+        return self.setup.scenario.offset * self._Sig[rows]
 
     # ------------------------------------------------------------------ state
     def reset(self, w_hr: float | Weights, w_ar: float, x0: np.ndarray | None = None) -> None:
@@ -167,10 +235,19 @@ class SteppedRun:
         self._xs = np.empty((N, NX))
         if self._linear:
             self._Xs, self._Sig, self._SG = self._Xs0, self._Sig0, self._SG0
+            if self.perceived:
+                self._SGa = self._SGa0
+                self._det, self._detX = list(self._det0), list(self._detX0)
         else:
             self._Xs = np.empty(N)
-            self._Sig = np.empty((M, Np))
+            self._Sig = np.empty((M, 2, Np) if self.perceived else (M, Np))
             self._SG = np.empty((M, 2 * nc))
+            if self.perceived:
+                self._SGa = np.empty((M, 2 * nc))
+                self._det, self._detX = [None, None], [None, None]
+        if not self.perceived:
+            self._det, self._detX = [0, 0], [0.0, 0.0]
+        self._first = np.zeros((M, 2))
         self._X0s = np.empty((M, NX))
         self._Bs = np.empty((M, 2 * nc))
         self._Us = np.empty((M, 2 * nc))
@@ -280,20 +357,22 @@ class SteppedRun:
         wg = self._weighted(self.w_AR)
         s = self.setup
         nc, M = s.mpc.n_control, self.n_updates
-        A_off = s.scenario.offset
         game = s.game
         Phi = game.Phi
-        coefA, GtPhi = wg.coef * A_off, wg.GtPhi
+        coefA, GtPhi = wg.coef * self._Avec, wg.GtPhi
         linear, solver, accept = self._linear, self.solver, self.accept
-        Sig, SG, ui = self._Sig, self._SG, self._ui
+        Sig, SG = self._Sig, self._SG
         X0s, Bs, Us = self._X0s, self._Bs, self._Us
         P, Q = (self._P, self._Q) if linear else (None, None)
         x, X = self.x, self._X
         for j in range(j0, j1):
             if not linear:
-                Sig[j] = path_shape(s.scenario, X + self._kpred)
-                SG[j] = Sig[j] @ game.G
-            b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A_off)
+                if self.perceived:
+                    self._paths_at(j, X)
+                else:
+                    Sig[j] = path_shape(s.scenario, X + self._kpred)
+                    SG[j] = Sig[j] @ game.G
+            b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A) with shared paths
             res = solver.solve_rhs(wg, b)
             U = res.U
             if res.status not in accept or not np.isfinite(U).all():
@@ -304,14 +383,13 @@ class SteppedRun:
             self._wars[j] = self.w_AR
             self._stime[j] = res.solve_time
             self._resid[j] = res.residual_norm
-            uj = ui[j]
-            uj[0], uj[1] = U[0], U[nc]
+            self._apply(j, U[0], U[nc])
             x, X = self._plant_block(j, x, X, P, Q)
             if progress is not None:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
-        self._J[rows] = wg.costs_batch(Us[rows], X0s[rows] @ Phi.T, A_off * Sig[rows])
+        self._J[rows] = wg.costs_batch(Us[rows], X0s[rows] @ Phi.T, self._R(rows))
         return self._window(j0, j1)
 
     def _plant_block(self, j: int, x: np.ndarray, X: float, P: np.ndarray | None,
@@ -319,10 +397,16 @@ class SteppedRun:
         """Hold update j's intents over its plant steps; return the state and X after them."""
         spu, uj = self.spu, self._ui[j]
         kj = j * spu
+        d = None if self._dist is None else self._dist[kj:kj + spu]
+        if d is not None and not d.any():
+            d = None
         if P is not None and Q is not None:  # the whole block of ZOH steps is one product
-            bx = (P @ x + Q @ uj).reshape(spu, NX)
+            bx = P @ x + Q @ uj
+            if d is not None:  # the road disturbance, exact under ZOH on the plant's steps
+                bx = bx + self._W @ d.ravel()
+            bx = bx.reshape(spu, NX)
         else:
-            bx, bX = self._stepper.advance(np.array([uj[0], uj[1], 0.0]), spu)
+            bx, bX = self._stepper.advance(np.array([uj[0], uj[1]]), spu, d)
             self._Xs[kj:kj + spu] = bX
             X = float(bX[-1])
         self._xs[kj:kj + spu] = bx
@@ -339,10 +423,9 @@ class SteppedRun:
         wga = self._automation_game(self.w_AR, self.w_HR_belief)
         s = self.setup
         nc, M = s.mpc.n_control, self.n_updates
-        A_off = s.scenario.offset
         game = s.game
-        coefA, GtPhi = wg.coef * A_off, wg.GtPhi
-        coefAa, GtPhia = wga.coef * A_off, wga.GtPhi
+        coefA, GtPhi = wg.coef * self._Avec, wg.GtPhi
+        coefAa, GtPhia = wga.coef * self._Avec, wga.GtPhi
         linear, solver, accept = self._linear, self.solver, self.accept
         solver_A, obs = self._solver_A, self.observer
         assert solver_A is not None
@@ -352,8 +435,11 @@ class SteppedRun:
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
-                Sig[j] = path_shape(s.scenario, X + self._kpred)
-                SG[j] = Sig[j] @ game.G
+                if self.perceived:
+                    self._paths_at(j, X)
+                else:
+                    Sig[j] = path_shape(s.scenario, X + self._kpred)
+                    SG[j] = Sig[j] @ game.G
             b = coefA * SG[j] - GtPhi @ x
             res = solver.solve_rhs(wg, b)
             if res.status not in accept or not np.isfinite(res.U).all():
@@ -372,17 +458,16 @@ class SteppedRun:
             self._wars[j], self._wbel[j] = self.w_AR, wbel
             self._stime[j] = res.solve_time + t_a
             self._resid[j] = max(res.residual_norm, r_a)
-            uj = ui[j]
-            uj[0], uj[1] = res.U[0], Ua[nc]
+            self._apply(j, res.U[0], Ua[nc])
             kj = j * self.spu
             x, X = self._plant_block(j, x, X, P, Q)
             if obs is not None:
-                obs.observe(self._xs[kj:kj + self.spu], uj)
+                obs.observe(self._xs[kj:kj + self.spu], ui[j])
             if progress is not None:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
-        R = A_off * Sig[rows]
+        R = self._R(rows)
         self._J[rows, 0] = wg.costs_batch(self._Us[rows], self._X0s[rows] @ game.Phi.T, R)[:, 0]
         self._J[rows, 1] = wga.costs_batch(self._Usa[rows], self._X0h[rows] @ game.Phi.T,
                                            R)[:, 1]
@@ -407,7 +492,8 @@ class SteppedRun:
         elif k0 > 0:
             tau_start = K_T * (self._xs[k0 - 1, 0] - self._xs[k0 - 1, 2])
         return Window(k0, k1, win, tau, self._J[rows], self.w_AR, tau_meas, x_start,
-                      float(tau_start), self._SG[rows].copy(), self._ui[rows].copy(),
+                      float(tau_start), (self._SGa if self.perceived else self._SG)[rows].copy(),
+                      self._ui[rows].copy(),
                       self.w_HR_belief)
 
     def decision_info(self, win: Window) -> dict[str, Any]:
@@ -449,13 +535,15 @@ class SteppedRun:
         if certify and not self.dual:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
-                self._X0s @ s.game.Phi.T, s.scenario.offset * self._Sig, self._Bs)
+                self._X0s @ s.game.Phi.T, self._R(slice(None)), self._Bs)
         xs = self._xs.copy()
         tau = s.params.K_T * (xs[:, 0] - xs[:, 2])
         t = np.arange(1, N + 1) * s.mpc.sim_dt
         out = RunResult(t, xs, self._Xs.copy(), tau, np.repeat(self._ui, self.spu, axis=0),
                         np.arange(M) * s.mpc.dt, J, kkt, gap, self._resid.copy(),
                         self._stime.copy(), self._Us.copy(), self._wars.copy())
+        out.detected_at_X = (self._detX[0], self._detX[1])
+        out.detect_update = (self._det[0], self._det[1])
         if self.dual:
             self._dual_result(out, certify)
         out.metrics = metrics(s, out, self.w_H)
@@ -474,7 +562,7 @@ class SteppedRun:
             out.tau_meas = tr.tau_meas.copy()
         if not certify:
             return
-        R, Phi = s.scenario.offset * self._Sig, s.game.Phi
+        R, Phi = self._R(slice(None)), s.game.Phi
         # the human's game: true state, true weights
         Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
                                       self._Us, self._X0s @ Phi.T, R, self._Bs)

@@ -84,6 +84,10 @@ class RunResult:
         human's game and J_A* of the automation's game.
     decisions
         (k, Decision) of every policy decision, in order.
+    detected_at_X, detect_update
+        (human, automation): the position X_j (m) and the index j of the
+        update at which each agent first saw the obstacle (conflicts.md), None
+        when it never did; (0.0, 0) for an agent that always sees it.
     """
 
     t: np.ndarray
@@ -110,6 +114,8 @@ class RunResult:
     games_kkt: np.ndarray | None = None
     games_gap: np.ndarray | None = None
     decisions: list[tuple[int, Decision]] = field(default_factory=list)
+    detected_at_X: tuple[float | None, float | None] = (0.0, 0.0)
+    detect_update: tuple[int | None, int | None] = (0, 0)
 
     @property
     def y(self) -> np.ndarray:
@@ -143,7 +149,9 @@ class Window:
         The torque reading at plant step k0 (exact without an observer; at
         k0 = 0 that of ``x_start``), N m.
     SG
-        (n, 2 N_c) path terms sigma_j' G of the window's n updates.
+        (n, 2 N_c) path terms sigma_j' G of the window's n updates: the
+        automation's picture of both agents' paths, s_A sigma_A,j' G, when the
+        agents' perceptions differ from the scenario (conflicts.md).
     moves
         (n, 2) applied intents [theta_H, theta_A] of the window's updates, rad.
     w_HR_belief
@@ -211,8 +219,18 @@ def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
     m["max_nash_gap"] = _nanmax(r.gap)
     m["final_w_AR"] = float(r.w_AR[-1])
     m["int_abs_tau_t"] = float(np.sum(np.abs(tau)) * setup.mpc.sim_dt)
-    rbar = preferred_path(sc, r.X, w_H.w_R, w_H.w_L)
+    pH = setup.perceptions[0]
+    if pH.is_true:
+        rbar = preferred_path(sc, r.X, w_H.w_R, w_H.w_L)
+    else:  # the human's preferred path as it perceives it: the centre line before detection
+        q = w_H.w_R + w_H.w_L
+        rbar = np.zeros_like(r.X) if q <= 0 else (
+            (w_H.w_L - w_H.w_R) / q * pH.amplitude(sc) * pH.shape(sc, r.X))
+        j_det = r.detect_update[0]
+        k_det = len(r.X) if j_det is None else j_det * setup.mpc.steps_per_update
+        rbar[:k_det] = 0.0
     m["rms_lat_err_human"] = float(np.sqrt(np.mean((r.y - rbar) ** 2)))
+    m["detected_at_X_human"], m["detected_at_X_automation"] = r.detected_at_X
     if r.x_hat is not None:
         assert r.nees is not None and r.nis_state is not None
         m["mean_nees"] = float(np.mean(r.nees))

@@ -14,12 +14,14 @@ from typing import TypeVar
 
 import numpy as np
 
-from ..config import Config
+from ..config import Config, ConfigError
 from ..game.horizon import HorizonGame
 from ..game.potential import UpdateData, WeightedGame
 from ..params import Impedances, MPCSettings, PlantParams, Weights
 from ..plant.linear import LinearPlant, linear_plant
+from ..scenario.disturbance import Disturbance
 from ..scenario.obstacle import Scenario, path_shape
+from ..scenario.perception import Perception
 from .steppers import LinearStepper, NonlinearStepper, Stepper
 
 T = TypeVar("T")
@@ -45,6 +47,10 @@ class Setup:
         The obstacle scenario.
     game
         The horizon game (prediction model at ``mpc.dt``).
+    perceptions
+        (human, automation) pictures of the obstacle (conflicts.md).
+    disturbance
+        The road disturbance on the plant (conflicts.md).
     """
 
     cfg: Config
@@ -55,6 +61,9 @@ class Setup:
     mpc: MPCSettings
     scenario: Scenario
     game: HorizonGame
+    perceptions: tuple[Perception, Perception] = field(
+        default_factory=lambda: (Perception(), Perception()))
+    disturbance: Disturbance = field(default_factory=Disturbance)
     _games: dict = field(default_factory=dict, repr=False, compare=False)
     _derived: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -65,8 +74,13 @@ class Setup:
         z = Impedances.for_mode(cfg, mode)
         plant = linear_plant(params, z)
         mpc = MPCSettings.from_config(cfg)
+        pH, pA = (Perception.from_config(cfg, a) for a in ("human", "automation"))
+        for key, p in (("perception.human.delay", pH), ("perception.automation.delay", pA)):
+            if p.delay_updates(mpc.dt) * mpc.steps_per_update >= round(
+                    cfg["scenario.duration"] / mpc.sim_dt):
+                raise ConfigError(key, p.delay, "must be shorter than scenario.duration")
         return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg),
-                   HorizonGame.build(plant, mpc))
+                   HorizonGame.build(plant, mpc), (pH, pA), Disturbance.from_config(cfg))
 
     def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
         """The weighted game of a weight pair, cached (with its factorisations)."""
@@ -93,7 +107,11 @@ class Setup:
         return np.arange(1, self.mpc.n_predict + 1) * self.mpc.dt * self.params.v_x
 
     def update_data(self, x0: np.ndarray, X0: float) -> UpdateData:
-        """The game data of an update at lateral state x0 and position X0 (m)."""
+        """The game data of an update at lateral state x0 and position X0 (m).
+
+        The scenario's true paths (both agents' when their perception is the
+        truth, conflicts.md).
+        """
         r_L = self.scenario.offset * path_shape(self.scenario, X0 + self.prediction_X)
         return UpdateData(self.game.Phi @ x0, -r_L, r_L)
 

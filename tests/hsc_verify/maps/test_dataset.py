@@ -54,8 +54,13 @@ def test_dataset_layout_and_attributes(default_map5: xr.Dataset) -> None:
 def test_config_toml_attribute_round_trips(default_map5: xr.Dataset) -> None:
     cfg = _cfg()
     doc = tomllib.loads(default_map5.attrs["config_toml"])
-    flat = {f"{s}.{k}": v for s, t in doc.items() for k, v in t.items()}
-    assert dict(validate(flat).values) == dict(cfg.values)
+    def flat(table: dict, prefix: str = "") -> dict:  # nested tables: perception.human.*
+        out: dict = {}
+        for k, v in table.items():
+            out.update(flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k: v})
+        return out
+
+    assert dict(validate(flat(doc)).values) == dict(cfg.values)
 
 
 def test_write_is_atomic_under_interrupt(tmp_path: Path, default_map5: xr.Dataset,
