@@ -22,12 +22,15 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MAX_GRID",
+    "RUN_MEMORY_BUDGET",
     "SCHEMA",
     "Config",
     "ConfigError",
     "load_config",
     "models_dir",
     "parse_set",
+    "run_memory_bytes",
 ]
 
 
@@ -95,6 +98,30 @@ def _num(lo: float | None = None, lo_open: bool = False, hi: float | None = None
     return rule
 
 
+def _phys(lo: float, hi: float) -> Rule:
+    """A positive number within its physical range [lo, hi] (lo > 0).
+
+    Zero and negative values are refused as "must be > 0"; positive values
+    outside the range name the range, which keeps the derived model (its
+    matrices, the ZOH, the horizon game) finite in double precision.
+    """
+
+    def rule(key: str, v: Any) -> float:
+        if not _is_number(v):
+            raise ConfigError(key, v, "must be a number")
+        orig = v
+        v = _to_float(key, v)
+        if not math.isfinite(v):
+            raise ConfigError(key, orig, "must be finite")
+        if v <= 0:
+            raise ConfigError(key, orig, "must be > 0")
+        if not lo <= v <= hi:
+            raise ConfigError(key, orig, f"must be within its physical range [{lo:g}, {hi:g}]")
+        return v
+
+    return rule
+
+
 def _int(lo: int, hi: int | None = None) -> Rule:
     def rule(key: str, v: Any) -> int:
         if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
@@ -153,6 +180,10 @@ def _game_assumption(key: str, v: Any) -> str:
     raise ConfigError(key, v, "must be one of 'true', 'belief'")
 
 
+#: Largest ``map.grid`` (points per weight axis): 401^2 x 3 modes = 482 403 runs,
+#: about 3 hours on 2 cores; a finer map is a sign of a typo.
+MAX_GRID = 401
+
 POS = _num(0.0, lo_open=True)
 NONNEG = _num(0.0)
 FINITE = _num()
@@ -160,133 +191,143 @@ FINITE = _num()
 #: Every configuration key, the rule its value must satisfy, and a one-line
 #: description with units.
 SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
-    "plant.J_H": (NONNEG, "driver arm inertia, kg m^2"),
-    "plant.J_SW": (POS, "steering-wheel inertia, kg m^2"),
-    "plant.J_S": (POS, "steering-shaft inertia, kg m^2"),
-    "plant.J_M": (NONNEG, "motor inertia, kg m^2"),
-    "plant.K_T": (POS, "torsion-bar stiffness, N m/rad"),
-    "plant.belt_ratio": (POS, "belt ratio n = r_S/r_M, -"),
-    "plant.m": (POS, "vehicle mass, kg"),
-    "plant.I_z": (POS, "yaw inertia, kg m^2"),
-    "plant.l_f": (POS, "CG to front axle, m"),
-    "plant.l_r": (POS, "CG to rear axle, m"),
-    "plant.steering_ratio": (POS, "steering ratio r_sw, -"),
-    "plant.C_f": (POS, "front cornering stiffness, N/rad"),
-    "plant.C_r": (POS, "rear cornering stiffness, N/rad"),
-    "plant.v_x": (POS, "forward speed, m/s"),
+    "plant.J_H": (_num(0.0, hi=10.0), "driver arm inertia, kg m^2"),
+    "plant.J_SW": (_phys(1e-6, 10.0), "steering-wheel inertia, kg m^2"),
+    "plant.J_S": (_phys(1e-6, 10.0), "steering-shaft inertia, kg m^2"),
+    "plant.J_M": (_num(0.0, hi=10.0), "motor inertia, kg m^2"),
+    "plant.K_T": (_phys(1e-3, 1e7), "torsion-bar stiffness, N m/rad"),
+    "plant.belt_ratio": (_phys(1e-3, 1e3), "belt ratio n = r_S/r_M, -"),
+    "plant.m": (_phys(1.0, 1e6), "vehicle mass, kg"),
+    "plant.I_z": (_phys(1.0, 1e8), "yaw inertia, kg m^2"),
+    "plant.l_f": (_phys(0.01, 100.0), "CG to front axle, m"),
+    "plant.l_r": (_phys(0.01, 100.0), "CG to rear axle, m"),
+    "plant.steering_ratio": (_phys(0.1, 1e3), "steering ratio r_sw, -"),
+    "plant.C_f": (_phys(1.0, 1e8), "front cornering stiffness, N/rad"),
+    "plant.C_r": (_phys(1.0, 1e8), "rear cornering stiffness, N/rad"),
+    "plant.v_x": (_phys(0.1, 100.0), "forward speed, m/s"),
     "plant.road_torque": (_choice("none", "trail"), "road-torque model"),
-    "plant.trail": (NONNEG, "total trail t, m"),
-    "plant.assist": (NONNEG, "assist scaling eta of the trail torque, -"),
-    "plant.motor_torque_limit": (_none_or(POS), "automation torque limit, N m"),
+    "plant.trail": (_num(0.0, hi=1.0), "total trail t, m"),
+    "plant.assist": (_num(0.0, hi=100.0), "assist scaling eta of the trail torque, -"),
+    "plant.motor_torque_limit": (_none_or(_num(0.0, lo_open=True, hi=1e4)),
+                                 "automation torque limit, N m"),
     "plant.tyre": (_choice("fiala", "linear"), "tyre model of the nonlinear simulator"),
-    "plant.mu": (POS, "road friction coefficient, -"),
-    "human.k": (POS, "human arm stiffness k_H, N m/rad"),
-    "human.b": (NONNEG, "human arm damping b_H, N m s/rad"),
-    "human.w_R": (NONNEG, "human weight on the right path"),
-    "human.w_L": (NONNEG, "human weight on the left path"),
-    "human.w_theta": (POS, "human weight on intent effort"),
-    "automation.w_R": (NONNEG, "automation weight on the right path"),
-    "automation.w_L": (NONNEG, "automation weight on the left path"),
-    "automation.w_theta": (POS, "automation weight on intent effort"),
-    "modes.assistive": (POS, "impedance ratio rho of the assistive mode"),
-    "modes.neutral": (POS, "impedance ratio rho of the neutral mode"),
-    "modes.active_safety": (POS, "impedance ratio rho of the active-safety mode"),
+    "plant.mu": (_phys(0.01, 10.0), "road friction coefficient, -"),
+    "human.k": (_phys(1e-6, 1e6), "human arm stiffness k_H, N m/rad"),
+    "human.b": (_num(0.0, hi=1e6), "human arm damping b_H, N m s/rad"),
+    "human.w_R": (_num(0.0, hi=1e6), "human weight on the right path"),
+    "human.w_L": (_num(0.0, hi=1e6), "human weight on the left path"),
+    "human.w_theta": (_phys(1e-9, 1e6), "human weight on intent effort"),
+    "automation.w_R": (_num(0.0, hi=1e6), "automation weight on the right path"),
+    "automation.w_L": (_num(0.0, hi=1e6), "automation weight on the left path"),
+    "automation.w_theta": (_phys(1e-9, 1e6), "automation weight on intent effort"),
+    "modes.assistive": (_phys(1e-6, 1e6), "impedance ratio rho of the assistive mode"),
+    "modes.neutral": (_phys(1e-6, 1e6), "impedance ratio rho of the neutral mode"),
+    "modes.active_safety": (_phys(1e-6, 1e6), "impedance ratio rho of the active-safety mode"),
     "scenario.name": (_choice("obstacle"), "scenario"),
-    "scenario.offset": (POS, "path offset A, m"),
+    "scenario.offset": (_num(0.0, lo_open=True, hi=100.0), "path offset A, m"),
     "scenario.ramp_up": (_interval, "X interval of the ramp up, m"),
     "scenario.ramp_down": (_interval, "X interval of the ramp down, m"),
-    "scenario.obstacle_x": (FINITE, "obstacle centre X, m"),
-    "scenario.obstacle_length": (POS, "obstacle length, m"),
-    "scenario.obstacle_width": (POS, "obstacle width, m"),
-    "scenario.ego_length": (POS, "ego vehicle length, m"),
-    "scenario.ego_width": (POS, "ego vehicle width, m"),
-    "scenario.duration": (POS, "run duration, s"),
-    "mpc.dt": (POS, "game update and prediction step, s"),
-    "mpc.sim_dt": (POS, "plant step, s"),
+    "scenario.obstacle_x": (_num(-1e6, hi=1e6), "obstacle centre X, m"),
+    "scenario.obstacle_length": (_num(0.0, lo_open=True, hi=1e3), "obstacle length, m"),
+    "scenario.obstacle_width": (_num(0.0, lo_open=True, hi=1e3), "obstacle width, m"),
+    "scenario.ego_length": (_num(0.0, lo_open=True, hi=1e3), "ego vehicle length, m"),
+    "scenario.ego_width": (_num(0.0, lo_open=True, hi=1e3), "ego vehicle width, m"),
+    "scenario.duration": (_num(0.0, lo_open=True, hi=1e5), "run duration, s"),
+    "mpc.dt": (_phys(1e-6, 10.0), "game update and prediction step, s"),
+    "mpc.sim_dt": (_phys(1e-7, 10.0), "plant step, s"),
     "mpc.n_predict": (_int(1, 5000), "prediction steps N_p"),
     "mpc.n_control": (_int(1, 1000), "control moves N_c"),
-    "mpc.theta_max": (_none_or(POS), "intent bound, rad, or 'none'"),
-    "cgmres.k_max": (_int(1), "GMRES iterations per update"),
+    "mpc.theta_max": (_none_or(_num(0.0, lo_open=True, hi=100.0)), "intent bound, rad, or 'none'"),
+    "cgmres.k_max": (_int(1, 1000), "GMRES iterations per update"),
     "cgmres.zeta_dt": (_num(0.0, True, 2.0, True), "continuation rate zeta*dt"),
-    "cgmres.barrier": (POS, "log-barrier weight for the bounds"),
-    "cgmres.fd_step": (POS, "forward-difference step"),
-    "cgmres.newton_iters": (_int(1), "Newton iterations of the initial solve"),
-    "cgmres.newton_k_max": (_int(1), "GMRES iterations per initial Newton step"),
-    "cgmres.residual_bound": (POS, "largest admissible |F| after an update"),
+    "cgmres.barrier": (_phys(1e-12, 1e3), "log-barrier weight for the bounds"),
+    "cgmres.fd_step": (_phys(1e-12, 1e-2), "forward-difference step"),
+    "cgmres.newton_iters": (_int(1, 10_000), "Newton iterations of the initial solve"),
+    "cgmres.newton_k_max": (_int(1, 1000), "GMRES iterations per initial Newton step"),
+    "cgmres.residual_bound": (_num(0.0, lo_open=True, hi=1e12),
+                              "largest admissible |F| after an update"),
     "cgmres.fallback": (_bool, "fall back to the exact solver on a guard failure"),
-    "ibr.max_iter": (_int(1), "best-response sweeps per update"),
-    "ibr.tol": (POS, "early-stop step size, rad"),
+    "ibr.max_iter": (_int(1, 100_000), "best-response sweeps per update"),
+    "ibr.tol": (_num(0.0, lo_open=True, hi=1.0), "early-stop step size, rad"),
     "sim.rtol": (_num(0.0, True, 1.0, True), "relative tolerance of the nonlinear integrators"),
-    "sim.atol": (POS, "absolute tolerance of the nonlinear integrators"),
-    "map.grid": (_int(2), "grid points per weight axis"),
-    "map.eps_undecided": (NONNEG, "threshold epsilon_undecided"),
-    "map.eps_comp": (NONNEG, "threshold epsilon_comp"),
-    "map.eps_coop": (NONNEG, "threshold epsilon_coop"),
+    "sim.atol": (_num(0.0, lo_open=True, hi=1.0),
+                 "absolute tolerance of the nonlinear integrators"),
+    "map.grid": (_int(2, MAX_GRID), "grid points per weight axis"),
+    "map.eps_undecided": (_num(0.0, hi=1e6), "threshold epsilon_undecided"),
+    "map.eps_comp": (_num(0.0, hi=1e6), "threshold epsilon_comp"),
+    "map.eps_coop": (_num(0.0, hi=1e6), "threshold epsilon_coop"),
     "adapt.policy": (_choice("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"),
                      "intent-adaptation policy (clairvoyant: the reference that reads w_HR)"),
-    "adapt.hold_steps": (_int(1), "plant steps between decisions"),
-    "adapt.reward_scale": (POS, "reward scaling, -"),
+    "adapt.hold_steps": (_int(1, 10**7), "plant steps between decisions"),
+    "adapt.reward_scale": (_num(0.0, lo_open=True, hi=1e6), "reward scaling, -"),
     # DDPG training (adaptation.md, the paper's Table 1)
     "adapt.episodes": (_int(1, 10**7), "DDPG training episodes (runs of the scenario)"),
     "adapt.seed": (_int(0, 2**32 - 1), "seed of the DDPG training"),
     "adapt.hidden": (_int(1, 4096), "units per hidden layer of actor and critic"),
     "adapt.layers": (_int(1, 16), "hidden layers of actor and critic"),
-    "adapt.lr_actor": (POS, "Adam learning rate of the actor"),
-    "adapt.lr_critic": (POS, "Adam learning rate of the critic"),
+    "adapt.lr_actor": (_num(0.0, lo_open=True, hi=10.0), "Adam learning rate of the actor"),
+    "adapt.lr_critic": (_num(0.0, lo_open=True, hi=10.0), "Adam learning rate of the critic"),
     "adapt.gamma": (_num(0.0, lo_open=True, hi=1.0), "discount factor, in (0, 1]"),
     "adapt.batch": (_int(1, 10**6), "minibatch size"),
     "adapt.buffer": (_int(1, 10**8), "replay buffer capacity, transitions"),
     "adapt.learning_starts": (_int(1, 10**8), "transitions stored before learning starts"),
     "adapt.tau": (_num(0.0, lo_open=True, hi=1.0), "soft target update factor, in (0, 1]"),
     "adapt.ou_theta": (_num(0.0, hi=1.0), "OU noise mean attraction per decision, in [0, 1]"),
-    "adapt.ou_sigma": (NONNEG, "OU noise standard deviation per decision, in w_AR units"),
+    "adapt.ou_sigma": (_num(0.0, hi=10.0),
+                       "OU noise standard deviation per decision, in w_AR units"),
     "adapt.updates_per_step": (_int(1, 1000), "gradient steps (critic and actor) per decision"),
     "adapt.mirror": (_bool, "also store each transition's mirror image (y -> -y)"),
-    "adapt.eval_every": (_int(1), "episodes between evaluations of the greedy policy"),
-    "adapt.checkpoint_every": (_int(1), "episodes between resumable checkpoints"),
+    "adapt.eval_every": (_int(1, 10**7), "episodes between evaluations of the greedy policy"),
+    "adapt.checkpoint_every": (_int(1, 10**7), "episodes between resumable checkpoints"),
     "adapt.action": (_choice("belief_residual", "absolute"),
                      "actor output -> w_AR: a residual on the belief's mean, or w_AR itself"),
-    "adapt.action_kappa": (NONNEG, "belief_residual: half-range in posterior stds of w_HR"),
-    "adapt.action_floor": (NONNEG, "belief_residual: smallest half-range, w_AR units"),
+    "adapt.action_kappa": (_num(0.0, hi=100.0),
+                           "belief_residual: half-range in posterior stds of w_HR"),
+    "adapt.action_floor": (_num(0.0, hi=1.0), "belief_residual: smallest half-range, w_AR units"),
     "adapt.equivariant": (_bool, "mirror-equivariant actor: pi(M S) is the mirror of pi(S)"),
     # sensors and estimation (estimation.md)
-    "sensors.sigma_tau": (POS, "torque-sensor noise sigma, N m"),
-    "sensors.sigma_theta": (POS, "shaft-encoder noise sigma on theta_S, rad"),
-    "sensors.sigma_omega": (POS, "shaft-rate noise sigma on omega_S, rad/s"),
-    "sensors.sigma_r": (POS, "gyro noise sigma on the yaw rate r, rad/s"),
-    "sensors.sigma_psi": (POS, "yaw-angle noise sigma, rad"),
-    "sensors.sigma_y": (POS, "lane-camera noise sigma on y, m"),
+    "sensors.sigma_tau": (_phys(1e-12, 1e3), "torque-sensor noise sigma, N m"),
+    "sensors.sigma_theta": (_phys(1e-12, 1e3), "shaft-encoder noise sigma on theta_S, rad"),
+    "sensors.sigma_omega": (_phys(1e-12, 1e3), "shaft-rate noise sigma on omega_S, rad/s"),
+    "sensors.sigma_r": (_phys(1e-12, 1e3), "gyro noise sigma on the yaw rate r, rad/s"),
+    "sensors.sigma_psi": (_phys(1e-12, 1e3), "yaw-angle noise sigma, rad"),
+    "sensors.sigma_y": (_phys(1e-12, 1e3), "lane-camera noise sigma on y, m"),
     "sensors.noise": (_bool, "add the sensors' noise (only when estimation is on)"),
     "sensors.seed": (_int(0, 2**32 - 1), "seed of the sensor noise"),
     "estimation.enabled": (_bool, "sensors, state filter and intent filter on"),
-    "estimation.q_column": (POS, "process-noise density on omega_SW' and omega_S', rad^2/s^3"),
-    "estimation.q_theta_H": (POS, "random-walk density of the human's intent, rad^2/s"),
-    "estimation.p0": (POS, "initial covariance P0 = p0 I of the state filter"),
+    "estimation.q_column": (_phys(1e-12, 1e6),
+                            "process-noise density on omega_SW' and omega_S', rad^2/s^3"),
+    "estimation.q_theta_H": (_phys(1e-12, 1e6),
+                             "random-walk density of the human's intent, rad^2/s"),
+    "estimation.p0": (_phys(1e-12, 1e6), "initial covariance P0 = p0 I of the state filter"),
     "estimation.n_hypotheses": (_int(3, 100_000), "grid points of the w_HR hypotheses"),
-    "estimation.prune_nats": (_none_or(POS), "prune hypotheses this far below the best, or 'none'"),
-    "estimation.drift": (NONNEG, "std of the w_HR random walk per decision, -"),
+    "estimation.prune_nats": (_none_or(_num(0.0, lo_open=True, hi=1e6)),
+                              "prune hypotheses this far below the best, or 'none'"),
+    "estimation.drift": (_num(0.0, hi=1.0), "std of the w_HR random walk per decision, -"),
     "estimation.automation_game": (_game_assumption, "what the automation's game assumes"),
     "estimation.point": (_choice("hybrid", "mean", "map"), "point estimate of w_HR for infer"),
     # conflicts beyond the weights (conflicts.md)
-    "perception.human.offset_scale": (NONNEG, "human's path amplitude / scenario.offset, -"),
-    "perception.human.x_shift": (FINITE, "shift of the human's ramps along the road, m"),
-    "perception.human.detect_distance": (_none_or(NONNEG),
+    "perception.human.offset_scale": (_num(0.0, hi=100.0),
+                                      "human's path amplitude / scenario.offset, -"),
+    "perception.human.x_shift": (_num(-1e6, hi=1e6),
+                                 "shift of the human's ramps along the road, m"),
+    "perception.human.detect_distance": (_none_or(_num(0.0, hi=1e6)),
                                          "distance at which the human sees the obstacle, m,"
                                          " or 'none' (always)"),
     "perception.human.delay": (_num(0.0, hi=10.0), "human's actuation delay, s"),
-    "perception.automation.offset_scale": (NONNEG,
+    "perception.automation.offset_scale": (_num(0.0, hi=100.0),
                                            "automation's path amplitude / scenario.offset, -"),
-    "perception.automation.x_shift": (FINITE, "shift of the automation's ramps, m"),
-    "perception.automation.detect_distance": (_none_or(NONNEG),
+    "perception.automation.x_shift": (_num(-1e6, hi=1e6), "shift of the automation's ramps, m"),
+    "perception.automation.detect_distance": (_none_or(_num(0.0, hi=1e6)),
                                               "distance at which the automation sees the"
                                               " obstacle, m, or 'none' (always)"),
     "perception.automation.delay": (_num(0.0, hi=10.0), "automation's actuation delay, s"),
     "disturbance.kind": (_choice("none", "torque", "crosswind"), "road disturbance"),
     "disturbance.amplitude": (_num(-1e6, hi=1e6),
                               "disturbance amplitude: N m (torque) or N (crosswind)"),
-    "disturbance.start": (NONNEG, "disturbance start, s"),
-    "disturbance.duration": (NONNEG, "disturbance duration, s"),
-    "disturbance.lever": (FINITE, "crosswind point of action ahead of the CG, m"),
+    "disturbance.start": (_num(0.0, hi=1e5), "disturbance start, s"),
+    "disturbance.duration": (_num(0.0, hi=1e5), "disturbance duration, s"),
+    "disturbance.lever": (_num(-100.0, hi=100.0), "crosswind point of action ahead of the CG, m"),
 })
 
 
@@ -399,6 +440,40 @@ def validate(raw: Mapping[str, Any]) -> Config:
     return Config(MappingProxyType(values))
 
 
+#: Memory budget of one run, bytes. Its arrays (time histories, per-update
+#: data, the horizon game, the plant's block matrices; :func:`run_memory_bytes`)
+#: must fit: 4 GiB, so that a map or study with one run per core of this
+#: 2-core, 24 GiB machine stays well inside it.
+RUN_MEMORY_BUDGET = 4 * 2**30
+
+#: Lateral states of the plant (``plant.linear.NX``; the configuration sits
+#: below the plant, a test checks that they agree).
+_NX = 8
+
+
+def run_memory_bytes(v: Mapping[str, Any]) -> tuple[int, str]:
+    """Estimated peak memory of one run from its sizes, bytes, and the key that dominates it.
+
+    Counts 8-byte floats: per plant step the states, position, torque,
+    intents and times (about three copies: the run, its result, the metrics);
+    per update the state, right-hand side, solution, path terms and shapes
+    (two copies); the horizon game's impulse-response stack (N_p^2 x 2) and
+    matrices; and the plant's block matrices over one update (including the
+    disturbance response, steps_per_update^2 x 2 NX).
+    """
+    n_steps = round(v["scenario.duration"] / v["mpc.sim_dt"])
+    spu = max(1, round(v["mpc.dt"] / v["mpc.sim_dt"]))
+    n_upd = n_steps // spu
+    Np, Nc = v["mpc.n_predict"], v["mpc.n_control"]
+    parts = {
+        "scenario.duration": 3 * n_steps * (_NX + 6) + 2 * n_upd * (2 * _NX + 12 * Nc + 3 * Np + 8),
+        "mpc.n_predict": 2 * Np * Np + Np * (_NX + 6 * Nc) + 8 * Nc * Nc,
+        "mpc.dt": 3 * spu * _NX * (_NX + 4) + 2 * spu * spu * _NX,
+    }
+    key = max(parts, key=lambda k: parts[k])
+    return 8 * sum(parts.values()), key
+
+
 def _ratio_is_integer(a: float, b: float) -> bool:
     r = a / b
     return round(r) >= 1 and abs(r - round(r)) <= 1e-9 * max(1.0, r)
@@ -414,6 +489,13 @@ def _cross_checks(v: dict[str, Any]) -> None:
     if not _ratio_is_integer(v["scenario.duration"], v["mpc.dt"]):
         raise ConfigError("scenario.duration", v["scenario.duration"],
                           f"must be a whole number of mpc.dt = {v['mpc.dt']:g}")
+    need, key = run_memory_bytes(v)
+    if need > RUN_MEMORY_BUDGET:
+        n_steps = round(v["scenario.duration"] / v["mpc.sim_dt"])
+        raise ConfigError(key, v[key], f"the run would need about {need / 2**30:.3g} GiB"
+                          f" ({n_steps:.4g} plant steps of mpc.sim_dt = {v['mpc.sim_dt']:g} s,"
+                          f" N_p = {v['mpc.n_predict']}), above the"
+                          f" {RUN_MEMORY_BUDGET / 2**30:g} GiB budget of one run")
     if v["scenario.ramp_up"][1] > v["scenario.ramp_down"][0]:
         raise ConfigError("scenario.ramp_down", list(v["scenario.ramp_down"]),
                           "must start at or after the end of scenario.ramp_up")

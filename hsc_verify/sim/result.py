@@ -7,7 +7,9 @@ j = 0..M - 1 at plant steps k = j * steps_per_update.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,7 +25,15 @@ if TYPE_CHECKING:
     from .observer import Decision
     from .setup import Setup
 
-__all__ = ["RunResult", "Window", "certify_grouped", "finite_or_none", "metrics"]
+__all__ = ["CERTIFY_TOLERANCE", "RunResult", "Window", "certification", "certify_grouped",
+           "finite_or_none", "metrics"]
+
+#: A run is *certified* when at every update the Nash gap is at most
+#: ``nash_gap_rtol * max(1, |J|)`` (J the larger equilibrium cost of that
+#: update) and the KKT natural residual at most ``kkt_atol`` rad; the exact
+#: solvers reach ~1e-12, IBR's 5 sweeps and C/GMRES's barrier stop short of it.
+CERTIFY_TOLERANCE: Mapping[str, float] = MappingProxyType(
+    {"nash_gap_rtol": 1e-6, "kkt_atol": 1e-6})
 
 
 @dataclass
@@ -194,6 +204,30 @@ def certify_grouped(game_of: Callable[[tuple[float, ...]], WeightedGame], keys: 
     return J, kkt, gap
 
 
+def certification(r: RunResult) -> dict[str, Any]:
+    """Whether every update of ``r`` is certified (:data:`CERTIFY_TOLERANCE`), and its worst update.
+
+    Returns ``certified`` (None when the run was not certified at all),
+    ``certify_tolerance``, ``uncertified_updates`` and the worst update's
+    index, time (s), Nash gap and KKT residual (rad). A non-finite gap,
+    residual or cost counts as uncertified.
+    """
+    tol = dict(CERTIFY_TOLERANCE)
+    out: dict[str, Any] = {"certified": None, "certify_tolerance": tol}
+    if r.gap.size == 0 or np.all(np.isnan(r.gap)):
+        return out
+    with np.errstate(invalid="ignore", over="ignore"):
+        scale = np.maximum(1.0, np.abs(r.J).max(axis=1))
+        ratio = np.maximum(r.gap / (tol["nash_gap_rtol"] * scale), r.kkt / tol["kkt_atol"])
+    ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    bad = ratio > 1.0
+    j = int(np.argmax(ratio))
+    out.update(certified=not bool(bad.any()), uncertified_updates=int(bad.sum()),
+               worst_update=j, worst_update_t=float(r.t_update[j]),
+               worst_nash_gap=float(r.gap[j]), worst_kkt_residual=float(r.kkt[j]))
+    return out
+
+
 def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
     """The metrics of game.md and adaptation.md for a finished run.
 
@@ -231,6 +265,7 @@ def metrics(setup: Setup, r: RunResult, w_H: Weights) -> dict[str, Any]:
         rbar[:k_det] = 0.0
     m["rms_lat_err_human"] = float(np.sqrt(np.mean((r.y - rbar) ** 2)))
     m["detected_at_X_human"], m["detected_at_X_automation"] = r.detected_at_X
+    m.update(certification(r))
     if r.x_hat is not None:
         assert r.nees is not None and r.nis_state is not None
         m["mean_nees"] = float(np.mean(r.nees))

@@ -74,13 +74,18 @@ class Setup:
         z = Impedances.for_mode(cfg, mode)
         plant = linear_plant(params, z)
         mpc = MPCSettings.from_config(cfg)
+        _check_finite(f"modes.{mode}", cfg[f"modes.{mode}"], "the linear model",
+                      plant.A, plant.B)
         pH, pA = (Perception.from_config(cfg, a) for a in ("human", "automation"))
         for key, p in (("perception.human.delay", pH), ("perception.automation.delay", pA)):
             if p.delay_updates(mpc.dt) * mpc.steps_per_update >= round(
                     cfg["scenario.duration"] / mpc.sim_dt):
                 raise ConfigError(key, p.delay, "must be shorter than scenario.duration")
-        return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg),
-                   HorizonGame.build(plant, mpc), (pH, pA), Disturbance.from_config(cfg))
+        game = HorizonGame.build(plant, mpc)
+        _check_finite("mpc.n_predict", mpc.n_predict, "the horizon game's prediction",
+                      game.Phi, game.G)
+        return cls(cfg, mode, params, z, plant, mpc, Scenario.from_config(cfg), game,
+                   (pH, pA), Disturbance.from_config(cfg))
 
     def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
         """The weighted game of a weight pair, cached (with its factorisations)."""
@@ -137,3 +142,16 @@ class Setup:
                                     self.mpc.steps_per_update,
                                     rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
         raise ValueError(f"plant = {kind!r}: must be 'linear' or 'nonlinear'")
+
+
+def _check_finite(key: str, value: object, what: str, *arrays: np.ndarray) -> None:
+    """Refuse a derived model whose matrices overflow (one line naming a key).
+
+    The keys' physical ranges keep the models finite; this is the guard
+    behind them (a combination of extreme values can still overflow).
+    """
+    for a in arrays:
+        if not np.isfinite(a).all():
+            raise ConfigError(key, value, f"{what} has non-finite entries: the plant, human"
+                              " and mode values together exceed what double precision can model")
+

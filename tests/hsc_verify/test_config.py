@@ -71,7 +71,8 @@ def test_every_schema_key_has_a_rule_and_a_description() -> None:
     for key, (rule, desc) in SCHEMA.items():
         assert callable(rule), key
         assert isinstance(desc, str) and desc.strip(), key
-        assert key.count(".") == 1, key
+        # section.name, or perception.<agent>.name (conflicts.md)
+        assert key.count(".") == 1 or (key.startswith("perception.") and key.count(".") == 2), key
 
 
 def test_interface_sections_present_in_schema() -> None:
@@ -85,8 +86,13 @@ def test_default_file_sets_every_key(cfg: Config) -> None:
 
     with open(models_dir() / "default.toml", "rb") as fh:
         raw = tomllib.load(fh)
-    flat = {f"{s}.{k}" for s, t in raw.items() for k in t}
-    assert flat == set(SCHEMA)
+    def keys(table: dict, prefix: str = "") -> set[str]:  # perception.<agent>.* nests
+        out: set[str] = set()
+        for k, v in table.items():
+            out |= keys(v, f"{prefix}{k}.") if isinstance(v, dict) else {prefix + k}
+        return out
+
+    assert keys(raw) == set(SCHEMA)
     assert set(cfg.values) == set(SCHEMA)
 
 
@@ -650,6 +656,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "estimation.automation_game": ("true", "belief"),  # estimation.md (TOML's bare true too)
     "estimation.point": ("hybrid", "mean", "map"),
     "adapt.action": ("belief_residual", "absolute"),  # adapt/action.py
+    "disturbance.kind": ("none", "torque", "crosswind"),  # conflicts.md
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
@@ -686,7 +693,10 @@ def test_schema_kinds_are_covered(cfg: Config) -> None:
     for k, opts in CHOICES.items():
         assert all(_accepts(k, o) for o in opts), k
     big = {k for k, v in kinds.items() if v == "number" and not _accepts(k, 1e6)}
-    assert big == set(UPPER_OPEN) | set(UPPER_CLOSED)
+    assert set(UPPER_OPEN) | set(UPPER_CLOSED) <= big
+    # issue 13: every number has a physical range, so nothing near the top of
+    # the float range reaches the derived model
+    assert all(not _accepts(k, 1e300) for k, v in kinds.items() if v == "number")
     for k, hi in UPPER_OPEN.items():
         assert _accepts(k, hi * (1 - 1e-9)) and not _accepts(k, hi)
     for k, hi in UPPER_CLOSED.items():
@@ -733,6 +743,7 @@ def _bad_values(key: str, default: Any) -> st.SearchStrategy[Any]:
         options += [st.just(0.0), st.floats(-1e300, -1e-300), st.integers(-10**6, 0)]
     elif not _accepts(key, -1.0):
         options += [st.floats(-1e300, -1e-300), st.integers(-10**6, -1)]
+    options.append(st.floats(1e300, 1.7e308))  # every number has a physical range (issue 13)
     if key in UPPER_OPEN:
         hi = UPPER_OPEN[key]
         options += [st.floats(hi, 1e300), st.integers(math.ceil(hi), 10**6)]
