@@ -2,7 +2,9 @@
 
 Every refusal (bad configuration, bad argument) is one line on stderr and
 exit status 2, before any computation; a solver failure is one line and exit
-status 3; ``crosscheck`` exits 1 when a check fails.
+status 3; ``crosscheck`` exits 1 when a check fails. A run that is not
+certified (some update's Nash gap or KKT residual above the stated tolerance)
+says so in one line on stderr, and ``simulate --strict`` then exits 4.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from .config import Config, ConfigError, load_config
+from .config import MAX_GRID, Config, ConfigError, load_config
 from .params import MODES
 
 __all__ = ["COMMANDS", "POLICIES", "main"]
@@ -33,6 +35,7 @@ COMMANDS: dict[str, str] = {
     "passivity": "reports.passivity:passivity_command",
     "evaluate": "reports.evaluate:evaluate_command",
     "estimation": "reports.estimation:estimation_command",
+    "conflicts": "reports.conflicts:conflicts_command",
 }
 
 
@@ -76,6 +79,19 @@ def _positive_int(name: str):
     return parse
 
 
+def _int_range(name: str, lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [{lo}, {hi}]")
+        return v
+
+    return parse
+
+
 def _nonneg_int(name: str):
     def parse(text: str) -> int:
         try:
@@ -111,6 +127,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sensor-noise seed (overrides sensors.seed; with estimation.enabled)")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
+    s.add_argument("--strict", action="store_true",
+                   help="exit 4 when the run is not certified (a Nash gap or KKT residual "
+                   "above the stated tolerance at some update)")
 
     c = sub.add_parser("crosscheck", help="model and solver cross-check report")
     _common(c)
@@ -121,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     mp = sub.add_parser("map", help="convention map (NetCDF data set + figures)")
     _common(mp)
     mp.add_argument("--mode", default="all", choices=(*MODES, "all"))
-    mp.add_argument("--grid", type=int, default=None, help="points per weight axis (map.grid)")
+    mp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
+                    help=f"points per weight axis (map.grid, 2..{MAX_GRID})")
     mp.add_argument("--out", required=True, metavar="FILE.nc")
     mp.add_argument("--backend", choices=("loky", "dask", "sequential"), default="loky")
     mp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
@@ -134,7 +154,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="the paper's figures and tables with a claims report")
     _common(rp)
     rp.add_argument("--out", required=True, metavar="DIR")
-    rp.add_argument("--grid", type=int, default=None, help="map grid (map.grid)")
+    rp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
+                    help=f"map grid (map.grid, 2..{MAX_GRID})")
 
     for name, hlp in (("stability", "closed-loop spectral radius with Lyapunov certificates"),
                       ("passivity", "KYP passivity of the column ports")):
@@ -152,6 +173,24 @@ def build_parser() -> argparse.ArgumentParser:
                     default=None, help="infer-policy runs per mode (default 30)")
     es.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
     es.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
+
+    cf = sub.add_parser("conflicts", help="conflict study: perception, timing and road "
+                        "disturbances x modes x policies (NetCDF, figures, report)")
+    _common(cf)
+    cf.add_argument("--out", required=True, metavar="DIR")
+    cf.add_argument("--forms", metavar="LIST", help="comma-separated conflict forms "
+                    "(default: all nine of conflicts.md)")
+    cf.add_argument("--severities", metavar="LIST",
+                    help="comma-separated severity indices 0..3 (0: no conflict; default all)")
+    cf.add_argument("--modes", metavar="LIST", help="comma-separated modes (default all)")
+    cf.add_argument("--policies", metavar="LIST",
+                    help="comma-separated policies (default fixed,rule,ddpg,infer)")
+    cf.add_argument("--checkpoint", metavar="DIR",
+                    help="DDPG checkpoint (default: models/ddpg_default)")
+    cf.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
+    cf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
+    cf.add_argument("--jobs", "--n-jobs", dest="jobs", type=int, default=None,
+                    help="workers (-1: all cores)")
 
     tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
                         "(resumes when DIR holds a training)")
@@ -179,7 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
     _common(b)
-    b.add_argument("--repeat", type=int, default=7, help="runs per timing (median)")
+    b.add_argument("--repeat", type=_int_range("--repeat", 1, 1000), default=7,
+                   help="runs per timing (median), 1..1000")
     b.add_argument("--out", metavar="FILE", help="also write the JSON here")
     return ap
 
@@ -221,6 +261,15 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
 
         plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={w_H.w_R:g}, w_AR={w_ar:g}, "
                  f"{args.solver}, {args.plant} plant")
+    uncertified = out.get("certified") is False
+    if uncertified:  # certified or say so: one line naming the worst update
+        tol = out["certify_tolerance"]
+        sys.stderr.write(
+            f"hsc-verify: uncertified run: {out['uncertified_updates']} of {len(r.t_update)} "
+            f"updates exceed the tolerance (Nash gap <= {tol['nash_gap_rtol']:g} max(1, |J|), "
+            f"KKT residual <= {tol['kkt_atol']:g} rad); worst update {out['worst_update']} "
+            f"(t = {out['worst_update_t']:.2f} s): Nash gap {out['worst_nash_gap']:.3g}, "
+            f"KKT residual {out['worst_kkt_residual']:.3g}\n")
     if args.json:
         sys.stdout.write(json.dumps(out) + "\n")
     else:
@@ -230,7 +279,7 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
             print(f"{'note':>18}: {args.solver} ran the paper's procedure, "
                   f"{cfg['ibr.max_iter']} sweeps per update; updates that stop at that "
                   "limit before ibr.tol are accepted (see max_nash_gap)")
-    return 0
+    return 4 if (uncertified and args.strict) else 0
 
 
 def _simulate_json(args: argparse.Namespace, cfg: Config, w_hr: float, w_ar: float,
