@@ -44,7 +44,7 @@ from .dataset import MAP_VARIABLES, MIRRORED_SIGN, SYMMETRY_ATOL, build_dataset
 if TYPE_CHECKING:  # xarray is imported lazily: sweep workers do not need it
     import xarray as xr
 
-__all__ = ["compute_map", "run_row", "weight_grid"]
+__all__ = ["compute_map", "execute", "run_row", "weight_grid"]
 
 _NAMES = tuple(MAP_VARIABLES)
 
@@ -208,7 +208,7 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
 
     with tqdm(total=n_runs, unit="run", file=sys.stderr, disable=not progress,
               desc="map", leave=False) as bar:
-        for mi, i, cols, vals, secs in _execute(calls(), backend, n_jobs, scheduler, client,
+        for mi, i, cols, vals, secs in execute(calls(), backend, n_jobs, scheduler, client,
                                                 len(tasks)):
             if vals is None:
                 name, update, status, point = secs
@@ -249,9 +249,35 @@ def _where(mode: str, w_hr: float, w_ar: float) -> str:
     return f"map point {mode}, w_HR = {w_hr:g}, w_AR = {w_ar:g}"
 
 
-def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | None,
-             client: Any, n_tasks: int) -> Iterator[Any]:
-    """Run joblib calls on the chosen backend, yielding results as they finish."""
+def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | None,
+            client: Any, n_tasks: int) -> Iterator[Any]:
+    """Run joblib calls on the chosen backend, yielding results as they finish.
+
+    The sweep engine shared by the maps and the report commands (evaluate,
+    estimation, conflicts).
+
+    Parameters
+    ----------
+    calls
+        ``joblib.delayed`` calls (module-level functions, picklable arguments).
+    backend
+        ``"loky"`` (processes on this machine, one BLAS thread each), ``"dask"``
+        (a ``distributed`` cluster) or ``"sequential"``.
+    n_jobs
+        Workers (-1: all cores); loky uses at most ``n_tasks``.
+    scheduler
+        Address of a Dask scheduler (``backend="dask"``; without it and without
+        ``client`` a ``LocalCluster`` of ``n_jobs`` single-threaded processes).
+    client
+        An existing ``distributed.Client`` (``backend="dask"``).
+    n_tasks
+        The number of calls (bounds the loky workers).
+
+    Yields
+    ------
+    object
+        Each call's return value, in completion order.
+    """
     import joblib
 
     if backend == "sequential":
@@ -262,7 +288,7 @@ def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | N
         jobs = joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
         jobs = min(jobs, n_tasks)
         if jobs == 1:
-            yield from _execute(calls, "sequential", 1, None, None, n_tasks)
+            yield from execute(calls, "sequential", 1, None, None, n_tasks)
             return
         with joblib.parallel_config(backend="loky", inner_max_num_threads=1):
             yield from joblib.Parallel(n_jobs=jobs, return_as="generator_unordered",
@@ -288,6 +314,10 @@ def _execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | N
     finally:
         for obj in own:
             obj.close()
+
+
+#: The former private name, kept for the modules that import it.
+_execute = execute
 
 
 def _axis(name: str, w: Sequence[float]) -> np.ndarray:

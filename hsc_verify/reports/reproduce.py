@@ -11,7 +11,11 @@ Writes into ``--out DIR``:
 - ``reproduce.md`` and ``reproduce.json``: every claim of the paper's §4 about
   Figs 4-7 and the properties of conventions.md on the default map, each with
   the number that decides it, its criterion, the verdict (✓/✗) and whether that
-  verdict is the one the specification expects.
+  verdict is the one the specification expects;
+- with ``hsc-verify reproduce`` also the subdirectories of the other reports
+  (``crosscheck/``, ``evaluate/``, ``conflicts/`` — the conflict study of
+  conflicts.md, :mod:`hsc_verify.reports.conflicts` —, ``stability/``,
+  ``passivity/``, ``estimation/``), linked from a section of ``reproduce.md``.
 
 Exit status 0 when every verdict is the expected one, 1 otherwise.
 """
@@ -523,7 +527,8 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
 
 
 def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
-    """Add the model/solver cross-check and the stability, passivity and estimation reports.
+    """Add the cross-check, the Figs 9/10 evaluation, the conflict study (conflicts.md)
+    and the stability, passivity and estimation reports.
 
     Each is written in its own subdirectory; ``reproduce.md`` and
     ``reproduce.json`` gain a section that links them with their verdicts.
@@ -546,6 +551,16 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     results["evaluate (Figs 9, 10)"] = {
         "passed": True, "report": "evaluate/evaluation.md",
         "summary": f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)"}
+    from .conflicts import conflict_study
+
+    cf = conflict_study(cfg, out / "conflicts", progress=not quiet and sys.stderr.isatty())
+    n_res = sum(c["best_pair"] is not None for c in cf["claims"])
+    # the conflict study's claims are findings: which mode and policy resolve each form
+    results["conflicts (conflicts.md)"] = {
+        "passed": True, "report": "conflicts/conflicts.md",
+        "summary": (f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "
+                    f"{n_res} of {len(cf['claims'])} conflict forms resolved by some "
+                    "mode × policy pair")}
     for name, fn in (("stability", stability_report), ("passivity", passivity_report),
                      ("estimation", estimation_report)):
         ok, secs, meta = fn(cfg, out / name, quiet=quiet)
@@ -559,7 +574,8 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     for name, r in results.items():
         verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
         print(f"{name}: {verdict}; wrote {out / r['report']}")
-    lines = ["", "## Figs 9–10, cross-check, stability, passivity and estimation reports", "",
+    lines = ["", "## Figs 9–10, cross-check, conflicts, stability, passivity and estimation "
+             "reports", "",
              "| report | verdict | link |", "|---|---|---|"]
     for name, r in results.items():
         if "summary" in r:

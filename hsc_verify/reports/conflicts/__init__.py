@@ -1,0 +1,152 @@
+"""``hsc-verify conflicts``: the conflict study of conflicts.md.
+
+In each mode the human and the automation in weight agreement (w_HR = w_AR
+= 0.2 at the start) meet every conflict form beyond the weights — an
+agent's narrow or wide perception of the obstacle, a late or early swerve,
+late detection, the human's reaction delay, a kick-back torque, a crosswind
+gust — at every severity, with the policies fixed, rule, ddpg and infer.
+
+Writes into ``--out DIR``:
+
+- ``conflicts.nc``: the data set (dims ``conflict``, ``severity``, ``mode``,
+  ``policy``; :mod:`~hsc_verify.reports.conflicts.study`), written atomically
+  once every run is done;
+- ``<form>_grid.png`` and ``<form>_worst.png`` per form
+  (:mod:`~hsc_verify.reports.conflicts.figures`);
+- ``conflicts.md`` and ``conflicts.json``: what was run, per-form tables, and
+  the claims table, derived from the data set
+  (:mod:`~hsc_verify.reports.conflicts.markdown`).
+
+Exit status 0 (the claims are findings), 2 on a configuration error, 130 on
+an interrupt (nothing is written before the runs are done).
+
+Run time: the full study (27 distinct configurations × 3 modes × 4 policies =
+324 runs, plus 18 runs again for the time histories) takes well under the
+5-minute budget on 2 cores; the command prints its run count and wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from ...config import Config, ConfigError
+from .study import FORMS, STUDY_POLICIES, Form, StudySettings, form_by_name, run_study
+
+__all__ = ["FORMS", "STUDY_POLICIES", "Form", "StudySettings", "conflict_study",
+           "conflicts_command", "form_by_name", "run_study", "settings_from_args"]
+
+
+def conflict_study(cfg: Config, out: str | Path, settings: StudySettings | None = None, *,
+                   progress: bool = False) -> dict[str, Any]:
+    """Run the study and write its data set, figures and report into ``out``.
+
+    Parameters
+    ----------
+    cfg
+        The base configuration.
+    out
+        Output directory (created).
+    settings
+        What to run (default: the whole study of conflicts.md).
+    progress
+        A tqdm bar on stderr.
+
+    Returns
+    -------
+    dict
+        The payload written to ``conflicts.json``.
+    """
+    from tqdm import tqdm
+
+    from ...maps.dataset import write_netcdf
+    from ...util.atomic import atomic_write_text
+    from ...util.jsonable import jsonable
+    from .figures import make_figures
+    from .markdown import derive_claims, markdown, payload
+
+    st = settings or StudySettings()
+    out = Path(out)
+    with tqdm(total=None, unit="run", file=sys.stderr, disable=not progress,
+              desc="conflicts", leave=False) as bar:
+        def tick(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        ds = run_study(cfg, st, tick)
+    out.mkdir(parents=True, exist_ok=True)
+    write_netcdf(ds, out / "conflicts.nc")
+    figs = make_figures(ds, cfg, out)
+    claims = derive_claims(ds)
+    p = payload(ds, claims, figs)
+    atomic_write_text(out / "conflicts.json", json.dumps(jsonable(p), indent=1,
+                                                         ensure_ascii=False))
+    atomic_write_text(out / "conflicts.md", markdown(ds, claims, figs))
+    return p
+
+
+def _names(text: str | None) -> tuple[str, ...] | None:
+    if not text:
+        return None
+    return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
+def settings_from_args(args: argparse.Namespace) -> StudySettings:
+    """The :class:`StudySettings` of the ``conflicts`` options (absent ones: defaults).
+
+    Raises
+    ------
+    ConfigError
+        For an unknown form, mode or policy, or a bad severity index (one line).
+    """
+    kw: dict[str, Any] = {}
+    for opt, name in (("forms", "forms"), ("modes", "modes"), ("policies", "policies")):
+        v = _names(getattr(args, opt, None))
+        if v is not None:
+            kw[name] = v
+    sev = _names(getattr(args, "severities", None))
+    if sev is not None:
+        try:
+            kw["severities"] = tuple(int(s) for s in sev)
+        except ValueError:
+            raise ConfigError("--severities", args.severities,
+                              "must be comma-separated indices 0..3") from None
+    if getattr(args, "checkpoint", None):
+        kw["checkpoint"] = args.checkpoint
+    for name in ("backend", "scheduler"):
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
+    if getattr(args, "jobs", None) is not None:
+        kw["n_jobs"] = args.jobs
+    return replace(StudySettings(), **kw)
+
+
+def conflicts_command(cfg: Config, args: argparse.Namespace) -> int:
+    """``hsc-verify conflicts --out DIR [--forms ...] ...``: exit 0 (findings, not checks)."""
+    st = settings_from_args(args)
+    quiet = bool(getattr(args, "quiet", False))
+    t0 = time.perf_counter()
+    p = conflict_study(cfg, args.out, st, progress=not quiet and sys.stderr.isatty())
+    m = p["meta"]
+    out = Path(args.out)
+    lines = [f"conflict study: {m['n_runs']} runs ({m['n_distinct_configurations']} distinct "
+             f"configurations × {len(p['modes'])} modes × {len(p['policies'])} policies, "
+             f"plus {m['n_trace_runs']} for the time histories) in {m['wall_seconds']:.1f} s "
+             f"({time.perf_counter() - t0:.1f} s with figures and report)"]
+    for c in p["claims"]:
+        bp = c["best_pair"]
+        best = ("nothing resolves it" if bp is None else
+                f"best {bp['mode']} × {bp['policy']} (∫|τ_T| {bp['mean_int_abs_tau_t']:.3g} "
+                f"N·m·s, clearance {bp['min_clearance']:+.2f} m)")
+        lines.append(f"  {c['form']}: modes {', '.join(c['modes_resolving']) or 'none'}; "
+                     f"policies {', '.join(c['policies_resolving']) or 'none'}; {best}; "
+                     f"{len(c['not_resolved'])} mode × policy pairs collide")
+    lines += [f"wrote {out / 'conflicts.nc'}", f"wrote {out / 'conflicts.md'}",
+              f"wrote {out / 'conflicts.json'}", f"wrote {len(p['figures'])} figures in {out}"]
+    print("\n".join(lines))
+    return 0

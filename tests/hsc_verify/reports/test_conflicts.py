@@ -1,0 +1,218 @@
+"""Tests of ``hsc-verify conflicts`` (:mod:`hsc_verify.reports.conflicts`).
+
+Oracles: the table of conflicts.md (forms, agents, keys, severities, the run
+count of the full study); the real console script on a tiny budget, whose
+NetCDF must carry the dims, coordinates and attributes of the spec; two of
+the report's claims re-derived here from the NetCDF with xarray alone (not
+with the report's code) and compared with ``conflicts.json`` and
+``conflicts.md``; the no-conflict runs shared by every form (identical
+severity-0 entries); and the engine's reaction to a conflict (the narrow
+perception and the kick-back change the run: these fail if the engine ignores
+``perception.*`` or ``disturbance.*``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hsc_verify.config import ConfigError
+from hsc_verify.reports.conflicts.forms import FORMS, METRICS, StudySettings, form_by_name
+from hsc_verify.reports.conflicts.study import plan_variants
+
+FORMS_RUN = ("narrow_perception", "wide_perception", "late_detection_human", "kick_back")
+MODES_RUN = ("assistive", "neutral")
+POLICIES_RUN = ("fixed", "infer")
+
+
+# ------------------------------------------------------------- the table
+def test_forms_are_the_table_of_the_spec() -> None:
+    got = {f.name: (f.agent, f.key, f.severities) for f in FORMS}
+    assert got == {
+        "narrow_perception": ("automation", "perception.automation.offset_scale",
+                              (1.0, 0.75, 0.5, 0.25)),
+        "wide_perception": ("automation", "perception.automation.offset_scale",
+                            (1.0, 1.25, 1.5)),
+        "late_swerve": ("automation", "perception.automation.x_shift", (0, 10, 20, 30)),
+        "early_swerve": ("automation", "perception.automation.x_shift", (0, -10, -20, -30)),
+        "late_detection_automation": ("automation", "perception.automation.detect_distance",
+                                      (None, 60, 40, 25)),
+        "late_detection_human": ("human", "perception.human.detect_distance",
+                                 (None, 60, 40, 25)),
+        "reaction_delay_human": ("human", "perception.human.delay", (0, 0.2, 0.4, 0.8)),
+        "kick_back": ("road", "disturbance.amplitude", (0, 2, 5, 10)),
+        "crosswind_gust": ("road", "disturbance.amplitude", (0, 1000, 2000, 4000)),
+    }
+    kb, cw = form_by_name("kick_back"), form_by_name("crosswind_gust")
+    assert kb.overrides(2) == {"disturbance.amplitude": 5.0, "disturbance.kind": "torque",
+                               "disturbance.start": 4.0, "disturbance.duration": 0.3}
+    assert cw.overrides(3)["disturbance.duration"] == 1.0
+    assert cw.overrides(3)["disturbance.start"] == 3.5
+    assert all(f.overrides(0) == {} for f in FORMS)  # no conflict: the base run
+    late = form_by_name("late_detection_human")
+    assert (late.label(0), late.label(1), late.value(0)) == ("none", "60 m", math.inf)
+    assert late.label(9) == "" and math.isnan(late.value(9))
+    assert set(METRICS) >= {"collision", "min_clearance", "int_abs_tau_t", "max_abs_tau_t",
+                            "rms_lat_err_human", "final_w_AR", "max_nash_gap",
+                            "detected_at_X_human", "detected_at_X_automation"}
+
+
+def test_the_full_study_is_27_configurations_and_324_runs() -> None:
+    st = StudySettings()
+    variants, groups, cell = plan_variants(st)
+    assert len(variants) == 27 and groups.count("base") == 1
+    assert len(variants) * len(st.modes) * len(st.policies) == 324
+    assert np.all(cell[:, 0] == 0)  # every form's no-conflict cell is the shared run
+    assert cell[st.forms.index("wide_perception"), 3] == -1  # the 3-severity form's padding
+    assert len(set(cell[cell > 0].tolist())) == 26
+
+
+@pytest.mark.parametrize("kw", [{"forms": ("sideways",)}, {"modes": ("fast",)},
+                                {"policies": ("oracle",)}, {"severities": (4,)},
+                                {"forms": ()}, {"backend": "threads"},
+                                {"severities": (0, 0)}])
+def test_settings_refuse_bad_values(kw: dict) -> None:
+    with pytest.raises(ConfigError):
+        StudySettings(**kw)
+
+
+def test_unknown_form_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
+                                            ) -> None:
+    from hsc_verify.cli import main
+
+    rc = main(["conflicts", "--out", str(tmp_path / "x"), "--forms", "narrow_perception,bogus",
+               "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "bogus" in err and "--forms" in err
+    assert not (tmp_path / "x").exists()  # refused before any run or output
+
+
+# ------------------------------------------------------ the real command
+@pytest.fixture(scope="module")
+def study(tmp_path_factory: pytest.TempPathFactory, cli: Path) -> Path:
+    """A tiny study through the console script: 4 forms, severities 0 and 3, 2 modes,
+    2 policies (3 distinct conflict runs + the shared base run per mode and policy)."""
+    out = tmp_path_factory.mktemp("conflicts")
+    p = subprocess.run([str(cli), "conflicts", "--out", str(out), "--forms", ",".join(FORMS_RUN),
+                        "--severities", "0,3", "--modes", ",".join(MODES_RUN),
+                        "--policies", ",".join(POLICIES_RUN), "--backend", "sequential",
+                        "--quiet"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    assert "4 distinct configurations" in p.stdout and " runs" in p.stdout
+    return out
+
+
+def _open(out: Path):
+    import xarray as xr
+
+    with xr.open_dataset(out / "conflicts.nc") as ds:
+        return ds.load()
+
+
+def test_netcdf_dims_coords_attrs(study: Path) -> None:
+    ds = _open(study)
+    assert dict(ds.sizes) == {"conflict": 4, "severity": 2, "mode": 2, "policy": 2,
+                              "time": ds.sizes["time"]}
+    assert list(ds["conflict"].values) == list(FORMS_RUN)
+    assert list(ds["severity"].values) == [0, 3]
+    assert list(ds["mode"].values) == list(MODES_RUN)
+    assert list(ds["policy"].values) == list(POLICIES_RUN)
+    assert list(ds["agent"].values) == ["automation", "automation", "human", "road"]
+    assert ds["key"].sel(conflict="kick_back").item() == "disturbance.amplitude"
+    sv = ds["severity_value"]
+    assert sv.dims == ("conflict", "severity")
+    assert sv.sel(conflict="narrow_perception").values.tolist() == [1.0, 0.25]
+    assert math.isnan(sv.sel(conflict="wide_perception", severity=3))  # NaN padding
+    assert sv.sel(conflict="late_detection_human").values.tolist() == [math.inf, 25.0]
+    assert ds["severity_label"].sel(conflict="kick_back").values.tolist() == ["none", "10 N m"]
+    for name, (units, _) in METRICS.items():
+        assert ds[name].dims == ("conflict", "severity", "mode", "policy")
+        assert ds[name].attrs["units"] == units
+    wide3 = ds["int_abs_tau_t"].sel(conflict="wide_perception", severity=3)
+    assert bool(np.all(np.isnan(wide3)))  # no such severity
+    a = ds.attrs
+    assert a["n_runs"] == 4 * 2 * 2 and a["n_distinct_configurations"] == 4
+    assert a["wall_seconds"] > 0 and "shared by all forms" in a["no_conflict_shared"]
+    toml = tomllib.loads(a["config_toml"])
+    assert toml["perception"]["automation"]["offset_scale"] == 1.0
+    assert toml["disturbance"]["kind"] == "none" and a["policies"] == "fixed infer"
+    assert np.all(ds["max_nash_gap"].fillna(0.0) < 1e-6)  # every update an equilibrium
+    for f in FORMS_RUN:
+        assert (study / f"{f}_grid.png").stat().st_size > 0
+        assert (study / f"{f}_worst.png").stat().st_size > 0
+    assert ds["worst_y"].dims == ("conflict", "time")
+
+
+def test_no_conflict_runs_are_one_run_shared_by_every_form(study: Path) -> None:
+    ds = _open(study)
+    assert ds["variant"].sel(severity=0).values.tolist() == [0, 0, 0, 0]
+    for name in METRICS:
+        v = ds[name].sel(severity=0).values  # (conflict, mode, policy)
+        np.testing.assert_array_equal(v, np.broadcast_to(v[:1], v.shape), err_msg=name)
+
+
+def test_the_engine_reacts_to_the_conflicts(study: Path) -> None:
+    """Fails while the engine ignores perception.* or disturbance.*."""
+    ds = _open(study)
+    for form in ("narrow_perception", "kick_back"):
+        d = ds["int_abs_tau_t"].sel(conflict=form, mode="neutral", policy="fixed")
+        assert abs(float(d.sel(severity=3)) - float(d.sel(severity=0))) > 1e-3, form
+    # an automation that sees a quarter of the offset: the neutral car hits the obstacle
+    assert ds["collision"].sel(conflict="narrow_perception", severity=3, mode="neutral",
+                               policy="fixed").item() == 1.0
+
+
+def test_two_claims_rederived_from_the_netcdf(study: Path) -> None:
+    """Which policies resolve each form, and its best mode, from xarray alone."""
+    ds = _open(study)
+    payload = json.loads((study / "conflicts.json").read_text(encoding="utf-8"))
+    claims = {c["form"]: c for c in payload["claims"]}
+    md = (study / "conflicts.md").read_text(encoding="utf-8")
+    section = md.split("## Claims", 1)[1].split("## Per-form results", 1)[0]
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in section.splitlines()
+            if line.startswith("| ")}
+    collides = ds["collision"] > 0.5  # NaN (no such severity) is not a collision
+    for form in FORMS_RUN:
+        c = collides.sel(conflict=form)
+        # claim 1: the policies with no collision in any mode at any severity
+        pols = [str(p) for p in ds["policy"].values
+                if not bool(c.sel(policy=p).any())]
+        assert claims[form]["policies_resolving"] == pols
+        # claim 2: among the modes where no policy collides at any severity, the one
+        # with the lowest mean integral over the conflict severities and the policies
+        tau = ds["int_abs_tau_t"].sel(conflict=form)
+        tau = tau.where(tau["severity"] > 0) if bool(
+            ~np.isnan(ds["severity_value"].sel(conflict=form, severity=3))) else tau
+        score = tau.mean(dim=("severity", "policy"), skipna=True)
+        ok = [str(m) for m in ds["mode"].values if not bool(c.sel(mode=m).any())]
+        best = min(ok, key=lambda m: float(score.sel(mode=m))) if ok else None
+        assert claims[form]["best_mode"] == best
+        title = ds["title"].sel(conflict=form).item()
+        row = rows[title]
+        assert (best is None and "| none | none |" in row) or f"| {best} (" in row
+    # every real severity is in the claims: "none" of a detection distance (inf) too
+    assert claims["late_detection_human"]["severities"] == ["none", "25 m"]
+    assert claims["wide_perception"]["severities"] == ["none"]
+    # the narrow perception in the neutral mode collides: that mode does not resolve it
+    assert "neutral" not in claims["narrow_perception"]["modes_resolving"]
+
+
+def test_explicit_no_conflict_settings_are_the_shared_base_run(cfg) -> None:
+    """The premise of the deduplication (conflicts.md property 1): each form's severity 0
+    written out explicitly (with the disturbance's kind and window) is the base run bit
+    for bit."""
+    from hsc_verify.reports.conflicts.study import run_group
+
+    explicit = [tuple(sorted({f.key: f.severities[0], **dict(f.extra)}.items())) for f in FORMS]
+    res = run_group(dict(cfg.values), "neutral", [(), *explicit], ["fixed"], 0.2, None)
+    assert res[0] == "ok"
+    values = res[1][:, 0, :]  # (configuration, metric)
+    for f, row in zip(FORMS, values[1:], strict=True):
+        np.testing.assert_array_equal(row, values[0], err_msg=f.name)
