@@ -116,7 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="human weight on the right path (w_HL = 1 - w_HR); default from config")
     s.add_argument("--w-ar", type=_unit_interval("--w-ar"), default=None,
                    help="automation (initial) weight on the right path; default from config")
-    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel"), default="exact")
+    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel", "daqp"),
+                   default="exact")
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
     s.add_argument("--policy", choices=POLICIES, default=None,
                    help="intent-adaptation policy (default: adapt.policy); clairvoyant is the "

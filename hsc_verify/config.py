@@ -227,7 +227,7 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "scenario.offset": (_num(0.0, lo_open=True, hi=100.0), "path offset A, m"),
     "scenario.ramp_up": (_interval, "X interval of the ramp up, m"),
     "scenario.ramp_down": (_interval, "X interval of the ramp down, m"),
-    "scenario.obstacle_x": (_num(-1e6, hi=1e6), "obstacle centre X, m"),
+    "scenario.obstacle_x": (_num(-1e9, hi=1e9), "obstacle centre X, m"),
     "scenario.obstacle_length": (_num(0.0, lo_open=True, hi=1e3), "obstacle length, m"),
     "scenario.obstacle_width": (_num(0.0, lo_open=True, hi=1e3), "obstacle width, m"),
     "scenario.ego_length": (_num(0.0, lo_open=True, hi=1e3), "ego vehicle length, m"),

@@ -45,7 +45,9 @@ class PlantParams:
     """Steering column and single-track vehicle (model.md, Table 1).
 
     Attributes are in SI units: inertias kg m^2, stiffness N m/rad, mass kg,
-    lengths m, cornering stiffness N/rad per axle, speed m/s.
+    lengths m, cornering stiffness N/rad per axle, speed m/s. ``wind_lever``
+    (m) is the point of action of the crosswind input F_w ahead of the centre
+    of gravity (conflicts.md; config key ``disturbance.lever``).
     """
 
     J_H: float = 1e-3
@@ -68,9 +70,12 @@ class PlantParams:
     motor_torque_limit: float | None = None
     tyre: str = "fiala"
     mu: float = 1.0
+    wind_lever: float = 0.3
 
     def __post_init__(self) -> None:
         check_fields(self, "plant")
+        object.__setattr__(self, "wind_lever",
+                           SCHEMA["disturbance.lever"][0]("disturbance.lever", self.wind_lever))
 
     @property
     def J1(self) -> float:
@@ -91,7 +96,7 @@ class PlantParams:
 
     @classmethod
     def from_config(cls, cfg: Config) -> PlantParams:
-        return cls(**cfg.section("plant"))
+        return cls(**cfg.section("plant"), wind_lever=cfg["disturbance.lever"])
 
 
 @dataclass(frozen=True)

@@ -155,3 +155,59 @@ SEVERAL_TIMES = 3.0
 # a bound, 24 such components) and 4e-14 for IBR on the neutral (0.2, 0.8) update
 # of the test; 50x margin. Exact solvers are held to NASH_GAP_RTOL.
 APPROX_NASH_GAP_RTOL = 1e-3
+
+# --- road disturbances (conflicts.md form iv; plant/test_*.py, sim/test_steppers.py)
+# A disturbance's effect on the right-hand side, rhs(u + d) - rhs(u) vs its
+# closed form (tau_V/J2, F_w/m, lever F_w/I_z): one rounding of the sum in each
+# row, relative to the largest right-hand-side entry (~1e4 rad/s^2 in omega_S').
+DISTURBANCE_RHS_RTOL = 1e-13
+# err(a) / err(a/2) of max |y_nl - y_lin| for a 1 s disturbance pulse (fiala
+# tyre, zero intents): the a^2 law gives 4; measured 4.04 (torque 0.5 N m) and
+# 3.99 (crosswind 500 N). The bounds allow the a^3 term and CVODES's error.
+DISTURBANCE_A2_RATIO_LO = 3.0
+DISTURBANCE_A2_RATIO_HI = 5.0
+# LinearStepper's disturbance matrix W vs a continuous DOP853 integration
+# restarted at every plant step (rtol 1e-12): the ZOH is exact, so only the
+# reference's integration error remains, relative to max(1, |x|) per state.
+DISTURBANCE_ZOH_RTOL = 1e-9
+
+# --- conflicts (test_perception.py, test_conflicts.py) ----------------------------
+# A perception's shifted shape sigma(X - x_shift) vs the scenario's shape with its
+# ramps moved by hand (sigma on a + x_shift): (X - s) - a and X - (a + s) differ by a
+# few ulps of |X| + |s| <= ~600 m (~1e-13 m) and |d sigma / dX| <= pi / (2 * 50 m),
+# so ~1e-15; 1e-12 leaves room for the cosine's own rounding.
+SHAPE_SHIFT_ATOL = 1e-12
+# An agent that plans to the centre line (offset_scale 0, or blind all run) has a
+# path term of zero, so its w_R enters only through q = w_R + (1 - w_R), which is 1 up
+# to an ulp: runs at different w_R differ by that ulp in one Hessian block (measured:
+# bit-identical for the weights tested); relative to max(1, max |x|).
+OFFSET_ZERO_RTOL = 1e-12
+# An agent's cost recomputed here (its own UpdateData from the spec, X0 from the
+# plant's samples) vs the run's batched cost (X0 on the grid v_x sim_dt spu j): the
+# positions differ by ulps and the sums are ordered differently; measured 7e-15
+# relative over random conflicts; relative to max(1, |J|).
+PERCEIVED_COST_RTOL = 1e-10
+# Property 5: shared perception vs the scenario with that geometry: sigma((X - s) - a)
+# vs sigma(X - (a + s)) and the amplitude per entry of b vs one scalar round
+# differently; the closed loop carries ~ulp differences (measured 2.4e-14 relative
+# on x, U and J over random modes, weights and geometries).
+SHARED_PERCEPTION_RTOL = 1e-10
+# A disturbed run re-stepped with an independent ZOH (one expm of the 4-input block
+# matrix; the plant splits off F_w's column) with the run's applied intents: 4500 steps
+# of a stable plant with the inputs replayed (no feedback), measured 2.4e-14 relative
+# to max(1, max |x|).
+ZOH_RECONSTRUCTION_RTOL = 1e-10
+
+# --- DAQP, the third exact solver (solvers/test_daqp.py; issue 13 item 5) -------
+# DAQP (dual active set) vs the project's BoxQP / ExactSolver (primal active
+# set), relative to max(1, |x|): both end on a working set and one dense solve
+# of the same reduced system (DAQP through the Cholesky factor of M, BoxQP
+# through the cached reduced inverse), so only rounding differs, ~cond(M) eps
+# (cond <= 1e4 for the random problems and ~5e3 for the random games: measured
+# 2e-13 and 4e-14). 1e-10 is the issue's claim, where Clarabel's interior point
+# stops near 1e-8 (QP_VS_CLARABEL_RTOL).
+DAQP_VS_EXACT_RTOL = 1e-10
+# A whole closed loop with DAQP vs with the exact solver, relative to the run's
+# max |U|: per-update agreement DAQP_VS_EXACT_RTOL, and the stable plant
+# contracts the differences (measured 4e-14 on the reference runs).
+DAQP_CLOSED_LOOP_RTOL = 1e-10

@@ -383,7 +383,7 @@ def hand_energy_run(params: PlantParams, z: Impedances, amplitude: float, omega:
     f = casadi_rhs(params, zh)
     s = ca.SX.sym("s", 11)  # 9 states, W, t
     tau = amplitude * ca.sin(omega * s[10])
-    xd = f(s[:9], ca.vertcat(s[0] + tau / zh.k_H, 0.0, 0.0))
+    xd = f(s[:9], ca.vertcat(s[0] + tau / zh.k_H, 0.0, 0.0, 0.0))  # [th_H, th_A, tau_V, F_w]
     ode = {"x": s, "ode": ca.vertcat(xd, tau * s[1], 1.0)}
     n_out = max(200, int(duration * omega / (2 * math.pi) * 80))
     t = np.linspace(0.0, duration, n_out + 1)

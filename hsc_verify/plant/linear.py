@@ -1,9 +1,11 @@
 """The linear plant: steering column, two impedances, single-track vehicle.
 
 State x = [theta_SW, omega_SW, theta_S, omega_S, v_y, r, psi, y] (rad, rad/s,
-rad, rad/s, m/s, rad/s, rad, m); inputs u = [theta_H, theta_A, tau_V] (rad,
-rad, N m). Built by hand from the equations of model.md; the nonlinear
-simulator is independent and is checked against it.
+rad, rad/s, m/s, rad/s, rad, m); inputs u = [theta_H, theta_A, tau_V, F_w]
+(rad, rad, N m, N): the two intents, the road torque on the shaft and a
+crosswind force at ``PlantParams.wind_lever`` metres ahead of the centre of
+gravity (conflicts.md, road disturbances). Built by hand from the equations of
+model.md; the nonlinear simulator is independent and is checked against it.
 """
 
 from __future__ import annotations
@@ -32,12 +34,15 @@ __all__ = [
 ]
 
 STATES: tuple[str, ...] = ("theta_SW", "omega_SW", "theta_S", "omega_S", "v_y", "r", "psi", "y")
-INPUTS: tuple[str, ...] = ("theta_H", "theta_A", "tau_V")
+#: Inputs: intents theta_H, theta_A (rad), road torque tau_V (N m), crosswind F_w (N).
+INPUTS: tuple[str, ...] = ("theta_H", "theta_A", "tau_V", "F_w")
 OUTPUTS: tuple[str, ...] = ("y", "tau_T", "theta_SW", "theta_S", "delta", "psi", "a_y")
 IY = STATES.index("y")
 #: Number of states and of inputs of the linear model.
 NX: int = len(STATES)
 NU: int = len(INPUTS)
+#: Inputs before F_w (theta_H, theta_A, tau_V): discretised together, as they always were.
+_NU_ROAD: int = INPUTS.index("F_w")
 
 
 def _matrices(p: PlantParams, z: Impedances) -> tuple[np.ndarray, ...]:
@@ -69,6 +74,9 @@ def _matrices(p: PlantParams, z: Impedances) -> tuple[np.ndarray, ...]:
     A[4] = (dFf + dFr) / p.m
     A[4, 5] -= vx
     A[5] = (p.l_f * dFf - p.l_r * dFr) / p.I_z
+    # crosswind F_w at wind_lever ahead of the CG: m (v_y' + v_x r) += F_w, I_z r' += lever F_w
+    B[4, 3] = 1.0 / p.m
+    B[5, 3] = p.wind_lever / p.I_z
     A[6, 5] = 1.0
     A[7, 4] = 1.0
     A[7, 6] = vx
@@ -106,16 +114,25 @@ class LinearPlant:
                           inputs=list(INPUTS), outputs=list(OUTPUTS), name="hsc_linear")
 
     def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Exact zero-order-hold (Ad, Bd) at step ``dt`` (s)."""
+        """Exact zero-order-hold (Ad (NX, NX), Bd (NX, NU)) at step ``dt`` (s).
+
+        Ad and the columns of theta_H, theta_A, tau_V come from the same block
+        exponential as before the F_w input existed (so results that do not
+        use F_w are bit-for-bit unchanged: one more column can change the
+        rounding of ``expm``); the F_w column comes from a second exact ZOH.
+        """
         from .discrete import zoh
 
-        return zoh(self.A, self.B, dt)
+        Ad, Bd = zoh(self.A, self.B[:, :_NU_ROAD], dt)
+        _, Bw = zoh(self.A, self.B[:, _NU_ROAD:], dt)
+        return Ad, np.hstack([Bd, Bw])
 
     def discrete(self, dt: float) -> DiscretePlant:
-        """The exact ZOH model at step ``dt`` (s) as a :class:`DiscretePlant`."""
+        """The exact ZOH model (:meth:`discretize`) at step ``dt`` (s), a :class:`DiscretePlant`."""
         from .discrete import DiscretePlant
 
-        return DiscretePlant.from_continuous(self.A, self.B, dt)
+        Ad, Bd = self.discretize(dt)
+        return DiscretePlant(Ad, Bd, float(dt))
 
     def steady_state(self, theta_H: float, theta_A: float) -> dict[str, float]:
         """Exact column steady state for constant intents (tau_V = 0, no trail).

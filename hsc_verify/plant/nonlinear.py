@@ -2,8 +2,10 @@
 
 State x = [theta_SW, omega_SW, theta_S, omega_S, v_y, r, psi, y, X] (rad,
 rad/s, rad, rad/s, m/s, rad/s, rad, m, m); inputs u = [theta_H, theta_A,
-tau_V] (rad, rad, N m). The forward speed v_x is constant (a speed controller
-that is not modelled holds it).
+tau_V, F_w] (rad, rad, N m, N), the same four as the linear model (F_w: a
+crosswind force at ``wind_lever`` m ahead of the centre of gravity). The
+forward speed v_x is constant (a speed controller that is not modelled holds
+it).
 
 The model is written once symbolically in CasADi (:func:`casadi_rhs`); that
 expression is what the production integrator
@@ -23,8 +25,8 @@ ratio, delta = theta_S / r_sw, L = l_f + l_r::
     tau_M        = clip(k_A (theta_A - n theta_S) - n b_A omega_S, +-motor_torque_limit)
     tau_V_total  = tau_V - eta t F_yf / r_sw            (trail road torque, optional)
     alpha_f = delta - atan2(v_y + l_f r, v_x),   alpha_r = -atan2(v_y - l_r r, v_x)
-    m (v_y' + v_x r) = F_yf cos(delta) + F_yr
-    I_z r'           = l_f F_yf cos(delta) - l_r F_yr
+    m (v_y' + v_x r) = F_yf cos(delta) + F_yr + F_w
+    I_z r'           = l_f F_yf cos(delta) - l_r F_yr + wind_lever F_w
     psi' = r,   X' = v_x cos(psi) - v_y sin(psi),   y' = v_x sin(psi) + v_y cos(psi)
 
 Tyres (per axle, static load F_zf = m g l_r / L, F_zr = m g l_f / L): Fiala
@@ -43,7 +45,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..params import Impedances, PlantParams
-from .linear import INPUTS, OUTPUTS, STATES
+from .linear import INPUTS, NU, OUTPUTS, STATES
 
 __all__ = [
     "STATES9",
@@ -89,9 +91,9 @@ def _fiala_sx(alpha: Any, C: float, Fz: float, mu: float, tyre: str) -> Any:
 def _model_sx(p: PlantParams, z: Impedances) -> tuple[Any, Any, Any, Any]:
     """Symbols (x, u) and expressions (xdot, outputs) of the model."""
     x = ca.SX.sym("x", 9)
-    u = ca.SX.sym("u", 3)
+    u = ca.SX.sym("u", NU)
     th_SW, om_SW, th_S, om_S, v_y, r, psi = (x[i] for i in range(7))
-    th_H, th_A, tau_V = u[0], u[1], u[2]
+    th_H, th_A, tau_V, F_w = u[0], u[1], u[2], u[3]
     n, vx = p.belt_ratio, p.v_x
     Fzf, Fzr = _loads(p)
     delta = th_S / p.steering_ratio
@@ -111,8 +113,8 @@ def _model_sx(p: PlantParams, z: Impedances) -> tuple[Any, Any, Any, Any]:
         (z.k_H * (th_H - th_SW) - z.b_H * om_SW - tau_T) / p.J1,
         om_S,
         (tau_T + n * tau_M + tau_road) / p.J2,
-        Fy_body / p.m - vx * r,
-        (p.l_f * F_f * ca.cos(delta) - p.l_r * F_r) / p.I_z,
+        (Fy_body + F_w) / p.m - vx * r,
+        (p.l_f * F_f * ca.cos(delta) - p.l_r * F_r + p.wind_lever * F_w) / p.I_z,
         r,
         vx * ca.sin(psi) + v_y * ca.cos(psi),
         vx * ca.cos(psi) - v_y * ca.sin(psi),
@@ -122,7 +124,7 @@ def _model_sx(p: PlantParams, z: Impedances) -> tuple[Any, Any, Any, Any]:
 
 
 def casadi_rhs(params: PlantParams, impedances: Impedances) -> ca.Function:
-    """The symbolic right-hand side f(x9, u3) -> xdot9.
+    """The symbolic right-hand side f(x9, u4) -> xdot9.
 
     Parameters
     ----------
@@ -133,44 +135,45 @@ def casadi_rhs(params: PlantParams, impedances: Impedances) -> ca.Function:
     -------
     casadi.Function
         ``f(x, u)`` with x the nine states (rad, rad/s, m/s, m) and u =
-        [theta_H (rad), theta_A (rad), tau_V (N m)]; the result is dx/dt.
+        [theta_H (rad), theta_A (rad), tau_V (N m), F_w (N)]; the result is dx/dt.
     """
     x, u, xdot, _ = _model_sx(params, impedances)
     return ca.Function("hsc_rhs", [x, u], [xdot], ["x", "u"], ["xdot"])
 
 
 def casadi_outputs(params: PlantParams, impedances: Impedances) -> ca.Function:
-    """The symbolic outputs h(x9, u3) -> [y, tau_T, theta_SW, theta_S, delta, psi, a_y].
+    """The symbolic outputs h(x9, u4) -> [y, tau_T, theta_SW, theta_S, delta, psi, a_y].
 
-    Units: m, N m, rad, rad, rad, rad, m/s^2 (a_y = (F_yf cos delta + F_yr) / m).
+    Units: m, N m, rad, rad, rad, rad, m/s^2 (a_y = (F_yf cos delta + F_yr) / m,
+    the tyre part of the lateral acceleration, as the linear model's output).
     """
     x, u, _, y_out = _model_sx(params, impedances)
     return ca.Function("hsc_out", [x, u], [y_out], ["x", "u"], ["y"])
 
 
 def casadi_jacobian(params: PlantParams, impedances: Impedances, x9: np.ndarray,
-                    u3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact (algorithmic) Jacobians A = df/dx (9 x 9), B = df/du (9 x 3) at (x9, u3).
+                    u4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (algorithmic) Jacobians A = df/dx (9 x 9), B = df/du (9 x 4) at (x9, u4).
 
     Parameters
     ----------
     x9
         State (9,), units as :data:`STATES9`.
-    u3
-        Input (3,): rad, rad, N m.
+    u4
+        Input (4,): rad, rad, N m, N.
     """
     x, u, xdot, _ = _model_sx(params, impedances)
     f = ca.Function("hsc_jac", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)])
-    A, B = f(np.asarray(x9, float), np.asarray(u3, float))
+    A, B = f(np.asarray(x9, float), np.asarray(u4, float))
     return np.array(A), np.array(B)
 
 
 def casadi_output_jacobian(params: PlantParams, impedances: Impedances, x9: np.ndarray,
-                           u3: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact output Jacobians C = dh/dx (7 x 9), D = dh/du (7 x 3) at (x9, u3)."""
+                           u4: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact output Jacobians C = dh/dx (7 x 9), D = dh/du (7 x 4) at (x9, u4)."""
     x, u, _, y_out = _model_sx(params, impedances)
     f = ca.Function("hsc_ojac", [x, u], [ca.jacobian(y_out, x), ca.jacobian(y_out, u)])
-    C, D = f(np.asarray(x9, float), np.asarray(u3, float))
+    C, D = f(np.asarray(x9, float), np.asarray(u4, float))
     return np.array(C), np.array(D)
 
 
@@ -194,9 +197,9 @@ def cvodes_options(rtol: float, atol: float) -> dict[str, Any]:
 
 
 def casadi_ode(params: PlantParams, impedances: Impedances) -> dict[str, Any]:
-    """The model as CasADi's ODE problem ``{"x": x9, "p": u3, "ode": xdot}``.
+    """The model as CasADi's ODE problem ``{"x": x9, "p": u4, "ode": xdot}``.
 
-    The input u3 = [theta_H, theta_A, tau_V] is the integrator's parameter,
+    The input u4 = [theta_H, theta_A, tau_V, F_w] (rad, rad, N m, N) is the integrator's parameter,
     held over each integration (``casadi.integrator(name, "cvodes", ode, ...)``).
     """
     x, u, xdot, _ = _model_sx(params, impedances)
@@ -209,9 +212,9 @@ def _check_grid(t_grid: np.ndarray, u_steps: np.ndarray, x0: np.ndarray | None
     if t.size < 2 or not np.all(np.diff(t) > 0) or not np.all(np.isfinite(t)):
         raise ValueError("t_grid: must be a finite strictly increasing grid of >= 2 times (s)")
     U = np.asarray(u_steps, float)
-    if U.shape != (t.size - 1, 3):
-        raise ValueError(f"u_steps: shape {U.shape}, must be (len(t_grid) - 1, 3) "
-                         f"= ({t.size - 1}, 3)")
+    if U.shape != (t.size - 1, NU):
+        raise ValueError(f"u_steps: shape {U.shape}, must be (len(t_grid) - 1, {NU}) "
+                         f"= ({t.size - 1}, {NU})")
     x = np.zeros(9) if x0 is None else np.asarray(x0, float).reshape(9)
     return t, U, x
 
@@ -226,8 +229,8 @@ def simulate_cvodes(params: PlantParams, impedances: Impedances, t_grid: np.ndar
     t_grid
         Times t_0 < t_1 < ... < t_N, s.
     u_steps
-        (N, 3): the input [theta_H, theta_A, tau_V] (rad, rad, N m) held on
-        [t_k, t_{k+1}).
+        (N, 4): the input [theta_H, theta_A, tau_V, F_w] (rad, rad, N m, N)
+        held on [t_k, t_{k+1}).
     x0
         Initial nine-state (default rest).
     rtol, atol
@@ -299,7 +302,7 @@ def rhs_numpy(params: PlantParams, impedances: Impedances, x: np.ndarray,
     x
         Nine-state (9,): rad, rad/s, rad, rad/s, m/s, rad/s, rad, m, m.
     u
-        [theta_H, theta_A, tau_V]: rad, rad, N m.
+        [theta_H, theta_A, tau_V, F_w]: rad, rad, N m, N.
 
     Returns
     -------
@@ -308,7 +311,7 @@ def rhs_numpy(params: PlantParams, impedances: Impedances, x: np.ndarray,
     """
     p, z = params, impedances
     th_SW, om_SW, th_S, om_S, v_y, r, psi = (float(x[i]) for i in range(7))
-    th_H, th_A, tau_V = (float(u[i]) for i in range(3))
+    th_H, th_A, tau_V, F_w = (float(u[i]) for i in range(4))
     n = p.belt_ratio
     delta, F_f, F_r = _forces_np(p, np.asarray(x, float))
     tau_T = p.K_T * (th_SW - th_S)
@@ -322,8 +325,8 @@ def rhs_numpy(params: PlantParams, impedances: Impedances, x: np.ndarray,
         (z.k_H * (th_H - th_SW) - z.b_H * om_SW - tau_T) / (p.J_SW + p.J_H),
         om_S,
         (tau_T + n * tau_M + tau_V + p.trail_gain * F_f) / (p.J_S + n * n * p.J_M),
-        (F_f * cd + F_r) / p.m - p.v_x * r,
-        (p.l_f * F_f * cd - p.l_r * F_r) / p.I_z,
+        (F_f * cd + F_r + F_w) / p.m - p.v_x * r,
+        (p.l_f * F_f * cd - p.l_r * F_r + p.wind_lever * F_w) / p.I_z,
         r,
         p.v_x * sp + v_y * cp,
         p.v_x * cp - v_y * sp,
@@ -379,7 +382,7 @@ def simulate_scipy(params: PlantParams, impedances: Impedances, t_grid: np.ndarr
 def nonlinear_iosys(params: PlantParams, impedances: Impedances) -> control.NonlinearIOSystem:
     """The nonlinear plant as a named python-control system (NumPy right-hand side).
 
-    States :data:`STATES9`, inputs ``theta_H, theta_A, tau_V`` and the outputs of
+    States :data:`STATES9`, inputs ``theta_H, theta_A, tau_V, F_w`` and the outputs of
     :data:`hsc_verify.plant.linear.OUTPUTS`, so ``control.linearize(sys, x0, u0,
     copy_names=True)`` can be compared entry by entry with the hand-built model.
     """

@@ -1,9 +1,11 @@
-"""The plants the closed loop steps: inputs held over a block of plant steps.
+"""The plants the closed loop steps: intents held over a block of plant steps.
 
-A :class:`Stepper` advances the plant by ``n`` steps of ``sim_dt`` with one
-input u = [theta_H, theta_A, tau_V] (rad, rad, N m) held throughout and
-returns the lateral states (n, NX) and the longitudinal positions (n,) after
-each step. :class:`LinearStepper` is the exact ZOH of the linear model;
+A :class:`Stepper` advances the plant by ``n`` steps of ``sim_dt`` with the
+intents u = [theta_H, theta_A] (rad) held throughout, optionally with a
+per-step road disturbance d (n, 2) = [tau_V (N m), F_w (N)] on each step
+(:class:`hsc_verify.scenario.disturbance.Disturbance`, constant over a step),
+and returns the lateral states (n, NX) and the longitudinal positions (n,)
+after each step. :class:`LinearStepper` is the exact ZOH of the linear model;
 :class:`NonlinearStepper` integrates the nonlinear model of model.md with
 CVODES (:mod:`hsc_verify.plant.nonlinear`; CasADi is imported only when one
 is built).
@@ -11,6 +13,7 @@ is built).
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING, Protocol
 
@@ -26,6 +29,40 @@ __all__ = ["LinearStepper", "NonlinearStepper", "Stepper"]
 
 #: States of the nonlinear model: the NX lateral ones and the position X.
 _NX9 = NX + 1
+#: Number of intents (theta_H, theta_A) and of disturbance inputs (tau_V, F_w).
+_NI = 2
+_ND = NU - _NI
+
+
+def _check_input(u: np.ndarray) -> np.ndarray:
+    """u flattened to floats: the intents (2,) or all NU inputs; anything else raises."""
+    u = np.asarray(u, float).ravel()
+    if u.size not in (_NI, NU):
+        raise ValueError(f"u: {u.size} values, must be the {_NI} intents [theta_H, theta_A] "
+                         f"or all {NU} inputs [theta_H, theta_A, tau_V, F_w]")
+    return u
+
+
+def _full_input(u: np.ndarray) -> np.ndarray:
+    """The NU-vector [theta_H, theta_A, tau_V, F_w] from the intents (2,) or a full (NU,)."""
+    u = _check_input(u)
+    return np.concatenate([u, np.zeros(_ND)]) if u.size == _NI else u
+
+
+def _check_disturbance(d: np.ndarray, n: int) -> np.ndarray:
+    """d as an (n, 2) float array of per-step [tau_V (N m), F_w (N)]."""
+    d = np.asarray(d, float)
+    if d.shape != (n, _ND):
+        raise ValueError(f"d: shape {d.shape}, must be (n, {_ND}) = ({n}, {_ND}) "
+                         "per-step [tau_V, F_w]")
+    return d
+
+
+def _runs(d: np.ndarray) -> list[tuple[int, int]]:
+    """Maximal runs [k, j) of equal rows of d (n, m)."""
+    cuts = np.flatnonzero(np.any(d[1:] != d[:-1], axis=1)) + 1
+    edges = [0, *cuts.tolist(), d.shape[0]]
+    return list(itertools.pairwise(edges))
 
 
 class Stepper(Protocol):
@@ -35,8 +72,13 @@ class Stepper(Protocol):
         """Restart; return the lateral state (NX,) and the position X, m."""
         ...
 
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hold u for n steps; return the states (n, NX) and positions (n,) after each."""
+    def advance(self, u: np.ndarray, n: int, d: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Hold u for n steps; return the states (n, NX) and positions (n,) after each.
+
+        u is [theta_H, theta_A] (rad) or all NU inputs; d, if given, the (n, 2)
+        per-step disturbance [tau_V (N m), F_w (N)] (added to u's tau_V, F_w).
+        """
         ...
 
 
@@ -55,9 +97,11 @@ class LinearStepper:
 
     def __init__(self, plant: LinearPlant, sim_dt: float, n_block: int) -> None:
         self.v_x, self.sim_dt, self.n_block = plant.params.v_x, sim_dt, n_block
-        P, Q = plant.discrete(sim_dt).held(n_block)
+        self._dp = plant.discrete(sim_dt)
+        P, Q = self._dp.held(n_block)
         self._P = P.reshape(n_block * NX, NX)
         self._Q = Q.reshape(n_block * NX, NU)
+        self._W: np.ndarray | None = None  # built on first use: (n_block NX, 2 n_block)
         self.x = np.zeros(NX)
         self.X = 0.0
 
@@ -68,14 +112,64 @@ class LinearStepper:
         return self.x, self.X
 
     def block_matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """(P, Q) with the block's stacked states = P x + Q [theta_H, theta_A] (tau_V = 0)."""
-        return self._P, self._Q[:, :2]
+        """(P, Q) with the block's stacked states = P x + Q [theta_H, theta_A] (no disturbance).
 
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hold u = [theta_H, theta_A, tau_V] for n plant steps; return samples."""
+        P is (n_block NX, NX), Q (n_block NX, 2); rows k NX .. (k+1) NX - 1 are the
+        state after step k + 1. Add :meth:`disturbance_matrix` @ d.ravel() for a
+        per-step disturbance d.
+        """
+        return self._P, self._Q[:, :_NI]
+
+    def disturbance_matrix(self) -> np.ndarray:
+        """W (n_block NX, 2 n_block): the stacked states' response to a per-step disturbance.
+
+        For d (n_block, 2) = [tau_V (N m), F_w (N)] held over step k only, the
+        block's stacked states are ``P x + Q u + W @ d.ravel()`` (exact ZOH):
+        the state after step k + 1 gains sum_{i <= k} Ad^(k-i) Bd_w d_i, with
+        Bd_w the (tau_V, F_w) columns of the one-step ZOH input matrix.
+        """
+        if self._W is None:
+            n, Ad = self.n_block, self._dp.Ad
+            G = np.empty((n, NX, _ND))  # G[j] = Ad^j Bd_w
+            G[0] = self._dp.Bd[:, _NI:]
+            for j in range(1, n):
+                G[j] = Ad @ G[j - 1]
+            W = np.zeros((n, NX, n, _ND))
+            for k in range(n):
+                for i in range(k + 1):
+                    W[k, :, i, :] = G[k - i]
+            self._W = W.reshape(n * NX, n * _ND)
+        return self._W
+
+    def advance(self, u: np.ndarray, n: int, d: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Hold u for n plant steps (n = n_block) with an optional per-step disturbance.
+
+        Parameters
+        ----------
+        u
+            The intents [theta_H, theta_A] (rad), or all NU inputs [theta_H,
+            theta_A, tau_V, F_w] (rad, rad, N m, N) held over the block.
+        n
+            Steps; must equal ``n_block``.
+        d
+            (n, 2) per-step [tau_V (N m), F_w (N)], step k's held over step k
+            only (added to u's); None for none.
+
+        Returns
+        -------
+        xs : ndarray (n, NX)
+            Lateral states after each step.
+        Xs : ndarray (n,)
+            Longitudinal position after each step, m (X advances at v_x).
+        """
         if n != self.n_block:
             raise ValueError(f"n = {n}: this stepper advances blocks of {self.n_block}")
-        xs = (self._P @ self.x + self._Q @ u).reshape(n, NX)
+        u = _check_input(u)
+        xs = self._P @ self.x + (self._Q[:, :_NI] if u.size == _NI else self._Q) @ u
+        if d is not None:
+            xs = xs + self.disturbance_matrix() @ _check_disturbance(d, n).ravel()
+        xs = xs.reshape(n, NX)
         Xs = self.X + self.v_x * self.sim_dt * np.arange(1, n + 1)
         self.x, self.X = xs[-1], float(Xs[-1])
         return xs, Xs
@@ -134,8 +228,22 @@ class NonlinearStepper:
         self._x9 = np.zeros(_NX9) if x9 is None else np.asarray(x9, float).reshape(_NX9).copy()
         return self._x9[:NX].copy(), float(self._x9[NX])
 
-    def advance(self, u: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Hold u = [theta_H, theta_A, tau_V] (rad, rad, N m) for n steps of ``sim_dt``.
+    def advance(self, u: np.ndarray, n: int, d: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """Hold u for n steps of ``sim_dt`` with an optional per-step disturbance.
+
+        Parameters
+        ----------
+        u
+            The intents [theta_H, theta_A] (rad), or all NU inputs [theta_H,
+            theta_A, tau_V, F_w] (rad, rad, N m, N) held over the n steps.
+        n
+            Steps (>= 1).
+        d
+            (n, 2) per-step [tau_V (N m), F_w (N)] added to u's, constant over
+            each step; None for none. The block is integrated in runs of equal
+            rows of d (CVODES restarts where the input jumps); with d None or
+            constant it is one integration.
 
         Returns
         -------
@@ -146,8 +254,18 @@ class NonlinearStepper:
         """
         if int(n) != n or n < 1:
             raise ValueError(f"n = {n}: must be a positive integer number of steps")
-        u = np.asarray(u, float).reshape(NU)
-        res = self._integrator(int(n))(x0=self._x9, p=u)
-        traj = np.array(res["xf"]).T  # (n, NX + 1)
+        n = int(n)
+        u = _full_input(u)
+        if d is None:
+            traj = np.array(self._integrator(n)(x0=self._x9, p=u)["xf"]).T  # (n, NX + 1)
+        else:
+            d = _check_disturbance(d, n)
+            traj = np.empty((n, _NX9))
+            x9 = self._x9
+            for k, j in _runs(d):
+                uk = u.copy()
+                uk[_NI:] += d[k]
+                traj[k:j] = np.array(self._integrator(j - k)(x0=x9, p=uk)["xf"]).T
+                x9 = traj[j - 1]
         self._x9 = traj[-1].copy()
         return traj[:, :NX], traj[:, NX].copy()

@@ -14,6 +14,8 @@ from .cgmres import CGMRESSolver as CGMRESSolver
 from .cgmres import CGMRESStats as CGMRESStats
 from .clarabel_qp import ClarabelSolver as ClarabelSolver
 from .clarabel_qp import ClarabelStats as ClarabelStats
+from .daqp_qp import DAQPSolver as DAQPSolver
+from .daqp_qp import DAQPStats as DAQPStats
 from .exact import ExactSolver as ExactSolver
 from .exact import ExactStats as ExactStats
 from .exact import StackedSolver as StackedSolver
@@ -38,6 +40,8 @@ __all__ = [
     "CGMRESStats",
     "ClarabelSolver",
     "ClarabelStats",
+    "DAQPSolver",
+    "DAQPStats",
     "ExactSolver",
     "ExactStats",
     "IBRSolver",
@@ -55,6 +59,7 @@ __all__ = [
 SOLVERS: dict[str, type[AbstractNashSolver]] = {
     "exact": ExactSolver,
     "clarabel": ClarabelSolver,
+    "daqp": DAQPSolver,
     "ibr": IBRSolver,
     "cgmres": CGMRESSolver,
     "stacked": StackedSolver,
@@ -67,7 +72,7 @@ def make_solver(name: str, cfg: Config) -> AbstractNashSolver:
     Parameters
     ----------
     name
-        A key of :data:`SOLVERS`: exact, clarabel, ibr, cgmres or stacked.
+        A key of :data:`SOLVERS`: exact, clarabel, daqp, ibr, cgmres or stacked.
     cfg
         A validated configuration (``ibr.*``, ``cgmres.*``).
 
@@ -78,7 +83,8 @@ def make_solver(name: str, cfg: Config) -> AbstractNashSolver:
     """
     cls = SOLVERS.get(name)
     if cls is None:
-        raise ValueError(f"solver = {name!r}: must be exact, clarabel, ibr, cgmres or stacked")
+        raise ValueError(f"solver = {name!r}: must be exact, clarabel, daqp, ibr, cgmres "
+                         "or stacked")
     return cls.from_config(cfg)
 
 

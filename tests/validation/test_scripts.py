@@ -43,6 +43,9 @@ def test_crosscheck_script_fast(tmp_path: Path) -> None:
     for s in report["sections"]:
         for f in s["figures"]:
             assert (out / f).stat().st_size > 0, f
+    # the third exact solver: DAQP against the active set on the same QPs (issue 13)
+    daqp = [c for s in report["sections"] for c in s["checks"] if "DAQP" in c["name"]]
+    assert len(daqp) >= 3 and all(c["passed"] for c in daqp), daqp
 
 
 def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
@@ -52,10 +55,16 @@ def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
     res = json.loads(out.read_text())
     assert json.loads(p.stdout) == res  # the JSON is printed and written
     assert res["repeat"] == 1
-    for key in ("exact", "exact_certified", "clarabel", "cgmres", "ibr"):
+    for key in ("exact", "exact_certified", "clarabel", "daqp", "cgmres", "ibr"):
         assert res["run_s"][key] > 0, key
-    for key in ("exact_warm", "exact_cold", "clarabel", "ibr_one_sweep", "cgmres"):
+    for key in ("exact_warm", "exact_cold", "clarabel", "daqp_warm", "daqp_cold",
+                "ibr_one_sweep", "cgmres"):
         assert res["update_s"][key] > 0, key
+    assert res["update_ratio_daqp_warm_over_exact"] == pytest.approx(
+        res["update_s"]["daqp_warm"] / res["update_s"]["exact_warm"])
+    cases = res["update_exact_vs_daqp_us"]  # every reference point of every mode
+    assert len(cases) == 12 and all(c["exact_warm_us"] > 0 and c["daqp_warm_us"] > 0
+                                    for c in cases)
     for part in ("policy_run_s", "policy_run_cold_s"):  # infer against fixed, same process
         assert res[part]["fixed"] > 0 and res[part]["infer"] > 0, part
     assert res["run_ratio_infer_over_fixed"] == pytest.approx(

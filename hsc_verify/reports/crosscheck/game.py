@@ -1,4 +1,4 @@
-"""Solver cross-checks of the game: exact vs Clarabel vs stacked, IBR, C/GMRES,
+"""Solver cross-checks of the game: exact vs Clarabel vs DAQP vs stacked, IBR, C/GMRES,
 the ``paper_literal`` horizon finding, linear vs nonlinear plant in closed loop."""
 
 from __future__ import annotations
@@ -10,11 +10,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from ...config import Config, load_config
-from ...game.potential import UpdateData
+from ...game.potential import UpdateData, WeightedGame
+from ...numerics.daqp_ import solve_box_qp as solve_box_qp_daqp
+from ...numerics.daqp_ import solved as daqp_solved
 from ...params import MODES
 from ...sim import RunResult, Setup, run_update_data
 from ...sim import run as closed_run
-from ...solvers import ACCEPT_ITERATION_LIMIT, make_solver
+from ...solvers import ACCEPT_ITERATION_LIMIT, SolverError, make_solver
 from ...solvers.clarabel_qp import solve_box_qp_clarabel
 from ...solvers.exact import ExactSolver
 from .._report import Check, Section
@@ -24,6 +26,11 @@ __all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
 #: The paper's Figs 5-7 points and the Fig. 10 conflict, in every mode.
 REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.0, 1.0),
                                                      (0.2, 0.8))
+
+#: Exact vs DAQP, relative to max |U| (issue 13): two active-set answers on
+#: the same working set differ by rounding only (measured ~1e-14 here), where
+#: Clarabel's interior point stops near 1e-8.
+DAQP_RTOL = 1e-10
 
 
 def sample_updates(setup: Setup, r: RunResult, every: int = 10) -> list[UpdateData]:
@@ -37,13 +44,20 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
                    fast: bool) -> Section:
-    sec = Section("Exact equilibrium: active set vs Clarabel vs stacked solve",
-                  "The fast active-set solver and Clarabel solve the same weighted-potential "
-                  "QP independently; without bounds both are compared with one linear solve of "
-                  "the stacked stationarity system. Samples: every 10th update of the exact "
-                  "closed-loop runs of the reference points in all modes.")
+    sec = Section("Exact equilibrium: active set vs Clarabel vs DAQP vs stacked solve",
+                  "The fast active-set solver, Clarabel (interior point) and DAQP (dual active "
+                  "set, a fresh solve per QP) solve the same weighted-potential QP "
+                  "independently; without bounds all three are compared with one linear solve "
+                  "of the stacked stationarity system. Every candidate is certified with the "
+                  "project's certificate (exact best responses for the Nash gap, the natural "
+                  "residual for KKT). Samples: every 10th update of the exact closed-loop runs "
+                  "of the reference points in all modes. Then the whole closed loops are run "
+                  "again with the DAQP solver (`--solver daqp`, warm-started).")
     worst_b, worst_p, worst_u, worst_res = 0.0, 0.0, 0.0, 0.0
     n = n_unpolished = 0
+    # per candidate: max abs |dU| (rad), max rel, max KKT residual (rad), max rel Nash gap
+    agg = {k: np.zeros(4) for k in ("clarabel", "clarabel_polished", "daqp")}
+    worst_du, n_daqp_failed, daqp_flags = 0.0, 0, set()
     ucfg = cfg.with_values({"mpc.theta_max": "none"})
     for (mode, whr, war), r in runs.items():
         st = setups[mode]
@@ -64,11 +78,19 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
                 n_unpolished += 1
                 xp = xc
             worst_p = max(worst_p, _rel(xa, xp))
+            rd = solve_box_qp_daqp(wg.M, b, tm)
+            daqp_flags.add(rd.status)
+            n_daqp_failed += not daqp_solved(rd.status)
+            for key, x in (("clarabel", xc), ("clarabel_polished", xp), ("daqp", rd.x)):
+                agg[key] = np.maximum(agg[key], _agreement(wg, d, xa, x))
             bu = wgu.rhs(d)
             xau = wgu.qp.solve(bu).x
             xcu, _, _ = solve_box_qp_clarabel(wgu.M, bu, None)
+            rdu = solve_box_qp_daqp(wgu.M, bu, None)
+            n_daqp_failed += not daqp_solved(rdu.status)
             xs = np.linalg.solve(wgu.M, bu)
             worst_u = max(worst_u, _rel(xau, xs), _rel(xcu, xs))
+            worst_du = max(worst_du, _rel(xau, rdu.x), _rel(rdu.x, xs))
             n += 1
     sec.checks.append(Check("bounded: active set vs Clarabel's active set re-solved exactly "
                             "(polished), max rel |ΔU|", worst_p, 1e-8, worst_p <= 1e-8,
@@ -78,9 +100,64 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
                             f"bounded by Clarabel's own accuracy: its worst natural residual "
                             f"is {worst_res:.2g} rad (the active set's is ~1e-13)",
                             finding=True))
+    dq = agg["daqp"]
+    ok_d = n_daqp_failed == 0
+    sec.checks.append(Check("bounded: active set vs DAQP (dual active set), max rel |ΔU|",
+                            float(dq[1]), DAQP_RTOL, bool(ok_d and dq[1] <= DAQP_RTOL),
+                            f"{n} updates; max |ΔU| {dq[0]:.2g} rad (raw Clarabel: "
+                            f"{agg['clarabel'][0]:.2g} rad, rel {worst_b:.2g}); DAQP status "
+                            f"{', '.join(sorted(daqp_flags))}"))
+    ok_cert = bool(ok_d and dq[2] <= DAQP_RTOL and dq[3] <= 1e-6)
+    sec.checks.append(Check("bounded: DAQP's solutions certified, max KKT natural residual",
+                            float(dq[2]), DAQP_RTOL, ok_cert,
+                            f"max Nash gap {dq[3]:.2g}·max(1, J) (required ≤ 1e-6); raw "
+                            f"Clarabel's KKT {agg['clarabel'][2]:.2g} rad, Nash gap "
+                            f"{agg['clarabel'][3]:.2g}", "rad"))
     sec.checks.append(Check("unbounded: active set and Clarabel vs stacked solve, max rel |ΔU|",
                             worst_u, 1e-8, worst_u <= 1e-8, f"{n} updates"))
+    sec.checks.append(Check("unbounded: DAQP vs active set and vs stacked solve, max rel |ΔU|",
+                            worst_du, DAQP_RTOL, bool(ok_d and worst_du <= DAQP_RTOL),
+                            f"{n} updates"))
+    rows = ["| candidate (same QPs) | max ‖ΔU‖∞ vs active set [rad] | max rel ‖ΔU‖∞ | "
+            "max KKT residual [rad] | max Nash gap / max(1, J) |", "|---|---|---|---|---|"]
+    for key, label in (("clarabel", "Clarabel, interior point (tol 1e-12)"),
+                       ("clarabel_polished", "Clarabel, polished (its active set re-solved)"),
+                       ("daqp", "DAQP, dual active set (fresh solve)")):
+        a = agg[key]
+        rows.append(f"| {label} | {a[0]:.2e} | {a[1]:.2e} | {a[2]:.2e} | {a[3]:.2e} |")
+    sec.tables.append("\n".join(rows))
+    sec.checks.append(_daqp_closed_loop_check(cfg, setups, runs, fast))
     return sec
+
+
+def _agreement(wg: WeightedGame, d: UpdateData, xa: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """[max |x - xa|, relative, KKT natural residual, Nash gap / max(1, |J|)] of x."""
+    if not np.all(np.isfinite(x)):
+        return np.full(4, np.inf)
+    cert = wg.certificate(x, d)
+    return np.array([float(np.max(np.abs(x - xa))), _rel(x, xa), cert.kkt_residual,
+                     cert.nash_gap / max(1.0, *map(abs, cert.costs))])
+
+
+def _daqp_closed_loop_check(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
+                            fast: bool) -> Check:
+    """The reference closed loops with ``make_solver("daqp")``: every update vs the exact run."""
+    worst, worst_y, n_upd = 0.0, 0.0, 0
+    # fast: the conflict point (0.2, 0.8) of each mode, where the bounds are active
+    pts = list(runs.items()) if not fast else list(runs.items())[3::4]
+    try:
+        for (mode, whr, war), r in pts:
+            rd = closed_run(setups[mode], whr, war, make_solver("daqp", cfg), certify=False)
+            worst = max(worst, _rel(rd.U, r.U))
+            worst_y = max(worst_y, abs(rd.metrics["y_at_obstacle"]
+                                       - r.metrics["y_at_obstacle"]))
+            n_upd += len(rd.U)
+    except SolverError as exc:
+        return Check("closed loop: DAQP solver vs active set, every update, max rel |ΔU|",
+                     float("inf"), DAQP_RTOL, False, str(exc))
+    return Check("closed loop: DAQP solver vs active set, every update, max rel |ΔU|", worst,
+                 DAQP_RTOL, worst <= DAQP_RTOL,
+                 f"{len(pts)} runs, {n_upd} updates; max |Δy at obstacle| {worst_y:.2g} m")
 
 
 def _certificate_section(runs: dict[Any, RunResult]) -> Section:

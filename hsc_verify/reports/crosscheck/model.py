@@ -20,7 +20,7 @@ from ...config import Config
 from ...params import MODES, Impedances, MPCSettings, PlantParams
 from ...plant import nonlinear as nl
 from ...plant.discrete import zoh
-from ...plant.linear import IY, OUTPUTS, LinearPlant, linear_plant
+from ...plant.linear import IY, NU, OUTPUTS, LinearPlant, linear_plant
 from ...sim.steppers import NonlinearStepper
 from .._report import Check, Section
 
@@ -96,7 +96,7 @@ def _linearisation_section(cfg: Config) -> Section:
 def linearisation_differences(p: PlantParams, z: Impedances) -> dict[str, float]:
     """Row-scaled relative differences of (A, B, C) between the three linearisations."""
     lp = linear_plant(p, z)
-    x0, u0 = np.zeros(9), np.zeros(3)
+    x0, u0 = np.zeros(9), np.zeros(NU)
     lin = control.linearize(nl.nonlinear_iosys(p, z), x0, u0, copy_names=True,
                             eps=LINEARIZE_EPS)
     A9, B9 = nl.casadi_jacobian(p, z, x0, u0)
@@ -155,7 +155,7 @@ def _zoh_section(cfg: Config, out_dir: Path, fast: bool) -> Section:
     for dt, n_steps in ((mpc.dt, 150), (mpc.sim_dt, 200 if fast else 500)):
         Ad, Bd = zoh(lp.A, lp.B, dt)
         t = np.arange(n_steps + 1) * dt
-        u = np.array([0.1, 0.05, 0.2])
+        u = np.array([0.1, 0.05, 0.2, 0.0])  # F_w = 0
         x = np.zeros(8)
         Xz = [x]
         for _ in range(n_steps):
@@ -171,6 +171,7 @@ def _zoh_section(cfg: Config, out_dir: Path, fast: bool) -> Section:
         hold = 10
         U = np.repeat(rng.uniform(-1, 1, (n_steps // hold + 1, 3)) * [0.2, 0.2, 0.5],
                       hold, axis=0)[:n_steps]
+        U = np.column_stack([U, np.zeros(n_steps)])  # F_w = 0
         x = np.zeros(8)
         Xz = [x]
         for k in range(n_steps):
@@ -254,7 +255,7 @@ def _pole_figure(out_dir: Path, eig: np.ndarray, dt: float, rho: float) -> str:
 def dc_column(lp: LinearPlant, theta_H: float, theta_A: float) -> np.ndarray:
     """Column equilibrium [theta_SW, omega_SW, theta_S, omega_S] of the linear model (tau_V = 0)."""
     A, B = lp.A[:4, :4], lp.B[:4]
-    return np.linalg.solve(A, -B @ np.array([theta_H, theta_A, 0.0]))
+    return np.linalg.solve(A, -B @ np.array([theta_H, theta_A, 0.0, 0.0]))
 
 
 def _steady_section(cfg: Config) -> Section:
@@ -348,12 +349,13 @@ def amplitude_study(p: PlantParams, z: Impedances, amplitudes: np.ndarray, dt: f
     lp = linear_plant(p, z)
     n = round(duration / dt)
     t = np.arange(n + 1) * dt
-    unit = _linear_run(lp, dt, n, np.array([1.0, 1.0, 0.0]))  # linear: scale by a
+    unit = _linear_run(lp, dt, n, np.array([1.0, 1.0, 0.0, 0.0]))  # linear: scale by a
     ay_unit = unit @ lp.C[OUTPUTS.index("a_y")]
     err, rel, ay_nl, ay_lin = [], [], [], []
     for a in amplitudes:
         xl = a * unit
-        xn = nl.simulate_cvodes(p, z, t, np.tile([a, a, 0.0], (n, 1)), rtol=rtol, atol=atol)
+        xn = nl.simulate_cvodes(p, z, t, np.tile([a, a, 0.0, 0.0], (n, 1)), rtol=rtol,
+                                atol=atol)
         e = float(np.max(np.abs(xn[:, IY] - xl[:, IY])))
         err.append(e)
         rel.append(e / float(np.max(np.abs(xl[:, IY]))))
@@ -494,8 +496,8 @@ def _overlay_figure(out_dir: Path, p: PlantParams, z: Impedances, a: float, dt: 
     lp = linear_plant(p, z)
     n = round(duration / dt)
     t = np.arange(n + 1) * dt
-    xl = _linear_run(lp, dt, n, np.array([a, a, 0.0]))
-    xn = nl.simulate_cvodes(p, z, t, np.tile([a, a, 0.0], (n, 1)), rtol=rtol, atol=atol)
+    xl = _linear_run(lp, dt, n, np.array([a, a, 0.0, 0.0]))
+    xn = nl.simulate_cvodes(p, z, t, np.tile([a, a, 0.0, 0.0], (n, 1)), rtol=rtol, atol=atol)
     yl = xl @ lp.C.T
     yn = _nonlinear_outputs(p, xn)
     fig, ax = plt.subplots(2, 2, figsize=(11, 7))
@@ -530,7 +532,7 @@ def _integrator_checks(p: PlantParams, z: Impedances, mpc: MPCSettings, rtol: fl
     n = round(duration / dt)
     t = np.arange(n + 1) * dt
     tk = t[:-1]
-    U = np.zeros((n, 3))
+    U = np.zeros((n, NU))  # F_w (column 3) stays 0
     U[:, 0] = np.where(tk < 1.0, 0.1, np.where(tk < 3.0, -0.05, 0.0))
     U[:, 1] = np.where(tk < 2.0, 0.1, np.where(tk < 4.0, 0.2, -0.1))
     U[:, 2] = np.where((tk >= 1.5) & (tk < 2.5), 0.3, 0.0)

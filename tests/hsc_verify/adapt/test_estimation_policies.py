@@ -185,7 +185,7 @@ def test_simulate_json_of_infer_has_the_estimate(capsys: pytest.CaptureFixture[s
     lo, hi = obj["w_hr_interval"]
     assert lo <= 0.2 <= hi
     assert obj["nis"] is None or math.isfinite(obj["nis"])
-    assert all(v is None or isinstance(v, (bool, str, list)) or math.isfinite(v)
+    assert all(v is None or isinstance(v, (bool, str, list, dict)) or math.isfinite(v)
                for v in obj.values())
 
 

@@ -160,7 +160,7 @@ def test_noise_off_and_a_constant_theta_H_tracks_exactly(noisy) -> None:
     rng = np.random.default_rng(3)
     worst = 0.0
     for _ in range(200):
-        u = np.array([0.0, rng.uniform(-0.5, 0.5), 0.0])
+        u = np.array([0.0, rng.uniform(-0.5, 0.5)])
         xs, _ = stp.advance(u, 10)
         ob.observe(xs, u[:2])
         worst = max(worst, float(np.abs(ob.x_hat - xs[-1]).max()))

@@ -76,7 +76,7 @@ def test_augmented_model_steps_the_plant_like_its_zoh(cfg, model: AugmentedModel
     x, th_H, th_A, tau_V = rng.standard_normal(NX), 0.3, -0.2, 0.1
     z = np.append(x, th_H)
     z1 = model.F @ z + model.B @ np.array([th_A, tau_V])
-    x1 = dp.Ad @ x + dp.Bd @ np.array([th_H, th_A, tau_V])
+    x1 = dp.Ad @ x + dp.Bd @ np.array([th_H, th_A, tau_V, 0.0])  # F_w = 0
     np.testing.assert_allclose(z1[:NX], x1, rtol=1e-12, atol=1e-14)
     assert z1[NX] == th_H  # the random walk's mean stays
     assert AUG_STATES[-1] == "theta_H" and NA == NX + 1
@@ -87,7 +87,7 @@ def test_augmented_continuous_places_theta_H_like_the_input(cfg) -> None:
     Az, Bz = augmented_continuous(plant)
     np.testing.assert_array_equal(Az[:NX, NX], plant.B[:, 0])
     np.testing.assert_array_equal(Az[NX], 0.0)
-    np.testing.assert_array_equal(Bz[:NX], plant.B[:, 1:])
+    np.testing.assert_array_equal(Bz[:NX], plant.B[:, 1:3])  # [theta_A, tau_V]
 
 
 def test_van_loan_equals_quadrature(cfg) -> None:

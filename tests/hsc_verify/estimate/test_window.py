@@ -54,7 +54,7 @@ def _loop_replay(ew: EngineWindow, h: float, w_A: Weights, x0: np.ndarray,
     x, out = x0.copy(), []
     for j in range(ew.SG.shape[0]):
         U = wg.qp.solve(wg.rhs_sigma(ew.SG[j], x, s.scenario.offset)).x
-        u = np.array([U[0], U[nc] if u_A is None else u_A[j], 0.0])
+        u = np.array([U[0], U[nc] if u_A is None else u_A[j], 0.0, 0.0])  # tau_V = F_w = 0
         for _ in range(spu):
             x = dp.Ad @ x + dp.Bd @ u
             out.append(m.K_T * (x[0] - x[2]))

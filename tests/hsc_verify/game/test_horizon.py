@@ -41,7 +41,7 @@ def test_prediction_equals_direct_zoh_simulation(p, z, x0, nc, blk, dt, seed) ->
     x = x0.copy()
     y = np.empty(mpc.n_predict)
     for k in range(mpc.n_predict):
-        u = np.array([U_H[k // blk], U_A[k // blk], 0.0])
+        u = np.array([U_H[k // blk], U_A[k // blk], 0.0, 0.0])  # tau_V = F_w = 0
         x = Ad @ x + Bd @ u
         y[k] = x[IY]
     pred = g.Phi @ x0 + g.G_H @ U_H + g.G_A @ U_A

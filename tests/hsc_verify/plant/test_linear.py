@@ -1,13 +1,15 @@
 """Tests of :mod:`hsc_verify.plant.linear` (the hand-built linear model).
 
 Oracles: model.md's quoted poles and steady-state closed forms, typed in here;
-independent computations of the same quantity (python-control's continuous
+conflicts.md's crosswind input (F_w / m on v_y', lever F_w / I_z on r'), typed
+in; independent computations of the same quantity (python-control's continuous
 ``forced_response``, quadrature of the matrix exponential, the DC solution of
 the column block) for the ZOH and steady states.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import control
@@ -18,6 +20,7 @@ from hypothesis import strategies as st
 from scipy.integrate import quad_vec
 from scipy.linalg import expm
 
+from hsc_verify.config import load_config
 from hsc_verify.params import Impedances, PlantParams
 from hsc_verify.plant.discrete import zoh
 from hsc_verify.plant.linear import INPUTS, OUTPUTS, STATES, linear_plant
@@ -59,7 +62,7 @@ def test_explicit_euler_unstable_at_2ms() -> None:
 def test_statespace_has_named_signals() -> None:
     sys = linear_plant(PlantParams(), Impedances()).sys
     assert sys.state_labels == list(STATES)
-    assert sys.input_labels == list(INPUTS) == ["theta_H", "theta_A", "tau_V"]
+    assert sys.input_labels == list(INPUTS) == ["theta_H", "theta_A", "tau_V", "F_w"]
     assert sys.output_labels == list(OUTPUTS)
     for name in ("y", "tau_T", "theta_SW", "delta"):
         assert name in sys.output_labels
@@ -78,6 +81,46 @@ def test_outputs_are_the_defined_signals() -> None:
     xdot = lp.A @ x
     assert y["a_y"] == pytest.approx(xdot[4] + p.v_x * x[5], rel=1e-12)
     assert np.all(lp.D == 0)
+
+
+@pytest.mark.parametrize("lever", [0.3, 0.0, -0.5, 1.2])
+def test_crosswind_column_is_the_lateral_force_at_the_lever(lever: float) -> None:
+    """F_w enters m (v_y' + v_x r) with 1 and I_z r' with the lever (conflicts.md)."""
+    p = dataclasses.replace(PlantParams(road_torque="trail"), wind_lever=lever)
+    lp = linear_plant(p, Impedances.from_ratio(3.0, 0.5, 10.0))
+    want = np.zeros(8)
+    want[4], want[5] = 1.0 / p.m, lever / p.I_z
+    np.testing.assert_array_equal(lp.B[:, INPUTS.index("F_w")], want)
+    # the named system carries it, and tau_V's column is still 1/J2 on omega_S' only
+    sys = lp.sys
+    np.testing.assert_array_equal(np.asarray(sys.B)[:, sys.input_labels.index("F_w")], want)
+    tau = np.zeros(8)
+    tau[3] = 1.0 / p.J2
+    np.testing.assert_array_equal(lp.B[:, INPUTS.index("tau_V")], tau)
+
+
+def test_wind_lever_comes_from_the_disturbance_lever_key() -> None:
+    cfg = load_config()
+    assert PlantParams.from_config(cfg).wind_lever == cfg["disturbance.lever"] == 0.3
+    assert PlantParams.from_config(cfg.with_values({"disturbance.lever": -0.7})).wind_lever == -0.7
+    with pytest.raises(ValueError, match=r"disturbance\.lever"):
+        PlantParams(wind_lever=math.nan)
+
+
+def test_discretize_keeps_the_road_columns_of_one_expm_and_adds_f_w() -> None:
+    """Ad and the theta_H, theta_A, tau_V columns are the 3-input ZOH bit for bit."""
+    for rho in (0.1, 1.0, 10.0):
+        lp = linear_plant(PlantParams(), Impedances.from_ratio(3.0, 0.5, rho))
+        for dt in (0.002, 0.02):
+            Ad3, Bd3 = zoh(lp.A, lp.B[:, :3], dt)
+            dp = lp.discrete(dt)
+            np.testing.assert_array_equal(dp.Ad, Ad3)
+            np.testing.assert_array_equal(dp.Bd[:, :3], Bd3)
+            _, Bd4 = zoh(lp.A, lp.B, dt)  # all four inputs in one block exponential
+            assert np.max(np.abs(dp.Bd - Bd4)) <= tol.DISCRETISATION_RTOL * np.max(np.abs(Bd4))
+            Ad, Bd = lp.discretize(dt)
+            np.testing.assert_array_equal(Ad, dp.Ad)
+            np.testing.assert_array_equal(Bd, dp.Bd)
 
 
 def test_trail_adds_self_aligning_torque() -> None:
@@ -114,12 +157,13 @@ def test_zoh_rejects_bad_step(dt: float) -> None:
 
 
 @given(plant_params(road_torque=True), impedances(), st.floats(1e-3, 0.05),
-       st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-1.0, 1.0)))
+       st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-1.0, 1.0),
+                 st.floats(-2000.0, 2000.0)))
 def test_zoh_step_invariance(p: PlantParams, z: Impedances, dt: float,
-                             u: tuple[float, float, float]) -> None:
+                             u: tuple[float, float, float, float]) -> None:
     """The ZOH model's step response equals the continuous one at the sample instants."""
     lp = linear_plant(p, z)
-    Ad, Bd = zoh(lp.A, lp.B, dt)
+    Ad, Bd = lp.discretize(dt)
     n = 40
     u = np.asarray(u)
     x = np.zeros(8)
@@ -144,7 +188,7 @@ def test_steady_state_closed_forms_default() -> None:
         z = Impedances.from_ratio(3.0, 0.5, rho)
         lp = linear_plant(p, z)
         th_H, th_A = 0.3, -0.1
-        dc = _dc_column(lp.A, lp.B, np.array([th_H, th_A, 0.0]))
+        dc = _dc_column(lp.A, lp.B, np.array([th_H, th_A, 0.0, 0.0]))
         ss = lp.steady_state(th_H, th_A)
         assert ss["theta_S"] == pytest.approx(dc[2], rel=tol.STEADY_STATE_RTOL)
         assert ss["theta_SW"] == pytest.approx(dc[0], rel=tol.STEADY_STATE_RTOL)
@@ -174,7 +218,7 @@ def test_steady_state_properties(p: PlantParams, z: Impedances,
     th_H, th_A = th
     lp = linear_plant(p, z)
     n = p.belt_ratio
-    dc = _dc_column(lp.A, lp.B, np.array([th_H, th_A, 0.0]))
+    dc = _dc_column(lp.A, lp.B, np.array([th_H, th_A, 0.0, 0.0]))
     ss = lp.steady_state(th_H, th_A)
     scale = max(abs(th_H), abs(th_A) / n, 1e-3)
     assert abs(ss["theta_S"] - dc[2]) <= tol.STEADY_STATE_RTOL * scale

@@ -97,5 +97,5 @@ def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> No
     p = subprocess.run([str(cli), "map", "--grid", "1", "--out", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
-    assert p.stderr.count("\n") == 1 and "map.grid = 1" in p.stderr
+    assert p.stderr.count("\n") == 1 and "--grid = 1: must lie in [2, 401]" in p.stderr
     assert not out.exists() and p.stdout == ""

@@ -24,6 +24,8 @@ from hsc_verify.solvers import (
     CGMRESStats,
     ClarabelSolver,
     ClarabelStats,
+    DAQPSolver,
+    DAQPStats,
     ExactSolver,
     ExactStats,
     IBRSolver,
@@ -36,7 +38,7 @@ from tests.tolerances import APPROX_NASH_GAP_RTOL, KKT_ATOL, NASH_GAP_RTOL
 
 NAMES = sorted(SOLVERS)
 #: The statistics type of each solver's results (the stacked solve has none).
-STATS = {"exact": ExactStats, "clarabel": ClarabelStats, "ibr": IBRStats,
+STATS = {"exact": ExactStats, "clarabel": ClarabelStats, "daqp": DAQPStats, "ibr": IBRStats,
          "cgmres": CGMRESStats, "stacked": type(None)}
 
 
@@ -55,8 +57,8 @@ def _case(cls: type[AbstractNashSolver]):
 
 # ---------------------------------------------------------------- the registry
 def test_registry_holds_every_solver_under_its_name():
-    assert SOLVERS == {"exact": ExactSolver, "clarabel": ClarabelSolver, "ibr": IBRSolver,
-                       "cgmres": CGMRESSolver, "stacked": StackedSolver}
+    assert SOLVERS == {"exact": ExactSolver, "clarabel": ClarabelSolver, "daqp": DAQPSolver,
+                       "ibr": IBRSolver, "cgmres": CGMRESSolver, "stacked": StackedSolver}
     for name, cls in SOLVERS.items():
         assert cls.name == name
 
@@ -73,8 +75,8 @@ def test_each_solver_declares_the_contract(name):
 def test_declarations_say_what_each_solver_is():
     exact = {n for n, c in SOLVERS.items() if c.exact}
     warm = {n for n, c in SOLVERS.items() if c.warm_start}
-    assert exact == {"exact", "clarabel", "stacked"}
-    assert warm == {"exact", "ibr", "cgmres"}
+    assert exact == {"exact", "clarabel", "daqp", "stacked"}
+    assert warm == {"exact", "daqp", "ibr", "cgmres"}
     assert {n for n, c in SOLVERS.items() if not c.bounds} == {"stacked"}
 
 
