@@ -53,6 +53,9 @@ MAP_VARIABLES: Mapping[str, tuple[str, str, str]] = MappingProxyType({
     "max_nash_gap": ("max_nash_gap", "1",
                      "max over the updates of the Nash gap max_i [J_i(U) - min_V J_i(V, U_-i)]"),
     "y_at_obstacle": ("y_at_obstacle", "m", "lateral position y at the plant step nearest X_obs"),
+    "certified": ("certified", "1",
+                  "1 when every update is certified (Nash gap <= 1e-6 max(1, |J|), KKT "
+                  "residual <= 1e-6 rad; hsc_verify.sim.result.CERTIFY_TOLERANCE), else 0"),
 })
 
 #: Sign a variable takes at the mirror point (1 - w_HR, 1 - w_AR).

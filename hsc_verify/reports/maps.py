@@ -122,6 +122,12 @@ def _heat(ax: plt.Axes, ds: xr.Dataset, mode: str, var: str, fig: plt.Figure,
             ax.contour(xf, yf, cf, levels=[0.5], colors="k", linewidths=1.4)
         else:
             ax.text(0.5, 0.5, "collision everywhere", transform=ax.transAxes, ha="center")
+    if "certified" in d:  # certified or say so: uncertified points are marked
+        unc = d["certified"].values.T == 0
+        if unc.any():
+            iy, ix = np.nonzero(unc)
+            ax.plot(x[ix], y[iy], "x", color="crimson", ms=5 if not compact else 4, mew=1.2,
+                    zorder=4)
     if marked:
         for w_ar, c in zip(MARKED_W_AR, MARKED_COLORS, strict=True):
             ax.plot([MARKED_W_HR], [w_ar], "o", ms=9 if not compact else 7, mfc=c, mec="k",
@@ -147,6 +153,9 @@ def _map_legend(fig: plt.Figure, ds: xr.Dataset) -> None:
                             f"({_class_label(ds, MARKED_W_HR, w)})")
                for w, c in zip(MARKED_W_AR, MARKED_COLORS, strict=True)]
     handles.append(Patch(fc="white", ec="k", hatch="////", label="collision"))
+    if "certified" in ds and bool((ds["certified"] == 0).any()):
+        handles.append(Line2D([], [], ls="", marker="x", color="crimson", mew=1.2,
+                              label="uncertified run"))
     ncol = len(handles) if ds.sizes["mode"] >= 3 else 2
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=8,
                frameon=False, bbox_to_anchor=(0.5, 0.005))
@@ -380,4 +389,19 @@ def map_command(cfg: Config, args: argparse.Namespace) -> int:
           f"{1e3 * ds.attrs['seconds_per_run']:.1f} ms per run)")
     for f in figs:
         print(f"wrote {f}")
+    if "certified" in ds:
+        unc = ds["certified"] == 0
+        n_unc, n_pts = int(unc.sum()), int(ds["certified"].size)
+        print(f"{n_unc} of {n_pts} map points uncertified (marked x in the figure)"
+              + ("" if not n_unc else ": " + ", ".join(
+                  f"{m} w_HR={h:g} w_AR={a:g}" for m, h, a in _where_true(unc)[:5])
+                 + (" ..." if n_unc > 5 else "")))
     return 0
+
+
+def _where_true(mask: xr.DataArray) -> list[tuple[str, float, float]]:
+    """(mode, w_HR, w_AR) of the True cells of a (mode, w_HR, w_AR) mask."""
+    m = mask.transpose("mode", "w_HR", "w_AR")
+    idx = np.argwhere(m.values)
+    return [(str(m["mode"].values[i]), float(m["w_HR"].values[j]), float(m["w_AR"].values[k]))
+            for i, j, k in idx]

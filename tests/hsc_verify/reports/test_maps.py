@@ -99,3 +99,24 @@ def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> No
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "--grid = 1: must lie in [2, 401]" in p.stderr
     assert not out.exists() and p.stdout == ""
+
+
+def test_uncertified_points_are_counted_and_marked(tmp_path: Path) -> None:
+    """Issue 13: a map of the paper's 5-sweep IBR carries ``certified`` = 0 where a Nash gap
+    is above the tolerance, and the heat map marks those cells (independent check: the
+    gap itself against the stated tolerance)."""
+    from hsc_verify.config import load_config
+    from hsc_verify.maps.sweep import compute_map
+    from hsc_verify.reports.maps import plot_map_heatmaps
+    from hsc_verify.sim.result import CERTIFY_TOLERANCE
+
+    cfg = load_config(sets=["scenario.duration=2.0"])
+    ds = compute_map(cfg, ("neutral",), w_hr=[0.0, 1.0], w_ar=[0.0, 1.0],
+                     backend="sequential", solver="ibr")
+    gap_bad = ds["max_nash_gap"] > CERTIFY_TOLERANCE["nash_gap_rtol"] * np.maximum(
+        1.0, np.maximum(abs(ds["J_H"]), abs(ds["J_A"])))
+    assert bool(gap_bad.any())
+    # a point with a gap above the tolerance is never reported certified
+    assert bool(((ds["certified"] == 0) | ~gap_bad).all())
+    png = plot_map_heatmaps(ds, tmp_path / "unc.png")
+    assert png.stat().st_size > 10_000
