@@ -211,3 +211,27 @@ DAQP_VS_EXACT_RTOL = 1e-10
 # max |U|: per-update agreement DAQP_VS_EXACT_RTOL, and the stable plant
 # contracts the differences (measured 4e-14 on the reference runs).
 DAQP_CLOSED_LOOP_RTOL = 1e-10
+
+# --- general stability and passivity checks (analysis/test_general.py) ----------
+# An index (input-feedforward ν, output-feedback ρ) against its closed form
+# (1/(s+1): ν = 0, ρ = 1; (s+2)/(s+1): ν = 1; dt·z/(z-1): ν = dt/2), units of G
+# (resp. 1/G): the LMI's optimum is accepted within INDEX_ATOL = 1e-6 of |G| of the
+# sweep's exact minimum; measured <= 3e-7 (an optimum reached only as P grows).
+GENERAL_INDEX_ATOL = 1e-6
+# python-control's index tests (control/tests/passivity_test.py) step 1e-6
+# (continuous) and 1e-2 (discrete) past the index: the oracle's own data.
+PC_INDEX_STEP_CONTINUOUS = 1e-6
+PC_INDEX_STEP_DISCRETE = 1e-2
+# A KYP solution re-checked by the test itself in the original coordinates:
+# λ_max L(P) over the size of L's terms (2|A||P|, |P||B|, |C|, |D + D'|; discrete
+# |A|²|P|, |P|, |A||P||B|, |B|²|P|): the code accepts 1e-7 (kyp.NONSTRICT_RTOL) in
+# scaled coordinates; measured <= 4e-10 on generic random port-Hamiltonian systems,
+# 4e-8 on degenerate ones (B = C = 0 around a lossless A: any small P is a storage).
+KYP_ORIGINAL_RTOL = 1e-7
+# A witness's λ_min((G + Gᴴ)/2) against python-control's own evaluation sys(s):
+# two solves of the same sI - A, relative to max |G| at the point (measured 1e-16).
+WITNESS_RECOMPUTE_RTOL = 1e-10
+# The marginal certificate's non-strict decrease re-checked by the test: λ_max of
+# A'P + PA (discrete A'PA - P) over |A|²|P| + |P| (P normalised): zero on the
+# lossless block up to the block-diagonalisation's rounding (eps·cond(V)²).
+MARGINAL_DECREASE_RTOL = 1e-9

@@ -25,6 +25,8 @@ from ..plant.linear import NU, NX, LinearPlant
 if TYPE_CHECKING:
     import casadi as ca
 
+    from ..plant.discrete import DiscretePlant
+
 __all__ = ["LinearStepper", "NonlinearStepper", "Stepper"]
 
 #: States of the nonlinear model: the NX lateral ones and the position X.
@@ -93,11 +95,15 @@ class LinearStepper:
         Plant step, s.
     n_block
         Steps per block (the only block length :meth:`advance` takes).
+    discrete
+        ``plant.discrete(sim_dt)`` when already computed (the Setup keeps it,
+        so that a run does not repeat the matrix exponentials).
     """
 
-    def __init__(self, plant: LinearPlant, sim_dt: float, n_block: int) -> None:
+    def __init__(self, plant: LinearPlant, sim_dt: float, n_block: int,
+                 discrete: DiscretePlant | None = None) -> None:
         self.v_x, self.sim_dt, self.n_block = plant.params.v_x, sim_dt, n_block
-        self._dp = plant.discrete(sim_dt)
+        self._dp = plant.discrete(sim_dt) if discrete is None else discrete
         P, Q = self._dp.held(n_block)
         self._P = P.reshape(n_block * NX, NX)
         self._Q = Q.reshape(n_block * NX, NU)

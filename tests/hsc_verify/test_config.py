@@ -463,6 +463,35 @@ BAD: list[Bad] = [
     _b("bad_choice", "adapt.policy=ppo", "adapt.policy", "'ppo'", "must be one of"),
     _b("bad_choice", "scenario.name=highway", "scenario.name", "'highway'", "must be one of"),
     _b("bad_choice_case", "plant.tyre=Fiala", "plant.tyre", "'Fiala'", "must be one of"),
+    # conflicts.md: perception and road disturbance
+    _b("delay_not_whole_updates", "perception.human.delay=0.013", "perception.human.delay",
+       "0.013", "must be a whole number of mpc.dt = 0.02"),
+    _b("delay_not_whole_updates", "perception.automation.delay=0.25",
+       "perception.automation.delay", "0.25", "must be a whole number of mpc.dt"),
+    _b("negative_delay", "perception.human.delay=-0.02", "perception.human.delay", "-0.02",
+       GE0),
+    _b("negative_offset_scale", "perception.automation.offset_scale=-0.5",
+       "perception.automation.offset_scale", "-0.5", GE0),
+    _b("nan_offset_scale", "perception.human.offset_scale=nan",
+       "perception.human.offset_scale", "nan", FIN),
+    _b("string_for_x_shift", "perception.automation.x_shift=early",
+       "perception.automation.x_shift", "'early'", NUM),
+    _b("string_for_detect_distance", "perception.human.detect_distance=far",
+       "perception.human.detect_distance", "'far'", "must be a number or 'none'"),
+    _b("negative_detect_distance", "perception.automation.detect_distance=-5",
+       "perception.automation.detect_distance", "-5", GE0),
+    _b("unknown_agent", "perception.driver.delay=0", "perception.driver.delay", "0", UNK),
+    _b("bad_choice", "disturbance.kind=gust", "disturbance.kind", "'gust'",
+       "must be one of 'none', 'torque', 'crosswind'"),
+    _b("negative_disturbance_duration", "disturbance.duration=-1", "disturbance.duration",
+       "-1", GE0),
+    _b("negative_disturbance_start", "disturbance.start=-0.5", "disturbance.start", "-0.5",
+       GE0),
+    _b("string_for_amplitude", "disturbance.amplitude=strong", "disturbance.amplitude",
+       "'strong'", NUM),
+    _b("inf_lever", "disturbance.lever=inf", "disturbance.lever", "inf", FIN),
+    Bad("delay_not_whole_updates_in_file", "perception.human.delay", "0.05",
+        "whole number of mpc.dt", file="[perception.human]\ndelay = 0.05\n"),
     # malformed --set
     _b("set_without_equals", "plant.m", "--set", "'plant.m'", "KEY=VALUE"),
     _b("set_empty_value", "plant.m=", "plant.m", "''", "a value is required"),
@@ -628,6 +657,8 @@ SUBPROCESS_CASES: list[tuple[list[str], str]] = [
     (["--set", "plant.J_M=-1e-3", "--set", "plant.m=nan"], "plant.J_M"),
     (["--config", "/nonexistent/hsc.toml"], "--config"),
     (["--w-hr", "1.5"], "--w-hr"),
+    # conflicts.md: refused when the model is built, not by the key's own rule
+    (["--set", "perception.automation.delay=9.5"], "perception.automation.delay"),
 ]
 
 
@@ -657,6 +688,8 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "estimation.point": ("hybrid", "mean", "map"),
     "adapt.action": ("belief_residual", "absolute"),  # adapt/action.py
     "disturbance.kind": ("none", "torque", "crosswind"),  # conflicts.md
+    "mpc.prediction": ("linear", "nonlinear"),  # nonlinear_game.md
+    "nlgame.ipopt_hessian": ("limited-memory", "exact"),  # game/nl_game.py
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
@@ -841,3 +874,62 @@ def test_config_errors_survive_pickling() -> None:
         assert type(back) is type(err)
         assert str(back) == str(err) and (back.key, back.value, back.rule) == (
             err.key, err.value, err.rule)
+
+
+# ------------------------------------------- conflicts.md: refusals at Setup.build
+@pytest.mark.parametrize(("sets", "key"), [
+    (["perception.human.delay=9.0"], "perception.human.delay"),          # = duration
+    (["perception.automation.delay=9.5"], "perception.automation.delay"),  # > duration
+    (["scenario.duration=2.0", "perception.human.delay=2.0"], "perception.human.delay"),
+    (["scenario.duration=2.0", "perception.automation.delay=3.0"],
+     "perception.automation.delay"),
+])
+def test_delay_not_shorter_than_the_run_refused(sets: list[str], key: str,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """A delay >= scenario.duration passes the key's own rule (whole updates, <= 10 s) and
+    is refused when the mode's model is built: a ConfigError naming the key; through the
+    command line exit 2 with one line."""
+    from hsc_verify.sim import Setup
+
+    cfg = load_config(sets=sets)
+    with pytest.raises(ConfigError) as ei:
+        Setup.build(cfg, "neutral")
+    assert ei.value.key == key
+    msg = str(ei.value)
+    assert msg.startswith(f"{key} = ") and "scenario.duration" in msg and "\n" not in msg
+    argv = ["simulate", "--mode", "neutral", "--json"]
+    for item in sets:
+        argv += ["--set", item]
+    err = _check_cli_refusal(*_main(argv, capsys))
+    assert f"error: {key} = " in err
+
+
+def test_delay_just_shorter_than_the_run_accepted() -> None:
+    from hsc_verify.sim import Setup
+
+    s = Setup.build(load_config(sets=["perception.human.delay=8.98"]), "neutral")
+    assert s.perceptions[0].delay_updates(s.mpc.dt) == 449
+
+
+@pytest.mark.parametrize(("sets", "key", "value"), [
+    (["perception.human.detect_distance=none"], "perception.human.detect_distance", None),
+    (["perception.human.detect_distance=40"], "perception.human.detect_distance", 40.0),
+    (["perception.automation.offset_scale=0"], "perception.automation.offset_scale", 0.0),
+    (["perception.automation.x_shift=-30"], "perception.automation.x_shift", -30.0),
+    (["perception.human.delay=0.4"], "perception.human.delay", 0.4),
+    (["mpc.dt=0.01", "mpc.sim_dt=0.001", "perception.human.delay=0.03"],
+     "perception.human.delay", 0.03),
+    (["disturbance.kind=crosswind"], "disturbance.kind", "crosswind"),
+    (["disturbance.amplitude=-4000"], "disturbance.amplitude", -4000.0),
+])
+def test_conflict_keys_accepted_and_normalised(sets: list[str], key: str, value: Any) -> None:
+    c = load_config(sets=sets)
+    assert c[key] == value and type(c[key]) is type(value)
+
+
+def test_delay_whole_number_of_the_configured_dt() -> None:
+    """The delay rule follows mpc.dt: 0.03 s is 3 updates of 0.01 s but not of 0.02 s."""
+    with pytest.raises(ConfigError) as ei:
+        load_config(sets=["perception.automation.delay=0.03"])
+    assert ei.value.key == "perception.automation.delay"
+    assert "0.02" in str(ei.value)

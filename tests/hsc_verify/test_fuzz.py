@@ -145,7 +145,8 @@ def _argv(draw: st.DrawFn) -> list[str]:
             argv += [flag, draw(st.one_of(st.builds(str, st.floats(0, 1)),
                                           st.text(max_size=6), st.just(_number_text(draw))))]
     if draw(st.booleans()):
-        argv += ["--solver", draw(st.sampled_from(["exact", "ibr", "cgmres", "clarabel", "daqp", "x"]))]
+        argv += ["--solver",
+                 draw(st.sampled_from(["exact", "ibr", "cgmres", "clarabel", "daqp", "x"]))]
     if draw(st.booleans()):
         argv += ["--policy", draw(st.sampled_from(["fixed", "rule", "bisection", "nope"]))]
     if draw(st.booleans()):
