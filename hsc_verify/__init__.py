@@ -59,7 +59,7 @@ _LAZY: dict[str, str] = {
     name: "analysis" for name in (
         "StabilityVerdict", "PassivityVerdict", "closed_loop", "lyapunov_certificate",
         "simulate_decay", "plant_poles", "port_system", "frequency_sweep", "ifp_index",
-        "passivity_verdict")
+        "passivity_verdict", "check_stability", "check_passivity")
 }
 
 __all__ = [
@@ -88,6 +88,8 @@ __all__ = [
     "WeightedGame",
     "Weights",
     "__version__",
+    "check_passivity",
+    "check_stability",
     "closed_loop",
     "compute_map",
     "frequency_sweep",

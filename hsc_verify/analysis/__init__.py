@@ -5,12 +5,30 @@
 - :mod:`.ports`: the steering column's one-port systems (reduced, scaled);
 - :mod:`.kyp`: KYP LMIs on Clarabel and their re-checked certificates;
 - :mod:`.passivity`: the passivity verdict, frequency sweeps, energy runs;
-- :mod:`.verdicts`: the verdict enums (their values are the report text).
+- :mod:`.verdicts`: the verdict enums (their values are the report text);
+- :mod:`.general_stability`, :mod:`.general_passivity` (with :mod:`.general`,
+  :mod:`.general_kyp`): :func:`check_stability` and :func:`check_passivity` for
+  any python-control system, continuous or discrete, each verdict with its
+  certificate or witness; the column's analyses above defer to them.
 
 The reports built on them live in :mod:`hsc_verify.reports.stability` and
 :mod:`hsc_verify.reports.passivity`.
 """
 
+from .general import FrequencySweep as FrequencySweep
+from .general import LTIArrays as LTIArrays
+from .general import lti_arrays as lti_arrays
+from .general_kyp import KYPCertificate as KYPCertificate
+from .general_passivity import PassivityCheck as PassivityCheck
+from .general_passivity import PassivityIndex as PassivityIndex
+from .general_passivity import PassivityWitness as PassivityWitness
+from .general_passivity import check_passivity as check_passivity
+from .general_stability import BoundaryPole as BoundaryPole
+from .general_stability import LyapunovSolution as LyapunovSolution
+from .general_stability import MarginalCertificate as MarginalCertificate
+from .general_stability import Mode as Mode
+from .general_stability import StabilityCheck as StabilityCheck
+from .general_stability import check_stability as check_stability
 from .kyp import LMIResult as LMIResult
 from .kyp import ifp_index_lmi as ifp_index_lmi
 from .kyp import kyp_matrix as kyp_matrix
@@ -41,16 +59,29 @@ from .verdicts import StabilityVerdict as StabilityVerdict
 
 __all__ = [
     "PORTS",
+    "BoundaryPole",
     "ClosedLoop",
     "DecayRun",
+    "FrequencySweep",
+    "KYPCertificate",
     "LMIResult",
+    "LTIArrays",
     "LyapunovCertificate",
+    "LyapunovSolution",
+    "MarginalCertificate",
+    "Mode",
+    "PassivityCheck",
+    "PassivityIndex",
     "PassivityResult",
     "PassivityVerdict",
+    "PassivityWitness",
     "PortSystem",
+    "StabilityCheck",
     "StabilityVerdict",
     "Sweep",
     "block_matrices",
+    "check_passivity",
+    "check_stability",
     "closed_loop",
     "energy_certificate",
     "frequency_sweep",
@@ -58,6 +89,7 @@ __all__ = [
     "ifp_index",
     "ifp_index_lmi",
     "kyp_matrix",
+    "lti_arrays",
     "lyapunov_certificate",
     "margin_lmi",
     "nash_feedback",

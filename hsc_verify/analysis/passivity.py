@@ -21,6 +21,8 @@ from scipy.optimize import minimize_scalar
 
 from ..numerics.clarabel_ import solved
 from ..params import Impedances, PlantParams
+from .general import LTIArrays
+from .general_passivity import PassivityCheck, check_passivity
 from .kyp import NONSTRICT_RTOL, LMIResult, ifp_index_lmi, margin_lmi, strict_certificate
 from .ports import PortSystem, Scaled, pbh_margin, scaled
 from .verdicts import PassivityVerdict
@@ -167,6 +169,10 @@ class PassivityResult:
         PBH minimality margins (controllable, observable).
     delta
         The tightness step δ used, rad/s per N·m.
+    general
+        The general check of the same realization
+        (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, without its
+        indices): a decided verdict needs its agreement.
     """
 
     port: PortSystem
@@ -184,6 +190,7 @@ class PassivityResult:
     energy: tuple[float, float] | None
     pbh: tuple[float, float]
     delta: float
+    general: PassivityCheck | None = None
 
     @property
     def agree(self) -> bool:
@@ -282,7 +289,14 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     LMI at ν = 0 feasible to :data:`NONSTRICT_RTOL` (re-checked λ_max L(P, 0)
     and λ_min P with numpy), and no ω in the sweep with Re G(jω) < −δ.
     ``not passive``: a witness ω with Re G(jω) < −δ (recomputed), and the LMI
-    index < −δ. Otherwise ``inconclusive`` (also for an unstable A).
+    index < −δ. Either also needs the general check
+    (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, the one
+    for any python-control system) to give the same verdict; the verdict logic
+    is thus the general one, tightened by the column's index-to-δ evidence.
+    An unstable A whose unstable mode is observable at the port is ``not
+    passive`` with that mode as the witness (the general check's); otherwise
+    ``inconclusive`` (an unstable A with an unobservable mode, or evidence that
+    disagrees), the general verdict named in the reason.
 
     Parameters
     ----------
@@ -311,14 +325,24 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     above_wit = None if above_w is None else (above_w[0], above_w[1] - (nu + delta))
     energy = None if energy_P is None else _energy_errors(sys, energy_P)
     pbh = pbh_margin(S.A, S.B, S.C)
-    if not stable:
+    gen = check_passivity(LTIArrays(sys.A, sys.B, sys.C, sys.D, 0.0), indices=False)
+    general = f"general check: {gen.verdict} ({gen.reason})"
+    if not stable and (gen.verdict is PassivityVerdict.NOT_PASSIVE and gen.witness is not None
+                       and gen.witness.kind == "unstable mode"):
+        # an unstable mode that shows at the port: provably not passive (issue 13)
+        verdict = PassivityVerdict.NOT_PASSIVE
+        reason = f"A is not Hurwitz and its unstable mode is observable at the port; {general}"
+    elif not stable:
         verdict = PassivityVerdict.INCONCLUSIVE
-        reason = "A is not Hurwitz: the sweep's index theory needs a stable realization"
-    elif wit is not None and nu < -delta:
+        reason = ("A is not Hurwitz: the sweep's index theory needs a stable realization; "
+                  + general)
+    elif (wit is not None and nu < -delta
+          and gen.verdict is PassivityVerdict.NOT_PASSIVE):
         verdict = PassivityVerdict.NOT_PASSIVE
         reason = (f"witness ω = {wit[0]:.6g} rad/s with Re G(jω) = {wit[1]:.6g} < 0; "
                   f"LMI index ν* = {nu:.6g}")
-    elif nu >= -delta and below.strict and _cap_ok(at0) and wit is None:
+    elif (nu >= -delta and below.strict and _cap_ok(at0) and wit is None
+          and gen.verdict is PassivityVerdict.PASSIVE):
         verdict = PassivityVerdict.PASSIVE
         reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_RTOL:g}·|L| (λ_max L(P,0) = "
                   f"{at0.lam_max_L:.2g}, λ_min P = {at0.lam_min_P:.3g}); strict certificate "
@@ -328,9 +352,9 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         verdict = PassivityVerdict.INCONCLUSIVE
         reason = (f"ν* = {nu:.3g} (maximisation: {idx.status}), sweep ν = {sw.nu:.3g}, "
                   f"witness {'found' if wit else 'none'}, strict certificate at ν* − δ: "
-                  f"{below.strict}, LMI at 0 within tolerance: {_cap_ok(at0)}")
+                  f"{below.strict}, LMI at 0 within tolerance: {_cap_ok(at0)}; {general}")
     return PassivityResult(sys, verdict, reason, nu, idx, at0, below, above, sw, wit, above_wit,
-                           stable, energy, pbh, delta)
+                           stable, energy, pbh, delta, gen)
 
 
 def _energy_errors(sys: PortSystem, P: np.ndarray) -> tuple[float, float]:

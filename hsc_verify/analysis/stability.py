@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import eigvalsh, solve_discrete_lyapunov
+from scipy.linalg import eigvalsh
 
 from ..config import Config
 from ..game.potential import WeightedGame
@@ -44,6 +44,7 @@ from ..params import Impedances, PlantParams, Weights
 from ..plant.linear import NX, LinearPlant, linear_plant
 from ..sim import Setup, run
 from ..solvers import make_solver
+from .general_stability import lyapunov_solution
 from .verdicts import StabilityVerdict
 
 __all__ = [
@@ -254,6 +255,11 @@ class LyapunovCertificate:
 def lyapunov_certificate(A: np.ndarray, Q: np.ndarray | None = None) -> LyapunovCertificate:
     """Solve A'PA − P = −Q and re-check the certificate with numpy.
 
+    The solve and the re-check are the general check's
+    (:func:`~hsc_verify.analysis.general_stability.lyapunov_solution`, the one
+    behind :func:`~hsc_verify.analysis.general_stability.check_stability`);
+    the verdict below adds the inertia argument for instability.
+
     Parameters
     ----------
     A
@@ -274,37 +280,25 @@ def lyapunov_certificate(A: np.ndarray, Q: np.ndarray | None = None) -> Lyapunov
     Q = np.eye(n) if Q is None else np.asarray(Q, dtype=float)
     rho = float(np.max(np.abs(np.linalg.eigvals(A))))
     n_unst = int(np.sum(np.abs(np.linalg.eigvals(A)) > 1.0))
-    try:
-        P = solve_discrete_lyapunov(A.T, Q)  # solves A' P A - P + Q = 0
-    except (np.linalg.LinAlgError, ValueError):
+    sol = lyapunov_solution(A, Q, discrete=True)  # A' P A - P + Q = 0, re-checked
+    if sol is None:  # the solver failed or returned non-finite entries
         nan = float("nan")
         return LyapunovCertificate(rho, StabilityVerdict.INCONCLUSIVE, np.full((n, n), np.nan),
                                    np.full(n, np.nan), nan, nan, nan, 0, n_unst, nan)
-    P = 0.5 * (P + P.T)
-    if not np.all(np.isfinite(P)):
-        nan = float("nan")
-        return LyapunovCertificate(rho, StabilityVerdict.INCONCLUSIVE, P, np.full(n, np.nan),
-                                   nan, nan, nan, 0, n_unst, nan)
-    R = A.T @ P @ A - P
-    resid = float(np.linalg.norm(R + Q) / np.linalg.norm(Q))
-    nP = float(np.linalg.norm(P))
-    berr = float(np.linalg.norm(R + Q)
-                 / (np.linalg.norm(A.T @ P @ A) + nP + np.linalg.norm(Q)))
-    dec = float(np.max(np.linalg.eigvalsh(0.5 * (R + R.T))))
-    pe = np.linalg.eigvalsh(P)
+    P, pe, dec = sol.P, sol.P_eigs, sol.decrease_max_eig
     # eigvalsh is backward stable: eigenvalues within ~n eps |P| of the exact ones
-    tolP = 10 * n * np.finfo(float).eps * float(np.max(np.abs(pe)))
-    n_neg = int(np.sum(pe < -tolP))
+    n_neg = int(np.sum(pe < -sol.round_P))
     # The verdict rests on the re-checked inequalities alone: any P with P > 0 and
     # A'PA - P < 0 proves stability, whether or not it solves the equation exactly.
-    if dec < 0 and pe[0] > tolP:
+    if dec < 0 and pe[0] > sol.round_P:
         g = float(np.min(eigvalsh(Q, P)))  # V(Ax) <= (1 - g) V(x)
         verdict, bound = StabilityVerdict.STABLE, math.sqrt(max(0.0, 1.0 - g))
     elif dec < 0 and n_neg > 0:
         verdict, bound = StabilityVerdict.UNSTABLE, float("nan")
     else:
         verdict, bound = StabilityVerdict.INCONCLUSIVE, float("nan")
-    return LyapunovCertificate(rho, verdict, P, pe, resid, berr, dec, n_neg, n_unst, bound)
+    return LyapunovCertificate(rho, verdict, P, pe, sol.residual, sol.backward_error, dec, n_neg,
+                               n_unst, bound)
 
 
 def zero_reference(cfg: Config, duration: float | None = None) -> Config:

@@ -20,8 +20,9 @@ class StabilityVerdict(StrEnum):
     STABLE
         P ≻ 0 and A'PA − P ≺ 0, re-checked.
     MARGINALLY_STABLE
-        Reserved for eigenvalues on the unit circle with a bounded response
-        (not produced yet).
+        Eigenvalues on the stability boundary (imaginary axis or unit circle),
+        all semisimple, the rest stable: a bounded response
+        (:func:`~hsc_verify.analysis.general_stability.check_stability`).
     UNSTABLE
         P indefinite and A'PA − P ≺ 0, re-checked.
     INCONCLUSIVE

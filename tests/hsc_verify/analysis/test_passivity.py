@@ -127,11 +127,17 @@ def test_verdicts_are_typed_and_compare_as_text() -> None:
     assert r.verdict is PassivityVerdict.PASSIVE
 
 
-def test_unstable_port_is_inconclusive() -> None:
+def test_unstable_minimal_port_is_not_passive_with_its_mode() -> None:
+    """Issue 13: an unstable minimal system is provably not passive; the witness is its
+    unstable mode (closed form: 1/(s - 0.5), pole 0.5)."""
     from tests.hsc_verify.analysis.systems import one_port
 
     r = passivity_verdict(one_port([[0.5]], [1.0], [1.0]))
-    assert not r.stable and r.verdict is PassivityVerdict.INCONCLUSIVE
+    assert not r.stable and r.verdict is PassivityVerdict.NOT_PASSIVE
+    assert r.general is not None and r.general.witness is not None
+    w = r.general.witness
+    assert w.kind == "unstable mode"
+    assert w.mode is not None and abs(w.mode.eigenvalue - 0.5) < 1e-12
 
 
 def test_saturated_storage_is_the_spring_energy_below_the_limit() -> None:
