@@ -5,19 +5,32 @@ and policy given by name (as on the command line) or as objects, and the
 automation's observer built when ``estimation.enabled``. It sits above
 ``adapt/`` and ``estimate/`` so that a policy can be named and the observer
 built; the engine's own :func:`hsc_verify.sim.simulate` takes objects only.
+
+:func:`simulate_json` is the one place that builds the object of
+``hsc-verify simulate --json`` (interface.md); the command line and the
+explorer's ``/api/simulate`` (:mod:`hsc_verify.explore`) both call it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from .adapt.policies import make_policy, with_belief
 from .config import Config
 from .estimate.observer import make_observer
-from .sim import RunResult, Setup, run
+from .params import Weights
+from .sim import RunResult, Setup, finite_or_none, run
 from .solvers import AbstractNashSolver, make_solver, paper_accept
 
-__all__ = ["simulate"]
+__all__ = ["PLANTS", "SIMULATE_SOLVERS", "simulate", "simulate_json"]
+
+#: The solvers of ``simulate --solver`` (a test checks they agree with the CLI).
+#: ``newton`` solves the nonlinear game only (``mpc.prediction = nonlinear``, where
+#: ``ibr`` is the IPOPT reference and ``exact``, ``clarabel``, ``daqp`` are refused).
+SIMULATE_SOLVERS: tuple[str, ...] = ("exact", "ibr", "cgmres", "clarabel", "daqp", "newton")
+#: The plants of ``simulate --plant``.
+PLANTS: tuple[str, ...] = ("linear", "nonlinear")
 
 
 def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float,
@@ -64,10 +77,107 @@ def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float,
     """
     accept = None
     if isinstance(solver, str):
-        accept = paper_accept(solver)
+        accept = paper_accept(solver, cfg)
         solver = make_solver(solver, cfg)
     if isinstance(policy, str):
         policy = None if policy == "fixed" else make_policy(policy, cfg, checkpoint)
     setup = Setup.build(cfg, mode)
     return run(setup, w_hr, w_ar, solver, plant, certify, with_belief(policy, cfg),
                accept=accept, observer=make_observer(setup, cfg, seed))
+
+
+def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float | None = None,
+                  solver: str = "exact", plant: str = "linear", policy: str | None = None,
+                  checkpoint: str | None = None, seed: int | None = None, *,
+                  setup: Setup | None = None, policy_object: Any = None,
+                  progress: Callable[[int, int], None] | None = None
+                  ) -> tuple[dict[str, Any], RunResult]:
+    """One run as ``hsc-verify simulate`` makes it, and the object of its ``--json``.
+
+    Parameters
+    ----------
+    cfg
+        A validated configuration.
+    mode
+        The interaction mode.
+    w_hr, w_ar
+        The human's weight on the right path and the automation's (initial)
+        one, in [0, 1]; None takes ``human.w_R``/``human.w_L`` and
+        ``automation.w_R`` from ``cfg`` (as without ``--w-hr``/``--w-ar``).
+    solver
+        A name of :data:`SIMULATE_SOLVERS` (``ibr`` runs the paper's
+        fixed-sweep procedure).
+    plant
+        ``linear`` or ``nonlinear``.
+    policy
+        A policy name (None: ``adapt.policy``).
+    checkpoint
+        DDPG checkpoint directory for ``policy="ddpg"`` (default: the committed one).
+    seed
+        Sensor-noise seed overriding ``sensors.seed`` (``estimation.enabled`` only).
+    setup
+        The mode's model built from ``cfg`` (:meth:`Setup.build`), to reuse
+        its cached weighted games across runs; default built here.
+    policy_object
+        The policy of name ``policy`` already built by
+        :func:`~hsc_verify.adapt.policies.make_policy` with ``cfg`` and
+        ``checkpoint`` (a cache's; it is reset at the start of the run);
+        default built here.
+    progress
+        Called as ``progress(done, total)`` after each update.
+
+    Returns
+    -------
+    out : dict
+        The object of ``simulate --json``: the run's names and weights, the
+        metrics of :func:`hsc_verify.sim.result.metrics` (with the
+        certificate: ``certified``, ``max_nash_gap``, ``max_kkt_residual``),
+        the estimation settings and, for policies with an intent filter, its
+        estimate; non-finite numbers are None.
+    result : RunResult
+        The run.
+
+    Raises
+    ------
+    ConfigError
+        A bad name (solver, plant, policy) or checkpoint.
+    SolverError
+        An update's solve failed.
+    """
+    from .solvers import make_solver as make  # looked up per call (tests replace it)
+
+    policy_name = policy or cfg["adapt.policy"]
+    pol = None
+    if policy_name != "fixed":
+        pol = (make_policy(policy_name, cfg, checkpoint) if policy_object is None
+               else policy_object)
+    setup = Setup.build(cfg, mode) if setup is None else setup
+    observer = None
+    if cfg["estimation.enabled"]:
+        observer = make_observer(setup, cfg, seed)
+        pol = with_belief(pol, cfg)  # the belief game needs the intent filter
+    w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
+           if w_hr is None else setup.human(w_hr))
+    w_ar = cfg["automation.w_R"] if w_ar is None else w_ar
+    r = run(setup, w_H, w_ar, make(solver, cfg), plant, policy=pol, progress=progress,
+            accept=paper_accept(solver, cfg), observer=observer)
+    out: dict[str, Any] = {"mode": mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
+                           "solver": solver, "plant": plant, "policy": policy_name}
+    label = getattr(pol, "label", None)
+    if label:
+        out["policy_label"] = label
+    enabled = bool(cfg["estimation.enabled"])
+    out["estimation"] = enabled
+    if enabled:
+        out["automation_game"] = cfg["estimation.automation_game"]
+        out["sensor_noise"] = bool(cfg["sensors.noise"])
+        out["sensor_seed"] = cfg["sensors.seed"] if seed is None else seed
+    out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
+    est = getattr(pol, "estimate", None)  # the intent filter's (infer, belief tracker)
+    if policy_name == "infer" or est is not None:
+        point = None if est is None else est.point(pol.settings.point)
+        out["w_hr_estimate"] = finite_or_none(None if point is None else float(point))
+        out["w_hr_interval"] = (None if est is None else
+                                [finite_or_none(float(v)) for v in est.interval])
+        out["nis"] = None if est is None else finite_or_none(float(est.nis))
+    return out, r

@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "reports.evaluate:evaluate_command",
     "estimation": "reports.estimation:estimation_command",
     "conflicts": "reports.conflicts:conflicts_command",
+    "explore": "explore.server:explore_command",
 }
 
 
@@ -116,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="human weight on the right path (w_HL = 1 - w_HR); default from config")
     s.add_argument("--w-ar", type=_unit_interval("--w-ar"), default=None,
                    help="automation (initial) weight on the right path; default from config")
-    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel", "daqp"),
+    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel", "daqp", "newton"),
                    default="exact")
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
     s.add_argument("--policy", choices=POLICIES, default=None,
@@ -217,6 +218,18 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
     ev.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
 
+    ex = sub.add_parser("explore", help="a local web page to click through convention maps "
+                        "and runs (GET /api/simulate returns the JSON of simulate --json)")
+    _common(ex)
+    ex.add_argument("--host", default="127.0.0.1",
+                    help="address to listen on (default loopback; another one is served "
+                    "with a warning)")
+    ex.add_argument("--port", type=_int_range("--port", 0, 65535), default=8765,
+                    help="TCP port (0: pick a free one; the URL is printed)")
+    ex.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    ex.add_argument("--jobs", type=int, default=-1,
+                    help="worker processes (-1: all cores; 0: in the server's process)")
+
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
     _common(b)
     b.add_argument("--repeat", type=_int_range("--repeat", 1, 1000), default=7,
@@ -230,38 +243,20 @@ def _load(args: argparse.Namespace) -> Config:
 
 
 def _simulate(args: argparse.Namespace, cfg: Config) -> int:
-    from .params import Weights
-    from .sim import Setup, run
-    from .solvers import Status, make_solver, paper_accept
+    from .api import simulate_json
+    from .sim import Setup
+    from .solvers import Status, paper_accept
 
-    policy_name = args.policy or cfg["adapt.policy"]
-    policy = None
-    if policy_name != "fixed":
-        from .adapt.policies import make_policy
-
-        policy = make_policy(policy_name, cfg, args.checkpoint)
     setup = Setup.build(cfg, args.mode)
-    observer = None
-    if cfg["estimation.enabled"]:
-        from .adapt.policies import with_belief
-        from .estimate.observer import make_observer
-
-        observer = make_observer(setup, cfg, args.seed)
-        policy = with_belief(policy, cfg)  # the belief game needs the intent filter
-    w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
-           if args.w_hr is None else setup.human(args.w_hr))
-    w_ar = cfg["automation.w_R"] if args.w_ar is None else args.w_ar
     progress = None if (args.quiet or args.json or not sys.stderr.isatty()) else _bar()
-    # the paper's IBR is a fixed number of sweeps: its iteration limit is accepted
-    accept = paper_accept(args.solver)
-    r = run(setup, w_H, w_ar, make_solver(args.solver, cfg), args.plant, policy=policy,
-            progress=progress, accept=accept, observer=observer)
-    out = _simulate_json(args, cfg, w_H.w_R, w_ar, policy_name, policy, r)
+    out, r = simulate_json(cfg, args.mode, args.w_hr, args.w_ar, args.solver, args.plant,
+                           args.policy, args.checkpoint, args.seed, setup=setup,
+                           progress=progress)
     if args.plot:
         from .reports.plots import plot_run
 
-        plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={w_H.w_R:g}, w_AR={w_ar:g}, "
-                 f"{args.solver}, {args.plant} plant")
+        plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={out['w_hr']:g}, "
+                 f"w_AR={out['w_ar']:g}, {args.solver}, {args.plant} plant")
     uncertified = out.get("certified") is False
     if uncertified:  # certified or say so: one line naming the worst update
         tol = out["certify_tolerance"]
@@ -276,38 +271,11 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
     else:
         for k, v in out.items():
             print(f"{k:>18}: {v}")
-        if Status.MAX_ITER in accept:
+        if Status.MAX_ITER in paper_accept(args.solver, cfg):
             print(f"{'note':>18}: {args.solver} ran the paper's procedure, "
                   f"{cfg['ibr.max_iter']} sweeps per update; updates that stop at that "
                   "limit before ibr.tol are accepted (see max_nash_gap)")
     return 4 if (uncertified and args.strict) else 0
-
-
-def _simulate_json(args: argparse.Namespace, cfg: Config, w_hr: float, w_ar: float,
-                   policy_name: str, policy: Any, r: Any) -> dict[str, Any]:
-    """The object of ``simulate --json`` (interface.md), finite numbers or null."""
-    from .sim import finite_or_none
-
-    out: dict[str, Any] = {"mode": args.mode, "w_hr": w_hr, "w_ar": float(w_ar),
-                           "solver": args.solver, "plant": args.plant, "policy": policy_name}
-    label = getattr(policy, "label", None)
-    if label:
-        out["policy_label"] = label
-    enabled = bool(cfg["estimation.enabled"])
-    out["estimation"] = enabled
-    if enabled:
-        out["automation_game"] = cfg["estimation.automation_game"]
-        out["sensor_noise"] = bool(cfg["sensors.noise"])
-        out["sensor_seed"] = cfg["sensors.seed"] if args.seed is None else args.seed
-    out.update({k: finite_or_none(v) for k, v in r.metrics.items()})
-    est = getattr(policy, "estimate", None)  # the intent filter's (infer, belief tracker)
-    if policy_name == "infer" or est is not None:
-        point = None if est is None else est.point(policy.settings.point)
-        out["w_hr_estimate"] = finite_or_none(None if point is None else float(point))
-        out["w_hr_interval"] = (None if est is None else
-                                [finite_or_none(float(v)) for v in est.interval])
-        out["nis"] = None if est is None else finite_or_none(float(est.nis))
-    return out
 
 
 def _train(args: argparse.Namespace, cfg: Config) -> int:

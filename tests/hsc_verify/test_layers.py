@@ -32,7 +32,9 @@ LAYERS: dict[str, int] = {
     "estimate": 7, "maps": 7, "analysis": 7,
     "adapt": 8,
     "reports": 9,
-    "api": 10, "cli": 10, "testing": 10, "__init__": 11,
+    "api": 10, "testing": 10,
+    "cli": 11, "explore": 11,  # the front ends: both build on api (simulate_json)
+    "__init__": 12,
 }
 #: The shared units (``_version``, ``util``, ``config``, ``params``, ``numerics``)
 #: sit in the lowest layers, so every package above may import them.

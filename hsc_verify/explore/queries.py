@@ -1,0 +1,184 @@
+"""The explorer's query strings: parsed and checked with the command line's rules.
+
+``/api/simulate`` takes the options of ``hsc-verify simulate`` (``mode``,
+``w_hr``, ``w_ar``, ``solver``, ``plant``, ``policy``, ``seed``) and
+``/api/map`` those of ``hsc-verify map`` (``mode``, ``grid``). A value the
+command line refuses is refused here with the same rule, as one line that
+names the parameter and the value (e.g. ``w_hr = 2: must lie in [0, 1]``);
+so is an unknown or repeated parameter. The server answers a refusal with
+HTTP 400 and that line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from urllib.parse import parse_qsl
+
+from ..adapt.policies import POLICY_NAMES
+from ..api import PLANTS, SIMULATE_SOLVERS
+from ..config import MAX_GRID
+from ..params import MODES
+
+__all__ = [
+    "MapQuery",
+    "QueryError",
+    "SimulateQuery",
+    "parse_map",
+    "parse_progress",
+    "parse_simulate",
+]
+
+
+class QueryError(ValueError):
+    """A refused query; the message is one line naming parameter, value and rule."""
+
+
+@dataclass(frozen=True)
+class SimulateQuery:
+    """One run as ``hsc-verify simulate`` takes it (None: the configuration's default).
+
+    Attributes
+    ----------
+    mode
+        Interaction mode.
+    w_hr, w_ar
+        Human's and automation's (initial) weights on the right path, in [0, 1].
+    solver, plant
+        Names of :data:`hsc_verify.api.SIMULATE_SOLVERS` and :data:`hsc_verify.api.PLANTS`.
+    policy
+        A name of :data:`hsc_verify.adapt.policies.POLICY_NAMES` (None: ``adapt.policy``).
+    seed
+        Sensor-noise seed (``estimation.enabled`` only).
+    """
+
+    mode: str = "neutral"
+    w_hr: float | None = None
+    w_ar: float | None = None
+    solver: str = "exact"
+    plant: str = "linear"
+    policy: str | None = None
+    seed: int | None = None
+
+
+@dataclass(frozen=True)
+class MapQuery:
+    """A convention map as ``hsc-verify map`` takes it: one mode, ``grid`` points per axis."""
+
+    mode: str
+    grid: int
+
+
+def _show(text: str) -> str:
+    return repr(text)
+
+
+def _pairs(qs: str, allowed: tuple[str, ...]) -> dict[str, str]:
+    """The query's parameters; an unknown or repeated one is refused."""
+    try:
+        pairs = parse_qsl(qs, keep_blank_values=True, strict_parsing=False,
+                          errors="strict", max_num_fields=2 * len(allowed))
+    except (ValueError, UnicodeDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise QueryError(f"malformed query string: {reason}") from None
+    out: dict[str, str] = {}
+    for key, value in pairs:
+        if key not in allowed:
+            raise QueryError(f"{_show(key)}: unknown parameter (expected "
+                             + ", ".join(allowed) + ")")
+        if key in out:
+            raise QueryError(f"{key}: given more than once")
+        out[key] = value
+    return out
+
+
+def _choice(name: str, text: str, options: tuple[str, ...]) -> str:
+    if text not in options:
+        raise QueryError(f"{name} = {_show(text)}: must be one of "
+                         + ", ".join(map(repr, options)))
+    return text
+
+
+def _unit_interval(name: str, text: str) -> float:
+    """A weight in [0, 1] (the rule of ``simulate --w-hr``)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise QueryError(f"{name} = {_show(text)}: must be a number") from None
+    if not (0.0 <= v <= 1.0):  # also refuses nan
+        raise QueryError(f"{name} = {text}: must lie in [0, 1]")
+    return v
+
+
+def _int_range(name: str, text: str, lo: int, hi: int) -> int:
+    """An integer in [lo, hi] (the rule of ``map --grid``)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise QueryError(f"{name} = {_show(text)}: must be an integer") from None
+    if not lo <= v <= hi:
+        raise QueryError(f"{name} = {text}: must lie in [{lo}, {hi}]")
+    return v
+
+
+def _seed(name: str, text: str) -> int:
+    """A sensor-noise seed in [0, 2^32) (the rule of ``simulate --seed``)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise QueryError(f"{name} = {_show(text)}: must be an integer") from None
+    if not 0 <= v < 2**32:
+        raise QueryError(f"{name} = {text}: must lie in [0, 2^32)")
+    return v
+
+
+#: The parameters of ``/api/simulate`` and ``/api/map``.
+SIMULATE_PARAMS: tuple[str, ...] = ("mode", "w_hr", "w_ar", "solver", "plant", "policy", "seed")
+MAP_PARAMS: tuple[str, ...] = ("mode", "grid")
+
+
+def parse_simulate(qs: str) -> SimulateQuery:
+    """The run of a ``/api/simulate`` query string (without the leading ``?``).
+
+    Parameters
+    ----------
+    qs
+        ``mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``;
+        an omitted parameter takes the command line's default.
+
+    Raises
+    ------
+    QueryError
+        An unknown, repeated or refused parameter (one line).
+    """
+    p = _pairs(qs, SIMULATE_PARAMS)
+    return SimulateQuery(
+        mode=_choice("mode", p.get("mode", "neutral"), MODES),
+        w_hr=None if "w_hr" not in p else _unit_interval("w_hr", p["w_hr"]),
+        w_ar=None if "w_ar" not in p else _unit_interval("w_ar", p["w_ar"]),
+        solver=_choice("solver", p.get("solver", "exact"), SIMULATE_SOLVERS),
+        plant=_choice("plant", p.get("plant", "linear"), PLANTS),
+        policy=None if "policy" not in p else _choice("policy", p["policy"], POLICY_NAMES),
+        seed=None if "seed" not in p else _seed("seed", p["seed"]),
+    )
+
+
+def parse_map(qs: str) -> MapQuery:
+    """The map of a ``/api/map`` query string: ``mode=M&grid=N`` (both required).
+
+    Raises
+    ------
+    QueryError
+        A missing, unknown, repeated or refused parameter (one line); the grid
+        must lie in [2, :data:`hsc_verify.config.MAX_GRID`] as for ``map --grid``.
+    """
+    p = _pairs(qs, MAP_PARAMS)
+    for name in MAP_PARAMS:
+        if name not in p:
+            raise QueryError(f"{name}: missing (expected mode=M&grid=N)")
+    return MapQuery(mode=_choice("mode", p["mode"], MODES),
+                    grid=_int_range("grid", p["grid"], 2, MAX_GRID))
+
+
+def parse_progress(qs: str) -> MapQuery:
+    """The map whose progress ``/api/map/progress`` reports (as :func:`parse_map`)."""
+    return parse_map(qs)

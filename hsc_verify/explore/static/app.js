@@ -1,0 +1,620 @@
+// hsc_verify explorer: the page's logic (no framework; Plotly.js for the plots).
+//
+// State lives in the URL hash (mode, grid, the run's weights and names, the
+// pinned run), so a copied address reproduces the view. Every request goes to
+// this page's own server: /api/info, /api/map (+ /api/map/progress while it
+// computes) and /api/simulate. A refused or failed request shows the server's
+// one-line reason in the red box.
+"use strict";
+
+const COLORS = {
+  run: "#1d2330", pin: "#e07b00", right: "#c0392b", left: "#2458c6",
+  obstacle: "rgba(80, 86, 100, 0.75)", zone: "rgba(80, 86, 100, 0.9)",
+};
+const FLOOR = 1e-16;  // a zero certificate on the log axis
+const CLASS_COLORS = ["#c4c8d0", "#d7301f", "#f4a259", "#2e9e5b", "#8fb8de"];
+const PLOT_CONFIG = { responsive: true, displaylogo: false,
+  modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d"] };
+const FONT = { family: "system-ui, -apple-system, 'Segoe UI', Roboto, 'DejaVu Sans', sans-serif",
+  size: 12, color: "#1d2330" };
+const MAP_VARS = [
+  { key: "J_coop", title: "J<sub>coop</sub> (log<sub>10</sub>)" },
+  { key: "J_comp", title: "J<sub>comp</sub>" },
+  { key: "collision", title: "collision" },
+  { key: "class", title: "interaction class" },
+];
+
+const $ = (id) => document.getElementById(id);
+const app = {
+  info: null, state: null, run: null, pinned: null, maps: {}, runSeq: 0, pinSeq: 0,
+  mapSeq: 0, mapShown: null, bound: new Set(),
+};
+
+// ------------------------------------------------------------------ helpers
+class RequestError extends Error {}
+
+async function getJSON(url) {
+  let r;
+  try {
+    r = await fetch(url, { cache: "no-store" });
+  } catch (e) {
+    throw new RequestError("cannot reach the server (is hsc-verify explore still running?)");
+  }
+  let body = null;
+  try { body = await r.json(); } catch (e) { body = null; }
+  if (!r.ok) {
+    const line = body && body.error ? body.error : `HTTP ${r.status}`;
+    throw new RequestError(String(line).split("\n")[0]);
+  }
+  return body;
+}
+
+function showError(message) {
+  const box = $("error");
+  box.textContent = message;
+  box.title = message;
+  box.hidden = false;
+}
+
+function clearError() { $("error").hidden = true; $("error").textContent = ""; }
+
+function clean(w) {  // a grid weight for display: 0.30000000000000004 -> 0.3
+  return String(Number(Number(w).toPrecision(12)));
+}
+
+function fmt(v) {
+  if (v === null || v === undefined) return "—";
+  if (typeof v === "boolean") return v ? "true" : "false";
+  if (typeof v === "number") {
+    if (Number.isInteger(v)) return String(v);
+    const a = Math.abs(v);
+    if (a >= 1e-3 && a < 1e5) return String(Number(v.toPrecision(6)));
+    return v.toExponential(4).replace(/\.?0+e/, "e");
+  }
+  if (Array.isArray(v)) return "[" + v.map(fmt).join(", ") + "]";
+  if (typeof v === "object") {
+    return Object.entries(v).map(([k, x]) => `${k}: ${fmt(x)}`).join(", ");
+  }
+  return String(v);
+}
+
+function el(tag, attrs, text) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(attrs || {})) e.setAttribute(k, v);
+  if (text !== undefined) e.textContent = text;
+  return e;
+}
+
+// ------------------------------------------------------------------ URL state
+function runKey(s) { return [s.mode, s.w_hr, s.w_ar, s.solver, s.plant, s.policy].join(","); }
+
+function parseRunKey(text) {
+  const p = String(text).split(",");
+  if (p.length !== 6) return null;
+  return { mode: p[0], w_hr: p[1], w_ar: p[2], solver: p[3], plant: p[4], policy: p[5] };
+}
+
+function readHash() {
+  const d = app.info.defaults;
+  const h = new URLSearchParams(location.hash.replace(/^#/, ""));
+  const get = (k, dflt) => (h.has(k) ? h.get(k) : dflt);
+  return {
+    mode: get("mode", d.mode), grid: get("grid", String(d.grid)),
+    w_hr: get("w_hr", null), w_ar: get("w_ar", null),
+    solver: get("solver", d.solver), plant: get("plant", d.plant),
+    policy: get("policy", d.policy), pin: h.has("pin") ? parseRunKey(h.get("pin")) : null,
+  };
+}
+
+function writeHash() {
+  const s = app.state;
+  const h = new URLSearchParams();
+  h.set("mode", s.mode);
+  h.set("grid", s.grid);
+  if (s.w_hr !== null && s.w_ar !== null) { h.set("w_hr", s.w_hr); h.set("w_ar", s.w_ar); }
+  h.set("solver", s.solver);
+  h.set("plant", s.plant);
+  h.set("policy", s.policy);
+  if (s.pin) h.set("pin", runKey(s.pin));
+  const text = "#" + h.toString().replace(/%2C/g, ",");
+  if (location.hash !== text) history.replaceState(null, "", text);
+}
+
+// ------------------------------------------------------------------ controls
+function segmented(container, values, labels, onPick) {
+  container.replaceChildren();
+  values.forEach((v, i) => {
+    const b = el("button", { type: "button", "data-value": String(v) }, labels[i]);
+    b.addEventListener("click", () => onPick(String(v)));
+    container.appendChild(b);
+  });
+}
+
+function markActive(container, value) {
+  for (const b of container.querySelectorAll("button")) {
+    b.classList.toggle("active", b.dataset.value === String(value));
+  }
+}
+
+function fillSelect(select, options) {
+  select.replaceChildren();
+  for (const o of options) select.appendChild(el("option", { value: o.value }, o.label));
+}
+
+function buildControls() {
+  const info = app.info;
+  segmented($("mode-buttons"), info.modes, info.modes.map((m) => m.replace("_", " ")),
+            (m) => { app.state.mode = m; syncControls(); loadMap(); rerun(); });
+  fillSelect($("solver"), info.solvers.map((s) => ({ value: s, label: s })));
+  fillSelect($("plant"), info.plants.map((p) => ({ value: p, label: p })));
+  fillSelect($("policy"), info.policies.map((p) => ({ value: p.name, label: p.label })));
+  segmented($("grid-buttons"), info.grids, info.grids.map((g) => `${g} × ${g}`),
+            (g) => { app.state.grid = g; syncControls(); loadMap(); });
+  for (const id of ["solver", "plant", "policy"]) {
+    $(id).addEventListener("change", () => { app.state[id] = $(id).value; syncControls(); rerun(); });
+  }
+  $("controls").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    app.state.w_hr = $("w_hr").value.trim();
+    app.state.w_ar = $("w_ar").value.trim();
+    runCurrent();
+  });
+  $("pin").addEventListener("click", () => {
+    if (!app.run) return;
+    app.pinned = app.run;
+    app.state.pin = { ...app.run.params };
+    syncControls(); renderRun(); renderMapMarkers();
+  });
+  $("unpin").addEventListener("click", () => {
+    app.pinned = null; app.state.pin = null; syncControls(); renderRun(); renderMapMarkers();
+  });
+  const s = info.sets && info.sets.length ? ` · ${info.sets.join(" ")}` : "";
+  $("server-info").textContent = `hsc_verify ${info.version} · config ${info.config}${s} · `
+    + `${info.workers ? info.workers + " worker" + (info.workers > 1 ? "s" : "") : "in-process"}`
+    + (info.estimation ? " · estimation on" : "");
+}
+
+function syncControls() {
+  const s = app.state;
+  markActive($("mode-buttons"), s.mode);
+  markActive($("grid-buttons"), s.grid);
+  $("solver").value = s.solver;
+  $("plant").value = s.plant;
+  $("policy").value = s.policy;
+  if (s.w_hr !== null) $("w_hr").value = s.w_hr;
+  if (s.w_ar !== null) $("w_ar").value = s.w_ar;
+  const ref = app.info.policies.find((p) => p.name === s.policy);
+  const note = $("policy-note");
+  note.hidden = !(ref && ref.reference);
+  note.className = "note reference";
+  note.textContent = "Reference, not deployable: it reads the human's true w_HR.";
+  $("pin").disabled = !app.run;
+  $("unpin").disabled = !s.pin;
+  $("pin-label").textContent = s.pin
+    ? `Pinned: ${s.pin.mode}, w_HR = ${s.pin.w_hr}, w_AR = ${s.pin.w_ar}, ${s.pin.solver}, `
+      + `${s.pin.plant}, ${s.pin.policy}`
+    : "Pin a run to overlay the next ones on it.";
+  writeHash();
+}
+
+// ------------------------------------------------------------------ maps
+function mapURL(mode, grid, what) {
+  return `/api/${what}?mode=${encodeURIComponent(mode)}&grid=${encodeURIComponent(grid)}`;
+}
+
+async function loadMap() {
+  const { mode, grid } = app.state;
+  const key = `${mode}|${grid}`;
+  const seq = ++app.mapSeq;
+  if (app.maps[key]) { renderMaps(app.maps[key]); hideMapStatus(); return; }
+  const coarser = Object.values(app.maps).filter((m) => m.mode === mode)
+    .sort((a, b) => b.grid - a.grid)[0];
+  if (coarser) renderMaps(coarser);
+  showMapStatus(`computing the ${grid} × ${grid} map of ${mode.replace("_", " ")}…`, 0, 1);
+  const poll = setInterval(async () => {
+    try {
+      const p = await getJSON(mapURL(mode, grid, "map/progress"));
+      if (seq === app.mapSeq && p.state === "running") {
+        showMapStatus(`computing the ${grid} × ${grid} map: ${p.done} / ${p.total} runs`,
+                      p.done, p.total);
+      }
+    } catch (e) { /* the map request reports its own error */ }
+  }, 300);
+  try {
+    const m = await getJSON(mapURL(mode, grid, "map"));
+    app.maps[key] = m;
+    if (seq === app.mapSeq) { renderMaps(m); clearErrorIfMap(); }
+  } catch (e) {
+    if (seq === app.mapSeq) showError(`map: ${e.message}`);
+  } finally {
+    clearInterval(poll);
+    if (seq === app.mapSeq) hideMapStatus();
+  }
+}
+
+function clearErrorIfMap() {
+  if ($("error").textContent.startsWith("map:")) clearError();
+}
+
+function showMapStatus(text, done, total) {
+  $("map-status").hidden = false;
+  $("map-status-text").textContent = text;
+  $("map-progress").max = Math.max(1, total);
+  $("map-progress").value = done;
+}
+
+function hideMapStatus() { $("map-status").hidden = true; }
+
+function transpose(rows) {  // rows[i][j] at (w_HR[i], w_AR[j]) -> z[j][i] (y = w_AR)
+  if (!rows.length) return [];
+  return rows[0].map((_, j) => rows.map((row) => row[j]));
+}
+
+const HCOLORBAR = { orientation: "h", thickness: 9, len: 0.9, x: 0.5, xanchor: "center",
+  y: -0.2, yanchor: "top", outlinewidth: 0, tickfont: { size: 10 } };
+
+function legendTraces(entries) {  // a discrete map's key: one legend entry per colour
+  return entries.map(([name, color]) => ({ type: "scatter", mode: "markers", x: [null],
+    y: [null], name, hoverinfo: "skip", showlegend: true,
+    marker: { symbol: "square", size: 10, color } }));
+}
+
+function mapTraces(m, key) {
+  const v = m.variables;
+  const classes = m.class.map((row) => row.map((c) => m.classes[c]));
+  const custom = transpose(m.variables.J_coop.map((row, i) => row.map((x, j) => [
+    x, v.J_comp[i][j], v.collision[i][j] ? "collision" : "clear", classes[i][j],
+    v.min_clearance[i][j]])));
+  const base = {
+    type: "heatmap", x: m.w_HR, y: m.w_AR, customdata: custom, xgap: 0.5, ygap: 0.5,
+    hovertemplate: "w<sub>HR</sub> = %{x}<br>w<sub>AR</sub> = %{y}<br>"
+      + "J<sub>coop</sub> = %{customdata[0]:.4g}<br>J<sub>comp</sub> = %{customdata[1]:.4g}<br>"
+      + "%{customdata[2]} (clearance %{customdata[4]:.2f} m)<br>%{customdata[3]}<extra></extra>",
+    colorbar: HCOLORBAR, showlegend: false,
+  };
+  if (key === "J_coop") {
+    const z = transpose(v.J_coop.map((row) => row.map((x) => (x > 0 ? Math.log10(x) : null))));
+    return [{ ...base, z, colorscale: "Viridis" }];
+  }
+  if (key === "J_comp") {
+    const z = transpose(v.J_comp);
+    let lim = 0;
+    for (const row of z) for (const x of row) if (x !== null) lim = Math.max(lim, Math.abs(x));
+    return [{ ...base, z, colorscale: "RdBu", reversescale: true, zmid: 0,
+      zmin: -lim || -1, zmax: lim || 1 }];
+  }
+  if (key === "collision") {
+    const z = transpose(v.collision.map((row) => row.map((c) => (c ? 1 : 0))));
+    return [{ ...base, z, zmin: 0, zmax: 1, showscale: false,
+      colorscale: [[0, "#cfe8d5"], [0.5, "#cfe8d5"], [0.5, "#d7301f"], [1, "#d7301f"]] },
+    ...legendTraces([["clear", "#cfe8d5"], ["collision", "#d7301f"]])];
+  }
+  const n = m.classes.length;
+  const scale = [];
+  CLASS_COLORS.slice(0, n).forEach((c, i) => { scale.push([i / n, c], [(i + 1) / n, c]); });
+  return [{ ...base, z: transpose(m.class), zmin: -0.5, zmax: n - 0.5, colorscale: scale,
+    showscale: false },
+  ...legendTraces(m.classes.map((c, i) => [c, CLASS_COLORS[i]]))];
+}
+
+function markerTraces(mode) {
+  const out = [];
+  const add = (run, symbol, color, name) => {
+    if (!run || run.params.mode !== mode) return;
+    out.push({ type: "scatter", mode: "markers", x: [run.data.w_hr], y: [run.data.w_ar],
+      name, hoverinfo: "skip", showlegend: false,
+      marker: { symbol, size: 14, color, line: { width: 2.5, color } } });
+  };
+  add(app.pinned, "diamond-open", COLORS.pin, "pinned");
+  add(app.run, "circle-open", COLORS.run, "current");
+  return out;
+}
+
+function renderMaps(m) {
+  app.mapShown = m;
+  $("maps-empty").hidden = true;
+  $("maps-title").textContent = `Convention maps — ${m.mode.replace("_", " ")}, `
+    + `${m.grid} × ${m.grid} grid (${m.n_runs} runs, mirror symmetry)`;
+  for (const { key, title } of MAP_VARS) {
+    const div = $(`map-${key}`);
+    const layout = {
+      title: { text: title, font: { size: 13 }, x: 0.04, xanchor: "left", y: 0.98,
+        yanchor: "top" },
+      font: FONT, margin: { l: 40, r: 6, t: 28, b: 112 },
+      xaxis: { title: { text: "w<sub>HR</sub>", standoff: 2 }, range: [-0.06, 1.06],
+        constrain: "domain", zeroline: false, dtick: 0.25, tickfont: { size: 10 } },
+      yaxis: { title: { text: "w<sub>AR</sub>", standoff: 2 }, range: [-0.06, 1.06],
+        scaleanchor: "x", constrain: "domain", zeroline: false, dtick: 0.25,
+        tickfont: { size: 10 } },
+      legend: { orientation: "h", x: 0, xanchor: "left", y: -0.19, yanchor: "top",
+        font: { size: 9.5 }, itemclick: false, itemdoubleclick: false, itemwidth: 20,
+        entrywidth: 0.5, entrywidthmode: "fraction", tracegroupgap: 0 },
+      paper_bgcolor: "#ffffff", plot_bgcolor: "#ffffff", showlegend: true,
+    };
+    Plotly.react(div, [...mapTraces(m, key), ...markerTraces(m.mode)], layout, PLOT_CONFIG);
+    if (!app.bound.has(div.id)) {
+      app.bound.add(div.id);
+      div.on("plotly_click", (ev) => {
+        if (!ev || !ev.points || !ev.points.length) return;
+        const p = ev.points[0];
+        if (p.x === null || p.y === null || p.x === undefined) return;
+        app.state.w_hr = clean(p.x);
+        app.state.w_ar = clean(p.y);
+        syncControls();
+        runCurrent();
+      });
+    }
+  }
+}
+
+function renderMapMarkers() { if (app.mapShown) renderMaps(app.mapShown); }
+
+// ------------------------------------------------------------------ runs
+function simulateURL(p) {
+  const q = new URLSearchParams({ mode: p.mode, w_hr: p.w_hr, w_ar: p.w_ar, solver: p.solver,
+    plant: p.plant, policy: p.policy });
+  return `/api/simulate?${q.toString()}`;
+}
+
+function rerun() { if (app.state.w_hr !== null && app.state.w_ar !== null && app.run) runCurrent(); }
+
+async function runCurrent() {
+  const s = app.state;
+  const params = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
+    policy: s.policy };
+  writeHash();
+  const seq = ++app.runSeq;
+  $("run-status").hidden = false;
+  for (const id of ["w_hr", "w_ar"]) $(id).classList.remove("invalid");
+  try {
+    const data = await getJSON(simulateURL(params));
+    if (seq !== app.runSeq) return;
+    app.run = { params, data };
+    clearError();
+    syncControls();
+    renderRun();
+    renderMapMarkers();
+  } catch (e) {
+    if (seq !== app.runSeq) return;
+    showError(e.message);
+    const m = /^(w_hr|w_ar) /.exec(e.message);
+    if (m) $(m[1]).classList.add("invalid");
+  } finally {
+    if (seq === app.runSeq) $("run-status").hidden = true;
+  }
+}
+
+async function loadPin(p) {
+  const seq = ++app.pinSeq;
+  try {
+    const data = await getJSON(simulateURL(p));
+    if (seq !== app.pinSeq) return;
+    app.pinned = { params: p, data };
+    renderRun(); renderMapMarkers();
+  } catch (e) {
+    showError(`pinned run: ${e.message}`);
+  }
+}
+
+function runLabel(p) { return `${p.mode.replace("_", " ")}, w_HR ${p.w_hr}, w_AR ${p.w_ar}`; }
+
+function lineLayout(title, xt, yt, extra) {
+  return {
+    title: { text: title, font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.985,
+      yanchor: "top", yref: "container" },
+    font: FONT, margin: { l: 56, r: 12, t: 52, b: 40 }, hovermode: "x unified",
+    xaxis: { title: { text: xt, standoff: 4 }, zeroline: false },
+    yaxis: { title: { text: yt, standoff: 4 }, zeroline: false },
+    legend: { orientation: "h", x: 0, xanchor: "left", y: 1.0, yanchor: "bottom",
+      font: { size: 11 } },
+    paper_bgcolor: "#ffffff", plot_bgcolor: "#ffffff", ...(extra || {}),
+  };
+}
+
+function runTraces(run, key, x, y, name, style) {
+  const s = run.data.series;
+  return { type: "scatter", mode: "lines", x: s[x], y: s[y], name,
+    line: { width: key === "pin" ? 1.6 : 2, color: key === "pin" ? COLORS.pin : COLORS.run,
+      ...(style || {}) } };
+}
+
+function renderRun() {
+  const run = app.run;
+  if (!run) return;
+  const d = run.data;
+  const s = d.series;
+  const pin = app.pinned;
+  $("run-empty").hidden = true;
+  $("plots").hidden = false;
+  $("tables").hidden = false;
+  $("run-title").textContent = `Run — ${d.mode.replace("_", " ")}, w_HR = ${d.w_hr}, `
+    + `w_AR = ${d.w_ar}, ${d.solver}, ${d.plant} plant, ${d.scene.policy_label}`;
+  const cls = $("class-badge");
+  cls.hidden = false;
+  cls.textContent = d.scene.interaction_class;
+  const col = $("collision-badge");
+  col.hidden = false;
+  col.className = "badge " + (d.collision ? "bad" : "ok");
+  col.textContent = d.collision ? "collision"
+    : `clear by ${fmt(d.min_clearance)} m`;
+  const cert = $("cert-badge");
+  cert.hidden = false;
+  cert.className = "badge " + (d.certified === true ? "ok" : d.certified === false ? "bad" : "warn");
+  cert.textContent = d.certified === true ? "certified ✓"
+    : d.certified === false ? "not certified" : "no certificate";
+
+  // y(X): both paths, obstacle, collision zone, the run (and the pinned one)
+  const sc = d.scene;
+  const shapes = [
+    { type: "rect", x0: sc.obstacle.x0, x1: sc.obstacle.x1, y0: sc.obstacle.y0, y1: sc.obstacle.y1,
+      fillcolor: COLORS.obstacle, line: { width: 0 }, layer: "below" },
+    { type: "rect", x0: sc.collision_zone.x0, x1: sc.collision_zone.x1,
+      y0: sc.collision_zone.y0, y1: sc.collision_zone.y1,
+      line: { width: 1, dash: "dot", color: COLORS.zone }, layer: "below" },
+  ];
+  const yTraces = [
+    { type: "scatter", mode: "lines", x: s.X, y: s.r_R, name: "r<sub>R</sub> (right path)",
+      line: { dash: "dash", width: 1.3, color: COLORS.right } },
+    { type: "scatter", mode: "lines", x: s.X, y: s.r_L, name: "r<sub>L</sub> (left path)",
+      line: { dash: "dash", width: 1.3, color: COLORS.left } },
+  ];
+  if (pin) yTraces.push(runTraces(pin, "pin", "X", "y", `pinned: ${runLabel(pin.params)}`,
+                                  { dash: "dot" }));
+  yTraces.push(runTraces(run, "run", "X", "y", "y (this run)"));
+  Plotly.react($("plot-y"), yTraces, lineLayout("lateral position y(X) — grey: obstacle, "
+    + "dotted: collision zone", "X [m]", "y [m]", { shapes, hovermode: "closest" }), PLOT_CONFIG);
+
+  const tau = [];
+  if (pin) tau.push(runTraces(pin, "pin", "t", "tau_T", "pinned", { dash: "dot" }));
+  tau.push(runTraces(run, "run", "t", "tau_T", "τ<sub>T</sub>"));
+  Plotly.react($("plot-tau"), tau, lineLayout("torque-sensor torque τ<sub>T</sub>(t)", "t [s]",
+                                              "τ<sub>T</sub> [N·m]"), PLOT_CONFIG);
+
+  const intents = [];
+  if (pin) {
+    intents.push(runTraces(pin, "pin", "t", "theta_H", "pinned θ<sub>H</sub>", { dash: "dot" }));
+    intents.push(runTraces(pin, "pin", "t", "theta_A", "pinned θ<sub>A</sub>",
+                           { dash: "dashdot", width: 1.2 }));
+  }
+  intents.push(runTraces(run, "run", "t", "theta_H", "θ<sub>H</sub> (human)",
+                         { color: "#6a3d9a" }));
+  intents.push(runTraces(run, "run", "t", "theta_A", "θ<sub>A</sub> (automation)",
+                         { color: "#1b9e77", dash: "dash" }));
+  Plotly.react($("plot-intent"), intents, lineLayout("intents held between updates", "t [s]",
+                                                     "intent [rad]"), PLOT_CONFIG);
+
+  const wt = [];
+  if (pin) {
+    wt.push({ ...runTraces(pin, "pin", "t_update", "w_AR", "pinned w<sub>AR</sub>",
+                           { dash: "dot", shape: "hv" }) });
+  }
+  wt.push({ ...runTraces(run, "run", "t_update", "w_AR", "w<sub>AR</sub> (automation)",
+                         { shape: "hv" }) });
+  wt.push({ type: "scatter", mode: "lines", x: [s.t_update[0], s.t_update[s.t_update.length - 1]],
+    y: [d.w_hr, d.w_hr], name: "w<sub>HR</sub> (human)",
+    line: { dash: "dash", width: 1.2, color: "#6a3d9a" } });
+  Plotly.react($("plot-w"), wt, lineLayout("automation weight w<sub>AR</sub>(t) (adaptation)",
+    "t [s]", "weight on the right path", { yaxis: { range: [-0.05, 1.05],
+      title: { text: "weight on right path" } } }), PLOT_CONFIG);
+
+  const tol = d.certify_tolerance || {};
+  const gapScale = s.J_H.map((jh, i) => Math.max(1, Math.abs(jh || 0), Math.abs(s.J_A[i] || 0)));
+  const certTraces = [
+    { type: "scatter", mode: "lines", x: s.t_update,
+      y: s.nash_gap.map((g, i) => (g === null ? null : Math.max(g / gapScale[i], FLOOR))),
+      name: "Nash gap / max(1, |J|)", line: { width: 1.4, color: "#2458c6" } },
+    { type: "scatter", mode: "lines", x: s.t_update,
+      y: s.kkt.map((k) => (k === null ? null : Math.max(k, FLOOR))), name: "KKT residual [rad]",
+      line: { width: 1.4, color: "#b35c00" } },
+  ];
+  if (tol.nash_gap_rtol) {
+    certTraces.push({ type: "scatter", mode: "lines",
+      x: [s.t_update[0], s.t_update[s.t_update.length - 1]],
+      y: [tol.nash_gap_rtol, tol.nash_gap_rtol], name: "tolerance",
+      line: { dash: "dash", width: 1, color: "#b42318" } });
+  }
+  Plotly.react($("plot-cert"), certTraces, lineLayout("certificate at each update (zeros drawn "
+    + "at 10<sup>-16</sup>)", "t [s]", "", { yaxis: { type: "log", exponentformat: "power" } }),
+  PLOT_CONFIG);
+
+  renderTables();
+}
+
+function certificateRows(d) {
+  const tol = d.certify_tolerance || {};
+  return [
+    ["certified", d.certified],
+    ["max Nash gap", d.max_nash_gap],
+    ["max KKT residual [rad]", d.max_kkt_residual],
+    ["tolerance: Nash gap", tol.nash_gap_rtol !== undefined
+      ? `≤ ${fmt(tol.nash_gap_rtol)} · max(1, |J|)` : "—"],
+    ["tolerance: KKT [rad]", tol.kkt_atol !== undefined ? `≤ ${fmt(tol.kkt_atol)}` : "—"],
+    ["uncertified updates", d.uncertified_updates],
+    ["worst update", d.worst_update === undefined ? null
+      : `${d.worst_update} (t = ${fmt(d.worst_update_t)} s)`],
+    ["worst Nash gap", d.worst_nash_gap],
+    ["worst KKT residual", d.worst_kkt_residual],
+  ];
+}
+
+function cell(value, key, pinned) {
+  const td = el("td", { class: "value" + (pinned ? " pinned" : "") }, fmt(value));
+  if (key && !pinned) {
+    td.setAttribute("data-key", key);
+    td.setAttribute("data-value", JSON.stringify(value === undefined ? null : value));
+  }
+  if (value === true && key === "certified") td.classList.add("yes");
+  if (value === false && key === "certified") td.classList.add("no");
+  return td;
+}
+
+function renderTables() {
+  const d = app.run.data;
+  const p = app.pinned ? app.pinned.data : null;
+  const cert = $("certificate");
+  cert.replaceChildren();
+  const pc = p ? certificateRows(p) : null;
+  if (p) {
+    const head = el("thead");
+    const tr = el("tr");
+    tr.append(el("th", {}, ""), el("th", {}, "this run"), el("th", {}, "pinned"));
+    head.appendChild(tr);
+    cert.appendChild(head);
+  }
+  certificateRows(d).forEach(([label, v], i) => {
+    const tr = el("tr");
+    tr.appendChild(el("th", {}, label));
+    tr.appendChild(cell(v, label === "certified" ? "certified" : null, false));
+    if (p) tr.appendChild(cell(pc[i][1], null, true));
+    cert.appendChild(tr);
+  });
+
+  const t = $("metrics");
+  t.replaceChildren();
+  const head = el("thead");
+  const tr = el("tr");
+  tr.append(el("th", {}, "key"), el("th", {}, "this run"));
+  if (p) tr.appendChild(el("th", {}, "pinned"));
+  head.appendChild(tr);
+  t.appendChild(head);
+  const body = el("tbody");
+  for (const [k, v] of Object.entries(d)) {
+    if (k === "series" || k === "scene") continue;
+    const row = el("tr");
+    row.appendChild(el("th", {}, k));
+    row.appendChild(cell(v, k, false));
+    if (p) row.appendChild(cell(p[k], null, true));
+    body.appendChild(row);
+  }
+  t.appendChild(body);
+}
+
+// ------------------------------------------------------------------ start
+function applyState(s) {
+  app.state = s;
+  syncControls();
+  loadMap();
+  if (s.w_hr !== null && s.w_ar !== null) runCurrent();
+  if (s.pin) loadPin(s.pin); else app.pinned = null;
+}
+
+async function start() {
+  if (typeof Plotly === "undefined") {
+    showError("Plotly.js did not load (is the plotly package installed?): the plots cannot draw");
+    return;
+  }
+  try {
+    app.info = await getJSON("/api/info");
+  } catch (e) {
+    showError(e.message);
+    return;
+  }
+  buildControls();
+  const s = readHash();
+  if (s.w_hr === null) $("w_hr").value = clean(app.info.defaults.w_hr);
+  if (s.w_ar === null) $("w_ar").value = clean(app.info.defaults.w_ar);
+  applyState(s);
+  window.addEventListener("hashchange", () => applyState(readHash()));
+}
+
+start();

@@ -1,0 +1,317 @@
+"""The explorer's worker processes: runs and map chunks, with each mode's model cached.
+
+A :class:`WorkerPool` is a :class:`concurrent.futures.ProcessPoolExecutor`
+of ``spawn``-ed processes (the HTTP server is threaded, so no ``fork``),
+each with one BLAS thread and SIGINT ignored (Ctrl-C stops the server,
+which then shuts the pool down; a worker never prints a traceback). Every
+task carries the configuration as a hashable tuple of its items; a worker
+builds a mode's :class:`~hsc_verify.sim.setup.Setup` and each named policy
+once per configuration (``functools.lru_cache``, one cache per process) and
+reuses them: a reused ``Setup`` keeps the weighted games (with their
+factorisations) of the weight pairs it has seen, and the results are the
+same to the last digit as a fresh build's (the tests check this against
+``hsc-verify simulate --json``).
+
+``jobs=0`` runs the tasks in one thread of the server's own process (for
+tests and debugging).
+
+Tasks return ``(kind, payload)``: ``("ok", value)``, ``("solver", line)``
+for a :class:`~hsc_verify.solvers.status.SolverError`, ``("config", line)``
+for a :class:`~hsc_verify.config.ConfigError`, ``("internal", line)`` for
+anything else; exceptions never cross the process boundary (a
+``SolverError`` does not survive pickling), so no traceback reaches a client.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import multiprocessing
+import os
+import signal
+import threading
+from collections.abc import Callable, Sequence
+from concurrent.futures import (
+    BrokenExecutor,
+    CancelledError,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+)
+from typing import Any
+
+import numpy as np
+
+from ..config import Config, ConfigError, validate
+from ..params import MODES
+from .queries import SimulateQuery
+
+__all__ = ["MAX_SERIES_POINTS", "ConfigItems", "WorkerPool", "config_items", "map_chunk_task",
+           "run_series", "series_indices", "simulate_object", "simulate_task",
+           "warm_task"]
+
+#: A configuration as a hashable, picklable tuple of its (key, value) items.
+ConfigItems = tuple[tuple[str, Any], ...]
+#: At most about this many samples of each time history go to the page.
+MAX_SERIES_POINTS = 1500
+
+
+def config_items(cfg: Config) -> ConfigItems:
+    """``cfg`` as a hashable tuple of its items (sorted by key)."""
+    return tuple(sorted(cfg.values.items()))
+
+
+@functools.lru_cache(maxsize=4)
+def _config(items: ConfigItems) -> Config:
+    return validate(dict(items))
+
+
+@functools.lru_cache(maxsize=16)
+def _setup(items: ConfigItems, mode: str) -> Any:
+    from ..sim import Setup
+
+    return Setup.build(_config(items), mode)
+
+
+@functools.lru_cache(maxsize=16)
+def _policy(items: ConfigItems, name: str) -> Any:
+    from ..adapt.policies import make_policy
+
+    return None if name == "fixed" else make_policy(name, _config(items))
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def _guarded(fn: Callable[..., Any], *args: Any) -> tuple[str, Any]:
+    """``fn(*args)`` as ``(kind, payload)`` (module docstring)."""
+    from ..solvers.status import SolverError
+
+    try:
+        return "ok", fn(*args)
+    except SolverError as exc:
+        return "solver", str(exc).splitlines()[0]
+    except ConfigError as exc:
+        return "config", str(exc).splitlines()[0]
+    except Exception as exc:  # reported as one line; the server logs it
+        return "internal", _one_line(exc)
+
+
+def _floats(a: np.ndarray) -> list[float | None]:
+    """A float array as a JSON-safe list (non-finite values become None)."""
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(a, float).tolist()]
+
+
+def series_indices(n: int, spiky: np.ndarray, max_points: int = MAX_SERIES_POINTS) -> np.ndarray:
+    """Samples to keep of ``n``: min-max decimation, so that no peak is lost.
+
+    The samples are cut into buckets of ``step`` (about ``max_points / 3`` of
+    them); of each the first sample and those where ``spiky`` (n,) is
+    smallest and largest are kept, and the last sample of all.
+    """
+    step = max(1, math.ceil(3 * n / max_points))
+    if step == 1 or n == 0:
+        return np.arange(n)
+    starts = np.arange(0, n, step)
+    pad = np.full(starts.size * step, np.nan)
+    pad[:n] = spiky
+    buckets = pad.reshape(starts.size, step)
+    keep = np.concatenate([starts, starts + np.nanargmin(buckets, axis=1),
+                           starts + np.nanargmax(buckets, axis=1), [n - 1]])
+    return np.unique(keep)
+
+
+def run_series(setup: Any, r: Any, max_points: int = MAX_SERIES_POINTS) -> dict[str, Any]:
+    """The time histories the page plots, at most ``max_points`` samples of each.
+
+    The samples are those of :func:`series_indices` on tau_T (its extremes
+    are kept: the series' max abs(tau_T) is the run's). Returns the samples'
+    ``t`` (s), ``X`` and ``y`` (m), ``tau_T`` (N m), the held intents
+    ``theta_H``, ``theta_A`` (rad), both paths ``r_L``, ``r_R`` (m) at those
+    ``X``, and per update ``t_update`` (s), ``w_AR``, ``J_H``, ``J_A``,
+    ``nash_gap`` and ``kkt`` (rad; None when not certified).
+    """
+    from ..scenario.obstacle import paths
+
+    idx = series_indices(len(r.t), r.tau_T, max_points)
+    X = r.X[idx]
+    r_R, r_L = paths(setup.scenario, X)
+    return {
+        "samples": int(idx.size), "of": len(r.t),
+        "t": _floats(r.t[idx]), "X": _floats(X), "y": _floats(r.y[idx]),
+        "tau_T": _floats(r.tau_T[idx]),
+        "theta_H": _floats(r.intents[idx, 0]), "theta_A": _floats(r.intents[idx, 1]),
+        "r_L": _floats(r_L), "r_R": _floats(r_R),
+        "t_update": _floats(r.t_update), "w_AR": _floats(r.w_AR),
+        "J_H": _floats(r.J[:, 0]), "J_A": _floats(r.J[:, 1]),
+        "nash_gap": _floats(r.gap), "kkt": _floats(r.kkt),
+    }
+
+
+def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
+    """What the page draws around a run: the obstacle, the collision zone (m), and the
+    interaction class of (w_HR, the initial w_AR) under the configuration's thresholds."""
+    from ..adapt.policies import POLICY_LABELS
+    from ..maps.conventions import interaction_class, thresholds
+
+    sc = setup.scenario
+    half_w = 0.5 * (sc.obstacle_width + sc.ego_width)
+    half_l = 0.5 * (sc.obstacle_length + sc.ego_length)
+    return {
+        "obstacle": {"x0": sc.obstacle_x - sc.obstacle_length / 2,
+                     "x1": sc.obstacle_x + sc.obstacle_length / 2,
+                     "y0": -sc.obstacle_width / 2, "y1": sc.obstacle_width / 2},
+        "collision_zone": {"x0": sc.obstacle_x - half_l, "x1": sc.obstacle_x + half_l,
+                           "y0": -half_w, "y1": half_w},
+        "interaction_class": interaction_class(out["w_hr"], out["w_ar"],
+                                               **thresholds(setup.cfg)),
+        "policy_label": POLICY_LABELS.get(out["policy"], out["policy"]),
+    }
+
+
+def simulate_object(items: ConfigItems, q: SimulateQuery) -> dict[str, Any]:
+    """The answer of ``/api/simulate`` for ``q`` (see :func:`simulate_task`), in this process.
+
+    Raises
+    ------
+    ConfigError, SolverError
+        As :func:`hsc_verify.api.simulate_json`.
+    """
+    from ..api import simulate_json
+
+    cfg = _config(items)
+    setup = _setup(items, q.mode)
+    name = q.policy or cfg["adapt.policy"]
+    out, r = simulate_json(cfg, q.mode, q.w_hr, q.w_ar, q.solver, q.plant, name, None, q.seed,
+                           setup=setup, policy_object=_policy(items, name))
+    return {**out, "series": run_series(setup, r), "scene": _scene(setup, out)}
+
+
+def _simulate(items: ConfigItems, q: SimulateQuery) -> str:
+    return json.dumps(simulate_object(items, q), allow_nan=False)
+
+
+def simulate_task(items: ConfigItems, q: SimulateQuery) -> tuple[str, Any]:
+    """One run: the object of ``simulate --json`` plus ``series`` and ``scene``.
+
+    Parameters
+    ----------
+    items
+        The configuration (:func:`config_items`).
+    q
+        The run.
+
+    Returns
+    -------
+    tuple
+        ``(kind, payload)`` (module docstring); ``"ok"`` carries the JSON text
+        (encoded here, in parallel across the workers, not in the server) of
+        the object of :func:`hsc_verify.api.simulate_json` with two more keys:
+        ``series`` (:func:`run_series`) and ``scene`` (obstacle and collision
+        zone rectangles in m, the interaction class, the policy's label).
+    """
+    return _guarded(_simulate, items, q)
+
+
+def _map_chunk(items: ConfigItems, mode: str, w_hr: float, w_ars: Sequence[float]
+               ) -> list[list[float]]:
+    from ..maps.sweep import run_row
+
+    values, _ = run_row(dict(items), mode, w_hr, list(w_ars), "exact")
+    return values.tolist()
+
+
+def map_chunk_task(items: ConfigItems, mode: str, w_hr: float, w_ars: Sequence[float]
+                   ) -> tuple[str, Any]:
+    """Points of one map row: :func:`hsc_verify.maps.sweep.run_row` with the exact solver.
+
+    Returns ``(kind, payload)``; ``"ok"`` carries the (len(w_ars), variable)
+    values in the order of :data:`hsc_verify.maps.dataset.MAP_VARIABLES`
+    (NaN for a missing value).
+    """
+    return _guarded(_map_chunk, items, mode, float(w_hr), [float(w) for w in w_ars])
+
+
+def _warm(items: ConfigItems, modes: Sequence[str]) -> int:
+    for mode in modes:
+        _setup(items, mode)
+    return os.getpid()
+
+
+def warm_task(items: ConfigItems, modes: Sequence[str] = MODES) -> tuple[str, Any]:
+    """Import everything and build every mode's model (a new worker's first task)."""
+    return _guarded(_warm, items, tuple(modes))
+
+
+def _init_worker() -> None:
+    """A worker process: SIGINT ignored (the server stops the pool), one BLAS thread."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from .. import api  # noqa: F401  (import the models' code once, before the first task)
+    from ..util.blas import set_blas_threads
+
+    set_blas_threads(1)
+
+
+class WorkerPool:
+    """Worker processes for the explorer's runs and map chunks.
+
+    Parameters
+    ----------
+    cfg
+        The configuration every task runs with.
+    jobs
+        Worker processes (>= 1), or 0 for one thread in this process.
+    """
+
+    def __init__(self, cfg: Config, jobs: int) -> None:
+        if jobs < 0:
+            raise ConfigError("--jobs", jobs, "must be >= 0 (0: in-process)")
+        self.cfg = cfg
+        self.items = config_items(cfg)
+        self.jobs = jobs
+        self._executor: Executor
+        if jobs == 0:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="explore")
+            self.submit(warm_task, self.items)
+            return
+        ctx = multiprocessing.get_context("spawn")
+        self._executor = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                             initializer=_init_worker)
+        # workers are spawned on submit: start them all now, with SIGINT ignored from
+        # the first instruction on (the disposition is inherited), then restore it here
+        main = threading.current_thread() is threading.main_thread()
+        previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            for _ in range(jobs):
+                self.submit(warm_task, self.items)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, previous)
+
+    @property
+    def workers(self) -> int:
+        """Tasks that can run at once."""
+        return max(1, self.jobs)
+
+    def submit(self, fn: Callable[..., tuple[str, Any]], *args: Any) -> Future:
+        """Submit a task (a module-level function of this module)."""
+        return self._executor.submit(fn, *args)
+
+    def simulate(self, q: SimulateQuery) -> tuple[str, Any]:
+        """Run ``q`` on a worker and wait for it (see :func:`simulate_task`).
+
+        A pool that cannot run tasks (a worker died, the server is stopping)
+        gives ``("internal", line)``.
+        """
+        try:
+            return self.submit(simulate_task, self.items, q).result()
+        except (BrokenExecutor, CancelledError, RuntimeError) as exc:
+            return "internal", f"the workers cannot run it ({_one_line(exc)})"
+
+    def shutdown(self) -> None:
+        """Cancel the queued tasks, let the running ones finish, stop the workers."""
+        self._executor.shutdown(wait=True, cancel_futures=True)

@@ -1,0 +1,207 @@
+"""The explorer's page in a real browser: Debian's headless Chromium, driven by Playwright.
+
+Oracles: ``hsc-verify simulate --json`` (subprocess) for the point the test
+clicks on the map (every value the metrics table shows, exactly, and the
+visible text to its displayed precision); the server's one-line refusal for
+a bad input. The screenshots of the map view and of a run view are written
+to ``validation/reports/explorer/`` (``map.png``, ``run.png``) on every run.
+
+Skipped, with the reason, where ``chromium`` or ``playwright`` is missing
+(``.ci/run`` installs Chromium; ``pip install -e '.[dev]'`` installs
+Playwright; no ``playwright install`` is needed).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hsc_verify.config import load_config
+from hsc_verify.maps.conventions import interaction_class, thresholds
+from tests.conftest import REPO
+
+from .conftest import POINTS, Running
+
+SHOTS = REPO / "validation" / "reports" / "explorer"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+#: Displayed numbers carry 6 significant digits (5 after the point in exponent form).
+SHOWN_RTOL = 1e-4
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("Debian's chromium is not installed (apt-get install chromium; .ci/run "
+                    "installs it when missing)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install -e '.[dev]')")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+class Tab:
+    """A browser page that records uncaught script errors and requests off the server."""
+
+    def __init__(self, browser: Any, origin: str) -> None:
+        self.ctx = browser.new_context(viewport={"width": 1440, "height": 900},
+                                       device_scale_factor=1)
+        self.page = self.ctx.new_page()
+        self.errors: list[str] = []
+        self.foreign: list[str] = []
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("request", lambda r: None if r.url.startswith((origin, "data:"))
+                     else self.foreign.append(r.url))
+        self.page.set_default_timeout(60_000)
+
+    def check(self) -> None:
+        assert not self.errors, f"script errors on the page: {self.errors}"
+        assert not self.foreign, f"the page asked the network for {self.foreign}"
+
+
+@pytest.fixture(scope="module")
+def tab(browser: Any, explorer: Running) -> Iterator[Tab]:
+    """One page for the module's tests that need no fresh load (Plotly.js is parsed once)."""
+    t = Tab(browser, explorer.url)
+    yield t
+    t.ctx.close()
+
+
+@pytest.fixture
+def page(tab: Tab) -> Iterator[Any]:
+    """The module's page; the test fails on a script error or a request off the server."""
+    yield tab.page
+    tab.check()
+
+
+@pytest.fixture
+def fresh_page(browser: Any, explorer: Running) -> Iterator[Any]:
+    """A new page (a link opened anew)."""
+    t = Tab(browser, explorer.url)
+    yield t.page
+    t.ctx.close()
+    t.check()
+
+
+def _wait_map(pg: Any, grid: int) -> None:
+    pg.wait_for_function(f"document.getElementById('maps-title').textContent"
+                         f".includes('{grid} × {grid}')")
+    pg.wait_for_function("document.getElementById('map-status').hidden")
+
+
+def _cell_xy(pg: Any, div: str, w_hr: float, w_ar: float) -> tuple[float, float]:
+    """Page coordinates of the map cell at (w_hr, w_ar) (Plotly's own axis mapping)."""
+    return tuple(pg.evaluate("""([id, x, y]) => {
+        const gd = document.getElementById(id);
+        const xa = gd._fullLayout.xaxis, ya = gd._fullLayout.yaxis;
+        const r = gd.getBoundingClientRect();
+        return [r.left + xa._offset + xa.l2p(x), r.top + ya._offset + ya.l2p(y)];
+    }""", [div, w_hr, w_ar]))
+
+
+def _shown_metrics(pg: Any) -> tuple[dict[str, Any], dict[str, str]]:
+    cells = pg.eval_on_selector_all(
+        "#metrics td[data-key]", "els => els.map(e => [e.dataset.key, e.dataset.value, "
+        "e.textContent])")
+    return ({k: json.loads(v) for k, v, _ in cells}, {k: t for k, _, t in cells})
+
+
+def _check_text(key: str, value: Any, text: str) -> None:
+    if isinstance(value, bool):
+        assert text == ("true" if value else "false"), key
+    elif isinstance(value, int | float):
+        assert float(text) == pytest.approx(value, rel=SHOWN_RTOL, abs=1e-300), (key, text)
+    elif value is None:
+        assert text == "—", key
+
+
+def test_click_a_cell_shows_that_run(page: Any, explorer: Running, cli_json: dict) -> None:
+    point = POINTS[0]  # neutral, w_HR = 0.2, w_AR = 0.8: a cell of the 11 x 11 grid
+    expected = cli_json[point]
+    page.goto(explorer.url + "#mode=neutral&grid=11&solver=exact&plant=linear&policy=fixed")
+    _wait_map(page, 11)
+    page.mouse.move(1, 1)  # no hover label in the picture
+    page.wait_for_timeout(300)  # let the heat maps settle before the picture
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SHOTS / "map.png"))
+
+    x, y = _cell_xy(page, "map-J_coop", 0.2, 0.8)
+    page.mouse.click(x, y)
+    page.wait_for_function("(document.querySelector('#metrics td[data-key=\"w_ar\"]') || {})"
+                           ".textContent === '0.8'")
+    page.wait_for_function("document.querySelectorAll('#plot-y .scatterlayer .trace')"
+                           ".length >= 3")
+    assert page.input_value("#w_hr") == "0.2" and page.input_value("#w_ar") == "0.8"
+    shown, text = _shown_metrics(page)
+    assert shown == expected  # every key of simulate --json, every digit
+    for k, v in expected.items():
+        if not isinstance(v, dict | list):
+            _check_text(k, v, text[k])
+    cls = interaction_class(0.2, 0.8, **thresholds(load_config()))
+    assert page.text_content("#class-badge") == cls
+    cert = page.text_content("#cert-badge")
+    assert cert == ("certified ✓" if expected["certified"] else "not certified")
+    assert "w_hr=0.2" in page.url and "w_ar=0.8" in page.url
+    for plot in ("plot-tau", "plot-intent", "plot-w", "plot-cert"):
+        assert page.locator(f"#{plot} .scatterlayer .trace").count() >= 1, plot
+
+    # overlay: pin this run, click another cell, both runs are drawn and tabled
+    page.click("#pin")
+    x, y = _cell_xy(page, "map-J_coop", 0.2, 0.2)
+    page.mouse.click(x, y)
+    page.wait_for_function("(document.querySelector('#metrics td[data-key=\"w_ar\"]') || {})"
+                           ".textContent === '0.2'")
+    assert page.locator("#metrics td.pinned").count() == len(expected)
+    assert "pin=neutral,0.2,0.8,exact,linear,fixed" in page.url
+    page.mouse.move(1, 1)
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
+
+
+def test_bad_input_shows_its_message(page: Any, explorer: Running) -> None:
+    if not page.url.startswith(explorer.url):
+        page.goto(explorer.url + "#mode=neutral&grid=11")
+    page.wait_for_function("document.getElementById('solver').options.length > 0")
+    page.fill("#w_hr", "2")
+    page.fill("#w_ar", "0.5")
+    page.click("#run")
+    page.wait_for_selector("#error:not([hidden])")
+    assert page.text_content("#error") == "w_hr = 2: must lie in [0, 1]"
+    assert "invalid" in (page.get_attribute("#w_hr", "class") or "")
+    page.fill("#w_hr", "0.5")
+    page.click("#run")
+    page.wait_for_selector("#error", state="hidden")
+
+
+def test_a_link_reproduces_the_view(fresh_page: Any, explorer: Running) -> None:
+    """The address holds the state: mode, grid, the run, its names and the pinned run."""
+    page = fresh_page
+    page.goto(explorer.url + "#mode=assistive&grid=5&w_hr=1&w_ar=0&solver=ibr&plant=linear"
+              "&policy=rule&pin=assistive,1,1,exact,linear,fixed")
+    _wait_map(page, 5)
+    page.wait_for_function("document.querySelectorAll('#metrics td.pinned').length > 0")
+    shown, _ = _shown_metrics(page)
+    assert (shown["mode"], shown["w_hr"], shown["w_ar"]) == ("assistive", 1.0, 0.0)
+    assert (shown["solver"], shown["policy"]) == ("ibr", "rule")
+    assert page.input_value("#solver") == "ibr" and page.input_value("#policy") == "rule"
+    assert page.locator("#mode-buttons button.active").text_content() == "assistive"
+    assert "assistive, w_HR = 1, w_AR = 1" in page.text_content("#pin-label")
+
+
+def test_screenshots_exist() -> None:
+    """The committed pictures are there (the first test rewrites them)."""
+    for name in ("map.png", "run.png"):
+        path = Path(SHOTS / name)
+        assert path.is_file() and path.stat().st_size > 20_000, path

@@ -1,0 +1,132 @@
+"""``hsc-verify explore`` as a user starts it: the console script in a subprocess.
+
+Oracles: the issue's acceptance (``--no-browser --port P`` answers on
+127.0.0.1:P; Ctrl-C stops it cleanly, without a traceback, and the workers
+exit with it) and interface.md (a refusal is one line, exit status 2).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from hsc_verify import cli
+from hsc_verify.explore.server import is_loopback
+from tests.conftest import REPO
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pids: list[int]) -> list[int]:
+    out = []
+    for pid in pids:
+        try:
+            state = Path(f"/proc/{pid}/status").read_text()
+        except OSError:
+            continue
+        if "(zombie)" not in state:
+            out.append(pid)
+    return out
+
+
+def test_serves_on_the_port_and_stops_cleanly_on_ctrl_c(cli: Path) -> None:
+    port = _free_port()
+    proc = subprocess.Popen([str(cli), "explore", "--no-browser", "--port", str(port),
+                             "--jobs", "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        assert f"http://127.0.0.1:{port}/" in line, line
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/simulate?mode=neutral"
+                                    "&w_hr=0.2&w_ar=0.8", timeout=120) as r:
+            obj = json.loads(r.read())
+        assert obj["w_hr"] == 0.2 and obj["collision"] is True and "series" in obj
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=30) as r:
+            assert b"hsc_verify explorer" in r.read()
+        workers = _children(proc.pid)
+        assert workers  # the worker (and multiprocessing's resource tracker)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode in (0, 130), err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err.strip().splitlines()[-1] == "hsc-verify explore: stopped"
+    deadline = time.monotonic() + 10  # the resource tracker exits once it sees EOF
+    while _alive(workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(workers), [Path(f"/proc/{p}/cmdline").read_bytes() for p in _alive(workers)]
+
+
+def test_port_in_use_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        status = cli.main(["explore", "--no-browser", "--port", str(port), "--jobs", "0"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert re.fullmatch(rf"hsc-verify: error: cannot serve on 127\.0\.0\.1:{port}: .+\n",
+                        err), err
+
+
+def test_a_non_loopback_host_is_warned_about(capsys: pytest.CaptureFixture[str]) -> None:
+    """Served with a one-line warning (here 192.0.2.7, TEST-NET-1, cannot be bound: exit 2)."""
+    status = cli.main(["explore", "--no-browser", "--host", "192.0.2.7", "--port", "0",
+                       "--jobs", "0"])
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0] == ("hsc-verify explore: warning: 192.0.2.7 is not a loopback address: "
+                        "anyone who can reach it can use this server")
+    assert status == 2 and lines[1].startswith("hsc-verify: error: cannot serve on 192.0.2.7:0")
+
+
+def test_bad_options_are_refused_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, line in ((["--port", "70000"], "--port = 70000: must lie in [0, 65535]"),
+                       (["--jobs", "-3"], "--jobs = -3: must be -1 (all cores)")):
+        try:
+            status = cli.main(["explore", "--no-browser", *argv])
+        except SystemExit as exc:
+            status = exc.code
+        err = capsys.readouterr().err
+        assert status == 2 and line in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize(("host", "loop"), [("127.0.0.1", True), ("::1", True),
+                                            ("localhost", True), ("0.0.0.0", False),
+                                            ("192.0.2.7", False)])
+def test_loopback_hosts(host: str, loop: bool) -> None:
+    assert is_loopback(host) is loop
+
+
+def test_latency_script_runs_with_a_tiny_budget(tmp_path: Path) -> None:
+    """``validation/explorer_latency.py`` as a user runs it (2 + 2 requests, one worker)."""
+    out = tmp_path / "latency.json"
+    p = subprocess.run([sys.executable, str(REPO / "validation" / "explorer_latency.py"),
+                        "--sequential", "2", "--concurrent", "2", "--warmup", "0", "--jobs", "1",
+                        "--out", str(out)], cwd=REPO, capture_output=True, text=True,
+                       timeout=180)
+    assert p.returncode == 0, p.stderr[-2000:]
+    figures = json.loads(out.read_text())
+    assert figures["sequential"]["n"] == 2 and figures["sequential"]["all_200"]
+    assert figures["concurrent"]["answered"] == 2
+    assert figures["sequential"]["median_ms"] > 0 and "Traceback" not in p.stderr

@@ -1,0 +1,87 @@
+"""The explorer's query rules (:mod:`hsc_verify.explore.queries`).
+
+Oracle: the command line. A value ``hsc-verify simulate``/``map`` refuses is
+refused here with the same rule text, in one line that names the parameter.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from hsc_verify import cli
+from hsc_verify.adapt.policies import POLICY_NAMES
+from hsc_verify.api import PLANTS, SIMULATE_SOLVERS
+from hsc_verify.config import MAX_GRID
+from hsc_verify.explore.queries import (
+    MapQuery,
+    QueryError,
+    SimulateQuery,
+    parse_map,
+    parse_simulate,
+)
+
+
+def _choices(command: str, option: str) -> tuple[str, ...]:
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    action = next(a for a in sub.choices[command]._actions if option in a.option_strings)
+    return tuple(action.choices)
+
+
+def test_names_are_those_of_the_command_line() -> None:
+    assert SIMULATE_SOLVERS == _choices("simulate", "--solver")
+    assert PLANTS == _choices("simulate", "--plant")
+    assert POLICY_NAMES == _choices("simulate", "--policy")
+
+
+def test_a_full_query_and_the_defaults() -> None:
+    q = parse_simulate("mode=assistive&w_hr=0.25&w_ar=1&solver=ibr&plant=nonlinear"
+                       "&policy=rule&seed=7")
+    assert q == SimulateQuery("assistive", 0.25, 1.0, "ibr", "nonlinear", "rule", 7)
+    assert parse_simulate("") == SimulateQuery()  # the command line's defaults
+    assert parse_map("mode=neutral&grid=11") == MapQuery("neutral", 11)
+    assert parse_map(f"grid={MAX_GRID}&mode=neutral").grid == MAX_GRID
+
+
+@pytest.mark.parametrize(("qs", "line"), [
+    ("w_hr=2", "w_hr = 2: must lie in [0, 1]"),
+    ("w_ar=-0.1", "w_ar = -0.1: must lie in [0, 1]"),
+    ("w_hr=nan", "w_hr = nan: must lie in [0, 1]"),
+    ("w_hr=abc", "w_hr = 'abc': must be a number"),
+    ("w_hr=", "w_hr = '': must be a number"),
+    ("mode=sport", "mode = 'sport': must be one of 'assistive', 'neutral', 'active_safety'"),
+    ("solver=stacked", "solver = 'stacked': must be one of 'exact', 'ibr', 'cgmres', "
+     "'clarabel', 'daqp'"),  # stacked is a solver, but not one of simulate --solver
+    ("plant=bicycle", "plant = 'bicycle': must be one of 'linear', 'nonlinear'"),
+    ("policy=oracle", "policy = 'oracle': must be one of "),
+    ("seed=-1", "seed = -1: must lie in [0, 2^32)"),
+    ("w_hr=0.1&w_hr=0.2", "w_hr: given more than once"),
+    ("checkpoint=/etc", "'checkpoint': unknown parameter"),
+])
+def test_refusals_are_one_line_naming_the_parameter(qs: str, line: str) -> None:
+    with pytest.raises(QueryError) as info:
+        parse_simulate(qs)
+    msg = str(info.value)
+    assert msg.startswith(line) and "\n" not in msg
+
+
+@pytest.mark.parametrize(("qs", "line"), [
+    ("mode=neutral&grid=1", f"grid = 1: must lie in [2, {MAX_GRID}]"),
+    ("mode=neutral&grid=402", f"grid = 402: must lie in [2, {MAX_GRID}]"),
+    ("mode=neutral&grid=1.5", "grid = '1.5': must be an integer"),
+    ("mode=neutral", "grid: missing"),
+    ("mode=x&grid=3", "mode = 'x': must be one of"),
+])
+def test_map_refusals(qs: str, line: str) -> None:
+    with pytest.raises(QueryError, match="^" + line.replace("[", r"\[").replace("(", r"\(")):
+        parse_map(qs)
+
+
+def test_the_rule_text_is_the_command_line_s(capsys: pytest.CaptureFixture[str]) -> None:
+    """The same value refused by ``simulate --w-hr`` and by ``w_hr=``: the same rule."""
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["simulate", "--w-hr", "2"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    with pytest.raises(QueryError) as info:
+        parse_simulate("w_hr=2")
+    assert err.strip().endswith(str(info.value).replace("w_hr", "--w-hr"))
