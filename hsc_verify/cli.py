@@ -36,6 +36,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "reports.evaluate:evaluate_command",
     "estimation": "reports.estimation:estimation_command",
     "conflicts": "reports.conflicts:conflicts_command",
+    "friction": "reports.friction:friction_command",
     "explore": "explore.server:explore_command",
 }
 
@@ -193,6 +194,26 @@ def build_parser() -> argparse.ArgumentParser:
     cf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
     cf.add_argument("--jobs", "--n-jobs", dest="jobs", type=int, default=None,
                     help="workers (-1: all cores)")
+
+    fr = sub.add_parser("friction", help="friction study: mu x speed x mode, linear vs "
+                        "nonlinear prediction on the nonlinear plant (NetCDF, figures, report)")
+    _common(fr)
+    fr.add_argument("--out", required=True, metavar="DIR")
+    fr.add_argument("--mus", metavar="LIST", help="comma-separated plant.mu values "
+                    "(default 1,0.6,0.4,0.3,0.2,0.15,0.1)")
+    fr.add_argument("--speeds", metavar="LIST", help="comma-separated plant.v_x values, m/s "
+                    "(default 20,30)")
+    fr.add_argument("--modes", metavar="LIST", help="comma-separated modes (default all)")
+    fr.add_argument("--predictions", metavar="LIST",
+                    help="comma-separated prediction models (default linear,nonlinear)")
+    fr.add_argument("--solver", choices=("cgmres", "newton", "ibr"), default=None,
+                    help="solver of the nonlinear game (default cgmres)")
+    fr.add_argument("--gap-every", dest="gap_every", type=_positive_int("--gap-every"),
+                    default=None, help="certify the nonlinear game's Nash gap every n-th "
+                    "update (default 10)")
+    fr.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
+    fr.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
+    fr.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
 
     tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
                         "(resumes when DIR holds a training)")

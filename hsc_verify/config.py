@@ -238,6 +238,8 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "mpc.n_predict": (_int(1, 5000), "prediction steps N_p"),
     "mpc.n_control": (_int(1, 1000), "control moves N_c"),
     "mpc.theta_max": (_none_or(_num(0.0, lo_open=True, hi=100.0)), "intent bound, rad, or 'none'"),
+    "mpc.prediction": (_choice("linear", "nonlinear"),
+                       "the agents' prediction model (nonlinear: nonlinear_game.md)"),
     "cgmres.k_max": (_int(1, 1000), "GMRES iterations per update"),
     "cgmres.zeta_dt": (_num(0.0, True, 2.0, True), "continuation rate zeta*dt"),
     "cgmres.barrier": (_phys(1e-12, 1e3), "log-barrier weight for the bounds"),
@@ -247,6 +249,19 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "cgmres.residual_bound": (_num(0.0, lo_open=True, hi=1e12),
                               "largest admissible |F| after an update"),
     "cgmres.fallback": (_bool, "fall back to the exact solver on a guard failure"),
+    # the game with nonlinear prediction (nonlinear_game.md; hsc_verify.game.nl_game)
+    "nlgame.substeps": (_int(1, 100), "ETD2 steps per mpc.dt of the nonlinear prediction"),
+    "nlgame.ipopt_tol": (_num(0.0, lo_open=True, hi=1e-2), "IPOPT tolerance of a best response"),
+    "nlgame.ipopt_max_iter": (_int(1, 100_000), "IPOPT iterations per best response"),
+    "nlgame.ipopt_hessian": (_choice("limited-memory", "exact"),
+                             "IPOPT's Hessian of a best response"),
+    "nlgame.ibr_max_sweeps": (_int(1, 100_000), "IBR-IPOPT sweeps per update"),
+    "nlgame.ibr_tol": (_num(0.0, lo_open=True, hi=1.0), "IBR-IPOPT step tolerance, rad"),
+    "nlgame.newton_iters": (_int(1, 10_000), "Newton iterations per update"),
+    "nlgame.newton_tol": (_num(0.0, lo_open=True, hi=1.0),
+                          "Newton tolerance on the natural residual, rad"),
+    "nlgame.barrier": (_phys(1e-12, 1e3), "C/GMRES log-barrier weight in the nonlinear game"),
+    "nlgame.gap_every": (_int(1, 10**6), "certify the local Nash gap at every n-th update"),
     "ibr.max_iter": (_int(1, 100_000), "best-response sweeps per update"),
     "ibr.tol": (_num(0.0, lo_open=True, hi=1.0), "early-stop step size, rad"),
     "sim.rtol": (_num(0.0, True, 1.0, True), "relative tolerance of the nonlinear integrators"),
@@ -507,10 +522,22 @@ def _cross_checks(v: dict[str, Any]) -> None:
         d = v[key] / v["mpc.dt"]
         if abs(d - round(d)) > 1e-9 * max(1.0, d):
             raise ConfigError(key, v[key], f"must be a whole number of mpc.dt = {v['mpc.dt']:g}")
+    if v["mpc.prediction"] == "nonlinear":
+        _nonlinear_prediction_checks(v)
     if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"
                           " (pruned hypotheses never return)")
+
+
+def _nonlinear_prediction_checks(v: dict[str, Any]) -> None:
+    """The combinations the nonlinear-prediction game does not model (one line each)."""
+    if v["estimation.enabled"]:
+        raise ConfigError("mpc.prediction", "nonlinear", "is not combined with "
+                          "estimation.enabled = true (the two-game loop predicts linearly)")
+    if v["plant.motor_torque_limit"] is not None:
+        raise ConfigError("mpc.prediction", "nonlinear", "needs plant.motor_torque_limit = "
+                          "'none' (the prediction's linear part would hide the clip's stiffness)")
 
 
 def load_config(config: str | os.PathLike[str] | None = None,

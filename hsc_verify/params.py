@@ -168,6 +168,9 @@ class MPCSettings:
     n_predict: int = 100
     n_control: int = 20
     theta_max: float | None = 1.0
+    #: The agents' prediction model: "linear" (the ZOH game of game.md) or
+    #: "nonlinear" (nonlinear_game.md).
+    prediction: str = "linear"
 
     def __post_init__(self) -> None:
         check_fields(self, "mpc")

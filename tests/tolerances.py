@@ -235,3 +235,39 @@ WITNESS_RECOMPUTE_RTOL = 1e-10
 # A'P + PA (discrete A'PA - P) over |A|²|P| + |P| (P normalised): zero on the
 # lossless block up to the block-diagonalisation's rounding (eps·cond(V)²).
 MARGINAL_DECREASE_RTOL = 1e-9
+# An eigenpair (unstable mode, Jordan chain) re-checked by the test: |Av − λv| and
+# |(A − μI)w − v| relative to max(1, |A|₂); LAPACK's eig is backward stable (a few
+# n eps; measured <= 1e-15 on the test systems).
+EIGENPAIR_RTOL = 1e-12
+# "Observable" in the test's own re-check of an unstable-mode witness: |Cv| above this
+# × |C|₂ (the code's decision threshold is 1e-8; a clearly observable mode is O(1)).
+OBSERVABLE_CHECK_RTOL = 1e-6
+
+# --- the game with nonlinear prediction (game/nl_*.py, solvers/nl_*.py) ----------
+# ETD2RK prediction vs CVODES at rtol 1e-12 over the 2 s horizon from scenario
+# states, m: measured 1e-6 (mu = 1) .. 4e-6 (mu = 0.3); the linear ZOH model errs
+# by 1e-2 .. 4e-2 m on the same cases.
+NL_PREDICTION_ATOL = 1e-4
+# A fitted log-log order (issue 15: 2 +- 0.2); measured 2.00 on the game's
+# amplitude study and 1.96 .. 1.98 for ETD2RK's order in the step.
+NL_ORDER_ATOL = 0.2
+# Two tight solvers of the same local equilibrium (IBR-IPOPT at a 1e-9 rad step,
+# Newton at 1e-10 rad natural residual), rad: IBR's distance to its fixed point is
+# <= step rho / (1 - rho) with rho <= 0.8; measured <= 1e-9.
+NL_SOLVER_AGREEMENT_ATOL = 1e-6
+# Natural residual of a Newton or IBR solution, rad (their stopping tolerances:
+# 1e-10 and a 1e-9 step, IBR's residual reaches 3e-8 in the neutral agreement case).
+NL_KKT_ATOL = 1e-7
+# C/GMRES vs the tight solvers per update, rad: the barrier (mu = 1e-4) sits
+# ~mu / lambda inside an active bound and one Newton step per update lags fast
+# changes; measured <= 4e-3 on the default cases.
+NL_CGMRES_ATOL = 2e-2
+# Mirror symmetry of the nonlinear game (x, U, w -> -x, -U, 1 - w): the model is odd
+# in (x, u); Newton to 1e-10 rad on both sides.
+NL_MIRROR_ATOL = 1e-8
+# CasADi's JVP against its own dense Jacobian times v: two AD evaluations of the
+# same derivative (rounding, |J| ~ 1e2).
+NL_JVP_RTOL = 1e-10
+# Central differences of the costs J_i (h = 1e-5 rad) vs the AD residual F: error
+# h^2 |J'''| + eps |J| / h ~ 1e-7 relative to max(1, |F|).
+NL_FD_RTOL = 1e-5

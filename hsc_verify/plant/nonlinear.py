@@ -61,6 +61,7 @@ __all__ = [
     "rhs_numpy",
     "simulate_cvodes",
     "simulate_scipy",
+    "tyre_states",
 ]
 
 #: Gravitational acceleration, m/s^2 (model.md).
@@ -283,14 +284,47 @@ def _fiala_np(alpha: float, C: float, Fz: float, mu: float, tyre: str) -> float:
     return C * t - C * C / s * abs(t) * t + C**3 / (s * s * 3.0) * t**3
 
 
-def _forces_np(p: PlantParams, x: np.ndarray) -> tuple[float, float, float]:
-    """(delta rad, F_yf N, F_yr N) at state x."""
-    Fzf, Fzr = _loads(p)
+def _slips_np(p: PlantParams, x: np.ndarray) -> tuple[float, float, float]:
+    """(delta, alpha_f, alpha_r) at state x, rad."""
     delta = x[2] / p.steering_ratio
     a_f = delta - math.atan2(x[4] + p.l_f * x[5], p.v_x)
     a_r = -math.atan2(x[4] - p.l_r * x[5], p.v_x)
+    return delta, a_f, a_r
+
+
+def _forces_np(p: PlantParams, x: np.ndarray) -> tuple[float, float, float]:
+    """(delta rad, F_yf N, F_yr N) at state x."""
+    Fzf, Fzr = _loads(p)
+    delta, a_f, a_r = _slips_np(p, x)
     return (delta, _fiala_np(a_f, p.C_f, Fzf, p.mu, p.tyre),
             _fiala_np(a_r, p.C_r, Fzr, p.mu, p.tyre))
+
+
+def tyre_states(params: PlantParams, xs: np.ndarray) -> np.ndarray:
+    """Slips, forces and friction use of both axles along a trajectory (NumPy model).
+
+    Parameters
+    ----------
+    params
+        Plant parameters.
+    xs
+        (N, >= 8) states (the lateral ones first; X is not read).
+
+    Returns
+    -------
+    ndarray (N, 6)
+        [alpha_f, alpha_r (rad), F_yf, F_yr (N), |F_yf| / (mu F_zf), |F_yr| / (mu F_zr)]
+        per sample; the last two are 1 where the Fiala tyre is saturated.
+    """
+    xs = np.atleast_2d(np.asarray(xs, float))
+    Fzf, Fzr = _loads(params)
+    out = np.empty((xs.shape[0], 6))
+    for k, x in enumerate(xs):
+        _, a_f, a_r = _slips_np(params, x)
+        _, F_f, F_r = _forces_np(params, x)
+        out[k] = (a_f, a_r, F_f, F_r, abs(F_f) / (params.mu * Fzf),
+                  abs(F_r) / (params.mu * Fzr))
+    return out
 
 
 def rhs_numpy(params: PlantParams, impedances: Impedances, x: np.ndarray,

@@ -106,9 +106,16 @@ class SteppedRun:
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
                  cache_size: int = 64, accept: frozenset[Status] | None = None,
                  observer: Observer | None = None, automation_game: str | None = None) -> None:
-        if solver is None:
+        #: the nonlinear-prediction loop (nonlinear_game.md, sim/nl_loop.py), or None
+        self._nl = None
+        if setup.nonlinear_prediction:
+            from .nl_loop import NonlinearLoop
+
+            self._nl = NonlinearLoop(setup, solver, observer, automation_game)
+            solver = self._nl.solver
+        elif solver is None:
             solver = ExactSolver()
-        if not isinstance(solver, AbstractNashSolver):
+        if self._nl is None and not isinstance(solver, AbstractNashSolver):
             raise TypeError(f"solver = {solver!r}: must be an AbstractNashSolver")
         if automation_game is None:
             automation_game = ("true" if observer is None
@@ -347,6 +354,8 @@ class SteppedRun:
         k0 = self.k
         j0 = k0 // spu
         j1 = min(self.n_updates, (k0 + n_steps) // spu)
+        if self._nl is not None:
+            return self._nl.advance(self, j0, j1, progress)
         if self.dual:
             return self._advance_dual(j0, j1, progress)
         return self._advance_single(j0, j1, progress)
@@ -532,7 +541,10 @@ class SteppedRun:
         J = self._J.copy()
         kkt = np.full(M, np.nan)
         gap = np.full(M, np.nan)
-        if certify and not self.dual:
+        rows = None
+        if certify and self._nl is not None:
+            kkt, gap, rows = self._nl.certify(self)
+        elif certify and not self.dual:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
                 self._X0s @ s.game.Phi.T, self._R(slice(None)), self._Bs)
@@ -542,6 +554,7 @@ class SteppedRun:
         out = RunResult(t, xs, self._Xs.copy(), tau, np.repeat(self._ui, self.spu, axis=0),
                         np.arange(M) * s.mpc.dt, J, kkt, gap, self._resid.copy(),
                         self._stime.copy(), self._Us.copy(), self._wars.copy())
+        out.certified_rows = rows
         out.detected_at_X = (self._detX[0], self._detX[1])
         out.detect_update = (self._det[0], self._det[1])
         if self.dual:

@@ -98,6 +98,10 @@ class RunResult:
         (human, automation): the position X_j (m) and the index j of the
         update at which each agent first saw the obstacle (conflicts.md), None
         when it never did; (0.0, 0) for an agent that always sees it.
+    certified_rows
+        The updates whose Nash gap was computed when only some were (the
+        nonlinear game's ``nlgame.gap_every``); None: every update. The run's
+        certification reads only these rows.
     """
 
     t: np.ndarray
@@ -126,6 +130,7 @@ class RunResult:
     decisions: list[tuple[int, Decision]] = field(default_factory=list)
     detected_at_X: tuple[float | None, float | None] = (0.0, 0.0)
     detect_update: tuple[int | None, int | None] = (0, 0)
+    certified_rows: np.ndarray | None = None
 
     @property
     def y(self) -> np.ndarray:
@@ -220,6 +225,10 @@ def certification(r: RunResult) -> dict[str, Any]:
         scale = np.maximum(1.0, np.abs(r.J).max(axis=1))
         ratio = np.maximum(r.gap / (tol["nash_gap_rtol"] * scale), r.kkt / tol["kkt_atol"])
     ratio = np.where(np.isfinite(ratio), ratio, np.inf)
+    if r.certified_rows is not None:  # only some updates' gaps were computed
+        skip = np.ones(ratio.size, bool)
+        skip[r.certified_rows] = False
+        ratio[skip] = -np.inf
     bad = ratio > 1.0
     j = int(np.argmax(ratio))
     out.update(certified=not bool(bad.any()), uncertified_updates=int(bad.sum()),

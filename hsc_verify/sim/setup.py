@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from ..scenario.disturbance import Disturbance
 from ..scenario.obstacle import Scenario, path_shape
 from ..scenario.perception import Perception
 from .steppers import LinearStepper, NonlinearStepper, Stepper
+
+if TYPE_CHECKING:
+    from ..game.nl_game import NLUpdateData, NonlinearGame, NonlinearWeightedGame
 
 T = TypeVar("T")
 
@@ -107,6 +110,30 @@ class Setup:
         return self._derived[key]
 
     @property
+    def nonlinear_prediction(self) -> bool:
+        """True when the agents predict with the nonlinear model (``mpc.prediction``)."""
+        return self.mpc.prediction == "nonlinear"
+
+    @property
+    def nl_game(self) -> NonlinearGame:
+        """The mode's nonlinear-prediction game (nonlinear_game.md), built on first use."""
+        from ..game.nl_game import NLGameSettings, NonlinearGame
+
+        return self.derived("nl_game", lambda: NonlinearGame.build(
+            self.plant, self.mpc, self.game, NLGameSettings.from_config(self.cfg)))
+
+    def nl_weighted(self, w_H: Weights, w_A: Weights) -> NonlinearWeightedGame:
+        """The nonlinear game of a weight pair, cached (its CasADi functions are the mode's)."""
+        return self.derived(("nl_weighted", w_H, w_A), lambda: self.nl_game.weighted(w_H, w_A))
+
+    def nl_update_data(self, x0: np.ndarray, X0: float) -> NLUpdateData:
+        """The nonlinear game's data at lateral state x0 and position X0 (m): the true paths."""
+        from ..game.nl_game import NLUpdateData
+
+        r_L = self.scenario.offset * path_shape(self.scenario, X0 + self.prediction_X)
+        return NLUpdateData.from_paths(x0, r_L)
+
+    @property
     def prediction_X(self) -> np.ndarray:
         """Offsets v_x k dt (k = 1..N_p) of the prediction points from X0, m."""
         return np.arange(1, self.mpc.n_predict + 1) * self.mpc.dt * self.params.v_x
@@ -136,7 +163,9 @@ class Setup:
     def make_stepper(self, kind: str) -> Stepper:
         """A plant stepper: ``"linear"`` (exact ZOH) or ``"nonlinear"`` (CVODES)."""
         if kind == "linear":
-            return LinearStepper(self.plant, self.mpc.sim_dt, self.mpc.steps_per_update)
+            dt = self.mpc.sim_dt
+            return LinearStepper(self.plant, dt, self.mpc.steps_per_update,
+                                 self.derived(("zoh", dt), lambda: self.plant.discrete(dt)))
         if kind == "nonlinear":
             return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
                                     self.mpc.steps_per_update,

@@ -26,6 +26,7 @@ class Status(Enum):
     QP_FAILED = "the QP solver did not report a solution"
     RESIDUAL_GROWTH = "the stationarity residual grew past its bound"
     FALLBACK = "solved by the exact fallback after a guard failure"
+    NLP_FAILED = "the NLP solver (IPOPT) did not report a solution"
 
 
 #: The statuses a closed loop accepts by default: a solution, or the exact

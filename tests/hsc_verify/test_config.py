@@ -304,7 +304,7 @@ def test_parameter_dataclasses_are_frozen(obj: Any, attr: str) -> None:
 def test_section_view(cfg: Config) -> None:
     s = cfg.section("mpc")
     assert s == {"dt": 0.02, "sim_dt": 0.002, "n_predict": 100, "n_control": 20,
-                 "theta_max": 1.0}
+                 "theta_max": 1.0, "prediction": "linear"}
     s["dt"] = 5.0  # a copy: the configuration does not change
     assert cfg["mpc.dt"] == 0.02
 

@@ -17,13 +17,13 @@ def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool
     import matplotlib
 
     matplotlib.use("Agg")
-    from . import game, model
+    from . import game, model, nonlinear_game
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     sections: list[Section] = []
-    for name, mod in (("model", model), ("game", game)):
+    for name, mod in (("model", model), ("game", game), ("nonlinear game", nonlinear_game)):
         if not quiet:
             sys.stderr.write(f"crosscheck: {name} checks...\n")
         sections += mod.run(cfg, out, fast=fast)

@@ -1,0 +1,147 @@
+"""``hsc-verify friction``: the friction study of nonlinear_game.md.
+
+Where does the linear game's plan stop being safe, and does the nonlinear
+game keep it? Over road friction ``plant.mu`` and forward speed
+``plant.v_x``, in every mode, the agents in agreement (w_HR = w_AR = 0.2)
+drive the nonlinear plant predicting either with the linear ZOH model or
+with the nonlinear model (C/GMRES); see
+:mod:`~hsc_verify.reports.friction.study`.
+
+Writes into ``--out DIR``:
+
+- ``friction.nc``: the data set (dims ``mu``, ``v_x``, ``mode``,
+  ``prediction``; time histories on ``time``), written atomically once every
+  run is done;
+- ``friction_outcomes.png``, ``friction_paths.png``
+  (:mod:`~hsc_verify.reports.friction.figures`);
+- ``friction.md`` and ``friction.json``: the claims derived from the data
+  set (:mod:`~hsc_verify.reports.friction.markdown`) and every run.
+
+Exit status 0 (the claims are findings), 2 on a configuration error.
+
+Run time: the default grid (7 friction values x 2 speeds x 3 modes x 2
+prediction models = 84 runs, and the Newton re-runs of the C/GMRES runs that
+lag) takes about 4.5 minutes on 2 cores (the command
+prints its run count and wall time); it is a separate command, not part of
+``reproduce``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from ...config import Config, ConfigError
+from .markdown import BETA_MAX
+from .study import METRICS, PREDICTIONS, FrictionSettings, run_study
+
+__all__ = ["BETA_MAX", "METRICS", "PREDICTIONS", "FrictionSettings", "friction_command",
+           "friction_study", "settings_from_args"]
+
+
+def friction_study(cfg: Config, out: str | Path, settings: FrictionSettings | None = None, *,
+                   progress: bool = False) -> dict[str, Any]:
+    """Run the study and write its data set, figures and report into ``out``.
+
+    Returns
+    -------
+    dict
+        The payload written to ``friction.json``.
+    """
+    from tqdm import tqdm
+
+    from ...maps.dataset import write_netcdf
+    from ...util.atomic import atomic_write_text
+    from ...util.jsonable import jsonable
+    from .figures import make_figures
+    from .markdown import derive_claims, markdown, payload
+
+    st = settings or FrictionSettings()
+    out = Path(out)
+    with tqdm(total=st.n_runs, unit="run", file=sys.stderr, disable=not progress,
+              desc="friction", leave=False) as bar:
+        def tick(done: int, total: int) -> None:
+            bar.update(done - bar.n)
+
+        ds = run_study(cfg, st, tick)
+    out.mkdir(parents=True, exist_ok=True)
+    write_netcdf(ds, out / "friction.nc")
+    figs = make_figures(ds, cfg, out, BETA_MAX)
+    claims = derive_claims(ds, BETA_MAX)
+    p = payload(ds, claims, figs)
+    atomic_write_text(out / "friction.json", json.dumps(jsonable(p), indent=1,
+                                                        ensure_ascii=False))
+    atomic_write_text(out / "friction.md", markdown(ds, claims, figs))
+    return p
+
+
+def _floats(name: str, text: str | None) -> tuple[float, ...] | None:
+    if not text:
+        return None
+    try:
+        return tuple(float(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise ConfigError(name, text, "must be comma-separated numbers") from None
+
+
+def _names(text: str | None) -> tuple[str, ...] | None:
+    if not text:
+        return None
+    return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
+def settings_from_args(args: argparse.Namespace) -> FrictionSettings:
+    """The :class:`FrictionSettings` of the ``friction`` options (absent ones: defaults).
+
+    Raises
+    ------
+    ConfigError
+        For a bad friction, speed, mode, prediction or solver (one line).
+    """
+    kw: dict[str, Any] = {}
+    for opt, name in (("mus", "mus"), ("speeds", "speeds")):
+        v = _floats(f"--{opt}", getattr(args, opt, None))
+        if v is not None:
+            kw[name] = v
+    for opt in ("modes", "predictions"):
+        v = _names(getattr(args, opt, None))
+        if v is not None:
+            kw[opt] = v
+    for name in ("backend", "scheduler", "solver"):
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
+    if getattr(args, "jobs", None) is not None:
+        kw["n_jobs"] = args.jobs
+    if getattr(args, "gap_every", None) is not None:
+        kw["gap_every"] = args.gap_every
+    return replace(FrictionSettings(), **kw)
+
+
+def friction_command(cfg: Config, args: argparse.Namespace) -> int:
+    """``hsc-verify friction --out DIR [--mus ...] ...``: exit 0 (findings, not checks)."""
+    st = settings_from_args(args)
+    quiet = bool(getattr(args, "quiet", False))
+    t0 = time.perf_counter()
+    p = friction_study(cfg, args.out, st, progress=not quiet and sys.stderr.isatty())
+    m, c = p["meta"], p["claims"]
+    out = Path(args.out)
+    lines = [f"friction study: {m['n_runs']} runs ({len(p['mu'])} friction values × "
+             f"{len(p['v_x'])} speeds × {len(p['modes'])} modes × {len(p['predictions'])} "
+             f"prediction models) in {m['wall_seconds']:.1f} s "
+             f"({time.perf_counter() - t0:.1f} s with figures and report)"]
+    for pred in ("linear", "nonlinear"):
+        first = c.get(f"{pred}_first_unsafe", {})
+        if first:
+            lines.append(f"  {pred} prediction: first unsafe μ per speed: " + ", ".join(
+                f"{v:g} m/s: {'none' if mu is None else f'{mu:g}'}" for v, mu in first.items()))
+    lines.append(f"  nonlinear game keeps safe {len(c['kept'])} cell(s) the linear game's plan "
+                 f"loses; the reverse: {len(c['lost'])}")
+    lines += [f"wrote {out / 'friction.nc'}", f"wrote {out / 'friction.md'}",
+              f"wrote {out / 'friction.json'}", f"wrote {len(p['figures'])} figures in {out}"]
+    print("\n".join(lines))
+    return 0
