@@ -21,6 +21,7 @@ update at that same step. Only ``clairvoyant`` reads ``w_hr``.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 from pathlib import Path
@@ -149,7 +150,11 @@ class DDPGPolicy:
     Parameters
     ----------
     actor
-        The actor network (float32, evaluation mode).
+        The actor network (trained and stored in float32). The policy acts with
+        a float64 copy: float32 inference rounds differently on different CPUs
+        (MKL's kernels per instruction set; measured: 1.2e-5 relative in
+        max |tau_T| of the previous policy between two machines), float64
+        keeps every decision reproducible to rounding.
     scaling
         The observation scaling the actor was trained with.
     sidecar
@@ -164,7 +169,7 @@ class DDPGPolicy:
 
     def __init__(self, actor: Any, scaling: Any, sidecar: dict[str, Any] | None = None,
                  source: str | None = None, settings: IntentSettings | None = None) -> None:
-        self.actor = actor
+        self.actor = copy.deepcopy(actor).double().eval()
         self.scaling = scaling
         self.sidecar = sidecar or {}
         self.source = source
@@ -225,7 +230,7 @@ class DDPGPolicy:
             est = self.belief.update(win, info["setup"])
         obs = self.observation(info, est)
         with torch.no_grad():
-            a = float(self.actor(torch.from_numpy(obs[None]))[0, 0])
+            a = float(self.actor(torch.from_numpy(obs.astype(np.float64)[None]))[0, 0])
         if est is None:
             w = self.action.w_AR(a)
             self.decisions.append((k, w))

@@ -404,7 +404,10 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
     tb = load_tensors(straight.out / "actor.safetensors")
     assert all(torch.equal(ta[k], tb[k]) for k in ta)
     la = json.loads((out / "train_state" / "state.json").read_text())["log"]["episode"]
-    assert la["return"] == straight.log["episode"]["return"]
+    # the weights are bit-equal (above); the episode returns to 1e-12: MKL's float32
+    # kernels of the acting actor are not reproducible across memory alignments
+    # (seen on an AVX-512 machine: one return 1 ulp apart, 2e-15 of 8.9)
+    assert la["return"] == pytest.approx(straight.log["episode"]["return"], rel=1e-12)
     # other learning settings on the same directory are refused (exit 2, one line)
     p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "6", "--seed", "3",
                         "--quiet", *TINY], capture_output=True, text=True, timeout=300)
