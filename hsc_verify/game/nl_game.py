@@ -318,9 +318,12 @@ class NonlinearWeightedGame:
         (q_H > 0, q_A > 0).
     eps
         (2,) eps_i = (N_p/N_c) w_itheta / q_i (0 for an inactive agent).
+    M
+        (2 N_c, 2 N_c) the linear game's joint matrix at these weights
+        (:class:`~hsc_verify.game.potential.WeightedGame`): the Jacobian of F
+        at straight driving with linear tyres, C/GMRES's preconditioner.
     Mdiag
-        (2 N_c,) the diagonal of the linear game's M at these weights (C/GMRES's
-        Jacobi scaling: the Jacobian of F at straight driving).
+        (2 N_c,) its diagonal (C/GMRES's Jacobi scaling).
     """
 
     def __init__(self, game: NonlinearGame, w_H: Weights, w_A: Weights) -> None:
@@ -335,6 +338,7 @@ class NonlinearWeightedGame:
         self.Mdiag = np.concatenate([
             (G * G).sum(axis=0) + e if a else np.ones(nc)
             for G, e, a in zip((lin.G_H, lin.G_A), self.eps, self.active, strict=True)])
+        self.M = lin.weighted(w_H, w_A).M
         tm = game.theta_max
         self.theta_max = None if tm is None else float(tm)
 

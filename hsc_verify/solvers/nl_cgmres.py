@@ -22,16 +22,24 @@ Ohtsuka 2004), on the nonlinear residual of :mod:`hsc_verify.game.nl_game`:
   directional derivative of F (``jtimes``), plus the barrier's analytic
   curvature 2 mu (theta^2 + U^2) / (theta^2 - U^2)^2 on the diagonal; no
   finite differences;
-- left Jacobi scaling: D = diag of the linear game's M at the same weights
-  (the Jacobian of F at straight driving; the nonlinear diagonal would cost
-  2 N_c products) plus the barrier curvature. It only changes how far k_max
-  iterations get, not dU's equation;
+- left preconditioning by P = M + diag(barrier curvature), M the linear
+  game's joint matrix at the same weights (:attr:`NonlinearWeightedGame.M`:
+  the Jacobian of F at straight driving with linear tyres), factorised (LU,
+  2 N_c = 40) once per update: GMRES solves P^-1 J_bar dU = P^-1 rhs. Near
+  straight driving P^-1 J_bar is close to I and GMRES reaches ``gmres_rtol``
+  (1e-10 of its right-hand side) in a few iterations instead of spending all
+  k_max (measured on the 5 s default runs of the three modes: 2.3-2.9 ms per
+  update instead of 3.6-4.8 ms with the Jacobi scaling D = diag(P), at the
+  same clearances to 1e-6 m). ``preconditioner = "jacobi"`` keeps the diagonal
+  only, ``"none"`` no scaling. It changes how far the iterations get, not
+  dU's equation;
 - the initial solve (first update, after :meth:`NLCGMRESSolver.reset` or a
   fallback) is Newton-GMRES from U = 0 (``cgmres.newton_iters`` steps of at most
   ``cgmres.newton_k_max`` GMRES iterations, backtracking until |F_bar| decreases).
 
-Cost per update: 2 evaluations of F and at most k_max products (about 0.4 ms
-and 0.6-0.9 ms each with CasADi's SX virtual machine at N_p = 100).
+Cost per update: 2 evaluations of F and at most k_max products (about 0.2 ms
+and 0.4 ms each with CasADi's SX virtual machine at N_p = 100, on a quiet
+machine), one 40 x 40 LU.
 
 Reported: ``residual_norm`` = |F_bar|_2; :class:`NLCGMRESStats` adds the plain
 natural residual |U - proj(U - F)|_inf (at a barrier solution about mu over
@@ -52,6 +60,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
+import scipy.linalg
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
@@ -64,6 +73,8 @@ __all__ = ["NLCGMRESSettings", "NLCGMRESSolver", "NLCGMRESStats"]
 
 #: Largest admissible |U_i| / theta_max (keeps the barrier finite).
 _INNER = 1.0 - 1e-12
+#: Admissible ``NLCGMRESSettings.preconditioner`` values.
+_PRECONDITIONERS = ("linear", "jacobi", "none")
 #: Configuration key of each field (the rest are not keys).
 _KEYS = {"k_max": "cgmres.k_max", "zeta_dt": "cgmres.zeta_dt", "barrier": "nlgame.barrier",
          "newton_iters": "cgmres.newton_iters", "newton_k_max": "cgmres.newton_k_max",
@@ -86,8 +97,9 @@ class NLCGMRESSettings:
         GMRES stops before k_max below this fraction of its right-hand side.
     newton_tol
         The initial solve stops at |F_bar|_2 <= newton_tol max(1, |F_bar(0)|_2).
-    scaling
-        Left Jacobi scaling (module docstring).
+    preconditioner
+        ``"linear"`` (P = the linear game's M + barrier curvature, LU),
+        ``"jacobi"`` (its diagonal) or ``"none"`` (module docstring).
     """
 
     k_max: int = 10
@@ -98,9 +110,9 @@ class NLCGMRESSettings:
     residual_bound: float = 1e3
     fallback: bool = False
     boundary_fraction: float = 0.995
-    gmres_rtol: float = 1e-13
+    gmres_rtol: float = 1e-10
     newton_tol: float = 1e-12
-    scaling: bool = True
+    preconditioner: str = "linear"
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -110,6 +122,9 @@ class NLCGMRESSettings:
         tau = self.boundary_fraction
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not 0.0 < tau < 1.0:
             raise ConfigError("boundary_fraction", tau, "must lie in (0, 1)")
+        if self.preconditioner not in _PRECONDITIONERS:
+            raise ConfigError("preconditioner", self.preconditioner,
+                              f"must be one of {', '.join(_PRECONDITIONERS)}")
         for name in ("gmres_rtol", "newton_tol"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
@@ -207,24 +222,33 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
         return F + self._barrier(wg, U)[0], F
 
     def _system(self, wg: NonlinearWeightedGame, U: np.ndarray, args: tuple
-                ) -> tuple[Callable[[np.ndarray, np.ndarray], None], np.ndarray | None, float]:
-        """The (scaled, shifted) product v -> D^-1 J_bar v - shift v at U, D^-1 and the shift."""
+                ) -> tuple[Callable[[np.ndarray, np.ndarray], None],
+                           Callable[[np.ndarray], np.ndarray], float]:
+        """At U: the product v -> P^-1 J_bar v - shift v, the map r -> P^-1 r and the shift."""
         jvp_fn = wg.game.jvp_fn
         curv = self._barrier(wg, U)[1]
-        if self.settings.scaling:
+        kind = self.settings.preconditioner
+        if kind == "none":
+            def matvec_plain(v: np.ndarray, out: np.ndarray) -> None:
+                out[:] = np.asarray(jvp_fn(U, *args, v)).ravel() + curv * v
+
+            return matvec_plain, lambda r: r, 0.0
+        if kind == "jacobi":
             Dinv = 1.0 / (wg.Mdiag + curv)
-            shift = 1.0
 
-            def matvec(v: np.ndarray, out: np.ndarray) -> None:
-                Jv = np.asarray(jvp_fn(U, *args, v)).ravel()
-                out[:] = Dinv * (Jv + curv * v) - v
+            def apply(r: np.ndarray) -> np.ndarray:
+                return Dinv * r
+        else:
+            lu = scipy.linalg.lu_factor(wg.M + np.diag(curv), check_finite=False)
 
-            return matvec, Dinv, shift
+            def apply(r: np.ndarray) -> np.ndarray:
+                return scipy.linalg.lu_solve(lu, r, check_finite=False)
 
-        def matvec_plain(v: np.ndarray, out: np.ndarray) -> None:
-            out[:] = np.asarray(jvp_fn(U, *args, v)).ravel() + curv * v
+        def matvec(v: np.ndarray, out: np.ndarray) -> None:
+            Jv = np.asarray(jvp_fn(U, *args, v)).ravel()
+            out[:] = apply(Jv + curv * v) - v
 
-        return matvec_plain, None, 0.0
+        return matvec, apply, 1.0
 
     def _cut(self, wg: NonlinearWeightedGame, U_prev: np.ndarray, U_raw: np.ndarray
              ) -> tuple[np.ndarray, int]:
@@ -310,9 +334,8 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
         assert U_prev is not None and F_prev is not None
         Fb0, _ = self._F_bar(wg, U_prev, args)
         rhs = -Fb0 if s.zeta_dt == 1.0 else (1.0 - s.zeta_dt) * F_prev - Fb0
-        matvec, Dinv, shift = self._system(wg, U_prev, args)
-        if Dinv is not None:
-            rhs = rhs * Dinv
+        matvec, precond, shift = self._system(wg, U_prev, args)
+        rhs = precond(rhs)
         ws, _ = self._workspace(U_prev.size)
         dU, gres, it = gmres(matvec, rhs, s.k_max, ws, s.gmres_rtol, shift)
         U, ncut = self._cut(wg, U_prev, U_prev + dU)
@@ -330,8 +353,8 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
         it_total = n_newton = 0
         while n_newton < s.newton_iters and math.isfinite(fn) and fn > tol:
             n_newton += 1
-            matvec, Dinv, shift = self._system(wg, U, args)
-            r0 = -Fb if Dinv is None else -Fb * Dinv
+            matvec, precond, shift = self._system(wg, U, args)
+            r0 = precond(-Fb)
             dU, _, gi = gmres(matvec, r0, s.newton_k_max, ws, s.gmres_rtol, shift)
             it_total += gi
             dU = dU.copy()

@@ -103,6 +103,27 @@ def test_cgmres_tracks_the_equilibrium_along_a_trajectory() -> None:
     assert cg.update_index == 0
 
 
+def test_preconditioners_give_the_same_step_and_the_linear_one_needs_fewer_iterations() -> None:
+    """P only changes how far GMRES gets: converged, every choice solves the same dU equation."""
+    s = nl_setup()
+    wg = nl_weighted(0.2, 0.8)
+    r = linear_run("neutral", 0.2, 0.8)
+    np.testing.assert_allclose(np.diag(wg.M), wg.Mdiag, rtol=1e-14)
+    np.testing.assert_array_equal(wg.M, wg.M.T)  # a potential game: M is symmetric
+    steps, iters = {}, {}
+    for kind in ("linear", "jacobi", "none"):
+        cg = NLCGMRESSolver(NLCGMRESSettings(k_max=40, gmres_rtol=1e-12, preconditioner=kind))
+        cg.solve(wg, update_at(s, r, 100))  # the initial Newton-GMRES solve
+        U0 = cg._U.copy()
+        rc = cg.solve(wg, update_at(s, r, 101))  # one continuation step
+        steps[kind], iters[kind] = rc.U - U0, rc.stats.gmres_iterations
+    scale = np.abs(steps["linear"]).max()
+    assert scale > 1e-6  # a real step
+    for kind in ("jacobi", "none"):
+        assert np.abs(steps[kind] - steps["linear"]).max() <= 1e-9 * scale, kind  # 4e-15 seen
+    assert iters["linear"] < iters["jacobi"]
+
+
 def test_iteration_limits_are_statuses_not_solutions() -> None:
     wg, d = _data(0.2, 0.8, 150)
     r = NLIBRSolver(NLIBRSettings(max_sweeps=1)).solve(wg, d)
@@ -138,6 +159,7 @@ def test_reset_forgets_the_warm_start_and_recording_keeps_statuses() -> None:
     (lambda: NLCGMRESSettings(k_max=0), "cgmres.k_max"),
     (lambda: NLCGMRESSettings(barrier=0.0), "nlgame.barrier"),
     (lambda: NLCGMRESSettings(zeta_dt=2.0), "cgmres.zeta_dt"),
+    (lambda: NLCGMRESSettings(preconditioner="ilu"), "preconditioner"),
     (lambda: NLIBRSettings(tol=0.0), "nlgame.ibr_tol"),
     (lambda: NLIBRSettings(max_sweeps=0), "nlgame.ibr_max_sweeps"),
     (lambda: NLNewtonSettings(max_iter=0), "nlgame.newton_iters"),
