@@ -102,6 +102,31 @@ def is_loopback(host: str) -> bool:
     return bool(infos) and all(ipaddress.ip_address(i[4][0]).is_loopback for i in infos)
 
 
+def host_header_allowed(host_header: str | None) -> bool:
+    """True when an HTTP ``Host`` header names this machine's loopback.
+
+    A page on another site can make the browser send requests to
+    127.0.0.1:P under its own domain name (DNS rebinding); the ``Host`` header
+    then carries that name. A server bound to loopback answers only ``Host``
+    values that are loopback addresses or ``localhost`` (any port), and
+    requests without the header (HTTP/1.0).
+    """
+    if host_header is None:
+        return True
+    try:
+        name = urlsplit("//" + host_header.strip()).hostname
+    except ValueError:  # e.g. an unclosed IPv6 bracket
+        return False
+    if not name:
+        return False
+    if name == "localhost" or name.endswith(".localhost"):
+        return True
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
+
+
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
@@ -140,6 +165,8 @@ class ExploreServer(ThreadingHTTPServer):
         js = plotly_js_path()
         self.plotly_js = None if js is None else js.read_bytes()
         self.info = self._info(dict(info or {}))
+        #: Bound to loopback: answer only requests whose Host is loopback (DNS rebinding).
+        self.check_host = is_loopback(address[0])
         super().__init__(address, _Handler)
 
     @property
@@ -208,6 +235,11 @@ class _Handler(BaseHTTPRequestHandler):
     do_POST = do_PUT = do_DELETE = do_PATCH = _refuse_method
 
     def _route(self) -> None:
+        if self.server.check_host and not host_header_allowed(self.headers.get("Host")):
+            self._json({"error": f"Host {self.headers.get('Host')!r} is not this loopback "
+                        f"server (a guard against DNS rebinding): open {self.server.url}"},
+                       HTTPStatus.FORBIDDEN)
+            return
         url = urlsplit(self.path)
         path, qs = url.path, url.query
         if path in _STATIC:

@@ -191,3 +191,27 @@ def test_post_is_refused_in_one_line(explorer: Running) -> None:
         assert json.loads(exc.read())["error"] == "method POST not allowed (GET only)"
     else:
         raise AssertionError("POST was accepted")
+
+
+@pytest.mark.parametrize(("host", "allowed"), [
+    (None, True), ("127.0.0.1:8000", True), ("localhost:8000", True), ("LOCALHOST", True),
+    ("[::1]:8000", True), ("127.5.6.7", True), ("app.localhost:1", True),
+    ("evil.example:8000", False), ("127.0.0.1.evil.example", False), ("10.0.0.1:80", False),
+    ("", False), ("[::1", False)])
+def test_host_header_rule(host: str | None, allowed: bool) -> None:
+    from hsc_verify.explore.server import host_header_allowed
+
+    assert host_header_allowed(host) is allowed
+
+
+def test_a_foreign_host_header_is_403_with_one_line(explorer: Running) -> None:
+    """DNS rebinding: a page of another site reaching 127.0.0.1 carries its own Host."""
+    req = urllib.request.Request(explorer.url + "api/info", headers={"Host": "evil.example:80"})
+    with pytest.raises(urllib.error.HTTPError) as ei:
+        urllib.request.urlopen(req, timeout=30)
+    assert ei.value.code == 403
+    line = json.loads(ei.value.read())["error"]
+    assert "\n" not in line and "DNS rebinding" in line
+    req = urllib.request.Request(explorer.url + "api/info", headers={"Host": "localhost"})
+    with urllib.request.urlopen(req, timeout=30) as r:
+        assert r.status == 200
