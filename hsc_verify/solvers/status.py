@@ -8,6 +8,7 @@ lineax's ``Solution(value, result, stats)``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from enum import Enum
 
@@ -60,8 +61,18 @@ class SolverStats:
     """Base of the per-solver statistics of one update (each solver adds its fields)."""
 
     def describe(self) -> str:
-        """The fields as ``name=value, ...`` (the detail of a :class:`SolverError`)."""
-        return ", ".join(f"{f.name}={getattr(self, f.name)}" for f in fields(self))
+        """The fields as ``name=value, ...`` (the detail of a :class:`SolverError`).
+
+        Fields without a value (None, NaN) are left out; floats are shown to 3
+        significant digits.
+        """
+        parts = []
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if v is None or (isinstance(v, float) and math.isnan(v)):
+                continue
+            parts.append(f"{f.name}={v:.3g}" if isinstance(v, float) else f"{f.name}={v}")
+        return ", ".join(parts)
 
 
 @dataclass

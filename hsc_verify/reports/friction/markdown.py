@@ -118,8 +118,10 @@ def derive_claims(ds: xr.Dataset, beta_max: float = BETA_MAX) -> dict[str, Any]:
                     safe_ck = (float(ck["check_failed"]) < 0.5
                                and float(ck["check_collision"]) < 0.5
                                and float(ck["check_max_abs_beta"]) <= beta_max)
+                    poor = float(d["poor_updates"].values[i])
                     checked.append({"mu": float(mus[i]), "v_x": float(v), "mode": str(mode),
-                                    "poor_updates": int(d["poor_updates"].values[i]),
+                                    "poor_updates": int(poor) if math.isfinite(poor) else None,
+                                    "failed": bool(d["failed"].values[i] > 0.5),
                                     "safe_cgmres": bool(ok[i]), "safe_newton": bool(safe_ck),
                                     "beta_cgmres": _fnum(float(d["max_abs_beta"].values[i])),
                                     "beta_newton": _fnum(float(ck["check_max_abs_beta"])),
@@ -270,10 +272,12 @@ def markdown(ds: xr.Dataset, claims: dict[str, Any], figures: Sequence[str]) -> 
     ck = claims["newton_checked"]
     if ck:
         L.append(f"- {len(ck)} nonlinear run(s) had updates where the solver lagged the "
-                 "equilibrium (natural residual > 0.05 rad) and were re-run with semismooth "
-                 "Newton: " + "; ".join(
-                     f"μ {c['mu']:g} / {c['v_x']:g} m/s / {c['mode']}: {c['poor_updates']} "
-                     f"poor updates, |β| {c['beta_cgmres']:.3g} vs Newton "
+                 "equilibrium (natural residual > 0.05 rad) or stopped on a solver failure, "
+                 "and were re-run with semismooth Newton: " + "; ".join(
+                     f"μ {c['mu']:g} / {c['v_x']:g} m/s / {c['mode']}: "
+                     + (f"{c['poor_updates']} poor updates, |β| {c['beta_cgmres']:.3g}"
+                        if c["beta_cgmres"] is not None else "the run failed")
+                     + " vs Newton "
                      + ("failed" if c["beta_newton"] is None else f"{c['beta_newton']:.3g}")
                      + f" rad ({'same verdict' if c['agree'] else 'VERDICTS DIFFER'})"
                      for c in ck) + ".")

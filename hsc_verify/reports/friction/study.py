@@ -16,7 +16,8 @@ dask or sequential), one BLAS thread each. C/GMRES runs with
 ``cgmres.fallback = true``: when its residual guard trips, the semismooth
 Newton solver answers that update (counted in ``fallback_updates``); a run
 whose solve still fails is recorded as failed (``failed`` = 1, its metrics
-NaN), not dropped. C/GMRES takes one Newton step per update; where the
+NaN), not dropped, and re-run with semismooth Newton as below. C/GMRES
+takes one Newton step per update; where the
 equilibrium moves faster than that (loss of grip at mu = 0.1 and 30 m/s) its
 natural residual grows: a run with any update above :data:`POOR_RESIDUAL` is
 re-run with semismooth Newton (every update to 1e-10 rad) and the re-run's
@@ -217,6 +218,9 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
                 r = run(setup, st.w_hr, st.w_hr, solver, "nonlinear", certify=True)
             except SolverError:
                 values[p, _NAMES.index("failed")] = 1.0
+                if pred == "nonlinear" and st.solver != "newton":  # Newton's verdict beside
+                    for key, v in _newton_check(setup, cfg, st).items():
+                        values[p, _NAMES.index(key)] = v
                 continue
             m = dict(r.metrics)
             ts = tyre_states(setup.params, r.x)

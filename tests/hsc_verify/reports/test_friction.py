@@ -58,6 +58,12 @@ def _dataset():
     for k, x in (("check_collision", 0.0), ("check_min_clearance", 0.3),
                  ("check_max_abs_beta", 0.02), ("check_failed", 0.0)):
         v[2, 0, 0, 1, NAMES.index(k)] = x
+    # nonlinear at 0.5: the C/GMRES run failed (metrics NaN), Newton's re-run is safe
+    v[1, 0, 0, 1, :] = np.nan
+    v[1, 0, 0, 1, NAMES.index("failed")] = 1.0
+    for k, x in (("check_collision", 0.0), ("check_min_clearance", 0.31),
+                 ("check_max_abs_beta", 0.03), ("check_failed", 0.0)):
+        v[1, 0, 0, 1, NAMES.index(k)] = x
     traces = np.zeros((3, 1, 1, 2, 3, 5))
     return build_dataset(load_config(), st, v, traces, {"n_runs": 6, "wall_seconds": 1.0,
                                                          "task_seconds": 1.0,
@@ -72,16 +78,23 @@ def test_claims_are_read_from_the_data_set() -> None:
     nl = next(p for p in c["per_case"] if p["prediction"] == "nonlinear")
     assert lin["first_unsafe_mu"] == 0.5 and lin["safe_down_to_mu"] == 1.0
     assert lin["collisions_mu"] == [0.2] and lin["loss_of_control_mu"] == [0.5]
-    assert nl["first_unsafe_mu"] is None and nl["safe_down_to_mu"] == 0.2
-    assert [x["mu"] for x in c["kept"]] == [0.5, 0.2] and c["lost"] == []
+    # a failed run counts as unsafe (the claims rest on the C/GMRES runs) ...
+    assert nl["first_unsafe_mu"] == 0.5 and nl["safe_down_to_mu"] == 1.0
+    assert nl["failed_mu"] == [0.5]
+    assert [x["mu"] for x in c["kept"]] == [0.2] and c["lost"] == []
     assert c["linear_first_unsafe"] == {20.0: 0.5}
-    assert c["newton_checked"] == [{"mu": 0.2, "v_x": 20.0, "mode": "neutral",
-                                    "poor_updates": 3, "safe_cgmres": True,
-                                    "safe_newton": True, "beta_cgmres": 0.01,
-                                    "beta_newton": 0.02, "agree": True}]
+    # ... with Newton's verdict beside it
+    assert c["newton_checked"] == [
+        {"mu": 0.5, "v_x": 20.0, "mode": "neutral", "poor_updates": None, "failed": True,
+         "safe_cgmres": False, "safe_newton": True, "beta_cgmres": None,
+         "beta_newton": 0.03, "agree": False},
+        {"mu": 0.2, "v_x": 20.0, "mode": "neutral", "poor_updates": 3, "failed": False,
+         "safe_cgmres": True, "safe_newton": True, "beta_cgmres": 0.01,
+         "beta_newton": 0.02, "agree": True}]
     md = markdown(ds, c, ["friction_outcomes.png"])
-    assert "stops being safe at μ = 0.5" in md and "keeps safe 2 cell(s)" in md
+    assert "stops being safe at μ = 0.5" in md and "keeps safe 1 cell(s)" in md
     assert "**✗ -0.40 m" in md and "same verdict" in md
+    assert "0.5 / 20 m/s / neutral: the run failed vs Newton 0.03 rad (VERDICTS DIFFER)" in md
 
 
 def test_friction_through_the_console_script(cli: Path, tmp_path: Path) -> None:

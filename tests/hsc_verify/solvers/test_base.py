@@ -9,6 +9,7 @@ each solver's declared ``exact``; ``wg.rhs(d)`` for the data path of
 from __future__ import annotations
 
 import dataclasses
+import math
 from functools import cache
 
 import numpy as np
@@ -163,4 +164,7 @@ def test_each_solver_reports_its_own_frozen_stats(cfg, name):
         with pytest.raises(dataclasses.FrozenInstanceError):
             res.stats.converged = True  # type: ignore[misc]
         text = res.stats.describe()
-        assert all(f"{f.name}=" in text for f in dataclasses.fields(res.stats))
+        for f in dataclasses.fields(res.stats):  # every field with a value, none without
+            v = getattr(res.stats, f.name)
+            has = v is not None and not (isinstance(v, float) and math.isnan(v))
+            assert (f"{f.name}=" in text) == has, f.name
