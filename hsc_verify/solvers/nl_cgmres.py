@@ -27,12 +27,15 @@ Ohtsuka 2004), on the nonlinear residual of :mod:`hsc_verify.game.nl_game`:
   the Jacobian of F at straight driving with linear tyres), factorised (LU,
   2 N_c = 40) once per update: GMRES solves P^-1 J_bar dU = P^-1 rhs. Near
   straight driving P^-1 J_bar is close to I and GMRES reaches ``gmres_rtol``
-  (1e-10 of its right-hand side) in a few iterations instead of spending all
-  k_max (measured on the 5 s default runs of the three modes: 2.3-2.9 ms per
-  update instead of 3.6-4.8 ms with the Jacobi scaling D = diag(P), at the
-  same clearances to 1e-6 m). ``preconditioner = "jacobi"`` keeps the diagonal
-  only, ``"none"`` no scaling. It changes how far the iterations get, not
-  dU's equation;
+  (1e-13 of its right-hand side) in fewer iterations (measured on the 5 s
+  default runs of the three modes: 4.7-6.2 GMRES iterations per update on
+  average, 2.6-3.0 ms, instead of 7.6-10 and 3.5-4.5 ms with the Jacobi
+  scaling D = diag(P); clearances within 1.3e-5 m of Newton's either way).
+  A looser ``gmres_rtol`` (1e-10) saves about one more iteration but made the
+  continuation fail at the friction study's grip limit (mu 0.1, 30 m/s,
+  active safety), so it is not the default. ``preconditioner = "jacobi"``
+  keeps the diagonal only, ``"none"`` no scaling. It changes how far the
+  iterations get, not dU's equation;
 - the initial solve (first update, after :meth:`NLCGMRESSolver.reset` or a
   fallback) is Newton-GMRES from U = 0 (``cgmres.newton_iters`` steps of at most
   ``cgmres.newton_k_max`` GMRES iterations, backtracking until |F_bar| decreases).
@@ -110,7 +113,7 @@ class NLCGMRESSettings:
     residual_bound: float = 1e3
     fallback: bool = False
     boundary_fraction: float = 0.995
-    gmres_rtol: float = 1e-10
+    gmres_rtol: float = 1e-13
     newton_tol: float = 1e-12
     preconditioner: str = "linear"
 
