@@ -78,6 +78,23 @@ class LTIArrays:
         a = float(np.linalg.norm(self.A, 2)) if self.n else 0.0
         return BOUNDARY_RTOL * (max(1.0, a) if self.discrete else a)
 
+    def stable_schur(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Real Schur form A = U T U' with the strictly stable eigenvalues first.
+
+        Returns (T, U, ns): ns eigenvalues lie inside the boundary by more than
+        :meth:`boundary_tol` (Re λ < −tol, or |λ| < 1 − tol) and lead T.
+        """
+        from scipy.linalg import schur
+
+        tol = self.boundary_tol()
+        if self.discrete:
+            def sel(re: float, im: float) -> bool:
+                return math.hypot(re, im) - 1.0 < -tol
+        else:
+            def sel(re: float, im: float) -> bool:
+                return re < -tol
+        return schur(self.A, output="real", sort=sel)
+
     def point(self, w: np.ndarray) -> np.ndarray:
         """The boundary point of the frequency w (rad/s): jω, or e^{jω dt}."""
         w = np.asarray(w, dtype=float)

@@ -386,18 +386,12 @@ def lossless_split(S: LTIArrays, Z: ScaledLTI) -> KYPCertificate | None:
     -------
     KYPCertificate or None
     """
-    from scipy.linalg import schur, solve_sylvester
+    from scipy.linalg import solve_sylvester
 
     n = S.n
     tol = S.boundary_tol()
     t0 = time.perf_counter()
-    if S.discrete:
-        def sel(re: float, im: float) -> bool:
-            return math.hypot(re, im) - 1.0 < -tol
-    else:
-        def sel(re: float, im: float) -> bool:
-            return re < -tol
-    T, U, ns = schur(S.A, output="real", sort=sel)
+    T, U, ns = S.stable_schur()
     if ns == n or np.any(S.distance(np.linalg.eigvals(T[ns:, ns:])) > tol):
         return None
     with warnings.catch_warnings():

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import schur, solve_continuous_lyapunov, solve_discrete_lyapunov, solve_sylvester
+from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov, solve_sylvester
 
 from .general import LTIArrays, Timings, lti_arrays
 from .verdicts import StabilityVerdict
@@ -384,14 +384,8 @@ def _marginal(S: LTIArrays) -> tuple[LyapunovSolution | None, MarginalCertificat
     P22 = Re(W⁻ᴴW⁻¹) from its eigenvectors W (Λᴴ + Λ = 0, or ΛᴴΛ = I, so the
     decrease is 0 on that block), and P = V⁻ᵀ diag(P11, P22) V⁻¹ / scale.
     """
-    n, tol = S.n, S.boundary_tol()
-    if S.discrete:
-        def sel(re: float, im: float) -> bool:
-            return math.hypot(re, im) - 1.0 < -tol
-    else:
-        def sel(re: float, im: float) -> bool:
-            return re < -tol
-    T, U, ns = schur(S.A, output="real", sort=sel)
+    n = S.n
+    T, U, ns = S.stable_schur()
     T11, T12, T22 = T[:ns, :ns], T[:ns, ns:], T[ns:, ns:]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
