@@ -218,19 +218,23 @@ class DDPGPolicy:
                                     float(info["w_AR"]), s.impedances, s.scenario.obstacle_x,
                                     estimate)
 
-    def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
-        """The actor's weight (a :class:`Decision` with the belief for format 2)."""
+    def actor_output(self, obs: np.ndarray) -> float:
+        """The actor's output a for one observation (float64 evaluation, see above)."""
         import torch
 
+        with torch.no_grad():
+            return float(self.actor(torch.from_numpy(
+                np.asarray(obs, np.float64).reshape(1, -1)))[0, 0])
+
+    def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
+        """The actor's weight (a :class:`Decision` with the belief for format 2)."""
         est = None
         if self.belief is not None:
             win = info["window"]
             if win.k0 == 0:
                 self.decisions = []
             est = self.belief.update(win, info["setup"])
-        obs = self.observation(info, est)
-        with torch.no_grad():
-            a = float(self.actor(torch.from_numpy(obs.astype(np.float64)[None]))[0, 0])
+        a = self.actor_output(self.observation(info, est))
         if est is None:
             w = self.action.w_AR(a)
             self.decisions.append((k, w))

@@ -172,8 +172,6 @@ def test_ddpg_policy_does_not_read_the_human_weights(cfg, neutral: Setup, ckpt) 
 def test_ddpg_in_run_takes_the_actors_environment_actions(cfg, ckpt) -> None:
     """The policy inside run() and the actor in the environment see the same observations
     and map the actor's output to the same w_AR."""
-    import torch
-
     from hsc_verify.adapt.env import AdaptationEnv
 
     pol = make_policy("ddpg", cfg, ckpt)
@@ -181,8 +179,7 @@ def test_ddpg_in_run_takes_the_actors_environment_actions(cfg, ckpt) -> None:
     obs, _ = env.reset(options={"mode": "active_safety", "w_hr": 0.2, "w_ar0": 0.8})
     acts, done = [], False
     while not done:
-        with torch.no_grad():
-            a = float(pol.actor(torch.from_numpy(obs[None]))[0, 0])
+        a = pol.actor_output(obs)
         est = env.estimate
         w = pol.action.w_AR(a, est.mean, est.std) if pol.has_belief else a
         acts.append(w)
