@@ -28,9 +28,12 @@ agree to ``MIRROR_RTOL`` and that the symmetry holds on random parameters.
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -44,7 +47,8 @@ from .dataset import MAP_VARIABLES, MIRRORED_SIGN, SYMMETRY_ATOL, build_dataset
 if TYPE_CHECKING:  # xarray is imported lazily: sweep workers do not need it
     import xarray as xr
 
-__all__ = ["compute_map", "execute", "run_row", "weight_grid"]
+__all__ = ["MapEstimate", "compute_map", "estimate_map", "execute", "map_run_count",
+           "run_row", "weight_grid"]
 
 _NAMES = tuple(MAP_VARIABLES)
 
@@ -115,6 +119,69 @@ def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequen
                 v = m[MAP_VARIABLES[name][0]]
                 out[j, k] = np.nan if v is None else float(v)
     return out, time.perf_counter() - t0
+
+
+def map_run_count(n_modes: int, grid: int, mirror: bool = True) -> int:
+    """Closed-loop runs of a map of ``n_modes`` modes on the ``grid`` x ``grid`` weight grid.
+
+    With ``mirror`` (the default of :func:`compute_map`) one run serves each
+    mirror pair of points.
+    """
+    a = weight_grid(grid)
+    return n_modes * sum(len(c) for _, c in _plan(a, a, bool(mirror and _symmetric(a))))
+
+
+@dataclass(frozen=True)
+class MapEstimate:
+    """The expected cost of a map, from one timed run.
+
+    Attributes
+    ----------
+    n_runs
+        Closed-loop runs (:func:`map_run_count`).
+    seconds_per_run
+        Wall time of one run (the centre point w_HR = w_AR = 0.5 of the first
+        mode, certified as in the map; its Setup built beforehand; the faster
+        of two runs, the first paying one-time costs), s.
+    workers
+        Parallel workers assumed.
+    """
+
+    n_runs: int
+    seconds_per_run: float
+    workers: int
+
+    @property
+    def seconds(self) -> float:
+        """Expected wall time, s (assuming a perfect parallel speed-up)."""
+        return self.n_runs * self.seconds_per_run / self.workers
+
+
+def estimate_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = None,
+                 n_jobs: int = -1, mirror: bool = True, solver: str = "exact") -> MapEstimate:
+    """Time one run of the map :func:`compute_map` would compute and scale it (no sweep).
+
+    ``n_jobs`` as in :func:`compute_map` (-1: every core this process may use).
+    """
+    from ..sim import Setup, run
+    from ..solvers import make_solver, paper_accept
+
+    n = cfg["map.grid"] if grid is None else grid
+    with blas_threads(1):  # as in a worker; the mode's Setup is built once per row there
+        setup, sol = Setup.build(cfg, modes[0]), make_solver(solver, cfg)
+        secs = math.inf
+        for _ in range(2):  # the first run in a process also pays one-time costs
+            t0 = time.perf_counter()
+            run(setup, 0.5, 0.5, sol, "linear", certify=True, accept=paper_accept(solver))
+            secs = min(secs, time.perf_counter() - t0)
+    if n_jobs == -1:
+        try:
+            workers = len(os.sched_getaffinity(0))
+        except AttributeError:  # not on Linux
+            workers = os.cpu_count() or 1
+    else:
+        workers = max(1, n_jobs)
+    return MapEstimate(map_run_count(len(modes), n, mirror), secs, workers)
 
 
 def _plan(w_hr: np.ndarray, w_ar: np.ndarray, mirror: bool) -> list[tuple[int, list[int]]]:

@@ -32,7 +32,7 @@ from matplotlib.patches import Patch
 from ..config import Config, ConfigError
 from ..maps.conventions import interaction_class, thresholds
 from ..maps.dataset import write_netcdf
-from ..maps.sweep import compute_map
+from ..maps.sweep import compute_map, estimate_map, map_run_count
 from ..params import MODES
 from ..scenario.obstacle import preferred_path
 from ..util.atomic import atomic_path
@@ -357,6 +357,20 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
 
 
 # --------------------------------------------------------------- command
+#: A map of at least this many runs is timed first (one run) ...
+ESTIMATE_FROM_RUNS = 2000
+#: ... and announced on stderr when it would take at least this long, s.
+ANNOUNCE_SECONDS = 60.0
+
+
+def _duration(seconds: float) -> str:
+    """A duration for a person: ms, s, min, h or days."""
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0), ("s", 1.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds * 1e3:.3g} ms"
+
+
 def map_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify map``: sweep, write the NetCDF data set and the PNG figures beside it.
 
@@ -375,9 +389,19 @@ def map_command(cfg: Config, args: argparse.Namespace) -> int:
         raise ConfigError("--out", str(out), "is a directory; give a file name such as maps.nc")
     modes = MODES if args.mode == "all" else (args.mode,)
     progress = not getattr(args, "quiet", False) and sys.stderr.isatty()
+    mirror = not getattr(args, "no_mirror", False)
+    if map_run_count(len(modes), cfg["map.grid"], mirror) >= ESTIMATE_FROM_RUNS:
+        est = estimate_map(cfg, modes, n_jobs=args.jobs if args.backend != "sequential" else 1,
+                           mirror=mirror)
+        if est.seconds >= ANNOUNCE_SECONDS:
+            sys.stderr.write(
+                f"hsc-verify map: {est.n_runs:,} runs of about {_duration(est.seconds_per_run)} "
+                f"each (timed) on {est.workers} worker"
+                f"{'s' if est.workers != 1 else ''}: about {_duration(est.seconds)}; "
+                "Ctrl-C stops it (a smaller --grid or scenario.duration is faster)\n")
+            sys.stderr.flush()
     ds = compute_map(cfg, modes, backend=args.backend, n_jobs=args.jobs,
-                     scheduler=args.scheduler, mirror=not getattr(args, "no_mirror", False),
-                     progress=progress)
+                     scheduler=args.scheduler, mirror=mirror, progress=progress)
     write_netcdf(ds, out)
     stem = out.with_suffix("")
     figs = [plot_map_heatmaps(ds, f"{stem}_J.png")]

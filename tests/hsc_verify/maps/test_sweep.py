@@ -255,3 +255,31 @@ def test_slow_mirror_and_nash_on_many_random_maps(ov: dict, a: np.ndarray, b: np
         assert np.all(np.abs(v - v[::-1, ::-1]) <= MIRROR_RTOL * np.maximum(1.0, np.abs(v)))
     scale = np.maximum(1.0, np.abs(ds["J_H"].values))
     assert np.all(ds["max_nash_gap"].values <= NASH_GAP_RTOL * scale)
+
+
+# ------------------------------------------------------------------ the map's cost
+@pytest.mark.parametrize("n", [2, 3, 4, 5, 21, 401])
+def test_map_run_count_is_half_the_grid_with_the_mirror(n: int) -> None:
+    """Closed form: the mirror pairs (i, j) ~ (n-1-i, n-1-j); the centre is its own pair."""
+    from hsc_verify.maps.sweep import map_run_count
+
+    assert map_run_count(3, n) == 3 * (n * n + n % 2) // 2
+    assert map_run_count(2, n, mirror=False) == 2 * n * n
+
+
+def test_map_run_count_is_what_compute_map_runs() -> None:
+    from hsc_verify.maps.sweep import map_run_count
+
+    cfg = load_config()
+    for mirror in (True, False):
+        ds = compute_map(cfg, ("neutral",), grid=4, backend="sequential", mirror=mirror)
+        assert ds.attrs["n_runs"] == map_run_count(1, 4, mirror)
+
+
+def test_estimate_map_scales_one_timed_run() -> None:
+    from hsc_verify.maps.sweep import estimate_map, map_run_count
+
+    est = estimate_map(load_config(), MODES, grid=41, n_jobs=3)
+    assert est.n_runs == map_run_count(3, 41) and est.workers == 3
+    assert 0.0 < est.seconds_per_run < 10.0
+    assert est.seconds == pytest.approx(est.n_runs * est.seconds_per_run / 3, rel=1e-12)

@@ -101,6 +101,25 @@ def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> No
     assert not out.exists() and p.stdout == ""
 
 
+def test_a_long_map_says_how_long_first_and_stops_on_ctrl_c(tmp_path: Path, cli: Path) -> None:
+    """A 401 x 401 map of one mode (80,401 runs): one line with the estimate, then Ctrl-C."""
+    import signal
+
+    out = tmp_path / "big.nc"
+    p = subprocess.Popen([str(cli), "map", "--mode", "neutral", "--grid", "401", "--out",
+                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        line = p.stderr.readline()
+        p.send_signal(signal.SIGINT)
+        _, rest = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    assert line.startswith("hsc-verify map: 80,401 runs of about ") and "Ctrl-C stops it" in line
+    assert p.returncode == 130 and rest.strip() == "hsc-verify: interrupted"
+    assert not out.exists()
+
+
 def test_uncertified_points_are_counted_and_marked(tmp_path: Path) -> None:
     """Issue 13: a map of the paper's 5-sweep IBR carries ``certified`` = 0 where a Nash gap
     is above the tolerance, and the heat map marks those cells (independent check: the
