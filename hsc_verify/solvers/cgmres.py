@@ -129,13 +129,11 @@ from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.gmres import GMRESWorkspace, gmres
 from .base import AbstractNashSolver
+from .continuation import fraction_to_boundary, guard_residual
 from .exact import ExactSolver
 from .status import NashResult, SolverError, SolverStats, Status
 
 __all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
-
-#: Largest admissible |U_i| / theta_max (keeps the barrier finite).
-_INNER = 1.0 - 1e-12
 
 
 @dataclass(frozen=True)
@@ -427,18 +425,7 @@ class CGMRESSolver(AbstractNashSolver):
 
     def _cut(self, gd: _GameData, U_prev: np.ndarray, U_raw: np.ndarray) -> tuple[np.ndarray, int]:
         """Fraction-to-the-boundary cut (module docstring); returns U and the cut count."""
-        tm = gd.tm
-        if tm is None:
-            return U_raw, 0
-        f = 1.0 - self.settings.boundary_fraction
-        base = U_prev * f
-        hi = base + (1.0 - f) * tm
-        np.minimum(hi, tm * _INNER, out=hi)
-        lo = np.subtract(base, (1.0 - f) * tm, out=base)
-        np.maximum(lo, -tm * _INNER, out=lo)
-        U = np.minimum(U_raw, hi, out=hi)
-        np.maximum(U, lo, out=U)
-        return U, int(np.count_nonzero(U != U_raw))
+        return fraction_to_boundary(U_prev, U_raw, gd.tm, self.settings.boundary_fraction)
 
     # ------------------------------------------------------------- solve
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
@@ -472,15 +459,7 @@ class CGMRESSolver(AbstractNashSolver):
                           time.perf_counter() - t0, rn, stats)
 
     def _check(self, P: _Point, k: int) -> float:
-        rn = math.sqrt(float(P.F @ P.F))
-        if not math.isfinite(rn):
-            what = "the moves U" if not np.isfinite(P.U).all() else "the residual F"
-            raise SolverError(self.name, k, Status.NONFINITE, f"in {what}")
-        if rn > self.settings.residual_bound:
-            raise SolverError(self.name, k, Status.RESIDUAL_GROWTH,
-                              f"|F| = {rn:.3g} > residual_bound = "
-                              f"{self.settings.residual_bound:g}")
-        return rn
+        return guard_residual(self.name, k, P.U, P.F, self.settings.residual_bound)
 
     def _fall_back(self, wg: WeightedGame, b: np.ndarray, t0: float, k: int,
                    err: SolverError) -> NashResult:

@@ -68,14 +68,13 @@ import scipy.linalg
 from ..config import SCHEMA, Config, ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
 from ..numerics.gmres import GMRESWorkspace, gmres
+from .continuation import fraction_to_boundary, guard_residual
 from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
 from .nl_newton import NLNewtonSolver
 from .status import NashResult, SolverError, Status
 
 __all__ = ["NLCGMRESSettings", "NLCGMRESSolver", "NLCGMRESStats"]
 
-#: Largest admissible |U_i| / theta_max (keeps the barrier finite).
-_INNER = 1.0 - 1e-12
 #: Admissible ``NLCGMRESSettings.preconditioner`` values.
 _PRECONDITIONERS = ("linear", "jacobi", "none")
 #: Configuration key of each field (the rest are not keys).
@@ -256,14 +255,7 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
     def _cut(self, wg: NonlinearWeightedGame, U_prev: np.ndarray, U_raw: np.ndarray
              ) -> tuple[np.ndarray, int]:
         """Fraction-to-the-boundary cut of U_raw from U_prev; returns U and the cut count."""
-        tm = wg.theta_max
-        if tm is None:
-            return U_raw, 0
-        f = 1.0 - self.settings.boundary_fraction
-        hi = np.minimum(U_prev * f + (1.0 - f) * tm, tm * _INNER)
-        lo = np.maximum(U_prev * f - (1.0 - f) * tm, -tm * _INNER)
-        U = np.clip(U_raw, lo, hi)
-        return U, int(np.count_nonzero(U != U_raw))
+        return fraction_to_boundary(U_prev, U_raw, wg.theta_max, self.settings.boundary_fraction)
 
     def _workspace(self, n: int) -> tuple[GMRESWorkspace, GMRESWorkspace]:
         s = self.settings
@@ -304,15 +296,7 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
                           time.perf_counter() - t0, rn, stats)
 
     def _check(self, U: np.ndarray, Fb: np.ndarray, k: int) -> float:
-        rn = math.sqrt(float(Fb @ Fb))
-        if not math.isfinite(rn):
-            what = "the moves U" if not np.isfinite(U).all() else "the residual F"
-            raise SolverError(self.name, k, Status.NONFINITE, f"in {what}")
-        if rn > self.settings.residual_bound:
-            raise SolverError(self.name, k, Status.RESIDUAL_GROWTH,
-                              f"|F| = {rn:.3g} > residual_bound = "
-                              f"{self.settings.residual_bound:g}")
-        return rn
+        return guard_residual(self.name, k, U, Fb, self.settings.residual_bound)
 
     def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, t0: float, k: int,
                    err: SolverError) -> NashResult:
