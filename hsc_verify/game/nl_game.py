@@ -328,17 +328,14 @@ class NonlinearWeightedGame:
 
     def __init__(self, game: NonlinearGame, w_H: Weights, w_A: Weights) -> None:
         self.game, self.w_H, self.w_A = game, w_H, w_A
-        nc, blk = game.n_control, game.block
+        blk = game.block
         ws = (w_H, w_A)
         self.active = (w_H.q > 0, w_A.q > 0)
         self.eps = np.array([blk * w.w_theta / w.q if a else 0.0
                              for w, a in zip(ws, self.active, strict=True)])
         self._act = np.array(self.active, float)
-        lin = game.linear
-        self.Mdiag = np.concatenate([
-            (G * G).sum(axis=0) + e if a else np.ones(nc)
-            for G, e, a in zip((lin.G_H, lin.G_A), self.eps, self.active, strict=True)])
-        self.M = lin.weighted(w_H, w_A).M
+        self.M = game.linear.weighted(w_H, w_A).M
+        self.Mdiag = np.diag(self.M).copy()
         tm = game.theta_max
         self.theta_max = None if tm is None else float(tm)
 

@@ -29,7 +29,6 @@ agree to ``MIRROR_RTOL`` and that the symmetry holds on random parameters.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -174,14 +173,14 @@ def estimate_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = N
             t0 = time.perf_counter()
             run(setup, 0.5, 0.5, sol, "linear", certify=True, accept=paper_accept(solver))
             secs = min(secs, time.perf_counter() - t0)
-    if n_jobs == -1:
-        try:
-            workers = len(os.sched_getaffinity(0))
-        except AttributeError:  # not on Linux
-            workers = os.cpu_count() or 1
-    else:
-        workers = max(1, n_jobs)
-    return MapEstimate(map_run_count(len(modes), n, mirror), secs, workers)
+    return MapEstimate(map_run_count(len(modes), n, mirror), secs, worker_count(n_jobs))
+
+
+def worker_count(n_jobs: int) -> int:
+    """Workers of ``n_jobs``: -1 is every core this process may use (joblib's count)."""
+    import joblib
+
+    return joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
 
 
 def _plan(w_hr: np.ndarray, w_ar: np.ndarray, mirror: bool) -> list[tuple[int, list[int]]]:
@@ -352,7 +351,7 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
                                    return_as="generator_unordered")(calls)
         return
     if backend == "loky":
-        jobs = joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
+        jobs = worker_count(n_jobs)
         jobs = min(jobs, n_tasks)
         if jobs == 1:
             yield from execute(calls, "sequential", 1, None, None, n_tasks)
@@ -370,7 +369,7 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
             if scheduler:
                 client = Client(scheduler, set_as_default=False)
             else:
-                workers = joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
+                workers = worker_count(n_jobs)
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                        processes=True, dashboard_address=None)
                 own.append(cluster)

@@ -108,7 +108,6 @@ def test_preconditioners_give_the_same_step_and_the_linear_one_needs_fewer_itera
     s = nl_setup()
     wg = nl_weighted(0.2, 0.8)
     r = linear_run("neutral", 0.2, 0.8)
-    np.testing.assert_allclose(np.diag(wg.M), wg.Mdiag, rtol=1e-14)
     np.testing.assert_array_equal(wg.M, wg.M.T)  # a potential game: M is symmetric
     steps, iters = {}, {}
     for kind in ("linear", "jacobi", "none"):
