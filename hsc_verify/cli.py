@@ -1,10 +1,14 @@
 """The ``hsc-verify`` command line (interface.md).
 
-Every refusal (bad configuration, bad argument) is one line on stderr and
-exit status 2, before any computation; a solver failure is one line and exit
-status 3; ``crosscheck`` exits 1 when a check fails. A run that is not
-certified (some update's Nash gap or KKT residual above the stated tolerance)
-says so in one line on stderr, and ``simulate --strict`` then exits 4.
+Every refusal (bad configuration, bad argument, an output path that cannot be
+written) is one line on stderr and exit status 2, before any computation; a
+solver failure or an I/O error while writing is one line and exit status 3;
+``crosscheck`` exits 1 when a check fails. A run that is not certified (some
+update's Nash gap or KKT residual above the stated tolerance) says so in one
+line on stderr, and ``simulate --strict`` then exits 4. SIGINT (Ctrl-C, also
+when inherited as ignored), SIGTERM and SIGHUP stop a command the same way,
+with its clean-up, exit status 130, 143 and 129 (:mod:`hsc_verify.util.signals`).
+No error line is longer than :data:`MAX_ERROR_LINE` characters.
 """
 
 from __future__ import annotations
@@ -19,7 +23,23 @@ from typing import Any, NoReturn
 from .config import MAX_GRID, Config, ConfigError, load_config
 from .params import MODES
 
-__all__ = ["COMMANDS", "POLICIES", "main"]
+__all__ = ["COMMANDS", "MAX_ERROR_LINE", "OUTPUTS", "POLICIES", "main"]
+
+#: The longest error line the command prints, characters (a longer one is cut
+#: in the middle, saying how long it was).
+MAX_ERROR_LINE = 400
+
+#: Output options checked before any computation: command -> ((attribute,
+#: option, kind), ...), kind "dir" (created) or "file" (its directory created;
+#: never a device, FIFO, socket or directory).
+OUTPUTS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "simulate": (("plot", "--plot", "file"),),
+    "map": (("out", "--out", "file"),),
+    "benchmark": (("out", "--out", "file"),),
+    **{name: (("out", "--out", "dir"),) for name in (
+        "crosscheck", "reproduce", "stability", "passivity", "estimation", "conflicts",
+        "friction", "train", "evaluate")},
+}
 
 #: The policies of ``simulate --policy`` (:data:`hsc_verify.adapt.policies.POLICY_NAMES`,
 #: repeated here so that building the parser imports nothing heavy; a test
@@ -43,8 +63,18 @@ COMMANDS: dict[str, str] = {
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        _error_line(f"{self.prog}: error: {message}")
         raise SystemExit(2)
+
+
+def _error_line(text: str) -> None:
+    """Write one error line on stderr: newlines folded, at most MAX_ERROR_LINE characters."""
+    text = " ".join(str(text).split())
+    if len(text) > MAX_ERROR_LINE:
+        text = (f"{text[:MAX_ERROR_LINE - 120]} … [{len(text)} characters] … "
+                f"{text[-60:]}")
+    sys.stderr.write(text + "\n")
+    sys.stderr.flush()
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -55,14 +85,41 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
 
 
+def _shown(text: str) -> str:
+    return text if len(text) <= 60 else f"{text[:40]}… ({len(text)} characters)"
+
+
+def _parse_number(name: str, text: str, kind: type) -> Any:
+    """``kind(text)`` for ASCII text only (Python also reads '٣' or '０.５'; --set does not).
+
+    A refusal is one line: long values are shown cut; an integer of more
+    digits than Python converts (4300) is out of every range here.
+    """
+    what = "a number" if kind is float else "an integer"
+    if not text.isascii():
+        raise argparse.ArgumentTypeError(f"{name} = {_shown(repr(text))}: must be {what} "
+                                         "in ASCII digits")
+    if kind is int and len(text.strip()) > 30 and text.strip().lstrip("+-").isdigit():
+        raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: an integer of "
+                                         f"{len(text.strip().lstrip('+-'))} digits is out of range")
+    try:
+        return kind(text)
+    except (ValueError, OverflowError):
+        raise argparse.ArgumentTypeError(f"{name} = {_shown(repr(text))}: must be {what}") from None
+
+
+def _integer(name: str):
+    def parse(text: str) -> int:
+        return _parse_number(name, text, int)
+
+    return parse
+
+
 def _unit_interval(name: str):
     def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a number") from None
+        v = _parse_number(name, text, float)
         if not (0.0 <= v <= 1.0):
-            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [0, 1]")
+            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [0, 1]")
         return v
 
     return parse
@@ -70,12 +127,9 @@ def _unit_interval(name: str):
 
 def _positive_int(name: str):
     def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        v = _parse_number(name, text, int)
         if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} = {text}: must be >= 1")
+            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must be >= 1")
         return v
 
     return parse
@@ -83,12 +137,9 @@ def _positive_int(name: str):
 
 def _int_range(name: str, lo: int, hi: int):
     def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        v = _parse_number(name, text, int)
         if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [{lo}, {hi}]")
+            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [{lo}, {hi}]")
         return v
 
     return parse
@@ -96,12 +147,9 @@ def _int_range(name: str, lo: int, hi: int):
 
 def _nonneg_int(name: str):
     def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer") from None
+        v = _parse_number(name, text, int)
         if not 0 <= v < 2**32:
-            raise argparse.ArgumentTypeError(f"{name} = {text}: must lie in [0, 2^32)")
+            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [0, 2^32)")
         return v
 
     return parse
@@ -148,7 +196,7 @@ def build_parser() -> argparse.ArgumentParser:
     mp.add_argument("--out", required=True, metavar="FILE.nc")
     mp.add_argument("--backend", choices=("loky", "dask", "sequential"), default="loky")
     mp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    mp.add_argument("--jobs", type=int, default=-1, help="workers (-1: all cores)")
+    mp.add_argument("--jobs", type=_integer("--jobs"), default=-1, help="workers (-1: all cores)")
     mp.add_argument("--no-mirror", action="store_true",
                     help="run every grid point instead of using the mirror symmetry y -> -y")
     mp.add_argument("--values", action="store_true",
@@ -175,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     es.add_argument("--calibration-runs", type=_positive_int("--calibration-runs"),
                     default=None, help="infer-policy runs per mode (default 30)")
     es.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
-    es.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
+    es.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
 
     cf = sub.add_parser("conflicts", help="conflict study: perception, timing and road "
                         "disturbances x modes x policies (NetCDF, figures, report)")
@@ -192,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="DDPG checkpoint (default: models/ddpg_default)")
     cf.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
     cf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    cf.add_argument("--jobs", "--n-jobs", dest="jobs", type=int, default=None,
+    cf.add_argument("--jobs", "--n-jobs", dest="jobs", type=_integer("--jobs"), default=None,
                     help="workers (-1: all cores)")
 
     fr = sub.add_parser("friction", help="friction study: mu x speed x mode, linear vs "
@@ -213,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "update (default 10)")
     fr.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
     fr.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    fr.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
+    fr.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
 
     tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
                         "(resumes when DIR holds a training)")
@@ -237,7 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--no-paper", action="store_true", help="skip the paper's Figs 9/10 part")
     ev.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
     ev.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    ev.add_argument("--jobs", type=int, default=None, help="workers (-1: all cores)")
+    ev.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
 
     ex = sub.add_parser("explore", help="a local web page to click through convention maps "
                         "and runs (GET /api/simulate returns the JSON of simulate --json)")
@@ -248,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--port", type=_int_range("--port", 0, 65535), default=8765,
                     help="TCP port (0: pick a free one; the URL is printed)")
     ex.add_argument("--no-browser", action="store_true", help="do not open a browser")
-    ex.add_argument("--jobs", type=int, default=-1,
+    ex.add_argument("--jobs", type=_integer("--jobs"), default=-1,
                     help="worker processes (-1: all cores; 0: in the server's process)")
 
     b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
@@ -330,43 +378,85 @@ def _bar():
     return progress
 
 
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Every output path of the command, checked (and its directory made) before any work."""
+    from .util.outpaths import check_output_dir, check_output_file
+
+    for attr, option, kind in OUTPUTS.get(args.command, ()):
+        path = getattr(args, attr, None)
+        if path is None:
+            continue
+        (check_output_dir if kind == "dir" else check_output_file)(path, option)
+
+
+def _safe_streams() -> None:
+    """Never fail on a character the terminal's encoding lacks (PYTHONIOENCODING=ascii)."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
+            try:
+                reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):  # pragma: no cover - a closed or odd stream
+                pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from .util.outpaths import OutputPathError, describe_os_error
+    from .util.signals import exit_status, handle_stop_signals
+
+    _safe_streams()
+    handle_stop_signals()  # before parsing: a stop during the imports is clean too
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt as exc:
+        return exit_status(exc)
     from .util.blas import set_blas_threads
 
     # every product here is small (40 x 40): BLAS threads only add synchronisation
     set_blas_threads(1)
     try:
         cfg = _load(args)
-        if args.command == "simulate":
-            return _simulate(args, cfg)
-        if args.command == "train":
-            return _train(args, cfg)
-        if args.command == "crosscheck":
-            from .reports.crosscheck import run_crosscheck
-
-            return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
-        if args.command == "benchmark":
-            from .reports.benchmark import run_benchmark
-
-            return run_benchmark(cfg, repeat=args.repeat, out=args.out)
-        # the rest: the report module's command, imported on demand
-        module, func = COMMANDS[args.command].split(":")
-        command = getattr(importlib.import_module(f".{module}", __package__), func)
-        return command(cfg, args)
-    except ConfigError as exc:
-        sys.stderr.write(f"hsc-verify: error: {exc}\n")
+        _check_outputs(args)
+        return _dispatch(args, cfg)
+    except (ConfigError, OutputPathError) as exc:
+        _error_line(f"hsc-verify: error: {exc}")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("hsc-verify: interrupted\n")
-        return 130
+    except KeyboardInterrupt as exc:
+        _error_line("hsc-verify: interrupted" if exit_status(exc) == 130 else
+                    f"hsc-verify: stopped by {exc}")
+        return exit_status(exc)
+    except OSError as exc:  # writing an output failed at run time: full disk, I/O error
+        _error_line(f"hsc-verify: error: {describe_os_error(exc)}")
+        return 3
+    except MemoryError:
+        _error_line("hsc-verify: error: out of memory")
+        return 3
     except Exception as exc:  # solver failures and the like: one line, no traceback
         from .solvers.status import SolverError
 
         if isinstance(exc, SolverError):
-            sys.stderr.write(f"hsc-verify: error: {exc}\n")
+            _error_line(f"hsc-verify: error: {exc}")
             return 3
         raise
+
+
+def _dispatch(args: argparse.Namespace, cfg: Config) -> int:
+    if args.command == "simulate":
+        return _simulate(args, cfg)
+    if args.command == "train":
+        return _train(args, cfg)
+    if args.command == "crosscheck":
+        from .reports.crosscheck import run_crosscheck
+
+        return run_crosscheck(cfg, args.out, fast=args.fast, quiet=args.quiet)
+    if args.command == "benchmark":
+        from .reports.benchmark import run_benchmark
+
+        return run_benchmark(cfg, repeat=args.repeat, out=args.out)
+    # the rest: the report module's command, imported on demand
+    module, func = COMMANDS[args.command].split(":")
+    command = getattr(importlib.import_module(f".{module}", __package__), func)
+    return command(cfg, args)
 
 
 if __name__ == "__main__":

@@ -55,12 +55,24 @@ def _rebuild_config_error(cls: type[ConfigError], key: str, value: Any, rule: st
     return err
 
 
+#: The longest value an error message shows, characters; a longer one is cut
+#: and its length given (a 100,000-character value is not echoed whole).
+MAX_SHOWN = 80
+
+
 def _show(value: Any) -> str:
-    if isinstance(value, str):
-        return repr(value)
     if isinstance(value, bool):
         return "true" if value else "false"
-    return str(value)
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        try:
+            text = str(value)
+        except ValueError:  # beyond Python's int-to-str digit limit
+            return f"an integer of about {value.bit_length() * 0.30103:.0f} digits"
+    else:
+        text = repr(value) if isinstance(value, str) else str(value)
+    if len(text) > MAX_SHOWN:
+        return f"{text[:MAX_SHOWN - 20]}… ({len(text)} characters)"
+    return text
 
 
 # ---------------------------------------------------------------- rules
@@ -353,6 +365,9 @@ def models_dir() -> Path:
     """
     env = os.environ.get("HSC_VERIFY_MODELS")
     if env:
+        if not Path(env).is_dir():
+            raise ConfigError("HSC_VERIFY_MODELS", env, "is not a directory (it must hold "
+                              "default.toml and the presets; unset it for the package's models/)")
         return Path(env)
     return Path(__file__).resolve().parent.parent / "models"
 
@@ -368,20 +383,57 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _read_toml(path: Path) -> dict[str, Any]:
+#: The largest configuration file read, bytes (the defaults file is about
+#: 10 kB): a larger one is refused before it is read, so that ``--config
+#: /dev/zero`` or a huge file cannot exhaust memory.
+MAX_CONFIG_BYTES = 1 << 20
+
+_BOM = b"\xef\xbb\xbf"
+
+
+def _read_toml(path: Path, key: str = "--config") -> dict[str, Any]:
+    import stat
+
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise ConfigError(key, str(path), "file not found") from None
+    except OSError as exc:
+        raise ConfigError(key, str(path), f"cannot be read ({exc.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(key, str(path), "is a directory, not a TOML file")
+    if not stat.S_ISREG(st.st_mode):  # a FIFO would block, a device never end
+        kind = next((name for test, name in ((stat.S_ISFIFO, "a FIFO"),
+                                             (stat.S_ISCHR, "a character device"),
+                                             (stat.S_ISBLK, "a block device"),
+                                             (stat.S_ISSOCK, "a socket"))
+                     if test(st.st_mode)), "not a regular file")
+        raise ConfigError(key, str(path), f"is {kind}, not a TOML file (only regular files "
+                          "are read)")
+    if st.st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(key, str(path), f"is {st.st_size} bytes, above the limit of "
+                          f"{MAX_CONFIG_BYTES} bytes for a configuration file")
     try:
         with open(path, "rb") as fh:
-            return _flatten(tomllib.load(fh))
-    except FileNotFoundError:
-        raise ConfigError("--config", str(path), "file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError("--config", str(path), f"not valid TOML ({exc})") from None
-    except IsADirectoryError:
-        raise ConfigError("--config", str(path), "is a directory, not a TOML file") from None
-    except UnicodeDecodeError:
-        raise ConfigError("--config", str(path), "not UTF-8 text (TOML must be UTF-8)") from None
+            data = fh.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
-        raise ConfigError("--config", str(path), f"cannot be read ({exc.strerror})") from None
+        raise ConfigError(key, str(path), f"cannot be read ({exc.strerror})") from None
+    if len(data) > MAX_CONFIG_BYTES:  # it grew while being read
+        raise ConfigError(key, str(path), f"is above the limit of {MAX_CONFIG_BYTES} bytes "
+                          "for a configuration file")
+    if data.startswith(_BOM):
+        raise ConfigError(key, str(path), "starts with a UTF-8 byte-order mark (BOM), which "
+                          "TOML does not allow: save it as UTF-8 without BOM")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(key, str(path), "not UTF-8 text (TOML must be UTF-8)") from None
+    try:
+        return _flatten(tomllib.loads(text))
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(key, str(path), f"not valid TOML ({exc})") from None
+    except ValueError as exc:  # e.g. an integer beyond Python's digit limit
+        raise ConfigError(key, str(path), f"not readable as TOML ({str(exc)[:120]})") from None
 
 
 def parse_set(item: str) -> tuple[str, Any]:
@@ -402,6 +454,8 @@ def parse_set(item: str) -> tuple[str, Any]:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         value = text
+    except ValueError:  # an integer of more digits than Python converts (4300)
+        raise ConfigError(key, text, "is not a number in range (too many digits)") from None
     return key, value
 
 
@@ -489,6 +543,12 @@ def run_memory_bytes(v: Mapping[str, Any]) -> tuple[int, str]:
     return 8 * sum(parts.values()), key
 
 
+#: The impedance-ratio keys, and the physical ranges of the impedances they
+#: derive (those of ``human.k`` and ``human.b``, which the automation's obey too).
+MODE_KEYS = ("modes.assistive", "modes.neutral", "modes.active_safety")
+_IMPEDANCE_RANGE = {"k": (1e-6, 1e6), "b": (0.0, 1e6)}
+
+
 def _ratio_is_integer(a: float, b: float) -> bool:
     r = a / b
     return round(r) >= 1 and abs(r - round(r)) <= 1e-9 * max(1.0, r)
@@ -511,6 +571,14 @@ def _cross_checks(v: dict[str, Any]) -> None:
                           f" ({n_steps:.4g} plant steps of mpc.sim_dt = {v['mpc.sim_dt']:g} s,"
                           f" N_p = {v['mpc.n_predict']}), above the"
                           f" {RUN_MEMORY_BUDGET / 2**30:g} GiB budget of one run")
+    for mode in MODE_KEYS:  # the derived automation impedance, named by the key that set it
+        for part, unit in (("k", "N m/rad"), ("b", "N m s/rad")):
+            z = v[f"human.{part}"] * v[mode]
+            lo, hi = _IMPEDANCE_RANGE[part]
+            if not lo <= z <= hi:
+                raise ConfigError(mode, v[mode], f"gives the automation an impedance "
+                                  f"{part}_A = rho human.{part} = {z:g} {unit}, outside its "
+                                  f"physical range [{lo:g}, {hi:g}]")
     if v["scenario.ramp_up"][1] > v["scenario.ramp_down"][0]:
         raise ConfigError("scenario.ramp_down", list(v["scenario.ramp_down"]),
                           "must start at or after the end of scenario.ramp_up")

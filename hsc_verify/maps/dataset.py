@@ -182,12 +182,35 @@ def write_netcdf(ds: xr.Dataset, path: str | os.PathLike[str], engine: str | Non
 
     An interrupt or error leaves any previous file at ``path`` untouched and no
     temporary file behind. ``engine`` defaults to ``h5netcdf`` (else ``netcdf4``).
+
+    Raises
+    ------
+    OSError
+        The write failed; the HDF5 libraries' opaque ``RuntimeError`` ("NetCDF:
+        HDF error") is turned into an :class:`OSError` naming the file, with
+        ENOSPC when the file system has no space left.
     """
     if engine is None:
         engine = _default_engine()
     with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine=engine)
+        try:
+            ds.to_netcdf(tmp, engine=engine)
+        except RuntimeError as exc:
+            raise _write_error(Path(path), exc) from exc
     return Path(path)
+
+
+def _write_error(path: Path, exc: BaseException) -> OSError:
+    import errno
+
+    try:
+        st = os.statvfs(path.parent)
+        full = st.f_bavail * st.f_frsize < 1 << 20
+    except OSError:
+        full = False
+    if full:
+        return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    return OSError(errno.EIO, f"NetCDF write failed ({str(exc)[:100]})", str(path))
 
 
 def _default_engine() -> str:

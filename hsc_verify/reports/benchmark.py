@@ -20,7 +20,6 @@ import json
 import platform
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,7 @@ from ..solvers import (
 )
 from ..solvers.clarabel_qp import ClarabelStats
 from ..solvers.ibr import IBRSettings
+from ..util.atomic import atomic_write_text
 
 __all__ = ["run_benchmark"]
 
@@ -208,6 +208,5 @@ def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
     text = json.dumps(res, indent=1)
     sys.stdout.write(text + "\n")
     if out:
-        Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(text)
+        atomic_write_text(out, text + "\n")
     return 0

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..estimate.state import AUG_STATES
+from ..util.atomic import atomic_savefig
 
 __all__ = ["fig_belief", "fig_consistency", "fig_traces"]
 
@@ -77,7 +78,7 @@ def fig_traces(out: Path, traces: dict[str, dict[str, Any]]) -> str:
                 ax.legend(fontsize=7, loc="upper left", ncol=3)
         axs[-1, j].set_xlabel("t [s]")
     name = "estimation_traces.png"
-    fig.savefig(out / name, dpi=110)
+    atomic_savefig(fig, out / name, dpi=110)
     plt.close(fig)
     return name
 
@@ -137,7 +138,7 @@ def fig_belief(out: Path, beliefs: dict[str, dict[str, Any]], clip: float = 20.0
         cb = fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.8)
         cb.set_label("log p(h) − max log p [nats] (per decision)")
     name = "estimation_belief.png"
-    fig.savefig(out / name, dpi=110)
+    atomic_savefig(fig, out / name, dpi=110)
     plt.close(fig)
     return name
 
@@ -172,6 +173,6 @@ def fig_consistency(out: Path, summary: dict[str, dict[str, Any]]) -> str:
             ax.legend(fontsize=7, loc="upper center", ncol=2, framealpha=0.8)
             ax.grid(alpha=0.3)
     name = "estimation_consistency.png"
-    fig.savefig(out / name, dpi=110)
+    atomic_savefig(fig, out / name, dpi=110)
     plt.close(fig)
     return name

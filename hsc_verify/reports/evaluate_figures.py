@@ -29,6 +29,7 @@ from matplotlib.patches import Rectangle
 from ..config import Config
 from ..params import MODES
 from ..sim import Setup
+from ..util.atomic import atomic_savefig
 from .evaluate_tables import column_key
 
 __all__ = ["make_figures", "plot_heatmap", "plot_traces"]
@@ -145,7 +146,7 @@ def plot_heatmap(part: Mapping[str, Any], path: Path, title: str, noise: bool) -
     cb.set_label("ratio to the clairvoyant reference (log scale)")
     ax.set_title(title + "\nhatched: collision" + (" (k/n: seeds that collide)" if noise
                                                     else ""), fontsize=9, pad=18)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -229,7 +230,7 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
                loc="outside lower center", ncol=3 if len(modes) > 1 else 1, fontsize=8.5)
     fig.suptitle("Automation weight $w_{AR}$ at the decisions (every 0.4 s), noise off unless "
                  f"stated\nthe clairvoyant is the {clairvoyant_label}", fontsize=10)
-    fig.savefig(path, dpi=100)
+    atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
     return path
 
@@ -289,7 +290,7 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
     axs[3].set_title("competitive cost of each update's equilibrium")
     fig.suptitle("Fig. 9 case: neutral mode, human $w_{HR}$ = 0.2, automation starting at "
                  "$w_{AR}$ = 0.8")
-    fig.savefig(out / "fig9_neutral.png", dpi=100)
+    atomic_savefig(fig, out / "fig9_neutral.png", dpi=100)
     plt.close(fig)
     figs["fig9"] = "fig9_neutral.png"
     for group, fname, title in (
@@ -305,7 +306,7 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
             axs[i, 1].set_title(f"{mode}: τ_T")
             axs[i, 2].set_title(f"{mode}: $w_{{AR}}$")
         fig.suptitle(title)
-        fig.savefig(out / fname, dpi=90)
+        atomic_savefig(fig, out / fname, dpi=90)
         plt.close(fig)
         figs[group] = fname
     figs["held_out"] = _held_out_figure(rows, out)
@@ -337,6 +338,6 @@ def _held_out_figure(rows: Sequence[Mapping[str, Any]], out: Path) -> str:
         ax.legend(fontsize=8)
     axs[0].set_title("Held-out humans (outside the training support), automation starting at "
                      "1 - $w_{HR}$; red × = collision")
-    fig.savefig(out / "held_out.png", dpi=90)
+    atomic_savefig(fig, out / "held_out.png", dpi=90)
     plt.close(fig)
     return "held_out.png"

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..util.atomic import atomic_savefig
+
 if TYPE_CHECKING:
     from ..analysis.passivity import PassivityResult
 
@@ -59,7 +61,7 @@ def fig_sweeps(out: Path, results: dict[tuple[str, str, str], PassivityResult]) 
             ax.set_title(f"{port} port{' (+ motor_added, dashed)' if port == 'motor' else ''}, "
                          f"road torque {rt}", fontsize=10)
             ax.legend(fontsize=7, loc="upper right")
-    fig.savefig(out / "passivity_sweeps.png", dpi=110)
+    atomic_savefig(fig, out / "passivity_sweeps.png", dpi=110)
     plt.close(fig)
     return "passivity_sweeps.png"
 
@@ -86,7 +88,7 @@ def fig_ratio(out: Path, data: dict[str, Any]) -> str:
     ax.set_ylabel("IFP index ν [rad/s per N·m]")
     ax.set_title("hand port: input-feedforward passivity index vs ρ_z (ν = 0: passive)")
     ax.legend(fontsize=8)
-    fig.savefig(out / "passivity_vs_ratio.png", dpi=110)
+    atomic_savefig(fig, out / "passivity_vs_ratio.png", dpi=110)
     plt.close(fig)
     return "passivity_vs_ratio.png"
 
@@ -112,6 +114,6 @@ def fig_energy(out: Path, runs: list[dict[str, Any]]) -> str:
         ax.set_ylabel("energy [mJ]")
         ax.set_title("\n".join(textwrap.wrap(r["title"], 70)), fontsize=9)
         ax.legend(fontsize=7, loc="best")
-    fig.savefig(out / "passivity_energy.png", dpi=110)
+    atomic_savefig(fig, out / "passivity_energy.png", dpi=110)
     plt.close(fig)
     return "passivity_energy.png"

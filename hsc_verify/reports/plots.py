@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.patches import Rectangle
 
 from ..scenario.obstacle import paths
+from ..util.atomic import atomic_savefig
 
 if TYPE_CHECKING:
     from ..adapt.ddpg import DDPGSettings
@@ -78,7 +79,7 @@ def plot_runs(setup: Setup, runs: Sequence[tuple[str, RunResult]], path: str | P
         fig.suptitle(title)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -149,6 +150,6 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path

@@ -15,6 +15,7 @@ import numpy as np
 from ..analysis.stability import DecayRun
 from ..analysis.verdicts import StabilityVerdict
 from ..params import MODES
+from ..util.atomic import atomic_savefig
 
 __all__ = ["envelope", "fig_decay", "fig_poles", "fig_speed_ratio", "fig_weight_maps"]
 
@@ -64,7 +65,7 @@ def fig_weight_maps(out: Path, grids: dict[str, Any]) -> str:
     fig.colorbar(im, ax=axs, shrink=0.8, label="spectral radius ρ(A_cl) per update (dt = 0.02 s)")
     fig.suptitle("Unbounded Nash closed loop: spectral radius over the weights "
                  "(top: convention grid, flat; bottom: effort weights)")
-    fig.savefig(out / "stability_weight_maps.png", dpi=110)
+    atomic_savefig(fig, out / "stability_weight_maps.png", dpi=110)
     plt.close(fig)
     return "stability_weight_maps.png"
 
@@ -100,7 +101,7 @@ def fig_speed_ratio(out: Path, sw: dict[str, Any]) -> str:
     ax.set_ylabel("spectral radius per update")
     ax.set_title("cuts at fixed speed (1 = stability limit)")
     ax.legend(fontsize=7, ncol=2)
-    fig.savefig(out / "stability_speed_ratio.png", dpi=110)
+    atomic_savefig(fig, out / "stability_speed_ratio.png", dpi=110)
     plt.close(fig)
     return "stability_speed_ratio.png"
 
@@ -147,7 +148,7 @@ def fig_decay(out: Path, runs: list[dict[str, Any]]) -> str:
     axs[1].set_title("unstable (paper_literal, dt = 2 ms): |x_k| (solid), c·ρ^k (dashed)",
                      fontsize=10)
     axs[1].legend(fontsize=7, loc="upper left")
-    fig.savefig(out / "stability_decay.png", dpi=110)
+    atomic_savefig(fig, out / "stability_decay.png", dpi=110)
     plt.close(fig)
     return "stability_decay.png"
 
@@ -188,6 +189,6 @@ def fig_poles(out: Path, ratios: np.ndarray, poles: dict[str, np.ndarray]) -> st
             ax.axvline(rr, color="0.6", ls=":", lw=0.8)
         ax.axhline(0, color="k", lw=0.6)
     fig.colorbar(sc, ax=axs[:, :2], shrink=0.6, label="log10 ρ_z (k_A/k_H)")
-    fig.savefig(out / "stability_plant_poles.png", dpi=110)
+    atomic_savefig(fig, out / "stability_plant_poles.png", dpi=110)
     plt.close(fig)
     return "stability_plant_poles.png"

@@ -1,7 +1,9 @@
 """Atomic file output: write to a temporary file in the target's directory, then rename.
 
 An interrupt or error at any point leaves the previous file (if any) untouched
-and no temporary file behind; readers never see a half-written file. The
+and no temporary file behind; readers never see a half-written file. A target
+that exists and is not a regular file (a device such as ``/dev/full``, a FIFO,
+a socket, a directory) is never replaced: :class:`~hsc_verify.util.outpaths.OutputPathError`. The
 result gets the permissions a plain ``open(path, "w")`` would give (``0o666``
 less the umask), not the ``0o600`` of :func:`tempfile.mkstemp`.
 """
@@ -13,8 +15,11 @@ import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
-__all__ = ["atomic_path", "atomic_write_text"]
+from .outpaths import OutputPathError, non_regular_kind
+
+__all__ = ["atomic_path", "atomic_savefig", "atomic_write_text"]
 
 
 def _umask() -> int:
@@ -33,12 +38,20 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         The file to produce; its directory is created if needed.
     """
     path = Path(path)
+    kind = non_regular_kind(path)
+    if kind is not None:
+        raise OutputPathError("output", path, f"is {kind}, not a regular file "
+                              "(an output is never written over one)")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
     try:
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
+        kind = non_regular_kind(path)  # it may have appeared while the file was written
+        if kind is not None:
+            raise OutputPathError("output", path, f"is {kind}, not a regular file "
+                                  "(an output is never written over one)")
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -49,4 +62,16 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically; return the path."""
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def atomic_savefig(fig: Any, path: str | os.PathLike[str], **kwargs: Any) -> Path:
+    """``fig.savefig`` (a matplotlib figure) to ``path`` atomically; return the path.
+
+    The format is the path's suffix (PNG without one); ``kwargs`` go to
+    ``savefig`` (e.g. ``dpi``). The figure is not closed.
+    """
+    kwargs.setdefault("format", Path(path).suffix.lstrip(".").lower() or "png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **kwargs)
     return Path(path)

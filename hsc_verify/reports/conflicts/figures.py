@@ -25,6 +25,7 @@ from matplotlib.patches import Patch, Rectangle
 from ...config import Config
 from ...scenario.obstacle import Scenario, path_shape
 from ...scenario.perception import Perception
+from ...util.atomic import atomic_savefig
 from .study import Form, form_by_name
 
 if TYPE_CHECKING:
@@ -102,7 +103,7 @@ def plot_form_grid(ds: xr.Dataset, form: str, path: Path) -> Path:
     fig.suptitle(f"{d['title'].values}, {d['agent'].values}: ∫|τ_T| dt per severity and mode\n"
                  f"key {d['key'].values}; human w_HR = automation w_AR0 = "
                  f"{ds.attrs['w_HR']:g}", fontsize=10)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -188,7 +189,7 @@ def plot_worst_case(ds: xr.Dataset, cfg: Config, form: str, path: Path) -> Path:
     fig.suptitle(f"{d['title'].values}: worst case of the study — severity "
                  f"{d['severity_label'].sel(severity=i).values}, {mode} mode, {pol} policy",
                  fontsize=10)
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 

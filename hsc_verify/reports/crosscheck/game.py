@@ -19,6 +19,7 @@ from ...sim import run as closed_run
 from ...solvers import ACCEPT_ITERATION_LIMIT, SolverError, make_solver
 from ...solvers.clarabel_qp import solve_box_qp_clarabel
 from ...solvers.exact import ExactSolver
+from ...util.atomic import atomic_savefig
 from .._report import Check, Section
 
 __all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
@@ -222,7 +223,7 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
     ax.set_title("IBR distance to the exact equilibrium")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    fig.savefig(out / "ibr_convergence.png", dpi=110)
+    atomic_savefig(fig, out / "ibr_convergence.png", dpi=110)
     plt.close(fig)
     sec.figures.append(("ibr_convergence.png", "IBR distance to the exact equilibrium per sweep"))
     sec.tables.append("\n".join(rows))
@@ -283,7 +284,7 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.savefig(out / "cgmres_per_update.png", dpi=110)
+    atomic_savefig(fig, out / "cgmres_per_update.png", dpi=110)
     plt.close(fig)
     sec.figures.append(("cgmres_per_update.png", "C/GMRES residual and distance to the exact "
                         "equilibrium per update"))

@@ -22,6 +22,7 @@ from ...plant import nonlinear as nl
 from ...plant.discrete import zoh
 from ...plant.linear import IY, NU, OUTPUTS, LinearPlant, linear_plant
 from ...sim.steppers import NonlinearStepper
+from ...util.atomic import atomic_savefig
 from .._report import Check, Section
 
 __all__ = ["run"]
@@ -50,7 +51,7 @@ def _rowrel(ref: np.ndarray, other: np.ndarray) -> float:
 def _save(fig: Any, out_dir: Path, name: str) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(out_dir / name, dpi=110)
+    atomic_savefig(fig, out_dir / name, dpi=110)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

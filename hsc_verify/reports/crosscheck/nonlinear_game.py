@@ -32,6 +32,7 @@ from ...analysis.nl_game import (
 )
 from ...config import Config
 from ...params import MODES
+from ...util.atomic import atomic_savefig
 from .._report import Check, Section
 
 __all__ = ["CLEARANCE_TOL", "ORDER_TOL", "PREDICTION_TOL", "run"]
@@ -52,7 +53,7 @@ def _save(fig: Any, out: Path, name: str) -> str:
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    fig.savefig(out / name, dpi=110)
+    atomic_savefig(fig, out / name, dpi=110)
     plt.close(fig)
     return name
 

@@ -24,6 +24,7 @@ from matplotlib.patches import Rectangle
 
 from ...config import Config
 from ...scenario.obstacle import Scenario
+from ...util.atomic import atomic_savefig
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -77,7 +78,7 @@ def plot_outcomes(ds: xr.Dataset, path: Path, beta_max: float) -> Path:
     fig.suptitle("Friction study: linear (dashed) vs nonlinear (solid) prediction, "
                  "nonlinear plant, agents in agreement")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
@@ -110,7 +111,7 @@ def plot_paths(ds: xr.Dataset, cfg: Config, path: Path) -> Path:
         ax.set_ylabel("y [m]")
     axs[0, 0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return path
 
