@@ -326,6 +326,14 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
 
         plot_run(setup, r, args.plot, title=f"{args.mode}, w_HR={out['w_hr']:g}, "
                  f"w_AR={out['w_ar']:g}, {args.solver}, {args.plant} plant")
+    if out.get("passed_obstacle") is False:  # honest metrics: unknown, not "no collision"
+        sc = setup.scenario
+        half = 0.5 * (sc.obstacle_length + sc.ego_length)
+        _error_line(f"hsc-verify: warning: the vehicle does not pass the whole obstacle in this "
+                    f"run (X from {r.X[0]:.4g} to {r.X[-1]:.4g} m; obstacle alongside for X in "
+                    f"[{sc.obstacle_x - half:.4g}, {sc.obstacle_x + half:.4g}] m): "
+                    f"y_at_obstacle is null and collision is "
+                    f"{'true (seen)' if out.get('collision') else 'null (unknown)'}")
     uncertified = out.get("certified") is False
     if uncertified:  # certified or say so: one line naming the worst update
         tol = out["certify_tolerance"]

@@ -29,6 +29,7 @@ agree to ``MIRROR_RTOL`` and that the symmetry holds on random parameters.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -343,9 +344,19 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
     ------
     object
         Each call's return value, in completion order.
+
+    Notes
+    -----
+    Each task run in a worker process of this process (loky, a local Dask
+    cluster) first arms :func:`hsc_verify.util.orphans.die_with_parent`, so
+    that the workers end with this process even when it is SIGKILLed (no
+    clean-up runs then); workers of a remote scheduler are not its children
+    and are left alone.
     """
     import joblib
 
+    if backend != "sequential":
+        calls = _guarded_calls(calls)
     if backend == "sequential":
         yield from joblib.Parallel(n_jobs=1, backend="sequential",
                                    return_as="generator_unordered")(calls)
@@ -380,6 +391,23 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
     finally:
         for obj in own:
             obj.close()
+
+
+def _guarded_calls(calls: Iterable[Any]) -> Iterator[Any]:
+    import joblib
+
+    parent = os.getpid()
+    for func, args, kwargs in calls:
+        yield joblib.delayed(_guarded)(parent, func, args, kwargs)
+
+
+def _guarded(parent: int, func: Any, args: tuple, kwargs: dict[str, Any]) -> Any:
+    """Run one task in a worker that ends when ``parent`` does (if it is our parent)."""
+    if os.getppid() == parent:
+        from ..util.orphans import die_with_parent
+
+        die_with_parent(parent)
+    return func(*args, **kwargs)
 
 
 #: The former private name, kept for the modules that import it.

@@ -64,21 +64,33 @@ def preferred_path(sc: Scenario, X: np.ndarray | float, w_R: float, w_L: float) 
     return (w_L - w_R) / q * sc.offset * path_shape(sc, X)
 
 
-def clearance_metrics(sc: Scenario, X: np.ndarray, y: np.ndarray) -> dict[str, float | bool]:
+def clearance_metrics(sc: Scenario, X: np.ndarray, y: np.ndarray) -> dict[str, float | bool | None]:
     """Collision, clearance and y at the obstacle from sampled X, y (m).
 
     A collision is a sample with |X - x_obs| <= (L_obs + L_ego)/2 and
     |y| < (W_obs + W_ego)/2; clearance is min |y| - (W_obs + W_ego)/2 over the
     samples alongside the obstacle (``inf`` if none is).
+
+    A run whose samples do not cover the whole obstacle (it starts alongside or
+    beyond it, or ends before its far end: a short ``scenario.duration``, an
+    obstacle beyond the road) cannot say whether the vehicle would have
+    collided: ``passed_obstacle`` is False, ``y_at_obstacle`` is None, and
+    ``collision`` is None unless a collision was already seen (True). The
+    command line says so in one stderr line.
     """
     half_len = 0.5 * (sc.obstacle_length + sc.ego_length)
     half_w = 0.5 * (sc.obstacle_width + sc.ego_width)
     along = np.abs(X - sc.obstacle_x) <= half_len
+    passed = bool(X.size and X[0] < sc.obstacle_x - half_len and X[-1] > sc.obstacle_x + half_len)
     i = int(np.argmin(np.abs(X - sc.obstacle_x)))
+    collision: bool | None
     if np.any(along):
         ay = np.abs(y[along])
         clearance = float(np.min(ay) - half_w)
         collision = bool(np.any(ay < half_w))
     else:
         clearance, collision = float("inf"), False
-    return {"y_at_obstacle": float(y[i]), "min_clearance": clearance, "collision": collision}
+    if not passed and not collision:
+        collision = None
+    return {"y_at_obstacle": float(y[i]) if passed else None, "min_clearance": clearance,
+            "collision": collision, "passed_obstacle": passed}

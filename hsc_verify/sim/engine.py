@@ -229,6 +229,9 @@ class SteppedRun:
         """
         s = self.setup
         self.w_H = w_hr if isinstance(w_hr, Weights) else s.human(float(w_hr))
+        self.solver.claim()  # one run per solver object at a time (solvers/claim.py)
+        if self._solver_A is not None:
+            self._solver_A.claim()
         self.solver.reset()
         M, N, nc, Np = self.n_updates, self.n_steps, s.mpc.n_control, s.mpc.n_predict
         self.k = 0
@@ -274,6 +277,16 @@ class SteppedRun:
             self.w_HR_belief = PRIOR_W_HR if self.belief else None
             if self.observer is not None:
                 self.observer.reset(self.x.copy(), N)
+
+    def release(self) -> None:
+        """Release the run's solver(s) for a run in another thread (solvers/claim.py).
+
+        :func:`run` releases them at its end; a stepped run that reaches its end
+        does too, in :meth:`advance`.
+        """
+        self.solver.release()
+        if self._solver_A is not None:
+            self._solver_A.release()
 
     @property
     def done(self) -> bool:
@@ -355,10 +368,14 @@ class SteppedRun:
         j0 = k0 // spu
         j1 = min(self.n_updates, (k0 + n_steps) // spu)
         if self._nl is not None:
-            return self._nl.advance(self, j0, j1, progress)
-        if self.dual:
-            return self._advance_dual(j0, j1, progress)
-        return self._advance_single(j0, j1, progress)
+            win = self._nl.advance(self, j0, j1, progress)
+        elif self.dual:
+            win = self._advance_dual(j0, j1, progress)
+        else:
+            win = self._advance_single(j0, j1, progress)
+        if self.done:
+            self.release()
+        return win
 
     def _advance_single(self, j0: int, j1: int,
                         progress: Callable[[int, int], None] | None) -> Window:
@@ -644,22 +661,25 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
     """
     sr = SteppedRun(setup, solver, plant, weighted=setup.weighted, accept=accept,
                     observer=observer, automation_game=automation_game)
-    sr.reset(w_hr, w_ar, x0)
-    decisions: list[tuple[int, Decision]] = []
-    if policy is None:
-        sr.advance(sr.n_steps, progress=progress)
-    else:
-        reset = getattr(policy, "reset", None)  # optional: plain decide() objects are policies
-        if callable(reset):
-            reset()
-        hold = setup.cfg["adapt.hold_steps"]
-        win = sr.advance(hold, progress=progress)
-        while not sr.done:
-            d = policy.decide(sr.k, sr.decision_info(win))
-            dec = d if isinstance(d, Decision) else Decision(float(d))
-            decisions.append((sr.k, dec))
-            win = sr.advance(hold, dec.w_AR, progress, dec.w_HR_belief)
-    out = sr.result(certify)
+    try:
+        sr.reset(w_hr, w_ar, x0)
+        decisions: list[tuple[int, Decision]] = []
+        if policy is None:
+            sr.advance(sr.n_steps, progress=progress)
+        else:
+            reset = getattr(policy, "reset", None)  # optional: plain decide() objects are policies
+            if callable(reset):
+                reset()
+            hold = setup.cfg["adapt.hold_steps"]
+            win = sr.advance(hold, progress=progress)
+            while not sr.done:
+                d = policy.decide(sr.k, sr.decision_info(win))
+                dec = d if isinstance(d, Decision) else Decision(float(d))
+                decisions.append((sr.k, dec))
+                win = sr.advance(hold, dec.w_AR, progress, dec.w_HR_belief)
+        out = sr.result(certify)
+    finally:
+        sr.release()
     out.decisions = decisions
     return out
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 from .base import AbstractNashSolver as AbstractNashSolver
 from .cgmres import CGMRESSolver as CGMRESSolver
 from .cgmres import CGMRESStats as CGMRESStats
+from .claim import SolverInUse as SolverInUse
 from .clarabel_qp import ClarabelSolver as ClarabelSolver
 from .clarabel_qp import ClarabelStats as ClarabelStats
 from .daqp_qp import DAQPSolver as DAQPSolver
@@ -65,6 +66,7 @@ __all__ = [
     "NLSolverStats",
     "NashResult",
     "SolverError",
+    "SolverInUse",
     "SolverStats",
     "StackedSolver",
     "Status",

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from .claim import ThreadClaim
 from .status import NashResult
 
 if TYPE_CHECKING:
@@ -34,7 +35,7 @@ if TYPE_CHECKING:
 __all__ = ["AbstractNashSolver"]
 
 
-class AbstractNashSolver(abc.ABC):
+class AbstractNashSolver(ThreadClaim, abc.ABC):
     """An equilibrium solver of the weighted potential game, one update at a time.
 
     Attributes
@@ -110,5 +111,5 @@ class AbstractNashSolver(abc.ABC):
         res.solve_time += t_b
         return res
 
-    def reset(self) -> None:  # noqa: B027 - concrete: solvers without a warm start keep it
+    def reset(self) -> None:
         """Forget any warm start: the next update starts afresh (called at every run's start)."""

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
+from .claim import ThreadClaim
 from .status import NashResult, SolverStats
 
 if TYPE_CHECKING:
@@ -55,7 +56,7 @@ class NLSolverStats(SolverStats):
     certify_time: float = 0.0
 
 
-class AbstractNonlinearNashSolver(abc.ABC):
+class AbstractNonlinearNashSolver(ThreadClaim, abc.ABC):
     """An equilibrium solver of the nonlinear game, one update at a time.
 
     Attributes
@@ -115,7 +116,7 @@ class AbstractNonlinearNashSolver(abc.ABC):
                                             certify_time=time.perf_counter() - t0)
         return res
 
-    def reset(self) -> None:  # noqa: B027 - concrete: solvers without a warm start keep it
+    def reset(self) -> None:
         """Forget any warm start (called at every run's start)."""
 
 
