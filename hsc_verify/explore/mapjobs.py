@@ -11,7 +11,28 @@ page can show how many runs are done. The values are those of
 
 A :class:`MapStore` keeps the jobs of one server by (mode, grid): a map is
 computed once and served from memory afterwards; a failed job is forgotten
-once its error was reported, so that asking again retries.
+once its error was reported, so that asking again retries. Requests for a
+map being computed share its job.
+
+Limits:
+
+- at most ``max_jobs`` (default :data:`MAX_MAP_JOBS`) jobs compute at once;
+  a request that would start one more is refused with
+  :class:`~hsc_verify.explore.workers.Busy` (HTTP 503, ``Retry-After:``
+  :data:`MAP_RETRY_AFTER_S`); joining a job being computed, or asking for a
+  finished map, is always served.
+- a job no one waits for any more is cancelled. Each ``/api/map`` request
+  waiting for a job is counted (:meth:`MapJob.attach`, :meth:`MapJob.detach`;
+  the server checks every 0.25 s whether the waiting client has closed its
+  connection). When the last waiter has left by disconnecting, the job gets
+  ``abandon_after`` seconds (default :data:`ABANDON_AFTER_S`) of grace: a new
+  request for it (a page reloaded), or a poll of its ``/api/map/progress``,
+  keeps it (each poll restarts the grace); otherwise it is cancelled: no
+  further chunk is submitted, those not yet started are cancelled, the
+  running ones (a fraction of a second each) finish, its progress reads
+  ``state = "cancelled"``, and asking for the map again starts it anew. A
+  job that never had a waiter (one started ahead, e.g. by a test) is kept.
+  A client that half-closes its connection after the request counts as gone.
 """
 
 from __future__ import annotations
@@ -29,12 +50,21 @@ from ..maps.conventions import CLASSES, interaction_classes, thresholds
 from ..maps.dataset import MAP_VARIABLES, MIRRORED_SIGN
 from ..maps.sweep import weight_grid
 from .queries import MapQuery
-from .workers import WorkerPool, map_chunk_task
+from .workers import Busy, WorkerPool, map_chunk_task
 
-__all__ = ["CHUNK_POINTS", "MapJob", "MapStore", "map_plan"]
+__all__ = ["ABANDON_AFTER_S", "CHUNK_POINTS", "MAP_RETRY_AFTER_S", "MAX_MAP_JOBS", "MapJob",
+           "MapStore", "map_plan"]
 
 #: Points per task: about 0.2 s of runs, the longest a click waits behind a map.
 CHUNK_POINTS = 6
+#: Maps computed at once by a server; a request that would start one more is refused.
+MAX_MAP_JOBS = 4
+#: ``Retry-After`` of a refused map, s.
+MAP_RETRY_AFTER_S = 5
+#: Grace of a job whose last waiter disconnected, s (module docstring).
+ABANDON_AFTER_S = 3.0
+#: Longest the job's thread waits for a chunk before looking at its waiters again, s.
+_TICK_S = 0.25
 _NAMES = tuple(MAP_VARIABLES)
 
 
@@ -62,22 +92,29 @@ class MapJob:
         The workers.
     query
         Mode and grid.
+    abandon_after
+        Grace of the job once its last waiter disconnected, s (module docstring).
     """
 
-    def __init__(self, pool: WorkerPool, query: MapQuery) -> None:
+    def __init__(self, pool: WorkerPool, query: MapQuery,
+                 abandon_after: float = ABANDON_AFTER_S) -> None:
         self.pool = pool
         self.query = query
+        self.abandon_after = float(abandon_after)
         self.w = weight_grid(query.grid)
         n = query.grid
         self._chunks = [(i, cols[k:k + CHUNK_POINTS]) for i, cols in map_plan(n)
                         for k in range(0, len(cols), CHUNK_POINTS)]
         self.total = sum(len(c) for _, c in self._chunks)
         self.done_runs = 0
+        #: running, done, failed or cancelled (no one waited for it any more)
         self.state = "running"
         self.error: tuple[str, str] | None = None
         self.result: dict[str, Any] | None = None
         self._values = np.full((n, n, len(_NAMES)), np.nan)
         self._lock = threading.Lock()
+        self._waiters = 0
+        self._left_at: float | None = None  # monotonic time the last waiter disconnected
         self._finished = threading.Event()
         self._stop = threading.Event()
         self._t0 = time.perf_counter()
@@ -86,19 +123,63 @@ class MapJob:
         self._thread.start()
 
     def progress(self) -> dict[str, Any]:
-        """``state`` (running, done, failed), ``done`` and ``total`` runs, elapsed seconds."""
+        """``state`` (running, done, failed, cancelled), ``done`` and ``total`` runs,
+        elapsed seconds."""
         with self._lock:
             return {"mode": self.query.mode, "grid": self.query.grid, "state": self.state,
                     "done": self.done_runs, "total": self.total,
                     "seconds": round(time.perf_counter() - self._t0, 3)}
 
+    def attach(self) -> bool:
+        """Count one more request waiting for the job; False (not counted) when cancelled."""
+        with self._lock:
+            if self.state == "cancelled":
+                return False
+            self._waiters += 1
+            self._left_at = None
+            return True
+
+    def detach(self, gone: bool) -> None:
+        """A waiting request leaves: ``gone`` when its client disconnected (module docstring)."""
+        with self._lock:
+            self._waiters = max(0, self._waiters - 1)
+            if self._waiters == 0 and gone and self.state == "running":
+                self._left_at = time.monotonic()
+
+    def touch(self) -> None:
+        """Someone polled the progress: restart the grace of an abandoned job."""
+        with self._lock:
+            if self._left_at is not None:
+                self._left_at = time.monotonic()
+
+    @property
+    def waiters(self) -> int:
+        """Requests waiting for the job now."""
+        with self._lock:
+            return self._waiters
+
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until the job is done or failed (or ``timeout`` s passed); True when finished."""
+        """Block until the job is done, failed or cancelled (or ``timeout`` s passed);
+        True when finished."""
         return self._finished.wait(timeout)
 
     def stop(self) -> None:
         """Stop submitting chunks (the server is shutting down)."""
         self._stop.set()
+
+    def _abandon_if_due(self) -> bool:
+        """Cancel the job when its grace is over (module docstring); True once cancelled."""
+        with self._lock:
+            if self.state == "cancelled":
+                return True
+            due = (self.state == "running" and self._waiters == 0 and self._left_at is not None
+                   and time.monotonic() - self._left_at >= self.abandon_after)
+            if due:
+                self.state = "cancelled"
+                self.error = ("internal", "the map was cancelled: no one waited for it")
+        if due:
+            self._stop.set()
+        return due
 
     def _run(self) -> None:
         try:
@@ -113,21 +194,29 @@ class MapJob:
 
     def _fail(self, kind: str, line: str) -> None:
         with self._lock:
-            self.state, self.error = "failed", (kind, line)
+            if self.state == "running":
+                self.state, self.error = "failed", (kind, line)
         self._stop.set()
 
     def _sweep(self) -> None:
         todo = list(reversed(self._chunks))
         running: dict[Future, tuple[int, list[int]]] = {}
-        while (todo or running) and not (self._stop.is_set() and not running):
+        while todo or running:
+            if self._abandon_if_due():
+                for fut in running:
+                    fut.cancel()  # those not yet started; the running ones finish
+            if self._stop.is_set() and not running:
+                break
             while todo and len(running) < self.pool.workers and not self._stop.is_set():
                 i, cols = todo.pop()
                 fut = self.pool.submit(map_chunk_task, self.pool.items, self.query.mode,
                                        float(self.w[i]), [float(self.w[j]) for j in cols])
                 running[fut] = (i, cols)
-            finished, _ = wait(list(running), timeout=0.5, return_when=FIRST_COMPLETED)
+            finished, _ = wait(list(running), timeout=_TICK_S, return_when=FIRST_COMPLETED)
             for fut in finished:
                 i, cols = running.pop(fut)
+                if fut.cancelled():
+                    continue
                 kind, payload = fut.result()
                 if kind != "ok":
                     self._fail(kind, payload)
@@ -135,7 +224,7 @@ class MapJob:
                 self._values[i, cols] = np.asarray(payload, dtype=float)
                 with self._lock:
                     self.done_runs += len(cols)
-        if self.state == "failed":
+        if self.state != "running":  # failed or cancelled
             return
         if self._stop.is_set() and self.done_runs < self.total:
             raise CancelledError
@@ -175,29 +264,67 @@ class MapJob:
 
 
 class MapStore:
-    """The maps of one server, by (mode, grid)."""
+    """The maps of one server, by (mode, grid).
 
-    def __init__(self, pool: WorkerPool) -> None:
+    Parameters
+    ----------
+    pool
+        The workers.
+    max_jobs
+        Jobs computing at once (module docstring).
+    abandon_after
+        Grace of a job whose last waiter disconnected, s.
+    """
+
+    def __init__(self, pool: WorkerPool, max_jobs: int = MAX_MAP_JOBS,
+                 abandon_after: float = ABANDON_AFTER_S) -> None:
+        if max_jobs < 1:
+            raise ValueError(f"max_jobs = {max_jobs}: must be >= 1")
         self.pool = pool
+        self.max_jobs = int(max_jobs)
+        self.abandon_after = float(abandon_after)
         self._jobs: dict[tuple[str, int], MapJob] = {}
         self._lock = threading.Lock()
 
-    def job(self, query: MapQuery) -> MapJob:
-        """The job of ``query``, started when new."""
+    def job(self, query: MapQuery, waiting: bool = False) -> MapJob:
+        """The job of ``query``, started when new (or cancelled).
+
+        Parameters
+        ----------
+        query
+            Mode and grid.
+        waiting
+            The caller waits for the job: it is counted as a waiter
+            (:meth:`MapJob.attach`) and must :meth:`MapJob.detach` when it leaves.
+
+        Raises
+        ------
+        Busy
+            A new job is needed and ``max_jobs`` are computing.
+        """
         key = (query.mode, query.grid)
         with self._lock:
             job = self._jobs.get(key)
-            if job is None:
-                job = self._jobs[key] = MapJob(self.pool, query)
+            if job is not None and (job.attach() if waiting else job.state != "cancelled"):
+                return job
+            busy = sum(j.state == "running" for j in self._jobs.values())
+            if busy >= self.max_jobs:
+                raise Busy(f"{busy} maps are being computed, at most {self.max_jobs} at once: "
+                           f"try again in {MAP_RETRY_AFTER_S} s", MAP_RETRY_AFTER_S)
+            job = self._jobs[key] = MapJob(self.pool, query, self.abandon_after)
+            if waiting:
+                job.attach()
             return job
 
     def progress(self, query: MapQuery) -> Mapping[str, Any]:
-        """The job's progress, or ``state = "idle"`` when it was never asked for."""
+        """The job's progress (a poll: :meth:`MapJob.touch`), or ``state = "idle"`` when it
+        was never asked for."""
         with self._lock:
             job = self._jobs.get((query.mode, query.grid))
         if job is None:
             return {"mode": query.mode, "grid": query.grid, "state": "idle", "done": 0,
                     "total": sum(len(c) for _, c in map_plan(query.grid)), "seconds": 0.0}
+        job.touch()
         return job.progress()
 
     def forget(self, job: MapJob) -> None:

@@ -7,6 +7,12 @@ command line refuses is refused here with the same rule, as one line that
 names the parameter and the value (e.g. ``w_hr = 2: must lie in [0, 1]``);
 so is an unknown or repeated parameter. The server answers a refusal with
 HTTP 400 and that line.
+
+A number is ASCII: Python's :func:`float` and :func:`int` also read other
+scripts' digits (fullwidth ``０.５``, Arabic-Indic ``٠.٥``), which the command
+line's ``--set`` (TOML) refuses; a query does too, naming the rule (``w_hr =
+'０.５': must be a number (ASCII digits only)``), so that a link means the same
+run to every reader.
 """
 
 from __future__ import annotations
@@ -98,8 +104,15 @@ def _choice(name: str, text: str, options: tuple[str, ...]) -> str:
     return text
 
 
+def _ascii(name: str, text: str, what: str) -> None:
+    """Refuse a number written with non-ASCII characters (module docstring)."""
+    if not text.isascii():
+        raise QueryError(f"{name} = {_show(text)}: must be {what} (ASCII digits only)")
+
+
 def _unit_interval(name: str, text: str) -> float:
     """A weight in [0, 1] (the rule of ``simulate --w-hr``)."""
+    _ascii(name, text, "a number")
     try:
         v = float(text)
     except ValueError:
@@ -111,6 +124,7 @@ def _unit_interval(name: str, text: str) -> float:
 
 def _int_range(name: str, text: str, lo: int, hi: int) -> int:
     """An integer in [lo, hi] (the rule of ``map --grid``)."""
+    _ascii(name, text, "an integer")
     try:
         v = int(text)
     except ValueError:
@@ -122,6 +136,7 @@ def _int_range(name: str, text: str, lo: int, hi: int) -> int:
 
 def _seed(name: str, text: str) -> int:
     """A sensor-noise seed in [0, 2^32) (the rule of ``simulate --seed``)."""
+    _ascii(name, text, "an integer")
     try:
         v = int(text)
     except ValueError:

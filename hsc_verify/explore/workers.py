@@ -15,6 +15,31 @@ same to the last digit as a fresh build's (the tests check this against
 ``jobs=0`` runs the tasks in one thread of the server's own process (for
 tests and debugging).
 
+Workers die with the server, even when it is killed with SIGKILL (which runs
+no clean-up): each calls :func:`hsc_verify.util.orphans.die_with_parent` in
+its initializer, a thread polling :func:`os.getppid` every
+:data:`ORPHAN_POLL_S` s. When the pool is built on the main thread (as
+``hsc-verify explore`` does) the workers also ask the kernel for SIGKILL when
+that thread ends (``PR_SET_PDEATHSIG``, Linux), which is safe only because
+every worker is created there: :class:`~concurrent.futures.ProcessPoolExecutor`
+(``spawn``) creates a worker on ``submit`` only when none is idle and fewer
+than ``max_workers`` exist, :class:`WorkerPool` submits one warm-up task per
+worker from its constructor, and the workers wait at a gate (an
+:class:`multiprocessing.Event` set once the constructor has submitted them
+all) before their first task, so that no worker is idle, and none created
+later from a request's thread (whose end would kill it). Multiprocessing's
+resource tracker, the other helper process, ends by itself once the server
+and the workers are gone (it reads a pipe they hold until EOF).
+
+:meth:`WorkerPool.shutdown` lets the running tasks finish and waits for
+them; ``shutdown(wait=False)`` (a second signal to the server) kills the
+workers instead.
+
+Runs waiting for a worker are bounded: at most ``max_waiting`` (default
+:data:`MAX_WAITING_RUNS`) beyond one per worker; one more is refused with
+:class:`Busy` (the server answers HTTP 503 with ``Retry-After``). A run
+still queued when its client disconnects is cancelled.
+
 Tasks return ``(kind, payload)``: ``("ok", value)``, ``("solver", line)``
 for a :class:`~hsc_verify.solvers.status.SolverError`, ``("config", line)``
 for a :class:`~hsc_verify.config.ConfigError`, ``("internal", line)`` for
@@ -46,16 +71,43 @@ import numpy as np
 
 from ..config import Config, ConfigError, validate
 from ..params import MODES
+from ..util.orphans import die_with_parent
 from .queries import SimulateQuery
 
-__all__ = ["MAX_SERIES_POINTS", "ConfigItems", "WorkerPool", "config_items", "map_chunk_task",
-           "run_series", "series_indices", "simulate_object", "simulate_task",
-           "warm_task"]
+__all__ = ["MAX_SERIES_POINTS", "MAX_WAITING_RUNS", "ORPHAN_POLL_S", "RUN_RETRY_AFTER_S", "Busy",
+           "ConfigItems", "WorkerPool", "config_items", "map_chunk_task", "run_series",
+           "series_indices", "simulate_object", "simulate_task", "warm_task"]
 
 #: A configuration as a hashable, picklable tuple of its (key, value) items.
 ConfigItems = tuple[tuple[str, Any], ...]
 #: At most about this many samples of each time history go to the page.
 MAX_SERIES_POINTS = 1500
+#: Runs that may wait for a worker (beyond one running per worker); one more is refused.
+MAX_WAITING_RUNS = 32
+#: ``Retry-After`` of a refused run, s.
+RUN_RETRY_AFTER_S = 2
+#: Poll period of a worker's watch on the server's process, s.
+ORPHAN_POLL_S = 0.5
+#: Longest a new worker waits at the gate for its siblings to be created, s.
+_GATE_S = 60.0
+#: Poll period of a waiting run's check on its client, s.
+_CLIENT_POLL_S = 0.25
+
+
+class Busy(RuntimeError):
+    """A limit of the server is reached; the message is one line.
+
+    Parameters
+    ----------
+    line
+        The reason, one line.
+    retry_after
+        Seconds after which asking again may succeed (HTTP ``Retry-After``).
+    """
+
+    def __init__(self, line: str, retry_after: int) -> None:
+        super().__init__(line)
+        self.retry_after = int(retry_after)
 
 
 def config_items(cfg: Config) -> ConfigItems:
@@ -247,13 +299,16 @@ def warm_task(items: ConfigItems, modes: Sequence[str] = MODES) -> tuple[str, An
     return _guarded(_warm, items, tuple(modes))
 
 
-def _init_worker() -> None:
-    """A worker process: SIGINT ignored (the server stops the pool), one BLAS thread."""
+def _init_worker(server: int, pdeathsig: bool, gate: Any) -> None:
+    """A worker process: SIGINT ignored (the server stops the pool), dying with the server
+    (``server``: its process id; module docstring), one BLAS thread; then wait at ``gate``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(server, interval=ORPHAN_POLL_S, pdeathsig=pdeathsig)
     from .. import api  # noqa: F401  (import the models' code once, before the first task)
     from ..util.blas import set_blas_threads
 
     set_blas_threads(1)
+    gate.wait(_GATE_S)
 
 
 class WorkerPool:
@@ -265,25 +320,35 @@ class WorkerPool:
         The configuration every task runs with.
     jobs
         Worker processes (>= 1), or 0 for one thread in this process.
+    max_waiting
+        Runs (:meth:`simulate`) that may wait for a worker beyond one per worker.
     """
 
-    def __init__(self, cfg: Config, jobs: int) -> None:
+    def __init__(self, cfg: Config, jobs: int, max_waiting: int = MAX_WAITING_RUNS) -> None:
         if jobs < 0:
             raise ConfigError("--jobs", jobs, "must be >= 0 (0: in-process)")
+        if max_waiting < 0:
+            raise ValueError(f"max_waiting = {max_waiting}: must be >= 0")
         self.cfg = cfg
         self.items = config_items(cfg)
         self.jobs = jobs
+        self.max_runs = self.workers + max_waiting
+        self._runs = threading.BoundedSemaphore(self.max_runs)
+        self._processes: tuple[Any, ...] = ()
         self._executor: Executor
         if jobs == 0:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="explore")
             self.submit(warm_task, self.items)
             return
         ctx = multiprocessing.get_context("spawn")
-        self._executor = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                             initializer=_init_worker)
-        # workers are spawned on submit: start them all now, with SIGINT ignored from
-        # the first instruction on (the disposition is inherited), then restore it here
         main = threading.current_thread() is threading.main_thread()
+        gate = ctx.Event()
+        self._executor = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
+                                             initializer=_init_worker,
+                                             initargs=(os.getpid(), main, gate))
+        # workers are spawned on submit (module docstring): start them all now, here, with
+        # SIGINT ignored from the first instruction on (the disposition is inherited), then
+        # restore it and open the gate
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             for _ in range(jobs):
@@ -291,6 +356,10 @@ class WorkerPool:
         finally:
             if main:
                 signal.signal(signal.SIGINT, previous)
+            gate.set()
+        # the workers, all created by now (module docstring), for shutdown(wait=False);
+        # ProcessPoolExecutor has no public list of them before Python 3.14
+        self._processes = tuple((getattr(self._executor, "_processes", None) or {}).values())
 
     @property
     def workers(self) -> int:
@@ -301,17 +370,62 @@ class WorkerPool:
         """Submit a task (a module-level function of this module)."""
         return self._executor.submit(fn, *args)
 
-    def simulate(self, q: SimulateQuery) -> tuple[str, Any]:
+    def simulate(self, q: SimulateQuery, client_gone: Callable[[], bool] | None = None
+                 ) -> tuple[str, Any]:
         """Run ``q`` on a worker and wait for it (see :func:`simulate_task`).
 
-        A pool that cannot run tasks (a worker died, the server is stopping)
-        gives ``("internal", line)``.
+        Parameters
+        ----------
+        q
+            The run.
+        client_gone
+            Asked every 0.25 s while the run waits: True cancels a run that
+            has not started and gives ``("gone", "")``.
+
+        Returns
+        -------
+        tuple
+            ``(kind, payload)``; a pool that cannot run tasks (a worker died,
+            the server is stopping) gives ``("internal", line)``.
+
+        Raises
+        ------
+        Busy
+            :attr:`max_runs` runs are already running or waiting.
         """
+        if not self._runs.acquire(blocking=False):
+            raise Busy(f"{self.max_runs} runs are already running or waiting for the "
+                       f"{self.workers} worker{'s' if self.workers != 1 else ''}: try again in "
+                       f"{RUN_RETRY_AFTER_S} s", RUN_RETRY_AFTER_S)
         try:
-            return self.submit(simulate_task, self.items, q).result()
+            fut = self.submit(simulate_task, self.items, q)
+            while True:
+                try:
+                    return fut.result(timeout=None if client_gone is None else _CLIENT_POLL_S)
+                except TimeoutError:
+                    if client_gone is not None and client_gone() and fut.cancel():
+                        return "gone", ""
         except (BrokenExecutor, CancelledError, RuntimeError) as exc:
             return "internal", f"the workers cannot run it ({_one_line(exc)})"
+        finally:
+            self._runs.release()
 
-    def shutdown(self) -> None:
-        """Cancel the queued tasks, let the running ones finish, stop the workers."""
-        self._executor.shutdown(wait=True, cancel_futures=True)
+    def shutdown(self, wait: bool = True) -> None:
+        """Cancel the queued tasks and stop the workers.
+
+        Parameters
+        ----------
+        wait
+            True: let the running tasks finish, and wait for them and the
+            workers. False: do not wait; the worker processes are killed
+            (their running tasks end as failed), so that nothing of the pool
+            outlives the caller for long (the in-process thread of ``jobs=0``
+            finishes its task).
+        """
+        if not wait:
+            for proc in self._processes:
+                try:
+                    proc.kill()
+                except (OSError, ValueError):  # already gone, or closed
+                    pass
+        self._executor.shutdown(wait=wait, cancel_futures=True)

@@ -25,6 +25,7 @@ from hsc_verify import cli as cli_module
 from hsc_verify.config import load_config
 from hsc_verify.explore.queries import MapQuery
 from hsc_verify.explore.server import ExploreServer, make_server
+from tests.processes import spawned
 
 #: Points checked against ``simulate --json``: (mode, w_hr, w_ar, solver, plant, policy).
 #: The first is the map cell the browser test clicks (grid 11: w = 0.2, 0.8).
@@ -78,12 +79,9 @@ def _argv(p: tuple[str, ...]) -> list[str]:
 @pytest.fixture(scope="session")
 def cli_runs(cli: Path) -> Iterator[subprocess.Popen]:
     """The console script's ``simulate --json`` of ``POINTS[0]``, started now."""
-    proc = subprocess.Popen([str(cli), *_argv(POINTS[0])], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    yield proc
-    if proc.poll() is None:
-        proc.kill()
-    proc.communicate()
+    with spawned([cli, *_argv(POINTS[0])], stdout=subprocess.PIPE,
+                 stderr=subprocess.PIPE) as proc:
+        yield proc
 
 
 @pytest.fixture(scope="session")
