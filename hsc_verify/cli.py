@@ -18,6 +18,7 @@ import importlib
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, NoReturn
 
 from .config import MAX_GRID, Config, ConfigError, load_config
@@ -386,15 +387,38 @@ def _bar():
     return progress
 
 
-def _check_outputs(args: argparse.Namespace) -> None:
-    """Every output path of the command, checked (and its directory made) before any work."""
+def _check_outputs(args: argparse.Namespace, made: list[Path]) -> None:
+    """Every output path of the command, checked (and its directory made) before any work.
+
+    ``made`` receives the directories this call created (the outermost of each
+    path), so that a command refused later, before any output, can remove them.
+    """
     from .util.outpaths import check_output_dir, check_output_file
 
     for attr, option, kind in OUTPUTS.get(args.command, ()):
         path = getattr(args, attr, None)
         if path is None:
             continue
+        directory = Path(path) if kind == "dir" else Path(path).parent
+        outermost = None
+        for part in (directory, *directory.parents):
+            if part.exists():
+                break
+            outermost = part
         (check_output_dir if kind == "dir" else check_output_file)(path, option)
+        if outermost is not None:
+            made.append(outermost)
+
+
+def _remove_empty(made: Sequence[Path]) -> None:
+    """Remove the directories :func:`_check_outputs` made, if nothing was written in them."""
+    for top in made:
+        for d in sorted((p for p in (top, *top.rglob("*")) if p.is_dir()),
+                        key=lambda p: len(p.parts), reverse=True):
+            try:
+                d.rmdir()
+            except OSError:  # not empty (or gone): leave it
+                pass
 
 
 def _safe_streams() -> None:
@@ -422,11 +446,13 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # every product here is small (40 x 40): BLAS threads only add synchronisation
     set_blas_threads(1)
+    made: list[Path] = []
     try:
         cfg = _load(args)
-        _check_outputs(args)
+        _check_outputs(args, made)
         return _dispatch(args, cfg)
     except (ConfigError, OutputPathError) as exc:
+        _remove_empty(made)  # refused: leave no trace of the run
         _error_line(f"hsc-verify: error: {exc}")
         return 2
     except KeyboardInterrupt as exc:

@@ -8,6 +8,7 @@ line are in ``test_config.py``.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import subprocess
 from pathlib import Path
@@ -20,6 +21,7 @@ from hsc_verify import solvers
 from hsc_verify.solvers.base import AbstractNashSolver
 from hsc_verify.solvers.status import NashResult, Status
 from tests import reference
+from tests.processes import spawned
 
 #: interface.md, "The JSON of simulate --json".
 REQUIRED_KEYS = (
@@ -55,12 +57,13 @@ def check_json_object(text: str) -> dict:
 
 @pytest.mark.skipif(not CLI_CASES, reason=reference.SKIP_REASON)
 def test_simulate_json_through_console_script(cli: Path) -> None:
-    procs = [(subprocess.Popen([str(cli), "simulate", *c["args"], "--json"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True), c)
-             for c in CLI_CASES]
-    for p, case in procs:
-        out, err = p.communicate(timeout=300)
-        assert p.returncode == 0, err
+    with contextlib.ExitStack() as stack:
+        procs = [(stack.enter_context(spawned([cli, "simulate", *c["args"], "--json"],
+                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)),
+                  c) for c in CLI_CASES]
+        results = [(p.communicate(timeout=300), p.returncode, case) for p, case in procs]
+    for (out, err), returncode, case in results:
+        assert returncode == 0, err
         assert "Traceback" not in err
         obj = check_json_object(out)
         mode, w_hr, w_ar = reference.parse_args(case)

@@ -13,6 +13,7 @@ nothing on stdout.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import subprocess
@@ -30,6 +31,7 @@ from hsc_verify import cli as cli_module
 from hsc_verify.config import SCHEMA, Config, ConfigError, load_config, models_dir, parse_set
 from hsc_verify.params import MODES, Impedances, MPCSettings, PlantParams, Weights
 from hsc_verify.scenario.obstacle import Scenario
+from tests.processes import spawned
 
 # ----------------------------------------------------------------------------- spec values
 #: Every number the specification fixes, with its config key (model.md Table 1,
@@ -663,14 +665,13 @@ SUBPROCESS_CASES: list[tuple[list[str], str]] = [
 
 
 def test_refusals_through_console_script(cli: Path) -> None:
-    procs = [
-        (subprocess.Popen([str(cli), "simulate", *args, "--json"], stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True), key)
-        for args, key in SUBPROCESS_CASES
-    ]
-    for p, key in procs:
-        out, err = p.communicate(timeout=120)
-        assert p.returncode == 2, err
+    with contextlib.ExitStack() as stack:
+        procs = [(stack.enter_context(spawned([cli, "simulate", *args, "--json"],
+                                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)),
+                  key) for args, key in SUBPROCESS_CASES]
+        results = [(p.communicate(timeout=120), p.returncode, key) for p, key in procs]
+    for (out, err), returncode, key in results:
+        assert returncode == 2, err
         assert out == ""
         assert "Traceback" not in err
         assert err.count("\n") == 1 and err.endswith("\n"), repr(err)

@@ -15,12 +15,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.processes import run_process
+
 REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = REPO / "validation"
 
 
 def _run(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, str(SCRIPTS / script), *args], cwd=REPO,
+    return run_process([sys.executable, str(SCRIPTS / script), *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout)
 
 

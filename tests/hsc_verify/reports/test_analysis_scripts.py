@@ -5,11 +5,12 @@ subprocess with its ``Args`` flags, exits 0 and writes its report."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from tests.processes import run_process
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -23,7 +24,7 @@ SCRIPTS = {
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_analysis_script_runs_with_a_tiny_budget(name: str, tmp_path: Path) -> None:
     script = REPO / "analysis" / f"{name}.py"
-    r = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--quiet",
+    r = run_process([sys.executable, str(script), "--out", str(tmp_path), "--quiet",
                         *SCRIPTS[name]], capture_output=True, text=True, timeout=300, cwd=REPO)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "all checks passed" in r.stdout
@@ -40,7 +41,7 @@ def data_figures(data: dict) -> list[str]:
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_analysis_script_flags_are_the_args_fields(name: str) -> None:
-    r = subprocess.run([sys.executable, str(REPO / "analysis" / f"{name}.py"), "--help"],
+    r = run_process([sys.executable, str(REPO / "analysis" / f"{name}.py"), "--help"],
                        capture_output=True, text=True, timeout=120, cwd=REPO)
     assert r.returncode == 0, r.stderr
     for flag in ("--out", "--config", "--sets", "--quiet", *SCRIPTS[name][::2]):

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import tomllib
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import pytest
 from hsc_verify.config import ConfigError
 from hsc_verify.reports.conflicts.forms import FORMS, METRICS, StudySettings, form_by_name
 from hsc_verify.reports.conflicts.study import plan_variants
+from tests.processes import run_process
 
 FORMS_RUN = ("narrow_perception", "wide_perception", "late_detection_human", "kick_back")
 MODES_RUN = ("assistive", "neutral")
@@ -100,7 +100,7 @@ def study(tmp_path_factory: pytest.TempPathFactory, cli: Path) -> Path:
     """A tiny study through the console script: 4 forms, severities 0 and 3, 2 modes,
     2 policies (3 distinct conflict runs + the shared base run per mode and policy)."""
     out = tmp_path_factory.mktemp("conflicts")
-    p = subprocess.run([str(cli), "conflicts", "--out", str(out), "--forms", ",".join(FORMS_RUN),
+    p = run_process([str(cli), "conflicts", "--out", str(out), "--forms", ",".join(FORMS_RUN),
                         "--severities", "0,3", "--modes", ",".join(MODES_RUN),
                         "--policies", ",".join(POLICIES_RUN), "--backend", "sequential",
                         "--quiet"], capture_output=True, text=True, timeout=300)

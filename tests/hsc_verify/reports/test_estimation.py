@@ -20,6 +20,7 @@ from hsc_verify.params import MODES
 from hsc_verify.reports.estimation import EstimationSettings
 from hsc_verify.reports.estimation_runs import plan_tasks
 from hsc_verify.sim import Setup
+from tests.processes import run_process
 
 FIGURES = ("estimation_traces.png", "estimation_belief.png", "estimation_consistency.png")
 
@@ -28,7 +29,7 @@ FIGURES = ("estimation_traces.png", "estimation_belief.png", "estimation_consist
 def cli_report(cli: Path, tmp_path_factory: pytest.TempPathFactory
                ) -> tuple[Path, subprocess.CompletedProcess]:
     out = tmp_path_factory.mktemp("estimation")
-    r = subprocess.run([str(cli), "estimation", "--out", str(out), "--seeds", "2",
+    r = run_process([str(cli), "estimation", "--out", str(out), "--seeds", "2",
                         "--calibration-runs", "1", "--quiet"],
                        capture_output=True, text=True, timeout=120)
     return out, r

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -28,6 +27,7 @@ from hsc_verify.reports.evaluate_tables import (
     standard_table,
     t_interval,
 )
+from tests.processes import run_process
 
 MODES3 = ("assistive", "neutral", "active_safety")
 HUMANS = (0.2, 0.55, 0.8)
@@ -195,7 +195,7 @@ needs_default = pytest.mark.skipif(not (default_checkpoint() / "policy.json").ex
 def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
                                                              tmp_path: Path) -> None:
     out = tmp_path / "ev"
-    p = subprocess.run([str(cli), "evaluate", "--out", str(out), "--no-paper", "--modes",
+    p = run_process([str(cli), "evaluate", "--out", str(out), "--no-paper", "--modes",
                         "neutral", "--humans", "0.2", "--seeds", "2", "--jobs", "2",
                         "--quiet"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr

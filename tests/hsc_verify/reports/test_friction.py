@@ -10,7 +10,6 @@ the real console script.
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +19,7 @@ from hsc_verify.config import ConfigError, load_config
 from hsc_verify.reports.friction import METRICS, FrictionSettings
 from hsc_verify.reports.friction.markdown import derive_claims, markdown
 from hsc_verify.reports.friction.study import build_dataset
+from tests.processes import run_process
 
 NAMES = list(METRICS)
 
@@ -99,7 +99,7 @@ def test_claims_are_read_from_the_data_set() -> None:
 
 def test_friction_through_the_console_script(cli: Path, tmp_path: Path) -> None:
     out = tmp_path / "fr"
-    p = subprocess.run([str(cli), "friction", "--out", str(out), "--mus", "0.3", "--speeds",
+    p = run_process([str(cli), "friction", "--out", str(out), "--mus", "0.3", "--speeds",
                         "20", "--modes", "neutral", "--jobs", "1", "--gap-every", "15",
                         "--set", "scenario.duration=0.6"],
                        capture_output=True, text=True, timeout=300)
@@ -119,7 +119,7 @@ def test_friction_through_the_console_script(cli: Path, tmp_path: Path) -> None:
 
 
 def test_friction_refuses_bad_options_in_one_line(cli: Path, tmp_path: Path) -> None:
-    p = subprocess.run([str(cli), "friction", "--out", str(tmp_path / "x"), "--mus", "abc"],
+    p = run_process([str(cli), "friction", "--out", str(tmp_path / "x"), "--mus", "abc"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "--mus" in p.stderr
     assert not (tmp_path / "x").exists()

@@ -20,13 +20,14 @@ from hsc_verify._version import __version__
 from hsc_verify.maps import MAP_VARIABLES, open_map
 from hsc_verify.params import MODES
 from tests import reference
+from tests.processes import run_process, spawned
 from tests.tolerances import MAP_VS_SIMULATE_RTOL, NASH_GAP_RTOL
 
 
 @pytest.fixture(scope="module")
 def cli_map(tmp_path_factory: pytest.TempPathFactory, cli: Path) -> Path:
     out = tmp_path_factory.mktemp("map") / "tmp.nc"
-    p = subprocess.run([str(cli), "map", "--mode", "all", "--grid", "3", "--out", str(out),
+    p = run_process([str(cli), "map", "--mode", "all", "--grid", "3", "--out", str(out),
                         "--jobs", "2", "--quiet"], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert p.stderr == ""
@@ -42,7 +43,7 @@ def test_cli_map_opens_in_a_fresh_interpreter(cli_map: Path) -> None:
         " 'modes': [str(m) for m in ds['mode'].values],"
         " 'version': ds.attrs['hsc_verify_version'], 'backend': ds.attrs['backend'],"
         " 'J': ds['J_coop'].values.tolist()}))\n")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    p = run_process([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
     assert p.returncode == 0, p.stderr
     got = json.loads(p.stdout)
@@ -61,7 +62,7 @@ SAMPLED = [("active_safety", 0.0, 0.5), ("assistive", 1.0, 0.0), ("neutral", 0.5
 def test_cli_map_agrees_with_simulate_json(cli_map: Path, cli: Path, mode: str, w_hr: float,
                                            w_ar: float) -> None:
     ds = open_map(cli_map).sel(mode=mode, w_HR=w_hr, w_AR=w_ar)
-    p = subprocess.run([str(cli), "simulate", "--mode", mode, "--w-hr", str(w_hr), "--w-ar",
+    p = run_process([str(cli), "simulate", "--mode", mode, "--w-hr", str(w_hr), "--w-ar",
                         str(w_ar), "--json"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     sim = json.loads(p.stdout)
@@ -94,7 +95,7 @@ def test_cli_map_matches_the_independent_reference_at_the_marked_points(cli_map:
 
 def test_cli_map_refuses_a_bad_grid_in_one_line(tmp_path: Path, cli: Path) -> None:
     out = tmp_path / "m.nc"
-    p = subprocess.run([str(cli), "map", "--grid", "1", "--out", str(out)],
+    p = run_process([str(cli), "map", "--grid", "1", "--out", str(out)],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "--grid = 1: must lie in [2, 401]" in p.stderr
@@ -106,15 +107,13 @@ def test_a_long_map_says_how_long_first_and_stops_on_ctrl_c(tmp_path: Path, cli:
     import signal
 
     out = tmp_path / "big.nc"
-    p = subprocess.Popen([str(cli), "map", "--mode", "neutral", "--grid", "401", "--out",
-                          str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
+    # SIGINT inherited as ignored (a background shell): the command handles it all the same
+    with spawned([cli, "map", "--mode", "neutral", "--grid", "401", "--out", out],
+                 stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) as p:
         line = p.stderr.readline()
         p.send_signal(signal.SIGINT)
         _, rest = p.communicate(timeout=120)
-    finally:
-        p.kill()
     assert line.startswith("hsc-verify map: 80,401 runs of about ") and "Ctrl-C stops it" in line
     assert p.returncode == 130 and rest.strip() == "hsc-verify: interrupted"
     assert not out.exists()

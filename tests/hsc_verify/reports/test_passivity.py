@@ -8,6 +8,7 @@ import pytest
 
 from hsc_verify.analysis.verdicts import PassivityVerdict
 from hsc_verify.reports.passivity import PassivitySettings, passivity_report
+from tests.processes import run_process
 
 
 def test_small_report_is_complete(cfg, tmp_path) -> None:
@@ -29,9 +30,8 @@ def test_small_report_is_complete(cfg, tmp_path) -> None:
 
 @pytest.mark.slow
 def test_cli_passivity(cli, tmp_path) -> None:
-    import subprocess
 
-    r = subprocess.run([str(cli), "passivity", "--out", str(tmp_path), "--quiet"],
+    r = run_process([str(cli), "passivity", "--out", str(tmp_path), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "passivity.md").exists()

@@ -8,6 +8,7 @@ import pytest
 
 from hsc_verify.analysis.verdicts import StabilityVerdict
 from hsc_verify.reports.stability import StabilitySettings, stability_report
+from tests.processes import run_process
 
 
 def test_small_report_is_complete(cfg, tmp_path) -> None:
@@ -30,9 +31,8 @@ def test_small_report_is_complete(cfg, tmp_path) -> None:
 
 @pytest.mark.slow
 def test_cli_stability(cli, tmp_path) -> None:
-    import subprocess
 
-    r = subprocess.run([str(cli), "stability", "--out", str(tmp_path), "--quiet"],
+    r = run_process([str(cli), "stability", "--out", str(tmp_path), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "stability.md").exists()

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -51,6 +50,7 @@ from hsc_verify.sim import RunResult, Setup, run
 from hsc_verify.solvers import ExactSolver
 from hsc_verify.testing import modes
 from tests import reference
+from tests.processes import run_process
 from tests.tolerances import (
     KKT_ATOL,
     MIRROR_RTOL,
@@ -210,7 +210,7 @@ def test_conflict_reference_case_through_console_script(cli: Path) -> None:
     pick = next((c for c in CASES if any("detect_distance" in s
                                          for s in reference.parse_full(c)[3])), CASES[0])
     mode, w_hr, w_ar, sets = reference.parse_full(pick)
-    p = subprocess.run([str(cli), "simulate", *pick["args"], "--json"], capture_output=True,
+    p = run_process([str(cli), "simulate", *pick["args"], "--json"], capture_output=True,
                        text=True, timeout=300)
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr

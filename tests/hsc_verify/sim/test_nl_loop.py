@@ -13,7 +13,6 @@ Oracles:
 from __future__ import annotations
 
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ from hsc_verify.solvers import NLCGMRESSolver, SolverError, Status, make_solver
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.nl_ibr import NLIBRSettings, NLIBRSolver
 from tests.hsc_verify.game.nl_cases import nl_setup
+from tests.processes import run_process
 
 FIELDS = ("x", "X", "tau_T", "intents", "U", "J", "kkt", "gap", "residual")
 #: A short run: 0.6 s = 30 updates (the obstacle is not reached); the Nash gap every 10th.
@@ -124,7 +124,7 @@ def test_simulate_with_nonlinear_prediction_in_process(capsys: pytest.CaptureFix
 ])
 def test_cli_refuses_the_other_models_solvers_in_one_line(cli: Path, argv: list[str],
                                                          needle: str) -> None:
-    p = subprocess.run([str(cli), *argv], capture_output=True, text=True, timeout=120)
+    p = run_process([str(cli), *argv], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and p.stdout == ""
     assert p.stderr.count("\n") == 1 and needle in p.stderr, p.stderr
 

@@ -10,7 +10,6 @@ unbounded game; U_i = 0 for an agent with q_i = 0.
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from types import SimpleNamespace
 
@@ -28,6 +27,7 @@ from hsc_verify.sim import Setup, run
 from hsc_verify.solvers import DAQPSolver, DAQPStats, ExactSolver, StackedSolver, make_solver
 from hsc_verify.solvers.status import Status
 from tests.hsc_verify.game.cases import default_game, game_cases, rel, update_data
+from tests.processes import run_process
 from tests.tolerances import (
     DAQP_CLOSED_LOOP_RTOL,
     DAQP_VS_EXACT_RTOL,
@@ -124,7 +124,7 @@ def test_backend_refuses_bad_data_with_a_status_not_an_exception() -> None:
 def test_importing_hsc_verify_does_not_import_daqp() -> None:
     code = ("import sys, hsc_verify; from hsc_verify.solvers import DAQPSolver; DAQPSolver(); "
             "assert 'daqp' not in sys.modules, 'daqp imported'")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    p = run_process([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
 
 
