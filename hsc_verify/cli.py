@@ -432,11 +432,33 @@ def _safe_streams() -> None:
                 pass
 
 
+#: The warning filter given to child processes (:func:`_quiet_resource_tracker`).
+_TRACKER_FILTER = "ignore:resource_tracker:UserWarning"
+
+
+def _quiet_resource_tracker() -> None:
+    """Keep loky's resource tracker (a child process sharing stderr) from writing
+    ``resource_tracker: ...: FileNotFoundError`` warnings after the command's last line.
+
+    When a sweep is stopped (Ctrl-C, SIGTERM) joblib may exit before it has told
+    the tracker that a memmapping folder it registered (and never created, our
+    tasks' arguments are small) is gone; the tracker then warns that it cannot
+    delete it (joblib/joblib#1091). The filter reaches the tracker through the
+    environment it inherits; a filter the user set in ``PYTHONWARNINGS`` is kept.
+    """
+    import os
+
+    current = os.environ.get("PYTHONWARNINGS", "")
+    if _TRACKER_FILTER not in current.split(","):
+        os.environ["PYTHONWARNINGS"] = ",".join(f for f in (current, _TRACKER_FILTER) if f)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from .util.outpaths import OutputPathError, describe_os_error
     from .util.signals import exit_status, handle_stop_signals
 
     _safe_streams()
+    _quiet_resource_tracker()
     handle_stop_signals()  # before parsing: a stop during the imports is clean too
     try:
         args = build_parser().parse_args(argv)

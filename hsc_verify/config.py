@@ -69,10 +69,12 @@ def _show(value: Any) -> str:
         except ValueError:  # beyond Python's int-to-str digit limit
             return f"an integer of about {value.bit_length() * 0.30103:.0f} digits"
     else:
-        text = repr(value) if isinstance(value, str) else str(value)
-    if len(text) > MAX_SHOWN:
-        return f"{text[:MAX_SHOWN - 20]}… ({len(text)} characters)"
-    return text
+        text = str(value)
+    quoted = isinstance(value, str)
+    if len(text) > MAX_SHOWN:  # the length is the value's own, without the quotes
+        cut = repr(text[:MAX_SHOWN - 20]) if quoted else text[:MAX_SHOWN - 20]
+        return f"{cut}… ({len(text)} characters)"
+    return repr(text) if quoted else text
 
 
 # ---------------------------------------------------------------- rules

@@ -29,7 +29,6 @@ agree to ``MIRROR_RTOL`` and that the symmetry holds on random parameters.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -347,11 +346,11 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
 
     Notes
     -----
-    Each task run in a worker process of this process (loky, a local Dask
-    cluster) first arms :func:`hsc_verify.util.orphans.die_with_parent`, so
-    that the workers end with this process even when it is SIGKILLed (no
-    clean-up runs then); workers of a remote scheduler are not its children
-    and are left alone.
+    Each task run in a worker process (loky, a local Dask cluster) first
+    arms :func:`hsc_verify.util.orphans.die_with` on this process, so that
+    the workers end with it even when it is SIGKILLed (no clean-up runs
+    then), also those that only start their first task after it was killed;
+    workers on another machine (a remote scheduler's) are left alone.
     """
     import joblib
 
@@ -396,17 +395,19 @@ def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | No
 def _guarded_calls(calls: Iterable[Any]) -> Iterator[Any]:
     import joblib
 
-    parent = os.getpid()
+    from ..util.orphans import ProcessId
+
+    caller = ProcessId.current()
     for func, args, kwargs in calls:
-        yield joblib.delayed(_guarded)(parent, func, args, kwargs)
+        yield joblib.delayed(_guarded)(caller, func, args, kwargs)
 
 
-def _guarded(parent: int, func: Any, args: tuple, kwargs: dict[str, Any]) -> Any:
-    """Run one task in a worker that ends when ``parent`` does (if it is our parent)."""
-    if os.getppid() == parent:
-        from ..util.orphans import die_with_parent
+def _guarded(caller: Any, func: Any, args: tuple, kwargs: dict[str, Any]) -> Any:
+    """Run one task in a worker that ends when ``caller`` (a
+    :class:`~hsc_verify.util.orphans.ProcessId` on this machine) has ended or ends."""
+    from ..util.orphans import die_with
 
-        die_with_parent(parent)
+    die_with(caller)
     return func(*args, **kwargs)
 
 

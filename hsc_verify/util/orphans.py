@@ -13,6 +13,15 @@ at the start of each task: it is idempotent) and arranges two guards:
 - everywhere, a daemon thread that polls :func:`os.getppid` every
   ``interval`` seconds and ends the worker with :func:`os._exit` once the
   parent it was started under is gone.
+
+A task that may run in a worker that is not the caller's child (a Dask
+worker under its nanny) or that may start only after the caller was killed
+(a loky worker still importing) names the caller instead with a
+:class:`ProcessId` (boot, pid and start time, so that a later process given
+the same pid is not mistaken for it) and calls :func:`die_with`: the worker
+ends at once if that process is already gone, and otherwise when it goes. On
+another machine (a remote Dask worker) the caller cannot be watched, and
+nothing is done.
 """
 
 from __future__ import annotations
@@ -23,11 +32,96 @@ import signal
 import sys
 import threading
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
-__all__ = ["die_with_parent"]
+__all__ = ["ProcessId", "die_with", "die_with_parent"]
 
 _PR_SET_PDEATHSIG = 1
 _GUARD_NAME = "hsc-verify-parent-watchdog"
+
+
+def _boot_id() -> str | None:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:  # not Linux
+        return None
+
+
+def _start_and_state(pid: int) -> tuple[int, str] | None:
+    """(start time in clock ticks since boot, state letter) of ``pid``, None if none."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
+    return int(fields[19]), fields[0]  # field 22 (starttime) and 3 (state) of proc(5)
+
+
+@dataclass(frozen=True)
+class ProcessId:
+    """A process, named so that a later process with the same pid is not taken for it.
+
+    Parameters
+    ----------
+    boot
+        The kernel's boot id (``/proc/sys/kernel/random/boot_id``): another
+        value means another machine (or a reboot).
+    pid
+        Process id.
+    start
+        Start time, clock ticks after boot (``/proc/<pid>/stat``, field 22).
+    """
+
+    boot: str
+    pid: int
+    start: int
+
+    @classmethod
+    def current(cls) -> ProcessId | None:
+        """This process, or None where ``/proc`` cannot name it (not Linux)."""
+        boot, pid = _boot_id(), os.getpid()
+        info = _start_and_state(pid)
+        return None if boot is None or info is None else cls(boot, pid, info[0])
+
+    def alive(self) -> bool | None:
+        """Whether the process still runs (a zombie has ended); None when it cannot
+        be told from here (another machine)."""
+        if _boot_id() != self.boot:
+            return None
+        info = _start_and_state(self.pid)
+        return info is not None and info[0] == self.start and info[1] not in ("Z", "X")
+
+
+def _watch_process(process: ProcessId, interval: float) -> None:
+    while True:
+        time.sleep(interval)
+        if process.alive() is False:
+            os._exit(1)  # no clean-up: the process that wanted the result is gone
+
+
+def die_with(process: ProcessId | None, interval: float = 0.5) -> None:
+    """End this process at once if ``process`` has ended, else when it ends (module docstring).
+
+    Parameters
+    ----------
+    process
+        The process to outlive no longer (None, or one on another machine:
+        nothing is done).
+    interval
+        Poll period of the watchdog thread, s.
+    """
+    if process is None or process.pid == os.getpid():
+        return
+    alive = process.alive()
+    if alive is None:
+        return
+    if not alive:
+        os._exit(1)
+    if any(t.name == _GUARD_NAME for t in threading.enumerate()):
+        return
+    threading.Thread(target=_watch_process, args=(process, interval), name=_GUARD_NAME,
+                     daemon=True).start()
 
 
 def _watch(parent: int, interval: float) -> None:

@@ -1,0 +1,143 @@
+"""Signals through the real command line (issue 19, items 1, 2 and 5).
+
+A long command stopped by SIGTERM (a service manager, ``kill``) ends as it
+does on Ctrl-C: its clean-up runs, it says so in one line, and it exits with
+the shell's status for the signal (143; SIGHUP 129; SIGINT 130, also when
+SIGINT was inherited as ignored, as from a background shell). It leaves no
+temporary file, and no process of its session behind. After SIGKILL, which
+no process can handle, its pool workers still do not outlive it
+(:func:`hsc_verify.util.orphans.die_with_parent`).
+
+``map``, ``conflicts`` and ``evaluate`` are not resumable: on a stop they keep
+no partial result (nothing is written, as on Ctrl-C). ``train`` saves a
+checkpoint (``test_checkpoints.py``).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import pytest
+
+from tests.hsc_verify.faults.conftest import CLI
+from tests.processes import spawned
+
+pytestmark = pytest.mark.timeout(180)
+
+#: Longest a stopped command may take to end, s.
+STOP_S = 30.0
+#: Longest the workers of a killed command may outlive it, s (their watchdog
+#: polls every 0.5 s; the kernel's parent-death signal is immediate).
+ORPHAN_S = 5.0
+
+
+def _session(sid: int) -> list[int]:
+    """Live (not zombie) processes of session ``sid``."""
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        fields = text.rsplit(")", 1)[1].split()
+        if int(fields[3]) == sid and fields[0] != "Z":  # state, ppid, pgrp, session
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _wait_session_gone(sid: int, seconds: float) -> list[int]:
+    deadline = time.monotonic() + seconds
+    while (left := _session(sid)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return left
+
+
+def _cmdlines(pids: Sequence[int]) -> list[str]:
+    out = []
+    for p in pids:
+        try:
+            out.append(Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ").decode())
+        except OSError:
+            pass
+    return out
+
+
+def _leftovers(directory: Path) -> list[str]:
+    """Temporary or partial files in ``directory`` (recursively)."""
+    return sorted(str(p.relative_to(directory)) for p in directory.rglob("*")
+                  if p.name.startswith(".") or p.name.endswith((".tmp", ".part")))
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop(argv: Sequence[object], signum: int, after: float,
+          preexec: Callable[[], None] | None = None) -> tuple[int, list[str], list[int]]:
+    """Run ``hsc-verify argv``, send ``signum`` after ``after`` s: (status, stderr lines,
+    processes of its session still alive ``ORPHAN_S`` s after it ended)."""
+    if not CLI.exists():
+        pytest.skip(f"console script {CLI} is not installed (pip install -e .)")
+    with spawned([CLI, *argv], stdout=-1, stderr=-1, preexec_fn=preexec) as proc:
+        time.sleep(after)
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signum)
+        _, err = proc.communicate(timeout=STOP_S)
+        left = _wait_session_gone(proc.pid, ORPHAN_S)
+        lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
+        return proc.returncode, lines, left
+
+
+@pytest.mark.parametrize(("signum", "status", "line", "preexec"), [
+    (signal.SIGTERM, 143, "hsc-verify: stopped by SIGTERM", None),
+    (signal.SIGHUP, 129, "hsc-verify: stopped by SIGHUP", None),
+    (signal.SIGINT, 130, "hsc-verify: interrupted", _ignore_sigint),
+], ids=["sigterm", "sighup", "sigint-inherited-ignored"])
+def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
+                           preexec: Callable[[], None] | None) -> None:
+    out = tmp_path / "maps"
+    code, lines, left = _stop(["map", "--mode", "neutral", "--grid", "101", "--out",
+                               out / "m.nc"], signum, after=4.0, preexec=preexec)
+    assert code == status, lines
+    assert lines[-1] == line, lines
+    assert not any("Traceback" in ln for ln in lines), lines
+    assert not left, _cmdlines(left)
+    assert list(out.iterdir()) == []  # nothing written, no temporary file
+
+
+@pytest.mark.parametrize("argv", [
+    ["conflicts", "--forms", "narrow_perception"],
+    ["evaluate", "--seeds", "50"],
+], ids=["conflicts", "evaluate"])
+def test_reports_stop_cleanly_on_sigterm(tmp_path: Path, argv: list[str]) -> None:
+    out = tmp_path / "report"
+    code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM, after=4.0)
+    assert code == 143, lines
+    assert lines[-1] == "hsc-verify: stopped by SIGTERM", lines
+    assert not any("Traceback" in ln for ln in lines), lines
+    assert not left, _cmdlines(left)
+    assert _leftovers(out) == []
+
+
+@pytest.mark.parametrize("backend", ["loky", "dask"])
+def test_map_workers_die_with_a_killed_command(tmp_path: Path, backend: str) -> None:
+    """SIGKILL to the command alone (not its group): its workers follow it."""
+    if not CLI.exists():
+        pytest.skip(f"console script {CLI} is not installed (pip install -e .)")
+    if backend == "dask":
+        pytest.importorskip("distributed", reason="dask.distributed is not installed")
+    with spawned([CLI, "map", "--mode", "neutral", "--grid", "101", "--backend", backend,
+                  "--out", tmp_path / "m.nc"], stdout=-1, stderr=-1) as proc:
+        deadline = time.monotonic() + 60
+        while len(_session(proc.pid)) < 3 and time.monotonic() < deadline:  # + 2 workers
+            time.sleep(0.2)
+        time.sleep(2.0)  # the sweep is running
+        workers = [p for p in _session(proc.pid) if p != proc.pid]
+        assert len(workers) >= 2, _cmdlines(_session(proc.pid))
+        proc.kill()
+        proc.wait(10)
+        left = _wait_session_gone(proc.pid, ORPHAN_S)
+        assert not left, _cmdlines(left)
