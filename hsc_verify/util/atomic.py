@@ -53,6 +53,11 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
             raise OutputPathError("output", path, f"is {kind}, not a regular file "
                                   "(an output is never written over one)")
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None or str(exc.filename) == tmp:  # name the file meant
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

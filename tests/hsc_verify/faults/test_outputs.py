@@ -105,3 +105,21 @@ def test_full_disk_is_one_line_exit_3_and_no_temporary_file(tmp_path: Path) -> N
                 "--set", "scenario.duration=2.0", timeout=120)
         refused(o, "cannot write", "No space left on device", status=3)
         assert list(small.iterdir()) == []
+
+
+@pytest.mark.parametrize(("argv", "name"), [
+    (("simulate", "--plot", "{d}/run.png"), "run.png"),
+    (("stability", "--out", "{d}/st", "--set", "scenario.duration=2.0"), "st/"),
+], ids=["simulate-plot", "stability"])
+def test_full_disk_names_the_file(tmp_path: Path, argv: tuple[str, ...], name: str) -> None:
+    """A figure or report that does not fit: one line naming the file, exit 3, no
+    temporary file (the directory itself fits)."""
+    with tmpfs(tmp_path / "small", "size=16k") as small:
+        o = hsc(*(a.format(d=small) for a in argv), timeout=120)
+        assert o.status == 3, o.lines
+        errors = [ln for ln in o.lines if "error" in ln]  # progress lines come before
+        assert errors == [o.lines[-1]], o.lines
+        assert o.lines[-1].startswith(f"hsc-verify: error: cannot write {small}/{name}")
+        assert o.lines[-1].endswith("No space left on device")
+        leftovers = [p for p in small.rglob("*") if p.is_file()]
+        assert leftovers == [], leftovers
