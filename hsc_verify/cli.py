@@ -393,6 +393,8 @@ def _check_outputs(args: argparse.Namespace, made: list[Path]) -> None:
     ``made`` receives the directories this call created (the outermost of each
     path), so that a command refused later, before any output, can remove them.
     """
+    import os
+
     from .util.outpaths import check_output_dir, check_output_file
 
     for attr, option, kind in OUTPUTS.get(args.command, ()):
@@ -402,7 +404,7 @@ def _check_outputs(args: argparse.Namespace, made: list[Path]) -> None:
         directory = Path(path) if kind == "dir" else Path(path).parent
         outermost = None
         for part in (directory, *directory.parents):
-            if part.exists():
+            if os.path.lexists(part):  # (Path.exists raises on a name too long)
                 break
             outermost = part
         (check_output_dir if kind == "dir" else check_output_file)(path, option)

@@ -4,13 +4,16 @@ An interrupt or error at any point leaves the previous file (if any) untouched
 and no temporary file behind; readers never see a half-written file. A target
 that exists and is not a regular file (a device such as ``/dev/full``, a FIFO,
 a socket, a directory) is never replaced: :class:`~hsc_verify.util.outpaths.OutputPathError`. The
-result gets the permissions a plain ``open(path, "w")`` would give (``0o666``
-less the umask), not the ``0o600`` of :func:`tempfile.mkstemp`.
+result gets the permissions a plain ``open(path, "w")`` would give (an existing
+file's own; ``0o666`` less the umask for a new one), not the ``0o600`` of
+:func:`tempfile.mkstemp`. An OS error without a file name (a full disk while
+writing) is raised again naming the target, with its type and errno kept.
 """
 
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -28,6 +31,15 @@ def _umask() -> int:
     return mask
 
 
+def _mode(path: Path) -> int:
+    """The mode ``open(path, "w")`` would leave: an existing file's own, else 0o666 less
+    the umask."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        return 0o666 & ~_umask()
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on normal exit rename it to ``path``.
@@ -43,23 +55,26 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise OutputPathError("output", path, f"is {kind}, not a regular file "
                               "(an output is never written over one)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
+    tmp = ""
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        os.close(fd)
         yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, _mode(path))
         kind = non_regular_kind(path)  # it may have appeared while the file was written
         if kind is not None:
             raise OutputPathError("output", path, f"is {kind}, not a regular file "
                                   "(an output is never written over one)")
         os.replace(tmp, path)
     except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
+        if tmp:
+            Path(tmp).unlink(missing_ok=True)
         if exc.filename is None or str(exc.filename) == tmp:  # name the file meant
-            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+            raise type(exc)(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if tmp:
+            Path(tmp).unlink(missing_ok=True)
         raise
 
 

@@ -138,7 +138,10 @@ def die_with_parent(parent: int | None = None, interval: float = 0.5,
     Parameters
     ----------
     parent
-        Process id to outlive no longer; default :func:`os.getppid`.
+        The process id of this process's parent, as it was when the worker was
+        created (default: :func:`os.getppid` now); the watchdog ends this
+        process once :func:`os.getppid` differs from it. A process that is not
+        the parent is watched with :func:`die_with` instead.
     interval
         Poll period of the watchdog thread, s.
     pdeathsig

@@ -74,9 +74,25 @@ def _name_limit(directory: Path) -> int:
         return 255
 
 
+def _exists(path: Path) -> bool:
+    """Whether ``path`` exists; False for any path the system cannot look up (a name
+    too long raises ENAMETOOLONG in :meth:`Path.exists`)."""
+    return os.path.lexists(path)
+
+
+def _check_names(option: str, path: Path, shown: str | os.PathLike[str]) -> None:
+    """Every component of ``path`` within the file system's name limit (before any lookup)."""
+    for part in (path, *path.parents):
+        if part.name and not _exists(part):
+            limit = _name_limit(_existing_ancestor(part.parent))
+            if len(os.fsencode(part.name)) > limit:
+                raise OutputPathError(option, shown, f"the name {_short(part.name, 60)!s} is "
+                                      f"longer than the file system's {limit} bytes")
+
+
 def _existing_ancestor(path: Path) -> Path:
     p = path
-    while not p.exists():
+    while not _exists(p):
         if p.parent == p:
             break
         p = p.parent
@@ -88,21 +104,17 @@ def _probe(option: str, directory: Path, shown: str | os.PathLike[str]) -> None:
     try:
         fd, tmp = tempfile.mkstemp(dir=directory, prefix=".hsc-verify-probe.")
     except OSError as exc:
-        raise OutputPathError(option, shown, f"cannot create files in {directory}: "
+        raise OutputPathError(option, shown, f"cannot create files in {_short(str(directory))}: "
                               f"{exc.strerror or exc}") from None
     os.close(fd)
     os.unlink(tmp)
 
 
 def _make_dir(option: str, directory: Path, shown: str | os.PathLike[str]) -> None:
+    _check_names(option, directory, shown)
     for part in (*reversed(directory.parents), directory):
-        if part.exists() and not part.is_dir():
-            raise OutputPathError(option, shown, f"{part} is not a directory")
-        if not part.exists():
-            limit = _name_limit(_existing_ancestor(part))
-            if len(os.fsencode(part.name)) > limit:
-                raise OutputPathError(option, shown, f"the name {_short(part.name, 60)!s} is "
-                                      f"longer than the file system's {limit} bytes")
+        if _exists(part) and not part.is_dir():
+            raise OutputPathError(option, shown, f"{_short(str(part))} is not a directory")
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -122,8 +134,9 @@ def check_output_dir(path: str | os.PathLike[str], option: str = "--out") -> Pat
     p = Path(path)
     if str(path) == "":
         raise OutputPathError(option, path, "an empty path")
+    _check_names(option, p, path)
     kind = non_regular_kind(p)
-    if p.exists() and kind != "a directory":
+    if _exists(p) and kind != "a directory":
         raise OutputPathError(option, path, f"is {kind or 'a regular file'}, not a directory")
     _make_dir(option, p, path)
     _probe(option, p, path)
