@@ -424,14 +424,43 @@ def _remove_empty(made: Sequence[Path]) -> None:
 
 
 def _safe_streams() -> None:
-    """Never fail on a character the terminal's encoding lacks (PYTHONIOENCODING=ascii)."""
+    """Never fail on a character the terminal's encoding lacks (``PYTHONIOENCODING=ascii``,
+    a C locale): readable ASCII stand-ins (:mod:`hsc_verify.util.plaintext`)."""
+    from .util.plaintext import make_safe
+
     for stream in (sys.stdout, sys.stderr):
-        reconfigure = getattr(stream, "reconfigure", None)
-        if reconfigure is not None and getattr(stream, "errors", "") == "strict":
-            try:
-                reconfigure(errors="backslashreplace")
-            except (ValueError, OSError):  # pragma: no cover - a closed or odd stream
-                pass
+        try:
+            make_safe(stream)
+        except (ValueError, OSError):  # pragma: no cover - a closed or odd stream
+            pass
+
+
+def _writable_matplotlib_dirs() -> None:
+    """Give matplotlib a private temporary directory (``MPLCONFIGDIR``) when its config
+    or cache directory cannot be written (a read-only home or ``XDG_CACHE_HOME``), so
+    that it does not warn in two lines on stderr; the directory is removed at exit."""
+    import os
+
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    home = Path.home()
+    for var, default in (("XDG_CONFIG_HOME", home / ".config"), ("XDG_CACHE_HOME",
+                                                                  home / ".cache")):
+        target = Path(os.environ.get(var) or default) / "matplotlib"
+        existing = target
+        while not os.path.lexists(existing) and existing.parent != existing:
+            existing = existing.parent
+        if not (existing.is_dir() and os.access(existing, os.W_OK | os.X_OK)):
+            break
+    else:
+        return
+    import atexit
+    import shutil
+    import tempfile
+
+    tmp = tempfile.mkdtemp(prefix="hsc-verify-matplotlib-")
+    os.environ["MPLCONFIGDIR"] = tmp
+    atexit.register(shutil.rmtree, tmp, ignore_errors=True)
 
 
 #: The warning filter given to child processes (:func:`_quiet_resource_tracker`).
@@ -455,12 +484,40 @@ def _quiet_resource_tracker() -> None:
         os.environ["PYTHONWARNINGS"] = ",".join(f for f in (current, _TRACKER_FILTER) if f)
 
 
+def _stop_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
+    """The Ctrl-C or SIGTERM that ``exc`` was raised while handling, if any (a library's
+    clean-up that fails when a stop interrupts it, e.g. a pool's shutdown)."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
+
+
+def console_main() -> int:
+    """The console script: :func:`main`, then the stop signals ignored while the
+    interpreter shuts down (a SIGTERM that arrives after the command has finished must
+    not turn its exit into a traceback or a death by signal)."""
+    import signal
+
+    try:
+        return main()
+    finally:
+        for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(signum, signal.SIG_IGN)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line (module docstring); returns the exit status."""
     from .util.outpaths import OutputPathError, describe_os_error
     from .util.signals import exit_status, handle_stop_signals
 
     _safe_streams()
     _quiet_resource_tracker()
+    _writable_matplotlib_dirs()
     handle_stop_signals()  # before parsing: a stop during the imports is clean too
     try:
         args = build_parser().parse_args(argv)
@@ -492,6 +549,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # solver failures and the like: one line, no traceback
         from .solvers.status import SolverError
 
+        stop = _stop_in_chain(exc)
+        if stop is not None:  # a clean-up that failed because a stop interrupted it
+            _error_line("hsc-verify: interrupted" if exit_status(stop) == 130 else
+                        f"hsc-verify: stopped by {stop}")
+            return exit_status(stop)
         if isinstance(exc, SolverError):
             _error_line(f"hsc-verify: error: {exc}")
             return 3
@@ -518,4 +580,4 @@ def _dispatch(args: argparse.Namespace, cfg: Config) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

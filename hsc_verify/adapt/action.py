@@ -23,19 +23,57 @@ told apart by its format (:data:`~hsc_verify.adapt.checkpoint.FORMAT`):
 The replay buffer and the critic see a (not w_AR); the mirror image of a
 transition has the action 1 - a (absolute) or -a (belief_residual), because
 under y -> -y the posterior mean maps to 1 - m and s is unchanged.
+
+An action that is NaN or infinite is never clipped into the range (NaN
+compares false, so clipping would silently make it a bound, -1 or 0, and the
+run would look sound): :meth:`ActionMap.clip` raises :class:`NonFiniteAction`,
+a :class:`~hsc_verify.solvers.status.SolverError`, which the command line
+reports in one line with exit status 3.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+from ..solvers.status import SolverError, Status
 from .checkpoint import FORMAT_V1
 
-__all__ = ["ACTION_KINDS", "ActionMap", "action_map"]
+__all__ = ["ACTION_KINDS", "ActionMap", "NonFiniteAction", "action_map", "finite_action"]
 
 #: The action parameterisations.
 ACTION_KINDS: tuple[str, ...] = ("absolute", "belief_residual")
+
+
+class NonFiniteAction(SolverError):
+    """The actor's output (or the action built from it) is NaN or infinite.
+
+    Parameters
+    ----------
+    a
+        The action.
+    where
+        Where it came from (a decision, a checkpoint), for the message.
+    """
+
+    def __init__(self, a: float, where: str = "") -> None:
+        self.a, self.where = float(a), where
+        super().__init__("the DDPG actor", None, Status.NONFINITE,
+                         f"action a = {self.a}{f' at {where}' if where else ''}; never clipped "
+                         "into the action range")
+
+    def __reduce__(self) -> tuple:
+        """Picklable with its own arguments (it may cross from a worker process)."""
+        return (NonFiniteAction, (self.a, self.where))
+
+
+def finite_action(a: float, where: str = "") -> float:
+    """``float(a)`` when finite, else :class:`NonFiniteAction` (``where`` names its origin)."""
+    a = float(a)
+    if not math.isfinite(a):
+        raise NonFiniteAction(a, where)
+    return a
 
 
 @dataclass(frozen=True)
@@ -84,8 +122,14 @@ class ActionMap:
         return "tanh" if self.residual else "sigmoid"
 
     def clip(self, a: float) -> float:
-        """a clipped to [low, high]."""
-        return min(self.high, max(self.low, float(a)))
+        """a clipped to [low, high].
+
+        Raises
+        ------
+        NonFiniteAction
+            When a is NaN or infinite (never clipped to a bound).
+        """
+        return min(self.high, max(self.low, finite_action(a)))
 
     def w_AR(self, a: float, mean: float = 0.5, std: float = 0.0) -> float:
         """The weight of action a given the belief's posterior mean and std.
@@ -97,6 +141,11 @@ class ActionMap:
         mean, std
             The intent filter's posterior mean and standard deviation of
             w_HR (ignored by ``absolute``).
+
+        Raises
+        ------
+        NonFiniteAction
+            When a is NaN or infinite.
         """
         a = self.clip(a)
         if not self.residual:

@@ -16,29 +16,50 @@ Loading reads the JSON with :func:`json.loads` and the tensors with
 mismatch, bad header), or a malformed sidecar is refused with one
 :class:`CheckpointError` line, which the command line reports with exit
 status 2.
+
+Nothing is allocated from what a file declares before it is checked: the
+sidecar's sizes are bounded (:data:`MAX_OBS_DIM`, :data:`MAX_HIDDEN`,
+:data:`MAX_LAYERS`), and the dtype and shape of every tensor, read from the
+safetensors header alone (:func:`read_header`), must be those of the network
+the sidecar declares (:func:`check_specs`) before any tensor is loaded or
+network built. Tensors holding NaN or infinity are refused
+(:func:`check_finite`, in :func:`load_tensors`): a NaN actor would otherwise
+run, its output clipped to a bound of the action range.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import platform
 import struct
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 from ..config import ConfigError
 from ..util.atomic import atomic_path, atomic_write_text
 
 __all__ = [
+    "DTYPE_BYTES",
     "FORMAT",
     "FORMAT_V1",
+    "MAX_HEADER_BYTES",
+    "MAX_HIDDEN",
+    "MAX_LAYERS",
+    "MAX_OBS_DIM",
     "CheckpointError",
+    "TensorSpec",
+    "bounded_int",
+    "check_finite",
     "check_safetensors_file",
+    "check_specs",
+    "dtype_name",
     "load_tensors",
     "policy_paths",
+    "read_header",
     "read_json",
     "save_tensors",
     "sha256_file",
@@ -55,12 +76,43 @@ FORMAT_V1 = "hsc_verify.ddpg.policy/1"
 WEIGHTS = "actor.safetensors"
 SIDECAR = "policy.json"
 
+#: Largest ``architecture.hidden`` a sidecar may declare: the bound of
+#: ``adapt.hidden`` in the configuration (a sidecar claiming 1e9 units would
+#: make the actor ask for 84 GB).
+MAX_HIDDEN = 4096
+#: Most hidden layers a sidecar may declare: the bound of ``adapt.layers``.
+MAX_LAYERS = 16
+#: Longest observation a sidecar may declare (format 2 observes 21 features,
+#: format 1 17; this bound only keeps a hostile number from sizing anything).
+MAX_OBS_DIM = 256
+#: Longest safetensors header read, bytes (a checkpoint's is a few kB; the
+#: safetensors library itself accepts up to 100 MB).
+MAX_HEADER_BYTES = 1 << 20
+#: Bytes per element of each safetensors dtype name.
+DTYPE_BYTES: dict[str, int] = {"F64": 8, "F32": 4, "F16": 2, "BF16": 2, "I64": 8, "I32": 4,
+                               "I16": 2, "I8": 1, "U64": 8, "U32": 4, "U16": 2, "U8": 1,
+                               "BOOL": 1}
+_TORCH_NAMES = {"float64": "F64", "float32": "F32", "float16": "F16", "bfloat16": "BF16",
+                "int64": "I64", "int32": "I32", "int16": "I16", "int8": "I8", "uint64": "U64",
+                "uint32": "U32", "uint16": "U16", "uint8": "U8", "bool": "BOOL"}
+
+#: A tensor as a safetensors header declares it: (dtype name, shape).
+TensorSpec: TypeAlias = tuple[str, tuple[int, ...]]
+
+
+#: Longest file name a refusal shows, characters; a longer one keeps its end
+#: (``…/train_state/state.json``: which file, not which temporary directory).
+MAX_PATH_SHOWN = 70
+
 
 class CheckpointError(ConfigError):
     """A checkpoint file was refused; the message names the file and the reason."""
 
     def __init__(self, path: str | os.PathLike[str], reason: str) -> None:
-        super().__init__("checkpoint", str(path), reason)
+        text = str(path)
+        if len(text) > MAX_PATH_SHOWN:
+            text = "…" + text[-(MAX_PATH_SHOWN - 1):]
+        super().__init__("checkpoint", text, reason)
 
 
 def sha256_file(path: str | os.PathLike[str]) -> str:
@@ -119,6 +171,140 @@ def check_safetensors_file(path: str | os.PathLike[str]) -> None:
                                 "truncated or corrupted?)")
 
 
+def dtype_name(dtype: Any) -> str:
+    """The safetensors name (``"F32"``...) of a torch dtype."""
+    return _TORCH_NAMES[str(dtype).removeprefix("torch.")]
+
+
+def bounded_int(path: str | os.PathLike[str], key: str, value: Any, lo: int, hi: int) -> int:
+    """``value`` if it is an integer in [lo, hi], else a :class:`CheckpointError` naming ``key``.
+
+    A float (``1e9`` in JSON), a bool or a string is refused, not converted.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        shown = repr(value) if len(repr(value)) <= 40 else f"{repr(value)[:30]}..."
+        raise CheckpointError(path, f"{key} = {shown}: must be an integer in [{lo}, {hi}]")
+    return value
+
+
+def _header_entry(path: Path, name: str, entry: Any, data_bytes: int) -> TensorSpec:
+    """The (dtype, shape) of one header entry, checked against the data it points to."""
+    if not isinstance(entry, dict):
+        raise CheckpointError(path, f"header entry {name!r} is not an object")
+    dtype, shape, offsets = entry.get("dtype"), entry.get("shape"), entry.get("data_offsets")
+    if dtype not in DTYPE_BYTES:
+        raise CheckpointError(path, f"tensor {name!r} has the unknown dtype {dtype!r}")
+    if not (isinstance(shape, list) and all(isinstance(n, int) and not isinstance(n, bool)
+                                            and n >= 0 for n in shape)):
+        raise CheckpointError(path, f"tensor {name!r} has a malformed shape")
+    if not (isinstance(offsets, list) and len(offsets) == 2
+            and all(isinstance(n, int) and not isinstance(n, bool) for n in offsets)
+            and 0 <= offsets[0] <= offsets[1] <= data_bytes):
+        raise CheckpointError(path, f"tensor {name!r} has data offsets outside the file")
+    numel = math.prod(shape)
+    if offsets[1] - offsets[0] != numel * DTYPE_BYTES[dtype]:
+        raise CheckpointError(path, f"tensor {name!r} of shape {shape} does not fit its "
+                                    f"{offsets[1] - offsets[0]} data bytes")
+    return dtype, tuple(shape)
+
+
+def read_header(path: str | os.PathLike[str]) -> dict[str, TensorSpec]:
+    """The dtype and shape of every tensor of a safetensors file, from its header alone.
+
+    The file's format is an 8-byte little-endian header length, a JSON
+    header, the raw data; only the first two are read, so nothing the file
+    declares is allocated.
+
+    Raises
+    ------
+    CheckpointError
+        When the file is not a safetensors file, its header is longer than
+        :data:`MAX_HEADER_BYTES`, is not JSON, or declares a tensor whose
+        dtype, shape or data offsets are malformed or do not fit the file.
+    """
+    check_safetensors_file(path)
+    path = Path(path)
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        (n,) = struct.unpack("<Q", fh.read(8))
+        if n > MAX_HEADER_BYTES:
+            raise CheckpointError(path, f"header of {n} bytes is longer than "
+                                        f"{MAX_HEADER_BYTES} (not a checkpoint)")
+        raw = fh.read(n)
+    try:
+        header = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(path, f"header is not valid JSON ({exc})") from None
+    if not isinstance(header, dict):
+        raise CheckpointError(path, "header is not a JSON object")
+    return {name: _header_entry(path, name, entry, size - 8 - n)
+            for name, entry in header.items() if name != "__metadata__"}
+
+
+def _shown_spec(spec: TensorSpec) -> str:
+    return f"{spec[0]} {list(spec[1])}"
+
+
+def check_specs(path: str | os.PathLike[str], got: Mapping[str, TensorSpec],
+                want: Mapping[str, TensorSpec], source: str,
+                optional: Mapping[str, TensorSpec] | None = None) -> None:
+    """Refuse a file whose tensors are not exactly those ``source`` declares.
+
+    Parameters
+    ----------
+    path
+        The safetensors file (named in the refusal).
+    got
+        Its tensors, from :func:`read_header`.
+    want
+        The tensors that must be present, with their (dtype, shape).
+    source
+        What declared ``want``, for the message (e.g. "the sidecar's architecture").
+    optional
+        Tensors that may be present (e.g. optimizer moments before the first
+        update), with their (dtype, shape).
+
+    Raises
+    ------
+    CheckpointError
+        For the first missing or unexpected tensor, or the first whose dtype
+        or shape differs.
+    """
+    allowed = {**(optional or {}), **want}
+    missing = sorted(set(want) - set(got))
+    if missing:
+        raise CheckpointError(path, f"lacks the tensor {missing[0]!r} of {source} "
+                                    f"({len(missing)} missing)")
+    extra = sorted(set(got) - set(allowed))
+    if extra:
+        raise CheckpointError(path, f"holds the tensor {extra[0]!r}, which {source} does not "
+                                    f"have ({len(extra)} unexpected)")
+    for name in sorted(got):
+        if got[name] != allowed[name]:
+            raise CheckpointError(path, f"tensor {name!r} is {_shown_spec(got[name])}, not "
+                                        f"{_shown_spec(allowed[name])} as in {source}")
+
+
+def check_finite(path: str | os.PathLike[str], tensors: Mapping[str, Any]) -> None:
+    """Refuse torch tensors holding NaN or infinity (the first such, by name).
+
+    Raises
+    ------
+    CheckpointError
+        Naming the tensor and how many of its values are not finite.
+    """
+    import torch
+
+    for name in sorted(tensors):
+        t = tensors[name]
+        if t.is_floating_point():
+            bad = int((~torch.isfinite(t)).sum())
+            if bad:
+                raise CheckpointError(path, f"tensor {name!r} holds {bad} non-finite value"
+                                            f"{'s' if bad > 1 else ''} (NaN or infinity) of "
+                                            f"{t.numel()}: refused")
+
+
 def save_tensors(tensors: Mapping[str, Any], path: str | os.PathLike[str],
                  metadata: Mapping[str, str] | None = None) -> Path:
     """Write torch tensors as safetensors, atomically (contiguous copies)."""
@@ -138,12 +324,13 @@ def load_tensors(path: str | os.PathLike[str], sha256: str | None = None) -> dic
     path
         The ``.safetensors`` file.
     sha256
-        Expected SHA-256 (from the sidecar); a mismatch is refused.
+        Expected SHA-256 (from the sidecar, or state.json); a mismatch is refused.
 
     Raises
     ------
     CheckpointError
-        When the file is not an intact safetensors file.
+        When the file is not an intact safetensors file, or a tensor holds
+        NaN or infinity (:func:`check_finite`).
     """
     from safetensors.torch import load_file
 
@@ -151,13 +338,15 @@ def load_tensors(path: str | os.PathLike[str], sha256: str | None = None) -> dic
     if sha256 is not None:
         got = sha256_file(path)
         if got != sha256:
-            raise CheckpointError(path, f"SHA-256 {got[:12]}... does not match the sidecar's "
-                                        f"{sha256[:12]}... (corrupted or replaced)")
+            raise CheckpointError(path, f"SHA-256 {got[:12]}... does not match the recorded "
+                                        f"{str(sha256)[:12]}... (corrupted or replaced)")
     try:
-        return load_file(str(path))
+        tensors = load_file(str(path))
     except Exception as exc:  # safetensors raises SafetensorError; any failure is a refusal
         msg = " ".join(str(exc).split())
         raise CheckpointError(path, f"is not a valid safetensors file ({msg})") from None
+    check_finite(path, tensors)
+    return tensors
 
 
 def read_json(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -54,10 +54,18 @@ from .action import ActionMap, action_map
 from .checkpoint import (
     FORMAT,
     FORMAT_V1,
+    MAX_HIDDEN,
+    MAX_LAYERS,
+    MAX_OBS_DIM,
     SIDECAR,
     WEIGHTS,
     CheckpointError,
+    TensorSpec,
+    bounded_int,
+    check_specs,
+    dtype_name,
     load_tensors,
+    read_header,
     read_json,
     save_tensors,
     sha256_file,
@@ -74,8 +82,10 @@ __all__ = [
     "OUNoise",
     "ReplayBuffer",
     "action_map",
+    "actor_specs",
     "load_actor",
     "mlp",
+    "module_specs",
     "save_policy",
     "soft_update",
 ]
@@ -193,6 +203,25 @@ class Critic(nn.Module):
 
     def forward(self, s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([s, a], dim=-1))
+
+
+def module_specs(module: nn.Module, prefix: str = "") -> dict[str, TensorSpec]:
+    """The (safetensors dtype, shape) of every tensor of a module's state dict."""
+    return {f"{prefix}{k}": (dtype_name(v.dtype), tuple(v.shape))
+            for k, v in module.state_dict().items()}
+
+
+def actor_specs(obs_dim: int, hidden: int, layers: int, output: str = "sigmoid",
+                equivariant: bool = False) -> dict[str, TensorSpec]:
+    """The stored tensors of such an :class:`Actor`, computed without allocating any.
+
+    The actor is built on torch's ``meta`` device (shapes only), so the
+    shapes are exactly the module's; give sizes within the sidecar bounds
+    (:data:`~hsc_verify.adapt.checkpoint.MAX_HIDDEN`...) all the same.
+    """
+    with torch.device("meta"):
+        actor = Actor(obs_dim, hidden, layers, output, equivariant)
+    return module_specs(actor)
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
@@ -328,6 +357,25 @@ class DDPGAgent:
         return float(lc.detach()), float(la.detach())
 
     # ---------------------------------------------------------- state I/O
+    def tensor_specs(self) -> tuple[dict[str, TensorSpec], dict[str, TensorSpec]]:
+        """The (dtype, shape) of :meth:`tensors`: (always present, optimizer moments).
+
+        The optimizers' moments and step counts exist only after the first
+        update, so they are optional in a saved state; every name and shape
+        is this agent's own.
+        """
+        nets: dict[str, TensorSpec] = {}
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            nets.update(module_specs(getattr(self, name), f"{name}."))
+        moments: dict[str, TensorSpec] = {}
+        for name in ("actor_opt", "critic_opt"):
+            params = getattr(self, name).param_groups[0]["params"]
+            for i, p in enumerate(params):
+                moments[f"{name}.{i}.step"] = ("F32", ())
+                for k in ("exp_avg", "exp_avg_sq"):
+                    moments[f"{name}.{i}.{k}"] = (dtype_name(p.dtype), tuple(p.shape))
+        return nets, moments
+
     def tensors(self) -> dict[str, torch.Tensor]:
         """Every tensor of the agent (networks and optimizer moments), flat names."""
         out: dict[str, torch.Tensor] = {}
@@ -417,7 +465,10 @@ def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[
     ------
     CheckpointError
         For anything but an intact safetensors file with its sidecar; nothing
-        is ever unpickled.
+        is ever unpickled. The sidecar's sizes are bounded and the weights
+        file's header must declare exactly the tensors of that architecture
+        before any is loaded or the actor built; a tensor holding NaN or
+        infinity is refused.
     """
     from .checkpoint import check_safetensors_file, policy_paths
 
@@ -432,19 +483,27 @@ def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[
         arch = side["architecture"]
         scaling = ObservationScaling.from_dict(side["observation"])
         amap = action_map(side)
-        obs_dim, hidden, layers = int(arch["obs_dim"]), int(arch["hidden"]), int(arch["layers"])
+        sizes = arch["obs_dim"], arch["hidden"], arch["layers"]
         output = str(arch.get("output", "sigmoid"))
         equivariant = bool(arch.get("equivariant", False))
         sha = str(side["sha256"])
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise CheckpointError(spath, f"malformed sidecar ({exc})") from None
+    obs_dim, hidden, layers = (
+        bounded_int(spath, f"architecture.{key}", v, 1, hi)
+        for key, v, hi in zip(("obs_dim", "hidden", "layers"), sizes,
+                              (MAX_OBS_DIM, MAX_HIDDEN, MAX_LAYERS), strict=True))
     if scaling.features != want or obs_dim != len(want):
         raise CheckpointError(spath, f"obs_dim = {obs_dim} with {len(scaling.features)} "
                                      f"features: format {fmt} observes {len(want)}")
     if output != amap.output:
         raise CheckpointError(spath, f"actor output {output!r} does not fit the action "
                                      f"{amap.kind!r}")
-    tensors = load_tensors(wpath, sha256=sha)
+    # the header's shapes against the sidecar's, before anything is loaded or built
+    check_specs(wpath, read_header(wpath),
+                actor_specs(obs_dim, hidden, layers, output, equivariant),
+                "the sidecar's architecture")
+    tensors = load_tensors(wpath, sha256=sha)  # refuses NaN and infinity, naming the tensor
     actor = Actor(obs_dim, hidden, layers, output, equivariant)
     try:
         actor.load_state_dict(tensors, strict=True)

@@ -33,7 +33,7 @@ from ..config import Config, ConfigError, models_dir
 from ..estimate.intent import IntentEstimate
 from ..estimate.settings import IntentSettings
 from ..sim.observer import Decision
-from .action import action_map
+from .action import action_map, finite_action
 from .belief import WindowBelief, window_model
 
 __all__ = [
@@ -227,14 +227,22 @@ class DDPGPolicy:
                 np.asarray(obs, np.float64).reshape(1, -1)))[0, 0])
 
     def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
-        """The actor's weight (a :class:`Decision` with the belief for format 2)."""
+        """The actor's weight (a :class:`Decision` with the belief for format 2).
+
+        Raises
+        ------
+        NonFiniteAction
+            (a :class:`~hsc_verify.solvers.status.SolverError`) when the actor's
+            output is NaN or infinite: it is never clipped into the range.
+        """
         est = None
         if self.belief is not None:
             win = info["window"]
             if win.k0 == 0:
                 self.decisions = []
             est = self.belief.update(win, info["setup"])
-        a = self.actor_output(self.observation(info, est))
+        a = finite_action(self.actor_output(self.observation(info, est)),
+                          f"decision k = {k} of the checkpoint {self.source}")
         if est is None:
             w = self.action.w_AR(a)
             self.decisions.append((k, w))

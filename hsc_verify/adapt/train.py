@@ -25,15 +25,29 @@ Directory written by :func:`train` (``--out DIR``):
   :func:`hsc_verify.reports.plots.plot_learning_curve`; figures are drawn in
   ``reports/``, never here);
 - ``train_state/``: what resuming needs (``networks.safetensors``,
-  ``replay.npz``, ``state.json``); ``train`` on a directory holding it resumes.
+  ``replay.npz``, ``state.json``); ``train`` on a directory holding it resumes,
+  once every part is checked against the configured training
+  (:mod:`hsc_verify.adapt.resume`). It is written into a temporary
+  directory beside it and renamed into place; an error or signal at any
+  point removes the temporary directory.
+
+Stopping: the first SIGINT, SIGTERM or SIGHUP (SIGHUP unless inherited as
+ignored, ``nohup``) finishes the episode, saves the checkpoint and the
+state, then raises :class:`KeyboardInterrupt` (SIGINT) or
+:class:`~hsc_verify.util.signals.Terminated` (the others; the command line
+exits 130, 143 or 129); a second signal interrupts at once. SIGINT is
+handled even when the process inherited it as ignored.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import secrets
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -47,10 +61,13 @@ import torch
 from ..config import Config, ConfigError
 from ..params import MODES
 from ..util.jsonable import jsonable
+from ..util.signals import Terminated
 from .checkpoint import (
     SIDECAR,
     CheckpointError,
+    check_specs,
     load_tensors,
+    read_header,
     read_json,
     save_tensors,
     sha256_file,
@@ -58,6 +75,17 @@ from .checkpoint import (
 )
 from .ddpg import DDPGAgent, DDPGSettings, OUNoise, ReplayBuffer, save_policy
 from .env import AdaptationEnv, mirror_observation
+from .resume import (
+    check_episode,
+    check_log,
+    check_number,
+    check_opt_groups,
+    check_replay,
+    check_replay_specs,
+    check_rng_state,
+    generator_from,
+    npz_specs,
+)
 
 __all__ = [
     "STATE_DIR",
@@ -110,28 +138,62 @@ def _torch_determinism() -> Iterator[None]:
         torch.use_deterministic_algorithms(det)
 
 
+def _stop_signals() -> tuple[int, ...]:
+    """SIGINT and SIGTERM; SIGHUP too unless it is ignored (inherited so from ``nohup``)."""
+    sigs = [signal.SIGINT, signal.SIGTERM]
+    hup = getattr(signal, "SIGHUP", None)
+    if hup is not None and signal.getsignal(hup) is not signal.SIG_IGN:
+        sigs.append(hup)
+    return tuple(sigs)
+
+
+def _stop_exception(signum: int) -> KeyboardInterrupt:
+    """What a stop by ``signum`` raises: KeyboardInterrupt (SIGINT) or Terminated."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum)
+
+
 class _StopFlag:
-    """First SIGINT: finish the episode, checkpoint, stop. Second: interrupt at once."""
+    """First stop signal: finish the episode, checkpoint, stop. Second: interrupt at once.
+
+    The signals are those of :func:`_stop_signals`; the handlers are installed
+    whatever the process inherited (SIGINT ignored included) and the previous
+    ones restored on exit. Outside the main thread nothing is installed.
+
+    Attributes
+    ----------
+    signum
+        The first stop signal received, or None.
+    """
 
     def __init__(self) -> None:
-        self.stop = False
-        self._old: Any = None
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    @property
+    def stop(self) -> bool:
+        """Whether a stop signal arrived."""
+        return self.signum is not None
 
     def __enter__(self) -> _StopFlag:
-        import threading
-
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handle)
+            for s in _stop_signals():
+                self._old[s] = signal.signal(s, self._handle)
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
-        if self.stop:
-            raise KeyboardInterrupt
-        self.stop = True
+        if self.signum is not None:
+            raise _stop_exception(signum)
+        self.signum = signum
+
+    def raise_if_stopped(self) -> None:
+        """Raise the exception of the stop signal received (:func:`_stop_exception`), if any."""
+        if self.signum is not None:
+            raise _stop_exception(self.signum)
 
     def __exit__(self, *exc: Any) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for s, old in self._old.items():
+            signal.signal(s, old if old is not None else signal.SIG_DFL)
+        self._old = {}
 
 
 def _decide(env: AdaptationEnv, agent: DDPGAgent, obs: np.ndarray,
@@ -197,26 +259,15 @@ def _rng_state(g: np.random.Generator) -> dict[str, Any]:
     return g.bit_generator.state
 
 
-def _rng_from(state: dict[str, Any]) -> np.random.Generator:
-    if state.get("bit_generator") != "PCG64":
-        raise ValueError(f"bit generator {state.get('bit_generator')!r} is not PCG64")
-    bg = np.random.PCG64()
-    bg.state = state
-    return np.random.Generator(bg)
-
-
-def _save_state(out: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationEnv,
-                rng: np.random.Generator, noise: OUNoise, episode: int, log: dict[str, Any],
-                settings: DDPGSettings, cfg: Config, elapsed: float) -> None:
-    """Write ``train_state/`` atomically (a new directory swapped in)."""
-    new, cur, old = out / f".{STATE_DIR}.new", out / STATE_DIR, out / f".{STATE_DIR}.old"
-    shutil.rmtree(new, ignore_errors=True)
-    new.mkdir(parents=True)
+def _write_state(d: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationEnv,
+                 rng: np.random.Generator, noise: OUNoise, episode: int, log: dict[str, Any],
+                 settings: DDPGSettings, cfg: Config, elapsed: float) -> None:
+    """Write the three files of the resumable state into the directory ``d``."""
     t = agent.tensors()
     t["torch_rng"] = torch.get_rng_state()
-    save_tensors(t, new / "networks.safetensors")
-    np.savez(new / "replay.npz", **buf.arrays())
-    write_json(new / "state.json", {
+    save_tensors(t, d / "networks.safetensors")
+    np.savez(d / "replay.npz", **buf.arrays())
+    write_json(d / "state.json", {
         "format": STATE_FORMAT,
         "episode": episode,
         "settings": settings.to_dict(),
@@ -226,36 +277,151 @@ def _save_state(out: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationE
         "ou": {"x": noise.x},
         "opt_groups": agent.opt_groups(),
         "elapsed_s": elapsed,
-        "networks_sha256": sha256_file(new / "networks.safetensors"),
-        "replay_sha256": sha256_file(new / "replay.npz"),
+        "networks_sha256": sha256_file(d / "networks.safetensors"),
+        "replay_sha256": sha256_file(d / "replay.npz"),
         "log": log,
     })
+
+
+def _swap_in(new: Path, cur: Path, old: Path) -> None:
+    """Make ``new`` the state directory ``cur``; the previous one goes via ``old``.
+
+    Interrupted between the two renames, the previous state is renamed back
+    (and :func:`_load_state` reads ``old`` if it is all there is).
+    """
     shutil.rmtree(old, ignore_errors=True)
     if cur.exists():
         cur.rename(old)
-    new.rename(cur)
+    try:
+        new.rename(cur)
+    except BaseException:
+        if old.is_dir() and not cur.exists():
+            old.rename(cur)
+        raise
     shutil.rmtree(old, ignore_errors=True)
 
 
-def _load_state(out: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor], ReplayBuffer] | None:
+def _remove_stale(out: Path) -> None:
+    """Remove temporary state directories a killed process (SIGKILL) left in ``out``."""
+    for d in (*out.glob(f".{STATE_DIR}.*.tmp"), out / f".{STATE_DIR}.new"):
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _save_state(out: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationEnv,
+                rng: np.random.Generator, noise: OUNoise, episode: int, log: dict[str, Any],
+                settings: DDPGSettings, cfg: Config, elapsed: float) -> None:
+    """Write ``train_state/`` atomically: into a temporary directory, then renamed.
+
+    On any error or signal (BaseException) the temporary directory is removed
+    and the previous state stays.
+    """
     cur, old = out / STATE_DIR, out / f".{STATE_DIR}.old"
-    d = cur if cur.is_dir() else (old if old.is_dir() else None)
+    _remove_stale(out)
+    new = out / f".{STATE_DIR}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    new.mkdir()  # the umask's permissions (mkdtemp's would be 0o700)
+    try:
+        _write_state(new, agent, buf, env, rng, noise, episode, log, settings, cfg, elapsed)
+        _swap_in(new, cur, old)
+    except BaseException:
+        shutil.rmtree(new, ignore_errors=True)
+        raise
+
+
+#: What :func:`_load_state` returns: (state.json, tensors, replay buffer).
+_Loaded = tuple[dict[str, Any], dict[str, torch.Tensor], ReplayBuffer]
+
+
+def _state_dir(out: Path) -> Path | None:
+    """The state directory to resume from: ``train_state/``, else the ``.old`` one, else None."""
+    cur, old = out / STATE_DIR, out / f".{STATE_DIR}.old"
+    return cur if cur.is_dir() else (old if old.is_dir() else None)
+
+
+def _same_training(out: Path, path: Path, st: dict[str, Any], s: DDPGSettings,
+                   cfg: Config) -> None:
+    """Refuse to resume a training with other learning settings or another configuration."""
+    try:
+        prev = DDPGSettings(**st["settings"])
+        then = {k: v for k, v in st["config"].items() if not k.startswith("adapt.")}
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise CheckpointError(path, f"malformed settings or config ({exc})") from None
+    if prev.learning_keys() != s.learning_keys():
+        diff = [k for k, v in s.learning_keys().items() if prev.learning_keys()[k] != v]
+        k = diff[0]
+        raise ConfigError(f"adapt.{k}", getattr(s, k),
+                          f"{out} holds a training with adapt.{k} = "
+                          f"{getattr(prev, k)}: resume with the same settings or "
+                          "choose a new --out")
+    now = {k: jsonable(v) for k, v in sorted(cfg.values.items())
+           if not k.startswith("adapt.")}
+    if now != then:
+        k = next((k for k in now if now[k] != then.get(k)), None)
+        if k is None:
+            raise CheckpointError(path, "config holds keys this configuration does not have")
+        raise ConfigError(k, now[k], f"{out} was trained with {k} = {then.get(k)}: "
+                          "resume with the same configuration or choose a new --out")
+
+
+def _check_state(path: Path, st: dict[str, Any], s: DDPGSettings, agent: DDPGAgent) -> None:
+    """Refuse a ``state.json`` that does not describe a state of this training."""
+    episode = check_episode(path, st.get("episode"), s.episodes)
+    check_rng_state(path, "env_rng", st.get("env_rng"))
+    check_rng_state(path, "agent_rng", st.get("agent_rng"))
+    ou = st.get("ou")
+    check_number(path, "ou.x", ou.get("x") if isinstance(ou, dict) else None)
+    check_number(path, "elapsed_s", st.get("elapsed_s"), lo=0.0)
+    check_opt_groups(path, st.get("opt_groups"), agent.opt_groups())
+    check_log(path, st.get("log"), episode)
+
+
+def _load_networks(path: Path, sha256: Any, agent: DDPGAgent) -> dict[str, torch.Tensor]:
+    """The saved tensors, once the header's shapes are the agent's and the hash matches."""
+    nets, moments = agent.tensor_specs()
+    nets["torch_rng"] = ("U8", tuple(torch.get_rng_state().shape))
+    check_specs(path, read_header(path), nets, "the configured networks", optional=moments)
+    return load_tensors(path, sha256=str(sha256))
+
+
+def _load_replay(path: Path, sha256: Any, obs_dim: int, capacity: int) -> ReplayBuffer:
+    """The saved replay buffer, once its hash matches and its shapes fit the networks."""
+    if sha256_file(path) != sha256:
+        raise CheckpointError(path, "SHA-256 does not match state.json (corrupted)")
+    check_replay_specs(path, npz_specs(path), obs_dim, capacity)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # a damaged member: any failure is a refusal
+        msg = " ".join(str(exc).split())
+        raise CheckpointError(path, f"is not a valid replay file ({msg})") from None
+    check_replay(path, arrays, capacity)
+    return ReplayBuffer.from_arrays(arrays)
+
+
+def _load_state(out: Path, agent: DDPGAgent, s: DDPGSettings, cfg: Config) -> _Loaded | None:
+    """The resumable state in ``out`` (None if there is none), every part checked first.
+
+    Raises
+    ------
+    ConfigError
+        When the state is of a training with other settings or configuration.
+    CheckpointError
+        When a part of the state is malformed or does not fit the configured
+        networks (:mod:`hsc_verify.adapt.resume`).
+    """
+    d = _state_dir(out)
     if d is None:
         return None
-    st = read_json(d / "state.json")
+    path = d / "state.json"
+    st = read_json(path)
     if st.get("format") != STATE_FORMAT:
-        raise CheckpointError(d / "state.json", f"format {st.get('format')!r} is not "
+        raise CheckpointError(path, f"format {st.get('format')!r} is not "
                               f"{STATE_FORMAT!r}: this training cannot be resumed "
                               "(choose a new --out)")
-    t = load_tensors(d / "networks.safetensors", sha256=st.get("networks_sha256"))
-    rp = d / "replay.npz"
-    if sha256_file(rp) != st.get("replay_sha256"):
-        raise CheckpointError(rp, "SHA-256 does not match state.json (corrupted)")
-    try:
-        with np.load(rp, allow_pickle=False) as z:
-            buf = ReplayBuffer.from_arrays({k: z[k] for k in z.files})
-    except Exception as exc:
-        raise CheckpointError(rp, f"is not a valid replay file ({exc})") from None
+    _same_training(out, path, st, s, cfg)
+    _check_state(path, st, s, agent)
+    t = _load_networks(d / "networks.safetensors", st.get("networks_sha256"), agent)
+    buf = _load_replay(d / "replay.npz", st.get("replay_sha256"), agent.actor.obs_dim,
+                       s.buffer)
     return st, t, buf
 
 
@@ -300,33 +466,19 @@ def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings) -> _Session:
     return _Session(buf, rng, noise, 0, 0.0, log)
 
 
-def _resume(out: Path, loaded: tuple[dict[str, Any], dict[str, torch.Tensor], ReplayBuffer],
-            env: AdaptationEnv, agent: DDPGAgent, s: DDPGSettings, cfg: Config) -> _Session:
-    """Continue the training in ``out``: same settings and configuration, or a refusal."""
+def _resume(out: Path, loaded: _Loaded, env: AdaptationEnv, agent: DDPGAgent,
+            s: DDPGSettings) -> _Session:
+    """Continue the training in ``out`` from its state, checked by :func:`_load_state`."""
     st, tens, buf = loaded
     try:
-        prev = DDPGSettings(**st["settings"])
-    except TypeError as exc:
-        raise CheckpointError(out / STATE_DIR / "state.json",
-                              f"malformed settings ({exc})") from None
-    if prev.learning_keys() != s.learning_keys():
-        diff = [k for k, v in s.learning_keys().items() if prev.learning_keys()[k] != v]
-        k = diff[0]
-        raise ConfigError(f"adapt.{k}", getattr(s, k),
-                          f"{out} holds a training with adapt.{k} = "
-                          f"{getattr(prev, k)}: resume with the same settings or "
-                          "choose a new --out")
-    now = {k: jsonable(v) for k, v in sorted(cfg.values.items())
-           if not k.startswith("adapt.")}
-    then = {k: v for k, v in st["config"].items() if not k.startswith("adapt.")}
-    if now != then:
-        k = next(k for k in now if now[k] != then.get(k))
-        raise ConfigError(k, now[k], f"{out} was trained with {k} = {then.get(k)}: "
-                          "resume with the same configuration or choose a new --out")
-    torch.set_rng_state(tens.pop("torch_rng"))
-    agent.load(tens, st["opt_groups"])
-    rng = _rng_from(st["agent_rng"])
-    env.np_random = _rng_from(st["env_rng"])
+        torch.set_rng_state(tens.pop("torch_rng"))
+        agent.load(tens, st["opt_groups"])
+    except (RuntimeError, ValueError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(out / STATE_DIR / "networks.safetensors",
+                              f"cannot be restored ({first})") from None
+    rng = generator_from(st["agent_rng"])
+    env.np_random = generator_from(st["env_rng"])
     noise = OUNoise(s.ou_theta, s.ou_sigma, x=float(st["ou"]["x"]))
     return _Session(buf, rng, noise, int(st["episode"]), float(st["elapsed_s"]), st["log"])
 
@@ -414,12 +566,14 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
     ------
     ConfigError
         When ``out`` holds a training with other settings, or a checkpoint is
-        refused.
+        refused (a :class:`~hsc_verify.adapt.checkpoint.CheckpointError` for a
+        malformed resumable state).
     KeyboardInterrupt
-        After an interrupt, once the state is checkpointed.
+        After SIGINT, once the checkpoint and the state are saved
+        (:class:`~hsc_verify.util.signals.Terminated` after SIGTERM or SIGHUP).
+    NonFiniteAction
+        When the actor's output is NaN or infinite (the training diverged).
     """
-    from tqdm import tqdm
-
     cfg, s = _settings(cfg, episodes, seed)
     out = Path(out)
     if out.exists() and not out.is_dir():
@@ -429,54 +583,66 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
     session_t0 = time.perf_counter()
     with _torch_determinism():
         agent = DDPGAgent(len(env.scaling.features), s)
-        loaded = _load_state(out)
-        ses = _fresh(out, env, s) if loaded is None else _resume(out, loaded, env, agent, s, cfg)
+        loaded = _load_state(out, agent, s, cfg)
+        ses = _fresh(out, env, s) if loaded is None else _resume(out, loaded, env, agent, s)
         start, log = ses.start, ses.log
         log["sessions"].append({"start_episode": start, "target_episodes": s.episodes,
                                 "load_avg_start": _loadavg()})
-        ep = start
-        last_eval = log["eval"][-1] if log["eval"] else None
-        bar = tqdm(total=s.episodes, initial=start, unit="ep", file=stream or sys.stderr,
-                   disable=quiet, dynamic_ncols=True, leave=True)
-        t_mark = time.perf_counter()
-        with _StopFlag() as flag:
-            while ep < s.episodes and not flag.stop:
-                t_ep = time.perf_counter()
-                case, ret, m, lcs, las = _episode(env, agent, ses, s)
-                ep += 1
-                _record(log["episode"], case, ret, m, lcs, las, t_ep)
-                if ep % s.eval_every == 0 or ep == s.episodes:
-                    last_eval = {"episode": ep, **evaluate_greedy(
-                        env, agent, reference=log.get("agree_reference"))}
-                    log["eval"].append(last_eval)
-                now_t = time.perf_counter()
-                ses.elapsed += now_t - t_mark
-                t_mark = now_t
-                if (ep % s.checkpoint_every == 0 or flag.stop) and ep < s.episodes:
-                    _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg,
-                                ses.elapsed)
-                bar.update(1)
-                bar.set_postfix(_postfix(log["episode"], last_eval), refresh=False)
-            stopped = flag.stop and ep < s.episodes
-        bar.close()
-        log["sessions"][-1].update({"end_episode": ep, "session_s": time.perf_counter()
-                                    - session_t0, "load_avg_end": _loadavg()})
-        save_policy(out, agent.actor, env.scaling, s, env.distribution, ep, cfg,
-                    extra={"final_validation": last_eval, "training_s": ses.elapsed})
-        _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg, ses.elapsed)
-        write_json(out / "training.json", _compact_log(log, s, ses.elapsed))
-        if plot is not None:
-            plot(log, out / "learning_curve.png", s)
-    if stopped:
-        raise KeyboardInterrupt
+        with _StopFlag() as flag:  # over the saves too: a first signal never cuts them
+            ep, last_eval = _run_episodes(out, env, agent, ses, s, cfg, flag, quiet, stream)
+            log["sessions"][-1].update({"end_episode": ep, "session_s": time.perf_counter()
+                                        - session_t0, "load_avg_end": _loadavg()})
+            save_policy(out, agent.actor, env.scaling, s, env.distribution, ep, cfg,
+                        extra={"final_validation": last_eval, "training_s": ses.elapsed})
+            _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg,
+                        ses.elapsed)
+            write_json(out / "training.json", _compact_log(log, s, ses.elapsed))
+            if plot is not None:
+                plot(log, out / "learning_curve.png", s)
+        flag.raise_if_stopped()
     return TrainSummary(out, ep, start, ses.elapsed, time.perf_counter() - session_t0,
                         last_eval, log)
 
 
+def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session,
+                  s: DDPGSettings, cfg: Config, flag: _StopFlag, quiet: bool,
+                  stream: TextIO | None) -> tuple[int, dict[str, Any] | None]:
+    """The session's episodes, until ``s.episodes`` or a stop signal: (episodes done,
+    last validation). The state is saved every ``checkpoint_every`` episodes and
+    after the episode a stop signal arrived in."""
+    from tqdm import tqdm
+
+    log = ses.log
+    ep = ses.start
+    last_eval = log["eval"][-1] if log["eval"] else None
+    bar = tqdm(total=s.episodes, initial=ep, unit="ep", file=stream or sys.stderr,
+               disable=quiet, dynamic_ncols=True, leave=True)
+    t_mark = time.perf_counter()
+    try:
+        while ep < s.episodes and not flag.stop:
+            t_ep = time.perf_counter()
+            case, ret, m, lcs, las = _episode(env, agent, ses, s)
+            ep += 1
+            _record(log["episode"], case, ret, m, lcs, las, t_ep)
+            if ep % s.eval_every == 0 or ep == s.episodes:
+                last_eval = {"episode": ep, **evaluate_greedy(
+                    env, agent, reference=log.get("agree_reference"))}
+                log["eval"].append(last_eval)
+            now_t = time.perf_counter()
+            ses.elapsed += now_t - t_mark
+            t_mark = now_t
+            if (ep % s.checkpoint_every == 0 or flag.stop) and ep < s.episodes:
+                _save_state(out, agent, ses.buf, env, ses.rng, ses.noise, ep, log, s, cfg,
+                            ses.elapsed)
+            bar.update(1)
+            bar.set_postfix(_postfix(log["episode"], last_eval), refresh=False)
+    finally:
+        bar.close()
+    return ep, last_eval
+
+
 def _loadavg() -> list[float] | None:
     try:
-        import os
-
         return [round(v, 2) for v in os.getloadavg()]
     except (OSError, AttributeError):
         return None

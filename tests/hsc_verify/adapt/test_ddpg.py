@@ -22,8 +22,14 @@ import numpy as np
 import pytest
 import torch
 
-from hsc_verify.adapt.action import ActionMap, action_map
-from hsc_verify.adapt.checkpoint import FORMAT, FORMAT_V1, CheckpointError, load_tensors
+from hsc_verify.adapt.action import ActionMap, NonFiniteAction, action_map
+from hsc_verify.adapt.checkpoint import (
+    FORMAT,
+    FORMAT_V1,
+    CheckpointError,
+    dtype_name,
+    load_tensors,
+)
 from hsc_verify.adapt.ddpg import (
     Actor,
     Critic,
@@ -31,6 +37,7 @@ from hsc_verify.adapt.ddpg import (
     DDPGSettings,
     OUNoise,
     ReplayBuffer,
+    actor_specs,
     load_actor,
     save_policy,
     soft_update,
@@ -39,6 +46,8 @@ from hsc_verify.adapt.env import FEATURES, FEATURES_V1, EpisodeDistribution, Obs
 from hsc_verify.adapt.policies import default_checkpoint, previous_checkpoint
 from hsc_verify.adapt.train import train
 from hsc_verify.config import load_config
+from hsc_verify.solvers.status import SolverError
+from tests.processes import run_process, spawned
 
 REPO = Path(__file__).resolve().parents[3]
 COMMITTED_EVAL = REPO / "validation" / "reports" / "evaluate" / "evaluation.json"
@@ -210,6 +219,44 @@ def test_action_map_belief_residual() -> None:
         ActionMap("sideways")
 
 
+@pytest.mark.parametrize("kind", ["absolute", "belief_residual"])
+@pytest.mark.parametrize("a", [float("nan"), float("inf"), -float("inf")])
+def test_a_non_finite_action_is_never_clipped(kind: str, a: float) -> None:
+    """NaN compares false: clipping would make it a bound (-1 or 0) and the run look sound."""
+    m = ActionMap(kind)
+    with pytest.raises(NonFiniteAction, match="non-finite") as ei:
+        m.clip(a)
+    assert isinstance(ei.value, SolverError) and "\n" not in str(ei.value)
+    with pytest.raises(NonFiniteAction):
+        m.w_AR(a, 0.5, 0.1)
+    assert m.clip(7.0) == 1.0 and m.clip(-7.0) == m.low
+
+
+def test_non_finite_action_crosses_processes() -> None:
+    e = pickle.loads(pickle.dumps(NonFiniteAction(float("nan"), "decision k = 200")))
+    assert isinstance(e, NonFiniteAction) and "decision k = 200" in str(e)
+
+
+def test_actor_specs_are_the_actors_own_without_allocating() -> None:
+    for args in ((len(FEATURES), 7, 2, "tanh", True), (len(FEATURES_V1), 5, 1, "sigmoid", False)):
+        real = {k: ("F32", tuple(v.shape)) for k, v in Actor(*args).state_dict().items()}
+        assert actor_specs(*args) == real
+    huge = actor_specs(len(FEATURES), 10**9, 3, "tanh", True)  # shapes only: no 84 GB
+    assert huge["net.2.weight"] == ("F32", (10**9, 10**9))
+
+
+def test_tensor_specs_describe_the_agents_tensors(toy: DDPGAgent) -> None:
+    nets, moments = toy.tensor_specs()
+    before = {k: (v.dtype, tuple(v.shape)) for k, v in toy.tensors().items()}
+    assert set(before) == set(nets)  # no optimizer state before the first update
+    g = torch.Generator().manual_seed(2)
+    toy.update((torch.randn(8, 4, generator=g), torch.rand(8, 1, generator=g),
+                torch.randn(8, 1, generator=g), torch.randn(8, 4, generator=g),
+                torch.zeros(8, 1)))
+    after = {k: (dtype_name(v.dtype), tuple(v.shape)) for k, v in toy.tensors().items()}
+    assert after == {**nets, **moments}
+
+
 # ---------------------------------------------------------------- checkpoints
 @pytest.fixture
 def ckpt(tmp_path: Path, cfg) -> Path:
@@ -351,8 +398,8 @@ def test_malformed_sidecar_is_refused(ckpt: Path) -> None:
 
 def test_cli_refuses_a_pickled_checkpoint_in_one_line(cli: Path, ckpt: Path) -> None:
     (ckpt / "actor.safetensors").write_bytes(pickle.dumps({"a": 1}))
-    p = subprocess.run([str(cli), "simulate", "--policy", "ddpg", "--checkpoint", str(ckpt),
-                        "--json"], capture_output=True, text=True, timeout=120)
+    p = run_process([cli, "simulate", "--policy", "ddpg", "--checkpoint", ckpt, "--json"],
+                    timeout=120)
     assert p.returncode == 2
     assert p.stdout == ""
     assert p.stderr.count("\n") == 1 and "pickle" in p.stderr, p.stderr
@@ -373,8 +420,8 @@ def test_same_seed_same_policy_other_seed_other(tmp_path: Path) -> None:
 def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> None:
     """3 episodes, evaluate them, resume to 5: equal to 5 episodes in one go."""
     out = tmp_path / "ck"
-    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "3", "--seed", "2",
-                        *TINY], capture_output=True, text=True, timeout=300)
+    p = run_process([cli, "train", "--out", out, "--episodes", "3", "--seed", "2", *TINY],
+                    timeout=300)
     assert p.returncode == 0, p.stderr
     assert "it" in p.stderr or "ep" in p.stderr  # the tqdm bar is on stderr
     for f in ("actor.safetensors", "policy.json", "training.json", "learning_curve.png",
@@ -390,12 +437,20 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
     assert len(last["ratio_to_clairvoyant"]) == len(log["validation_cases"])
     assert last["geomean_ratio"] >= 0.9 and last["max_ratio"] >= last["geomean_ratio"]
     ev = tmp_path / "ev"
-    e = subprocess.Popen([str(cli), "evaluate", "--checkpoint", str(out), "--out", str(ev),
-                          "--seeds", "0", "--humans", "0.2"],  # the full paper part
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # resume (while the evaluation of the 3-episode checkpoint runs)
-    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "5", "--seed", "2",
-                        "--quiet", *TINY], capture_output=True, text=True, timeout=300)
+    with spawned([cli, "evaluate", "--checkpoint", out, "--out", ev, "--seeds", "0",
+                  "--humans", "0.2"],  # the full paper part
+                 stdout=subprocess.PIPE, stderr=subprocess.PIPE) as e:
+        _resume_while_evaluating(cli, out, tmp_path)
+        _, se = e.communicate(timeout=300)
+    assert e.returncode == 0, se
+    _check_evaluation(ev)
+
+
+def _resume_while_evaluating(cli: Path, out: Path, tmp_path: Path) -> None:
+    """Resume the 3-episode training in ``out`` to 5: equal to 5 episodes in one go; other
+    learning settings on the same directory are refused."""
+    p = run_process([cli, "train", "--out", out, "--episodes", "5", "--seed", "2", "--quiet",
+                     *TINY], timeout=300)
     assert p.returncode == 0, p.stderr
     assert "resumed at episode 3" in p.stdout
     cfg = load_config(sets=TINY[1::2])
@@ -409,11 +464,13 @@ def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> Non
     # (seen on an AVX-512 machine: one return 1 ulp apart, 2e-15 of 8.9)
     assert la["return"] == pytest.approx(straight.log["episode"]["return"], rel=1e-12)
     # other learning settings on the same directory are refused (exit 2, one line)
-    p = subprocess.run([str(cli), "train", "--out", str(out), "--episodes", "6", "--seed", "3",
-                        "--quiet", *TINY], capture_output=True, text=True, timeout=300)
+    p = run_process([cli, "train", "--out", out, "--episodes", "6", "--seed", "3", "--quiet",
+                     *TINY], timeout=300)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "adapt.seed" in p.stderr
-    _, se = e.communicate(timeout=300)
-    assert e.returncode == 0, se
+
+
+def _check_evaluation(ev: Path) -> None:
+    """The files and rows of the evaluation of the 3-episode checkpoint."""
     for f in ("evaluation.json", "evaluation.md", "fig9_neutral.png", "fig10.png",
               "fig10_mirrored.png", "held_out.png", "ratio_heatmap.png", "w_AR_traces.png"):
         assert (ev / f).is_file(), f
@@ -494,9 +551,8 @@ def test_simulate_policy_ddpg_uses_the_default_checkpoint(cli: Path) -> None:
     committed = json.loads(COMMITTED_EVAL.read_text())
     row = next(r for r in committed["rows"] if r["group"] == "fig10"
                and r["mode"] == "neutral" and r["policy"] == "ddpg")
-    p = subprocess.run([str(cli), "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar",
-                        "0.8", "--policy", "ddpg", "--json"], capture_output=True, text=True,
-                       timeout=120)
+    p = run_process([cli, "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar", "0.8",
+                     "--policy", "ddpg", "--json"], timeout=120)
     assert p.returncode == 0, p.stderr
     obj = json.loads(p.stdout)
     assert obj["policy"] == "ddpg"
@@ -510,16 +566,15 @@ def test_interrupted_training_checkpoints_and_resumes_exactly(cli: Path, tmp_pat
     import time
 
     out = tmp_path / "ck"
-    p = subprocess.Popen([str(cli), "train", "--out", str(out), "--episodes", "2000", "--seed",
-                          "4", "--quiet", *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
     state = out / "train_state" / "state.json"
-    t0 = time.monotonic()
-    while not state.exists() and time.monotonic() - t0 < 120:
-        time.sleep(0.05)
-    time.sleep(0.3)
-    p.send_signal(signal.SIGINT)
-    _, err = p.communicate(timeout=120)
+    with spawned([cli, "train", "--out", out, "--episodes", "2000", "--seed", "4", "--quiet",
+                  *TINY], stdout=subprocess.PIPE, stderr=subprocess.PIPE) as p:
+        t0 = time.monotonic()
+        while not state.exists() and time.monotonic() - t0 < 120 and p.poll() is None:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert err.strip().splitlines()[-1] == "hsc-verify: interrupted"
     done = json.loads(state.read_text())["episode"]

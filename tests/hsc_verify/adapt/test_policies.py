@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 
 from hsc_verify.adapt.checkpoint import FORMAT
 from hsc_verify.adapt.policies import (
@@ -194,13 +195,40 @@ def test_ddpg_in_run_takes_the_actors_environment_actions(cfg, ckpt) -> None:
 
 def test_simulate_policy_rule_through_the_cli(cli) -> None:
     import json
-    import subprocess
 
-    p = subprocess.run([str(cli), "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar",
-                        "0.8", "--policy", "rule", "--json"], capture_output=True, text=True,
-                       timeout=120)
+    from tests.processes import run_process
+
+    p = run_process([cli, "simulate", "--mode", "neutral", "--w-hr", "0.2", "--w-ar", "0.8",
+                     "--policy", "rule", "--json"], timeout=120)
     assert p.returncode == 0, p.stderr
     obj = json.loads(p.stdout)
     assert obj["policy"] == "rule"
     assert any(obj["final_w_AR"] == pytest.approx(v) for v in (0, 1 / 6, 2 / 6, 3 / 6, 4 / 6,
                                                                5 / 6, 1))
+
+
+class _NaNActor(torch.nn.Module):
+    """An actor whose output is NaN whatever it observes."""
+
+    def forward(self, s: torch.Tensor) -> torch.Tensor:
+        return torch.full((s.shape[0], 1), float("nan"), dtype=s.dtype)
+
+
+@pytest.mark.parametrize("kind", ["belief_residual", "absolute"])
+def test_ddpg_policy_raises_on_a_nan_action(cfg, neutral: Setup, kind: str) -> None:
+    """Never clipped into the range (it would become w_AR at a bound, silently)."""
+    from hsc_verify.adapt.action import ActionMap, NonFiniteAction
+    from hsc_verify.adapt.checkpoint import FORMAT_V1
+    from hsc_verify.adapt.env import FEATURES_V1, ObservationScaling
+
+    sc = ObservationScaling.from_config(cfg)
+    if kind == "absolute":
+        sc = ObservationScaling(sc.x_scale, sc.p_ref, sc.tau_scale, FEATURES_V1)
+        side = {"format": FORMAT_V1}
+    else:
+        side = {"format": FORMAT, "action": ActionMap(kind).to_dict()}
+    pol = DDPGPolicy(_NaNActor(), sc, side, source="models/poisoned")
+    with pytest.raises(NonFiniteAction, match=r"decision k = 200 of the checkpoint "
+                                              r"models/poisoned"):
+        run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
+    assert pol.decisions == []
