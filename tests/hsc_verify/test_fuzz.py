@@ -191,11 +191,19 @@ def test_any_simulate_command_line_ends_in_one_line_or_a_run_that_says_if_certif
         return
     assert rc in (0, 4), (rc, err)
     obj = json.loads(out)  # exactly one JSON object
+    lines = err.splitlines()
+    if obj["passed_obstacle"] is False:  # the run ends before the obstacle is passed
+        assert lines and lines[0].startswith("hsc-verify: warning: the vehicle does not pass "
+                                             "the whole obstacle"), err
+        assert obj["collision"] is None and obj["y_at_obstacle"] is None
+        lines = lines[1:]
+    else:
+        assert isinstance(obj["collision"], bool), obj["collision"]
     if obj["certified"] is False:
-        assert _one_line(err) and err.startswith("hsc-verify: uncertified run: "), err
+        assert len(lines) == 1 and lines[0].startswith("hsc-verify: uncertified run: "), err
         assert rc == (4 if "--strict" in argv else 0)
     else:
-        assert obj["certified"] is True and rc == 0 and err == "", (rc, err)
+        assert obj["certified"] is True and rc == 0 and lines == [], (rc, err)
 
 
 # ------------------------------------------------------------- the inputs
