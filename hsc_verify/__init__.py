@@ -14,53 +14,80 @@ Examples
 >>> r.metrics["collision"]
 False
 
-The analysis entry points (stability and passivity) are imported on first
-use, so ``import hsc_verify`` stays light.
+Every name is imported on first use, so ``import hsc_verify`` stays light.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ._version import __version__ as __version__
-from .adapt.policies import make_policy as make_policy
-from .api import simulate as simulate
-from .config import Config as Config
-from .config import ConfigError as ConfigError
-from .config import load_config as load_config
-from .game.horizon import HorizonGame as HorizonGame
-from .game.potential import Certificate as Certificate
-from .game.potential import UpdateData as UpdateData
-from .game.potential import WeightedGame as WeightedGame
-from .maps.sweep import compute_map as compute_map
-from .params import MODES as MODES
-from .params import Impedances as Impedances
-from .params import MPCSettings as MPCSettings
-from .params import PlantParams as PlantParams
-from .params import Weights as Weights
-from .plant.discrete import DiscretePlant as DiscretePlant
-from .plant.discrete import zoh as zoh
-from .plant.linear import LinearPlant as LinearPlant
-from .plant.linear import linear_plant as linear_plant
-from .scenario.obstacle import Scenario as Scenario
-from .sim import RunResult as RunResult
-from .sim import Setup as Setup
-from .sim import SteppedRun as SteppedRun
-from .sim import run as run
-from .solvers import SOLVERS as SOLVERS
-from .solvers import AbstractNashSolver as AbstractNashSolver
-from .solvers import make_solver as make_solver
-from .solvers.status import NashResult as NashResult
-from .solvers.status import SolverError as SolverError
-from .solvers.status import Status as Status
 
-#: Analysis entry points, imported from :mod:`hsc_verify.analysis` on first use.
+#: Every public name and the module it comes from, imported on first use (PEP 562),
+#: so that ``import hsc_verify`` (and the command line's refusals, ``--help``) stays
+#: light: the models, solvers and filters load only when a name is used.
 _LAZY: dict[str, str] = {
-    name: "analysis" for name in (
+    "make_policy": "adapt.policies", "simulate": "api", "Config": "config",
+    "ConfigError": "config", "load_config": "config", "HorizonGame": "game.horizon",
+    "Certificate": "game.potential", "UpdateData": "game.potential",
+    "WeightedGame": "game.potential", "compute_map": "maps.sweep", "MODES": "params",
+    "Impedances": "params", "MPCSettings": "params", "PlantParams": "params",
+    "Weights": "params", "DiscretePlant": "plant.discrete", "zoh": "plant.discrete",
+    "LinearPlant": "plant.linear", "linear_plant": "plant.linear",
+    "Scenario": "scenario.obstacle", "RunResult": "sim", "Setup": "sim",
+    "SteppedRun": "sim", "run": "sim", "SOLVERS": "solvers",
+    "AbstractNashSolver": "solvers", "make_solver": "solvers",
+    "NashResult": "solvers.status", "SolverError": "solvers.status",
+    "Status": "solvers.status",
+    **{name: "analysis" for name in (
         "StabilityVerdict", "PassivityVerdict", "closed_loop", "lyapunov_certificate",
         "simulate_decay", "plant_poles", "port_system", "frequency_sweep", "ifp_index",
-        "passivity_verdict", "check_stability", "check_passivity")
+        "passivity_verdict", "check_stability", "check_passivity")},
 }
+
+if TYPE_CHECKING:  # the same names, for type checkers and editors
+    from .adapt.policies import make_policy as make_policy
+    from .analysis import PassivityVerdict as PassivityVerdict
+    from .analysis import StabilityVerdict as StabilityVerdict
+    from .analysis import check_passivity as check_passivity
+    from .analysis import check_stability as check_stability
+    from .analysis import closed_loop as closed_loop
+    from .analysis import frequency_sweep as frequency_sweep
+    from .analysis import ifp_index as ifp_index
+    from .analysis import lyapunov_certificate as lyapunov_certificate
+    from .analysis import passivity_verdict as passivity_verdict
+    from .analysis import plant_poles as plant_poles
+    from .analysis import port_system as port_system
+    from .analysis import simulate_decay as simulate_decay
+    from .api import simulate as simulate
+    from .config import Config as Config
+    from .config import ConfigError as ConfigError
+    from .config import load_config as load_config
+    from .game.horizon import HorizonGame as HorizonGame
+    from .game.potential import Certificate as Certificate
+    from .game.potential import UpdateData as UpdateData
+    from .game.potential import WeightedGame as WeightedGame
+    from .maps.sweep import compute_map as compute_map
+    from .params import MODES as MODES
+    from .params import Impedances as Impedances
+    from .params import MPCSettings as MPCSettings
+    from .params import PlantParams as PlantParams
+    from .params import Weights as Weights
+    from .plant.discrete import DiscretePlant as DiscretePlant
+    from .plant.discrete import zoh as zoh
+    from .plant.linear import LinearPlant as LinearPlant
+    from .plant.linear import linear_plant as linear_plant
+    from .scenario.obstacle import Scenario as Scenario
+    from .sim import RunResult as RunResult
+    from .sim import Setup as Setup
+    from .sim import SteppedRun as SteppedRun
+    from .sim import run as run
+    from .solvers import SOLVERS as SOLVERS
+    from .solvers import AbstractNashSolver as AbstractNashSolver
+    from .solvers import make_solver as make_solver
+    from .solvers.status import NashResult as NashResult
+    from .solvers.status import SolverError as SolverError
+    from .solvers.status import Status as Status
 
 __all__ = [
     "MODES",
@@ -110,7 +137,7 @@ __all__ = [
 
 
 def __getattr__(name: str) -> Any:
-    """Import an analysis entry point on first use (PEP 562)."""
+    """Import a public name on first use (PEP 562)."""
     if name in _LAZY:
         import importlib
 

@@ -102,7 +102,15 @@ def test_cli_table_points_at_the_report() -> None:
 def test_reproduce_joins_the_estimation_report(cfg, tmp_path: Path, monkeypatch) -> None:
     """``reproduce`` writes the estimation report into <out>/estimation/ and links it
     (the heavy reports are replaced by stubs: only the joining is tested here)."""
-    from hsc_verify.reports import crosscheck, estimation, evaluate, passivity, reproduce, stability
+    from hsc_verify.reports import (
+        conflicts,
+        crosscheck,
+        estimation,
+        evaluate,
+        passivity,
+        reproduce,
+        stability,
+    )
     from hsc_verify.reports._report import Check, Section
 
     calls: dict[str, Path] = {}
@@ -115,6 +123,8 @@ def test_reproduce_joins_the_estimation_report(cfg, tmp_path: Path, monkeypatch)
 
     monkeypatch.setattr(crosscheck, "run_crosscheck", lambda c, out, quiet=True: 0)
     monkeypatch.setattr(evaluate, "evaluate", lambda *a, **k: {"claims": []})
+    monkeypatch.setattr(conflicts, "conflict_study", lambda *a, **k: {
+        "claims": [], "meta": {"n_runs": 0, "wall_seconds": 0.0}})
     monkeypatch.setattr(stability, "stability_report", report("stability", True))
     monkeypatch.setattr(passivity, "passivity_report", report("passivity", True))
     monkeypatch.setattr(estimation, "estimation_report", report("estimation", False))
