@@ -322,6 +322,11 @@ def _save_state(out: Path, agent: DDPGAgent, buf: ReplayBuffer, env: AdaptationE
     try:
         _write_state(new, agent, buf, env, rng, noise, episode, log, settings, cfg, elapsed)
         _swap_in(new, cur, old)
+    except OSError as exc:
+        shutil.rmtree(new, ignore_errors=True)
+        if exc.filename is None:  # e.g. a full disk while writing: name what was meant
+            raise type(exc)(exc.errno, exc.strerror or str(exc), str(cur)) from exc
+        raise
     except BaseException:
         shutil.rmtree(new, ignore_errors=True)
         raise

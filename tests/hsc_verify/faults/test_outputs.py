@@ -110,7 +110,13 @@ def test_full_disk_is_one_line_exit_3_and_no_temporary_file(tmp_path: Path) -> N
 @pytest.mark.parametrize(("argv", "name"), [
     (("simulate", "--plot", "{d}/run.png"), "run.png"),
     (("stability", "--out", "{d}/st", "--set", "scenario.duration=2.0"), "st/"),
-], ids=["simulate-plot", "stability"])
+    (("train", "--out", "{d}/tr", "--episodes", "2", "--seed", "1", "--quiet",
+      *(a for s in ("adapt.learning_starts=20", "adapt.eval_every=2", "adapt.batch=16",
+                    "adapt.checkpoint_every=1", "adapt.hidden=8", "adapt.layers=1")
+        for a in ("--set", s))), "tr/"),
+    (("evaluate", "--out", "{d}/ev", "--seeds", "0", "--humans", "0.2", "--modes", "neutral",
+      "--no-paper"), "ev/"),
+], ids=["simulate-plot", "stability", "train", "evaluate"])
 def test_full_disk_names_the_file(tmp_path: Path, argv: tuple[str, ...], name: str) -> None:
     """A figure or report that does not fit: one line naming the file, exit 3, no
     temporary file (the directory itself fits)."""
