@@ -46,11 +46,11 @@ from ..plant.linear import NX
 from ..scenario.obstacle import path_shape
 from ..solvers import make_solver
 from ..solvers.base import AbstractNashSolver
-from ..solvers.exact import ExactSolver
 from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
 from .observer import PRIOR_W_HR, Decision, Observer, Policy
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
+from .sides import GameSide, game_side, nonlinear_certificates, refuse_two_games, side_solver
 
 __all__ = ["SteppedRun", "run", "run_update_data", "simulate"]
 
@@ -106,17 +106,8 @@ class SteppedRun:
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
                  cache_size: int = 64, accept: frozenset[Status] | None = None,
                  observer: Observer | None = None, automation_game: str | None = None) -> None:
-        #: the nonlinear-prediction loop (nonlinear_game.md, sim/nl_loop.py), or None
-        self._nl = None
-        if setup.nonlinear_prediction:
-            from .nl_loop import NonlinearLoop
-
-            self._nl = NonlinearLoop(setup, solver, observer, automation_game)
-            solver = self._nl.solver
-        elif solver is None:
-            solver = ExactSolver()
-        if self._nl is None and not isinstance(solver, AbstractNashSolver):
-            raise TypeError(f"solver = {solver!r}: must be an AbstractNashSolver")
+        refuse_two_games(setup, observer is not None or automation_game == "belief")
+        solver = side_solver(setup, solver)  # the prediction model's kind (sim/sides.py)
         if automation_game is None:
             automation_game = ("true" if observer is None
                                else setup.cfg["estimation.automation_game"])
@@ -367,55 +358,90 @@ class SteppedRun:
         k0 = self.k
         j0 = k0 // spu
         j1 = min(self.n_updates, (k0 + n_steps) // spu)
-        if self._nl is not None:
-            win = self._nl.advance(self, j0, j1, progress)
-        elif self.dual:
-            win = self._advance_dual(j0, j1, progress)
-        else:
-            win = self._advance_single(j0, j1, progress)
+        win = self._advance(j0, j1, progress)
         if self.done:
             self.release()
         return win
 
-    def _advance_single(self, j0: int, j1: int,
-                        progress: Callable[[int, int], None] | None) -> Window:
-        """Updates j0..j1-1 with one game per update (the run of game.md)."""
-        wg = self._weighted(self.w_AR)
+    def _side(self, w_H: Weights, w_ar: float, solver: Any) -> GameSide:
+        """The game of weights (``w_H``, the automation's ``w_ar``) for this window."""
         s = self.setup
-        nc, M = s.mpc.n_control, self.n_updates
-        game = s.game
-        Phi = game.Phi
-        coefA, GtPhi = wg.coef * self._Avec, wg.GtPhi
-        linear, solver, accept = self._linear, self.solver, self.accept
-        Sig, SG = self._Sig, self._SG
-        X0s, Bs, Us = self._X0s, self._Bs, self._Us
+        qp = None if s.nonlinear_prediction else self._weighted(w_ar, w_H)
+        return game_side(s, w_H, s.automation(w_ar), solver, qp, self._Avec, self._SG,
+                         self._R_row)
+
+    def _R_row(self, j: int) -> np.ndarray:
+        """Update j's left paths r_L (see :meth:`_R`)."""
+        return self._R(slice(j, j + 1))[0]
+
+    def _paths_update(self, j: int, X: float) -> None:
+        """Fill update j's paths at the integrated position X, m (the nonlinear plant)."""
+        if self.perceived:
+            self._paths_at(j, X)
+        else:
+            s = self.setup
+            self._Sig[j] = path_shape(s.scenario, X + self._kpred)
+            self._SG[j] = self._Sig[j] @ s.game.G
+
+    def _advance(self, j0: int, j1: int,
+                 progress: Callable[[int, int], None] | None) -> Window:
+        """Updates j0..j1-1: the update skeleton, written once.
+
+        The human's game at the true x; with two games per update (an observer,
+        the belief game) the automation's at what it knows, with what it believes
+        (the same equilibrium when it plays the same game at the same state).
+        """
+        assert self.w_H is not None
+        human = self._side(self.w_H, self.w_AR, self.solver)
+        auto = human
+        if self.dual:
+            belief = None if self.w_HR_belief is None else self.setup.human(self.w_HR_belief)
+            auto = self._side(self.w_H if belief is None else belief, self.w_AR,
+                              self._solver_A)
+        nc, M, spu = self.setup.mpc.n_control, self.n_updates, self.spu
+        accept, obs, dual, linear = self.accept, self.observer, self.dual, self._linear
         P, Q = (self._P, self._Q) if linear else (None, None)
         x, X = self.x, self._X
+        wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
-                if self.perceived:
-                    self._paths_at(j, X)
-                else:
-                    Sig[j] = path_shape(s.scenario, X + self._kpred)
-                    SG[j] = Sig[j] @ game.G
-            b = coefA * SG[j] - GtPhi @ x  # = wg.rhs_sigma(SG[j], x, A) with shared paths
-            res = solver.solve_rhs(wg, b)
-            U = res.U
-            if res.status not in accept or not np.isfinite(U).all():
+                self._paths_update(j, X)
+            res, b = human.solve(j, x)
+            if res.status not in accept or not np.isfinite(res.U).all():
                 raise self._refusal(res, j)
-            X0s[j] = x
-            Bs[j] = b
-            Us[j] = U
+            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
             self._wars[j] = self.w_AR
-            self._stime[j] = res.solve_time
-            self._resid[j] = res.residual_norm
-            self._apply(j, U[0], U[nc])
+            Ua = res.U
+            if dual:
+                xh = x if obs is None else obs.x_hat
+                if auto.game is human.game and np.array_equal(xh, x):  # same game, state
+                    ba, t_a, r_a = b, 0.0, res.residual_norm
+                else:
+                    resa, ba = auto.solve(j, xh)
+                    if resa.status not in accept or not np.isfinite(resa.U).all():
+                        raise self._refusal(resa, j, auto.solver)
+                    Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
+                self._X0h[j], self._Bsa[j], self._Usa[j] = xh, ba, Ua
+                self._wbel[j] = wbel
+                self._stime[j] = res.solve_time + t_a
+                self._resid[j] = max(res.residual_norm, r_a)
+            else:
+                self._stime[j] = res.solve_time
+                self._resid[j] = res.residual_norm
+            self._apply(j, res.U[0], Ua[nc])
             x, X = self._plant_block(j, x, X, P, Q)
+            if obs is not None:
+                obs.observe(self._xs[j * spu:(j + 1) * spu], self._ui[j])
             if progress is not None:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
-        self._J[rows] = wg.costs_batch(Us[rows], X0s[rows] @ Phi.T, self._R(rows))
+        R = self._R(rows)
+        if dual:
+            self._J[rows, 0] = human.costs(self._Us[rows], self._X0s[rows], R)[:, 0]
+            self._J[rows, 1] = auto.costs(self._Usa[rows], self._X0h[rows], R)[:, 1]
+        else:
+            self._J[rows] = human.costs(self._Us[rows], self._X0s[rows], R)
         return self._window(j0, j1)
 
     def _plant_block(self, j: int, x: np.ndarray, X: float, P: np.ndarray | None,
@@ -441,63 +467,6 @@ class SteppedRun:
             raise SolverError("plant", j, Status.NONFINITE,
                               "state after the update's plant steps")
         return x, X
-
-    def _advance_dual(self, j0: int, j1: int,
-                      progress: Callable[[int, int], None] | None) -> Window:
-        """Updates j0..j1-1 with the human's game at x and the automation's at x-hat."""
-        wg = self._weighted(self.w_AR)
-        wga = self._automation_game(self.w_AR, self.w_HR_belief)
-        s = self.setup
-        nc, M = s.mpc.n_control, self.n_updates
-        game = s.game
-        coefA, GtPhi = wg.coef * self._Avec, wg.GtPhi
-        coefAa, GtPhia = wga.coef * self._Avec, wga.GtPhi
-        linear, solver, accept = self._linear, self.solver, self.accept
-        solver_A, obs = self._solver_A, self.observer
-        assert solver_A is not None
-        Sig, SG, ui = self._Sig, self._SG, self._ui
-        P, Q = (self._P, self._Q) if linear else (None, None)
-        x, X = self.x, self._X
-        wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
-        for j in range(j0, j1):
-            if not linear:
-                if self.perceived:
-                    self._paths_at(j, X)
-                else:
-                    Sig[j] = path_shape(s.scenario, X + self._kpred)
-                    SG[j] = Sig[j] @ game.G
-            b = coefA * SG[j] - GtPhi @ x
-            res = solver.solve_rhs(wg, b)
-            if res.status not in accept or not np.isfinite(res.U).all():
-                raise self._refusal(res, j)
-            xh = x if obs is None else obs.x_hat
-            if wga is wg and np.array_equal(xh, x):  # the same game at the same state
-                ba, Ua, t_a, r_a = b, res.U, 0.0, res.residual_norm
-            else:
-                ba = coefAa * SG[j] - GtPhia @ xh
-                resa = solver_A.solve_rhs(wga, ba)
-                if resa.status not in accept or not np.isfinite(resa.U).all():
-                    raise self._refusal(resa, j, solver_A)
-                Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
-            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
-            self._X0h[j], self._Bsa[j], self._Usa[j] = xh, ba, Ua
-            self._wars[j], self._wbel[j] = self.w_AR, wbel
-            self._stime[j] = res.solve_time + t_a
-            self._resid[j] = max(res.residual_norm, r_a)
-            self._apply(j, res.U[0], Ua[nc])
-            kj = j * self.spu
-            x, X = self._plant_block(j, x, X, P, Q)
-            if obs is not None:
-                obs.observe(self._xs[kj:kj + self.spu], ui[j])
-            if progress is not None:
-                progress(j + 1, M)
-        self.x, self._X = x, X
-        rows = slice(j0, j1)
-        R = self._R(rows)
-        self._J[rows, 0] = wg.costs_batch(self._Us[rows], self._X0s[rows] @ game.Phi.T, R)[:, 0]
-        self._J[rows, 1] = wga.costs_batch(self._Usa[rows], self._X0h[rows] @ game.Phi.T,
-                                           R)[:, 1]
-        return self._window(j0, j1)
 
     def _window(self, j0: int, j1: int) -> Window:
         """The Window of updates j0..j1-1 just taken (advances ``k``)."""
@@ -559,8 +528,9 @@ class SteppedRun:
         kkt = np.full(M, np.nan)
         gap = np.full(M, np.nan)
         rows = None
-        if certify and self._nl is not None:
-            kkt, gap, rows = self._nl.certify(self)
+        if certify and s.nonlinear_prediction:
+            kkt, gap, rows = nonlinear_certificates(s, self.w_H, self._wars, self._Us,
+                                                    self._X0s, self._R(slice(None)))
         elif certify and not self.dual:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,

@@ -1,4 +1,4 @@
-"""Tests of the closed loop with nonlinear prediction (sim/nl_loop.py, its seams in sim/engine.py).
+"""Tests of the closed loop with nonlinear prediction (sim/engine.py with sim/sides.py's NLSide).
 
 Oracles:
 - ``mpc.prediction = linear`` (the default) is the run of game.md bit for bit,
@@ -78,8 +78,8 @@ def test_perception_and_delay_work_with_nonlinear_prediction() -> None:
     sr.reset(0.2, 0.8)
     sr.advance(sr.n_steps)
     r = sr.result(certify=False)
-    d = sr._nl.data(sr, 12, r.x[12 * 10 - 1])
-    np.testing.assert_allclose(d.r_L[1], 0.5 * d.r_L[0])  # the automation's narrow picture
+    r_L = sr._R_row(12)  # update 12's left paths, as the nonlinear side reads them
+    np.testing.assert_allclose(r_L[1], 0.5 * r_L[0])  # the automation's narrow picture
     dH = round(0.1 / s.mpc.dt)
     for j in (0, 3, 10, 20):
         k = j * s.mpc.steps_per_update
