@@ -54,3 +54,28 @@ def cli() -> Path:
     if not path.exists():
         pytest.skip(f"console script {path} is not installed (pip install -e .)")
     return path
+
+
+#: The files of the default run whose tests take longest (about 50-120 s of work each on
+#: 2 cores), started first: the two workers take a file at a time in collection order
+#: (``--dist loadfile``), and one of these last would leave the other worker idle.
+HEAVY_FIRST: tuple[str, ...] = (
+    "tests/hsc_verify/adapt/test_ddpg.py",
+    "tests/validation/test_scripts.py",
+    "tests/hsc_verify/faults/test_checkpoints.py",
+    "tests/hsc_verify/reports/test_estimation.py",
+    "tests/hsc_verify/faults/test_signals.py",
+    "tests/hsc_verify/faults/test_outputs.py",
+)
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config,
+                                  items: list[pytest.Item]) -> None:
+    """Run :data:`HEAVY_FIRST` first (a stable sort: the order within a file is kept)."""
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+
+    def key(item: pytest.Item) -> int:
+        rel = Path(str(item.fspath)).resolve().relative_to(REPO).as_posix()
+        return rank.get(rel, len(rank))
+
+    items.sort(key=key)
