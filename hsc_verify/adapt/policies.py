@@ -6,17 +6,15 @@ format-2 checkpoint runs its own intent filter and observes its belief),
 estimate of w_HR) and ``clairvoyant`` (the reference that reads the human's
 true w_HR: not deployable, labelled so everywhere, :data:`POLICY_LABELS`).
 
-A policy is an object with ``decide(k, info)`` and ``reset()``
+A policy is an object with ``decide(k, ctx)`` and ``reset()``
 (:class:`hsc_verify.sim.observer.Policy`); :func:`hsc_verify.sim.engine.run`
 calls ``reset`` at the start of a run and ``decide`` every
-``adapt.hold_steps`` plant steps (k = 200, 400, ...) with ``info`` =
-{"x": what the automation knows of the state after step k (x-hat with an
-observer), "X": position, "tau_T": the torque readings of the previous
-window, "w_AR": the weight in force, "window": that
-:class:`~hsc_verify.sim.result.Window` (start-state estimate and torque
-reading, path terms, applied moves), "w_HR_belief", "setup": the mode's
-Setup, "w_hr": the human's true w_R}. The new weight is used from the game
-update at that same step. Only ``clairvoyant`` reads ``w_hr``.
+``adapt.hold_steps`` plant steps (k = 200, 400, ...) with a
+:class:`~hsc_verify.sim.observer.DecisionContext` (what the automation knows
+of the state after step k, the position, the torque readings of the previous
+window, the weight in force, that window, the belief in force, the Setup;
+and the human's true w_HR, which only ``clairvoyant`` reads). The new weight
+is used from the game update at that same step.
 """
 
 from __future__ import annotations
@@ -32,7 +30,7 @@ import numpy as np
 from ..config import Config, ConfigError, models_dir
 from ..estimate.intent import IntentEstimate
 from ..estimate.settings import IntentSettings
-from ..sim.observer import Decision
+from ..sim.observer import Decision, DecisionContext
 from .action import action_map, finite_action
 from .belief import WindowBelief, window_model
 
@@ -93,9 +91,9 @@ class FixedPolicy:
     def reset(self) -> None:
         """Nothing to reset."""
 
-    def decide(self, k: int, info: dict[str, Any]) -> float:
+    def decide(self, k: int, ctx: DecisionContext) -> float:
         """Keep the weight in force."""
-        return float(info["w_AR"])
+        return float(ctx.w_AR)
 
 
 def rule_weight(tau_bar: float) -> float:
@@ -128,8 +126,8 @@ class RulePolicy:
     def reset(self) -> None:
         """Nothing to reset."""
 
-    def decide(self, k: int, info: dict[str, Any]) -> float:
-        tau = np.asarray(info["tau_T"], dtype=float)
+    def decide(self, k: int, ctx: DecisionContext) -> float:
+        tau = np.asarray(ctx.tau_T, dtype=float)
         return rule_weight(float(np.mean(np.abs(tau))))
 
 
@@ -210,12 +208,12 @@ class DDPGPolicy:
         if self.belief is not None:
             self.belief.reset()
 
-    def observation(self, info: dict[str, Any], estimate: IntentEstimate | None = None
+    def observation(self, ctx: DecisionContext, estimate: IntentEstimate | None = None
                     ) -> np.ndarray:
-        """The actor's input for one decision's ``info`` (and the belief after its window)."""
-        s = info["setup"]
-        return self.scaling.observe(info["x"], float(info["X"]), info["tau_T"],
-                                    float(info["w_AR"]), s.impedances, s.scenario.obstacle_x,
+        """The actor's input for one decision's context (and the belief after its window)."""
+        s = ctx.setup
+        return self.scaling.observe(ctx.x, float(ctx.X), ctx.tau_T,
+                                    float(ctx.w_AR), s.impedances, s.scenario.obstacle_x,
                                     estimate)
 
     def actor_output(self, obs: np.ndarray) -> float:
@@ -226,7 +224,7 @@ class DDPGPolicy:
             return float(self.actor(torch.from_numpy(
                 np.asarray(obs, np.float64).reshape(1, -1)))[0, 0])
 
-    def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
+    def decide(self, k: int, ctx: DecisionContext) -> float | Decision:
         """The actor's weight (a :class:`Decision` with the belief for format 2).
 
         Raises
@@ -237,11 +235,11 @@ class DDPGPolicy:
         """
         est = None
         if self.belief is not None:
-            win = info["window"]
+            win = ctx.window
             if win.k0 == 0:
                 self.decisions = []
-            est = self.belief.update(win, info["setup"])
-        a = finite_action(self.actor_output(self.observation(info, est)),
+            est = self.belief.update(win, ctx.setup)
+        a = finite_action(self.actor_output(self.observation(ctx, est)),
                           f"decision k = {k} of the checkpoint {self.source}")
         if est is None:
             w = self.action.w_AR(a)
@@ -278,13 +276,13 @@ class BisectionPolicy:
         """Back to the interval [0, 1]."""
         self.lo, self.hi = 0.0, 1.0
 
-    def decide(self, k: int, info: dict[str, Any]) -> float:
+    def decide(self, k: int, ctx: DecisionContext) -> float:
         """The new w_AR (see the class docstring)."""
-        win = info.get("window")
+        win = ctx.window
         if win is not None and win.k0 == 0:  # the first decision of a run
             self.reset()
-        w = float(info["w_AR"])
-        tau = float(np.mean(np.asarray(info["tau_T"], dtype=float)[-self.n_last:]))
+        w = float(ctx.w_AR)
+        tau = float(np.mean(np.asarray(ctx.tau_T, dtype=float)[-self.n_last:]))
         if abs(tau) <= self.threshold:
             return w
         if tau > 0:
@@ -354,12 +352,12 @@ class InferPolicy:
         """The last decision's estimate (None before the first)."""
         return self.belief.estimate
 
-    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+    def decide(self, k: int, ctx: DecisionContext) -> Decision:
         """Assimilate the window just measured; w_AR = the point estimate."""
-        win = info["window"]
+        win = ctx.window
         if win.k0 == 0:  # the first decision of a run
             self.decisions = []
-        est = self.belief.update(win, info["setup"])
+        est = self.belief.update(win, ctx.setup)
         w = est.point(self.settings.point)
         self.decisions.append((k, w))
         return Decision(w, w_HR_belief=w, estimate=est)
@@ -384,15 +382,15 @@ class ClairvoyantPolicy:
         """Before the first decision."""
         self._decided = False
 
-    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+    def decide(self, k: int, ctx: DecisionContext) -> Decision:
         """w_AR = the true w_HR at the first decision, then unchanged."""
-        win = info.get("window")
+        win = ctx.window
         if win is not None and win.k0 == 0:
             self.reset()
         if self._decided:
-            return Decision(float(info["w_AR"]))
+            return Decision(float(ctx.w_AR))
         self._decided = True
-        w = float(info["w_hr"])  # the one policy that reads the human's weight
+        w = float(ctx.true_w_hr)  # the one policy that reads the human's weight
         return Decision(w, w_HR_belief=w)
 
 
@@ -439,10 +437,10 @@ class BeliefTracker:
             reset()
         self.tracker.reset()
 
-    def decide(self, k: int, info: dict[str, Any]) -> Decision:
+    def decide(self, k: int, ctx: DecisionContext) -> Decision:
         """The wrapped policy's w_AR, the filter's point estimate as the belief."""
-        est = self.tracker.decide(k, info)
-        d = self.inner.decide(k, info)
+        est = self.tracker.decide(k, ctx)
+        d = self.inner.decide(k, ctx)
         w = d.w_AR if isinstance(d, Decision) else float(d)
         return Decision(w, w_HR_belief=est.w_HR_belief, estimate=est.estimate)
 

@@ -47,7 +47,7 @@ from ..scenario.obstacle import path_shape
 from ..solvers import make_solver
 from ..solvers.base import AbstractNashSolver
 from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
-from .observer import PRIOR_W_HR, Decision, Observer, Policy
+from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
 from .sides import GameSide, game_side, nonlinear_certificates, refuse_two_games, side_solver
@@ -491,12 +491,12 @@ class SteppedRun:
                       self._ui[rows].copy(),
                       self.w_HR_belief)
 
-    def decision_info(self, win: Window) -> dict[str, Any]:
-        """The ``info`` of a policy decision after window ``win`` (see :func:`run`)."""
+    def decision_context(self, win: Window) -> DecisionContext:
+        """What a policy is given at the decision after window ``win`` (see :func:`run`)."""
         assert self.w_H is not None
-        return {"x": self.x_known, "X": self.X, "tau_T": win.tau_meas, "w_AR": self.w_AR,
-                "w_hr": self.w_H.w_R, "setup": self.setup, "window": win,
-                "w_HR_belief": self.w_HR_belief}
+        return DecisionContext(tau_T=win.tau_meas, w_AR=self.w_AR, x=self.x_known, X=self.X,
+                               window=win, setup=self.setup, w_HR_belief=self.w_HR_belief,
+                               true_w_hr=self.w_H.w_R)
 
     def _refusal(self, res: NashResult, j: int,
                  solver: AbstractNashSolver | None = None) -> SolverError:
@@ -601,16 +601,10 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         Compute every update's KKT residual and Nash gap (batched after the run).
     policy
         None (fixed weights) or a :class:`~hsc_verify.sim.observer.Policy`:
-        ``reset()`` (when it has one) at the start, then ``decide(k, info)``
-        every ``adapt.hold_steps`` plant steps, returning the new w_AR or a
-        :class:`~hsc_verify.sim.observer.Decision`. ``info`` holds ``x`` (what
-        the automation knows of the state: x-hat with an observer), the
-        position ``X``, ``tau_T`` (the window's torque readings, measured with
-        an observer), the current ``w_AR``, the ``window``
-        (:class:`~hsc_verify.sim.result.Window`: its start state estimate and
-        torque reading, path terms, applied moves), the current
-        ``w_HR_belief``, the ``setup``, and the human's true ``w_hr``, which no
-        deployable policy reads (only the clairvoyant reference).
+        ``reset()`` (when it has one) at the start, then ``decide(k, ctx)``
+        every ``adapt.hold_steps`` plant steps with a
+        :class:`~hsc_verify.sim.observer.DecisionContext`, returning the new
+        w_AR or a :class:`~hsc_verify.sim.observer.Decision`.
     progress
         Called as ``progress(done, total)`` after each update.
     x0
@@ -643,7 +637,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
             hold = setup.cfg["adapt.hold_steps"]
             win = sr.advance(hold, progress=progress)
             while not sr.done:
-                d = policy.decide(sr.k, sr.decision_info(win))
+                d = policy.decide(sr.k, sr.decision_context(win))
                 dec = d if isinstance(d, Decision) else Decision(float(d))
                 decisions.append((sr.k, dec))
                 win = sr.advance(hold, dec.w_AR, progress, dec.w_HR_belief)

@@ -112,6 +112,45 @@ class Decision:
     estimate: Any = None
 
 
+@dataclass(frozen=True)
+class DecisionContext:
+    """What a policy is given at a decision (adaptation.md), after the window just taken.
+
+    Attributes
+    ----------
+    tau_T
+        The column torque over the window as the automation measures it, N m
+        (the true torque without an observer).
+    w_AR
+        The automation's weight in force.
+    x
+        What the automation knows of the lateral state (NX,): x-hat with an
+        observer, else x.
+    X
+        Longitudinal position, m.
+    window
+        The :class:`~hsc_verify.sim.result.Window` just taken (what an intent
+        filter replays).
+    setup
+        The mode's model.
+    w_HR_belief
+        The automation's belief about w_HR in force (``belief`` game), or None.
+    true_w_hr
+        The human's true w_HR. Read only by the clairvoyant reference
+        (estimation.md), which no vehicle can run; a deployable policy never
+        reads it.
+    """
+
+    tau_T: np.ndarray
+    w_AR: float
+    x: np.ndarray | None = None
+    X: float = 0.0
+    window: Any = None
+    setup: Any = None
+    w_HR_belief: float | None = None
+    true_w_hr: float | None = None
+
+
 class Policy(Protocol):
     """An adaptation policy (adaptation.md).
 
@@ -120,6 +159,6 @@ class Policy(Protocol):
     plant steps; ``decide`` returns the new w_AR or a :class:`Decision`.
     """
 
-    def decide(self, k: int, info: dict[str, Any]) -> float | Decision:
-        """The decision at plant step k (see :func:`~hsc_verify.sim.engine.run` for ``info``)."""
+    def decide(self, k: int, ctx: DecisionContext) -> float | Decision:
+        """The decision at plant step k, from what :class:`DecisionContext` holds."""
         ...

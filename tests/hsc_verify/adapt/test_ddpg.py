@@ -314,8 +314,8 @@ def test_format_1_checkpoint_loads_and_acts_as_before(tmp_path: Path, cfg) -> No
     sr = SteppedRun(Setup.build(cfg, "neutral"))
     sr.reset(0.2, 0.8)
     win = sr.advance(200)
-    info = sr.decision_info(win)
-    w = pol.decide(200, info)
+    ctx = sr.decision_context(win)
+    w = pol.decide(200, ctx)
     obs = pol.scaling.observe(sr.x, sr.X, win.tau_T, 0.8, sr.setup.impedances, 90.0)
     z = _np_mlp(pol.actor.net, obs[None])[0, 0]
     assert isinstance(w, float) and w == pytest.approx(1 / (1 + np.exp(-z)), rel=1e-6)

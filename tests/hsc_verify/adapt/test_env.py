@@ -53,7 +53,7 @@ class Sequence:
     def __init__(self, ws: list[float]) -> None:
         self.ws, self.i = ws, 0
 
-    def decide(self, k: int, info: dict) -> float:
+    def decide(self, k: int, ctx: object) -> float:
         w = self.ws[self.i]
         self.i += 1
         return w

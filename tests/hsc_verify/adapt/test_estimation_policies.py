@@ -15,6 +15,7 @@ Oracles:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -37,6 +38,7 @@ from hsc_verify.adapt.policies import (
 from hsc_verify.config import SCHEMA, load_config
 from hsc_verify.estimate import IntentFilter, IntentSettings, make_observer
 from hsc_verify.sim import PRIOR_W_HR, Decision, Setup, SteppedRun, run
+from hsc_verify.sim.observer import DecisionContext
 from hsc_verify.solvers.exact import ExactSolver
 
 MIRROR_ATOL = 1e-9  # states, m and rad: the grid's h and 1 - h differ by an ulp
@@ -53,12 +55,12 @@ def test_bisection_rule_from_the_spec() -> None:
     tail = np.zeros(200)
     tail[-50:] = 0.2  # the last 50 steps' mean decides (0.2 > 0.05: the human wants less)
     tail[:150] = -9.0  # ... not the earlier ones
-    assert pol.decide(200, {"tau_T": tail, "w_AR": 0.8}) == pytest.approx(0.4)  # hi = 0.8
+    assert pol.decide(200, DecisionContext(tau_T=tail, w_AR=0.8)) == pytest.approx(0.4)  # hi = 0.8
     assert (pol.lo, pol.hi) == (0.0, 0.8)
-    assert pol.decide(400, {"tau_T": -tail, "w_AR": 0.4}) == pytest.approx(0.6)  # lo = 0.4
+    assert pol.decide(400, DecisionContext(tau_T=-tail, w_AR=0.4)) == pytest.approx(0.6)  # lo = 0.4
     small = np.full(200, 0.05)  # |mean| <= 0.05 N m: stay
-    assert pol.decide(600, {"tau_T": small, "w_AR": 0.6}) == 0.6
-    assert pol.decide(800, {"tau_T": -small, "w_AR": 0.6}) == 0.6
+    assert pol.decide(600, DecisionContext(tau_T=small, w_AR=0.6)) == 0.6
+    assert pol.decide(800, DecisionContext(tau_T=-small, w_AR=0.6)) == 0.6
     pol.reset()
     assert (pol.lo, pol.hi) == (0.0, 1.0)
 
@@ -129,8 +131,8 @@ class Garbled:
     def reset(self) -> None:
         self.inner.reset()
 
-    def decide(self, k: int, info: dict) -> float | Decision:
-        return self.inner.decide(k, {**info, "w_hr": self.value})
+    def decide(self, k: int, ctx: DecisionContext) -> float | Decision:
+        return self.inner.decide(k, dataclasses.replace(ctx, true_w_hr=self.value))
 
 
 @pytest.mark.parametrize("name", ["bisection", "infer", "rule"])
@@ -208,6 +210,6 @@ def test_belief_tracker_gives_any_policy_a_belief() -> None:
     np.testing.assert_array_equal(r.w_HR_belief[20:40], pol.estimates[0].point())
     assert abs(r.w_HR_belief[-1] - 0.2) < 0.02
     rule = RulePolicy()
-    want = [rule.decide(k, {"tau_T": r.tau_meas[k - 200:k], "w_AR": 0.0})
+    want = [rule.decide(k, DecisionContext(tau_T=r.tau_meas[k - 200:k], w_AR=0.0))
             for k, _ in r.decisions]
     assert [d.w_AR for _, d in r.decisions] == want

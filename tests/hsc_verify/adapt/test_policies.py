@@ -10,6 +10,7 @@ environment).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -28,6 +29,7 @@ from hsc_verify.adapt.policies import (
 )
 from hsc_verify.config import ConfigError
 from hsc_verify.sim import Setup, SteppedRun, run
+from hsc_verify.sim.observer import DecisionContext
 from hsc_verify.solvers.exact import ExactSolver
 
 EPS = 1e-9
@@ -73,8 +75,8 @@ def test_rule_policy_uses_mean_abs_of_the_window() -> None:
     """tau-bar is the mean of |tau_T|: a window of +-0.5 N m is in band [1/3, 2/3)."""
     pol = RulePolicy()
     win = np.array([0.5, -0.5] * 100)
-    assert pol.decide(200, {"tau_T": win, "w_AR": 0.8}) == pytest.approx(5 / 6)
-    assert pol.decide(200, {"tau_T": -win * 5, "w_AR": 0.8}) == 0.0  # 2.5 N m
+    assert pol.decide(200, DecisionContext(tau_T=win, w_AR=0.8)) == pytest.approx(5 / 6)
+    assert pol.decide(200, DecisionContext(tau_T=-win * 5, w_AR=0.8)) == 0.0  # 2.5 N m
 
 
 # ------------------------------------------------------------------ in the loop
@@ -92,15 +94,15 @@ def test_fixed_policy_is_the_run_without_policy(neutral: Setup) -> None:
 
 
 class Recorder:
-    """Records the info of each decision; returns the rule's weight."""
+    """Records the context of each decision (its arrays copied); returns the rule's weight."""
 
     def __init__(self) -> None:
-        self.infos: list[tuple[int, dict]] = []
+        self.infos: list[tuple[int, DecisionContext]] = []
 
-    def decide(self, k: int, info: dict) -> float:
-        self.infos.append((k, {key: (np.copy(v) if isinstance(v, np.ndarray) else v)
-                               for key, v in info.items()}))
-        return rule_weight(float(np.mean(np.abs(info["tau_T"]))))
+    def decide(self, k: int, ctx: DecisionContext) -> float:
+        self.infos.append((k, dataclasses.replace(ctx, tau_T=np.copy(ctx.tau_T),
+                                                  x=np.copy(ctx.x))))
+        return rule_weight(float(np.mean(np.abs(ctx.tau_T))))
 
 
 def test_rule_in_the_loop_uses_the_previous_window(neutral: Setup) -> None:
@@ -108,15 +110,15 @@ def test_rule_in_the_loop_uses_the_previous_window(neutral: Setup) -> None:
     r = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=rec)
     ks = [k for k, _ in rec.infos]
     assert ks == list(range(200, 4500, 200))
-    for j, (k, info) in enumerate(rec.infos):
-        np.testing.assert_array_equal(info["tau_T"], r.tau_T[k - 200:k])
-        np.testing.assert_array_equal(info["x"], r.x[k - 1])
+    for j, (k, ctx) in enumerate(rec.infos):
+        np.testing.assert_array_equal(ctx.tau_T, r.tau_T[k - 200:k])
+        np.testing.assert_array_equal(ctx.x, r.x[k - 1])
         # the position after plant step k (the hook once passed X = 0 on the linear plant)
-        assert info["X"] == r.X[k - 1]
+        assert ctx.X == r.X[k - 1]
         want = rule_weight(float(np.mean(np.abs(r.tau_T[k - 200:k]))))
         np.testing.assert_array_equal(r.w_AR[k // 10:(k + 200) // 10], want)
         if j:
-            assert info["w_AR"] == r.w_AR[k // 10 - 1]
+            assert ctx.w_AR == r.w_AR[k // 10 - 1]
     rule = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=RulePolicy())
     np.testing.assert_array_equal(rule.x, r.x)
 
@@ -159,10 +161,10 @@ def test_ddpg_policy_does_not_read_the_human_weights(cfg, neutral: Setup, ckpt) 
     pol = make_policy("ddpg", cfg, ckpt)
     sr = SteppedRun(neutral)
     sr.reset(0.2, 0.8)
-    info = sr.decision_info(sr.advance(200))
-    a = pol.decide(200, info)
+    ctx = sr.decision_context(sr.advance(200))
+    a = pol.decide(200, ctx)
     pol.reset()
-    b = pol.decide(200, {**info, "w_hr": 0.9})
+    b = pol.decide(200, dataclasses.replace(ctx, true_w_hr=0.9))
     if pol.has_belief:  # a Decision carrying the belief
         assert (a.w_AR, a.w_HR_belief) == (b.w_AR, b.w_HR_belief)
     else:

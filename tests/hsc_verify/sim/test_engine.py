@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from hsc_verify.config import load_config
 from hsc_verify.plant.linear import IY, NX
 from hsc_verify.sim import RunResult, Setup, SteppedRun, run, simulate
+from hsc_verify.sim.observer import DecisionContext
 from hsc_verify.solvers import (
     ACCEPT_DEFAULT,
     ACCEPT_ITERATION_LIMIT,
@@ -366,8 +367,8 @@ class ConstantPolicy:
     def __init__(self) -> None:
         self.calls: list[tuple[int, int, float]] = []
 
-    def decide(self, k: int, history: dict) -> float:
-        self.calls.append((k, len(history["tau_T"]), history["w_AR"]))
+    def decide(self, k: int, ctx: DecisionContext) -> float:
+        self.calls.append((k, len(ctx.tau_T), ctx.w_AR))
         return 0.3
 
 

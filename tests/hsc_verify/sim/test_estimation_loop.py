@@ -31,6 +31,7 @@ from hsc_verify.sim import (
     SteppedRun,
     run,
 )
+from hsc_verify.sim.observer import DecisionContext
 from hsc_verify.solvers import make_solver, paper_accept
 from tests.tolerances import NASH_GAP_RTOL
 
@@ -189,9 +190,9 @@ class Believer:
     """Sets w_AR = 0.3 and the belief to 0.35 at the first decision, then keeps them."""
 
     def __init__(self) -> None:
-        self.infos: list[dict] = []
+        self.infos: list[DecisionContext] = []
 
-    def decide(self, k: int, info: dict) -> Decision:
+    def decide(self, k: int, info: DecisionContext) -> Decision:
         self.infos.append(info)
         return Decision(0.3, w_HR_belief=0.35 if k == 200 else None, estimate=("k", k))
 
@@ -204,7 +205,7 @@ def test_the_belief_comes_from_the_policys_decision() -> None:
     np.testing.assert_array_equal(r.w_HR_belief[20:], 0.35)
     assert [k for k, _ in r.decisions] == list(range(200, 4500, 200))
     assert r.decisions[0][1].estimate == ("k", 200)
-    assert pol.infos[0]["w_HR_belief"] == PRIOR_W_HR and pol.infos[1]["w_HR_belief"] == 0.35
+    assert pol.infos[0].w_HR_belief == PRIOR_W_HR and pol.infos[1].w_HR_belief == 0.35
     # the human's game keeps the true weights: its equilibrium at update 30
     Uh, Ua = _own_equilibria(s, _with_x_hat(r), 30, 0.35)
     np.testing.assert_allclose(r.U[30], Uh, atol=1e-10)
@@ -236,9 +237,9 @@ def test_windows_carry_what_the_automation_knows() -> None:
     assert not np.array_equal(w1.tau_meas, w1.tau_T)  # the sensor's noise
     np.testing.assert_array_equal(w1.SG, sr._SG0[20:40])
     np.testing.assert_array_equal(w1.moves, sr._ui[20:40])
-    info = sr.decision_info(w1)
-    np.testing.assert_array_equal(info["x"], tr.x_hat[399])
-    assert info["tau_T"] is w1.tau_meas
+    ctx = sr.decision_context(w1)
+    np.testing.assert_array_equal(ctx.x, tr.x_hat[399])
+    assert ctx.tau_T is w1.tau_meas
 
 
 def test_nonlinear_plant_with_an_observer_runs() -> None:
