@@ -20,7 +20,7 @@ from .adapt.policies import make_policy, with_belief
 from .config import Config
 from .estimate.observer import make_observer
 from .params import Weights
-from .sim import RunResult, Setup, finite_or_none, run
+from .sim import PlantKind, RunResult, Setup, finite_or_none, run
 from .solvers import AbstractNashSolver, make_solver, paper_accept
 
 __all__ = ["PLANTS", "SIMULATE_SOLVERS", "simulate", "simulate_json"]
@@ -30,7 +30,7 @@ __all__ = ["PLANTS", "SIMULATE_SOLVERS", "simulate", "simulate_json"]
 #: ``ibr`` is the IPOPT reference and ``exact``, ``clarabel``, ``daqp`` are refused).
 SIMULATE_SOLVERS: tuple[str, ...] = ("exact", "ibr", "cgmres", "clarabel", "daqp", "newton")
 #: The plants of ``simulate --plant``.
-PLANTS: tuple[str, ...] = ("linear", "nonlinear")
+PLANTS: tuple[str, ...] = tuple(p.value for p in PlantKind)
 
 
 def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float,

@@ -47,6 +47,7 @@ from ..scenario.obstacle import path_shape
 from ..solvers import make_solver
 from ..solvers.base import AbstractNashSolver
 from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
+from .kinds import AutomationGame, PlantKind
 from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
@@ -102,25 +103,25 @@ class SteppedRun:
     """
 
     def __init__(self, setup: Setup, solver: AbstractNashSolver | None = None,
-                 plant: str = "linear",
+                 plant: PlantKind | str = PlantKind.LINEAR,
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
                  cache_size: int = 64, accept: frozenset[Status] | None = None,
-                 observer: Observer | None = None, automation_game: str | None = None) -> None:
-        refuse_two_games(setup, observer is not None or automation_game == "belief")
-        solver = side_solver(setup, solver)  # the prediction model's kind (sim/sides.py)
+                 observer: Observer | None = None,
+                 automation_game: AutomationGame | str | None = None) -> None:
         if automation_game is None:
-            automation_game = ("true" if observer is None
+            automation_game = (AutomationGame.TRUE if observer is None
                                else setup.cfg["estimation.automation_game"])
-        if automation_game not in ("true", "belief"):
-            raise ValueError(f"automation_game = {automation_game!r}: must be 'true' or 'belief'")
+        game = AutomationGame.of(automation_game)
+        refuse_two_games(setup, observer is not None or game is AutomationGame.BELIEF)
+        solver = side_solver(setup, solver)  # the prediction model's kind (sim/sides.py)
         self.setup = setup
         self.solver = solver
         self.accept = ACCEPT_DEFAULT if accept is None else frozenset(accept)
-        self.plant = plant
+        self.plant = PlantKind.of(plant)
         self.cache_size = int(cache_size)
         self._provider = weighted
         self.observer = observer
-        self.belief = automation_game == "belief"
+        self.belief = game is AutomationGame.BELIEF
         #: two games per update (the automation's at x-hat and/or with its belief)
         self.dual = observer is not None or self.belief
         self._solver_A = copy.deepcopy(solver) if self.dual else None
@@ -130,8 +131,8 @@ class SteppedRun:
         self.n_updates = self.n_steps // self.spu
         M = self.n_updates
         self._kpred = setup.prediction_X
-        self._stepper = setup.make_stepper(plant)
-        self._linear = plant == "linear"
+        self._stepper = setup.make_stepper(self.plant)
+        self._linear = self.plant is PlantKind.LINEAR
         # conflicts.md: each agent's picture of the obstacle, its delay, the road
         self._perc = setup.perceptions
         #: some agent plans with paths other than the scenario's
@@ -578,10 +579,12 @@ class SteppedRun:
 
 
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSolver,
-        plant: str = "linear", certify: bool = True, policy: Policy | None = None,
+        plant: PlantKind | str = PlantKind.LINEAR, certify: bool = True,
+        policy: Policy | None = None,
         progress: Callable[[int, int], None] | None = None,
         x0: np.ndarray | None = None, accept: frozenset[Status] | None = None,
-        observer: Observer | None = None, automation_game: str | None = None) -> RunResult:
+        observer: Observer | None = None,
+        automation_game: AutomationGame | str | None = None) -> RunResult:
     """One closed-loop run of the obstacle scenario.
 
     Parameters
@@ -661,7 +664,8 @@ def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateDa
 
 
 def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float, solver: str = "exact",
-             plant: str = "linear", certify: bool = True, policy: Policy | None = None,
+             plant: PlantKind | str = PlantKind.LINEAR, certify: bool = True,
+             policy: Policy | None = None,
              accept: frozenset[Status] | None = None,
              observer: Observer | None = None) -> RunResult:
     """Build the mode's model and run once (convenience for scripts).

@@ -22,6 +22,7 @@ from ..plant.linear import LinearPlant, linear_plant
 from ..scenario.disturbance import Disturbance
 from ..scenario.obstacle import Scenario, path_shape
 from ..scenario.perception import Perception
+from .kinds import PlantKind
 from .steppers import LinearStepper, NonlinearStepper, Stepper
 
 if TYPE_CHECKING:
@@ -160,17 +161,22 @@ class Setup:
         """The automation's weights for w_AR (w_AL = 1 - w_AR, the configured effort weight)."""
         return Weights.convention(w_ar, self.cfg["automation.w_theta"])
 
-    def make_stepper(self, kind: str) -> Stepper:
-        """A plant stepper: ``"linear"`` (exact ZOH) or ``"nonlinear"`` (CVODES)."""
-        if kind == "linear":
+    def make_stepper(self, kind: PlantKind | str) -> Stepper:
+        """A plant stepper: :attr:`PlantKind.LINEAR` (exact ZOH) or ``NONLINEAR`` (CVODES).
+
+        Raises
+        ------
+        ValueError
+            An unknown plant name.
+        """
+        kind = PlantKind.of(kind)
+        if kind is PlantKind.LINEAR:
             dt = self.mpc.sim_dt
             return LinearStepper(self.plant, dt, self.mpc.steps_per_update,
                                  self.derived(("zoh", dt), lambda: self.plant.discrete(dt)))
-        if kind == "nonlinear":
-            return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
-                                    self.mpc.steps_per_update,
-                                    rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
-        raise ValueError(f"plant = {kind!r}: must be 'linear' or 'nonlinear'")
+        return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
+                                self.mpc.steps_per_update,
+                                rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
 
 
 def _check_finite(key: str, value: object, what: str, *arrays: np.ndarray) -> None:
