@@ -97,7 +97,8 @@ def episode_return(setup: Setup, r: RunResult, hold: int, scale: float) -> float
     for k0 in range(hold, N, hold):
         k1 = min(N, k0 + hold)
         J = r.J[k0 // spu:k1 // spu]
-        total += window_reward(Window(k0, k1, r.x[k0:k1], r.tau_T[k0:k1], J, 0.0), spu, scale)
+        win = Window(k0=k0, k1=k1, x=r.x[k0:k1], tau_T=r.tau_T[k0:k1], J=J, w_AR=0.0)
+        total += window_reward(win, spu, scale)
     return total
 
 

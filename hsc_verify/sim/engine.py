@@ -32,9 +32,10 @@ j = 0..N/steps_per_update - 1 at plant steps k = j * steps_per_update.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -487,10 +488,10 @@ class SteppedRun:
                 tau_start = float(meas[k0 - 1])
         elif k0 > 0:
             tau_start = K_T * (self._xs[k0 - 1, 0] - self._xs[k0 - 1, 2])
-        return Window(k0, k1, win, tau, self._J[rows], self.w_AR, tau_meas, x_start,
-                      float(tau_start), (self._SGa if self.perceived else self._SG)[rows].copy(),
-                      self._ui[rows].copy(),
-                      self.w_HR_belief)
+        return Window(k0=k0, k1=k1, x=win, tau_T=tau, J=self._J[rows], w_AR=self.w_AR,
+                      tau_meas=tau_meas, x_start=x_start, tau_start=float(tau_start),
+                      SG=(self._SGa if self.perceived else self._SG)[rows].copy(),
+                      moves=self._ui[rows].copy(), w_HR_belief=self.w_HR_belief)
 
     def decision_context(self, win: Window) -> DecisionContext:
         """What a policy is given at the decision after window ``win`` (see :func:`run`)."""
@@ -508,8 +509,9 @@ class SteppedRun:
         return SolverError(name, j, st, detail)
 
     # ----------------------------------------------------------------- result
-    def result(self, certify: bool = False) -> RunResult:
-        """The finished run as a :class:`RunResult` with its metrics.
+    def result(self, certify: bool = False,
+               decisions: Sequence[tuple[int, Decision]] = ()) -> RunResult:
+        """The finished run as a :class:`RunResult` with its metrics, built whole.
 
         Parameters
         ----------
@@ -519,6 +521,8 @@ class SteppedRun:
             two games per update each equilibrium is certified in its own
             game (``games_kkt``, ``games_gap``) and ``kkt``, ``gap`` are the
             maxima over the two.
+        decisions
+            The policy's decisions (plant step, decision), kept in the result.
         """
         if not self.done:
             raise RuntimeError(f"the run is at plant step {self.k} of {self.n_steps}")
@@ -529,6 +533,7 @@ class SteppedRun:
         kkt = np.full(M, np.nan)
         gap = np.full(M, np.nan)
         rows = None
+        extra: dict[str, Any] = {}
         if certify and s.nonlinear_prediction:
             kkt, gap, rows = nonlinear_certificates(s, self.w_H, self._wars, self._Us,
                                                     self._X0s, self._R(slice(None)))
@@ -536,46 +541,49 @@ class SteppedRun:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
                 self._X0s @ s.game.Phi.T, self._R(slice(None)), self._Bs)
-        xs = self._xs.copy()
-        tau = s.params.K_T * (xs[:, 0] - xs[:, 2])
-        t = np.arange(1, N + 1) * s.mpc.sim_dt
-        out = RunResult(t, xs, self._Xs.copy(), tau, np.repeat(self._ui, self.spu, axis=0),
-                        np.arange(M) * s.mpc.dt, J, kkt, gap, self._resid.copy(),
-                        self._stime.copy(), self._Us.copy(), self._wars.copy())
-        out.certified_rows = rows
-        out.detected_at_X = (self._detX[0], self._detX[1])
-        out.detect_update = (self._det[0], self._det[1])
+        elif certify:
+            J, kkt, gap, extra = self._two_game_certificates(J)
         if self.dual:
-            self._dual_result(out, certify)
-        out.metrics = metrics(s, out, self.w_H)
-        return out
+            extra.update(self._two_game_records())
+        xs = self._xs.copy()
+        out = RunResult(
+            t=np.arange(1, N + 1) * s.mpc.sim_dt, x=xs, X=self._Xs.copy(),
+            tau_T=s.params.K_T * (xs[:, 0] - xs[:, 2]),
+            intents=np.repeat(self._ui, self.spu, axis=0), t_update=np.arange(M) * s.mpc.dt,
+            J=J, kkt=kkt, gap=gap, residual=self._resid.copy(), solve_time=self._stime.copy(),
+            U=self._Us.copy(), w_AR=self._wars.copy(), decisions=list(decisions),
+            detected_at_X=(self._detX[0], self._detX[1]),
+            detect_update=(self._det[0], self._det[1]), certified_rows=rows, **extra)
+        return dataclasses.replace(out, metrics=metrics(s, out, self.w_H))
 
-    def _dual_result(self, out: RunResult, certify: bool) -> None:
-        """Fill a two-game run's automation game, belief, observer trace and certificates."""
-        s, M = self.setup, self.n_updates
-        out.U_automation = self._Usa.copy()
+    def _two_game_records(self) -> dict[str, Any]:
+        """A two-game run's automation equilibria, belief and observer trace (RunResult fields)."""
+        out: dict[str, Any] = {"U_automation": self._Usa.copy()}
         if self.belief:
-            out.w_HR_belief = self._wbel.copy()
+            out["w_HR_belief"] = self._wbel.copy()
         if self.observer is not None:
             tr = self.observer.trace()
-            out.x_hat, out.theta_H_hat = tr.x_hat.copy(), tr.theta_H_hat.copy()
-            out.nees, out.nis_state = tr.nees.copy(), tr.nis.copy()
-            out.tau_meas = tr.tau_meas.copy()
-        if not certify:
-            return
+            out.update(x_hat=tr.x_hat.copy(), theta_H_hat=tr.theta_H_hat.copy(),
+                       nees=tr.nees.copy(), nis_state=tr.nis.copy(),
+                       tau_meas=tr.tau_meas.copy())
+        return out
+
+    def _two_game_certificates(self, J: np.ndarray
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """(J, kkt, gap, {games_kkt, games_gap}): each equilibrium certified in its own game,
+        the human's at the true state with the true weights, the automation's at x-hat with
+        its belief; J's columns are each agent's cost in its own game."""
+        s, M = self.setup, self.n_updates
         R, Phi = self._R(slice(None)), s.game.Phi
-        # the human's game: true state, true weights
         Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
                                       self._Us, self._X0s @ Phi.T, R, self._Bs)
-        # the automation's game: at x-hat, with its belief about the human
         bel = self._wbel if self.belief else np.zeros(M)
         Ja, ka, ga = certify_grouped(
             lambda key: self._automation_game(key[0], key[1] if self.belief else None),
             np.column_stack([self._wars, bel]), self._Usa, self._X0h @ Phi.T, R, self._Bsa)
-        out.J[:, 0], out.J[:, 1] = Jh[:, 0], Ja[:, 1]
+        J[:, 0], J[:, 1] = Jh[:, 0], Ja[:, 1]
         kk, gg = np.column_stack([kh, ka]), np.column_stack([gh, ga])
-        out.games_kkt, out.games_gap = kk, gg
-        out.kkt, out.gap = kk.max(axis=1), gg.max(axis=1)
+        return J, kk.max(axis=1), gg.max(axis=1), {"games_kkt": kk, "games_gap": gg}
 
 
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSolver,
@@ -644,10 +652,9 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
                 dec = d if isinstance(d, Decision) else Decision(float(d))
                 decisions.append((sr.k, dec))
                 win = sr.advance(hold, dec.w_AR, progress, dec.w_HR_belief)
-        out = sr.result(certify)
+        out = sr.result(certify, decisions)
     finally:
         sr.release()
-    out.decisions = decisions
     return out
 
 

@@ -36,7 +36,7 @@ CERTIFY_TOLERANCE: Mapping[str, float] = MappingProxyType(
     {"nash_gap_rtol": 1e-6, "kkt_atol": 1e-6})
 
 
-@dataclass
+@dataclass(kw_only=True)
 class RunResult:
     """Time histories and metrics of one closed-loop run (time-major).
 
@@ -138,7 +138,7 @@ class RunResult:
         return self.x[:, IY]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Window:
     """The samples and updates of one window of plant steps [k0, k1).
 
