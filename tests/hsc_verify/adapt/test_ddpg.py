@@ -417,6 +417,11 @@ def test_same_seed_same_policy_other_seed_other(tmp_path: Path) -> None:
     assert a.log["episode"]["return"] == b.log["episode"]["return"]
 
 
+# 35-50 s: train, a full evaluation and a resume running side by side. In the default run
+# each part has its own faster test: a CLI training and its resume
+# (faults/test_checkpoints.py), a bit-exact resume (test_interrupted_training_...), an
+# evaluation through the CLI (reports/test_evaluate.py); this one adds their concurrency.
+@pytest.mark.slow
 def test_train_evaluate_resume_through_the_cli(cli: Path, tmp_path: Path) -> None:
     """3 episodes, evaluate them, resume to 5: equal to 5 episodes in one go."""
     out = tmp_path / "ck"
