@@ -16,6 +16,8 @@ checkpoint (``test_checkpoints.py``).
 from __future__ import annotations
 
 import signal
+import subprocess
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -77,17 +79,22 @@ def _ignore_sigint() -> None:
 
 def _stop(argv: Sequence[object], signum: int, after: float,
           preexec: Callable[[], None] | None = None) -> tuple[int, list[str], list[int]]:
-    """Run ``hsc-verify argv``, send ``signum`` after ``after`` s: (status, stderr lines,
-    processes of its session still alive ``ORPHAN_S`` s after it ended)."""
+    """Run ``hsc-verify argv``, send ``signum`` ``after`` s after its start: (status,
+    stderr lines, processes of its session still alive ``ORPHAN_S`` s after it ended)."""
     if not CLI.exists():
         pytest.skip(f"console script {CLI} is not installed (pip install -e .)")
-    with spawned([CLI, *argv], stdout=-1, stderr=-1, preexec_fn=preexec) as proc:
+    with spawned([CLI, *argv], stdout=subprocess.DEVNULL, stderr=-1,
+                 preexec_fn=preexec) as proc:
+        err: list[str] = []
+        reader = threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)
+        reader.start()  # all of stderr, while it runs and stops
         time.sleep(after)
-        assert proc.poll() is None, proc.communicate()
+        assert proc.poll() is None, err
         proc.send_signal(signum)
-        _, err = proc.communicate(timeout=STOP_S)
+        proc.wait(STOP_S)
+        reader.join(STOP_S)
         left = _wait_session_gone(proc.pid, ORPHAN_S)
-        lines = [ln for ln in err.replace("\r", "\n").splitlines() if ln.strip()]
+        lines = [ln for ln in "".join(err).replace("\r", "\n").splitlines() if ln.strip()]
         return proc.returncode, lines, left
 
 
@@ -100,7 +107,7 @@ def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
                            preexec: Callable[[], None] | None) -> None:
     out = tmp_path / "maps"
     code, lines, left = _stop(["map", "--mode", "neutral", "--grid", "101", "--out",
-                               out / "m.nc"], signum, after=4.0, preexec=preexec)
+                               out / "m.nc"], signum, after=3.0, preexec=preexec)
     assert code == status, lines
     assert lines[-1] == line, lines
     assert not any("Traceback" in ln for ln in lines), lines
@@ -114,7 +121,7 @@ def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
 ], ids=["conflicts", "evaluate"])
 def test_reports_stop_cleanly_on_sigterm(tmp_path: Path, argv: list[str]) -> None:
     out = tmp_path / "report"
-    code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM, after=4.0)
+    code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM, after=2.5)
     assert code == 143, lines
     assert lines[-1] == "hsc-verify: stopped by SIGTERM", lines
     assert not any("Traceback" in ln for ln in lines), lines
