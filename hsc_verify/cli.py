@@ -498,16 +498,33 @@ def _stop_in_chain(exc: BaseException) -> KeyboardInterrupt | None:
 
 
 def console_main() -> int:
-    """The console script: :func:`main`, then the stop signals ignored while the
-    interpreter shuts down (a SIGTERM that arrives after the command has finished must
-    not turn its exit into a traceback or a death by signal)."""
+    """The console script: :func:`main`, then a stop signal during the interpreter's
+    shut-down ends the process at once with the command's exit status.
+
+    The command's work and its clean-up are done when :func:`main` returns; what
+    is left (atexit handlers, joining library threads such as a process pool's
+    manager) must neither turn a late SIGTERM into a traceback nor hang a
+    process that can then only be killed with SIGKILL.
+    """
+    import os
     import signal
 
+    status = 1
     try:
-        return main()
+        status = main()
+        return status
     finally:
+        def _exit_now(signum: int, frame: object) -> None:
+            for stream in (sys.stdout, sys.stderr):
+                try:
+                    stream.flush()
+                except (OSError, ValueError):
+                    pass
+            os._exit(status)
+
         for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-            signal.signal(signum, signal.SIG_IGN)
+            if signal.getsignal(signum) is not signal.SIG_IGN or signum == signal.SIGINT:
+                signal.signal(signum, _exit_now)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

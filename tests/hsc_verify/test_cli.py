@@ -223,3 +223,35 @@ def test_simulate_refuses_a_bad_seed(capsys: pytest.CaptureFixture[str]) -> None
         cli_module.main([*FIG10, "--seed", "-1"])
     assert e.value.code == 2
     assert "--seed" in capsys.readouterr().err
+
+
+#: A console script whose command returns 7 and whose interpreter shut-down then hangs
+#: (a non-daemon thread that never ends: as a library's pool thread can).
+_HUNG_SHUTDOWN = """
+import sys, threading
+from hsc_verify import cli
+cli.main = lambda argv=None: 7
+threading.Thread(target=threading.Event().wait).start()
+print("returned", flush=True)
+sys.exit(cli.console_main())
+"""
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_a_stop_during_a_hung_shutdown_ends_the_process_with_the_commands_status(
+        signame: str) -> None:
+    """After the command returned, a stop signal ends the process at once with its status,
+    no traceback (the stop signals were once ignored there: only SIGKILL ended it)."""
+    import signal
+    import sys
+    import time
+
+    with spawned([sys.executable, "-c", _HUNG_SHUTDOWN], stdout=subprocess.PIPE,
+                 stderr=subprocess.PIPE) as proc:
+        assert proc.stdout.readline().strip() == "returned"
+        time.sleep(0.5)  # in the shut-down, waiting for the thread
+        assert proc.poll() is None
+        proc.send_signal(getattr(signal, signame))
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 7, err
+    assert "Traceback" not in err and "Exception ignored" not in err, err
