@@ -12,6 +12,10 @@ every test that starts one:
 - :func:`spawned` replaces :class:`subprocess.Popen` for a process the test
   talks to while it runs: a context manager whose exit kills the group and
   waits for the process (at most :data:`REAP_S`).
+
+:func:`tmpfs` mounts a small file system for a test (a full or a read-only
+disk) and unmounts it afterwards, or skips the test where it cannot;
+:func:`listen_backlog` reads a listening socket's backlog with ss(8).
 """
 
 from __future__ import annotations
@@ -21,9 +25,10 @@ import os
 import signal
 import subprocess
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
-__all__ = ["REAP_S", "kill_group", "run_process", "spawned"]
+__all__ = ["REAP_S", "kill_group", "listen_backlog", "run_process", "spawned", "tmpfs"]
 
 #: Longest wait for a killed process to be reaped, s.
 REAP_S = 10.0
@@ -79,3 +84,38 @@ def spawned(argv: Sequence[Any], **kw: Any) -> Iterator[subprocess.Popen[Any]]:
             if stream is not None:
                 with contextlib.suppress(OSError):
                     stream.close()
+
+
+@contextlib.contextmanager
+def tmpfs(where: Path, *options: str) -> Iterator[Path]:
+    """A tmpfs mounted at ``where`` with ``options`` (e.g. ``size=16k``, ``ro``), unmounted
+    on exit; the test is skipped where it cannot be mounted (no mount(8), no privilege)."""
+    import pytest
+
+    where.mkdir(parents=True, exist_ok=True)
+    opts = ",".join(options) or "defaults"
+    try:
+        r = run_process(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", where], timeout=20)
+    except OSError as exc:  # no mount(8)
+        pytest.skip(f"cannot mount a tmpfs here: {exc}")
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs ({opts}) here: {r.stderr.strip() or r.returncode}")
+    try:
+        yield where
+    finally:
+        run_process(["umount", "-l", where], timeout=20)
+
+
+def listen_backlog(port: int) -> int:
+    """The backlog of the TCP socket listening on ``port`` (the Send-Q that ``ss -ltn``
+    shows for it); the test is skipped where ss(8) cannot tell."""
+    import pytest
+
+    try:
+        out = run_process(["ss", "-ltnH", f"sport = :{port}"], timeout=10).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        pytest.skip("ss(8) is not available to read the listening socket's backlog")
+    fields = out.split()
+    if len(fields) < 3:
+        pytest.skip(f"ss(8) shows no listening socket on port {port}: {out!r}")
+    return int(fields[2])

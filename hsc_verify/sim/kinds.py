@@ -9,22 +9,38 @@ so a name given at the boundary is taken with :meth:`PlantKind.of` /
 
 from __future__ import annotations
 
-from enum import Enum, StrEnum
+from enum import StrEnum
+from typing import Self
 
 __all__ = ["AutomationGame", "PlantKind"]
 
 
-def _of(cls: type[Enum], value: object, what: str) -> Enum:
-    if isinstance(value, cls):
-        return value
-    try:
-        return cls(value)
-    except ValueError:
-        names = " or ".join(repr(m.value) for m in cls)  # type: ignore[attr-defined]
-        raise ValueError(f"{what} = {value!r}: must be {names}") from None
+class _Named(StrEnum):
+    """A choice whose members are named in the configuration; :meth:`of` takes a name."""
+
+    @classmethod
+    def of(cls, value: object) -> Self:
+        """The member of ``value`` (a member or its name).
+
+        Raises
+        ------
+        ValueError
+            An unknown name (one line, naming the choice and its names).
+        """
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            names = " or ".join(repr(m.value) for m in cls)
+            raise ValueError(f"{cls._what()} = {value!r}: must be {names}") from None
+
+    @classmethod
+    def _what(cls) -> str:
+        raise NotImplementedError
 
 
-class PlantKind(StrEnum):
+class PlantKind(_Named):
     """The plant the closed loop steps (game.md, nonlinear_game.md)."""
 
     #: The linear model, exact zero-order hold: the path windows are known in advance.
@@ -33,18 +49,11 @@ class PlantKind(StrEnum):
     NONLINEAR = "nonlinear"
 
     @classmethod
-    def of(cls, value: PlantKind | str) -> PlantKind:
-        """The member of ``value`` (a member or its name).
-
-        Raises
-        ------
-        ValueError
-            An unknown name (one line).
-        """
-        return _of(cls, value, "plant")  # type: ignore[return-value]
+    def _what(cls) -> str:
+        return "plant"
 
 
-class AutomationGame(StrEnum):
+class AutomationGame(_Named):
     """The game the automation's MPC plays (estimation.md)."""
 
     #: Complete information: the human's true weights.
@@ -53,12 +62,5 @@ class AutomationGame(StrEnum):
     BELIEF = "belief"
 
     @classmethod
-    def of(cls, value: AutomationGame | str) -> AutomationGame:
-        """The member of ``value`` (a member or its name).
-
-        Raises
-        ------
-        ValueError
-            An unknown name (one line).
-        """
-        return _of(cls, value, "automation_game")  # type: ignore[return-value]
+    def _what(cls) -> str:
+        return "automation_game"

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import socket
-import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -24,6 +23,7 @@ from hsc_verify.config import load_config
 from hsc_verify.explore.queries import MapQuery
 from hsc_verify.explore.server import BACKLOG, Limits, host_header_allowed, make_server
 from tests.hsc_verify.explore.conftest import Running, get
+from tests.processes import listen_backlog
 
 
 @pytest.fixture
@@ -182,14 +182,7 @@ def test_two_host_headers_are_400(small: Running) -> None:
 
 def test_the_listen_backlog_is_the_documented_one(small: Running) -> None:
     assert BACKLOG == 64 and small.server.request_queue_size == BACKLOG
-    port = small.server.server_address[1]
-    try:
-        out = subprocess.run(["ss", "-ltnH", f"sport = :{port}"], capture_output=True,
-                             text=True, timeout=10).stdout
-    except (OSError, subprocess.TimeoutExpired):
-        pytest.skip("ss(8) is not available to read the socket's backlog")
-    fields = out.split()
-    assert fields and int(fields[2]) == BACKLOG, out  # Send-Q of a listening socket
+    assert listen_backlog(small.server.server_address[1]) == BACKLOG
 
 
 @pytest.mark.parametrize(("host", "allowed"), [

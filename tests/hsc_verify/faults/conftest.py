@@ -1,5 +1,6 @@
 """Shared pieces of the fault-injection tests: the real console script, devices
-stood in by files of the same kind in a temporary directory, small tmpfs mounts.
+stood in by files of the same kind in a temporary directory (small tmpfs mounts:
+:func:`tests.processes.tmpfs`).
 
 Every command is run through :func:`tests.processes.run_process` (own session,
 group reaped, a timeout) and checked the same way: its exit status, exactly
@@ -8,10 +9,8 @@ one stderr line, no traceback.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,18 +72,3 @@ def mknod_or_skip(path: Path, major: int, minor: int) -> Path:
     return path
 
 
-@contextlib.contextmanager
-def tmpfs(where: Path, *options: str) -> Iterator[Path]:
-    """A tmpfs mounted at ``where`` with ``options`` (e.g. ``size=16k``, ``ro``), or skip."""
-    where.mkdir(parents=True, exist_ok=True)
-    opts = ",".join(options) or "defaults"
-    try:
-        r = run_process(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", where], timeout=20)
-    except OSError as exc:  # no mount(8)
-        pytest.skip(f"cannot mount a tmpfs here: {exc}")
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs ({opts}) here: {r.stderr.strip() or r.returncode}")
-    try:
-        yield where
-    finally:
-        run_process(["umount", "-l", where], timeout=20)

@@ -37,8 +37,8 @@ from hsc_verify.adapt.ddpg import Actor, DDPGSettings, save_policy
 from hsc_verify.adapt.env import FEATURES, EpisodeDistribution, ObservationScaling
 from hsc_verify.adapt.train import train
 from hsc_verify.config import load_config
-from tests.hsc_verify.faults.conftest import CLI, Outcome, hsc, refused, tmpfs
-from tests.processes import spawned
+from tests.hsc_verify.faults.conftest import CLI, Outcome, hsc, refused
+from tests.processes import spawned, tmpfs
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -28,7 +28,7 @@ import pytest
 from hsc_verify.explore.mapjobs import ABANDON_AFTER_S, MAX_MAP_JOBS
 from hsc_verify.explore.server import BACKLOG
 from tests.hsc_verify.faults.conftest import CLI
-from tests.processes import spawned
+from tests.processes import listen_backlog, spawned
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -134,18 +134,7 @@ def test_unicode_digits_are_400(served: Served, digits: str) -> None:
 
 
 def test_the_backlog_suits_a_browser(served: Served) -> None:
-    out = subprocess.run(["ss", "-ltnH", f"sport = :{served.port}"], capture_output=True,
-                         text=True, timeout=10).stdout if _has_ss() else ""
-    if not out:
-        pytest.skip("ss(8) is not available to read the listening socket's backlog")
-    assert int(out.split()[2]) == BACKLOG == 64, out
-
-
-def _has_ss() -> bool:
-    try:
-        return subprocess.run(["ss", "-V"], capture_output=True, timeout=10).returncode == 0
-    except (OSError, subprocess.TimeoutExpired):
-        return False
+    assert listen_backlog(served.port) == BACKLOG == 64
 
 
 def test_every_address_keeps_a_guard_and_says_so() -> None:

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.hsc_verify.faults.conftest import hsc, mknod_or_skip, refused, tmpfs
+from tests.hsc_verify.faults.conftest import hsc, mknod_or_skip, refused
+from tests.processes import tmpfs
 
 pytestmark = pytest.mark.timeout(120)
 

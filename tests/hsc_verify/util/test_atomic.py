@@ -25,7 +25,7 @@ from hsc_verify.util.atomic import atomic_path, atomic_savefig, atomic_write_tex
 from hsc_verify.util.outpaths import OutputPathError
 from hsc_verify.util.signals import Terminated
 from tests.hsc_verify.util.children import python_argv
-from tests.processes import REAP_S, run_process, spawned
+from tests.processes import REAP_S, spawned, tmpfs
 
 OLD = "previous content\n"
 
@@ -263,15 +263,7 @@ except KeyboardInterrupt as exc:
 
 def test_full_disk_keeps_the_previous_file(tmp_path):
     """A real ENOSPC on a 64 KiB tmpfs: the error propagates, the old file stays, no temporary."""
-    where = tmp_path / "small"
-    where.mkdir()
-    try:
-        r = run_process(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", where], timeout=20)
-    except OSError as exc:
-        pytest.skip(f"no mount(8): {exc}")
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.strip() or r.returncode}")
-    try:
+    with tmpfs(tmp_path / "small", "size=64k") as where:
         target = where / "out.txt"
         target.write_text(OLD)
         with pytest.raises(OSError) as info:
@@ -279,8 +271,6 @@ def test_full_disk_keeps_the_previous_file(tmp_path):
         assert info.value.errno == errno.ENOSPC
         assert target.read_text() == OLD
         assert listing(where) == ["out.txt"]
-    finally:
-        run_process(["umount", "-l", where], timeout=20)
 
 
 # ------------------------------------------------- non-regular targets -----

@@ -14,13 +14,11 @@ output file itself.
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
 import pickle
 import socket
 import stat
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -33,7 +31,7 @@ from hsc_verify.util.outpaths import (
     describe_os_error,
     non_regular_kind,
 )
-from tests.processes import run_process
+from tests.processes import tmpfs
 
 #: The 14 bytes the atomic write's temporary name adds: '.' + '.' + 8 random + '.tmp'.
 TEMP_MARGIN = 14
@@ -50,23 +48,6 @@ def refusal(call, *args, **kw) -> OutputPathError:
         call(*args, **kw)
     assert "\n" not in str(info.value)
     return info.value
-
-
-@contextlib.contextmanager
-def tmpfs(where: Path, *options: str) -> Iterator[Path]:
-    """A tmpfs mounted at ``where`` with ``options``, or skip (no mount(8), no privilege)."""
-    where.mkdir(parents=True, exist_ok=True)
-    opts = ",".join(options) or "defaults"
-    try:
-        r = run_process(["mount", "-t", "tmpfs", "-o", opts, "tmpfs", where], timeout=20)
-    except OSError as exc:
-        pytest.skip(f"no mount(8) here: {exc}")
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs ({opts}) here: {r.stderr.strip() or r.returncode}")
-    try:
-        yield where
-    finally:
-        run_process(["umount", "-l", where], timeout=20)
 
 
 def make_socket(path: Path) -> Path:
