@@ -44,12 +44,13 @@ from ..config import Config
 from ..game.potential import UpdateData, WeightedGame
 from ..params import Weights
 from ..plant.linear import NX
-from ..scenario.obstacle import path_shape
 from ..solvers import make_solver
 from ..solvers.base import AbstractNashSolver
 from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
+from .driver import Driver, GameDriver
 from .kinds import AutomationGame, PlantKind
 from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
+from .paths import PathSchedule
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
 from .sides import GameSide, game_side, nonlinear_certificates, refuse_two_games, side_solver
@@ -126,78 +127,30 @@ class SteppedRun:
         #: two games per update (the automation's at x-hat and/or with its belief)
         self.dual = observer is not None or self.belief
         self._solver_A = copy.deepcopy(solver) if self.dual else None
-        mpc, sc, game = setup.mpc, setup.scenario, setup.game
+        mpc = setup.mpc
         self.spu = mpc.steps_per_update
         self.n_steps = setup.n_steps
         self.n_updates = self.n_steps // self.spu
-        M = self.n_updates
-        self._kpred = setup.prediction_X
         self._stepper = setup.make_stepper(self.plant)
         self._linear = self.plant is PlantKind.LINEAR
-        # conflicts.md: each agent's picture of the obstacle, its delay, the road
-        self._perc = setup.perceptions
-        #: some agent plans with paths other than the scenario's
-        self.perceived = not all(p.is_true for p in self._perc)
-        self._delays = tuple(p.delay_updates(mpc.dt) for p in self._perc)
-        self._A2 = np.array([p.amplitude(sc) for p in self._perc])  # (2,) path amplitudes, m
-        # the amplitude multiplying each entry of b's path term (a scalar: the shared one)
-        self._Avec = np.repeat(self._A2, mpc.n_control) if self.perceived else sc.offset
+        #: each agent's paths at every update (conflicts.md: perception, detection)
+        self.paths = PathSchedule(setup, in_advance=self._linear)
+        self.perceived = self.paths.perceived
         dist = setup.disturbance
         self._dist = dist.inputs(self.n_steps, mpc.sim_dt) if dist.active(mpc.sim_dt) else None
-        if self._linear:  # X is known in advance: every path window at once
-            Xu = setup.params.v_x * mpc.sim_dt * self.spu * np.arange(M)
-            if self.perceived:
-                X_upd = setup.params.v_x * np.arange(M) * mpc.dt  # conflicts.md: v_x j dt
-                det = tuple(p.detection_update(sc, X_upd) for p in self._perc)
-                seen = np.column_stack([np.arange(M) >= (M if d is None else d) for d in det])
-                self._Sig0, self._SG0, self._SGa0 = self._perceived_paths(Xu, seen)
-                self._det0 = det
-                self._detX0 = tuple(None if d is None else float(X_upd[d]) for d in det)
-            else:
-                self._Sig0 = path_shape(sc, Xu[:, None] + self._kpred[None, :])
-                self._SG0 = self._Sig0 @ game.G
+        if self._linear:  # X is known in advance
             self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
             self._P, self._Q = self._stepper.block_matrices()
             if self._dist is not None:
                 self._W = self._stepper.disturbance_matrix()
+        self.driver: Driver = GameDriver(lambda w_ar: self._side(self._w_H(), w_ar, self.solver))
         self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
         self.w_H: Weights | None = None
         self.w_HR_belief: float | None = None
 
-    def _perceived_paths(self, X_rows: np.ndarray, seen: np.ndarray
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Each agent's paths at updates at positions X_rows (K,), m (conflicts.md).
-
-        ``seen`` (K, 2) says whether each agent has detected the obstacle.
-        Returns the path shapes (K, 2, N_p) (zero before detection), the path
-        terms of b, (K, 2 N_c) = [sigma_H' G_H, sigma_A' G_A] (times
-        ``_Avec`` and the weights' coefficient in b), and the automation's
-        picture of both agents' terms s_A sigma_A' G (K, 2 N_c), the one its
-        intent filter replays.
-        """
-        s = self.setup
-        sc, G, nc = s.scenario, s.game.G, s.mpc.n_control
-        Sig = np.empty((X_rows.shape[0], 2, s.mpc.n_predict))
-        for i, p in enumerate(self._perc):
-            Sig[:, i] = p.shape(sc, X_rows[:, None] + self._kpred[None, :])
-            Sig[~seen[:, i], i] = 0.0
-        SG_H, SG_A = Sig[:, 0] @ G, Sig[:, 1] @ G
-        SG = np.hstack([SG_H[:, :nc], SG_A[:, nc:]])
-        return Sig, SG, self._perc[1].offset_scale * SG_A
-
-    def _paths_at(self, j: int, X: float) -> None:
-        """Fill update j's perceived paths at position X (the nonlinear plant), m."""
-        sc = self.setup.scenario
-        for i, p in enumerate(self._perc):
-            if self._det[i] is None and p.sees(sc, X):
-                self._det[i], self._detX[i] = j, float(X)
-        seen = np.array([[d is not None for d in self._det]])
-        Sig, SG, SGa = self._perceived_paths(np.array([X]), seen)
-        self._Sig[j], self._SG[j], self._SGa[j] = Sig[0], SG[0], SGa[0]
-
     def _apply(self, j: int, u_H: float, u_A: float) -> None:
         """Update j's applied intents: the first moves computed d updates ago (0 before)."""
-        uj, (dH, dA) = self._ui[j], self._delays
+        uj, (dH, dA) = self._ui[j], self.paths.delays
         if dH == 0 and dA == 0:
             uj[0], uj[1] = u_H, u_A
             return
@@ -205,12 +158,6 @@ class SteppedRun:
         f[j, 0], f[j, 1] = u_H, u_A
         uj[0] = f[j - dH, 0] if j >= dH else 0.0
         uj[1] = f[j - dA, 1] if j >= dA else 0.0
-
-    def _R(self, rows: slice) -> np.ndarray:
-        """The left paths r_L of updates ``rows`` for the costs: shared (K, N_p) or (K, 2, N_p)."""
-        if self.perceived:
-            return self._Sig[rows] * self._A2[None, :, None]
-        return self.setup.scenario.offset * self._Sig[rows]
 
     # ------------------------------------------------------------------ state
     def reset(self, w_hr: float | Weights, w_ar: float, x0: np.ndarray | None = None) -> None:
@@ -226,7 +173,7 @@ class SteppedRun:
         if self._solver_A is not None:
             self._solver_A.claim()
         self.solver.reset()
-        M, N, nc, Np = self.n_updates, self.n_steps, s.mpc.n_control, s.mpc.n_predict
+        M, N, nc = self.n_updates, self.n_steps, s.mpc.n_control
         self.k = 0
         if x0 is None:
             self.x, X0 = self._stepper.reset()
@@ -236,20 +183,8 @@ class SteppedRun:
             self.x, X0 = self._stepper.reset(np.append(np.asarray(x0, float).reshape(NX), 0.0))
         self._X = float(X0)
         self._xs = np.empty((N, NX))
-        if self._linear:
-            self._Xs, self._Sig, self._SG = self._Xs0, self._Sig0, self._SG0
-            if self.perceived:
-                self._SGa = self._SGa0
-                self._det, self._detX = list(self._det0), list(self._detX0)
-        else:
-            self._Xs = np.empty(N)
-            self._Sig = np.empty((M, 2, Np) if self.perceived else (M, Np))
-            self._SG = np.empty((M, 2 * nc))
-            if self.perceived:
-                self._SGa = np.empty((M, 2 * nc))
-                self._det, self._detX = [None, None], [None, None]
-        if not self.perceived:
-            self._det, self._detX = [0, 0], [0.0, 0.0]
+        self._Xs = self._Xs0 if self._linear else np.empty(N)
+        self.paths.reset()
         self._first = np.zeros((M, 2))
         self._X0s = np.empty((M, NX))
         self._Bs = np.empty((M, 2 * nc))
@@ -365,72 +300,64 @@ class SteppedRun:
             self.release()
         return win
 
-    def _side(self, w_H: Weights, w_ar: float, solver: Any) -> GameSide:
+    def _w_H(self) -> Weights:
+        """The human's true weights (set by :meth:`reset`)."""
+        assert self.w_H is not None
+        return self.w_H
+
+    def _side(self, w_H: Weights, w_ar: float, solver: AbstractNashSolver) -> GameSide:
         """The game of weights (``w_H``, the automation's ``w_ar``) for this window."""
-        s = self.setup
+        s, p = self.setup, self.paths
         qp = None if s.nonlinear_prediction else self._weighted(w_ar, w_H)
-        return game_side(s, w_H, s.automation(w_ar), solver, qp, self._Avec, self._SG,
-                         self._R_row)
-
-    def _R_row(self, j: int) -> np.ndarray:
-        """Update j's left paths r_L (see :meth:`_R`)."""
-        return self._R(slice(j, j + 1))[0]
-
-    def _paths_update(self, j: int, X: float) -> None:
-        """Fill update j's paths at the integrated position X, m (the nonlinear plant)."""
-        if self.perceived:
-            self._paths_at(j, X)
-        else:
-            s = self.setup
-            self._Sig[j] = path_shape(s.scenario, X + self._kpred)
-            self._SG[j] = self._Sig[j] @ s.game.G
+        return game_side(s, w_H, s.automation(w_ar), solver, qp, p.b_amplitude, p.SG,
+                         p.left_paths_at)
 
     def _advance(self, j0: int, j1: int,
                  progress: Callable[[int, int], None] | None) -> Window:
         """Updates j0..j1-1: the update skeleton, written once.
 
-        The human's game at the true x; with two games per update (an observer,
-        the belief game) the automation's at what it knows, with what it believes
-        (the same equilibrium when it plays the same game at the same state).
+        The driver moves from the true x (a game player: the first move of its
+        equilibrium); the automation's move is the first move of its own
+        equilibrium at what it knows, with what it believes -- the driver's
+        equilibrium itself when the automation plays the very same game at the
+        same state (the single-game loop of game.md).
         """
-        assert self.w_H is not None
-        human = self._side(self.w_H, self.w_AR, self.solver)
-        auto = human
+        driver, w_H = self.driver, self._w_H()
+        driver.begin_window(self.w_AR)
+        auto: GameSide | None = None
         if self.dual:
+            assert self._solver_A is not None
             belief = None if self.w_HR_belief is None else self.setup.human(self.w_HR_belief)
-            auto = self._side(self.w_H if belief is None else belief, self.w_AR,
-                              self._solver_A)
+            auto = self._side(w_H if belief is None else belief, self.w_AR, self._solver_A)
         nc, M, spu = self.setup.mpc.n_control, self.n_updates, self.spu
-        accept, obs, dual, linear = self.accept, self.observer, self.dual, self._linear
+        accept, obs, linear, paths = self.accept, self.observer, self._linear, self.paths
         P, Q = (self._P, self._Q) if linear else (None, None)
         x, X = self.x, self._X
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
-                self._paths_update(j, X)
-            res, b = human.solve(j, x)
+                paths.at_update(j, X)
+            mv = driver.move(j, x, X)
+            res = mv.equilibrium
+            assert res is not None  # a game player (the only driver of this loop today)
             if res.status not in accept or not np.isfinite(res.U).all():
                 raise self._refusal(res, j)
-            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
+            self._X0s[j], self._Bs[j], self._Us[j] = x, mv.b, res.U
             self._wars[j] = self.w_AR
-            Ua = res.U
-            if dual:
+            Ua, t_a, r_a = res.U, 0.0, res.residual_norm
+            if auto is not None:
                 xh = x if obs is None else obs.x_hat
-                if auto.game is human.game and np.array_equal(xh, x):  # same game, state
-                    ba, t_a, r_a = b, 0.0, res.residual_norm
-                else:
+                ba = mv.b
+                if auto.game is not mv.game or not np.array_equal(xh, x):
                     resa, ba = auto.solve(j, xh)
                     if resa.status not in accept or not np.isfinite(resa.U).all():
                         raise self._refusal(resa, j, auto.solver)
                     Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
                 self._X0h[j], self._Bsa[j], self._Usa[j] = xh, ba, Ua
                 self._wbel[j] = wbel
-                self._stime[j] = res.solve_time + t_a
-                self._resid[j] = max(res.residual_norm, r_a)
-            else:
-                self._stime[j] = res.solve_time
-                self._resid[j] = res.residual_norm
-            self._apply(j, res.U[0], Ua[nc])
+            self._stime[j] = res.solve_time + t_a
+            self._resid[j] = max(res.residual_norm, r_a)
+            self._apply(j, mv.theta, Ua[nc])
             x, X = self._plant_block(j, x, X, P, Q)
             if obs is not None:
                 obs.observe(self._xs[j * spu:(j + 1) * spu], self._ui[j])
@@ -438,12 +365,14 @@ class SteppedRun:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
-        R = self._R(rows)
-        if dual:
-            self._J[rows, 0] = human.costs(self._Us[rows], self._X0s[rows], R)[:, 0]
-            self._J[rows, 1] = auto.costs(self._Usa[rows], self._X0h[rows], R)[:, 1]
+        R = paths.left_paths(rows)
+        J = driver.costs(self._Us[rows], self._X0s[rows], R)
+        assert J is not None
+        if auto is None:
+            self._J[rows] = J
         else:
-            self._J[rows] = human.costs(self._Us[rows], self._X0s[rows], R)
+            self._J[rows, 0] = J[:, 0]
+            self._J[rows, 1] = auto.costs(self._Usa[rows], self._X0h[rows], R)[:, 1]
         return self._window(j0, j1)
 
     def _plant_block(self, j: int, x: np.ndarray, X: float, P: np.ndarray | None,
@@ -490,7 +419,7 @@ class SteppedRun:
             tau_start = K_T * (self._xs[k0 - 1, 0] - self._xs[k0 - 1, 2])
         return Window(k0=k0, k1=k1, x=win, tau_T=tau, J=self._J[rows], w_AR=self.w_AR,
                       tau_meas=tau_meas, x_start=x_start, tau_start=float(tau_start),
-                      SG=(self._SGa if self.perceived else self._SG)[rows].copy(),
+                      SG=self.paths.SG_automation[rows].copy(),
                       moves=self._ui[rows].copy(), w_HR_belief=self.w_HR_belief)
 
     def decision_context(self, win: Window) -> DecisionContext:
@@ -536,24 +465,24 @@ class SteppedRun:
         extra: dict[str, Any] = {}
         if certify and s.nonlinear_prediction:
             kkt, gap, rows = nonlinear_certificates(s, self.w_H, self._wars, self._Us,
-                                                    self._X0s, self._R(slice(None)))
+                                                    self._X0s, self.paths.left_paths(slice(None)))
         elif certify and not self.dual:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
-                self._X0s @ s.game.Phi.T, self._R(slice(None)), self._Bs)
+                self._X0s @ s.game.Phi.T, self.paths.left_paths(slice(None)), self._Bs)
         elif certify:
             J, kkt, gap, extra = self._two_game_certificates(J)
         if self.dual:
             extra.update(self._two_game_records())
-        xs = self._xs.copy()
+        xs, p = self._xs.copy(), self.paths
         out = RunResult(
             t=np.arange(1, N + 1) * s.mpc.sim_dt, x=xs, X=self._Xs.copy(),
             tau_T=s.params.K_T * (xs[:, 0] - xs[:, 2]),
             intents=np.repeat(self._ui, self.spu, axis=0), t_update=np.arange(M) * s.mpc.dt,
             J=J, kkt=kkt, gap=gap, residual=self._resid.copy(), solve_time=self._stime.copy(),
             U=self._Us.copy(), w_AR=self._wars.copy(), decisions=list(decisions),
-            detected_at_X=(self._detX[0], self._detX[1]),
-            detect_update=(self._det[0], self._det[1]), certified_rows=rows, **extra)
+            detected_at_X=(p.detect_X[0], p.detect_X[1]),
+            detect_update=(p.detect_update[0], p.detect_update[1]), certified_rows=rows, **extra)
         return dataclasses.replace(out, metrics=metrics(s, out, self.w_H))
 
     def _two_game_records(self) -> dict[str, Any]:
@@ -574,7 +503,7 @@ class SteppedRun:
         the human's at the true state with the true weights, the automation's at x-hat with
         its belief; J's columns are each agent's cost in its own game."""
         s, M = self.setup, self.n_updates
-        R, Phi = self._R(slice(None)), s.game.Phi
+        R, Phi = self.paths.left_paths(slice(None)), s.game.Phi
         Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
                                       self._Us, self._X0s @ Phi.T, R, self._Bs)
         bel = self._wbel if self.belief else np.zeros(M)

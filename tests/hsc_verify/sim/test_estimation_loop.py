@@ -64,7 +64,7 @@ def game_md_loop(s: Setup, w_hr: float, w_ar: float, solver_name: str) -> np.nda
     spu, nc = s.mpc.steps_per_update, s.mpc.n_control
     M = s.n_steps // spu
     sr = SteppedRun(s)  # only for its path terms, known in advance on the linear plant
-    SG = sr._SG0
+    SG = sr.paths.SG
     x = np.zeros(NX)
     out = np.empty((s.n_steps, NX))
     for j in range(M):
@@ -235,7 +235,7 @@ def test_windows_carry_what_the_automation_knows() -> None:
     assert w1.tau_start == tr.tau_meas[199]
     np.testing.assert_array_equal(w1.tau_meas, tr.tau_meas[200:400])
     assert not np.array_equal(w1.tau_meas, w1.tau_T)  # the sensor's noise
-    np.testing.assert_array_equal(w1.SG, sr._SG0[20:40])
+    np.testing.assert_array_equal(w1.SG, sr.paths.SG[20:40])
     np.testing.assert_array_equal(w1.moves, sr._ui[20:40])
     ctx = sr.decision_context(w1)
     np.testing.assert_array_equal(ctx.x, tr.x_hat[399])

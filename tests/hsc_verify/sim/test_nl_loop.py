@@ -78,7 +78,7 @@ def test_perception_and_delay_work_with_nonlinear_prediction() -> None:
     sr.reset(0.2, 0.8)
     sr.advance(sr.n_steps)
     r = sr.result(certify=False)
-    r_L = sr._R_row(12)  # update 12's left paths, as the nonlinear side reads them
+    r_L = sr.paths.left_paths_at(12)  # update 12's left paths, as the nonlinear side reads them
     np.testing.assert_allclose(r_L[1], 0.5 * r_L[0])  # the automation's narrow picture
     dH = round(0.1 / s.mpc.dt)
     for j in (0, 3, 10, 20):

@@ -1,0 +1,102 @@
+"""The driver's seat of the closed loop: what produces the human's intent θ_H.
+
+The loop asks the driver one thing per update: its move, the intent it
+commands at update j from the true lateral state x and position X (the
+reaction delay of conflicts.md is applied by the loop, for every driver).
+A driver is one of the families of drivers.md; the automation never reads it
+(its game is game.md's with its model of the human).
+
+:class:`GameDriver` is the human of game.md: an MPC player that solves its
+own Nash game (a :class:`~hsc_verify.sim.sides.GameSide`: its true weights,
+the automation's true weights, felt through the wheel) and commands the first
+move of that equilibrium. Its equilibrium is part of its move, so that the
+loop records and certifies it, and so that an automation playing the very
+same game at the same state uses it instead of solving again (the
+single-game loop of game.md).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..solvers.status import NashResult
+from .sides import GameSide
+
+__all__ = ["Driver", "DriverMove", "GameDriver"]
+
+
+@dataclass(frozen=True, slots=True)
+class DriverMove:
+    """A driver's move at one update.
+
+    Attributes
+    ----------
+    theta
+        The intent the driver commands, rad (before the reaction delay).
+    equilibrium
+        A game player's equilibrium of its own game, or None.
+    b
+        That equilibrium's right-hand side b (NaN when there is none).
+    game
+        The weighted game of that equilibrium (its identity tells whether the
+        automation plays the same game), or None.
+    """
+
+    theta: float
+    equilibrium: NashResult | None = None
+    b: np.ndarray | float = np.nan
+    game: Any = None
+
+
+class Driver(ABC):
+    """The simulated driver (module docstring)."""
+
+    @abstractmethod
+    def begin_window(self, w_ar: float) -> None:
+        """Start a window of updates in which the automation's weight is ``w_ar``."""
+
+    @abstractmethod
+    def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
+        """The driver's move at update ``j`` from the true state ``x`` (NX,) at X (m)."""
+
+    @abstractmethod
+    def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray | None:
+        """The agents' costs (K, 2) of the driver's equilibria in its own game, or None
+        when the driver plays no game (arguments as :meth:`GameSide.costs`)."""
+
+
+class GameDriver(Driver):
+    """The human of game.md: the first move of the equilibrium of its own game.
+
+    Parameters
+    ----------
+    side_for
+        The driver's game for a window in which the automation's weight is
+        w_AR: ``side_for(w_ar)`` is a :class:`~hsc_verify.sim.sides.GameSide`
+        (with the solver object that owns the driver's warm start).
+    """
+
+    def __init__(self, side_for: Callable[[float], GameSide]) -> None:
+        self._side_for = side_for
+        self._side: GameSide | None = None
+
+    def begin_window(self, w_ar: float) -> None:
+        self._side = self._side_for(w_ar)
+
+    def _current(self) -> GameSide:
+        if self._side is None:
+            raise RuntimeError("begin_window() before move()")
+        return self._side
+
+    def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
+        side = self._current()
+        res, b = side.solve(j, x)
+        return DriverMove(float(res.U[0]), res, b, side.game)
+
+    def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray:
+        return self._current().costs(U, X0, R)
