@@ -13,7 +13,6 @@ are sides (:mod:`.sides`); :class:`PlantKind` and :class:`AutomationGame`
 
 from .engine import SteppedRun as SteppedRun
 from .engine import run as run
-from .engine import run_update_data as run_update_data
 from .engine import simulate as simulate
 from .kinds import AutomationGame as AutomationGame
 from .kinds import PlantKind as PlantKind
@@ -27,6 +26,7 @@ from .result import RunResult as RunResult
 from .result import Window as Window
 from .result import finite_or_none as finite_or_none
 from .result import metrics as metrics
+from .result import run_update_data as run_update_data
 from .setup import Setup as Setup
 from .steppers import LinearStepper as LinearStepper
 from .steppers import NonlinearStepper as NonlinearStepper

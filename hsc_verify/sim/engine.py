@@ -34,14 +34,13 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..config import Config
-from ..game.potential import UpdateData, WeightedGame
+from ..game.potential import WeightedGame
 from ..params import Weights
 from ..plant.linear import NX
 from ..solvers import make_solver
@@ -53,9 +52,16 @@ from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
 from .paths import PathSchedule
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
-from .sides import GameSide, game_side, nonlinear_certificates, refuse_two_games, side_solver
+from .sides import (
+    GameCache,
+    GameSide,
+    game_side,
+    nonlinear_certificates,
+    refuse_two_games,
+    side_solver,
+)
 
-__all__ = ["SteppedRun", "run", "run_update_data", "simulate"]
+__all__ = ["SteppedRun", "run", "simulate"]
 
 
 class SteppedRun:
@@ -120,8 +126,6 @@ class SteppedRun:
         self.solver = solver
         self.accept = ACCEPT_DEFAULT if accept is None else frozenset(accept)
         self.plant = PlantKind.of(plant)
-        self.cache_size = int(cache_size)
-        self._provider = weighted
         self.observer = observer
         self.belief = game is AutomationGame.BELIEF
         #: two games per update (the automation's at x-hat and/or with its belief)
@@ -144,7 +148,8 @@ class SteppedRun:
             if self._dist is not None:
                 self._W = self._stepper.disturbance_matrix()
         self.driver: Driver = GameDriver(lambda w_ar: self._side(self._w_H(), w_ar, self.solver))
-        self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
+        self._weighted_game = (GameCache(setup.game.weighted, cache_size).get
+                               if weighted is None else weighted)
         self.w_H: Weights | None = None
         self.w_HR_belief: float | None = None
 
@@ -234,22 +239,9 @@ class SteppedRun:
         return self.x if self.observer is None else self.observer.x_hat
 
     def _weighted(self, w_ar: float, w_H: Weights | None = None) -> WeightedGame:
-        if w_H is None:
-            assert self.w_H is not None
-            w_H = self.w_H
-        w_A = self.setup.automation(w_ar)
-        if self._provider is not None:
-            return self._provider(w_H, w_A)
-        key = (w_H, w_A)
-        wg = self._games.get(key)
-        if wg is None:
-            wg = self.setup.game.weighted(*key)
-            self._games[key] = wg
-            if len(self._games) > self.cache_size:
-                self._games.popitem(last=False)
-        else:
-            self._games.move_to_end(key)
-        return wg
+        """The weighted game of the automation's ``w_ar`` and ``w_H`` (default the truth)."""
+        w_H, w_A = self._w_H() if w_H is None else w_H, self.setup.automation(w_ar)
+        return self._weighted_game(w_H, w_A)
 
     def _automation_game(self, w_ar: float, w_HR_belief: float | None) -> WeightedGame:
         """The automation's game: its belief about the human (or the truth), its weights."""
@@ -584,18 +576,6 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         out = sr.result(certify, decisions)
     finally:
         sr.release()
-    return out
-
-
-def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateData]:
-    """The game data (state, paths) of every ``every``-th update of a finished run."""
-    out = []
-    for j in range(0, len(r.t_update), every):
-        k = j * setup.mpc.steps_per_update
-        if k == 0:
-            out.append(setup.update_data(np.zeros(NX), 0.0))
-        else:
-            out.append(setup.update_data(r.x[k - 1], float(r.X[k - 1])))
     return out
 
 

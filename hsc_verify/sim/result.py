@@ -15,18 +15,18 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..params import Weights
-from ..plant.linear import IY
+from ..plant.linear import IY, NX
 from ..scenario.obstacle import clearance_metrics, preferred_path
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from ..game.potential import WeightedGame
+    from ..game.potential import UpdateData, WeightedGame
     from .observer import Decision
     from .setup import Setup
 
 __all__ = ["CERTIFY_TOLERANCE", "RunResult", "Window", "certification", "certify_grouped",
-           "finite_or_none", "metrics"]
+           "finite_or_none", "metrics", "run_update_data"]
 
 #: A run is *certified* when at every update the Nash gap is at most
 #: ``nash_gap_rtol * max(1, |J|)`` (J the larger equilibrium cost of that
@@ -294,3 +294,15 @@ def finite_or_none(v: Any) -> Any:
     if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
+
+
+def run_update_data(setup: Setup, r: RunResult, every: int = 1) -> list[UpdateData]:
+    """The game data (state, paths) of every ``every``-th update of a finished run."""
+    out = []
+    for j in range(0, len(r.t_update), every):
+        k = j * setup.mpc.steps_per_update
+        if k == 0:
+            out.append(setup.update_data(np.zeros(NX), 0.0))
+        else:
+            out.append(setup.update_data(r.x[k - 1], float(r.X[k - 1])))
+    return out

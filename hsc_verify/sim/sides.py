@@ -30,6 +30,7 @@ which kind it holds.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import OrderedDict
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -44,7 +45,7 @@ from ..solvers.status import NashResult
 if TYPE_CHECKING:
     from .setup import Setup
 
-__all__ = ["GameSide", "NLSide", "QPSide", "game_side", "nonlinear_certificates",
+__all__ = ["GameCache", "GameSide", "NLSide", "QPSide", "game_side", "nonlinear_certificates",
            "refuse_two_games", "side_solver"]
 
 
@@ -138,6 +139,37 @@ class NLSide(GameSide):
     def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray:
         return np.array([self.game.costs(u, self._data(x, r)) for u, x, r in zip(U, X0, R,
                                                                                   strict=True)])
+
+
+class GameCache:
+    """The weighted games of a run's weight pairs, the least recently used evicted.
+
+    A continuous policy makes a new weight at every decision, so a run keeps
+    at most ``size`` weighted games (with their factorisations).
+
+    Parameters
+    ----------
+    build
+        The weighted game of a pair (``HorizonGame.weighted``).
+    size
+        Games kept.
+    """
+
+    def __init__(self, build: Callable[[Weights, Weights], WeightedGame], size: int) -> None:
+        self._build, self.size = build, int(size)
+        self._games: OrderedDict[tuple[Weights, Weights], WeightedGame] = OrderedDict()
+
+    def get(self, w_H: Weights, w_A: Weights) -> WeightedGame:
+        """The weighted game of (``w_H``, ``w_A``), built on first use."""
+        key = (w_H, w_A)
+        wg = self._games.get(key)
+        if wg is None:
+            wg = self._games[key] = self._build(w_H, w_A)
+            if len(self._games) > self.size:
+                self._games.popitem(last=False)
+        else:
+            self._games.move_to_end(key)
+        return wg
 
 
 def side_solver(setup: Setup, solver: Any) -> Any:
