@@ -1,10 +1,11 @@
 """The driver's seat of the closed loop: what produces the human's intent θ_H.
 
 The loop asks the driver one thing per update: its move, the intent it
-commands at update j from the true lateral state x and position X (the
-reaction delay of conflicts.md is applied by the loop, for every driver).
-A driver is one of the families of drivers.md; the automation never reads it
-(its game is game.md's with its model of the human).
+applies over update j, from the true lateral state x and position X (its
+reaction delay of conflicts.md, ``perception.human.delay``, is the driver's
+own: each family applies it where drivers.md says). A driver is one of the
+families of drivers.md; the automation never reads it (its game is game.md's
+with its model of the human).
 
 :class:`GameDriver` is the human of game.md: an MPC player that solves its
 own Nash game (a :class:`~hsc_verify.sim.sides.GameSide`: its true weights,
@@ -20,7 +21,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -37,7 +38,8 @@ class DriverMove:
     Attributes
     ----------
     theta
-        The intent the driver commands, rad (before the reaction delay).
+        The intent the driver applies over the update, rad (after its reaction
+        delay).
     equilibrium
         A game player's equilibrium of its own game, or None.
     b
@@ -54,7 +56,21 @@ class DriverMove:
 
 
 class Driver(ABC):
-    """The simulated driver (module docstring)."""
+    """The simulated driver (module docstring).
+
+    Attributes
+    ----------
+    plays_game
+        True when the driver solves a game of game.md (its move carries its
+        equilibrium); otherwise the automation solves its own game at every
+        update.
+    """
+
+    plays_game: ClassVar[bool]
+
+    @abstractmethod
+    def reset(self, n_updates: int) -> None:
+        """Start a run of ``n_updates`` updates."""
 
     @abstractmethod
     def begin_window(self, w_ar: float) -> None:
@@ -79,11 +95,20 @@ class GameDriver(Driver):
         The driver's game for a window in which the automation's weight is
         w_AR: ``side_for(w_ar)`` is a :class:`~hsc_verify.sim.sides.GameSide`
         (with the solver object that owns the driver's warm start).
+    delay
+        The reaction delay in updates: the move applied over update j is the
+        first move computed at update j - delay (0 before, conflicts.md).
     """
 
-    def __init__(self, side_for: Callable[[float], GameSide]) -> None:
-        self._side_for = side_for
+    plays_game = True
+
+    def __init__(self, side_for: Callable[[float], GameSide], delay: int = 0) -> None:
+        self._side_for, self.delay = side_for, int(delay)
         self._side: GameSide | None = None
+        self._first = np.zeros(0)
+
+    def reset(self, n_updates: int) -> None:
+        self._first = np.zeros(n_updates) if self.delay else self._first
 
     def begin_window(self, w_ar: float) -> None:
         self._side = self._side_for(w_ar)
@@ -96,7 +121,12 @@ class GameDriver(Driver):
     def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
         side = self._current()
         res, b = side.solve(j, x)
-        return DriverMove(float(res.U[0]), res, b, side.game)
+        u = res.U[0]
+        if self.delay:
+            d, f = self.delay, self._first
+            f[j] = u
+            u = f[j - d] if j >= d else 0.0
+        return DriverMove(float(u), res, b, side.game)
 
     def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray:
         return self._current().costs(U, X0, R)

@@ -147,22 +147,25 @@ class SteppedRun:
             self._P, self._Q = self._stepper.block_matrices()
             if self._dist is not None:
                 self._W = self._stepper.disturbance_matrix()
-        self.driver: Driver = GameDriver(lambda w_ar: self._side(self._w_H(), w_ar, self.solver))
+        self._delay_A = self.paths.delays[1]
+        self.driver: Driver = GameDriver(lambda w_ar: self._side(self._w_H(), w_ar, self.solver),
+                                         self.paths.delays[0])
         self._weighted_game = (GameCache(setup.game.weighted, cache_size).get
                                if weighted is None else weighted)
         self.w_H: Weights | None = None
         self.w_HR_belief: float | None = None
 
-    def _apply(self, j: int, u_H: float, u_A: float) -> None:
-        """Update j's applied intents: the first moves computed d updates ago (0 before)."""
-        uj, (dH, dA) = self._ui[j], self.paths.delays
-        if dH == 0 and dA == 0:
-            uj[0], uj[1] = u_H, u_A
+    def _apply(self, j: int, theta_H: float, u_A: float) -> None:
+        """Update j's applied intents: the driver's move, and the automation's first move
+        computed d_A updates ago (0 before; its processing latency, conflicts.md)."""
+        uj, dA = self._ui[j], self._delay_A
+        uj[0] = theta_H
+        if dA == 0:
+            uj[1] = u_A
             return
         f = self._first
-        f[j, 0], f[j, 1] = u_H, u_A
-        uj[0] = f[j - dH, 0] if j >= dH else 0.0
-        uj[1] = f[j - dA, 1] if j >= dA else 0.0
+        f[j] = u_A
+        uj[1] = f[j - dA] if j >= dA else 0.0
 
     # ------------------------------------------------------------------ state
     def reset(self, w_hr: float | Weights, w_ar: float, x0: np.ndarray | None = None) -> None:
@@ -190,7 +193,8 @@ class SteppedRun:
         self._xs = np.empty((N, NX))
         self._Xs = self._Xs0 if self._linear else np.empty(N)
         self.paths.reset()
-        self._first = np.zeros((M, 2))
+        self._first = np.zeros(M)
+        self.driver.reset(M)
         self._X0s = np.empty((M, NX))
         self._Bs = np.empty((M, 2 * nc))
         self._Us = np.empty((M, 2 * nc))
