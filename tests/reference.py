@@ -22,6 +22,7 @@ from typing import Any
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 CASES_FILE = SHARED / "reference" / "cases.json"
 CONFLICT_CASES_FILE = SHARED / "reference" / "cases_conflicts.json"
+DRIVER_CASES_FILE = SHARED / "reference" / "cases_drivers.json"
 SKIP_REASON = f"reference cases not found at {CASES_FILE} (CI provides ../shared)"
 CONFLICT_SKIP_REASON = (f"conflict reference cases not found at {CONFLICT_CASES_FILE} "
                         "(CI provides ../shared)")
@@ -58,6 +59,18 @@ def conflict_cases() -> list[dict[str, Any]]:
 def conflict_tolerance() -> dict[str, float]:
     """cases_conflicts.json's tolerance."""
     data = load(CONFLICT_CASES_FILE)
+    return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
+
+
+def driver_cases() -> list[dict[str, Any]]:
+    """The cases of cases_drivers.json (drivers.md; empty when absent)."""
+    data = load(DRIVER_CASES_FILE)
+    return [] if data is None else data["cases"]
+
+
+def driver_tolerance() -> dict[str, float]:
+    """cases_drivers.json's tolerance."""
+    data = load(DRIVER_CASES_FILE)
     return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
 
 

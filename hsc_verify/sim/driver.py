@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ..params import Weights
 from ..solvers.status import NashResult
 from .sides import GameSide
 
@@ -69,8 +70,8 @@ class Driver(ABC):
     plays_game: ClassVar[bool]
 
     @abstractmethod
-    def reset(self, n_updates: int) -> None:
-        """Start a run of ``n_updates`` updates."""
+    def reset(self, n_updates: int, w_H: Weights) -> None:
+        """Start a run of ``n_updates`` updates with the driver's path weights ``w_H``."""
 
     @abstractmethod
     def begin_window(self, w_ar: float) -> None:
@@ -107,7 +108,7 @@ class GameDriver(Driver):
         self._side: GameSide | None = None
         self._first = np.zeros(0)
 
-    def reset(self, n_updates: int) -> None:
+    def reset(self, n_updates: int, w_H: Weights) -> None:
         self._first = np.zeros(n_updates) if self.delay else self._first
 
     def begin_window(self, w_ar: float) -> None:

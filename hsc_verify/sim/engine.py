@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..config import Config
+from ..config import Config, ConfigError
 from ..game.potential import WeightedGame
 from ..params import Weights
 from ..plant.linear import NX
@@ -49,7 +49,7 @@ from ..solvers.status import ACCEPT_DEFAULT, NashResult, SolverError, Status
 from .driver import Driver, GameDriver
 from .kinds import AutomationGame, PlantKind
 from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
-from .paths import PathSchedule
+from .paths import PathSchedule, PathView
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
 from .sides import (
@@ -103,6 +103,9 @@ class SteppedRun:
         game uses its belief about w_HR, :attr:`w_HR_belief`). Default: the
         configured ``estimation.automation_game`` when an observer is given,
         else ``"true"``.
+    driver
+        The simulated driver (:mod:`hsc_verify.sim.driver`); default the game
+        player of game.md with the model's weights (today's human).
 
     Raises
     ------
@@ -115,7 +118,8 @@ class SteppedRun:
                  weighted: Callable[[Weights, Weights], WeightedGame] | None = None,
                  cache_size: int = 64, accept: frozenset[Status] | None = None,
                  observer: Observer | None = None,
-                 automation_game: AutomationGame | str | None = None) -> None:
+                 automation_game: AutomationGame | str | None = None,
+                 driver: Driver | None = None) -> None:
         if automation_game is None:
             automation_game = (AutomationGame.TRUE if observer is None
                                else setup.cfg["estimation.automation_game"])
@@ -144,12 +148,17 @@ class SteppedRun:
         self._dist = dist.inputs(self.n_steps, mpc.sim_dt) if dist.active(mpc.sim_dt) else None
         if self._linear:  # X is known in advance
             self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
+            self._Xu = setup.params.v_x * mpc.sim_dt * self.spu * np.arange(self.n_updates)
             self._P, self._Q = self._stepper.block_matrices()
             if self._dist is not None:
                 self._W = self._stepper.disturbance_matrix()
         self._delay_A = self.paths.delays[1]
-        self.driver: Driver = GameDriver(lambda w_ar: self._side(self._w_H(), w_ar, self.solver),
-                                         self.paths.delays[0])
+        if driver is not None and not driver.plays_game and self.dual:
+            raise ConfigError("driver.model", type(driver).__name__, "is not combined with an "
+                              "observer or the belief game yet (two games per update need a "
+                              "driver that plays one)")
+        self.driver: Driver = driver if driver is not None else GameDriver(
+            lambda w_ar: self._side(self._w_H(), w_ar, self.solver), self.paths.delays[0])
         self._weighted_game = (GameCache(setup.game.weighted, cache_size).get
                                if weighted is None else weighted)
         self.w_H: Weights | None = None
@@ -193,8 +202,9 @@ class SteppedRun:
         self._xs = np.empty((N, NX))
         self._Xs = self._Xs0 if self._linear else np.empty(N)
         self.paths.reset()
+        self._view = self.paths.view(automation_only=not self.driver.plays_game)
         self._first = np.zeros(M)
-        self.driver.reset(M)
+        self.driver.reset(M, self.w_H)
         self._X0s = np.empty((M, NX))
         self._Bs = np.empty((M, 2 * nc))
         self._Us = np.empty((M, 2 * nc))
@@ -301,12 +311,15 @@ class SteppedRun:
         assert self.w_H is not None
         return self.w_H
 
-    def _side(self, w_H: Weights, w_ar: float, solver: AbstractNashSolver) -> GameSide:
-        """The game of weights (``w_H``, the automation's ``w_ar``) for this window."""
-        s, p = self.setup, self.paths
+    def _side(self, w_H: Weights, w_ar: float, solver: AbstractNashSolver,
+              view: PathView | None = None) -> GameSide:
+        """The game of weights (``w_H``, the automation's ``w_ar``) for this window, played
+        with the paths ``view`` (default: each agent its own picture)."""
+        s = self.setup
+        v = self.paths.view() if view is None else view
         qp = None if s.nonlinear_prediction else self._weighted(w_ar, w_H)
-        return game_side(s, w_H, s.automation(w_ar), solver, qp, p.b_amplitude, p.SG,
-                         p.left_paths_at)
+        return game_side(s, w_H, s.automation(w_ar), solver, qp, v.b_amplitude, v.SG,
+                         v.left_paths_at)
 
     def _advance(self, j0: int, j1: int,
                  progress: Callable[[int, int], None] | None) -> Window:
@@ -316,10 +329,15 @@ class SteppedRun:
         equilibrium); the automation's move is the first move of its own
         equilibrium at what it knows, with what it believes -- the driver's
         equilibrium itself when the automation plays the very same game at the
-        same state (the single-game loop of game.md).
+        same state (the single-game loop of game.md). Against a driver that
+        plays no game the automation solves its own game (``own``) at every
+        update, both players seeing its picture of the obstacle (drivers.md);
+        that equilibrium is the run's recorded and certified one.
         """
         driver, w_H = self.driver, self._w_H()
         driver.begin_window(self.w_AR)
+        own = None if driver.plays_game else self._side(w_H, self.w_AR, self.solver,
+                                                         self._view)
         auto: GameSide | None = None
         if self.dual:
             assert self._solver_A is not None
@@ -328,22 +346,23 @@ class SteppedRun:
         nc, M, spu = self.setup.mpc.n_control, self.n_updates, self.spu
         accept, obs, linear, paths = self.accept, self.observer, self._linear, self.paths
         P, Q = (self._P, self._Q) if linear else (None, None)
+        Xu = self._Xu if linear else None  # X_j of the updates on the linear plant
         x, X = self.x, self._X
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
                 paths.at_update(j, X)
-            mv = driver.move(j, x, X)
-            res = mv.equilibrium
-            assert res is not None  # a game player (the only driver of this loop today)
+            mv = driver.move(j, x, X if Xu is None else float(Xu[j]))
+            res, b = (mv.equilibrium, mv.b) if own is None else own.solve(j, x)
+            assert res is not None  # a game player's move carries its equilibrium
             if res.status not in accept or not np.isfinite(res.U).all():
                 raise self._refusal(res, j)
-            self._X0s[j], self._Bs[j], self._Us[j] = x, mv.b, res.U
+            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
             self._wars[j] = self.w_AR
             Ua, t_a, r_a = res.U, 0.0, res.residual_norm
             if auto is not None:
                 xh = x if obs is None else obs.x_hat
-                ba = mv.b
+                ba = b
                 if auto.game is not mv.game or not np.array_equal(xh, x):
                     resa, ba = auto.solve(j, xh)
                     if resa.status not in accept or not np.isfinite(resa.U).all():
@@ -361,8 +380,8 @@ class SteppedRun:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
-        R = paths.left_paths(rows)
-        J = driver.costs(self._Us[rows], self._X0s[rows], R)
+        R = self._view.left_paths(rows)
+        J = (driver if own is None else own).costs(self._Us[rows], self._X0s[rows], R)
         assert J is not None
         if auto is None:
             self._J[rows] = J
@@ -461,11 +480,11 @@ class SteppedRun:
         extra: dict[str, Any] = {}
         if certify and s.nonlinear_prediction:
             kkt, gap, rows = nonlinear_certificates(s, self.w_H, self._wars, self._Us,
-                                                    self._X0s, self.paths.left_paths(slice(None)))
+                                                    self._X0s, self._view.left_paths(slice(None)))
         elif certify and not self.dual:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
-                self._X0s @ s.game.Phi.T, self.paths.left_paths(slice(None)), self._Bs)
+                self._X0s @ s.game.Phi.T, self._view.left_paths(slice(None)), self._Bs)
         elif certify:
             J, kkt, gap, extra = self._two_game_certificates(J)
         if self.dual:
@@ -499,7 +518,7 @@ class SteppedRun:
         the human's at the true state with the true weights, the automation's at x-hat with
         its belief; J's columns are each agent's cost in its own game."""
         s, M = self.setup, self.n_updates
-        R, Phi = self.paths.left_paths(slice(None)), s.game.Phi
+        R, Phi = self._view.left_paths(slice(None)), s.game.Phi
         Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
                                       self._Us, self._X0s @ Phi.T, R, self._Bs)
         bel = self._wbel if self.belief else np.zeros(M)

@@ -19,6 +19,7 @@ keeps one shared path shape per update, the single-game loop of game.md.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,9 +27,34 @@ import numpy as np
 from ..scenario.obstacle import path_shape
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from .setup import Setup
 
-__all__ = ["PathSchedule"]
+__all__ = ["PathSchedule", "PathView"]
+
+
+@dataclass(frozen=True, slots=True)
+class PathView:
+    """The paths one game of a window is played with (see :meth:`PathSchedule.view`).
+
+    Attributes
+    ----------
+    b_amplitude
+        The amplitude multiplying each entry of b's path term, m (scalar or (2 N_c,)).
+    SG
+        The path terms of b of every update (M, 2 N_c).
+    left_paths
+        ``left_paths(rows)``: the left paths r_L of updates ``rows`` for the costs, m.
+    """
+
+    b_amplitude: float | np.ndarray
+    SG: np.ndarray
+    left_paths: Callable[[slice], np.ndarray]
+
+    def left_paths_at(self, j: int) -> np.ndarray:
+        """Update j's left paths r_L, m."""
+        return self.left_paths(slice(j, j + 1))[0]
 
 
 class PathSchedule:
@@ -158,3 +184,14 @@ class PathSchedule:
     def left_paths_at(self, j: int) -> np.ndarray:
         """Update j's left paths r_L, m (see :meth:`left_paths`)."""
         return self.left_paths(slice(j, j + 1))[0]
+
+    def view(self, automation_only: bool = False) -> PathView:
+        """The paths of a game: each agent its own picture (the driver's game, and the
+        automation's game against a game driver), or -- ``automation_only`` -- both
+        players of the game seeing the automation's picture (its game against a
+        driver that plays none, drivers.md). Take it after :meth:`reset`."""
+        if not automation_only or not self.perceived:
+            return PathView(self.b_amplitude, self.SG, self.left_paths)
+        A = float(self.amplitudes[1])
+        return PathView(self._setup.scenario.offset, self.SG_automation,
+                        lambda rows: A * self.shapes[rows, 1])
