@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ..params import Weights
+from ..params import Impedances, Weights
 from ..solvers.status import NashResult
 from .sides import GameSide
 
@@ -62,12 +62,16 @@ class Driver(ABC):
     Attributes
     ----------
     plays_game
-        True when the driver solves a game of game.md (its move carries its
-        equilibrium); otherwise the automation solves its own game at every
-        update.
+        True when the driver plays the automation's model game itself (its move
+        carries that game's equilibrium, the single-game loop of game.md);
+        otherwise the automation solves its own game at every update.
+    impedances
+        The arm in the plant when it is not the automation's model of it
+        (``driver.k``, ``driver.b``); None: the model's.
     """
 
     plays_game: ClassVar[bool]
+    impedances: Impedances | None = None
 
     @abstractmethod
     def reset(self, n_updates: int, w_H: Weights) -> None:
@@ -85,6 +89,12 @@ class Driver(ABC):
     def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray | None:
         """The agents' costs (K, 2) of the driver's equilibria in its own game, or None
         when the driver plays no game (arguments as :meth:`GameSide.costs`)."""
+
+
+    def certificates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(J, kkt, gap) per update of the driver's own equilibria in its own game, when it
+        plays a game other than the model's; None otherwise (default)."""
+        return None
 
 
 class GameDriver(Driver):

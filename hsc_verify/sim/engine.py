@@ -139,7 +139,8 @@ class SteppedRun:
         self.spu = mpc.steps_per_update
         self.n_steps = setup.n_steps
         self.n_updates = self.n_steps // self.spu
-        self._stepper = setup.make_stepper(self.plant)
+        self._stepper = setup.make_stepper(self.plant,
+                                           None if driver is None else driver.impedances)
         self._linear = self.plant is PlantKind.LINEAR
         #: each agent's paths at every update (conflicts.md: perception, detection)
         self.paths = PathSchedule(setup, in_advance=self._linear)
@@ -353,8 +354,13 @@ class SteppedRun:
             if not linear:
                 paths.at_update(j, X)
             mv = driver.move(j, x, X if Xu is None else float(Xu[j]))
-            res, b = (mv.equilibrium, mv.b) if own is None else own.solve(j, x)
-            assert res is not None  # a game player's move carries its equilibrium
+            if own is None:
+                res, b = mv.equilibrium, mv.b
+                assert res is not None  # a game player's move carries its equilibrium
+            else:
+                if mv.equilibrium is not None:  # a driver playing its own game
+                    self._check(mv.equilibrium, j, "driver's own game")
+                res, b = own.solve(j, x)
             if res.status not in accept or not np.isfinite(res.U).all():
                 raise self._refusal(res, j)
             self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
@@ -444,6 +450,13 @@ class SteppedRun:
                                window=win, setup=self.setup, w_HR_belief=self.w_HR_belief,
                                true_w_hr=self.w_H.w_R)
 
+    def _check(self, res: NashResult, j: int, whose: str) -> None:
+        """Refuse update j's result of ``whose`` game unless accepted and finite."""
+        if res.status not in self.accept or not np.isfinite(res.U).all():
+            detail = res.stats.describe() if res.stats is not None else ""
+            st = res.status if res.status not in self.accept else Status.NONFINITE
+            raise SolverError(f"{self.solver.name} ({whose})", j, st, detail)
+
     def _refusal(self, res: NashResult, j: int,
                  solver: AbstractNashSolver | None = None) -> SolverError:
         """The error of update j's refused result: its status, or NONFINITE when accepted."""
@@ -485,6 +498,11 @@ class SteppedRun:
             J, kkt, gap = certify_grouped(
                 lambda key: self._weighted(key[0]), self._wars, self._Us,
                 self._X0s @ s.game.Phi.T, self._view.left_paths(slice(None)), self._Bs)
+            own = self.driver.certificates()
+            if own is not None:  # each equilibrium in its own game: the driver's, the model's
+                kk, gg = np.column_stack([own[1], kkt]), np.column_stack([own[2], gap])
+                kkt, gap = kk.max(axis=1), gg.max(axis=1)
+                extra.update(games_kkt=kk, games_gap=gg)
         elif certify:
             J, kkt, gap, extra = self._two_game_certificates(J)
         if self.dual:

@@ -108,6 +108,11 @@ class PathSchedule:
             self._advance_paths(setup)
         self.reset()
 
+    @property
+    def in_advance(self) -> bool:
+        """True when every update's paths were formed when the schedule was built."""
+        return self._in_advance
+
     def _advance_paths(self, setup: Setup) -> None:
         """Every update's paths from X_j known in advance (the linear plant)."""
         mpc, M = setup.mpc, self.n_updates

@@ -72,10 +72,15 @@ class Setup:
     _derived: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
-    def build(cls, cfg: Config, mode: str) -> Setup:
-        """The model of ``mode`` under ``cfg``."""
+    def build(cls, cfg: Config, mode: str, impedances: Impedances | None = None) -> Setup:
+        """The model of ``mode`` under ``cfg``.
+
+        ``impedances`` replaces the mode's (z_H from ``human.*``, z_A = rho z_H):
+        a driver's own model, whose arm is not the automation's model of it
+        (drivers.md).
+        """
         params = PlantParams.from_config(cfg)
-        z = Impedances.for_mode(cfg, mode)
+        z = Impedances.for_mode(cfg, mode) if impedances is None else impedances
         plant = linear_plant(params, z)
         mpc = MPCSettings.from_config(cfg)
         _check_finite(f"modes.{mode}", cfg[f"modes.{mode}"], "the linear model",
@@ -161,8 +166,12 @@ class Setup:
         """The automation's weights for w_AR (w_AL = 1 - w_AR, the configured effort weight)."""
         return Weights.convention(w_ar, self.cfg["automation.w_theta"])
 
-    def make_stepper(self, kind: PlantKind | str) -> Stepper:
+    def make_stepper(self, kind: PlantKind | str, impedances: Impedances | None = None
+                     ) -> Stepper:
         """A plant stepper: :attr:`PlantKind.LINEAR` (exact ZOH) or ``NONLINEAR`` (CVODES).
+
+        ``impedances`` replaces the mode's in the plant (a driver's true arm,
+        drivers.md); the models of the game keep the mode's.
 
         Raises
         ------
@@ -170,11 +179,13 @@ class Setup:
             An unknown plant name.
         """
         kind = PlantKind.of(kind)
+        z = self.impedances if impedances is None else impedances
         if kind is PlantKind.LINEAR:
             dt = self.mpc.sim_dt
-            return LinearStepper(self.plant, dt, self.mpc.steps_per_update,
-                                 self.derived(("zoh", dt), lambda: self.plant.discrete(dt)))
-        return NonlinearStepper(self.params, self.impedances, self.mpc.sim_dt,
+            plant = self.plant if z == self.impedances else linear_plant(self.params, z)
+            return LinearStepper(plant, dt, self.mpc.steps_per_update,
+                                 self.derived(("zoh", dt, z), lambda: plant.discrete(dt)))
+        return NonlinearStepper(self.params, z, self.mpc.sim_dt,
                                 self.mpc.steps_per_update,
                                 rtol=self.cfg["sim.rtol"], atol=self.cfg["sim.atol"])
 
