@@ -50,6 +50,7 @@ from .driver import Driver, GameDriver
 from .kinds import AutomationGame, PlantKind
 from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
 from .paths import PathSchedule, PathView
+from .records import UpdateRecords
 from .result import RunResult, Window, certify_grouped, metrics
 from .setup import Setup
 from .sides import (
@@ -168,12 +169,12 @@ class SteppedRun:
     def _apply(self, j: int, theta_H: float, u_A: float) -> None:
         """Update j's applied intents: the driver's move, and the automation's first move
         computed d_A updates ago (0 before; its processing latency, conflicts.md)."""
-        uj, dA = self._ui[j], self._delay_A
+        uj, dA = self.rec.intents[j], self._delay_A
         uj[0] = theta_H
         if dA == 0:
             uj[1] = u_A
             return
-        f = self._first
+        f = self.rec.first_A
         f[j] = u_A
         uj[1] = f[j - dA] if j >= dA else 0.0
 
@@ -204,24 +205,12 @@ class SteppedRun:
         self._Xs = self._Xs0 if self._linear else np.empty(N)
         self.paths.reset()
         self._view = self.paths.view(automation_only=not self.driver.plays_game)
-        self._first = np.zeros(M)
         self.driver.reset(M, self.w_H)
-        self._X0s = np.empty((M, NX))
-        self._Bs = np.empty((M, 2 * nc))
-        self._Us = np.empty((M, 2 * nc))
-        self._resid = np.full(M, np.nan)
-        self._stime = np.empty(M)
-        self._wars = np.empty(M)
-        self._J = np.empty((M, 2))
-        self._ui = np.empty((M, 2))
+        self.rec = UpdateRecords.allocate(M, nc, self.dual)
         self.w_AR = float(w_ar)
         if self.dual:
             assert self._solver_A is not None
             self._solver_A.reset()
-            self._X0h = np.empty((M, NX))
-            self._Bsa = np.empty((M, 2 * nc))
-            self._Usa = np.empty((M, 2 * nc))
-            self._wbel = np.full(M, np.nan)
             self.w_HR_belief = PRIOR_W_HR if self.belief else None
             if self.observer is not None:
                 self.observer.reset(self.x.copy(), N)
@@ -349,6 +338,7 @@ class SteppedRun:
         P, Q = (self._P, self._Q) if linear else (None, None)
         Xu = self._Xu if linear else None  # X_j of the updates on the linear plant
         x, X = self.x, self._X
+        rec = self.rec
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
@@ -363,8 +353,8 @@ class SteppedRun:
                 res, b = own.solve(j, x)
             if res.status not in accept or not np.isfinite(res.U).all():
                 raise self._refusal(res, j)
-            self._X0s[j], self._Bs[j], self._Us[j] = x, b, res.U
-            self._wars[j] = self.w_AR
+            rec.X0[j], rec.B[j], rec.U[j] = x, b, res.U
+            rec.w_AR[j] = self.w_AR
             Ua, t_a, r_a = res.U, 0.0, res.residual_norm
             if auto is not None:
                 xh = x if obs is None else obs.x_hat
@@ -374,32 +364,32 @@ class SteppedRun:
                     if resa.status not in accept or not np.isfinite(resa.U).all():
                         raise self._refusal(resa, j, auto.solver)
                     Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
-                self._X0h[j], self._Bsa[j], self._Usa[j] = xh, ba, Ua
-                self._wbel[j] = wbel
-            self._stime[j] = res.solve_time + t_a
-            self._resid[j] = max(res.residual_norm, r_a)
+                rec.X0_auto[j], rec.B_auto[j], rec.U_auto[j] = xh, ba, Ua
+                rec.belief[j] = wbel
+            rec.solve_time[j] = res.solve_time + t_a
+            rec.residual[j] = max(res.residual_norm, r_a)
             self._apply(j, mv.theta, Ua[nc])
             x, X = self._plant_block(j, x, X, P, Q)
             if obs is not None:
-                obs.observe(self._xs[j * spu:(j + 1) * spu], self._ui[j])
+                obs.observe(self._xs[j * spu:(j + 1) * spu], rec.intents[j])
             if progress is not None:
                 progress(j + 1, M)
         self.x, self._X = x, X
         rows = slice(j0, j1)
         R = self._view.left_paths(rows)
-        J = (driver if own is None else own).costs(self._Us[rows], self._X0s[rows], R)
+        J = (driver if own is None else own).costs(rec.U[rows], rec.X0[rows], R)
         assert J is not None
         if auto is None:
-            self._J[rows] = J
+            rec.J[rows] = J
         else:
-            self._J[rows, 0] = J[:, 0]
-            self._J[rows, 1] = auto.costs(self._Usa[rows], self._X0h[rows], R)[:, 1]
+            rec.J[rows, 0] = J[:, 0]
+            rec.J[rows, 1] = auto.costs(rec.U_auto[rows], rec.X0_auto[rows], R)[:, 1]
         return self._window(j0, j1)
 
     def _plant_block(self, j: int, x: np.ndarray, X: float, P: np.ndarray | None,
                      Q: np.ndarray | None) -> tuple[np.ndarray, float]:
         """Hold update j's intents over its plant steps; return the state and X after them."""
-        spu, uj = self.spu, self._ui[j]
+        spu, uj = self.spu, self.rec.intents[j]
         kj = j * spu
         d = None if self._dist is None else self._dist[kj:kj + spu]
         if d is not None and not d.any():
@@ -429,7 +419,7 @@ class SteppedRun:
         win = self._xs[k0:k1]
         K_T = s.params.K_T
         tau = K_T * (win[:, 0] - win[:, 2])
-        x_start = (self._X0h if self.dual else self._X0s)[j0].copy()
+        x_start = (self.rec.X0_auto if self.dual else self.rec.X0)[j0].copy()
         tau_meas, tau_start = tau, K_T * (x_start[0] - x_start[2])
         if self.observer is not None:
             meas = self.observer.trace().tau_meas
@@ -438,10 +428,10 @@ class SteppedRun:
                 tau_start = float(meas[k0 - 1])
         elif k0 > 0:
             tau_start = K_T * (self._xs[k0 - 1, 0] - self._xs[k0 - 1, 2])
-        return Window(k0=k0, k1=k1, x=win, tau_T=tau, J=self._J[rows], w_AR=self.w_AR,
+        return Window(k0=k0, k1=k1, x=win, tau_T=tau, J=self.rec.J[rows], w_AR=self.w_AR,
                       tau_meas=tau_meas, x_start=x_start, tau_start=float(tau_start),
                       SG=self.paths.SG_automation[rows].copy(),
-                      moves=self._ui[rows].copy(), w_HR_belief=self.w_HR_belief)
+                      moves=self.rec.intents[rows].copy(), w_HR_belief=self.w_HR_belief)
 
     def decision_context(self, win: Window) -> DecisionContext:
         """What a policy is given at the decision after window ``win`` (see :func:`run`)."""
@@ -483,21 +473,21 @@ class SteppedRun:
         """
         if not self.done:
             raise RuntimeError(f"the run is at plant step {self.k} of {self.n_steps}")
-        s = self.setup
+        s, rec = self.setup, self.rec
         N, M = self.n_steps, self.n_updates
         assert self.w_H is not None
-        J = self._J.copy()
+        J = rec.J.copy()
         kkt = np.full(M, np.nan)
         gap = np.full(M, np.nan)
         rows = None
         extra: dict[str, Any] = {}
         if certify and s.nonlinear_prediction:
-            kkt, gap, rows = nonlinear_certificates(s, self.w_H, self._wars, self._Us,
-                                                    self._X0s, self._view.left_paths(slice(None)))
+            kkt, gap, rows = nonlinear_certificates(s, self.w_H, rec.w_AR, rec.U,
+                                                    rec.X0, self._view.left_paths(slice(None)))
         elif certify and not self.dual:
             J, kkt, gap = certify_grouped(
-                lambda key: self._weighted(key[0]), self._wars, self._Us,
-                self._X0s @ s.game.Phi.T, self._view.left_paths(slice(None)), self._Bs)
+                lambda key: self._weighted(key[0]), rec.w_AR, rec.U,
+                rec.X0 @ s.game.Phi.T, self._view.left_paths(slice(None)), rec.B)
             own = self.driver.certificates()
             if own is not None:  # each equilibrium in its own game: the driver's, the model's
                 kk, gg = np.column_stack([own[1], kkt]), np.column_stack([own[2], gap])
@@ -511,18 +501,20 @@ class SteppedRun:
         out = RunResult(
             t=np.arange(1, N + 1) * s.mpc.sim_dt, x=xs, X=self._Xs.copy(),
             tau_T=s.params.K_T * (xs[:, 0] - xs[:, 2]),
-            intents=np.repeat(self._ui, self.spu, axis=0), t_update=np.arange(M) * s.mpc.dt,
-            J=J, kkt=kkt, gap=gap, residual=self._resid.copy(), solve_time=self._stime.copy(),
-            U=self._Us.copy(), w_AR=self._wars.copy(), decisions=list(decisions),
+            intents=np.repeat(rec.intents, self.spu, axis=0), t_update=np.arange(M) * s.mpc.dt,
+            J=J, kkt=kkt, gap=gap, residual=rec.residual.copy(), solve_time=rec.solve_time.copy(),
+            U=rec.U.copy(), w_AR=rec.w_AR.copy(), decisions=list(decisions),
             detected_at_X=(p.detect_X[0], p.detect_X[1]),
             detect_update=(p.detect_update[0], p.detect_update[1]), certified_rows=rows, **extra)
         return dataclasses.replace(out, metrics=metrics(s, out, self.w_H))
 
     def _two_game_records(self) -> dict[str, Any]:
         """A two-game run's automation equilibria, belief and observer trace (RunResult fields)."""
-        out: dict[str, Any] = {"U_automation": self._Usa.copy()}
+        rec = self.rec
+        assert rec.U_auto is not None and rec.belief is not None
+        out: dict[str, Any] = {"U_automation": rec.U_auto.copy()}
         if self.belief:
-            out["w_HR_belief"] = self._wbel.copy()
+            out["w_HR_belief"] = rec.belief.copy()
         if self.observer is not None:
             tr = self.observer.trace()
             out.update(x_hat=tr.x_hat.copy(), theta_H_hat=tr.theta_H_hat.copy(),
@@ -535,14 +527,15 @@ class SteppedRun:
         """(J, kkt, gap, {games_kkt, games_gap}): each equilibrium certified in its own game,
         the human's at the true state with the true weights, the automation's at x-hat with
         its belief; J's columns are each agent's cost in its own game."""
-        s, M = self.setup, self.n_updates
+        s, M, rec = self.setup, self.n_updates, self.rec
+        assert rec.U_auto is not None and rec.X0_auto is not None and rec.B_auto is not None
         R, Phi = self._view.left_paths(slice(None)), s.game.Phi
-        Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), self._wars,
-                                      self._Us, self._X0s @ Phi.T, R, self._Bs)
-        bel = self._wbel if self.belief else np.zeros(M)
+        Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), rec.w_AR,
+                                      rec.U, rec.X0 @ Phi.T, R, rec.B)
+        bel = rec.belief if self.belief else np.zeros(M)
         Ja, ka, ga = certify_grouped(
             lambda key: self._automation_game(key[0], key[1] if self.belief else None),
-            np.column_stack([self._wars, bel]), self._Usa, self._X0h @ Phi.T, R, self._Bsa)
+            np.column_stack([rec.w_AR, bel]), rec.U_auto, rec.X0_auto @ Phi.T, R, rec.B_auto)
         J[:, 0], J[:, 1] = Jh[:, 0], Ja[:, 1]
         kk, gg = np.column_stack([kh, ka]), np.column_stack([gh, ga])
         return J, kk.max(axis=1), gg.max(axis=1), {"games_kkt": kk, "games_gap": gg}

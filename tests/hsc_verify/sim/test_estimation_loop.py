@@ -236,7 +236,7 @@ def test_windows_carry_what_the_automation_knows() -> None:
     np.testing.assert_array_equal(w1.tau_meas, tr.tau_meas[200:400])
     assert not np.array_equal(w1.tau_meas, w1.tau_T)  # the sensor's noise
     np.testing.assert_array_equal(w1.SG, sr.paths.SG[20:40])
-    np.testing.assert_array_equal(w1.moves, sr._ui[20:40])
+    np.testing.assert_array_equal(w1.moves, sr.rec.intents[20:40])
     ctx = sr.decision_context(w1)
     np.testing.assert_array_equal(ctx.x, tr.x_hat[399])
     assert ctx.tau_T is w1.tau_meas
