@@ -18,7 +18,6 @@ The reports built on them live in :mod:`hsc_verify.reports.stability` and
 from .general import FrequencySweep as FrequencySweep
 from .general import LTIArrays as LTIArrays
 from .general import lti_arrays as lti_arrays
-from .general_kyp import KYPCertificate as KYPCertificate
 from .general_passivity import PassivityCheck as PassivityCheck
 from .general_passivity import PassivityIndex as PassivityIndex
 from .general_passivity import PassivityWitness as PassivityWitness
@@ -29,17 +28,18 @@ from .general_stability import MarginalCertificate as MarginalCertificate
 from .general_stability import Mode as Mode
 from .general_stability import StabilityCheck as StabilityCheck
 from .general_stability import check_stability as check_stability
-from .kyp import LMIResult as LMIResult
-from .kyp import ifp_index_lmi as ifp_index_lmi
-from .kyp import kyp_matrix as kyp_matrix
-from .kyp import margin_lmi as margin_lmi
-from .kyp import strict_certificate as strict_certificate
+from .kyp import KYPCertificate as KYPCertificate
+from .kyp import Problem as Problem
+from .kyp import kyp_lmi as kyp_lmi
+from .kyp import scale_system as scale_system
+from .kyp import solve_kyp as solve_kyp
 from .passivity import PassivityResult as PassivityResult
 from .passivity import Sweep as Sweep
 from .passivity import frequency_sweep as frequency_sweep
 from .passivity import hand_energy_run as hand_energy_run
 from .passivity import ifp_index as ifp_index
 from .passivity import passivity_verdict as passivity_verdict
+from .passivity import strict_certificate as strict_certificate
 from .ports import PORTS as PORTS
 from .ports import PortSystem as PortSystem
 from .ports import energy_certificate as energy_certificate
@@ -64,7 +64,6 @@ __all__ = [
     "DecayRun",
     "FrequencySweep",
     "KYPCertificate",
-    "LMIResult",
     "LTIArrays",
     "LyapunovCertificate",
     "LyapunovSolution",
@@ -76,6 +75,7 @@ __all__ = [
     "PassivityVerdict",
     "PassivityWitness",
     "PortSystem",
+    "Problem",
     "StabilityCheck",
     "StabilityVerdict",
     "Sweep",
@@ -87,16 +87,16 @@ __all__ = [
     "frequency_sweep",
     "hand_energy_run",
     "ifp_index",
-    "ifp_index_lmi",
-    "kyp_matrix",
+    "kyp_lmi",
     "lti_arrays",
     "lyapunov_certificate",
-    "margin_lmi",
     "nash_feedback",
     "passivity_verdict",
     "plant_poles",
     "port_system",
+    "scale_system",
     "simulate_decay",
+    "solve_kyp",
     "strict_certificate",
     "zero_reference",
 ]

@@ -29,9 +29,9 @@ Every witness is recomputed with a fresh solve and must be below
 −:data:`WITNESS_RTOL` × the size of the terms of G(s) (and above the
 solve's rounding, which grows with cond(sI − A)).
 
-``passive`` — a KYP solution (:class:`~.general_kyp.KYPCertificate`) from
+``passive`` — a KYP solution (:class:`~.kyp.KYPCertificate`) from
 Clarabel's PSD cone in scaled coordinates
-(:func:`~.general_kyp.storage_certificate`: min t s.t. L(P) ⪯ tI, P ⪰ 0 —
+(:func:`~.storage.storage_certificate`: min t s.t. L(P) ⪯ tI, P ⪰ 0 —
 on the affine set PB = C' along the null space of D + D' first, then the
 whole LMI, then a lossless split for poles on the boundary), re-checked with
 numpy: λ_max L(P) ≤ NONSTRICT_RTOL × the size of L's terms and
@@ -67,8 +67,9 @@ import numpy as np
 
 from ..numerics.clarabel_ import solved
 from .general import FrequencySweep, LTIArrays, Timings, frequency_sweep, hermitian_min, lti_arrays
-from .general_kyp import KYPCertificate, ScaledLTI, scale_system, solve_kyp, storage_certificate
 from .general_stability import Mode, StabilityCheck, _mode, boundary_clusters, check_stability
+from .kyp import KYPCertificate, Problem, ScaledLTI, scale_system, solve_kyp
+from .storage import storage_certificate
 from .verdicts import PassivityVerdict
 
 __all__ = [
@@ -408,7 +409,7 @@ def _indices(S: LTIArrays, Z: ScaledLTI, sw: FrequencySweep
     the sweep's minimum bounding it above.
     """
     out: list[PassivityIndex | None] = []
-    for kind, ref, unit in (("ifp", sw.nu, Z.g), ("ofp", sw.r_min, 1.0 / Z.g)):
+    for kind, ref, unit in ((Problem.IFP, sw.nu, Z.g), (Problem.OFP, sw.r_min, 1.0 / Z.g)):
         c = solve_kyp(S, Z, kind)
         res = None
         if math.isfinite(ref):
@@ -418,12 +419,12 @@ def _indices(S: LTIArrays, Z: ScaledLTI, sw: FrequencySweep
             else:
                 for k in range(4):
                     d = tol * 10.0**k
-                    cb = solve_kyp(S, Z, "margin", **({"nu": ref - d} if kind == "ifp"
-                                                      else {"rho": ref - d}))
+                    shift = {"nu": ref - d} if kind is Problem.IFP else {"rho": ref - d}
+                    cb = solve_kyp(S, Z, Problem.MARGIN, **shift)
                     if cb.ok:
                         res = PassivityIndex(float(ref), float(ref), d, "bracket", cb)
                         break
-        elif kind == "ofp" and c.value == math.inf and c.ok and np.all(np.isnan(sw.r)):
+        elif kind is Problem.OFP and c.value == math.inf and c.ok and np.all(np.isnan(sw.r)):
             # G ≡ 0 (or singular everywhere): u'y ≥ ρ|y|² for every ρ
             res = PassivityIndex(math.inf, None, 0.0, "lmi", c)
         out.append(res)

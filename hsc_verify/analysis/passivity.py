@@ -21,10 +21,18 @@ from scipy.optimize import minimize_scalar
 
 from ..numerics.clarabel_ import solved
 from ..params import Impedances, PlantParams
-from .general import LTIArrays
 from .general_passivity import PassivityCheck, check_passivity
-from .kyp import NONSTRICT_RTOL, LMIResult, ifp_index_lmi, margin_lmi, strict_certificate
-from .ports import PortSystem, Scaled, pbh_margin, scaled
+from .kyp import (
+    NONSTRICT_RTOL,
+    KYPCertificate,
+    Problem,
+    ScaledLTI,
+    Source,
+    recheck,
+    riccati_certificate,
+    solve_kyp,
+)
+from .ports import PortSystem, pbh_margin, scaled
 from .verdicts import PassivityVerdict
 
 __all__ = [
@@ -37,6 +45,7 @@ __all__ = [
     "ifp_index",
     "passivity_verdict",
     "saturated_storage",
+    "strict_certificate",
     "witness_below",
 ]
 
@@ -179,10 +188,10 @@ class PassivityResult:
     verdict: PassivityVerdict
     reason: str
     index: float
-    index_lmi: LMIResult
-    at_zero: LMIResult
-    below: LMIResult
-    above: LMIResult
+    index_lmi: KYPCertificate
+    at_zero: KYPCertificate
+    below: KYPCertificate
+    above: KYPCertificate
     sweep: Sweep
     witness: tuple[float, float] | None
     above_witness: tuple[float, float] | None
@@ -205,14 +214,80 @@ class PassivityResult:
         return self.below.strict and self.above_witness is not None
 
 
-def _cap_ok(r: LMIResult) -> bool:
-    """The (non-strict) LMI solution r passes the re-check to :data:`NONSTRICT_RTOL`."""
-    tol = NONSTRICT_RTOL * r.L_scale
-    return bool(np.all(np.isfinite(r.P_s)) and r.lam_max_L <= tol
-                and r.lam_min_P >= -NONSTRICT_RTOL * float(np.linalg.norm(r.P_s, 2)))
+def energy_strict_certificate(sys: PortSystem, Z: ScaledLTI, P_energy: np.ndarray, nu: float
+                              ) -> KYPCertificate | None:
+    """Strict certificate for G − ν (ν < D) from an exact storage P_E plus a Lyapunov term.
+
+    With P_E B = C' and A'P_E + P_E A ⪯ 0 exactly (the mechanical energy) and
+    A'X + XA = −I, P = P_E + εX with ε = (D − ν)/|XB|² makes the Schur
+    complement ⪯ −ε/2 I (scaled coordinates): the quadratic term is at most ε/2.
+
+    Parameters
+    ----------
+    sys
+        The port.
+    Z
+        Its scaled form (:func:`~hsc_verify.analysis.ports.scaled`).
+    P_energy
+        The exact storage in the port's own coordinates.
+    nu
+        The index to certify (below D).
+
+    Returns
+    -------
+    KYPCertificate or None
+        The re-checked certificate when it is strict, else None.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    R = Z.D + Z.D.T - 2.0 * nu * np.eye(Z.D.shape[0])
+    if not np.all(np.linalg.eigvalsh(R) > 0):
+        return None
+    X = solve_continuous_lyapunov(Z.A.T, -np.eye(Z.A.shape[0]))
+    XB = X @ Z.B
+    eps = float(np.min(np.linalg.eigvalsh(R))) / max(float(np.linalg.norm(XB, 2)) ** 2, 1e-300)
+    res = recheck(sys.lti, Z, Z.scale(P_energy) + eps * X, "energy", eps, nu_s=nu,
+                  source=Source.ENERGY)
+    return res if res.strict else None
 
 
-def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None = None,
+def strict_certificate(sys: PortSystem, nu: float, Z: ScaledLTI | None = None,
+                       energy_P: np.ndarray | None = None) -> KYPCertificate:
+    """The best attempt at a strict certificate for G − ν (check ``.strict``).
+
+    The strict margin LMI (:attr:`~hsc_verify.analysis.kyp.Problem.STRICT_MARGIN`)
+    first; when its margin is below the solver's accuracy, the Riccati equation of
+    the same inequality (:func:`~hsc_verify.analysis.kyp.riccati_certificate`),
+    then an exact storage plus a Lyapunov term (:func:`energy_strict_certificate`,
+    when ``energy_P`` is given).
+
+    Parameters
+    ----------
+    sys
+        The port.
+    nu
+        The index to certify.
+    Z
+        Its scaled form (computed when None).
+    energy_P
+        An exact storage (:func:`~hsc_verify.analysis.ports.energy_certificate`) or None.
+
+    Returns
+    -------
+    KYPCertificate
+        The first strict certificate found, else the margin LMI's result.
+    """
+    Z = Z or scaled(sys)
+    res = solve_kyp(sys.lti, Z, Problem.STRICT_MARGIN, nu=nu)
+    if res.strict:
+        return res
+    alt = riccati_certificate(sys.lti, Z, nu)
+    if alt is None and energy_P is not None:
+        alt = energy_strict_certificate(sys, Z, energy_P, nu)
+    return res if alt is None else alt
+
+
+def _index_bisection(sys: PortSystem, S: ScaledLTI, cap: float, guess: float | None = None,
                      energy_P: np.ndarray | None = None, tol: float = 1e-8) -> float:
     """The largest ν ≤ cap with a re-checked strict certificate for G − ν, by bisection.
 
@@ -241,8 +316,9 @@ def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None
     return lo
 
 
-def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
-              energy_P: np.ndarray | None = None) -> tuple[float, LMIResult, LMIResult]:
+def ifp_index(sys: PortSystem, S: ScaledLTI | None = None, delta: float = DELTA,
+              energy_P: np.ndarray | None = None
+              ) -> tuple[float, KYPCertificate, KYPCertificate]:
     """The IFP index ν*, to within δ, with the strict certificate of G − (ν* − δ).
 
     No ν above ν_cap = λ_min(D + D')/2 can satisfy the LMI (its (2,2) block
@@ -271,7 +347,7 @@ def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
     (ν*, the maximisation's result, the certificate attempt at ν* − δ)
     """
     S = S or scaled(sys)
-    idx = ifp_index_lmi(sys, S)
+    idx = solve_kyp(sys.lti, S, Problem.IFP, bounded=False)
     cap = float(np.min(np.linalg.eigvalsh(0.5 * (S.D + S.D.T))))
     below = strict_certificate(sys, cap - delta, S, energy_P)
     if below.strict:
@@ -318,14 +394,14 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     stable = bool(np.max(np.linalg.eigvals(sys.A).real) < 0)
     sw = frequency_sweep(sys)
     nu, idx, below = ifp_index(sys, S, delta, energy_P)
-    at0 = margin_lmi(sys, 0.0, S)
-    above = margin_lmi(sys, nu + delta, S)
+    at0 = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN)
+    above = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN, nu=nu + delta)
     wit = witness_below(sys, sw, -delta)
     above_w = witness_below(sys, sw, nu + delta)
     above_wit = None if above_w is None else (above_w[0], above_w[1] - (nu + delta))
     energy = None if energy_P is None else _energy_errors(sys, energy_P)
     pbh = pbh_margin(S.A, S.B, S.C)
-    gen = check_passivity(LTIArrays(sys.A, sys.B, sys.C, sys.D, 0.0), indices=False)
+    gen = check_passivity(sys.lti, indices=False)
     general = f"general check: {gen.verdict} ({gen.reason})"
     if not stable and (gen.verdict is PassivityVerdict.NOT_PASSIVE and gen.witness is not None
                        and gen.witness.kind == "unstable mode"):
@@ -341,7 +417,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         verdict = PassivityVerdict.NOT_PASSIVE
         reason = (f"witness ω = {wit[0]:.6g} rad/s with Re G(jω) = {wit[1]:.6g} < 0; "
                   f"LMI index ν* = {nu:.6g}")
-    elif (nu >= -delta and below.strict and _cap_ok(at0) and wit is None
+    elif (nu >= -delta and below.strict and at0.ok_terms and wit is None
           and gen.verdict is PassivityVerdict.PASSIVE):
         verdict = PassivityVerdict.PASSIVE
         reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_RTOL:g}·|L| (λ_max L(P,0) = "
@@ -352,7 +428,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         verdict = PassivityVerdict.INCONCLUSIVE
         reason = (f"ν* = {nu:.3g} (maximisation: {idx.status}), sweep ν = {sw.nu:.3g}, "
                   f"witness {'found' if wit else 'none'}, strict certificate at ν* − δ: "
-                  f"{below.strict}, LMI at 0 within tolerance: {_cap_ok(at0)}; {general}")
+                  f"{below.strict}, LMI at 0 within tolerance: {at0.ok_terms}; {general}")
     return PassivityResult(sys, verdict, reason, nu, idx, at0, below, above, sw, wit, above_wit,
                            stable, energy, pbh, delta, gen)
 

@@ -26,25 +26,24 @@ from the port's output. They are dropped structurally (exactly: the kept
 states evolve without them) and the reduced realization is checked minimal
 by the PBH test (:func:`pbh_margin`; ``control.minreal`` needs slycot, which
 is not installed). :func:`scaled` balances a port and rescales its time for
-the LMIs of :mod:`hsc_verify.analysis.kyp`; :func:`energy_certificate` is
+the LMIs of :mod:`hsc_verify.analysis.kyp` (its one scaling); :func:`energy_certificate` is
 the column's mechanical energy, an exact storage without the road torque.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import matrix_balance
 
 from ..params import Impedances, PlantParams
 from ..plant.linear import NX, STATES, linear_plant
+from .general import LTIArrays
+from .kyp import ScaledLTI, Scaling, scale_system
 
 __all__ = [
     "PORTS",
     "PortSystem",
-    "Scaled",
     "energy_certificate",
     "pbh_margin",
     "port_system",
@@ -88,13 +87,15 @@ class PortSystem:
         """Number of kept states."""
         return self.A.shape[0]
 
+    @property
+    def lti(self) -> LTIArrays:
+        """The realization as a continuous-time :class:`~.general.LTIArrays`."""
+        return LTIArrays(self.A, self.B, self.C, self.D, 0.0)
+
     def response(self, w: np.ndarray) -> np.ndarray:
         """G(jω) at the frequencies w (rad/s), complex (len(w),)."""
         w = np.atleast_1d(np.asarray(w, float))
-        n = self.n
-        M = 1j * w[:, None, None] * np.eye(n)[None] - self.A[None]
-        X = np.linalg.solve(M, np.broadcast_to(self.B.astype(complex), (w.size, n, 1)))
-        return (self.C @ X)[:, 0, 0] + self.D[0, 0]
+        return self.lti.response(1j * w)[:, 0, 0]
 
 
 def reduce_structural(A: np.ndarray, B: np.ndarray, C: np.ndarray,
@@ -239,37 +240,16 @@ def pbh_margin(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[float, floa
     return float(ctr), float(obs)
 
 
-@dataclass(frozen=True)
-class Scaled:
-    """A port in scaled coordinates z = T⁻¹x and time s' = s/ω0.
-
-    A_s = T⁻¹AT/ω0, B_s = T⁻¹B/ω0, C_s = CT, same D: G_s(s) = G(ω0 s), so the
-    set of values Re G(jω) (and every passivity index) is unchanged, and an
-    LMI solution P_s maps back to P = T⁻ᵀ P_s T⁻¹ / ω0 (a congruence of the LMI).
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    T: np.ndarray
-    omega0: float
-
-    def unscale(self, P_s: np.ndarray) -> np.ndarray:
-        """An LMI solution in the scaled coordinates mapped back to the port's."""
-        Ti = np.diag(1.0 / np.diag(self.T))
-        return Ti.T @ P_s @ Ti / self.omega0
-
-
-def scaled(sys: PortSystem) -> Scaled:
-    """Balance A by a diagonal similarity (powers of 2) and rescale time.
+def scaled(sys: PortSystem) -> ScaledLTI:
+    """The port in the LMIs' scaled coordinates: A balanced, time by ω0, G unscaled.
 
     The torsion-bar mode (~426 rad/s) makes the angle and rate states differ
-    by that factor; balancing equalises them. Time is then scaled by
+    by that factor; balancing A equalises them. Time is scaled by
     ω0 = sqrt(max|λ| · min|λ|), the geometric mean of the torsion mode and the
     slowest pole, which puts the pole magnitudes symmetrically around 1
     (scaling by the torsion mode alone left the slow modes at ~1e-3 and the
-    interior-point solver failing on some parameter sets).
+    interior-point solver failing on some parameter sets). The one scaling of
+    :func:`~hsc_verify.analysis.kyp.scale_system` with :attr:`~.kyp.Scaling.STATE`.
 
     Parameters
     ----------
@@ -278,13 +258,7 @@ def scaled(sys: PortSystem) -> Scaled:
 
     Returns
     -------
-    Scaled
-        The balanced, time-scaled realization with its T and ω0 (rad/s).
+    ScaledLTI
+        The balanced, time-scaled realization with its T = diag(t) and ω0 (rad/s).
     """
-    _, (s, _perm) = matrix_balance(sys.A, permute=False, separate=True)
-    T = np.diag(s)
-    Ti = np.diag(1.0 / s)
-    mags = np.abs(np.linalg.eigvals(sys.A))
-    mags = mags[mags > 0]
-    w0 = float(math.sqrt(np.max(mags) * np.min(mags))) if mags.size else 1.0
-    return Scaled(Ti @ sys.A @ T / w0, Ti @ sys.B / w0, sys.C @ T, sys.D, T, w0)
+    return scale_system(sys.lti, Scaling.STATE)

@@ -232,7 +232,7 @@ def _section_realizations(results: Results) -> Section:
         ps = r.port
         rows.append(f"| {port} | {mode} | {rt} | {', '.join(ps.states)} | "
                     f"{', '.join(ps.dropped)} | {r.pbh[0]:.2g} | {r.pbh[1]:.2g} | "
-                    f"{scaled(ps).omega0:.4g} | "
+                    f"{scaled(ps).w0:.4g} | "
                     f"{float(np.max(np.linalg.eigvals(ps.A).real)):.3g} |")
         s_r.checks.append(Check(
             f"{port}/{mode}/{rt}: reduced realization minimal (PBH, normalised σ_min)",
