@@ -368,8 +368,7 @@ def _schur(L: np.ndarray, n: int) -> tuple[float, float]:
     Q = Y @ np.linalg.solve(R, Y.T)
     Sc = X + Q
     eps = np.finfo(float).eps
-    return (float(np.max(np.linalg.eigvalsh(0.5 * (Sc + Sc.T)))),
-            100 * L.shape[0] * eps * (_norm(X) + _norm(Q) + 1.0))
+    return _lam_max(0.5 * (Sc + Sc.T)), 100 * L.shape[0] * eps * (_norm(X) + _norm(Q) + 1.0)
 
 
 def recheck(S: LTIArrays, Z: ScaledLTI, P_s: np.ndarray, status: str, value: float,

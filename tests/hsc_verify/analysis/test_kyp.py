@@ -11,14 +11,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hsc_verify.analysis.kyp import (
-    _solve_sdp,
-    ifp_index_lmi,
-    kyp_matrix,
-    margin_lmi,
-    strict_certificate,
-)
-from hsc_verify.analysis.passivity import DELTA, passivity_verdict
+from hsc_verify.analysis.kyp import Problem, kyp_lmi, solve_kyp, solve_sdp_timed
+from hsc_verify.analysis.passivity import DELTA, passivity_verdict, strict_certificate
+from hsc_verify.analysis.ports import scaled
 from hsc_verify.numerics.clarabel_ import smat, svec
 from tests.hsc_verify.analysis.systems import double_lag, msd
 
@@ -43,7 +38,7 @@ def test_clarabel_psd_cone_known_answer() -> None:
     rng = np.random.default_rng(1)
     S = rng.normal(size=(4, 4))
     S = S + S.T
-    status, x, _ = _solve_sdp(np.array([-1.0]), [], [(-S, [np.eye(4)])])
+    status, x, _, _ = solve_sdp_timed(np.array([-1.0]), [], [(-S, [np.eye(4)])])
     assert status == "Solved"
     assert x[0] == pytest.approx(np.linalg.eigvalsh(S)[0], abs=1e-8)
 
@@ -57,7 +52,7 @@ def test_tightness_statement_on_a_known_index() -> None:
     assert r.above_witness is not None and r.above_witness[1] < 0
     assert r.above.value < 0  # the margin LMI cannot reach L ⪯ 0 above the index
     # one step further the strict certificate is lost
-    far = margin_lmi(G, r.index + 10 * DELTA)
+    far = solve_kyp(G.lti, scaled(G), Problem.STRICT_MARGIN, nu=r.index + 10 * DELTA)
     assert not far.strict
 
 
@@ -65,14 +60,15 @@ def test_recheck_catches_a_tampered_certificate() -> None:
     G = msd(1.0, 0.5, 1.0, "velocity")
     r = passivity_verdict(G)
     P = r.below.P.copy()
-    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, P, r.below.nu))) < 0
+    assert np.max(np.linalg.eigvalsh(kyp_lmi(G.lti, P, r.below.nu))) < 0
     bad = P + 0.5 * np.max(np.abs(P)) * np.array([[0.0, 1.0], [1.0, 0.0]])
-    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, bad, r.below.nu))) > 0
+    assert np.max(np.linalg.eigvalsh(kyp_lmi(G.lti, bad, r.below.nu))) > 0
 
 
 def test_index_lmi_on_a_known_index() -> None:
     """The maximisation alone finds the double lag's index -1/8, re-checked feasible."""
-    r = ifp_index_lmi(double_lag())
+    G = double_lag()
+    r = solve_kyp(G.lti, scaled(G), Problem.IFP, bounded=False)
     assert r.status in ("Solved", "AlmostSolved")
     assert r.value == pytest.approx(-0.125, abs=1e-6)
     assert r.lam_max_L <= 1e-7 * r.L_scale
@@ -83,4 +79,4 @@ def test_strict_certificate_below_the_index_is_strict_in_both_coordinates() -> N
     r = strict_certificate(G, -1e-3)
     assert r.strict and r.nu == -1e-3
     assert r.lam_min_P_orig > 0
-    assert np.max(np.linalg.eigvalsh(kyp_matrix(G.A, G.B, G.C, G.D, r.P, r.nu))) < 0
+    assert np.max(np.linalg.eigvalsh(kyp_lmi(G.lti, r.P, r.nu))) < 0

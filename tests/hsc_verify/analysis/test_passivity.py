@@ -12,7 +12,7 @@ import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
 
-from hsc_verify.analysis.kyp import kyp_matrix
+from hsc_verify.analysis.kyp import kyp_lmi
 from hsc_verify.analysis.passivity import (
     DELTA,
     frequency_sweep,
@@ -41,7 +41,7 @@ def test_msd_velocity_output_is_passive_with_exact_energy_certificate() -> None:
     assert r.agree and r.tight
     assert r.energy[0] <= EXACT_CERT_TOL and r.energy[1] <= EXACT_CERT_TOL
     # the energy matrix itself: L(P, 0) = diag(0, -2b, 0) exactly
-    L = kyp_matrix(G.A, G.B, G.C, G.D, np.diag([k, m]))
+    L = kyp_lmi(G.lti, np.diag([k, m]))
     np.testing.assert_allclose(L, np.diag([0.0, -2 * b, 0.0]), atol=1e-14)
 
 

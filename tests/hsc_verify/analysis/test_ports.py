@@ -94,5 +94,5 @@ def test_scaling_keeps_the_frequency_response() -> None:
     S = scaled(ps)
     Gs = PortSystem("scaled", S.A, S.B, S.C, S.D, ps.states)
     w = np.geomspace(0.01, 1e4, 40)
-    np.testing.assert_allclose(Gs.response(w / S.omega0), ps.response(w), rtol=1e-9,
+    np.testing.assert_allclose(Gs.response(w / S.w0), ps.response(w), rtol=1e-9,
                                atol=1e-14)
