@@ -17,6 +17,7 @@ The reports built on them live in :mod:`hsc_verify.reports.stability` and
 
 from .general import FrequencySweep as FrequencySweep
 from .general import LTIArrays as LTIArrays
+from .general import frequency_sweep as frequency_sweep
 from .general import lti_arrays as lti_arrays
 from .general_passivity import PassivityCheck as PassivityCheck
 from .general_passivity import PassivityIndex as PassivityIndex
@@ -34,11 +35,10 @@ from .kyp import kyp_lmi as kyp_lmi
 from .kyp import scale_system as scale_system
 from .kyp import solve_kyp as solve_kyp
 from .passivity import PassivityResult as PassivityResult
-from .passivity import Sweep as Sweep
-from .passivity import frequency_sweep as frequency_sweep
 from .passivity import hand_energy_run as hand_energy_run
 from .passivity import ifp_index as ifp_index
 from .passivity import passivity_verdict as passivity_verdict
+from .passivity import port_sweep as port_sweep
 from .passivity import strict_certificate as strict_certificate
 from .ports import PORTS as PORTS
 from .ports import PortSystem as PortSystem
@@ -78,7 +78,6 @@ __all__ = [
     "Problem",
     "StabilityCheck",
     "StabilityVerdict",
-    "Sweep",
     "block_matrices",
     "check_passivity",
     "check_stability",
@@ -93,6 +92,7 @@ __all__ = [
     "nash_feedback",
     "passivity_verdict",
     "plant_poles",
+    "port_sweep",
     "port_system",
     "scale_system",
     "simulate_decay",

@@ -330,6 +330,11 @@ class FrequencySweep:
         """inf over the boundary of λ_min((G + Gᴴ)/2), the ω → ∞ limit included."""
         return self.h_min if not np.isfinite(self.h_inf) else min(self.h_min, self.h_inf)
 
+    @property
+    def w_nu(self) -> float:
+        """Where :attr:`nu` is attained, rad/s (inf for the ω → ∞ limit)."""
+        return math.inf if np.isfinite(self.h_inf) and self.h_inf <= self.h_min else self.w_min
+
 
 def _refine(f: Any, x: np.ndarray, y: np.ndarray, log: bool) -> tuple[float, float]:
     """The minimum of f near the grid's argmin (bounded Brent between the neighbours)."""
@@ -362,11 +367,12 @@ def _refine(f: Any, x: np.ndarray, y: np.ndarray, log: bool) -> tuple[float, flo
     return xb, yb
 
 
-def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
+def frequency_sweep(S: Any, n_points: int = 2000, decades: float = 4.0, balance: bool = True
+                    ) -> FrequencySweep:
     """Sweep the Hermitian parts of G and G⁻¹ over the boundary, minima refined.
 
-    Continuous time: a log grid from 1e-4 × the slowest to 1e4 × the fastest
-    eigenvalue magnitude (1e-4 … 1e4 rad/s without non-zero eigenvalues),
+    Continuous time: a log grid from 10^−d × the slowest to 10^d × the fastest
+    eigenvalue magnitude (10^−d … 10^d rad/s without non-zero eigenvalues; d = ``decades``),
     plus ω = 0 and every |λ| and |Im λ|. Discrete: θ = ωdt on a linear grid of
     [0, π], a log grid towards 0 and every |arg λ|. Points near an eigenvalue
     on the boundary are left out — within 1e-4 max(|A|₂, lowest grid point)
@@ -377,14 +383,20 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
     Parameters
     ----------
     S
-        The system (square).
+        The system (square): an :class:`LTIArrays`, or an object with one as ``lti``
+        (a column port, :class:`~hsc_verify.analysis.ports.PortSystem`).
     n_points
         Points of the main grid.
+    decades
+        Continuous time: decades of the grid beyond the extreme eigenvalue magnitudes.
+    balance
+        Evaluate G on :meth:`LTIArrays.balanced` (the same G, other rounding).
 
     Returns
     -------
     FrequencySweep
     """
+    S = getattr(S, "lti", S)
     lam = np.linalg.eigvals(S.A) if S.n else np.zeros(0, complex)
     on = lam[np.abs(S.distance(lam)) <= S.boundary_tol()]
     if S.discrete:
@@ -397,8 +409,9 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
     else:
         mags = np.abs(lam)
         mags = mags[mags > 1e-8 * np.max(mags)] if mags.size else mags  # rounding zeros
-        lo, hi = (1e-4 * float(np.min(mags)), 1e4 * float(np.max(mags))) if mags.size \
-            else (1e-4, 1e4)
+        lo, hi = 10.0**-decades, 10.0**decades
+        if mags.size:
+            lo, hi = lo * float(np.min(mags)), hi * float(np.max(mags))
         w = np.unique(np.concatenate([[0.0], np.geomspace(lo, hi, n_points), mags,
                                       np.abs(lam.imag[lam.imag != 0])]))
         gap = 1e-4 * max(float(np.linalg.norm(S.A, 2)), lo)
@@ -406,7 +419,7 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
             w = w[np.abs(w - abs(b.imag)) > gap]
         x, log = w, True
 
-    S = S.balanced()
+    S = S.balanced() if balance else S
     G, err = S.response_pair(S.point(w))
     with np.errstate(all="ignore"):
         mag = np.abs(G).max(axis=(1, 2))

@@ -3,7 +3,7 @@
 :func:`passivity_verdict` decides one port (:mod:`hsc_verify.analysis.ports`)
 from its KYP LMIs (:mod:`hsc_verify.analysis.kyp`) and a dense frequency
 sweep, each verdict carrying its certificate or witness. The IFP index
-(:func:`ifp_index`) is cross-checked by the sweep (:func:`frequency_sweep`):
+(:func:`ifp_index`) is cross-checked by the sweep (:func:`port_sweep`):
 for a stable G the index equals inf_ω Re G(jω), the ω → ∞ limit (= D = 0
 here) included. Because D = 0 the index of a passive port is exactly 0 and
 the LMI at ν = 0 is only non-strictly feasible; the strict certificates are
@@ -17,10 +17,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..numerics.clarabel_ import solved
 from ..params import Impedances, PlantParams
+from .general import FrequencySweep, frequency_sweep
 from .general_passivity import PassivityCheck, check_passivity
 from .kyp import (
     NONSTRICT_RTOL,
@@ -37,13 +37,14 @@ from .verdicts import PassivityVerdict
 
 __all__ = [
     "DELTA",
+    "SWEEP_DECADES",
+    "SWEEP_POINTS",
     "PassivityResult",
     "PassivityVerdict",
-    "Sweep",
-    "frequency_sweep",
     "hand_energy_run",
     "ifp_index",
     "passivity_verdict",
+    "port_sweep",
     "saturated_storage",
     "strict_certificate",
     "witness_below",
@@ -54,71 +55,33 @@ DELTA = 1e-6
 
 
 # --------------------------------------------------------- frequency sweep
-@dataclass(frozen=True)
-class Sweep:
-    """Dense sweep of Re G(jω).
-
-    Attributes
-    ----------
-    w, re
-        Grid (rad/s) and Re G(jω) (rad/s per N·m) on it.
-    nu
-        inf over ω ≥ 0 of Re G(jω), the ω → ∞ limit (Re D) included.
-    w_min
-        Where the infimum is attained (inf for the limit at infinity).
-    re_min_finite, w_min_finite
-        The smallest value at finite ω (refined by a bounded scalar search) and where.
-    """
-
-    w: np.ndarray
-    re: np.ndarray
-    nu: float
-    w_min: float
-    re_min_finite: float
-    w_min_finite: float
+#: The column's sweep: points of the log grid and its decades beyond the pole magnitudes.
+SWEEP_POINTS, SWEEP_DECADES = 20000, 3.0
 
 
-def frequency_sweep(sys: PortSystem, n_points: int = 20000) -> Sweep:
-    """Re G(jω) on a log grid around the poles, with the minimum refined.
+def port_sweep(sys: PortSystem, n_points: int = SWEEP_POINTS) -> FrequencySweep:
+    """Re G(jω) of a port on a log grid 1e-3 × the slowest to 1e3 × the fastest pole.
 
-    The grid spans 1e-3 × the slowest to 1e3 × the fastest pole magnitude,
-    plus ω = 0 and every pole's |λ| and |Im λ|; the minimum is refined by a
-    bounded Brent search in log ω between the grid neighbours of the argmin.
+    The one frequency sweep (:func:`~hsc_verify.analysis.general.frequency_sweep`)
+    on the column's grid, G evaluated on the port's own realization (not
+    re-balanced: the column's reports keep their numbers); for a stable G its
+    :attr:`~.general.FrequencySweep.nu` is the IFP index (the ω → ∞ limit D included).
 
     Parameters
     ----------
     sys
-        The port (stable for the infimum to be the IFP index).
+        The port.
     n_points
         Points of the log grid.
 
     Returns
     -------
-    Sweep
-        The grid, Re G on it, and the infimum with the ω → ∞ limit included.
+    FrequencySweep
     """
-    ev = np.linalg.eigvals(sys.A)
-    mags = np.abs(ev[np.abs(ev) > 0])
-    lo = float(np.min(mags)) * 1e-3 if mags.size else 1e-3
-    hi = float(np.max(mags)) * 1e3 if mags.size else 1e3
-    w = np.unique(np.concatenate([[0.0], np.geomspace(lo, hi, n_points), mags,
-                                  np.abs(ev.imag[np.abs(ev.imag) > 0])]))
-    re = sys.response(w).real
-    i = int(np.argmin(re))
-    w_best, r_best = float(w[i]), float(re[i])
-    if 0 < i < w.size - 1 and w[i - 1] > 0:
-        res = minimize_scalar(lambda lw: float(sys.response(np.array([math.exp(lw)])).real[0]),
-                              bounds=(math.log(w[i - 1]), math.log(w[i + 1])),
-                              method="bounded", options={"xatol": 1e-12})
-        if res.fun < r_best:
-            w_best, r_best = float(math.exp(res.x)), float(res.fun)
-    d = float(sys.D[0, 0])
-    if d <= r_best:
-        return Sweep(w, re, d, math.inf, r_best, w_best)
-    return Sweep(w, re, r_best, w_best, r_best, w_best)
+    return frequency_sweep(sys.lti, n_points, SWEEP_DECADES, balance=False)
 
 
-def witness_below(sys: PortSystem, sw: Sweep, level: float) -> tuple[float, float] | None:
+def witness_below(sys: PortSystem, sw: FrequencySweep, level: float) -> tuple[float, float] | None:
     """A frequency ω with Re G(jω) < level (recomputed), or None.
 
     Parameters
@@ -135,7 +98,7 @@ def witness_below(sys: PortSystem, sw: Sweep, level: float) -> tuple[float, floa
     -------
     (ω rad/s, Re G(jω)) or None
     """
-    cands = [sw.w_min_finite, *sw.w[np.argsort(sw.re)[:5]]]
+    cands = [sw.w_min, *sw.w[np.argsort(sw.h)[:5]]]
     hi = float(sw.w[-1])
     cands += [hi * 10**k for k in range(1, 4)]  # towards the omega -> inf limit
     for w in cands:
@@ -192,7 +155,7 @@ class PassivityResult:
     at_zero: KYPCertificate
     below: KYPCertificate
     above: KYPCertificate
-    sweep: Sweep
+    sweep: FrequencySweep
     witness: tuple[float, float] | None
     above_witness: tuple[float, float] | None
     stable: bool
@@ -392,7 +355,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     """
     S = scaled(sys)
     stable = bool(np.max(np.linalg.eigvals(sys.A).real) < 0)
-    sw = frequency_sweep(sys)
+    sw = port_sweep(sys)
     nu, idx, below = ifp_index(sys, S, delta, energy_P)
     at0 = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN)
     above = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN, nu=nu + delta)
@@ -423,7 +386,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_RTOL:g}·|L| (λ_max L(P,0) = "
                   f"{at0.lam_max_L:.2g}, λ_min P = {at0.lam_min_P:.3g}); strict certificate "
                   f"for G − ({nu - delta:.3g}) ({below.source}, Schur complement λ_max = "
-                  f"{below.schur_max:.3g}); min Re G(jω) = {sw.re_min_finite:.3g}")
+                  f"{below.schur_max:.3g}); min Re G(jω) = {sw.h_min:.3g}")
     else:
         verdict = PassivityVerdict.INCONCLUSIVE
         reason = (f"ν* = {nu:.3g} (maximisation: {idx.status}), sweep ν = {sw.nu:.3g}, "

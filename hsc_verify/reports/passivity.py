@@ -23,10 +23,10 @@ from ..analysis.kyp import NONSTRICT_RTOL
 from ..analysis.passivity import (
     DELTA,
     PassivityResult,
-    frequency_sweep,
     hand_energy_run,
     ifp_index,
     passivity_verdict,
+    port_sweep,
     saturated_storage,
 )
 from ..analysis.ports import PORTS, PortSystem, energy_certificate, port_system, scaled
@@ -251,7 +251,7 @@ def _verdict_row(port: str, mode: str, rt: str, r: PassivityResult) -> str:
     en = ("—" if r.energy is None else f"{r.energy[0]:.1g}, {r.energy[1]:.1g}")
     return (
         f"| {port} | {mode} | {rt} | **{r.verdict}** | {r.index:.7g} | "
-        f"{r.index_lmi.value:.3g} | {r.sweep.nu:.7g} | {_fmt(r.sweep.w_min, '.5g')} | {wit} | "
+        f"{r.index_lmi.value:.3g} | {r.sweep.nu:.7g} | {_fmt(r.sweep.w_nu, '.5g')} | {wit} | "
         f"{r.at_zero.lam_max_L:.2g} | {r.at_zero.lam_min_P:.3g} | {r.below.source}, "
         f"{r.below.schur_max:.2g} ({r.below.schur_tol:.1g}), {r.below.lam_max_L:.2g} | "
         f"{r.above.value:.2g}, {aw} | {en} | {r.index_lmi.status}, "
@@ -298,9 +298,9 @@ def _verdict_checks(name: str, r: PassivityResult) -> list[Check]:
 def _verdict_data(r: PassivityResult) -> dict[str, Any]:
     """The JSON record of one port's verdict."""
     return {"verdict": r.verdict, "reason": r.reason, "ifp_index": r.index,
-            "sweep_nu": r.sweep.nu, "sweep_w_min": r.sweep.w_min,
-            "sweep_min_finite": r.sweep.re_min_finite,
-            "sweep_w_min_finite": r.sweep.w_min_finite,
+            "sweep_nu": r.sweep.nu, "sweep_w_min": r.sweep.w_nu,
+            "sweep_min_finite": r.sweep.h_min,
+            "sweep_w_min_finite": r.sweep.w_min,
             "witness": r.witness, "above_witness": r.above_witness,
             "lam_max_L0": r.at_zero.lam_max_L, "lam_min_P0": r.at_zero.lam_min_P,
             "below_t": r.below.value, "below_lam_max_L": r.below.lam_max_L,
@@ -342,7 +342,7 @@ def _critical_ratio_check(cfg: Config, ratios: np.ndarray, sweep_trail: np.ndarr
     a, b = float(neg.max()), float(pos.min())
     for _ in range(40):
         mid = math.sqrt(a * b)
-        a, b = (mid, b) if frequency_sweep(_hand_port(p_tr, cfg, mid), 5000).nu < -DELTA \
+        a, b = (mid, b) if port_sweep(_hand_port(p_tr, cfg, mid), 5000).nu < -DELTA \
             else (a, mid)
     rc = math.sqrt(a * b)
     lo, hi = rc * 0.99, rc * 1.01
@@ -371,7 +371,7 @@ def _section_ratio(cfg: Config, st: PassivitySettings, out: Path) -> Section:
         for rr in ratios:
             zr = Impedances.from_ratio(cfg["human.k"], cfg["human.b"], float(rr))
             ps = port_system(p, zr, "hand")
-            sw = frequency_sweep(ps, 5000)
+            sw = port_sweep(ps, 5000)
             nu = ifp_index(ps, energy_P=energy_certificate(p, zr, "hand"))[0]
             sv.append(sw.nu)
             lv.append(nu)
@@ -400,19 +400,19 @@ def _energy_specs(cfg: Config, results: Results, L: float
                   ) -> list[tuple[str, str, float | None, float, float, str, str]]:
     """(road torque, mode, limit, amplitude, ω, kind, title) of the energy-balance runs."""
     wt = results[("hand", "assistive", "trail")]
-    w_wit = wt.witness[0] if wt.witness is not None else wt.sweep.w_min_finite
+    w_wit = wt.witness[0] if wt.witness is not None else wt.sweep.w_min
     # the strongest linear witness when the automation impedance vanishes (saturated limit)
-    sw0 = frequency_sweep(_hand_port(_params(cfg, "trail"), cfg, 1e-3), 5000)
+    sw0 = port_sweep(_hand_port(_params(cfg, "trail"), cfg, 1e-3), 5000)
     return [
         ("none", "neutral", L, 3.0, 5.0, "proof",
          "road none, neutral, limit {L} N·m, τ = 3 N·m at 5 rad/s (saturating)"),
         ("trail", "assistive", L, 0.05, w_wit, "witness",
          "road trail, assistive, limit {L} N·m, τ = 0.05 N·m at the linear witness "
          "ω = {w:.3g} rad/s (below the limit)"),
-        ("trail", "neutral", L, 3.0, sw0.w_min_finite, "open",
+        ("trail", "neutral", L, 3.0, sw0.w_min, "open",
          "road trail, neutral (linearly passive), limit {L} N·m, τ = 3 N·m at "
          "ω = {w:.3g} rad/s (saturating)"),
-        ("trail", "neutral", None, 3.0, sw0.w_min_finite, "lmi",
+        ("trail", "neutral", None, 3.0, sw0.w_min, "lmi",
          "road trail, neutral, no limit, τ = 3 N·m at ω = {w:.3g} rad/s (linear reference)"),
     ]
 

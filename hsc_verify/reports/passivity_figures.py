@@ -48,7 +48,7 @@ def fig_sweeps(out: Path, results: dict[tuple[str, str, str], PassivityResult]) 
                 ls = "--" if p == "motor_added" else "-"
                 lab = f"{p} / {m}: {res.verdict}, ν* = {res.index:.3g}"
                 msk = sw.w > 0
-                ax.semilogx(sw.w[msk], sw.re[msk], ls, color=colors[m], lw=1.2, label=lab)
+                ax.semilogx(sw.w[msk], sw.h[msk], ls, color=colors[m], lw=1.2, label=lab)
                 if res.witness is not None:
                     ax.plot(res.witness[0], res.witness[1], "kv", ms=8)
                     ax.annotate(f"witness ω = {res.witness[0]:.3g} rad/s\n"

@@ -28,8 +28,8 @@ from hsc_verify.analysis import (
     passivity_verdict,
 )
 from hsc_verify.analysis.general import lti_arrays
-from hsc_verify.analysis.kyp import kyp_lmi
 from hsc_verify.analysis.general_stability import lyapunov_solution
+from hsc_verify.analysis.kyp import kyp_lmi
 from tests.hsc_verify.analysis.systems import msd
 from tests.tolerances import (
     EIGENPAIR_RTOL,

@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from hsc_verify.analysis.kyp import kyp_lmi
 from hsc_verify.analysis.passivity import (
     DELTA,
-    frequency_sweep,
     ifp_index,
     passivity_verdict,
+    port_sweep,
     saturated_storage,
 )
 from hsc_verify.analysis.ports import energy_certificate, port_system
@@ -67,7 +67,7 @@ def test_double_lag_known_index() -> None:
     r = passivity_verdict(G)
     assert r.verdict == "not passive"
     assert r.index == pytest.approx(-0.125, abs=1e-7)
-    assert r.sweep.w_min_finite == pytest.approx(math.sqrt(3.0), rel=1e-5)
+    assert r.sweep.w_min == pytest.approx(math.sqrt(3.0), rel=1e-5)
     assert r.tight
 
 
@@ -112,7 +112,7 @@ def test_lmi_verdict_agrees_with_the_sweep(p, z, port) -> None:
 def test_sweep_is_dense_enough_for_a_sharp_dip() -> None:
     """A lightly damped resonance: the refined minimum matches the closed form."""
     m, b, k = 1.0, 0.01, 100.0
-    sw = frequency_sweep(msd(m, b, k, "position"))
+    sw = port_sweep(msd(m, b, k, "position"))
     ref = -1.0 / (2 * b * math.sqrt(k / m))  # u/(u^2 + (b w)^2) is smallest at u = -b w
     assert sw.nu == pytest.approx(ref, rel=2e-2)
     assert sw.nu < 0
