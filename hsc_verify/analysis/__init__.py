@@ -1,39 +1,47 @@
 """Stability and passivity analyses: results with certificates, no figures or reports.
 
+One LTI analysis stack, for any python-control system, continuous or discrete:
+
+- :mod:`.lti`: a realization as arrays (:class:`LTIArrays`) and the frequency sweep;
+- :mod:`.kyp`: the KYP LMI (one builder for both time domains, ν and ρ), its
+  scaling, its SDPs on Clarabel and the one re-check (:class:`KYPCertificate`);
+- :mod:`.storage`: a passivity storage by a ladder of KYP formulations;
+- :mod:`.lti_stability`, :mod:`.lti_passivity`: :func:`check_stability` and
+  :func:`check_passivity`, each verdict with its certificate or witness;
+- :mod:`.verdicts`: the verdict enums (their values are the report text).
+
+The column's analyses call it:
+
+- :mod:`.ports`: the steering column's one-port systems (the structural
+  reduction, the mechanical energy storage);
+- :mod:`.passivity`: the column's passivity verdict, the IFP index to δ (its
+  bisection on strict certificates) and the energy runs;
 - :mod:`.stability`: the unbounded Nash closed loop, its Lyapunov
-  certificates, simulated decay runs and the plant's poles;
-- :mod:`.ports`: the steering column's one-port systems (reduced, scaled);
-- :mod:`.kyp`: KYP LMIs on Clarabel and their re-checked certificates;
-- :mod:`.passivity`: the passivity verdict, frequency sweeps, energy runs;
-- :mod:`.verdicts`: the verdict enums (their values are the report text);
-- :mod:`.general_stability`, :mod:`.general_passivity` (with :mod:`.general`,
-  :mod:`.general_kyp`): :func:`check_stability` and :func:`check_passivity` for
-  any python-control system, continuous or discrete, each verdict with its
-  certificate or witness; the column's analyses above defer to them.
+  certificates, simulated decay runs and the plant's poles.
 
 The reports built on them live in :mod:`hsc_verify.reports.stability` and
 :mod:`hsc_verify.reports.passivity`.
 """
 
-from .general import FrequencySweep as FrequencySweep
-from .general import LTIArrays as LTIArrays
-from .general import frequency_sweep as frequency_sweep
-from .general import lti_arrays as lti_arrays
-from .general_passivity import PassivityCheck as PassivityCheck
-from .general_passivity import PassivityIndex as PassivityIndex
-from .general_passivity import PassivityWitness as PassivityWitness
-from .general_passivity import check_passivity as check_passivity
-from .general_stability import BoundaryPole as BoundaryPole
-from .general_stability import LyapunovSolution as LyapunovSolution
-from .general_stability import MarginalCertificate as MarginalCertificate
-from .general_stability import Mode as Mode
-from .general_stability import StabilityCheck as StabilityCheck
-from .general_stability import check_stability as check_stability
 from .kyp import KYPCertificate as KYPCertificate
 from .kyp import Problem as Problem
 from .kyp import kyp_lmi as kyp_lmi
 from .kyp import scale_system as scale_system
 from .kyp import solve_kyp as solve_kyp
+from .lti import FrequencySweep as FrequencySweep
+from .lti import LTIArrays as LTIArrays
+from .lti import frequency_sweep as frequency_sweep
+from .lti import lti_arrays as lti_arrays
+from .lti_passivity import PassivityCheck as PassivityCheck
+from .lti_passivity import PassivityIndex as PassivityIndex
+from .lti_passivity import PassivityWitness as PassivityWitness
+from .lti_passivity import check_passivity as check_passivity
+from .lti_stability import BoundaryPole as BoundaryPole
+from .lti_stability import LyapunovSolution as LyapunovSolution
+from .lti_stability import MarginalCertificate as MarginalCertificate
+from .lti_stability import Mode as Mode
+from .lti_stability import StabilityCheck as StabilityCheck
+from .lti_stability import check_stability as check_stability
 from .passivity import PassivityResult as PassivityResult
 from .passivity import hand_energy_run as hand_energy_run
 from .passivity import ifp_index as ifp_index

@@ -43,7 +43,7 @@ import numpy as np
 from scipy.linalg import matrix_balance
 
 from ..numerics.clarabel_ import smat, solve_sdp, svec
-from .general import LTIArrays
+from .lti import LTIArrays
 
 __all__ = [
     "INDEX_BOUND",
@@ -99,14 +99,6 @@ class Scaling(Enum):
 
     SYSTEM = "[[A, B], [C, 0]] balanced, G scaled by 1/g"
     STATE = "A balanced, G unscaled"
-
-
-class Source(StrEnum):
-    """Where a certificate's P comes from (the value is the report's text)."""
-
-    CLARABEL = "clarabel"
-    RICCATI = "riccati"
-    ENERGY = "energy+lyapunov"
 
 
 # ------------------------------------------------------------------ scaling
@@ -276,6 +268,14 @@ def kyp_terms(Z: ScaledLTI) -> tuple[np.ndarray, list[np.ndarray], np.ndarray, n
 
 
 # ------------------------------------------------------------ the re-check
+class Source(StrEnum):
+    """Where a certificate's P comes from (the value is the report's text)."""
+
+    CLARABEL = "clarabel"
+    RICCATI = "riccati"
+    ENERGY = "energy+lyapunov"
+
+
 @dataclass(frozen=True)
 class KYPCertificate:
     """A solved KYP LMI and its numpy re-check (:func:`recheck`).

@@ -20,8 +20,6 @@ import numpy as np
 
 from ..numerics.clarabel_ import solved
 from ..params import Impedances, PlantParams
-from .general import FrequencySweep, frequency_sweep
-from .general_passivity import PassivityCheck, check_passivity
 from .kyp import (
     NONSTRICT_RTOL,
     KYPCertificate,
@@ -32,6 +30,8 @@ from .kyp import (
     riccati_certificate,
     solve_kyp,
 )
+from .lti import FrequencySweep, frequency_sweep
+from .lti_passivity import PassivityCheck, check_passivity
 from .ports import PortSystem, pbh_margin, scaled
 from .verdicts import PassivityVerdict
 
@@ -62,10 +62,10 @@ SWEEP_POINTS, SWEEP_DECADES = 20000, 3.0
 def port_sweep(sys: PortSystem, n_points: int = SWEEP_POINTS) -> FrequencySweep:
     """Re G(jω) of a port on a log grid 1e-3 × the slowest to 1e3 × the fastest pole.
 
-    The one frequency sweep (:func:`~hsc_verify.analysis.general.frequency_sweep`)
+    The one frequency sweep (:func:`~hsc_verify.analysis.lti.frequency_sweep`)
     on the column's grid, G evaluated on the port's own realization (not
     re-balanced: the column's reports keep their numbers); for a stable G its
-    :attr:`~.general.FrequencySweep.nu` is the IFP index (the ω → ∞ limit D included).
+    :attr:`~.lti.FrequencySweep.nu` is the IFP index (the ω → ∞ limit D included).
 
     Parameters
     ----------
@@ -143,7 +143,7 @@ class PassivityResult:
         The tightness step δ used, rad/s per N·m.
     general
         The general check of the same realization
-        (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, without its
+        (:func:`~hsc_verify.analysis.lti_passivity.check_passivity`, without its
         indices): a decided verdict needs its agreement.
     """
 
@@ -329,7 +329,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     and λ_min P with numpy), and no ω in the sweep with Re G(jω) < −δ.
     ``not passive``: a witness ω with Re G(jω) < −δ (recomputed), and the LMI
     index < −δ. Either also needs the general check
-    (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, the one
+    (:func:`~hsc_verify.analysis.lti_passivity.check_passivity`, the one
     for any python-control system) to give the same verdict; the verdict logic
     is thus the general one, tightened by the column's index-to-δ evidence.
     An unstable A whose unstable mode is observable at the port is ``not

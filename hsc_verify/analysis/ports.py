@@ -38,8 +38,8 @@ import numpy as np
 
 from ..params import Impedances, PlantParams
 from ..plant.linear import NX, STATES, linear_plant
-from .general import LTIArrays
 from .kyp import ScaledLTI, Scaling, scale_system
+from .lti import LTIArrays
 
 __all__ = [
     "PORTS",
@@ -89,7 +89,7 @@ class PortSystem:
 
     @property
     def lti(self) -> LTIArrays:
-        """The realization as a continuous-time :class:`~.general.LTIArrays`."""
+        """The realization as a continuous-time :class:`~.lti.LTIArrays`."""
         return LTIArrays(self.A, self.B, self.C, self.D, 0.0)
 
     def response(self, w: np.ndarray) -> np.ndarray:

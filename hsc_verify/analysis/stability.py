@@ -44,7 +44,7 @@ from ..params import Impedances, PlantParams, Weights
 from ..plant.linear import NX, LinearPlant, linear_plant
 from ..sim import Setup, run
 from ..solvers import make_solver
-from .general_stability import lyapunov_solution
+from .lti_stability import lyapunov_solution
 from .verdicts import StabilityVerdict
 
 __all__ = [
@@ -56,7 +56,6 @@ __all__ = [
     "LyapunovCertificate",
     "StabilityVerdict",
     "block_matrices",
-    "certified_closed_loop",
     "closed_loop",
     "empirical_rate",
     "lyapunov_certificate",
@@ -162,6 +161,10 @@ class ClosedLoop:
         """max |λ(A_cl)| (per update; < 1 is asymptotically stable)."""
         return float(np.max(np.abs(np.linalg.eigvals(self.A_cl))))
 
+    def certificate(self, Q: np.ndarray | None = None) -> LyapunovCertificate:
+        """The loop's Lyapunov (Stein) certificate (:func:`lyapunov_certificate`, Q = I)."""
+        return lyapunov_certificate(self.A_cl, Q)
+
 
 def closed_loop(setup: Setup, w_H: Weights, w_A: Weights,
                 blocks: tuple[np.ndarray, np.ndarray] | None = None) -> ClosedLoop:
@@ -256,8 +259,8 @@ def lyapunov_certificate(A: np.ndarray, Q: np.ndarray | None = None) -> Lyapunov
     """Solve A'PA − P = −Q and re-check the certificate with numpy.
 
     The solve and the re-check are the general check's
-    (:func:`~hsc_verify.analysis.general_stability.lyapunov_solution`, the one
-    behind :func:`~hsc_verify.analysis.general_stability.check_stability`);
+    (:func:`~hsc_verify.analysis.lti_stability.lyapunov_solution`, the one
+    behind :func:`~hsc_verify.analysis.lti_stability.check_stability`);
     the verdict below adds the inertia argument for instability.
 
     Parameters
@@ -465,29 +468,7 @@ def rate_tolerance(rho: float, n_updates: int) -> float:
     return 0.02 * abs(math.log(rho)) + 0.03 / max(1, n_updates)
 
 
-# ------------------------------------------------------------------ sweeps
-def certified_closed_loop(setup: Setup, w_H: Weights, w_A: Weights,
-                          blocks: tuple[np.ndarray, np.ndarray] | None = None
-                          ) -> tuple[ClosedLoop, LyapunovCertificate]:
-    """The closed loop of one weight pair and its Lyapunov certificate (Q = I).
-
-    Parameters
-    ----------
-    setup
-        The mode's model.
-    w_H, w_A
-        The agents' weights.
-    blocks
-        (A_blk, B_blk) of this setup if already computed (:func:`block_matrices`).
-
-    Returns
-    -------
-    (ClosedLoop, LyapunovCertificate)
-    """
-    cl = closed_loop(setup, w_H, w_A, blocks)
-    return cl, lyapunov_certificate(cl.A_cl)
-
-
+# ------------------------------------------------------------------ poles
 def plant_poles(cfg: Config, ratios: np.ndarray) -> dict[str, np.ndarray]:
     """Continuous poles of the linear plant (rad/s) against the impedance ratio.
 

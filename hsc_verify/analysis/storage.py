@@ -20,7 +20,6 @@ import warnings
 import numpy as np
 
 from ..numerics.clarabel_ import smat, solved
-from .general import LTIArrays
 from .kyp import (
     NONSTRICT_RTOL,
     SOLVER_TOL,
@@ -35,6 +34,7 @@ from .kyp import (
     solve_sdp_timed,
     svec_basis,
 )
+from .lti import LTIArrays
 
 __all__ = ["lossless_split", "storage_certificate"]
 
@@ -93,7 +93,7 @@ def lossless_split(S: LTIArrays, Z: ScaledLTI) -> KYPCertificate | None:
     """A storage built block by block when the whole LMI is too degenerate for Clarabel.
 
     The ordered real Schur form, block-diagonalised (V = U [[I, X], [0, I]] as
-    in :func:`~.general_stability.check_stability`), splits the realization into a
+    in :func:`~.lti_stability.check_stability`), splits the realization into a
     strictly stable block (T11, B1, C1) and a boundary block (T22, B2, C2). With
     P̃ = diag(P1, P0) the KYP matrix of the boundary block vanishes when P0 solves
     T22'P0 + P0T22 = 0, P0B2 = C2' (discrete: T22'P0T22 = P0, T22'P0B2 = C2'),

@@ -22,7 +22,7 @@ class StabilityVerdict(StrEnum):
     MARGINALLY_STABLE
         Eigenvalues on the stability boundary (imaginary axis or unit circle),
         all semisimple, the rest stable: a bounded response
-        (:func:`~hsc_verify.analysis.general_stability.check_stability`).
+        (:func:`~hsc_verify.analysis.lti_stability.check_stability`).
     UNSTABLE
         P indefinite and A'PA − P ≺ 0, re-checked.
     INCONCLUSIVE

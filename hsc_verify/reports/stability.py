@@ -27,9 +27,7 @@ from ..analysis.stability import (
     DecayRun,
     LyapunovCertificate,
     block_matrices,
-    certified_closed_loop,
     closed_loop,
-    lyapunov_certificate,
     plant_poles,
     rate_tolerance,
     simulate_decay,
@@ -258,7 +256,7 @@ def _section_verdicts(cfg0: Config, st: StabilitySettings, w_hr0: float, w_ar0: 
     for label, c, mode, dur in _decay_cases(cfg0, st):
         su = Setup.build(c, mode)
         cl = closed_loop(su, su.human(w_hr0), su.automation(w_ar0))
-        cert = lyapunov_certificate(cl.A_cl)
+        cert = cl.certificate()
         dec = simulate_decay(c, mode, x0, w_hr0, w_ar0, dur, cl)
         runs.append({"label": label, "cert": cert, "decay": dec, "cl": cl})
         lerr = abs(math.log(dec.rate) - math.log(cert.spectral_radius))
@@ -286,7 +284,7 @@ def _rho_grid(su: Setup, pairs: Callable[[float, float], tuple[Weights, Weights]
     n_ok, worst = 0, 0.0
     for i, a in enumerate(grid):
         for j, b in enumerate(grid):
-            _, ce = certified_closed_loop(su, *pairs(float(a), float(b)), blk)
+            ce = closed_loop(su, *pairs(float(a), float(b)), blk).certificate()
             R[i, j] = ce.spectral_radius
             n_ok += ce.agrees and ce.backward_error <= LYAP_BACKWARD_TOL
             worst = max(worst, ce.backward_error)
@@ -347,7 +345,7 @@ def _section_speed_ratio(cfg0: Config, st: StabilitySettings, w_hr0: float, w_ar
                 c = cfg0.with_values({"plant.v_x": float(v), "modes.neutral": float(r),
                                       "plant.road_torque": rt})
                 su = Setup.build(c, "neutral")
-                _, ce = certified_closed_loop(su, su.human(w_hr0), su.automation(w_ar0))
+                ce = closed_loop(su, su.human(w_hr0), su.automation(w_ar0)).certificate()
                 R[i, j] = ce.spectral_radius
                 ok += ce.agrees and ce.backward_error <= LYAP_BACKWARD_TOL
                 wr = max(wr, ce.backward_error)

@@ -15,7 +15,6 @@ from hypothesis import strategies as st
 
 from hsc_verify.analysis.stability import (
     block_matrices,
-    certified_closed_loop,
     closed_loop,
     empirical_rate,
     lyapunov_certificate,
@@ -211,13 +210,12 @@ def test_verdicts_are_typed_and_compare_as_text() -> None:
     assert lyapunov_certificate(np.array([[1.0]])).verdict is StabilityVerdict.INCONCLUSIVE
 
 
-def test_certified_closed_loop_is_the_loop_and_its_certificate(setups) -> None:
+def test_closed_loop_certificate_is_the_loops_lyapunov_certificate(setups) -> None:
     s = setups["active_safety"]
-    w_H, w_A = s.human(0.2), s.automation(0.8)
-    cl, cert = certified_closed_loop(s, w_H, w_A)
-    ref = closed_loop(s, w_H, w_A)
-    assert np.array_equal(cl.A_cl, ref.A_cl)
-    assert cert.spectral_radius == ref.spectral_radius and cert.agrees
+    cl = closed_loop(s, s.human(0.2), s.automation(0.8))
+    cert, ref = cl.certificate(), lyapunov_certificate(cl.A_cl)
+    assert np.array_equal(cert.P, ref.P) and cert.verdict is ref.verdict
+    assert cert.spectral_radius == cl.spectral_radius and cert.agrees
 
 
 def test_decay_run_starts_from_x0(cfg) -> None:

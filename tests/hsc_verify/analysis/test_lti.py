@@ -27,9 +27,9 @@ from hsc_verify.analysis import (
     lyapunov_certificate,
     passivity_verdict,
 )
-from hsc_verify.analysis.general import lti_arrays
-from hsc_verify.analysis.general_stability import lyapunov_solution
 from hsc_verify.analysis.kyp import kyp_lmi
+from hsc_verify.analysis.lti import lti_arrays
+from hsc_verify.analysis.lti_stability import lyapunov_solution
 from tests.hsc_verify.analysis.systems import msd
 from tests.tolerances import (
     EIGENPAIR_RTOL,

@@ -53,7 +53,7 @@ boundary or a Jordan chain seen at the output): the input-feedforward index
 diag(0, I) ⪯ 0, and the output-feedback index ρ (u'y ≥ ρ|y|²; G in positive
 feedback with gain ρ is passive; for stable SISO G, inf Re 1/G(jω)) from max ρ
 s.t. L(P) + 2ρ [C D]'[C D] ⪯ 0 — both LMIs on Clarabel, confirmed by the
-frequency sweep (:func:`~.general.frequency_sweep`; see :class:`PassivityIndex`).
+frequency sweep (:func:`~.lti.frequency_sweep`; see :class:`PassivityIndex`).
 """
 
 from __future__ import annotations
@@ -66,9 +66,9 @@ from typing import Any
 import numpy as np
 
 from ..numerics.clarabel_ import solved
-from .general import FrequencySweep, LTIArrays, Timings, frequency_sweep, hermitian_min, lti_arrays
-from .general_stability import Mode, StabilityCheck, _mode, boundary_clusters, check_stability
 from .kyp import KYPCertificate, Problem, ScaledLTI, scale_system, solve_kyp
+from .lti import FrequencySweep, LTIArrays, Timings, frequency_sweep, hermitian_min, lti_arrays
+from .lti_stability import Mode, StabilityCheck, _mode, boundary_clusters, check_stability
 from .storage import storage_certificate
 from .verdicts import PassivityVerdict
 
@@ -189,7 +189,7 @@ class PassivityCheck:
     sweep
         The frequency sweep (None for an unstable-mode witness).
     stability
-        :func:`~.general_stability.check_stability` of the same realization.
+        :func:`~.lti_stability.check_stability` of the same realization.
     timings
         ``witness``, ``kyp``, ``indices`` and total wall time, s.
     """
@@ -312,7 +312,7 @@ def check_passivity(sys: Any, indices: bool = True) -> PassivityCheck:
     sys
         :class:`control.StateSpace` or :class:`control.TransferFunction`, continuous
         or discrete time, with as many outputs as inputs; or an
-        :class:`~.general.LTIArrays`.
+        :class:`~.lti.LTIArrays`.
     indices
         Also compute the indices ν and ρ (two to six more SDPs).
 

@@ -27,10 +27,10 @@ what backs each:
     None of the above re-checked (e.g. a stable A whose Lyapunov solution is
     below rounding).
 
-An eigenvalue within :data:`~.general.BOUNDARY_RTOL` · |A|₂ of the axis
+An eigenvalue within :data:`~.lti.BOUNDARY_RTOL` · |A|₂ of the axis
 (discrete: · max(1, |A|₂) of the circle) counts as on it; eigenvalues within
 :data:`CLUSTER_RTOL` of each other form one (possibly split Jordan) cluster.
-The system is read by :func:`~.general.lti_arrays`; :func:`lyapunov_solution`
+The system is read by :func:`~.lti.lti_arrays`; :func:`lyapunov_solution`
 is the shared Lyapunov/Stein solve and re-check, also behind
 :func:`hsc_verify.analysis.stability.lyapunov_certificate`.
 """
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov, solve_sylvester
 
-from .general import LTIArrays, Timings, lti_arrays
+from .lti import LTIArrays, Timings, lti_arrays
 from .verdicts import StabilityVerdict
 
 __all__ = [
@@ -346,11 +346,16 @@ def boundary_clusters(S: LTIArrays, lam: np.ndarray) -> list[tuple[BoundaryPole,
 def _mode(S: LTIArrays, lam: complex, v: np.ndarray) -> Mode:
     """The re-checked eigenpair (λ, v)."""
     v = v / np.linalg.norm(v)
+    return _checked_mode(S, complex(lam), v, S.A @ v - lam * v)
+
+
+def _checked_mode(S: LTIArrays, lam: complex, v: np.ndarray, r: np.ndarray,
+                  w: np.ndarray | None = None) -> Mode:
+    """The Mode of λ, v (unit) with the residual vector r, relative to |A|₂, and |Cv|/|C|₂."""
     nA = max(float(np.linalg.norm(S.A, 2)), np.finfo(float).tiny)
-    res = float(np.linalg.norm(S.A @ v - lam * v)) / nA
     nC = float(np.linalg.norm(S.C, 2))
     obs = float(np.linalg.norm(S.C @ v)) / nC if nC > 0 else 0.0
-    return Mode(complex(lam), v, res, float(S.distance(lam)), None, obs)
+    return Mode(lam, v, float(np.linalg.norm(r)) / nA, float(S.distance(lam)), w, obs)
 
 
 def _jordan_mode(S: LTIArrays, bp: BoundaryPole) -> Mode:
@@ -367,11 +372,7 @@ def _jordan_mode(S: LTIArrays, bp: BoundaryPole) -> Mode:
     v = N @ w
     nv = float(np.linalg.norm(v))
     w, v = w / nv, v / nv
-    nA = max(float(np.linalg.norm(S.A, 2)), np.finfo(float).tiny)
-    res = float(np.linalg.norm(N @ v)) / nA
-    nC = float(np.linalg.norm(S.C, 2))
-    obs = float(np.linalg.norm(S.C @ v)) / nC if nC > 0 else 0.0
-    return Mode(complex(mu), v, res, float(S.distance(mu)), w, obs)
+    return _checked_mode(S, complex(mu), v, N @ v, w)
 
 
 def _marginal(S: LTIArrays) -> tuple[LyapunovSolution | None, MarginalCertificate | None]:
@@ -432,7 +433,7 @@ def check_stability(sys: Any) -> StabilityCheck:
     sys
         :class:`control.StateSpace` or :class:`control.TransferFunction`, continuous
         or discrete time, any numbers of inputs and outputs (stability is that of A);
-        or an :class:`~.general.LTIArrays`.
+        or an :class:`~.lti.LTIArrays`.
 
     Returns
     -------

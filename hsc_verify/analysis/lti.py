@@ -1,4 +1,4 @@
-"""Shared pieces of the general LTI checks: python-control systems as arrays, timings.
+"""Shared pieces of the LTI checks: python-control systems as arrays, timings, the sweep.
 
 :func:`lti_arrays` turns a :class:`control.StateSpace` (as given) or a
 :class:`control.TransferFunction` (a controllable realization, column by
@@ -8,7 +8,8 @@ circle) and the frequency response. :func:`frequency_sweep` sweeps the
 Hermitian parts of G and G⁻¹ over the boundary (the passivity witnesses and
 the indices' confirmation), leaving out points where G's rounding error
 (estimated by a second evaluation through the Schur form) is not small. Used
-by :mod:`.general_stability`, :mod:`.general_kyp` and :mod:`.general_passivity`.
+by :mod:`.lti_stability`, :mod:`.kyp` and :mod:`.lti_passivity`, and (on
+the column's grid) by :mod:`.passivity`.
 """
 
 from __future__ import annotations
