@@ -11,7 +11,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from hsc_verify.analysis.kyp import Problem, kyp_lmi, solve_kyp, solve_sdp_timed
+from hsc_verify.analysis.kyp import (
+    Problem,
+    Scaling,
+    kyp_lmi,
+    scale_system,
+    solve_kyp,
+    solve_sdp_timed,
+)
+from hsc_verify.analysis.lti import LTIArrays
 from hsc_verify.analysis.passivity import DELTA, passivity_verdict, strict_certificate
 from hsc_verify.analysis.ports import scaled
 from hsc_verify.numerics.clarabel_ import smat, svec
@@ -80,3 +88,36 @@ def test_strict_certificate_below_the_index_is_strict_in_both_coordinates() -> N
     assert r.strict and r.nu == -1e-3
     assert r.lam_min_P_orig > 0
     assert np.max(np.linalg.eigvalsh(kyp_lmi(G.lti, r.P, r.nu))) < 0
+
+
+# ------------------------------------------------------------- one builder
+@pytest.mark.parametrize("scaling", list(Scaling))
+@pytest.mark.parametrize("dt", [0.0, 0.1])
+def test_scaled_lmi_is_a_congruence_of_the_original(dt: float, scaling: Scaling) -> None:
+    """L(P, ν, ρ) = Wᵀ L_s(P_s, ν/g, ρg) W, W = diag(T⁻¹, √g I): one builder, both domains."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(4, 4))
+    A = A / (1.2 * np.max(np.abs(np.linalg.eigvals(A)))) if dt else A - 3.0 * np.eye(4)
+    S = LTIArrays(A * [1.0, 1e2, 1.0, 1e-2], rng.normal(size=(4, 2)) * 30.0,
+                  rng.normal(size=(2, 4)), rng.normal(size=(2, 2)), dt)
+    Z = scale_system(S, scaling)
+    X = rng.normal(size=(4, 4))
+    P_s = X @ X.T
+    nu, rho = 0.3, -0.2
+    W = np.diag(np.r_[1.0 / Z.t, np.full(2, math.sqrt(Z.g))])
+    L = kyp_lmi(S, Z.unscale(P_s), nu, rho)
+    Ls = W.T @ kyp_lmi(Z, P_s, nu / Z.g, rho * Z.g) @ W
+    np.testing.assert_allclose(L, Ls, rtol=1e-10, atol=1e-10 * np.max(np.abs(L)))
+    np.testing.assert_allclose(Z.scale(Z.unscale(P_s)), P_s, rtol=1e-14)
+
+
+def test_strict_margin_in_discrete_time_is_tight_at_the_index() -> None:
+    """G(z) = 1 + 0.5/(z − 0.5): index min Re G(e^{jθ}) = 2/3 at θ = π; strict below, not above."""
+    S = LTIArrays(np.array([[0.5]]), np.array([[1.0]]), np.array([[0.5]]), np.array([[1.0]]), 1.0)
+    Z = scale_system(S)
+    below = solve_kyp(S, Z, Problem.STRICT_MARGIN, nu=2 / 3 - 1e-3)
+    above = solve_kyp(S, Z, Problem.STRICT_MARGIN, nu=2 / 3 + 1e-3)
+    assert below.strict and below.value > 0 and below.lam_max_L_orig < 0
+    assert not above.strict and above.value < 0
+    ifp = solve_kyp(S, Z, Problem.IFP)
+    assert ifp.value == pytest.approx(2 / 3, abs=1e-7) and ifp.ok
