@@ -236,17 +236,13 @@ def kyp_lmi(S: LTIArrays | ScaledLTI, P: np.ndarray, nu: float = 0.0, rho: float
     -------
     ndarray (n + m, n + m)
     """
-    A, B, C, D = S.A, S.B, S.C, S.D
-    n, m = B.shape
-    if S.discrete:
-        top = np.hstack([A.T @ P @ A - P, A.T @ P @ B - C.T])
-        bot = np.hstack([B.T @ P @ A - C, B.T @ P @ B - (D + D.T)])
-    else:
-        top = np.hstack([A.T @ P + P @ A, P @ B - C.T])
-        bot = np.hstack([B.T @ P - C, -(D + D.T)])
-    L = np.vstack([top, bot])
+    n, m = S.B.shape
+    L = _storage_part(S, P)
+    L[:n, n:] -= S.C.T
+    L[n:, :n] -= S.C
+    L[n:, n:] -= S.D + S.D.T
     L[n:, n:] += 2.0 * nu * np.eye(m)
-    CD = np.hstack([C, D])
+    CD = np.hstack([S.C, S.D])
     L += 2.0 * rho * CD.T @ CD
     return 0.5 * (L + L.T)
 

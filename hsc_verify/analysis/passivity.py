@@ -1,14 +1,19 @@
-"""Passivity of the steering column's ports: the decision, the sweep, the energy runs.
+"""Passivity of the steering column's ports: the decision, the index to δ, the energy runs.
 
 :func:`passivity_verdict` decides one port (:mod:`hsc_verify.analysis.ports`)
-from its KYP LMIs (:mod:`hsc_verify.analysis.kyp`) and a dense frequency
-sweep, each verdict carrying its certificate or witness. The IFP index
-(:func:`ifp_index`) is cross-checked by the sweep (:func:`port_sweep`):
-for a stable G the index equals inf_ω Re G(jω), the ω → ∞ limit (= D = 0
-here) included. Because D = 0 the index of a passive port is exactly 0 and
-the LMI at ν = 0 is only non-strictly feasible; the strict certificates are
-for ν = index − δ. :func:`hand_energy_run` measures the energy supplied at
-the hand port in the nonlinear simulator (the motor torque limit).
+with the one LTI stack: its KYP LMIs (:mod:`hsc_verify.analysis.kyp`, in
+the port's scaled coordinates), the frequency sweep on the column's grid
+(:func:`port_sweep`) and the general check
+(:func:`~hsc_verify.analysis.lti_passivity.check_passivity`). What is the
+column's own: the strict-certificate ladder (:func:`strict_certificate`: the
+strict margin LMI, the Riccati polish, the mechanical energy plus a Lyapunov
+term) and the IFP index to δ (:func:`ifp_index`, a bisection on strict
+certificates). For a stable G the index equals inf_ω Re G(jω), the ω → ∞
+limit (= D = 0 here) included. Because D = 0 the index of a passive port is
+exactly 0 and the LMI at ν = 0 is only non-strictly feasible; the strict
+certificates are for ν = index − δ. :func:`hand_energy_run` measures the
+energy supplied at the hand port in the nonlinear simulator (the motor
+torque limit).
 """
 
 from __future__ import annotations
