@@ -15,6 +15,7 @@ the column's grid) by :mod:`.passivity`.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -79,13 +80,19 @@ class LTIArrays:
         a = float(np.linalg.norm(self.A, 2)) if self.n else 0.0
         return BOUNDARY_RTOL * (max(1.0, a) if self.discrete else a)
 
-    def stable_schur(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """Real Schur form A = U T U' with the strictly stable eigenvalues first.
+    def stable_split(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """The ordered real Schur form, block-diagonalised: V⁻¹AV = diag(T₁₁, T₂₂).
 
-        Returns (T, U, ns): ns eigenvalues lie inside the boundary by more than
-        :meth:`boundary_tol` (Re λ < −tol, or |λ| < 1 − tol) and lead T.
+        A = U T U' with the ns eigenvalues that lie inside the boundary by more
+        than :meth:`boundary_tol` (Re λ < −tol, or |λ| < 1 − tol) leading T; the
+        Sylvester equation T₁₁X − XT₂₂ = −T₁₂ gives V = U [[I, X], [0, I]].
+
+        Returns
+        -------
+        (T, V, ns)
+            T's diagonal blocks are those of V⁻¹AV.
         """
-        from scipy.linalg import schur
+        from scipy.linalg import schur, solve_sylvester
 
         tol = self.boundary_tol()
         if self.discrete:
@@ -94,7 +101,15 @@ class LTIArrays:
         else:
             def sel(re: float, im: float) -> bool:
                 return re < -tol
-        return schur(self.A, output="real", sort=sel)
+        T, U, ns = schur(self.A, output="real", sort=sel)
+        n = self.n
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            X = (solve_sylvester(T[:ns, :ns], -T[ns:, ns:], -T[:ns, ns:]) if 0 < ns < n
+                 else np.zeros((ns, n - ns)))
+        Vb = np.eye(n)
+        Vb[:ns, ns:] = X
+        return T, U @ Vb, ns
 
     def point(self, w: np.ndarray) -> np.ndarray:
         """The boundary point of the frequency w (rad/s): jω, or e^{jω dt}."""

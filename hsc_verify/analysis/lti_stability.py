@@ -44,7 +44,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov, solve_sylvester
+from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
 
 from .lti import LTIArrays, Timings, lti_arrays
 from .verdicts import StabilityVerdict
@@ -379,21 +379,15 @@ def _marginal(S: LTIArrays) -> tuple[LyapunovSolution | None, MarginalCertificat
     """Certificates of a marginally stable A (see the module docstring).
 
     The real Schur form is ordered with the strictly stable eigenvalues first,
-    T = [[T11, T12], [0, T22]]; the Sylvester equation T11 X − X T22 = −T12
-    block-diagonalises it with V = U [[I, X], [0, I]]. T11 gets a strict
+    T = [[T11, T12], [0, T22]], and block-diagonalised by V = U [[I, X], [0, I]]
+    (:meth:`~.lti.LTIArrays.stable_split`). T11 gets a strict
     Lyapunov solution P11, the lossless T22 (semisimple, on the boundary)
     P22 = Re(W⁻ᴴW⁻¹) from its eigenvectors W (Λᴴ + Λ = 0, or ΛᴴΛ = I, so the
     decrease is 0 on that block), and P = V⁻ᵀ diag(P11, P22) V⁻¹ / scale.
     """
     n = S.n
-    T, U, ns = S.stable_schur()
-    T11, T12, T22 = T[:ns, :ns], T[:ns, ns:], T[ns:, ns:]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        X = solve_sylvester(T11, -T22, -T12) if ns and ns < n else np.zeros((ns, n - ns))
-    Vb = np.eye(n)
-    Vb[:ns, ns:] = X
-    V = U @ Vb
+    T, V, ns = S.stable_split()
+    T11, T22 = T[:ns, :ns], T[ns:, ns:]
     sol = lyapunov_solution(T11, discrete=S.discrete) if ns else None
     if ns and (sol is None or not sol.strict):
         return sol, None

@@ -15,7 +15,6 @@ equalities exactly and the LMI only for the stable block.
 from __future__ import annotations
 
 import time
-import warnings
 
 import numpy as np
 
@@ -92,8 +91,9 @@ def _reduced(S: LTIArrays, Z: ScaledLTI) -> KYPCertificate | None:
 def lossless_split(S: LTIArrays, Z: ScaledLTI) -> KYPCertificate | None:
     """A storage built block by block when the whole LMI is too degenerate for Clarabel.
 
-    The ordered real Schur form, block-diagonalised (V = U [[I, X], [0, I]] as
-    in :func:`~.lti_stability.check_stability`), splits the realization into a
+    The ordered real Schur form, block-diagonalised
+    (:meth:`~.lti.LTIArrays.stable_split`, as in
+    :func:`~.lti_stability.check_stability`), splits the realization into a
     strictly stable block (T11, B1, C1) and a boundary block (T22, B2, C2). With
     P̃ = diag(P1, P0) the KYP matrix of the boundary block vanishes when P0 solves
     T22'P0 + P0T22 = 0, P0B2 = C2' (discrete: T22'P0T22 = P0, T22'P0B2 = C2'),
@@ -112,21 +112,12 @@ def lossless_split(S: LTIArrays, Z: ScaledLTI) -> KYPCertificate | None:
     -------
     KYPCertificate or None
     """
-    from scipy.linalg import solve_sylvester
-
     n = S.n
     tol = S.boundary_tol()
     t0 = time.perf_counter()
-    T, U, ns = S.stable_schur()
+    T, V, ns = S.stable_split()
     if ns == n or np.any(S.distance(np.linalg.eigvals(T[ns:, ns:])) > tol):
         return None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        X = (solve_sylvester(T[:ns, :ns], -T[ns:, ns:], -T[:ns, ns:]) if ns
-             else np.zeros((0, n)))
-    Vb = np.eye(n)
-    Vb[:ns, ns:] = X
-    V = U @ Vb
     Vi = np.linalg.inv(V)
     Bt, Ct = Vi @ S.B, S.C @ V
     A0, B2, C2 = T[ns:, ns:], Bt[ns:], Ct[:, ns:]
