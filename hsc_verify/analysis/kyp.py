@@ -341,7 +341,11 @@ class KYPCertificate:
 
     @property
     def ok_terms(self) -> bool:
-        """L(P) ⪯ 0 to NONSTRICT_RTOL · :attr:`L_scale` and P ⪰ 0 to NONSTRICT_RTOL |P|."""
+        """L(P) ⪯ 0 to NONSTRICT_RTOL · :attr:`L_scale` and P ⪰ 0 to NONSTRICT_RTOL |P|.
+
+        The column's non-strict test (its report states λ_max L / L_scale): the size of
+        the terms at P, where :attr:`ok` takes the constant part's (the general check's).
+        """
         return bool(np.all(np.isfinite(self.P_s)) and self.lam_max_L <= NONSTRICT_RTOL
                     * self.L_scale and self.lam_min_P >= -NONSTRICT_RTOL * _norm(self.P_s))
 
