@@ -1,13 +1,14 @@
-"""General stability and passivity checks for python-control systems (issue 13 item 3).
+"""Passivity of a general python-control system (issue 13 item 3;
+:mod:`hsc_verify.analysis.lti_passivity`, with the KYP stack of :mod:`~hsc_verify.analysis.kyp`
+and :mod:`~hsc_verify.analysis.storage`). The stability checks are in ``test_lti_stability.py``.
 
 Oracles: python-control's own passivity tests (``control/tests/passivity_test.py`` of
 python-control/python-control, re-entered as data: the systems and the expected
 verdicts; the ``A*1e12`` edge case is from the file's older revision 01b5591, dropped
-later); closed forms (Re G(jω) of low-order systems, residues, Jordan blocks);
+later); closed forms (Re G(jω) of low-order systems, residues);
 python-control's own frequency evaluation ``sys(s)`` for every witness; and, where
-cvxopt is installed, ``control.ispassive`` itself. Property tests: stable A by
-construction, passive systems by construction (port-Hamiltonian, storage x'Qx/2),
-and their negations.
+cvxopt is installed, ``control.ispassive`` itself. Property tests: passive systems by
+construction (port-Hamiltonian, storage x'Qx/2), and their negations.
 """
 
 from __future__ import annotations
@@ -17,25 +18,21 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
-from hypothesis.extra.numpy import arrays
 
 from hsc_verify.analysis import (
     PassivityVerdict,
     StabilityVerdict,
     check_passivity,
     check_stability,
-    lyapunov_certificate,
     passivity_verdict,
 )
 from hsc_verify.analysis.kyp import kyp_lmi
 from hsc_verify.analysis.lti import lti_arrays
-from hsc_verify.analysis.lti_stability import lyapunov_solution
-from tests.hsc_verify.analysis.systems import msd
+from tests.hsc_verify.analysis.systems import SIZES, msd, random_matrices
 from tests.tolerances import (
     EIGENPAIR_RTOL,
     GENERAL_INDEX_ATOL,
     KYP_ORIGINAL_RTOL,
-    MARGINAL_DECREASE_RTOL,
     OBSERVABLE_CHECK_RTOL,
     PC_INDEX_STEP_CONTINUOUS,
     PC_INDEX_STEP_DISCRETE,
@@ -273,77 +270,6 @@ def test_type_and_value_errors_are_one_line() -> None:
     assert "\n" not in str(e.value)
 
 
-# ---------------------------------------------------------------- stability
-def _check_lyapunov(A: np.ndarray, P: np.ndarray, discrete: bool) -> None:
-    """P ≻ 0 and A'P + PA ≺ 0 (discrete A'PA − P ≺ 0), re-checked by the test."""
-    R = A.T @ P @ A - P if discrete else A.T @ P + P @ A
-    n = A.shape[0]
-    assert np.min(np.linalg.eigvalsh(P)) > 100 * n * EPS * np.linalg.norm(P, 2)
-    size = np.linalg.norm(A, 2) * np.linalg.norm(P, 2) * (np.linalg.norm(A, 2) if discrete
-                                                          else 2.0)
-    assert np.max(np.linalg.eigvalsh(0.5 * (R + R.T))) < -100 * n * EPS * size
-
-
-@pytest.mark.parametrize(("sys", "verdict"), [
-    (ct.tf([1], [1, 3, 2]), "stable"),                 # Hurwitz
-    (ct.tf([1], [1, -0.5], 0.1), "stable"),            # Schur
-    (ct.tf([1], [1, 0]), "marginally stable"),         # integrator
-    (ct.tf([1], [1, 0, 1]), "marginally stable"),      # oscillator ±j
-    (ct.tf([1], np.polymul([1, 0, 4], [1, 3, 2])), "marginally stable"),  # ±2j and stable
-    (ct.tf([1, 0], [1, -1], 0.1), "marginally stable"),  # discrete integrator z = 1
-    (ct.ss([[0.0, -1.0], [1.0, 0.0]], [[1.0], [0.0]], [[1.0, 0.0]], 0, True),
-     "marginally stable"),                             # discrete rotation e^{±jπ/2}
-    (ct.tf([1], [1, 0, 0]), "unstable"),               # double integrator: Jordan block
-    (ct.tf([1], [1, 0, 2, 0, 1]), "unstable"),         # (s² + 1)²: Jordan blocks at ±j
-    (ct.tf([1], [1, -2, 1], 0.1), "unstable"),         # discrete double integrator
-    (ct.tf([1], [1, -1]), "unstable"),                 # pole at 1
-    (ct.tf([1], [1, 1.5], 1.0), "unstable"),           # discrete pole at −1.5
-    (ct.ss([], [], [], [[1.5]]), "stable"),            # a static gain
-])
-def test_stability_verdicts_with_certificates(sys, verdict: str) -> None:
-    r = check_stability(sys)
-    assert r.verdict == verdict, r.reason
-    S = lti_arrays(sys)
-    if verdict == "stable" and S.n:
-        _check_lyapunov(S.A, r.certificate.P, S.discrete)
-    elif verdict == "marginally stable":
-        P = r.marginal.P
-        R = S.A.T @ P @ S.A - P if S.discrete else S.A.T @ P + P @ S.A
-        nA = np.linalg.norm(S.A, 2)
-        assert np.min(np.linalg.eigvalsh(P)) > 0
-        assert np.max(np.linalg.eigvalsh(R)) <= MARGINAL_DECREASE_RTOL * (nA * nA + 1.0)
-        assert all(bp.semisimple for bp in r.boundary_poles)
-        assert np.all(np.abs(S.distance(np.array([bp.value for bp in r.boundary_poles])))
-                      <= EPS)  # the cluster means are projected onto the boundary
-    elif verdict == "unstable":
-        m = r.unstable_mode
-        N = S.A - m.eigenvalue * np.eye(S.n)
-        scale = max(1.0, float(np.linalg.norm(S.A, 2)))
-        assert np.linalg.norm(N @ m.vector) <= EIGENPAIR_RTOL * scale
-        if m.generalized is not None:  # a Jordan chain on the boundary: (A − μI)w = v
-            assert abs(S.distance(np.array([m.eigenvalue]))[0]) <= EPS  # projected onto it
-            np.testing.assert_allclose(N @ m.generalized, m.vector, atol=EIGENPAIR_RTOL * scale)
-        else:
-            assert S.distance(np.array([m.eigenvalue]))[0] > 0
-
-
-def test_oscillator_boundary_poles_are_plus_minus_j() -> None:
-    r = check_stability(ct.tf([1], [1, 0, 1]))
-    assert sorted(bp.value.imag for bp in r.boundary_poles) == pytest.approx([-1.0, 1.0])
-
-
-def test_lyapunov_certificate_delegates_to_the_general_solve() -> None:
-    """The column's Stein certificate carries the general solve's numbers, bit for bit."""
-    rng = np.random.default_rng(7)
-    A = rng.normal(size=(5, 5)) * 0.3
-    c, sol = lyapunov_certificate(A), lyapunov_solution(A, discrete=True)
-    np.testing.assert_array_equal(c.P, sol.P)
-    assert (c.residual, c.backward_error, c.decrease_max_eig) == (
-        sol.residual, sol.backward_error, sol.decrease_max_eig)
-    assert c.verdict == check_stability(ct.ss(A, np.zeros((5, 1)), np.zeros((1, 5)), 0,
-                                              1.0)).verdict
-
-
 def test_passivity_verdict_carries_the_general_check() -> None:
     """The column's decided verdict needs the general check's agreement (it is attached)."""
     r = passivity_verdict(msd(1.0, 0.5, 1.0, "velocity"))
@@ -351,35 +277,7 @@ def test_passivity_verdict_carries_the_general_check() -> None:
 
 
 # --------------------------------------------------------------- properties
-def _mats(n: int, m: int):
-    # entries 0 or of magnitude ≥ 1e-3 (subnormal data would make G's scale underflow)
-    el = st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False).map(
-        lambda x: 0.0 if abs(x) < 1e-3 else x)
-    return st.tuples(arrays(np.float64, (n, n), elements=el),
-                     arrays(np.float64, (n, n), elements=el),
-                     arrays(np.float64, (n, n), elements=el),
-                     arrays(np.float64, (n, m), elements=el),
-                     arrays(np.float64, (m, m), elements=el))
-
-
-sizes = st.tuples(st.integers(1, 4), st.integers(1, 2))
-
-
-@given(sizes.flatmap(lambda nm: _mats(*nm)), st.booleans())
-def test_random_stable_matrices_are_certified(mats, discrete: bool) -> None:
-    """A = −(MM' + εI) + (K − K'): A + A' ≺ 0, so Hurwitz (discrete: A/(1.01|A|), Schur)."""
-    M, K, _, _, _ = mats
-    n = M.shape[0]
-    A = -(M @ M.T + 0.05 * np.eye(n)) + (K - K.T)
-    if discrete:
-        A = A / (1.01 * np.linalg.norm(A, 2))
-    sys = ct.ss(A, np.zeros((n, 1)), np.zeros((1, n)), 0, 1.0 if discrete else 0)
-    r = check_stability(sys)
-    assert r.verdict is StabilityVerdict.STABLE, r.reason
-    _check_lyapunov(A, r.certificate.P, discrete)
-
-
-@given(sizes.flatmap(lambda nm: _mats(*nm)), st.sampled_from(["c", "d", "c-lossless"]))
+@given(SIZES.flatmap(lambda nm: random_matrices(*nm)), st.sampled_from(["c", "d", "c-lossless"]))
 def test_port_hamiltonian_systems_are_passive_and_their_negations_not(mats, kind: str) -> None:
     """ẋ = (J − R)Qx + Gu, y = G'Qx + Du with Q ≻ 0, R ⪰ 0, D + D' ⪰ 0: x'Qx/2 is a storage
     (the bilinear map keeps passivity in discrete time). −G is not passive when G has
