@@ -212,7 +212,7 @@ DAQP_VS_EXACT_RTOL = 1e-10
 # contracts the differences (measured 4e-14 on the reference runs).
 DAQP_CLOSED_LOOP_RTOL = 1e-10
 
-# --- general stability and passivity checks (analysis/test_general.py) ----------
+# --- general stability and passivity checks (analysis/test_lti_*.py) ----------
 # An index (input-feedforward ν, output-feedback ρ) against its closed form
 # (1/(s+1): ν = 0, ρ = 1; (s+2)/(s+1): ν = 1; dt·z/(z-1): ν = dt/2), units of G
 # (resp. 1/G): the LMI's optimum is accepted within INDEX_ATOL = 1e-6 of |G| of the
