@@ -1,14 +1,19 @@
-"""Passivity of the steering column's ports: the decision, the sweep, the energy runs.
+"""Passivity of the steering column's ports: the decision, the index to δ, the energy runs.
 
 :func:`passivity_verdict` decides one port (:mod:`hsc_verify.analysis.ports`)
-from its KYP LMIs (:mod:`hsc_verify.analysis.kyp`) and a dense frequency
-sweep, each verdict carrying its certificate or witness. The IFP index
-(:func:`ifp_index`) is cross-checked by the sweep (:func:`frequency_sweep`):
-for a stable G the index equals inf_ω Re G(jω), the ω → ∞ limit (= D = 0
-here) included. Because D = 0 the index of a passive port is exactly 0 and
-the LMI at ν = 0 is only non-strictly feasible; the strict certificates are
-for ν = index − δ. :func:`hand_energy_run` measures the energy supplied at
-the hand port in the nonlinear simulator (the motor torque limit).
+with the one LTI stack: its KYP LMIs (:mod:`hsc_verify.analysis.kyp`, in
+the port's scaled coordinates), the frequency sweep on the column's grid
+(:func:`port_sweep`) and the general check
+(:func:`~hsc_verify.analysis.lti_passivity.check_passivity`). What is the
+column's own: the strict-certificate ladder (:func:`strict_certificate`: the
+strict margin LMI, the Riccati polish, the mechanical energy plus a Lyapunov
+term) and the IFP index to δ (:func:`ifp_index`, a bisection on strict
+certificates). For a stable G the index equals inf_ω Re G(jω), the ω → ∞
+limit (= D = 0 here) included. Because D = 0 the index of a passive port is
+exactly 0 and the LMI at ν = 0 is only non-strictly feasible; the strict
+certificates are for ν = index − δ. :func:`hand_energy_run` measures the
+energy supplied at the hand port in the nonlinear simulator (the motor
+torque limit).
 """
 
 from __future__ import annotations
@@ -17,26 +22,36 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..numerics.clarabel_ import solved
 from ..params import Impedances, PlantParams
-from .general import LTIArrays
-from .general_passivity import PassivityCheck, check_passivity
-from .kyp import NONSTRICT_RTOL, LMIResult, ifp_index_lmi, margin_lmi, strict_certificate
-from .ports import PortSystem, Scaled, pbh_margin, scaled
+from .kyp import (
+    NONSTRICT_RTOL,
+    KYPCertificate,
+    Problem,
+    ScaledLTI,
+    Source,
+    recheck,
+    riccati_certificate,
+    solve_kyp,
+)
+from .lti import FrequencySweep, frequency_sweep
+from .lti_passivity import PassivityCheck, check_passivity
+from .ports import PortSystem, pbh_margin, scaled
 from .verdicts import PassivityVerdict
 
 __all__ = [
     "DELTA",
+    "SWEEP_DECADES",
+    "SWEEP_POINTS",
     "PassivityResult",
     "PassivityVerdict",
-    "Sweep",
-    "frequency_sweep",
     "hand_energy_run",
     "ifp_index",
     "passivity_verdict",
+    "port_sweep",
     "saturated_storage",
+    "strict_certificate",
     "witness_below",
 ]
 
@@ -45,71 +60,33 @@ DELTA = 1e-6
 
 
 # --------------------------------------------------------- frequency sweep
-@dataclass(frozen=True)
-class Sweep:
-    """Dense sweep of Re G(jω).
-
-    Attributes
-    ----------
-    w, re
-        Grid (rad/s) and Re G(jω) (rad/s per N·m) on it.
-    nu
-        inf over ω ≥ 0 of Re G(jω), the ω → ∞ limit (Re D) included.
-    w_min
-        Where the infimum is attained (inf for the limit at infinity).
-    re_min_finite, w_min_finite
-        The smallest value at finite ω (refined by a bounded scalar search) and where.
-    """
-
-    w: np.ndarray
-    re: np.ndarray
-    nu: float
-    w_min: float
-    re_min_finite: float
-    w_min_finite: float
+#: The column's sweep: points of the log grid and its decades beyond the pole magnitudes.
+SWEEP_POINTS, SWEEP_DECADES = 20000, 3.0
 
 
-def frequency_sweep(sys: PortSystem, n_points: int = 20000) -> Sweep:
-    """Re G(jω) on a log grid around the poles, with the minimum refined.
+def port_sweep(sys: PortSystem, n_points: int = SWEEP_POINTS) -> FrequencySweep:
+    """Re G(jω) of a port on a log grid 1e-3 × the slowest to 1e3 × the fastest pole.
 
-    The grid spans 1e-3 × the slowest to 1e3 × the fastest pole magnitude,
-    plus ω = 0 and every pole's |λ| and |Im λ|; the minimum is refined by a
-    bounded Brent search in log ω between the grid neighbours of the argmin.
+    The one frequency sweep (:func:`~hsc_verify.analysis.lti.frequency_sweep`)
+    on the column's grid, G evaluated on the port's own realization (not
+    re-balanced: the column's reports keep their numbers); for a stable G its
+    :attr:`~.lti.FrequencySweep.nu` is the IFP index (the ω → ∞ limit D included).
 
     Parameters
     ----------
     sys
-        The port (stable for the infimum to be the IFP index).
+        The port.
     n_points
         Points of the log grid.
 
     Returns
     -------
-    Sweep
-        The grid, Re G on it, and the infimum with the ω → ∞ limit included.
+    FrequencySweep
     """
-    ev = np.linalg.eigvals(sys.A)
-    mags = np.abs(ev[np.abs(ev) > 0])
-    lo = float(np.min(mags)) * 1e-3 if mags.size else 1e-3
-    hi = float(np.max(mags)) * 1e3 if mags.size else 1e3
-    w = np.unique(np.concatenate([[0.0], np.geomspace(lo, hi, n_points), mags,
-                                  np.abs(ev.imag[np.abs(ev.imag) > 0])]))
-    re = sys.response(w).real
-    i = int(np.argmin(re))
-    w_best, r_best = float(w[i]), float(re[i])
-    if 0 < i < w.size - 1 and w[i - 1] > 0:
-        res = minimize_scalar(lambda lw: float(sys.response(np.array([math.exp(lw)])).real[0]),
-                              bounds=(math.log(w[i - 1]), math.log(w[i + 1])),
-                              method="bounded", options={"xatol": 1e-12})
-        if res.fun < r_best:
-            w_best, r_best = float(math.exp(res.x)), float(res.fun)
-    d = float(sys.D[0, 0])
-    if d <= r_best:
-        return Sweep(w, re, d, math.inf, r_best, w_best)
-    return Sweep(w, re, r_best, w_best, r_best, w_best)
+    return frequency_sweep(sys.lti, n_points, SWEEP_DECADES, balance=False)
 
 
-def witness_below(sys: PortSystem, sw: Sweep, level: float) -> tuple[float, float] | None:
+def witness_below(sys: PortSystem, sw: FrequencySweep, level: float) -> tuple[float, float] | None:
     """A frequency ω with Re G(jω) < level (recomputed), or None.
 
     Parameters
@@ -126,7 +103,7 @@ def witness_below(sys: PortSystem, sw: Sweep, level: float) -> tuple[float, floa
     -------
     (ω rad/s, Re G(jω)) or None
     """
-    cands = [sw.w_min_finite, *sw.w[np.argsort(sw.re)[:5]]]
+    cands = [sw.w_min, *sw.w[np.argsort(sw.h)[:5]]]
     hi = float(sw.w[-1])
     cands += [hi * 10**k for k in range(1, 4)]  # towards the omega -> inf limit
     for w in cands:
@@ -171,7 +148,7 @@ class PassivityResult:
         The tightness step δ used, rad/s per N·m.
     general
         The general check of the same realization
-        (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, without its
+        (:func:`~hsc_verify.analysis.lti_passivity.check_passivity`, without its
         indices): a decided verdict needs its agreement.
     """
 
@@ -179,11 +156,11 @@ class PassivityResult:
     verdict: PassivityVerdict
     reason: str
     index: float
-    index_lmi: LMIResult
-    at_zero: LMIResult
-    below: LMIResult
-    above: LMIResult
-    sweep: Sweep
+    index_lmi: KYPCertificate
+    at_zero: KYPCertificate
+    below: KYPCertificate
+    above: KYPCertificate
+    sweep: FrequencySweep
     witness: tuple[float, float] | None
     above_witness: tuple[float, float] | None
     stable: bool
@@ -205,14 +182,80 @@ class PassivityResult:
         return self.below.strict and self.above_witness is not None
 
 
-def _cap_ok(r: LMIResult) -> bool:
-    """The (non-strict) LMI solution r passes the re-check to :data:`NONSTRICT_RTOL`."""
-    tol = NONSTRICT_RTOL * r.L_scale
-    return bool(np.all(np.isfinite(r.P_s)) and r.lam_max_L <= tol
-                and r.lam_min_P >= -NONSTRICT_RTOL * float(np.linalg.norm(r.P_s, 2)))
+def energy_strict_certificate(sys: PortSystem, Z: ScaledLTI, P_energy: np.ndarray, nu: float
+                              ) -> KYPCertificate | None:
+    """Strict certificate for G − ν (ν < D) from an exact storage P_E plus a Lyapunov term.
+
+    With P_E B = C' and A'P_E + P_E A ⪯ 0 exactly (the mechanical energy) and
+    A'X + XA = −I, P = P_E + εX with ε = (D − ν)/|XB|² makes the Schur
+    complement ⪯ −ε/2 I (scaled coordinates): the quadratic term is at most ε/2.
+
+    Parameters
+    ----------
+    sys
+        The port.
+    Z
+        Its scaled form (:func:`~hsc_verify.analysis.ports.scaled`).
+    P_energy
+        The exact storage in the port's own coordinates.
+    nu
+        The index to certify (below D).
+
+    Returns
+    -------
+    KYPCertificate or None
+        The re-checked certificate when it is strict, else None.
+    """
+    from scipy.linalg import solve_continuous_lyapunov
+
+    R = Z.D + Z.D.T - 2.0 * nu * np.eye(Z.D.shape[0])
+    if not np.all(np.linalg.eigvalsh(R) > 0):
+        return None
+    X = solve_continuous_lyapunov(Z.A.T, -np.eye(Z.A.shape[0]))
+    XB = X @ Z.B
+    eps = float(np.min(np.linalg.eigvalsh(R))) / max(float(np.linalg.norm(XB, 2)) ** 2, 1e-300)
+    res = recheck(sys.lti, Z, Z.scale(P_energy) + eps * X, "energy", eps, nu_s=nu,
+                  source=Source.ENERGY)
+    return res if res.strict else None
 
 
-def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None = None,
+def strict_certificate(sys: PortSystem, nu: float, Z: ScaledLTI | None = None,
+                       energy_P: np.ndarray | None = None) -> KYPCertificate:
+    """The best attempt at a strict certificate for G − ν (check ``.strict``).
+
+    The strict margin LMI (:attr:`~hsc_verify.analysis.kyp.Problem.STRICT_MARGIN`)
+    first; when its margin is below the solver's accuracy, the Riccati equation of
+    the same inequality (:func:`~hsc_verify.analysis.kyp.riccati_certificate`),
+    then an exact storage plus a Lyapunov term (:func:`energy_strict_certificate`,
+    when ``energy_P`` is given).
+
+    Parameters
+    ----------
+    sys
+        The port.
+    nu
+        The index to certify.
+    Z
+        Its scaled form (computed when None).
+    energy_P
+        An exact storage (:func:`~hsc_verify.analysis.ports.energy_certificate`) or None.
+
+    Returns
+    -------
+    KYPCertificate
+        The first strict certificate found, else the margin LMI's result.
+    """
+    Z = Z or scaled(sys)
+    res = solve_kyp(sys.lti, Z, Problem.STRICT_MARGIN, nu=nu)
+    if res.strict:
+        return res
+    alt = riccati_certificate(sys.lti, Z, nu)
+    if alt is None and energy_P is not None:
+        alt = energy_strict_certificate(sys, Z, energy_P, nu)
+    return res if alt is None else alt
+
+
+def _index_bisection(sys: PortSystem, S: ScaledLTI, cap: float, guess: float | None = None,
                      energy_P: np.ndarray | None = None, tol: float = 1e-8) -> float:
     """The largest ν ≤ cap with a re-checked strict certificate for G − ν, by bisection.
 
@@ -241,8 +284,9 @@ def _index_bisection(sys: PortSystem, S: Scaled, cap: float, guess: float | None
     return lo
 
 
-def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
-              energy_P: np.ndarray | None = None) -> tuple[float, LMIResult, LMIResult]:
+def ifp_index(sys: PortSystem, S: ScaledLTI | None = None, delta: float = DELTA,
+              energy_P: np.ndarray | None = None
+              ) -> tuple[float, KYPCertificate, KYPCertificate]:
     """The IFP index ν*, to within δ, with the strict certificate of G − (ν* − δ).
 
     No ν above ν_cap = λ_min(D + D')/2 can satisfy the LMI (its (2,2) block
@@ -271,7 +315,7 @@ def ifp_index(sys: PortSystem, S: Scaled | None = None, delta: float = DELTA,
     (ν*, the maximisation's result, the certificate attempt at ν* − δ)
     """
     S = S or scaled(sys)
-    idx = ifp_index_lmi(sys, S)
+    idx = solve_kyp(sys.lti, S, Problem.IFP, bounded=False)
     cap = float(np.min(np.linalg.eigvalsh(0.5 * (S.D + S.D.T))))
     below = strict_certificate(sys, cap - delta, S, energy_P)
     if below.strict:
@@ -290,7 +334,7 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     and λ_min P with numpy), and no ω in the sweep with Re G(jω) < −δ.
     ``not passive``: a witness ω with Re G(jω) < −δ (recomputed), and the LMI
     index < −δ. Either also needs the general check
-    (:func:`~hsc_verify.analysis.general_passivity.check_passivity`, the one
+    (:func:`~hsc_verify.analysis.lti_passivity.check_passivity`, the one
     for any python-control system) to give the same verdict; the verdict logic
     is thus the general one, tightened by the column's index-to-δ evidence.
     An unstable A whose unstable mode is observable at the port is ``not
@@ -316,16 +360,16 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
     """
     S = scaled(sys)
     stable = bool(np.max(np.linalg.eigvals(sys.A).real) < 0)
-    sw = frequency_sweep(sys)
+    sw = port_sweep(sys)
     nu, idx, below = ifp_index(sys, S, delta, energy_P)
-    at0 = margin_lmi(sys, 0.0, S)
-    above = margin_lmi(sys, nu + delta, S)
+    at0 = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN)
+    above = solve_kyp(sys.lti, S, Problem.STRICT_MARGIN, nu=nu + delta)
     wit = witness_below(sys, sw, -delta)
     above_w = witness_below(sys, sw, nu + delta)
     above_wit = None if above_w is None else (above_w[0], above_w[1] - (nu + delta))
     energy = None if energy_P is None else _energy_errors(sys, energy_P)
     pbh = pbh_margin(S.A, S.B, S.C)
-    gen = check_passivity(LTIArrays(sys.A, sys.B, sys.C, sys.D, 0.0), indices=False)
+    gen = check_passivity(sys.lti, indices=False)
     general = f"general check: {gen.verdict} ({gen.reason})"
     if not stable and (gen.verdict is PassivityVerdict.NOT_PASSIVE and gen.witness is not None
                        and gen.witness.kind == "unstable mode"):
@@ -341,18 +385,18 @@ def passivity_verdict(sys: PortSystem, delta: float = DELTA,
         verdict = PassivityVerdict.NOT_PASSIVE
         reason = (f"witness ω = {wit[0]:.6g} rad/s with Re G(jω) = {wit[1]:.6g} < 0; "
                   f"LMI index ν* = {nu:.6g}")
-    elif (nu >= -delta and below.strict and _cap_ok(at0) and wit is None
+    elif (nu >= -delta and below.strict and at0.ok_terms and wit is None
           and gen.verdict is PassivityVerdict.PASSIVE):
         verdict = PassivityVerdict.PASSIVE
         reason = (f"KYP LMI at ν = 0 feasible to {NONSTRICT_RTOL:g}·|L| (λ_max L(P,0) = "
                   f"{at0.lam_max_L:.2g}, λ_min P = {at0.lam_min_P:.3g}); strict certificate "
                   f"for G − ({nu - delta:.3g}) ({below.source}, Schur complement λ_max = "
-                  f"{below.schur_max:.3g}); min Re G(jω) = {sw.re_min_finite:.3g}")
+                  f"{below.schur_max:.3g}); min Re G(jω) = {sw.h_min:.3g}")
     else:
         verdict = PassivityVerdict.INCONCLUSIVE
         reason = (f"ν* = {nu:.3g} (maximisation: {idx.status}), sweep ν = {sw.nu:.3g}, "
                   f"witness {'found' if wit else 'none'}, strict certificate at ν* − δ: "
-                  f"{below.strict}, LMI at 0 within tolerance: {_cap_ok(at0)}; {general}")
+                  f"{below.strict}, LMI at 0 within tolerance: {at0.ok_terms}; {general}")
     return PassivityResult(sys, verdict, reason, nu, idx, at0, below, above, sw, wit, above_wit,
                            stable, energy, pbh, delta, gen)
 

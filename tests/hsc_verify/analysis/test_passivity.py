@@ -12,12 +12,12 @@ import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
 
-from hsc_verify.analysis.kyp import kyp_matrix
+from hsc_verify.analysis.kyp import kyp_lmi
 from hsc_verify.analysis.passivity import (
     DELTA,
-    frequency_sweep,
     ifp_index,
     passivity_verdict,
+    port_sweep,
     saturated_storage,
 )
 from hsc_verify.analysis.ports import energy_certificate, port_system
@@ -41,7 +41,7 @@ def test_msd_velocity_output_is_passive_with_exact_energy_certificate() -> None:
     assert r.agree and r.tight
     assert r.energy[0] <= EXACT_CERT_TOL and r.energy[1] <= EXACT_CERT_TOL
     # the energy matrix itself: L(P, 0) = diag(0, -2b, 0) exactly
-    L = kyp_matrix(G.A, G.B, G.C, G.D, np.diag([k, m]))
+    L = kyp_lmi(G.lti, np.diag([k, m]))
     np.testing.assert_allclose(L, np.diag([0.0, -2 * b, 0.0]), atol=1e-14)
 
 
@@ -67,7 +67,7 @@ def test_double_lag_known_index() -> None:
     r = passivity_verdict(G)
     assert r.verdict == "not passive"
     assert r.index == pytest.approx(-0.125, abs=1e-7)
-    assert r.sweep.w_min_finite == pytest.approx(math.sqrt(3.0), rel=1e-5)
+    assert r.sweep.w_min == pytest.approx(math.sqrt(3.0), rel=1e-5)
     assert r.tight
 
 
@@ -112,7 +112,7 @@ def test_lmi_verdict_agrees_with_the_sweep(p, z, port) -> None:
 def test_sweep_is_dense_enough_for_a_sharp_dip() -> None:
     """A lightly damped resonance: the refined minimum matches the closed form."""
     m, b, k = 1.0, 0.01, 100.0
-    sw = frequency_sweep(msd(m, b, k, "position"))
+    sw = port_sweep(msd(m, b, k, "position"))
     ref = -1.0 / (2 * b * math.sqrt(k / m))  # u/(u^2 + (b w)^2) is smallest at u = -b w
     assert sw.nu == pytest.approx(ref, rel=2e-2)
     assert sw.nu < 0

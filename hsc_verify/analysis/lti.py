@@ -1,4 +1,4 @@
-"""Shared pieces of the general LTI checks: python-control systems as arrays, timings.
+"""Shared pieces of the LTI checks: python-control systems as arrays, timings, the sweep.
 
 :func:`lti_arrays` turns a :class:`control.StateSpace` (as given) or a
 :class:`control.TransferFunction` (a controllable realization, column by
@@ -8,12 +8,14 @@ circle) and the frequency response. :func:`frequency_sweep` sweeps the
 Hermitian parts of G and G⁻¹ over the boundary (the passivity witnesses and
 the indices' confirmation), leaving out points where G's rounding error
 (estimated by a second evaluation through the Schur form) is not small. Used
-by :mod:`.general_stability`, :mod:`.general_kyp` and :mod:`.general_passivity`.
+by :mod:`.lti_stability`, :mod:`.kyp` and :mod:`.lti_passivity`, and (on
+the column's grid) by :mod:`.passivity`.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,13 +80,19 @@ class LTIArrays:
         a = float(np.linalg.norm(self.A, 2)) if self.n else 0.0
         return BOUNDARY_RTOL * (max(1.0, a) if self.discrete else a)
 
-    def stable_schur(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """Real Schur form A = U T U' with the strictly stable eigenvalues first.
+    def stable_split(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """The ordered real Schur form, block-diagonalised: V⁻¹AV = diag(T₁₁, T₂₂).
 
-        Returns (T, U, ns): ns eigenvalues lie inside the boundary by more than
-        :meth:`boundary_tol` (Re λ < −tol, or |λ| < 1 − tol) and lead T.
+        A = U T U' with the ns eigenvalues that lie inside the boundary by more
+        than :meth:`boundary_tol` (Re λ < −tol, or |λ| < 1 − tol) leading T; the
+        Sylvester equation T₁₁X − XT₂₂ = −T₁₂ gives V = U [[I, X], [0, I]].
+
+        Returns
+        -------
+        (T, V, ns)
+            T's diagonal blocks are those of V⁻¹AV.
         """
-        from scipy.linalg import schur
+        from scipy.linalg import schur, solve_sylvester
 
         tol = self.boundary_tol()
         if self.discrete:
@@ -93,7 +101,15 @@ class LTIArrays:
         else:
             def sel(re: float, im: float) -> bool:
                 return re < -tol
-        return schur(self.A, output="real", sort=sel)
+        T, U, ns = schur(self.A, output="real", sort=sel)
+        n = self.n
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            X = (solve_sylvester(T[:ns, :ns], -T[ns:, ns:], -T[:ns, ns:]) if 0 < ns < n
+                 else np.zeros((ns, n - ns)))
+        Vb = np.eye(n)
+        Vb[:ns, ns:] = X
+        return T, U @ Vb, ns
 
     def point(self, w: np.ndarray) -> np.ndarray:
         """The boundary point of the frequency w (rad/s): jω, or e^{jω dt}."""
@@ -330,6 +346,11 @@ class FrequencySweep:
         """inf over the boundary of λ_min((G + Gᴴ)/2), the ω → ∞ limit included."""
         return self.h_min if not np.isfinite(self.h_inf) else min(self.h_min, self.h_inf)
 
+    @property
+    def w_nu(self) -> float:
+        """Where :attr:`nu` is attained, rad/s (inf for the ω → ∞ limit)."""
+        return math.inf if np.isfinite(self.h_inf) and self.h_inf <= self.h_min else self.w_min
+
 
 def _refine(f: Any, x: np.ndarray, y: np.ndarray, log: bool) -> tuple[float, float]:
     """The minimum of f near the grid's argmin (bounded Brent between the neighbours)."""
@@ -362,11 +383,12 @@ def _refine(f: Any, x: np.ndarray, y: np.ndarray, log: bool) -> tuple[float, flo
     return xb, yb
 
 
-def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
+def frequency_sweep(S: Any, n_points: int = 2000, decades: float = 4.0, balance: bool = True
+                    ) -> FrequencySweep:
     """Sweep the Hermitian parts of G and G⁻¹ over the boundary, minima refined.
 
-    Continuous time: a log grid from 1e-4 × the slowest to 1e4 × the fastest
-    eigenvalue magnitude (1e-4 … 1e4 rad/s without non-zero eigenvalues),
+    Continuous time: a log grid from 10^−d × the slowest to 10^d × the fastest
+    eigenvalue magnitude (10^−d … 10^d rad/s without non-zero eigenvalues; d = ``decades``),
     plus ω = 0 and every |λ| and |Im λ|. Discrete: θ = ωdt on a linear grid of
     [0, π], a log grid towards 0 and every |arg λ|. Points near an eigenvalue
     on the boundary are left out — within 1e-4 max(|A|₂, lowest grid point)
@@ -377,14 +399,20 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
     Parameters
     ----------
     S
-        The system (square).
+        The system (square): an :class:`LTIArrays`, or an object with one as ``lti``
+        (a column port, :class:`~hsc_verify.analysis.ports.PortSystem`).
     n_points
         Points of the main grid.
+    decades
+        Continuous time: decades of the grid beyond the extreme eigenvalue magnitudes.
+    balance
+        Evaluate G on :meth:`LTIArrays.balanced` (the same G, other rounding).
 
     Returns
     -------
     FrequencySweep
     """
+    S = getattr(S, "lti", S)
     lam = np.linalg.eigvals(S.A) if S.n else np.zeros(0, complex)
     on = lam[np.abs(S.distance(lam)) <= S.boundary_tol()]
     if S.discrete:
@@ -397,8 +425,9 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
     else:
         mags = np.abs(lam)
         mags = mags[mags > 1e-8 * np.max(mags)] if mags.size else mags  # rounding zeros
-        lo, hi = (1e-4 * float(np.min(mags)), 1e4 * float(np.max(mags))) if mags.size \
-            else (1e-4, 1e4)
+        lo, hi = 10.0**-decades, 10.0**decades
+        if mags.size:
+            lo, hi = lo * float(np.min(mags)), hi * float(np.max(mags))
         w = np.unique(np.concatenate([[0.0], np.geomspace(lo, hi, n_points), mags,
                                       np.abs(lam.imag[lam.imag != 0])]))
         gap = 1e-4 * max(float(np.linalg.norm(S.A, 2)), lo)
@@ -406,7 +435,7 @@ def frequency_sweep(S: LTIArrays, n_points: int = 2000) -> FrequencySweep:
             w = w[np.abs(w - abs(b.imag)) > gap]
         x, log = w, True
 
-    S = S.balanced()
+    S = S.balanced() if balance else S
     G, err = S.response_pair(S.point(w))
     with np.errstate(all="ignore"):
         mag = np.abs(G).max(axis=(1, 2))
