@@ -51,7 +51,7 @@ from .kinds import AutomationGame, PlantKind
 from .observer import PRIOR_W_HR, Decision, DecisionContext, Observer, Policy
 from .paths import PathSchedule, PathView
 from .records import UpdateRecords
-from .result import RunResult, Window, certify_grouped, metrics
+from .result import RunResult, Window, metrics
 from .setup import Setup
 from .sides import (
     GameCache,
@@ -484,17 +484,21 @@ class SteppedRun:
         if certify and s.nonlinear_prediction:
             kkt, gap, rows = nonlinear_certificates(s, self.w_H, rec.w_AR, rec.U,
                                                     rec.X0, self._view.left_paths(slice(None)))
-        elif certify and not self.dual:
-            J, kkt, gap = certify_grouped(
-                lambda key: self._weighted(key[0]), rec.w_AR, rec.U,
-                rec.X0 @ s.game.Phi.T, self._view.left_paths(slice(None)), rec.B)
-            own = self.driver.certificates()
-            if own is not None:  # each equilibrium in its own game: the driver's, the model's
-                kk, gg = np.column_stack([own[1], kkt]), np.column_stack([own[2], gap])
+        elif certify:
+            R, Phi = self._view.left_paths(slice(None)), s.game.Phi
+            J, kkt, gap = rec.certify(self._weighted, Phi, R)
+            other = None  # a second game's certificates: the automation's, or the driver's own
+            if self.dual:
+                Ja, ka, ga = rec.certify_automation(self._automation_game, Phi, R, self.belief)
+                J[:, 1] = Ja[:, 1]  # each agent's cost in its own game
+                other = (kkt, gap), (ka, ga)
+            elif (own := self.driver.certificates()) is not None:
+                other = (own[1], own[2]), (kkt, gap)
+            if other is not None:  # columns: the driver's game, the automation's
+                (k0, g0), (k1, g1) = other
+                kk, gg = np.column_stack([k0, k1]), np.column_stack([g0, g1])
                 kkt, gap = kk.max(axis=1), gg.max(axis=1)
                 extra.update(games_kkt=kk, games_gap=gg)
-        elif certify:
-            J, kkt, gap, extra = self._two_game_certificates(J)
         if self.dual:
             extra.update(self._two_game_records())
         xs, p = self._xs.copy(), self.paths
@@ -521,24 +525,6 @@ class SteppedRun:
                        nees=tr.nees.copy(), nis_state=tr.nis.copy(),
                        tau_meas=tr.tau_meas.copy())
         return out
-
-    def _two_game_certificates(self, J: np.ndarray
-                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """(J, kkt, gap, {games_kkt, games_gap}): each equilibrium certified in its own game,
-        the human's at the true state with the true weights, the automation's at x-hat with
-        its belief; J's columns are each agent's cost in its own game."""
-        s, M, rec = self.setup, self.n_updates, self.rec
-        assert rec.U_auto is not None and rec.X0_auto is not None and rec.B_auto is not None
-        R, Phi = self._view.left_paths(slice(None)), s.game.Phi
-        Jh, kh, gh = certify_grouped(lambda key: self._weighted(key[0]), rec.w_AR,
-                                      rec.U, rec.X0 @ Phi.T, R, rec.B)
-        bel = rec.belief if self.belief else np.zeros(M)
-        Ja, ka, ga = certify_grouped(
-            lambda key: self._automation_game(key[0], key[1] if self.belief else None),
-            np.column_stack([rec.w_AR, bel]), rec.U_auto, rec.X0_auto @ Phi.T, R, rec.B_auto)
-        J[:, 0], J[:, 1] = Jh[:, 0], Ja[:, 1]
-        kk, gg = np.column_stack([kh, ka]), np.column_stack([gh, ga])
-        return J, kk.max(axis=1), gg.max(axis=1), {"games_kkt": kk, "games_gap": gg}
 
 
 def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSolver,

@@ -12,11 +12,17 @@ from it whole.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..plant.linear import NX
+from .result import certify_grouped
+
+if TYPE_CHECKING:
+    from ..game.potential import WeightedGame
 
 __all__ = ["UpdateRecords"]
 
@@ -69,3 +75,31 @@ class UpdateRecords:
             rec.X0_auto, rec.B_auto = np.empty((M, NX)), np.empty((M, nu))
             rec.U_auto, rec.belief = np.empty((M, nu)), np.full(M, np.nan)
         return rec
+
+    def certify(self, game_of: Callable[[float], WeightedGame], Phi: np.ndarray,
+                R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(J, kkt, gap) of the run's game's equilibria, batched per automation weight.
+
+        Parameters
+        ----------
+        game_of
+            The weighted game of an automation weight w_AR.
+        Phi
+            The prediction's free-response matrix.
+        R
+            The left paths of every update (M, ...), m.
+        """
+        return certify_grouped(lambda key: game_of(key[0]), self.w_AR, self.U, self.X0 @ Phi.T,
+                               R, self.B)
+
+    def certify_automation(self, game_of: Callable[[float, float | None], WeightedGame],
+                           Phi: np.ndarray, R: np.ndarray, belief: bool
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(J, kkt, gap) of the automation's own equilibria (two games per update), each in
+        its game: ``game_of(w_AR, its belief about w_HR or None)``."""
+        assert self.U_auto is not None and self.X0_auto is not None and self.B_auto is not None
+        M = self.w_AR.shape[0]
+        bel = self.belief if belief and self.belief is not None else np.zeros(M)
+        return certify_grouped(lambda key: game_of(key[0], key[1] if belief else None),
+                               np.column_stack([self.w_AR, bel]), self.U_auto,
+                               self.X0_auto @ Phi.T, R, self.B_auto)
