@@ -21,14 +21,11 @@ from .config import Config
 from .estimate.observer import make_observer
 from .params import Weights
 from .sim import PlantKind, RunResult, Setup, finite_or_none, run
-from .solvers import AbstractNashSolver, make_solver, paper_accept
+from .solvers.base import AbstractNashSolver
+from .solvers.registry import make_solver, paper_accept
 
-__all__ = ["PLANTS", "SIMULATE_SOLVERS", "simulate", "simulate_json"]
+__all__ = ["PLANTS", "simulate", "simulate_json"]
 
-#: The solvers of ``simulate --solver`` (a test checks they agree with the CLI).
-#: ``newton`` solves the nonlinear game only (``mpc.prediction = nonlinear``, where
-#: ``ibr`` is the IPOPT reference and ``exact``, ``clarabel``, ``daqp`` are refused).
-SIMULATE_SOLVERS: tuple[str, ...] = ("exact", "ibr", "cgmres", "clarabel", "daqp", "newton")
 #: The plants of ``simulate --plant``.
 PLANTS: tuple[str, ...] = tuple(p.value for p in PlantKind)
 
@@ -49,9 +46,10 @@ def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float,
         The human's weight on the right path and the automation's (initial)
         one, in [0, 1] (w_L = 1 - w_R).
     solver
-        A name of :data:`hsc_verify.solvers.SOLVERS` or a solver object. By
-        name, ``ibr`` runs the paper's fixed-sweep procedure (its iteration
-        limit accepted, as on the command line).
+        A name of :func:`hsc_verify.solvers.registry.solver_names` for
+        ``cfg``'s prediction model, or a solver object. By name, ``ibr``
+        runs the paper's fixed-sweep procedure (its iteration limit
+        accepted, as on the command line).
     plant
         ``linear`` (exact ZOH) or ``nonlinear`` (CasADi/CVODES simulator).
     policy
@@ -105,8 +103,8 @@ def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float
         one, in [0, 1]; None takes ``human.w_R``/``human.w_L`` and
         ``automation.w_R`` from ``cfg`` (as without ``--w-hr``/``--w-ar``).
     solver
-        A name of :data:`SIMULATE_SOLVERS` (``ibr`` runs the paper's
-        fixed-sweep procedure).
+        A name of :func:`~hsc_verify.solvers.registry.solver_names` (``ibr``
+        runs the paper's fixed-sweep procedure).
     plant
         ``linear`` or ``nonlinear``.
     policy
@@ -144,8 +142,6 @@ def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float
     SolverError
         An update's solve failed.
     """
-    from .solvers import make_solver as make  # looked up per call (tests replace it)
-
     policy_name = policy or cfg["adapt.policy"]
     pol = None
     if policy_name != "fixed":
@@ -159,7 +155,7 @@ def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float
     w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
            if w_hr is None else setup.human(w_hr))
     w_ar = cfg["automation.w_R"] if w_ar is None else w_ar
-    r = run(setup, w_H, w_ar, make(solver, cfg), plant, policy=pol, progress=progress,
+    r = run(setup, w_H, w_ar, make_solver(solver, cfg), plant, policy=pol, progress=progress,
             accept=paper_accept(solver, cfg), observer=observer)
     out: dict[str, Any] = {"mode": mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
                            "solver": solver, "plant": plant, "policy": policy_name}

@@ -9,6 +9,7 @@ lives with its geometry in :mod:`hsc_verify.scenario.obstacle`.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from enum import StrEnum
 from typing import Any
 
 from .config import SCHEMA, Config, ConfigError
@@ -18,12 +19,22 @@ __all__ = [
     "Impedances",
     "MPCSettings",
     "PlantParams",
+    "Prediction",
     "Weights",
     "check_fields",
 ]
 
 #: The interaction modes, in the order used everywhere.
 MODES: tuple[str, ...] = ("assistive", "neutral", "active_safety")
+
+
+class Prediction(StrEnum):
+    """The agents' prediction model (``mpc.prediction``): which game an update solves."""
+
+    #: The exact-ZOH linear model: the potential game of game.md.
+    LINEAR = "linear"
+    #: The nonlinear model (ETD2RK in CasADi): the game of nonlinear_game.md.
+    NONLINEAR = "nonlinear"
 
 
 def check_fields(obj: Any, section: str, rename: dict[str, str] | None = None) -> None:

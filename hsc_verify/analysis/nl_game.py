@@ -39,8 +39,8 @@ from ..plant.linear import NX
 from ..sim import RunResult, Setup, run
 from ..solvers import make_solver
 from ..solvers.exact import ExactSolver
-from ..solvers.nl_base import RecordingSolver
 from ..solvers.nl_newton import NLNewtonSettings, NLNewtonSolver
+from ..solvers.recording import RecordingSolver
 
 if TYPE_CHECKING:
     from ..game.nl_game import NonlinearWeightedGame

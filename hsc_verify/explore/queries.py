@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from urllib.parse import parse_qsl
 
 from ..adapt.policies import POLICY_NAMES
-from ..api import PLANTS, SIMULATE_SOLVERS
+from ..api import PLANTS
 from ..config import MAX_GRID
 from ..params import MODES
+from ..solvers.registry import solver_names
 
 __all__ = [
     "MapQuery",
@@ -50,7 +51,8 @@ class SimulateQuery:
     w_hr, w_ar
         Human's and automation's (initial) weights on the right path, in [0, 1].
     solver, plant
-        Names of :data:`hsc_verify.api.SIMULATE_SOLVERS` and :data:`hsc_verify.api.PLANTS`.
+        Names of :func:`hsc_verify.solvers.registry.solver_names` and
+        :data:`hsc_verify.api.PLANTS`.
     policy
         A name of :data:`hsc_verify.adapt.policies.POLICY_NAMES` (None: ``adapt.policy``).
     seed
@@ -170,7 +172,7 @@ def parse_simulate(qs: str) -> SimulateQuery:
         mode=_choice("mode", p.get("mode", "neutral"), MODES),
         w_hr=None if "w_hr" not in p else _unit_interval("w_hr", p["w_hr"]),
         w_ar=None if "w_ar" not in p else _unit_interval("w_ar", p["w_ar"]),
-        solver=_choice("solver", p.get("solver", "exact"), SIMULATE_SOLVERS),
+        solver=_choice("solver", p.get("solver", "exact"), solver_names()),
         plant=_choice("plant", p.get("plant", "linear"), PLANTS),
         policy=None if "policy" not in p else _choice("policy", p["policy"], POLICY_NAMES),
         seed=None if "seed" not in p else _seed("seed", p["seed"]),

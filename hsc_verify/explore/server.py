@@ -95,10 +95,11 @@ from urllib.parse import urlsplit
 
 from .._version import __version__
 from ..adapt.policies import POLICY_LABELS, POLICY_NAMES
-from ..api import PLANTS, SIMULATE_SOLVERS
+from ..api import PLANTS
 from ..config import MAX_GRID, Config, ConfigError
 from ..maps.conventions import CLASSES
 from ..params import MODES
+from ..solvers.registry import solver_names
 from ..util.signals import stop_signals_handled
 from .mapjobs import ABANDON_AFTER_S, MAX_MAP_JOBS, MapStore
 from .queries import QueryError, parse_map, parse_progress, parse_simulate
@@ -345,7 +346,7 @@ class ExploreServer(ThreadingHTTPServer):
         cfg = self.cfg
         return {
             "version": __version__,
-            "modes": list(MODES), "solvers": list(SIMULATE_SOLVERS), "plants": list(PLANTS),
+            "modes": list(MODES), "solvers": list(solver_names()), "plants": list(PLANTS),
             "policies": [{"name": p, "label": POLICY_LABELS.get(p, p),
                           "reference": p == "clairvoyant"} for p in POLICY_NAMES],
             "defaults": {"mode": "neutral", "w_hr": float(cfg["human.w_R"]),

@@ -365,7 +365,7 @@ class SteppedRun:
             self.release()
         return win
 
-    def _side(self, w_H: Weights, w_ar: float, solver: Any) -> GameSide:
+    def _side(self, w_H: Weights, w_ar: float, solver: AbstractNashSolver) -> GameSide:
         """The game of weights (``w_H``, the automation's ``w_ar``) for this window."""
         s = self.setup
         qp = None if s.nonlinear_prediction else self._weighted(w_ar, w_H)

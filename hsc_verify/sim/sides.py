@@ -17,10 +17,10 @@ Two kinds (:func:`game_side` picks by the prediction model):
 
 - :class:`QPSide`: linear prediction (game.md), the potential QP's right-hand
   side b formed here and solved by
-  :meth:`~hsc_verify.solvers.base.AbstractNashSolver.solve_rhs`;
+  :meth:`~hsc_verify.solvers.base.AbstractQPSolver.solve_rhs`;
 - :class:`NLSide`: nonlinear prediction (nonlinear_game.md), the update's
   :class:`~hsc_verify.game.nl_game.NLUpdateData` solved by
-  :meth:`~hsc_verify.solvers.nl_base.AbstractNonlinearNashSolver.solve`
+  :meth:`~hsc_verify.solvers.base.AbstractNonlinearNashSolver.solve`
   (there is no b: NaN is recorded).
 
 The loop itself (:class:`~hsc_verify.sim.engine.SteppedRun`) does not know
@@ -37,8 +37,9 @@ import numpy as np
 
 from ..config import ConfigError
 from ..game.potential import WeightedGame
-from ..params import Weights
-from ..solvers.base import AbstractNashSolver
+from ..params import Prediction, Weights
+from ..solvers.base import AbstractNashSolver, AbstractNonlinearNashSolver, AbstractQPSolver
+from ..solvers.registry import make_solver, solver_names
 from ..solvers.status import NashResult
 
 if TYPE_CHECKING:
@@ -60,7 +61,7 @@ class GameSide(ABC):
     """
 
     game: Any
-    solver: Any
+    solver: AbstractNashSolver
 
     @abstractmethod
     def solve(self, j: int, x: np.ndarray) -> tuple[NashResult, np.ndarray | float]:
@@ -88,7 +89,7 @@ class QPSide(GameSide):
     game
         The weighted game.
     solver
-        A QP solver (:class:`~hsc_verify.solvers.base.AbstractNashSolver`).
+        A QP solver (:class:`~hsc_verify.solvers.base.AbstractQPSolver`).
     amplitude
         The amplitude multiplying the path terms of b, m: a scalar (shared paths)
         or (2 N_c,) (each agent's own, conflicts.md).
@@ -98,7 +99,7 @@ class QPSide(GameSide):
         The run's path terms of b per update (M, 2 N_c), read at each solve.
     """
 
-    def __init__(self, game: WeightedGame, solver: AbstractNashSolver,
+    def __init__(self, game: WeightedGame, solver: AbstractQPSolver,
                  amplitude: float | np.ndarray, Phi: np.ndarray, SG: np.ndarray) -> None:
         self.game, self.solver, self.Phi, self._SG = game, solver, Phi, SG
         self._coefA, self._GtPhi = game.coef * amplitude, game.GtPhi
@@ -120,13 +121,14 @@ class NLSide(GameSide):
         The :class:`~hsc_verify.game.nl_game.NonlinearWeightedGame`.
     solver
         A nonlinear-game solver
-        (:class:`~hsc_verify.solvers.nl_base.AbstractNonlinearNashSolver`).
+        (:class:`~hsc_verify.solvers.base.AbstractNonlinearNashSolver`).
     paths
         The run's left paths r_L of update j, m: (N_p,) shared or (2, N_p) per
         agent, read at each solve.
     """
 
-    def __init__(self, game: Any, solver: Any, paths: Callable[[int], np.ndarray]) -> None:
+    def __init__(self, game: Any, solver: AbstractNonlinearNashSolver,
+                 paths: Callable[[int], np.ndarray]) -> None:
         from ..game.nl_game import NLUpdateData
 
         self.game, self.solver, self._paths = game, solver, paths
@@ -140,31 +142,26 @@ class NLSide(GameSide):
                                                                                   strict=True)])
 
 
-def side_solver(setup: Setup, solver: Any) -> Any:
+def side_solver(setup: Setup, solver: AbstractNashSolver | None) -> AbstractNashSolver:
     """The run's solver object for the setup's prediction model (default when None).
+
+    The default is ``exact`` (linear prediction) or ``newton`` (nonlinear).
 
     Raises
     ------
     TypeError
-        When ``solver`` does not solve the setup's game (a QP solver with
-        nonlinear prediction, or the reverse).
+        When ``solver`` is not an :class:`~hsc_verify.solvers.base.AbstractNashSolver`
+        or declares the other prediction model.
     """
-    if setup.nonlinear_prediction:
-        from ..solvers.nl_base import AbstractNonlinearNashSolver
-        from ..solvers.nl_newton import NLNewtonSolver
-
-        if solver is None:
-            return NLNewtonSolver.from_config(setup.cfg)
-        if not isinstance(solver, AbstractNonlinearNashSolver):
-            raise TypeError(f"solver = {solver!r}: with mpc.prediction = nonlinear it must be "
-                            "an AbstractNonlinearNashSolver (ibr, newton or cgmres)")
-        return solver
+    prediction = Prediction.NONLINEAR if setup.nonlinear_prediction else Prediction.LINEAR
     if solver is None:
-        from ..solvers.exact import ExactSolver
-
-        return ExactSolver()
+        return make_solver("newton" if setup.nonlinear_prediction else "exact", setup.cfg)
     if not isinstance(solver, AbstractNashSolver):
         raise TypeError(f"solver = {solver!r}: must be an AbstractNashSolver")
+    if solver.prediction is not prediction:
+        raise TypeError(f"solver = {solver!r}: it solves the {solver.prediction} game; with "
+                        f"mpc.prediction = {prediction} it must be an AbstractNashSolver of "
+                        f"prediction {prediction} ({', '.join(solver_names(prediction))})")
     return solver
 
 
@@ -181,7 +178,7 @@ def refuse_two_games(setup: Setup, two_games: bool) -> None:
                           " or the belief game (two games per update predict linearly)")
 
 
-def game_side(setup: Setup, w_H: Weights, w_A: Weights, solver: Any,
+def game_side(setup: Setup, w_H: Weights, w_A: Weights, solver: AbstractNashSolver,
               qp_game: WeightedGame | None, amplitude: float | np.ndarray,
               SG: np.ndarray, paths: Callable[[int], np.ndarray]) -> GameSide:
     """The side of weights (``w_H``, ``w_A``) for the setup's prediction model.

@@ -1,75 +1,127 @@
 """The one contract of the equilibrium solvers (layout §4.2).
 
-Every solver of the horizon game is an :class:`AbstractNashSolver`: it solves
-one update from the potential QP's right-hand side ``b`` (the update's data
-enter the game only there, game.md), declares what kind of answer it gives,
-and may keep a warm start between updates, forgotten by :meth:`reset`. The
-closed-loop engine calls :meth:`~AbstractNashSolver.solve_rhs` with the ``b``
-it forms itself; :meth:`~AbstractNashSolver.solve` is the same update from the
-update's data.
+Every solver is an :class:`AbstractNashSolver`: it solves one update of a
+weighted game from the update's data (:meth:`~AbstractNashSolver.solve`),
+declares what it is, and may keep a warm start between updates, forgotten by
+:meth:`~AbstractNashSolver.reset`. The declarations are what the registry,
+the closed loop, tests and reports read instead of solver names, in the
+manner of lineax's ``AbstractLinearSolver`` and diffrax's declared ``order``:
 
-The declarations are what tests and reports read instead of solver names, in
-the manner of lineax's ``AbstractLinearSolver`` and diffrax's declared
-``order``: ``exact`` picks a certificate tolerance, ``warm_start`` says
-whether :meth:`~AbstractNashSolver.reset` changes the next answer, ``bounds``
-whether the box ``|U| <= theta_max`` is handled.
+- ``prediction``: the game it solves, the potential QP of the linear
+  prediction (game.md) or the game of the nonlinear prediction
+  (nonlinear_game.md); the closed loop refuses a solver of the other one;
+- ``exact``: a solved result is the equilibrium to solver precision (picks a
+  certificate tolerance);
+- ``warm_start``: :meth:`~AbstractNashSolver.reset` changes the next answer;
+- ``bounds``: the box ``|U| <= theta_max`` is handled (else a bounded game is
+  refused);
+- ``accept``: the statuses a closed loop accepts to run it as the paper does.
+
+The two kinds add their entry point. An :class:`AbstractQPSolver` (linear
+prediction) solves from the potential QP's right-hand side ``b`` (the
+update's data enter the game only there), :meth:`~AbstractQPSolver.solve_rhs`,
+which the closed loop calls with the ``b`` it forms itself; ``solve`` is the
+same update from the data. An :class:`AbstractNonlinearNashSolver` solves from
+the state and paths (there is no potential and no ``b``) and, when asked,
+certifies its candidate.
 """
 
 from __future__ import annotations
 
 import abc
+import dataclasses
 import time
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
-import numpy as np
-
+from ..params import Prediction
 from .claim import ThreadClaim
-from .status import NashResult
+from .status import ACCEPT_DEFAULT, NashResult, Status
 
 if TYPE_CHECKING:
     from typing import Self
 
+    import numpy as np
+
     from ..config import Config
+    from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
     from ..game.potential import UpdateData, WeightedGame
 
-__all__ = ["AbstractNashSolver"]
+__all__ = ["DECLARATIONS", "AbstractNashSolver", "AbstractNonlinearNashSolver",
+           "AbstractQPSolver"]
+
+#: The declared capabilities of a solver (class attributes; a wrapper forwards them).
+DECLARATIONS: tuple[str, ...] = ("name", "prediction", "exact", "warm_start", "bounds", "accept")
 
 
 class AbstractNashSolver(ThreadClaim, abc.ABC):
-    """An equilibrium solver of the weighted potential game, one update at a time.
+    """An equilibrium solver of a weighted game, one update at a time.
 
     Attributes
     ----------
     name
-        The solver's name (the registry key and the ``--solver`` choice);
-        it names the solver in a :class:`~hsc_verify.solvers.status.SolverError`.
+        The solver's name (the registry's and ``--solver``'s, unique per
+        prediction); it names the solver in a
+        :class:`~hsc_verify.solvers.status.SolverError`.
+    prediction
+        The prediction model of the game it solves.
     exact
         True when a solved result is the equilibrium to solver precision (its
-        Nash gap is at rounding level); False for approximate procedures
-        (IBR's fixed sweeps, C/GMRES's barrier).
+        Nash gap at rounding level, or a local equilibrium to a tight
+        tolerance); False for approximate procedures (IBR's fixed sweeps,
+        C/GMRES's barrier and one step per update).
     warm_start
         True when an update starts from state kept from the previous one
         (forgotten by :meth:`reset`).
     bounds
         True when the box ``|U| <= theta_max`` is handled; False for solvers
         of the unbounded game only, which refuse a bounded one.
+    accept
+        The statuses a closed loop accepts to run it as the paper does
+        (:func:`~hsc_verify.solvers.registry.paper_accept`).
+    settings_type
+        The class of its numerics, built by :meth:`from_config` with the
+        class's own ``from_config`` (None: it has none).
     """
 
     name: ClassVar[str]
+    prediction: ClassVar[Prediction]
     exact: ClassVar[bool]
     warm_start: ClassVar[bool]
     bounds: ClassVar[bool] = True
+    accept: ClassVar[frozenset[Status]] = ACCEPT_DEFAULT
+    settings_type: ClassVar[Any] = None
 
     @classmethod
     def from_config(cls, cfg: Config) -> Self:
-        """The solver with its settings taken from ``cfg`` (default: it has none).
+        """The solver with its settings taken from ``cfg``.
 
         Parameters
         ----------
         cfg
             A validated configuration.
         """
-        return cls()
+        if cls.settings_type is None:
+            return cls()
+        return cls(cls.settings_type.from_config(cfg))  # type: ignore[call-arg]
+
+    @abc.abstractmethod
+    def solve(self, wg: Any, d: Any) -> NashResult:
+        """One update of the weighted game ``wg`` for the update data ``d``.
+
+        Returns
+        -------
+        NashResult
+            The candidate U = [U_H; U_A] (rad) with its status and statistics.
+        """
+
+    def reset(self) -> None:
+        """Forget any warm start: the next update starts afresh (called at every run's start)."""
+
+
+class AbstractQPSolver(AbstractNashSolver):
+    """A solver of the potential QP of the linear prediction (game.md)."""
+
+    prediction = Prediction.LINEAR
 
     @abc.abstractmethod
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
@@ -111,5 +163,43 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
         res.solve_time += t_b
         return res
 
-    def reset(self) -> None:
-        """Forget any warm start: the next update starts afresh (called at every run's start)."""
+
+class AbstractNonlinearNashSolver(AbstractNashSolver):
+    """A solver of the game of the nonlinear prediction (nonlinear_game.md).
+
+    Its results' ``stats`` are :class:`~hsc_verify.solvers.status.NLSolverStats`.
+    """
+
+    prediction = Prediction.NONLINEAR
+
+    @abc.abstractmethod
+    def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
+        """One update (the solver's own work); ``solve_time`` is this call's."""
+
+    def solve(self, wg: NonlinearWeightedGame, d: NLUpdateData,
+              certify: bool = False) -> NashResult:
+        """One update of the game ``wg`` for the state and paths ``d``.
+
+        Parameters
+        ----------
+        wg
+            The nonlinear game of the update's weight pair.
+        d
+            The update's state and paths.
+        certify
+            Also compute the candidate's certificate (``stats.certificate``,
+            timed in ``stats.certify_time``, not in ``solve_time``).
+
+        Returns
+        -------
+        NashResult
+            U = [U_H; U_A] (rad), status, iterations, ``solve_time`` (s),
+            ``residual_norm`` (the solver's own measure) and its statistics.
+        """
+        res = self._solve(wg, d)
+        if certify and res.stats is not None:
+            t0 = time.perf_counter()
+            cert = wg.certificate(res.U, d)
+            res.stats = dataclasses.replace(res.stats, certificate=cert,
+                                            certify_time=time.perf_counter() - t0)
+        return res

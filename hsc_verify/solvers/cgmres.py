@@ -127,11 +127,10 @@ import numpy as np
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
-from ..numerics.gmres import GMRESWorkspace, gmres
-from .base import AbstractNashSolver
-from .continuation import fraction_to_boundary, guard_residual
+from .base import AbstractQPSolver
+from .continuation import Continuation, LinearSystem
 from .exact import ExactSolver
-from .status import NashResult, SolverError, SolverStats, Status
+from .status import NashResult, SolverStats, Status
 
 __all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
 
@@ -255,17 +254,22 @@ class CGMRESStats(SolverStats):
 
 # ----------------------------------------------------------------- solver
 class _GameData:
-    """Per-weighted-game constants of the solver."""
+    """Per-weighted-game constants of the solver, and the product's buffers."""
 
     def __init__(self, wg: WeightedGame) -> None:
         self.wg = wg
-        self.M = np.ascontiguousarray(wg.M)
-        self.Mdiag = self.M.diagonal().copy()
+        self.M = M = np.ascontiguousarray(wg.M)
+        n = M.shape[0]
+        self.Mdiag = M.diagonal().copy()
         self.Dinv_plain = 1.0 / self.Mdiag
-        self.DM_shifted = self.Dinv_plain[:, None] * self.M - np.eye(self.M.shape[0])
+        self.DM_shifted = self.Dinv_plain[:, None] * M - np.eye(n)
         tm = wg.game.theta_max
         self.tm = None if tm is None else float(tm)
         self.th2 = None if tm is None else float(tm) ** 2
+        self.bw, self.bs, self.DM = np.empty(n), np.empty(n), np.empty((n, n))
+        # writable view of the diagonal of DM
+        self.DMdiag = np.lib.stride_tricks.as_strided(
+            self.DM, shape=(n,), strides=((n + 1) * self.DM.itemsize,))
 
 
 class _Point:
@@ -288,7 +292,105 @@ class _Point:
             self.F = Fp + mu2 * phi
 
 
-class CGMRESSolver(AbstractNashSolver):
+def _identity(r: np.ndarray) -> np.ndarray:
+    return r
+
+
+class _Residual:
+    """F_bar of one update (right-hand side b) for the continuation driver."""
+
+    def __init__(self, gd: _GameData, b: np.ndarray, settings: CGMRESSettings) -> None:
+        self.gd, self.b, self.settings = gd, b, settings
+        self.mu2 = 2.0 * settings.barrier
+        self.n = b.shape[0]
+        self.theta_max = gd.tm
+
+    def point(self, U: np.ndarray) -> _Point:
+        return _Point(self.gd, U, self.b, self.mu2)
+
+    def system(self, P: _Point) -> LinearSystem:
+        """The shifted, scaled Jacobian-vector product at P, D^-1 r, shift and step h.
+
+        The product is D^-1 J v - shift v with shift = 1 when scaled (the
+        scaled Jacobian has a unit diagonal) and 0 otherwise; see
+        :func:`~hsc_verify.numerics.gmres.gmres`.
+        """
+        s, gd = self.settings, self.gd
+        U, mu2, M = P.U, self.mu2, gd.M
+        h = s.fd_step
+        bw, bs = gd.bw, gd.bs
+        shift = 1.0 if s.scaling else 0.0
+        if gd.th2 is None:
+            Dinv = gd.Dinv_plain if s.scaling else None
+            if s.jvp == "split":
+                A = gd.DM_shifted if s.scaling else M
+
+                def jvp(v: np.ndarray, out: np.ndarray) -> None:
+                    np.matmul(A, v, out=out)
+
+                return self._linear_system(jvp, Dinv, h, shift)
+        else:
+            th2 = gd.th2
+            h = min(h, 0.5 * (gd.tm - math.sqrt(float(P.U2.max()))))
+            if s.scaling:
+                curv = th2 + P.U2
+                curv /= P.den
+                curv /= P.den
+                curv *= mu2
+                curv += gd.Mdiag
+                Dinv = np.reciprocal(curv, out=curv)
+            else:
+                Dinv = None
+            if s.jvp == "split":
+                if Dinv is None:
+                    A, cD = M, mu2 / h
+                else:
+                    A = np.multiply(Dinv[:, None], M, out=gd.DM)
+                    gd.DMdiag -= shift
+                    cD = Dinv * (mu2 / h)
+                phiU = P.phi
+
+                def jvp(v: np.ndarray, out: np.ndarray) -> None:
+                    # D^-1 [M v + 2 mu (phi(U + h v) - phi(U)) / h] - shift v
+                    np.matmul(A, v, out=out)
+                    np.multiply(v, h, out=bw)
+                    np.add(bw, U, out=bw)
+                    np.multiply(bw, bw, out=bs)
+                    np.subtract(th2, bs, out=bs)
+                    np.divide(bw, bs, out=bs)
+                    np.subtract(bs, phiU, out=bs)
+                    np.multiply(bs, cD, out=bs)
+                    np.add(out, bs, out=out)
+
+                return self._linear_system(jvp, Dinv, h, shift)
+        # literal forward difference (F_bar(U + h v) - F_bar(U)) / h
+        F0, inv_h, b = P.F, 1.0 / h, self.b
+
+        def jvp_fd(v: np.ndarray, out: np.ndarray) -> None:
+            np.multiply(v, h, out=bw)
+            np.add(bw, U, out=bw)
+            out[:] = _Point(gd, bw, b, mu2).F
+            np.subtract(out, F0, out=out)
+            np.multiply(out, inv_h, out=out)
+            if Dinv is not None:
+                np.multiply(out, Dinv, out=out)
+                np.subtract(out, v, out=out)
+
+        return self._linear_system(jvp_fd, Dinv, h, shift)
+
+    @staticmethod
+    def _linear_system(jvp: Callable[[np.ndarray, np.ndarray], None], Dinv: np.ndarray | None,
+                       h: float, shift: float) -> LinearSystem:
+        if Dinv is None:
+            return LinearSystem(jvp, _identity, shift, {"fd_step": h})
+
+        def scale(r: np.ndarray) -> np.ndarray:
+            return r * Dinv
+
+        return LinearSystem(jvp, scale, shift, {"fd_step": h})
+
+
+class CGMRESSolver(AbstractQPSolver):
     """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
 
     ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
@@ -305,129 +407,34 @@ class CGMRESSolver(AbstractNashSolver):
     name = "cgmres"
     exact = False
     warm_start = True
+    settings_type = CGMRESSettings
 
     def __init__(self, settings: CGMRESSettings | None = None) -> None:
         self.settings = settings or CGMRESSettings()
-        s = self.settings
-        self._mu2 = 2.0 * s.barrier
         self._exact = ExactSolver()
         self._gd: _GameData | None = None
-        self._ws: GMRESWorkspace | None = None
-        self._ws_newton: GMRESWorkspace | None = None
-        self.update_index = 0
-        self._U: np.ndarray | None = None
-        self._F: np.ndarray | None = None
+        self.continuation: Continuation[_Point] = Continuation(self.settings)
 
-    @classmethod
-    def from_config(cls, cfg: Config) -> CGMRESSolver:
-        """The solver with the ``cgmres.*`` settings of ``cfg``."""
-        return cls(CGMRESSettings.from_config(cfg))
+    @property
+    def update_index(self) -> int:
+        """Updates since the last reset."""
+        return self.continuation.update_index
 
-    # -------------------------------------------------------------- state
     def reset(self) -> None:
         """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
-        self.update_index = 0
-        self._U = None
-        self._F = None
+        self.continuation.reset()
         self._exact.reset()
 
     def _game(self, wg: WeightedGame) -> _GameData:
         gd = self._gd
         if gd is None or gd.wg is not wg:
             gd = self._gd = _GameData(wg)
-            n = gd.M.shape[0]
-            s = self.settings
-            if self._ws is None or self._ws.n != n:
-                self._ws = GMRESWorkspace(n, s.k_max)
-                self._ws_newton = GMRESWorkspace(n, s.newton_k_max)
-                self._bw, self._bs, self._DM = np.empty(n), np.empty(n), np.empty((n, n))
-                # writable view of the diagonal of _DM
-                self._DMdiag = np.lib.stride_tricks.as_strided(
-                    self._DM, shape=(n,), strides=((n + 1) * self._DM.itemsize,))
         return gd
 
     def residual(self, wg: WeightedGame, U: np.ndarray, d: UpdateData) -> np.ndarray:
         """F_bar(U; d), the barrier-augmented residual (F itself without bounds)."""
-        return _Point(_GameData(wg), np.asarray(U, float), wg.rhs(d), self._mu2).F
+        return _Residual(_GameData(wg), wg.rhs(d), self.settings).point(np.asarray(U, float)).F
 
-    # ------------------------------------------------------- linear system
-    def _system(self, gd: _GameData, P: _Point, b: np.ndarray
-                ) -> tuple[Callable[[np.ndarray, np.ndarray], None], np.ndarray | None, float,
-                           float]:
-        """The shifted, scaled Jacobian-vector product at P, D^-1 (or None), step h, shift.
-
-        The product is D^-1 J v - shift v with shift = 1 when scaled (the
-        scaled Jacobian has a unit diagonal) and 0 otherwise; see
-        :func:`~hsc_verify.numerics.gmres.gmres`.
-        """
-        s = self.settings
-        U, mu2, M = P.U, self._mu2, gd.M
-        h = s.fd_step
-        bw, bs = self._bw, self._bs
-        shift = 1.0 if s.scaling else 0.0
-        if gd.th2 is None:
-            Dinv = gd.Dinv_plain if s.scaling else None
-            if s.jvp == "split":
-                A = gd.DM_shifted if s.scaling else M
-
-                def jvp(v: np.ndarray, out: np.ndarray) -> None:
-                    np.matmul(A, v, out=out)
-
-                return jvp, Dinv, h, shift
-        else:
-            th2, tm = gd.th2, gd.tm
-            h = min(h, 0.5 * (tm - math.sqrt(float(P.U2.max()))))
-            if s.scaling:
-                curv = th2 + P.U2
-                curv /= P.den
-                curv /= P.den
-                curv *= mu2
-                curv += gd.Mdiag
-                Dinv = np.reciprocal(curv, out=curv)
-            else:
-                Dinv = None
-            if s.jvp == "split":
-                if Dinv is None:
-                    A, cD = M, mu2 / h
-                else:
-                    A = np.multiply(Dinv[:, None], M, out=self._DM)
-                    self._DMdiag -= shift
-                    cD = Dinv * (mu2 / h)
-                phiU = P.phi
-
-                def jvp(v: np.ndarray, out: np.ndarray) -> None:
-                    # D^-1 [M v + 2 mu (phi(U + h v) - phi(U)) / h] - shift v
-                    np.matmul(A, v, out=out)
-                    np.multiply(v, h, out=bw)
-                    np.add(bw, U, out=bw)
-                    np.multiply(bw, bw, out=bs)
-                    np.subtract(th2, bs, out=bs)
-                    np.divide(bw, bs, out=bs)
-                    np.subtract(bs, phiU, out=bs)
-                    np.multiply(bs, cD, out=bs)
-                    np.add(out, bs, out=out)
-
-                return jvp, Dinv, h, shift
-        # literal forward difference (F_bar(U + h v) - F_bar(U)) / h
-        F0, inv_h = P.F, 1.0 / h
-
-        def jvp_fd(v: np.ndarray, out: np.ndarray) -> None:
-            np.multiply(v, h, out=bw)
-            np.add(bw, U, out=bw)
-            out[:] = _Point(gd, bw, b, mu2).F
-            np.subtract(out, F0, out=out)
-            np.multiply(out, inv_h, out=out)
-            if Dinv is not None:
-                np.multiply(out, Dinv, out=out)
-                np.subtract(out, v, out=out)
-
-        return jvp_fd, Dinv, h, shift
-
-    def _cut(self, gd: _GameData, U_prev: np.ndarray, U_raw: np.ndarray) -> tuple[np.ndarray, int]:
-        """Fraction-to-the-boundary cut (module docstring); returns U and the cut count."""
-        return fraction_to_boundary(U_prev, U_raw, gd.tm, self.settings.boundary_fraction)
-
-    # ------------------------------------------------------------- solve
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
         """One update for the potential QP's right-hand side b (the data enter only there).
 
@@ -439,79 +446,18 @@ class CGMRESSolver(AbstractNashSolver):
         """
         t0 = time.perf_counter()
         b = np.asarray(b, dtype=float)
-        k = self.update_index
-        self.update_index = k + 1
-        gd = self._game(wg)
-        try:
-            if self._U is None:
-                P, rec = self._newton(gd, b)
-            else:
-                P, rec = self._continue(gd, b)
-            rn = self._check(P, k)
-        except SolverError as err:
-            if not self.settings.fallback:
-                raise
-            return self._fall_back(wg, b, t0, k, err)
-        self._U, self._F = P.U, P.F
+        step = self.continuation.update(self.name, _Residual(self._game(wg), b, self.settings))
+        P = step.point
+        if P is None:  # the exact solution answers; the next update re-initialises
+            r = self._exact.solve_rhs(wg, b)
+            stats = CGMRESStats(update=step.update, newton=False,
+                                fallback_reason=str(step.failure), exact=r.stats)
+            status = Status.FALLBACK if r.status is Status.SOLVED else r.status
+            res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
+            return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, stats)
+        rn = step.residual
         plain = rn if P.F is P.Fp else math.sqrt(float(P.Fp @ P.Fp))
-        stats = CGMRESStats(update=k, residual_barrier=rn, residual_plain=plain, **rec)
+        stats = CGMRESStats(update=step.update, residual_barrier=rn, residual_plain=plain,
+                            **step.record)
         return NashResult(P.U.copy(), Status.SOLVED, stats.gmres_iterations,
                           time.perf_counter() - t0, rn, stats)
-
-    def _check(self, P: _Point, k: int) -> float:
-        return guard_residual(self.name, k, P.U, P.F, self.settings.residual_bound)
-
-    def _fall_back(self, wg: WeightedGame, b: np.ndarray, t0: float, k: int,
-                   err: SolverError) -> NashResult:
-        r = self._exact.solve_rhs(wg, b)
-        self._U = self._F = None  # the next update re-initialises by Newton-GMRES
-        stats = CGMRESStats(update=k, newton=False, fallback_reason=str(err), exact=r.stats)
-        status = Status.FALLBACK if r.status is Status.SOLVED else r.status
-        res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
-        return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, stats)
-
-    def _continue(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
-        s = self.settings
-        U_prev, F_prev = self._U, self._F
-        assert U_prev is not None and F_prev is not None
-        P0 = _Point(gd, U_prev, b, self._mu2)
-        if s.zeta_dt == 1.0:
-            rhs = -P0.F
-        else:
-            rhs = (1.0 - s.zeta_dt) * F_prev
-            rhs -= P0.F
-        jvp, Dinv, h, shift = self._system(gd, P0, b)
-        if Dinv is not None:
-            rhs *= Dinv
-        dU, gres, it = gmres(jvp, rhs, s.k_max, self._ws, s.gmres_rtol, shift)
-        U, ncut = self._cut(gd, U_prev, U_prev + dU)
-        P = _Point(gd, U, b, self._mu2)
-        rec = {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut, "fd_step": h,
-               "newton": False}
-        return P, rec
-
-    def _newton(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
-        s = self.settings
-        mu2 = self._mu2
-        P = _Point(gd, np.zeros(b.shape[0]), b, mu2)
-        fn = math.sqrt(float(P.F @ P.F))
-        tol = s.newton_tol * max(1.0, math.sqrt(float(b @ b)))
-        it_total = n_newton = 0
-        while n_newton < s.newton_iters and math.isfinite(fn) and fn > tol:
-            n_newton += 1
-            jvp, Dinv, _, shift = self._system(gd, P, b)
-            r0 = -P.F if Dinv is None else -P.F * Dinv
-            dU, _, gi = gmres(jvp, r0, s.newton_k_max, self._ws_newton, s.gmres_rtol, shift)
-            it_total += gi
-            dU = dU.copy()
-            alpha = 1.0
-            for _ in range(40):  # fraction-to-the-boundary cut, then halving
-                U, _ = self._cut(gd, P.U, P.U + alpha * dU)
-                Pt = _Point(gd, U, b, mu2)
-                ft = math.sqrt(float(Pt.F @ Pt.F))
-                if not math.isfinite(ft) or ft <= (1.0 - 1e-4 * alpha) * fn:
-                    break
-                alpha *= 0.5
-            P, fn = Pt, ft
-        rec = {"gmres_iterations": it_total, "newton": True, "newton_iterations": n_newton}
-        return P, rec

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..game.potential import WeightedGame
 from ..numerics.clarabel_ import solve_box_qp, solved
-from .base import AbstractNashSolver
+from .base import AbstractQPSolver
 from .status import NashResult, SolverStats, Status
 
 __all__ = ["ClarabelSolver", "ClarabelStats", "solve_box_qp_clarabel"]
@@ -34,7 +34,7 @@ class ClarabelStats(SolverStats):
     clarabel_solve_time: float
 
 
-class ClarabelSolver(AbstractNashSolver):
+class ClarabelSolver(AbstractQPSolver):
     """Fresh Clarabel solve of the potential QP at every update.
 
     Parameters

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..game.potential import WeightedGame
 from ..numerics.daqp_ import NONFINITE_DATA, NONFINITE_SOLUTION, PRIMAL_TOL, BoxQPDAQP, solved
-from .base import AbstractNashSolver
+from .base import AbstractQPSolver
 from .status import NashResult, SolverStats, Status
 
 __all__ = ["DAQPSolver", "DAQPStats"]
@@ -49,7 +49,7 @@ class DAQPStats(SolverStats):
     daqp_solve_time: float
 
 
-class DAQPSolver(AbstractNashSolver):
+class DAQPSolver(AbstractQPSolver):
     """DAQP solve of the potential QP, warm-started from the last update's working set.
 
     Parameters

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.boxqp import QPStatus
-from .base import AbstractNashSolver
+from .base import AbstractQPSolver
 from .status import NashResult, SolverStats, Status
 
 __all__ = ["ExactSolver", "ExactStats", "StackedSolver"]
@@ -41,7 +41,7 @@ _WARM_HIT = ExactStats(QPStatus.SOLVED.value, True)
 _SOLVED = ExactStats(QPStatus.SOLVED.value, False)
 
 
-class ExactSolver(AbstractNashSolver):
+class ExactSolver(AbstractQPSolver):
     """Active-set solve of the potential QP, warm-started from the last update's working set."""
 
     name = "exact"
@@ -78,7 +78,7 @@ class ExactSolver(AbstractNashSolver):
         return NashResult(r.x, Status.SOLVED, r.iterations, el, stats=_SOLVED)
 
 
-class StackedSolver(AbstractNashSolver):
+class StackedSolver(AbstractQPSolver):
     """The unbounded game: one linear solve of the stacked stationarity system."""
 
     name = "stacked"

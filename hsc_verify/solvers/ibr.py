@@ -40,8 +40,8 @@ import numpy as np
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.clarabel_ import BoxQPClarabel
-from .base import AbstractNashSolver
-from .status import NashResult, SolverStats, Status
+from .base import AbstractQPSolver
+from .status import ACCEPT_ITERATION_LIMIT, NashResult, SolverStats, Status
 
 __all__ = ["IBRSettings", "IBRSolver", "IBRStats", "IBRStudy", "ibr_study"]
 
@@ -147,7 +147,7 @@ def _contraction(steps: list[float]) -> tuple[float, float]:
     return r[-1], float(np.median(r))
 
 
-class IBRSolver(AbstractNashSolver):
+class IBRSolver(AbstractQPSolver):
     """Iterated best response, warm-started from the previous update (module docstring).
 
     Parameters
@@ -159,16 +159,13 @@ class IBRSolver(AbstractNashSolver):
     name = "ibr"
     exact = False
     warm_start = True
+    accept = ACCEPT_ITERATION_LIMIT  # the paper's fixed sweeps end at MAX_ITER by design
+    settings_type = IBRSettings
 
     def __init__(self, settings: IBRSettings | None = None) -> None:
         self.settings = settings or IBRSettings()
         self._sweepers: dict[int, _Sweeper] = {}
         self._U: np.ndarray | None = None
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> IBRSolver:
-        """The solver with the ``ibr.*`` settings of ``cfg``."""
-        return cls(IBRSettings.from_config(cfg))
 
     def reset(self) -> None:
         """Forget the warm start (the next update starts from U = 0)."""

@@ -59,7 +59,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -67,11 +66,10 @@ import scipy.linalg
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
-from ..numerics.gmres import GMRESWorkspace, gmres
-from .continuation import fraction_to_boundary, guard_residual
-from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
+from .base import AbstractNonlinearNashSolver
+from .continuation import Continuation, LinearSystem, Step
 from .nl_newton import NLNewtonSolver
-from .status import NashResult, SolverError, Status
+from .status import NashResult, NLSolverStats, Status
 
 __all__ = ["NLCGMRESSettings", "NLCGMRESSolver", "NLCGMRESStats"]
 
@@ -172,69 +170,53 @@ class NLCGMRESStats(NLSolverStats):
     fallback_reason: str | None = None
 
 
-class NLCGMRESSolver(AbstractNonlinearNashSolver):
-    """C/GMRES with exact CasADi Jacobian-vector products and a log barrier (module docstring).
+class _Point:
+    """The residual at one U: F = F_bar(U) and the plain F(U) as ``Fp``."""
 
-    Parameters
-    ----------
-    settings
-        The numerics (default :class:`NLCGMRESSettings`).
-    """
+    __slots__ = ("F", "Fp", "U")
 
-    name = "cgmres"
-    exact = False
-    warm_start = True
+    def __init__(self, U: np.ndarray, F: np.ndarray, Fp: np.ndarray) -> None:
+        self.U, self.F, self.Fp = U, F, Fp
 
-    def __init__(self, settings: NLCGMRESSettings | None = None) -> None:
-        self.settings = settings or NLCGMRESSettings()
-        self._mu2 = 2.0 * self.settings.barrier
-        self._newton = NLNewtonSolver()
-        self._ws: GMRESWorkspace | None = None
-        self._ws_newton: GMRESWorkspace | None = None
-        self.update_index = 0
-        self._U: np.ndarray | None = None
-        self._F: np.ndarray | None = None
 
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLCGMRESSolver:
-        """The solver with the ``cgmres.*`` keys and ``nlgame.barrier`` of ``cfg``."""
-        return cls(NLCGMRESSettings.from_config(cfg))
+def _identity(r: np.ndarray) -> np.ndarray:
+    return r
 
-    def reset(self) -> None:
-        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
-        self.update_index = 0
-        self._U = self._F = None
-        self._newton.reset()
 
-    # ------------------------------------------------------------ pieces
-    def _barrier(self, wg: NonlinearWeightedGame, U: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+class _Residual:
+    """F_bar of one update (the game's CasADi functions at the update's data) for the driver."""
+
+    def __init__(self, wg: NonlinearWeightedGame, args: tuple,
+                 settings: NLCGMRESSettings) -> None:
+        self.wg, self.args, self.settings = wg, args, settings
+        self.mu2 = 2.0 * settings.barrier
+        self.n = 2 * wg.n_control
+        self.theta_max = wg.theta_max
+
+    def barrier(self, U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(2 mu phi(U), 2 mu phi'(U)): the barrier's gradient and curvature (zeros unbounded)."""
-        tm = wg.theta_max
+        tm = self.theta_max
         if tm is None:
             z = np.zeros_like(U)
             return z, z
         den = tm * tm - U * U
-        return self._mu2 * U / den, self._mu2 * (tm * tm + U * U) / (den * den)
+        return self.mu2 * U / den, self.mu2 * (tm * tm + U * U) / (den * den)
 
-    def _F_bar(self, wg: NonlinearWeightedGame, U: np.ndarray, args: tuple
-               ) -> tuple[np.ndarray, np.ndarray]:
-        """(F_bar(U), F(U))."""
-        F = np.asarray(wg.game.F_fn(U, *args)).ravel()
-        return F + self._barrier(wg, U)[0], F
+    def point(self, U: np.ndarray) -> _Point:
+        F = np.asarray(self.wg.game.F_fn(U, *self.args)).ravel()
+        return _Point(U, F + self.barrier(U)[0], F)
 
-    def _system(self, wg: NonlinearWeightedGame, U: np.ndarray, args: tuple
-                ) -> tuple[Callable[[np.ndarray, np.ndarray], None],
-                           Callable[[np.ndarray], np.ndarray], float]:
-        """At U: the product v -> P^-1 J_bar v - shift v, the map r -> P^-1 r and the shift."""
+    def system(self, p: _Point) -> LinearSystem:
+        """At p: the product v -> P^-1 J_bar v - shift v, the map r -> P^-1 r and the shift."""
+        wg, args, U = self.wg, self.args, p.U
         jvp_fn = wg.game.jvp_fn
-        curv = self._barrier(wg, U)[1]
+        curv = self.barrier(U)[1]
         kind = self.settings.preconditioner
         if kind == "none":
             def matvec_plain(v: np.ndarray, out: np.ndarray) -> None:
                 out[:] = np.asarray(jvp_fn(U, *args, v)).ravel() + curv * v
 
-            return matvec_plain, lambda r: r, 0.0
+            return LinearSystem(matvec_plain, _identity, 0.0, {})
         if kind == "jacobi":
             Dinv = 1.0 / (wg.Mdiag + curv)
 
@@ -250,22 +232,38 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
             Jv = np.asarray(jvp_fn(U, *args, v)).ravel()
             out[:] = apply(Jv + curv * v) - v
 
-        return matvec, apply, 1.0
+        return LinearSystem(matvec, apply, 1.0, {})
 
-    def _cut(self, wg: NonlinearWeightedGame, U_prev: np.ndarray, U_raw: np.ndarray
-             ) -> tuple[np.ndarray, int]:
-        """Fraction-to-the-boundary cut of U_raw from U_prev; returns U and the cut count."""
-        return fraction_to_boundary(U_prev, U_raw, wg.theta_max, self.settings.boundary_fraction)
 
-    def _workspace(self, n: int) -> tuple[GMRESWorkspace, GMRESWorkspace]:
-        s = self.settings
-        if self._ws is None or self._ws.n != n:
-            self._ws = GMRESWorkspace(n, s.k_max)
-            self._ws_newton = GMRESWorkspace(n, s.newton_k_max)
-        assert self._ws_newton is not None
-        return self._ws, self._ws_newton
+class NLCGMRESSolver(AbstractNonlinearNashSolver):
+    """C/GMRES with exact CasADi Jacobian-vector products and a log barrier (module docstring).
 
-    # ------------------------------------------------------------- solve
+    Parameters
+    ----------
+    settings
+        The numerics (default :class:`NLCGMRESSettings`).
+    """
+
+    name = "cgmres"
+    exact = False
+    warm_start = True
+    settings_type = NLCGMRESSettings
+
+    def __init__(self, settings: NLCGMRESSettings | None = None) -> None:
+        self.settings = settings or NLCGMRESSettings()
+        self._newton = NLNewtonSolver()
+        self.continuation: Continuation[_Point] = Continuation(self.settings)
+
+    @property
+    def update_index(self) -> int:
+        """Updates since the last reset."""
+        return self.continuation.update_index
+
+    def reset(self) -> None:
+        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
+        self.continuation.reset()
+        self._newton.reset()
+
     def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
         """One update.
 
@@ -276,83 +274,29 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
             ``residual_bound``) unless ``fallback`` is set.
         """
         t0 = time.perf_counter()
-        k = self.update_index
-        self.update_index = k + 1
-        args = wg.args(d)
-        try:
-            if self._U is None:
-                U, Fb, F, rec = self._initial(wg, args)
-            else:
-                U, Fb, F, rec = self._continue(wg, args)
-            rn = self._check(U, Fb, k)
-        except SolverError as err:
-            if not self.settings.fallback:
-                raise
-            return self._fall_back(wg, d, t0, k, err)
-        self._U, self._F = U, Fb
-        nat = float(np.max(np.abs(U - wg.project(U - F))))
-        stats = NLCGMRESStats(natural_residual=nat, update=k, residual_barrier=rn, **rec)
-        return NashResult(U.copy(), Status.SOLVED, stats.gmres_iterations,
-                          time.perf_counter() - t0, rn, stats)
+        res = _Residual(wg, wg.args(d), self.settings)
+        step = self.continuation.update(self.name, res)
+        p = step.point
+        if p is None:
+            return self._fall_back(wg, d, t0, step)
+        nat = float(np.max(np.abs(p.U - wg.project(p.U - p.Fp))))
+        stats = NLCGMRESStats(natural_residual=nat, update=step.update,
+                              residual_barrier=step.residual, **step.record)
+        return NashResult(p.U.copy(), Status.SOLVED, stats.gmres_iterations,
+                          time.perf_counter() - t0, step.residual, stats)
 
-    def _check(self, U: np.ndarray, Fb: np.ndarray, k: int) -> float:
-        return guard_residual(self.name, k, U, Fb, self.settings.residual_bound)
-
-    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, t0: float, k: int,
-                   err: SolverError) -> NashResult:
-        self._newton.warm(self._U)
+    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, t0: float,
+                   step: Step[_Point]) -> NashResult:
+        """Newton answers from the previous moves; the continuation resumes from its answer."""
+        self._newton.warm(step.U_prev)
         r = self._newton.solve(wg, d)
         status = Status.FALLBACK if r.status is Status.SOLVED else r.status
-        self._U = self._F = None  # without an answer the next update re-initialises
-        if status is Status.FALLBACK:  # resume the continuation from Newton's answer
+        if status is Status.FALLBACK:  # moved inside the box: the barrier is infinite on it
             tm = wg.theta_max
             inner = tm * self.settings.boundary_fraction if tm is not None else None
             U = r.U if inner is None else np.clip(r.U, -inner, inner)
-            self._U, self._F = U, self._F_bar(wg, U, wg.args(d))[0]
-        stats = NLCGMRESStats(natural_residual=r.residual_norm, update=k,
-                              fallback_reason=str(err))
+            self.continuation.resume(U, _Residual(wg, wg.args(d), self.settings).point(U).F)
+        stats = NLCGMRESStats(natural_residual=r.residual_norm, update=step.update,
+                              fallback_reason=str(step.failure))
         return NashResult(r.U, status, r.iterations, time.perf_counter() - t0,
                           r.residual_norm, stats)
-
-    def _continue(self, wg: NonlinearWeightedGame, args: tuple
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-        s = self.settings
-        U_prev, F_prev = self._U, self._F
-        assert U_prev is not None and F_prev is not None
-        Fb0, _ = self._F_bar(wg, U_prev, args)
-        rhs = -Fb0 if s.zeta_dt == 1.0 else (1.0 - s.zeta_dt) * F_prev - Fb0
-        matvec, precond, shift = self._system(wg, U_prev, args)
-        rhs = precond(rhs)
-        ws, _ = self._workspace(U_prev.size)
-        dU, gres, it = gmres(matvec, rhs, s.k_max, ws, s.gmres_rtol, shift)
-        U, ncut = self._cut(wg, U_prev, U_prev + dU)
-        Fb, F = self._F_bar(wg, U, args)
-        return U, Fb, F, {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut}
-
-    def _initial(self, wg: NonlinearWeightedGame, args: tuple
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
-        s = self.settings
-        U = np.zeros(2 * wg.n_control)
-        Fb, F = self._F_bar(wg, U, args)
-        fn = math.sqrt(float(Fb @ Fb))
-        tol = s.newton_tol * max(1.0, fn)
-        _, ws = self._workspace(U.size)
-        it_total = n_newton = 0
-        while n_newton < s.newton_iters and math.isfinite(fn) and fn > tol:
-            n_newton += 1
-            matvec, precond, shift = self._system(wg, U, args)
-            r0 = precond(-Fb)
-            dU, _, gi = gmres(matvec, r0, s.newton_k_max, ws, s.gmres_rtol, shift)
-            it_total += gi
-            dU = dU.copy()
-            alpha = 1.0
-            for _ in range(40):  # fraction-to-the-boundary cut, then halving
-                Ut, _ = self._cut(wg, U, U + alpha * dU)
-                Fbt, Ft = self._F_bar(wg, Ut, args)
-                ft = math.sqrt(float(Fbt @ Fbt))
-                if not math.isfinite(ft) or ft <= (1.0 - 1e-4 * alpha) * fn:
-                    break
-                alpha *= 0.5
-            U, Fb, F, fn = Ut, Fbt, Ft, ft
-        return U, Fb, F, {"gmres_iterations": it_total, "newton": True,
-                          "newton_iterations": n_newton}

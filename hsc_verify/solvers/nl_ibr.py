@@ -33,8 +33,8 @@ import numpy as np
 
 from ..config import SCHEMA, Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
-from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
-from .status import NashResult, Status
+from .base import AbstractNonlinearNashSolver
+from .status import NashResult, NLSolverStats, Status
 
 __all__ = ["NLIBRSettings", "NLIBRSolver", "NLIBRStats"]
 
@@ -112,14 +112,11 @@ class NLIBRSolver(AbstractNonlinearNashSolver):
     name = "ibr"
     exact = True
     warm_start = True
+    settings_type = NLIBRSettings
 
     def __init__(self, settings: NLIBRSettings | None = None) -> None:
         self.settings = settings or NLIBRSettings()
         self._U: np.ndarray | None = None
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLIBRSolver:
-        return cls(NLIBRSettings.from_config(cfg))
 
     def reset(self) -> None:
         """Forget the warm start: the next update starts from U = 0."""

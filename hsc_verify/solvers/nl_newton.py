@@ -45,8 +45,8 @@ import numpy as np
 
 from ..config import SCHEMA, Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
-from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
-from .status import NashResult, Status
+from .base import AbstractNonlinearNashSolver
+from .status import NashResult, NLSolverStats, Status
 
 __all__ = ["NLNewtonSettings", "NLNewtonSolver", "NLNewtonStats"]
 
@@ -119,14 +119,11 @@ class NLNewtonSolver(AbstractNonlinearNashSolver):
     name = "newton"
     exact = True
     warm_start = True
+    settings_type = NLNewtonSettings
 
     def __init__(self, settings: NLNewtonSettings | None = None) -> None:
         self.settings = settings or NLNewtonSettings()
         self._U: np.ndarray | None = None
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLNewtonSolver:
-        return cls(NLNewtonSettings.from_config(cfg))
 
     def reset(self) -> None:
         """Forget the warm start: the next update starts from U = 0."""

@@ -3,7 +3,8 @@
 A :class:`NashResult` carries the candidate moves, a :class:`Status` whose
 value is the message, and the solver's own record of the update as a frozen
 :class:`SolverStats` subclass (one per solver, layout §4.5, in the manner of
-lineax's ``Solution(value, result, stats)``).
+lineax's ``Solution(value, result, stats)``); those of the nonlinear game's
+solvers derive from :class:`NLSolverStats`.
 """
 
 from __future__ import annotations
@@ -11,11 +12,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 from enum import Enum
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["ACCEPT_DEFAULT", "ACCEPT_ITERATION_LIMIT", "NashResult", "SolverError", "SolverStats",
-           "Status"]
+if TYPE_CHECKING:
+    from ..game.nl_game import NLCertificate
+
+__all__ = ["ACCEPT_DEFAULT", "ACCEPT_ITERATION_LIMIT", "NLSolverStats", "NashResult",
+           "SolverError", "SolverStats", "Status"]
 
 
 class Status(Enum):
@@ -73,6 +78,25 @@ class SolverStats:
                 continue
             parts.append(f"{f.name}={v:.3g}" if isinstance(v, float) else f"{f.name}={v}")
         return ", ".join(parts)
+
+
+@dataclass(frozen=True)
+class NLSolverStats(SolverStats):
+    """Base of the statistics of one update of the nonlinear game (nonlinear_game.md).
+
+    Attributes
+    ----------
+    natural_residual
+        |U - proj(U - F(U))|_inf after the update, rad (NaN if not computed).
+    certificate
+        The candidate's certificate when the solve was asked to certify, else None.
+    certify_time
+        Wall time of the certificate (two IPOPT best responses), s; not in ``solve_time``.
+    """
+
+    natural_residual: float = math.nan
+    certificate: NLCertificate | None = None
+    certify_time: float = 0.0
 
 
 @dataclass

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hsc_verify import api
 from hsc_verify import cli as cli_module
-from hsc_verify import solvers
-from hsc_verify.solvers.base import AbstractNashSolver
+from hsc_verify.solvers.base import AbstractQPSolver
 from hsc_verify.solvers.status import NashResult, Status
 from tests import reference
 from tests.processes import spawned
@@ -134,7 +134,7 @@ def test_simulate_human_readable_output(capsys: pytest.CaptureFixture[str]) -> N
         json.loads(out)
 
 
-class _FailAt3(AbstractNashSolver):
+class _FailAt3(AbstractQPSolver):
     name = "fake"
     exact = True
     warm_start = True
@@ -155,8 +155,8 @@ class _FailAt3(AbstractNashSolver):
 def test_solver_failure_is_one_line_and_exit_3(monkeypatch: pytest.MonkeyPatch,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     """interface: a solver failure is one line on stderr and exit status 3."""
-    # _simulate builds its solver with hsc_verify.solvers.make_solver
-    monkeypatch.setattr(solvers, "make_solver", lambda name, cfg: _FailAt3())
+    # _simulate builds its solver with hsc_verify.api's make_solver
+    monkeypatch.setattr(api, "make_solver", lambda name, cfg: _FailAt3())
     status, out, err = _main(["simulate", "--mode", "neutral", "--json"], capsys)
     assert status == 3
     assert out == ""

@@ -198,7 +198,7 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
     from ...plant.nonlinear import tyre_states
     from ...sim import Setup, run
     from ...solvers import make_solver
-    from ...solvers.nl_base import RecordingSolver
+    from ...solvers.recording import RecordingSolver
 
     t0 = time.perf_counter()
     values = np.full((len(st.predictions), len(_NAMES)), np.nan)

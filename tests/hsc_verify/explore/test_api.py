@@ -19,11 +19,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from hsc_verify.api import SIMULATE_SOLVERS
 from hsc_verify.config import load_config
 from hsc_verify.maps.conventions import CLASSES
 from hsc_verify.maps.dataset import MAP_VARIABLES
 from hsc_verify.maps.sweep import compute_map
+from hsc_verify.solvers.registry import solver_names
 
 from .conftest import POINTS, Running, get, point_query
 
@@ -171,7 +171,7 @@ def test_page_static_files_and_info(explorer: Running) -> None:
                 else needle.encode() in body
     status, info = get(explorer.url + "api/info")
     assert status == 200
-    assert info["solvers"] == list(SIMULATE_SOLVERS) and info["solvers"][:3] == [
+    assert info["solvers"] == list(solver_names()) and info["solvers"][:3] == [
         "exact", "ibr", "cgmres"]
     assert info["plants"] == ["linear", "nonlinear"]
     names = [p["name"] for p in info["policies"]]

@@ -10,7 +10,7 @@ import pytest
 
 from hsc_verify import cli
 from hsc_verify.adapt.policies import POLICY_NAMES
-from hsc_verify.api import PLANTS, SIMULATE_SOLVERS
+from hsc_verify.api import PLANTS
 from hsc_verify.config import MAX_GRID
 from hsc_verify.explore.queries import (
     MapQuery,
@@ -19,6 +19,7 @@ from hsc_verify.explore.queries import (
     parse_map,
     parse_simulate,
 )
+from hsc_verify.solvers.registry import solver_names
 
 
 def _choices(command: str, option: str) -> tuple[str, ...]:
@@ -28,7 +29,7 @@ def _choices(command: str, option: str) -> tuple[str, ...]:
 
 
 def test_names_are_those_of_the_command_line() -> None:
-    assert SIMULATE_SOLVERS == _choices("simulate", "--solver")
+    assert solver_names() == _choices("simulate", "--solver")
     assert PLANTS == _choices("simulate", "--plant")
     assert POLICY_NAMES == _choices("simulate", "--policy")
 

@@ -31,7 +31,7 @@ from hsc_verify.maps import MAP_VARIABLES, MIRRORED_SIGN, compute_map, weight_gr
 from hsc_verify.params import MODES
 from hsc_verify.scenario.obstacle import preferred_path
 from hsc_verify.sim import Setup, run
-from hsc_verify.solvers.base import AbstractNashSolver
+from hsc_verify.solvers.base import AbstractQPSolver
 from hsc_verify.solvers.exact import ExactSolver
 from hsc_verify.solvers.status import NashResult, SolverError, Status
 from hsc_verify.testing import (
@@ -208,7 +208,7 @@ def test_dask_local_cluster_gives_the_sequential_map() -> None:
         np.testing.assert_array_equal(by_address[name].values, ref[name].values, err_msg=name)
 
 
-class _NaNAtUpdate2(AbstractNashSolver):
+class _NaNAtUpdate2(AbstractQPSolver):
     """A solver that returns NaN moves at its third update (after a reset)."""
 
     name = "fake"

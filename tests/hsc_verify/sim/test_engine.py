@@ -27,7 +27,7 @@ from hsc_verify.sim.observer import DecisionContext
 from hsc_verify.solvers import (
     ACCEPT_DEFAULT,
     ACCEPT_ITERATION_LIMIT,
-    AbstractNashSolver,
+    AbstractQPSolver,
     ExactSolver,
     IBRSolver,
     make_solver,
@@ -247,7 +247,7 @@ class InjectedStats(SolverStats):
     why: str = "injected"
 
 
-class FakeSolver(AbstractNashSolver):
+class FakeSolver(AbstractQPSolver):
     """Returns the exact solution, except at update ``fail_at`` where it returns ``bad``."""
 
     name = "fake"

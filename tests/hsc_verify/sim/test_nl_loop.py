@@ -89,12 +89,12 @@ def test_perception_and_delay_work_with_nonlinear_prediction() -> None:
 
 def test_the_loop_refuses_what_it_does_not_model() -> None:
     s = nl_setup("neutral", *SHORT)
-    with pytest.raises(TypeError, match="AbstractNonlinearNashSolver"):
+    with pytest.raises(TypeError, match="solves the linear game; with mpc"):
         SteppedRun(s, ExactSolver())
     with pytest.raises(ConfigError, match="observer"):
         SteppedRun(s, NLCGMRESSolver(), observer=object())  # type: ignore[arg-type]
-    with pytest.raises(TypeError, match="AbstractNashSolver"):
-        SteppedRun(Setup.build(load_config(), "neutral"), NLCGMRESSolver())  # type: ignore
+    with pytest.raises(TypeError, match=r"AbstractNashSolver of prediction linear \(exact, "):
+        SteppedRun(Setup.build(load_config(), "neutral"), NLCGMRESSolver())
     assert isinstance(SteppedRun(s).solver, type(make_solver("newton", s.cfg)))  # default
 
 

@@ -103,11 +103,11 @@ def test_residual_decays_at_rate_one_minus_zeta_dt_on_moving_data(x, X0, w_H, w_
     solver = CGMRESSolver(_exact_gmres_settings(zeta_dt=zdt, newton_iters=1, newton_k_max=1))
     d = _data(setup, x, X0)
     solver.solve(wg, d)
-    F_prev = wg.residual(solver._U, d)
+    F_prev = wg.residual(solver.continuation.U, d)
     assert np.linalg.norm(F_prev) > 1e-3
     for k in range(1, 6):
         d = _data(setup, x * (1 - 0.1 * k), X0 + 0.4 * k)  # state and position move
-        F_moved = wg.residual(solver._U, d)
+        F_moved = wg.residual(solver.continuation.U, d)
         res = solver.solve(wg, d)
         F = wg.residual(res.U, d)
         scale = np.linalg.norm((1 - zdt) * F_prev - F_moved)
@@ -144,7 +144,7 @@ def test_barrier_residual_decays_at_rate_on_the_bounded_game(h):
     norms = [solver.solve(wg, d).residual_norm for _ in range(25)]
     ratios = np.array(norms[1:]) / np.array(norms[:-1])
     assert norms[0] > 1e-6
-    delta = float(np.min(setup.mpc.theta_max - np.abs(solver._U)))
+    delta = float(np.min(setup.mpc.theta_max - np.abs(solver.continuation.U)))
     np.testing.assert_allclose(ratios[-8:], 1 - zdt, rtol=0,
                                atol=zdt * 1.5 * h / delta + CGMRES_RATE_RTOL)
 

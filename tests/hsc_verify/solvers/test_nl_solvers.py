@@ -1,4 +1,4 @@
-"""Tests of the nonlinear-game solvers (solvers/nl_base.py, nl_ibr.py, nl_newton.py, nl_cgmres.py).
+"""Tests of the nonlinear-game solvers (solvers/nl_ibr.py, nl_newton.py, nl_cgmres.py).
 
 Oracles: each other (IBR with IPOPT best responses to convergence, the
 reference, against semismooth Newton and C/GMRES on the same updates), the
@@ -15,17 +15,17 @@ from hsc_verify.config import ConfigError, load_config
 from hsc_verify.solvers import (
     ACCEPT_DEFAULT,
     ACCEPT_ITERATION_LIMIT,
-    NL_SOLVERS,
+    SOLVERS,
     AbstractNonlinearNashSolver,
     NLCGMRESSolver,
     NLIBRSolver,
     NLNewtonSolver,
+    RecordingSolver,
     SolverError,
     Status,
     make_solver,
     paper_accept,
 )
-from hsc_verify.solvers.nl_base import RecordingSolver
 from hsc_verify.solvers.nl_cgmres import NLCGMRESSettings
 from hsc_verify.solvers.nl_ibr import NLIBRSettings
 from hsc_verify.solvers.nl_newton import NLNewtonSettings
@@ -37,6 +37,8 @@ from tests.tolerances import (
     NL_SOLVER_AGREEMENT_ATOL,
 )
 
+#: The solvers of the nonlinear game by name.
+NL_SOLVERS = {e.name: e.cls for e in SOLVERS if e.prediction == "nonlinear"}
 #: (w_HR, w_AR, update) of the per-update checks: the default conflict (bounds active).
 UPDATES = [(0.2, 0.8, 60), (0.2, 0.8, 150)]
 
@@ -113,7 +115,7 @@ def test_preconditioners_give_the_same_step_and_the_linear_one_needs_fewer_itera
     for kind in ("linear", "jacobi", "none"):
         cg = NLCGMRESSolver(NLCGMRESSettings(k_max=40, gmres_rtol=1e-12, preconditioner=kind))
         cg.solve(wg, update_at(s, r, 100))  # the initial Newton-GMRES solve
-        U0 = cg._U.copy()
+        U0 = cg.continuation.U.copy()
         rc = cg.solve(wg, update_at(s, r, 101))  # one continuation step
         steps[kind], iters[kind] = rc.U - U0, rc.stats.gmres_iterations
     scale = np.abs(steps["linear"]).max()
