@@ -1,4 +1,4 @@
-"""Tests of :mod:`hsc_verify.solvers.base` and the registry :data:`hsc_verify.solvers.SOLVERS`.
+"""Tests of :mod:`hsc_verify.solvers.base` on the QP solvers of :data:`hsc_verify.solvers.SOLVERS`.
 
 Oracles: the solver-independent certificate of game.md (exact best responses
 for the Nash gap, the KKT natural residual), with the tolerance read from
@@ -16,11 +16,14 @@ import numpy as np
 import pytest
 
 from hsc_verify.config import load_config
+from hsc_verify.params import Prediction
 from hsc_verify.plant.linear import NX
 from hsc_verify.sim import Setup
 from hsc_verify.solvers import (
     SOLVERS,
     AbstractNashSolver,
+    AbstractNonlinearNashSolver,
+    AbstractQPSolver,
     CGMRESSolver,
     CGMRESStats,
     ClarabelSolver,
@@ -37,7 +40,9 @@ from hsc_verify.solvers import (
 from hsc_verify.solvers.status import NashResult, SolverStats, Status
 from tests.tolerances import APPROX_NASH_GAP_RTOL, KKT_ATOL, NASH_GAP_RTOL
 
-NAMES = sorted(SOLVERS)
+#: The QP solvers (linear prediction) by name.
+QP = {e.name: e.cls for e in SOLVERS if e.prediction is Prediction.LINEAR}
+NAMES = sorted(QP)
 #: The statistics type of each solver's results (the stacked solve has none).
 STATS = {"exact": ExactStats, "clarabel": ClarabelStats, "daqp": DAQPStats, "ibr": IBRStats,
          "cgmres": CGMRESStats, "stacked": type(None)}
@@ -49,7 +54,7 @@ def _setup(bounded: bool) -> Setup:
     return Setup.build(load_config(overrides=over), "neutral")
 
 
-def _case(cls: type[AbstractNashSolver]):
+def _case(cls: type[AbstractQPSolver]):
     """One update of the neutral conflict (0.2, 0.8): bounded unless the solver can't."""
     s = _setup(cls.bounds)
     wg = s.weighted(s.human(0.2), s.automation(0.8))
@@ -58,31 +63,37 @@ def _case(cls: type[AbstractNashSolver]):
 
 # ---------------------------------------------------------------- the registry
 def test_registry_holds_every_solver_under_its_name():
-    assert SOLVERS == {"exact": ExactSolver, "clarabel": ClarabelSolver, "daqp": DAQPSolver,
+    assert QP == {"exact": ExactSolver, "clarabel": ClarabelSolver, "daqp": DAQPSolver,
                        "ibr": IBRSolver, "cgmres": CGMRESSolver, "stacked": StackedSolver}
-    for name, cls in SOLVERS.items():
-        assert cls.name == name
+    for name, cls in QP.items():
+        assert cls.name == name and cls.prediction is Prediction.LINEAR
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_each_solver_declares_the_contract(name):
-    cls = SOLVERS[name]
-    assert issubclass(cls, AbstractNashSolver)
+    cls = QP[name]
+    assert issubclass(cls, AbstractQPSolver) and issubclass(cls, AbstractNashSolver)
     for attr in ("exact", "warm_start", "bounds"):
         assert isinstance(getattr(cls, attr), bool), attr
     assert not getattr(cls.solve_rhs, "__isabstractmethod__", False)
 
 
 def test_declarations_say_what_each_solver_is():
-    exact = {n for n, c in SOLVERS.items() if c.exact}
-    warm = {n for n, c in SOLVERS.items() if c.warm_start}
-    assert exact == {"exact", "clarabel", "daqp", "stacked"}
+    exact = {(e.prediction, e.name) for e in SOLVERS if e.cls.exact}
+    warm = {e.name for e in SOLVERS if e.cls.warm_start and e.prediction is Prediction.LINEAR}
+    L, N = Prediction.LINEAR, Prediction.NONLINEAR
+    assert exact == {(L, "exact"), (L, "clarabel"), (L, "daqp"), (L, "stacked"), (N, "ibr"),
+                     (N, "newton")}
     assert warm == {"exact", "daqp", "ibr", "cgmres"}
-    assert {n for n, c in SOLVERS.items() if not c.bounds} == {"stacked"}
+    assert {e.name for e in SOLVERS if not e.cls.bounds} == {"stacked"}
+    for e in SOLVERS:  # every nonlinear-game solver warm-starts and handles the box
+        kind = AbstractQPSolver if e.prediction is L else AbstractNonlinearNashSolver
+        assert issubclass(e.cls, kind)
+        assert e.prediction is L or (e.cls.warm_start and e.cls.bounds)
 
 
 def test_make_solver_builds_each_and_refuses_unknown_names(cfg):
-    for name, cls in SOLVERS.items():
+    for name, cls in QP.items():
         s = make_solver(name, cfg)
         assert type(s) is cls
     with pytest.raises(ValueError, match="solver = 'newton'"):
@@ -90,21 +101,30 @@ def test_make_solver_builds_each_and_refuses_unknown_names(cfg):
 
 
 def test_the_contract_is_abstract():
-    with pytest.raises(TypeError):
-        AbstractNashSolver()  # type: ignore[abstract]
+    for base in (AbstractNashSolver, AbstractQPSolver, AbstractNonlinearNashSolver):
+        with pytest.raises(TypeError):
+            base()  # type: ignore[abstract]
 
-    class NoSolve(AbstractNashSolver):
+    class NoSolve(AbstractQPSolver):
         name, exact, warm_start = "none", True, False
 
     with pytest.raises(TypeError, match="solve_rhs"):
         NoSolve()  # type: ignore[abstract]
+
+    class NoNLSolve(AbstractNonlinearNashSolver):
+        name, exact, warm_start = "none", True, False
+
+    with pytest.raises(TypeError, match="_solve"):
+        NoNLSolve()  # type: ignore[abstract]
+    assert NoSolve.prediction is Prediction.LINEAR
+    assert NoNLSolve.prediction is Prediction.NONLINEAR
 
 
 # ------------------------------------------------------------ the certificate
 @pytest.mark.parametrize("name", NAMES)
 def test_each_solver_solves_one_game_to_its_declared_accuracy(cfg, name):
     """Nash gap within NASH_GAP_RTOL for exact solvers, APPROX_NASH_GAP_RTOL otherwise."""
-    cls = SOLVERS[name]
+    cls = QP[name]
     wg, d = _case(cls)
     solver = make_solver(name, cfg)
     res = solver.solve(wg, d)
@@ -125,7 +145,7 @@ def test_each_solver_solves_one_game_to_its_declared_accuracy(cfg, name):
 @pytest.mark.parametrize("name", NAMES)
 def test_solve_is_solve_rhs_of_the_updates_rhs(cfg, name):
     """The concrete solve(wg, d) is solve_rhs(wg, wg.rhs(d)): the same moves, bit for bit."""
-    wg, d = _case(SOLVERS[name])
+    wg, d = _case(QP[name])
     a = make_solver(name, cfg).solve(wg, d)
     b = make_solver(name, cfg).solve_rhs(wg, wg.rhs(d))
     np.testing.assert_array_equal(a.U, b.U)
@@ -134,11 +154,11 @@ def test_solve_is_solve_rhs_of_the_updates_rhs(cfg, name):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_reset_restarts_and_cold_solvers_repeat_themselves(cfg, name):
-    wg, d = _case(SOLVERS[name])
+    wg, d = _case(QP[name])
     solver = make_solver(name, cfg)
     first = solver.solve(wg, d)
     second = solver.solve(wg, d)
-    if not SOLVERS[name].warm_start:
+    if not QP[name].warm_start:
         np.testing.assert_array_equal(first.U, second.U)
     solver.reset()
     np.testing.assert_array_equal(solver.solve(wg, d).U, first.U)
@@ -148,7 +168,7 @@ def test_a_solver_without_bounds_refuses_a_bounded_game(cfg):
     s = _setup(True)
     wg = s.weighted(s.human(0.2), s.automation(0.8))
     d = s.update_data(np.zeros(NX), 60.0)
-    for name, cls in SOLVERS.items():
+    for name, cls in QP.items():
         if not cls.bounds:
             with pytest.raises(ValueError, match="theta_max"):
                 make_solver(name, cfg).solve(wg, d)
@@ -156,7 +176,7 @@ def test_a_solver_without_bounds_refuses_a_bounded_game(cfg):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_each_solver_reports_its_own_frozen_stats(cfg, name):
-    wg, d = _case(SOLVERS[name])
+    wg, d = _case(QP[name])
     res = make_solver(name, cfg).solve(wg, d)
     assert type(res.stats) is STATS[name]
     if res.stats is not None:

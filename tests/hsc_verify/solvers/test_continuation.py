@@ -1,20 +1,30 @@
-"""Tests of :mod:`hsc_verify.solvers.continuation` (the two C/GMRES solvers' shared pieces).
+"""Tests of :mod:`hsc_verify.solvers.continuation` (the driver both C/GMRES solvers share).
 
 Oracles: the definition of the fraction-to-the-boundary rule (each component
 moves at most the fraction tau of its distance to the bound, and stays
-strictly inside), checked on random steps; the guard's statuses.
+strictly inside), checked on random steps; the guard's statuses; for the
+driver, an affine residual, on which one Newton step is exact, so the
+continuation's residual must decay exactly at the rate 1 - zeta dt.
 """
 
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hsc_verify.solvers.continuation import INNER, fraction_to_boundary, guard_residual
+from hsc_verify.solvers.cgmres import CGMRESSettings
+from hsc_verify.solvers.continuation import (
+    INNER,
+    Continuation,
+    LinearSystem,
+    fraction_to_boundary,
+    guard_residual,
+)
 from hsc_verify.solvers.status import SolverError, Status
 
 
@@ -65,3 +75,62 @@ def test_guard_statuses_in_one_line() -> None:
     with pytest.raises(SolverError) as ei:
         guard_residual("cgmres", 1, U, np.array([math.inf, 0.0, 0.0]), 1.0)
     assert "the residual F" in str(ei.value)
+
+
+# ----------------------------------------------------------------- the driver
+class _Affine:
+    """F(U) = A U - b, unbounded, exact products: one Newton step solves it."""
+
+    theta_max = None
+
+    def __init__(self, A: np.ndarray, b: np.ndarray) -> None:
+        self.A, self.b, self.n = A, b, b.size
+
+    def point(self, U: np.ndarray) -> SimpleNamespace:
+        return SimpleNamespace(U=U, F=self.A @ U - self.b)
+
+    def system(self, p: SimpleNamespace) -> LinearSystem:
+        def matvec(v: np.ndarray, out: np.ndarray) -> None:
+            np.matmul(self.A, v, out=out)
+
+        return LinearSystem(matvec, lambda r: r, 0.0, {"fd_step": 0.0})
+
+
+def _affine(seed: int, n: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    Q = rng.standard_normal((n, n))
+    return Q @ Q.T + n * np.eye(n), rng.standard_normal(n)
+
+
+@given(seed=st.integers(0, 2**32 - 1), zeta_dt=st.floats(0.1, 1.9))
+def test_the_continuation_decays_the_residual_at_its_rate(seed, zeta_dt) -> None:
+    """Initial solve to newton_tol; then F_k = (1 - zeta dt) F_{k-1} on new data (exact here)."""
+    A, b = _affine(seed)
+    c = Continuation(CGMRESSettings(k_max=8, newton_k_max=8, zeta_dt=zeta_dt))
+    first = c.update("test", _Affine(A, b))
+    assert first.U_prev is None and first.record["newton"] and first.update == 0
+    assert first.residual <= 1e-12 * max(1.0, float(np.linalg.norm(b))) * 10
+    F_prev = c.F.copy()
+    b2 = b + 0.1
+    step = c.update("test", _Affine(A, b2))
+    assert step.U_prev is first.point.U and not step.record["newton"]
+    assert step.record["fd_step"] == 0.0 and step.record["gmres_iterations"] <= 8
+    want = (1.0 - zeta_dt) * F_prev  # exact on an affine residual, up to GMRES's precision
+    np.testing.assert_allclose(step.point.F, want, atol=1e-9 * (1 + np.abs(F_prev).max()))
+    assert c.update_index == 2
+    c.reset()
+    assert c.update_index == 0 and c.U is None and c.F is None
+
+
+def test_a_guard_failure_raises_or_is_handed_to_the_fallback() -> None:
+    A, b = _affine(1)
+    with pytest.raises(SolverError) as ei:
+        Continuation(CGMRESSettings(residual_bound=1e-30, newton_iters=1)).update(
+            "test", _Affine(A, b))
+    assert ei.value.status is Status.RESIDUAL_GROWTH and ei.value.update == 0
+    c = Continuation(CGMRESSettings(residual_bound=1e-30, newton_iters=1, fallback=True))
+    step = c.update("test", _Affine(A, b))
+    assert step.point is None and step.failure is not None and math.isnan(step.residual)
+    assert step.failure.status is Status.RESIDUAL_GROWTH and c.U is None
+    c.resume(np.ones(b.size), np.zeros(b.size))  # another solver's answer: continue from it
+    assert c.update("test", _Affine(A, b)).U_prev is not None
