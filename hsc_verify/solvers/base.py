@@ -33,6 +33,8 @@ import dataclasses
 import time
 from typing import TYPE_CHECKING, Any, ClassVar
 
+import numpy as np
+
 from ..params import Prediction
 from .claim import ThreadClaim
 from .status import ACCEPT_DEFAULT, NashResult, Status
@@ -40,14 +42,12 @@ from .status import ACCEPT_DEFAULT, NashResult, Status
 if TYPE_CHECKING:
     from typing import Self
 
-    import numpy as np
-
     from ..config import Config
     from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
     from ..game.potential import UpdateData, WeightedGame
 
 __all__ = ["DECLARATIONS", "AbstractNashSolver", "AbstractNonlinearNashSolver",
-           "AbstractQPSolver"]
+           "AbstractQPSolver", "WarmMoves"]
 
 #: The declared capabilities of a solver (class attributes; a wrapper forwards them).
 DECLARATIONS: tuple[str, ...] = ("name", "prediction", "exact", "warm_start", "bounds", "accept")
@@ -90,6 +90,11 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
     bounds: ClassVar[bool] = True
     accept: ClassVar[frozenset[Status]] = ACCEPT_DEFAULT
     settings_type: ClassVar[Any] = None
+
+    def __init__(self, settings: Any = None) -> None:
+        """``settings``: the numerics, an instance of ``settings_type`` (default: its defaults)."""
+        if self.settings_type is not None:
+            self.settings = settings or self.settings_type()
 
     @classmethod
     def from_config(cls, cfg: Config) -> Self:
@@ -174,7 +179,7 @@ class AbstractNonlinearNashSolver(AbstractNashSolver):
 
     @abc.abstractmethod
     def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
-        """One update (the solver's own work); ``solve_time`` is this call's."""
+        """One update (the solver's own work; :meth:`solve` times it)."""
 
     def solve(self, wg: NonlinearWeightedGame, d: NLUpdateData,
               certify: bool = False) -> NashResult:
@@ -193,13 +198,35 @@ class AbstractNonlinearNashSolver(AbstractNashSolver):
         Returns
         -------
         NashResult
-            U = [U_H; U_A] (rad), status, iterations, ``solve_time`` (s),
+            U = [U_H; U_A] (rad), status, iterations, ``solve_time`` (of ``_solve``, s),
             ``residual_norm`` (the solver's own measure) and its statistics.
         """
+        t0 = time.perf_counter()
         res = self._solve(wg, d)
+        res.solve_time = time.perf_counter() - t0
         if certify and res.stats is not None:
             t0 = time.perf_counter()
             cert = wg.certificate(res.U, d)
             res.stats = dataclasses.replace(res.stats, certificate=cert,
                                             certify_time=time.perf_counter() - t0)
         return res
+
+
+class WarmMoves:
+    """Mixin of the solvers whose next update starts from the previous update's moves."""
+
+    warm_start = True
+    #: The moves the next update starts from (None: U = 0).
+    _U: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the warm start: the next update starts from U = 0."""
+        self._U = None
+
+    def _start(self, wg: Any) -> np.ndarray:
+        """The moves an update of ``wg`` starts from: the warm start in the box, or 0."""
+        return np.zeros(2 * wg.n_control) if self._U is None else wg.project(self._U)
+
+    def warm(self, U: np.ndarray | None) -> None:
+        """Start the next update from U (None: from 0), e.g. another solver's last solution."""
+        self._U = None if U is None or not np.isfinite(U).all() else np.array(U, float)

@@ -128,11 +128,54 @@ import numpy as np
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from .base import AbstractQPSolver
-from .continuation import Continuation, LinearSystem
+from .continuation import ContinuationSolver, LinearSystem
 from .exact import ExactSolver
 from .status import NashResult, SolverStats, Status
 
 __all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
+
+
+@dataclass(frozen=True)
+class CGMRESStats(SolverStats):
+    """One C/GMRES update (module docstring, "Reported every update").
+
+    Attributes
+    ----------
+    update
+        The update's index since the last reset.
+    newton
+        True on an initial Newton-GMRES solve.
+    gmres_iterations
+        GMRES iterations of the update (summed over Newton steps).
+    residual_barrier
+        |F_bar|_2 after the update (= ``residual_norm``).
+    residual_plain
+        |M U - b|_2 after the update.
+    gmres_residual
+        GMRES's residual estimate for the scaled system (continuation only).
+    step_cut
+        Components cut by the fraction-to-the-boundary rule (continuation only).
+    fd_step
+        The forward-difference step h used (continuation only).
+    newton_iterations
+        Newton steps of an initial solve.
+    fallback_reason
+        The guard failure that made the exact solver answer, or None.
+    exact
+        The exact solver's statistics after a fallback, or None.
+    """
+
+    update: int
+    newton: bool
+    gmres_iterations: int = 0
+    residual_barrier: float = math.nan
+    residual_plain: float = math.nan
+    gmres_residual: float = math.nan
+    step_cut: int = 0
+    fd_step: float = math.nan
+    newton_iterations: int = 0
+    fallback_reason: str | None = None
+    exact: SolverStats | None = None
 
 
 @dataclass(frozen=True)
@@ -207,49 +250,6 @@ class CGMRESSettings:
     def from_config(cls, cfg: Config) -> CGMRESSettings:
         sec = cfg.section("cgmres")
         return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
-
-
-@dataclass(frozen=True)
-class CGMRESStats(SolverStats):
-    """One C/GMRES update (module docstring, "Reported every update").
-
-    Attributes
-    ----------
-    update
-        The update's index since the last reset.
-    newton
-        True on an initial Newton-GMRES solve.
-    gmres_iterations
-        GMRES iterations of the update (summed over Newton steps).
-    residual_barrier
-        |F_bar|_2 after the update (= ``residual_norm``).
-    residual_plain
-        |M U - b|_2 after the update.
-    gmres_residual
-        GMRES's residual estimate for the scaled system (continuation only).
-    step_cut
-        Components cut by the fraction-to-the-boundary rule (continuation only).
-    fd_step
-        The forward-difference step h used (continuation only).
-    newton_iterations
-        Newton steps of an initial solve.
-    fallback_reason
-        The guard failure that made the exact solver answer, or None.
-    exact
-        The exact solver's statistics after a fallback, or None.
-    """
-
-    update: int
-    newton: bool
-    gmres_iterations: int = 0
-    residual_barrier: float = math.nan
-    residual_plain: float = math.nan
-    gmres_residual: float = math.nan
-    step_cut: int = 0
-    fd_step: float = math.nan
-    newton_iterations: int = 0
-    fallback_reason: str | None = None
-    exact: SolverStats | None = None
 
 
 # ----------------------------------------------------------------- solver
@@ -390,7 +390,7 @@ class _Residual:
         return LinearSystem(jvp, scale, shift, {"fd_step": h})
 
 
-class CGMRESSolver(AbstractQPSolver):
+class CGMRESSolver(ContinuationSolver, AbstractQPSolver):
     """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
 
     ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
@@ -405,25 +405,11 @@ class CGMRESSolver(AbstractQPSolver):
     """
 
     name = "cgmres"
-    exact = False
-    warm_start = True
     settings_type = CGMRESSettings
-
-    def __init__(self, settings: CGMRESSettings | None = None) -> None:
-        self.settings = settings or CGMRESSettings()
-        self._exact = ExactSolver()
-        self._gd: _GameData | None = None
-        self.continuation: Continuation[_Point] = Continuation(self.settings)
-
-    @property
-    def update_index(self) -> int:
-        """Updates since the last reset."""
-        return self.continuation.update_index
-
-    def reset(self) -> None:
-        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
-        self.continuation.reset()
-        self._exact.reset()
+    fallback_type = ExactSolver
+    settings: CGMRESSettings
+    #: The constants of the last weighted game solved.
+    _gd: _GameData | None = None
 
     def _game(self, wg: WeightedGame) -> _GameData:
         gd = self._gd
@@ -449,7 +435,7 @@ class CGMRESSolver(AbstractQPSolver):
         step = self.continuation.update(self.name, _Residual(self._game(wg), b, self.settings))
         P = step.point
         if P is None:  # the exact solution answers; the next update re-initialises
-            r = self._exact.solve_rhs(wg, b)
+            r = self._fallback.solve_rhs(wg, b)
             stats = CGMRESStats(update=step.update, newton=False,
                                 fallback_reason=str(step.failure), exact=r.stats)
             status = Status.FALLBACK if r.status is Status.SOLVED else r.status

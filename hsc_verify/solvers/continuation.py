@@ -40,8 +40,8 @@ import numpy as np
 from ..numerics.gmres import GMRESWorkspace, gmres
 from .status import SolverError, Status
 
-__all__ = ["INNER", "BarrierResidual", "Continuation", "LinearSystem", "Step",
-           "fraction_to_boundary", "guard_residual"]
+__all__ = ["INNER", "BarrierResidual", "Continuation", "ContinuationSolver", "LinearSystem",
+           "Step", "fraction_to_boundary", "guard_residual"]
 
 #: Largest admissible |U_i| / theta_max (keeps the barrier finite).
 INNER = 1.0 - 1e-12
@@ -311,3 +311,39 @@ class Continuation(Generic[P]):
                 alpha *= 0.5
             p, fn = pt, ft
         return p, {"gmres_iterations": it_total, "newton": True, "newton_iterations": n_newton}
+
+
+class ContinuationSolver:
+    """Mixin of both C/GMRES: the driver, and the solver that answers after a guard failure.
+
+    Parameters
+    ----------
+    settings
+        The numerics (default: ``settings_type``'s defaults).
+
+    Attributes
+    ----------
+    continuation
+        The driver (its state is the warm start).
+    """
+
+    exact = False
+    warm_start = True
+    settings_type: Any
+    #: The solver that answers with ``fallback`` after a guard failure.
+    fallback_type: Any
+
+    def __init__(self, settings: Any = None) -> None:
+        self.settings = settings or self.settings_type()
+        self.continuation: Continuation[Any] = Continuation(self.settings)
+        self._fallback = self.fallback_type()
+
+    @property
+    def update_index(self) -> int:
+        """Updates since the last reset (the index named in a SolverError)."""
+        return self.continuation.update_index
+
+    def reset(self) -> None:
+        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
+        self.continuation.reset()
+        self._fallback.reset()

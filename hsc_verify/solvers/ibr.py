@@ -40,7 +40,7 @@ import numpy as np
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.clarabel_ import BoxQPClarabel
-from .base import AbstractQPSolver
+from .base import AbstractQPSolver, WarmMoves
 from .status import ACCEPT_ITERATION_LIMIT, NashResult, SolverStats, Status
 
 __all__ = ["IBRSettings", "IBRSolver", "IBRStats", "IBRStudy", "ibr_study"]
@@ -147,7 +147,7 @@ def _contraction(steps: list[float]) -> tuple[float, float]:
     return r[-1], float(np.median(r))
 
 
-class IBRSolver(AbstractQPSolver):
+class IBRSolver(WarmMoves, AbstractQPSolver):
     """Iterated best response, warm-started from the previous update (module docstring).
 
     Parameters
@@ -158,18 +158,13 @@ class IBRSolver(AbstractQPSolver):
 
     name = "ibr"
     exact = False
-    warm_start = True
     accept = ACCEPT_ITERATION_LIMIT  # the paper's fixed sweeps end at MAX_ITER by design
     settings_type = IBRSettings
+    settings: IBRSettings
 
     def __init__(self, settings: IBRSettings | None = None) -> None:
-        self.settings = settings or IBRSettings()
+        super().__init__(settings)
         self._sweepers: dict[int, _Sweeper] = {}
-        self._U: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Forget the warm start (the next update starts from U = 0)."""
-        self._U = None
 
     def _sweeper(self, wg: WeightedGame) -> _Sweeper:
         sw = self._sweepers.get(id(wg))

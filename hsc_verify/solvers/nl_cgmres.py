@@ -58,7 +58,6 @@ continuation resumes from Newton's answer moved inside the box by
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -67,7 +66,7 @@ import scipy.linalg
 from ..config import SCHEMA, Config, ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
 from .base import AbstractNonlinearNashSolver
-from .continuation import Continuation, LinearSystem, Step
+from .continuation import ContinuationSolver, LinearSystem, Step
 from .nl_newton import NLNewtonSolver
 from .status import NashResult, NLSolverStats, Status
 
@@ -235,7 +234,7 @@ class _Residual:
         return LinearSystem(matvec, apply, 1.0, {})
 
 
-class NLCGMRESSolver(AbstractNonlinearNashSolver):
+class NLCGMRESSolver(ContinuationSolver, AbstractNonlinearNashSolver):
     """C/GMRES with exact CasADi Jacobian-vector products and a log barrier (module docstring).
 
     Parameters
@@ -245,24 +244,9 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
     """
 
     name = "cgmres"
-    exact = False
-    warm_start = True
     settings_type = NLCGMRESSettings
-
-    def __init__(self, settings: NLCGMRESSettings | None = None) -> None:
-        self.settings = settings or NLCGMRESSettings()
-        self._newton = NLNewtonSolver()
-        self.continuation: Continuation[_Point] = Continuation(self.settings)
-
-    @property
-    def update_index(self) -> int:
-        """Updates since the last reset."""
-        return self.continuation.update_index
-
-    def reset(self) -> None:
-        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
-        self.continuation.reset()
-        self._newton.reset()
+    fallback_type = NLNewtonSolver
+    settings: NLCGMRESSettings
 
     def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
         """One update.
@@ -273,23 +257,22 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
             On a guard failure (non-finite values, |F_bar| past
             ``residual_bound``) unless ``fallback`` is set.
         """
-        t0 = time.perf_counter()
         res = _Residual(wg, wg.args(d), self.settings)
         step = self.continuation.update(self.name, res)
         p = step.point
         if p is None:
-            return self._fall_back(wg, d, t0, step)
+            return self._fall_back(wg, d, step)
         nat = float(np.max(np.abs(p.U - wg.project(p.U - p.Fp))))
         stats = NLCGMRESStats(natural_residual=nat, update=step.update,
                               residual_barrier=step.residual, **step.record)
         return NashResult(p.U.copy(), Status.SOLVED, stats.gmres_iterations,
-                          time.perf_counter() - t0, step.residual, stats)
+                          residual_norm=step.residual, stats=stats)
 
-    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, t0: float,
-                   step: Step[_Point]) -> NashResult:
+    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, step: Step[_Point]
+                   ) -> NashResult:
         """Newton answers from the previous moves; the continuation resumes from its answer."""
-        self._newton.warm(step.U_prev)
-        r = self._newton.solve(wg, d)
+        self._fallback.warm(step.U_prev)
+        r = self._fallback.solve(wg, d)
         status = Status.FALLBACK if r.status is Status.SOLVED else r.status
         if status is Status.FALLBACK:  # moved inside the box: the barrier is infinite on it
             tm = wg.theta_max
@@ -298,5 +281,5 @@ class NLCGMRESSolver(AbstractNonlinearNashSolver):
             self.continuation.resume(U, _Residual(wg, wg.args(d), self.settings).point(U).F)
         stats = NLCGMRESStats(natural_residual=r.residual_norm, update=step.update,
                               fallback_reason=str(step.failure))
-        return NashResult(r.U, status, r.iterations, time.perf_counter() - t0,
-                          r.residual_norm, stats)
+        return NashResult(r.U, status, r.iterations, residual_norm=r.residual_norm,
+                          stats=stats)

@@ -26,14 +26,13 @@ about 3 to 60 sweeps. ``residual_norm`` is the natural residual
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 from ..config import SCHEMA, Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
-from .base import AbstractNonlinearNashSolver
+from .base import AbstractNonlinearNashSolver, WarmMoves
 from .status import NashResult, NLSolverStats, Status
 
 __all__ = ["NLIBRSettings", "NLIBRSolver", "NLIBRStats"]
@@ -100,33 +99,16 @@ class NLIBRStats(NLSolverStats):
     first_br_seconds: float = math.nan
 
 
-class NLIBRSolver(AbstractNonlinearNashSolver):
-    """Gauss-Seidel IBR, IPOPT best responses, to convergence (see the module docstring).
-
-    Parameters
-    ----------
-    settings
-        Sweeps and tolerance (default :class:`NLIBRSettings`).
-    """
+class NLIBRSolver(WarmMoves, AbstractNonlinearNashSolver):
+    """Gauss-Seidel IBR, IPOPT best responses, to convergence (the module docstring)."""
 
     name = "ibr"
     exact = True
-    warm_start = True
     settings_type = NLIBRSettings
 
-    def __init__(self, settings: NLIBRSettings | None = None) -> None:
-        self.settings = settings or NLIBRSettings()
-        self._U: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Forget the warm start: the next update starts from U = 0."""
-        self._U = None
-
     def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
-        t0 = time.perf_counter()
-        nc, s = wg.n_control, self.settings
-        U = np.zeros(2 * nc) if self._U is None else wg.project(self._U)
-        rb = wg.rbar(d)
+        U = self._start(wg)
+        nc, s, rb = wg.n_control, self.settings, wg.rbar(d)
         n_br = its = 0
         t_ipopt, step, last, first = 0.0, math.inf, "", math.nan
         status = Status.MAX_ITER
@@ -161,4 +143,4 @@ class NLIBRSolver(AbstractNonlinearNashSolver):
                            converged=status is Status.SOLVED, last_step=step,
                            best_responses=n_br, ipopt_iterations=its, ipopt_seconds=t_ipopt,
                            ipopt_status=last, first_br_seconds=first)
-        return NashResult(U, status, sweeps, time.perf_counter() - t0, nat, stats)
+        return NashResult(U, status, sweeps, residual_norm=nat, stats=stats)

@@ -38,14 +38,13 @@ warm-started from the previous update's solution
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import SCHEMA, Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
-from .base import AbstractNonlinearNashSolver
+from .base import AbstractNonlinearNashSolver, WarmMoves
 from .status import NashResult, NLSolverStats, Status
 
 __all__ = ["NLNewtonSettings", "NLNewtonSolver", "NLNewtonStats"]
@@ -61,31 +60,13 @@ _PROJECTION_STEPS = 20
 
 
 @dataclass(frozen=True)
-class NLNewtonSettings:
-    """Numerics of :class:`NLNewtonSolver` (``nlgame.newton_iters``, ``nlgame.newton_tol``)."""
-
-    max_iter: int = 30
-    tol: float = 1e-10
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "max_iter", SCHEMA["nlgame.newton_iters"][0](
-            "nlgame.newton_iters", self.max_iter))
-        object.__setattr__(self, "tol", SCHEMA["nlgame.newton_tol"][0](
-            "nlgame.newton_tol", self.tol))
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLNewtonSettings:
-        return cls(cfg["nlgame.newton_iters"], cfg["nlgame.newton_tol"])
-
-
-@dataclass(frozen=True)
 class NLNewtonStats(NLSolverStats):
-    """One Newton update.
+    """One Newton update; ``natural_residual`` is |Phi|_inf at its end.
 
     Attributes
     ----------
     iterations
-        Newton steps.
+        Newton steps (each damped by its line search).
     active
         Components held at a bound in the last step.
     min_step
@@ -107,37 +88,37 @@ class NLNewtonStats(NLSolverStats):
     br_sweeps: int = 0
 
 
-class NLNewtonSolver(AbstractNonlinearNashSolver):
+@dataclass(frozen=True)
+class NLNewtonSettings:
+    """Numerics of :class:`NLNewtonSolver` (``nlgame.newton_iters``, ``nlgame.newton_tol``)."""
+
+    max_iter: int = 30
+    tol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "max_iter", SCHEMA["nlgame.newton_iters"][0](
+            "nlgame.newton_iters", self.max_iter))
+        object.__setattr__(self, "tol", SCHEMA["nlgame.newton_tol"][0](
+            "nlgame.newton_tol", self.tol))
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> NLNewtonSettings:
+        return cls(cfg["nlgame.newton_iters"], cfg["nlgame.newton_tol"])
+
+
+class NLNewtonSolver(WarmMoves, AbstractNonlinearNashSolver):
     """Active-set (semismooth) Newton on the natural residual (see the module docstring).
 
-    Parameters
-    ----------
-    settings
-        Iterations and tolerance (default :class:`NLNewtonSettings`).
+    Its settings (iterations and tolerance) are an :class:`NLNewtonSettings`.
     """
 
     name = "newton"
     exact = True
-    warm_start = True
     settings_type = NLNewtonSettings
 
-    def __init__(self, settings: NLNewtonSettings | None = None) -> None:
-        self.settings = settings or NLNewtonSettings()
-        self._U: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Forget the warm start: the next update starts from U = 0."""
-        self._U = None
-
-    def warm(self, U: np.ndarray | None) -> None:
-        """Start the next update from U (None: from 0), e.g. another solver's last solution."""
-        self._U = None if U is None or not np.isfinite(U).all() else np.array(U, float)
-
     def _solve(self, wg: NonlinearWeightedGame, d: NLUpdateData) -> NashResult:
-        t0 = time.perf_counter()
-        s, tm = self.settings, wg.theta_max
-        args = wg.args(d)
-        U = np.zeros(2 * wg.n_control) if self._U is None else wg.project(self._U)
+        s, tm, args = self.settings, wg.theta_max, wg.args(d)
+        U = self._start(wg)
         F = wg.residual(U, d, args)
         phi = U - wg.project(U - F)
         r = float(np.max(np.abs(phi)))
@@ -198,7 +179,7 @@ class NLNewtonSolver(AbstractNonlinearNashSolver):
         stats = NLNewtonStats(natural_residual=r, iterations=it, active=n_act,
                               min_step=min_step, lm_steps=n_lm,
                               projection_rounds=n_proj, br_sweeps=n_sweeps)
-        return NashResult(U, status, it, time.perf_counter() - t0, r, stats)
+        return NashResult(U, status, it, residual_norm=r, stats=stats)
 
     @staticmethod
     def _sweep(wg: NonlinearWeightedGame, d: NLUpdateData, U: np.ndarray) -> np.ndarray:
