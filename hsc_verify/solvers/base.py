@@ -5,25 +5,13 @@ weighted game from the update's data (:meth:`~AbstractNashSolver.solve`),
 declares what it is, and may keep a warm start between updates, forgotten by
 :meth:`~AbstractNashSolver.reset`. The declarations are what the registry,
 the closed loop, tests and reports read instead of solver names, in the
-manner of lineax's ``AbstractLinearSolver`` and diffrax's declared ``order``:
-
-- ``prediction``: the game it solves, the potential QP of the linear
-  prediction (game.md) or the game of the nonlinear prediction
-  (nonlinear_game.md); the closed loop refuses a solver of the other one;
-- ``exact``: a solved result is the equilibrium to solver precision (picks a
-  certificate tolerance);
-- ``warm_start``: :meth:`~AbstractNashSolver.reset` changes the next answer;
-- ``bounds``: the box ``|U| <= theta_max`` is handled (else a bounded game is
-  refused);
-- ``accept``: the statuses a closed loop accepts to run it as the paper does.
+manner of lineax's ``AbstractLinearSolver`` and diffrax's declared ``order``.
 
 The two kinds add their entry point. An :class:`AbstractQPSolver` (linear
-prediction) solves from the potential QP's right-hand side ``b`` (the
-update's data enter the game only there), :meth:`~AbstractQPSolver.solve_rhs`,
-which the closed loop calls with the ``b`` it forms itself; ``solve`` is the
-same update from the data. An :class:`AbstractNonlinearNashSolver` solves from
-the state and paths (there is no potential and no ``b``) and, when asked,
-certifies its candidate.
+prediction, game.md) solves from the potential QP's right-hand side ``b``
+(the update's data enter the game only there), which the closed loop forms
+itself; an :class:`AbstractNonlinearNashSolver` (nonlinear_game.md) solves
+from the state and paths and, when asked, certifies its candidate.
 """
 
 from __future__ import annotations
@@ -56,6 +44,11 @@ DECLARATIONS: tuple[str, ...] = ("name", "prediction", "exact", "warm_start", "b
 class AbstractNashSolver(ThreadClaim, abc.ABC):
     """An equilibrium solver of a weighted game, one update at a time.
 
+    Parameters
+    ----------
+    settings
+        The numerics, a ``settings_type`` (default: its defaults).
+
     Attributes
     ----------
     name
@@ -63,7 +56,8 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
         prediction); it names the solver in a
         :class:`~hsc_verify.solvers.status.SolverError`.
     prediction
-        The prediction model of the game it solves.
+        The prediction model of the game it solves; the closed loop refuses a
+        solver of the other one.
     exact
         True when a solved result is the equilibrium to solver precision (its
         Nash gap at rounding level, or a local equilibrium to a tight
@@ -71,7 +65,7 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
         C/GMRES's barrier and one step per update).
     warm_start
         True when an update starts from state kept from the previous one
-        (forgotten by :meth:`reset`).
+        (forgotten by :meth:`reset`); False: the same data, the same answer.
     bounds
         True when the box ``|U| <= theta_max`` is handled; False for solvers
         of the unbounded game only, which refuse a bounded one.
@@ -79,8 +73,8 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
         The statuses a closed loop accepts to run it as the paper does
         (:func:`~hsc_verify.solvers.registry.paper_accept`).
     settings_type
-        The class of its numerics, built by :meth:`from_config` with the
-        class's own ``from_config`` (None: it has none).
+        The class of its numerics, built by :meth:`from_config` with that
+        class's ``from_config`` (None: it has none).
     """
 
     name: ClassVar[str]
@@ -92,32 +86,20 @@ class AbstractNashSolver(ThreadClaim, abc.ABC):
     settings_type: ClassVar[Any] = None
 
     def __init__(self, settings: Any = None) -> None:
-        """``settings``: the numerics, an instance of ``settings_type`` (default: its defaults)."""
         if self.settings_type is not None:
             self.settings = settings or self.settings_type()
 
     @classmethod
     def from_config(cls, cfg: Config) -> Self:
-        """The solver with its settings taken from ``cfg``.
-
-        Parameters
-        ----------
-        cfg
-            A validated configuration.
-        """
+        """The solver with its settings taken from the validated configuration ``cfg``."""
         if cls.settings_type is None:
             return cls()
         return cls(cls.settings_type.from_config(cfg))  # type: ignore[call-arg]
 
     @abc.abstractmethod
     def solve(self, wg: Any, d: Any) -> NashResult:
-        """One update of the weighted game ``wg`` for the update data ``d``.
-
-        Returns
-        -------
-        NashResult
-            The candidate U = [U_H; U_A] (rad) with its status and statistics.
-        """
+        """One update of the weighted game ``wg`` for the update data ``d``: the candidate
+        U = [U_H; U_A] (rad) with its status and statistics."""
 
     def reset(self) -> None:
         """Forget any warm start: the next update starts afresh (called at every run's start)."""
@@ -130,37 +112,11 @@ class AbstractQPSolver(AbstractNashSolver):
 
     @abc.abstractmethod
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
-        """One update for the potential QP's right-hand side.
-
-        Parameters
-        ----------
-        wg
-            The weighted game of the update's weight pair.
-        b
-            The right-hand side (2 N_c,) of min 1/2 U'MU - b'U (``wg.rhs(d)``).
-
-        Returns
-        -------
-        NashResult
-            The candidate U = [U_H; U_A] (rad) with its status; ``solve_time``
-            is the time of this call.
-        """
+        """One update for the right-hand side ``b`` (2 N_c,) of min 1/2 U'MU - b'U
+        (``wg.rhs(d)``); ``solve_time`` is the time of this call."""
 
     def solve(self, wg: WeightedGame, d: UpdateData) -> NashResult:
-        """One update for the update data ``d``: :meth:`solve_rhs` with ``b = wg.rhs(d)``.
-
-        Parameters
-        ----------
-        wg
-            The weighted game of the update's weight pair.
-        d
-            The update's free response and paths.
-
-        Returns
-        -------
-        NashResult
-            As :meth:`solve_rhs`; ``solve_time`` includes forming ``b``.
-        """
+        """:meth:`solve_rhs` with ``b = wg.rhs(d)``; ``solve_time`` includes forming ``b``."""
         t0 = time.perf_counter()
         b = wg.rhs(d)
         t_b = time.perf_counter() - t0
@@ -170,10 +126,8 @@ class AbstractQPSolver(AbstractNashSolver):
 
 
 class AbstractNonlinearNashSolver(AbstractNashSolver):
-    """A solver of the game of the nonlinear prediction (nonlinear_game.md).
-
-    Its results' ``stats`` are :class:`~hsc_verify.solvers.status.NLSolverStats`.
-    """
+    """A solver of the nonlinear prediction's game (nonlinear_game.md); its results'
+    ``stats`` are :class:`~hsc_verify.solvers.status.NLSolverStats`."""
 
     prediction = Prediction.NONLINEAR
 
@@ -183,23 +137,10 @@ class AbstractNonlinearNashSolver(AbstractNashSolver):
 
     def solve(self, wg: NonlinearWeightedGame, d: NLUpdateData,
               certify: bool = False) -> NashResult:
-        """One update of the game ``wg`` for the state and paths ``d``.
+        """One update of ``wg`` for the state and paths ``d`` (``solve_time``: of ``_solve``).
 
-        Parameters
-        ----------
-        wg
-            The nonlinear game of the update's weight pair.
-        d
-            The update's state and paths.
-        certify
-            Also compute the candidate's certificate (``stats.certificate``,
-            timed in ``stats.certify_time``, not in ``solve_time``).
-
-        Returns
-        -------
-        NashResult
-            U = [U_H; U_A] (rad), status, iterations, ``solve_time`` (of ``_solve``, s),
-            ``residual_norm`` (the solver's own measure) and its statistics.
+        With ``certify`` the candidate's certificate is also computed
+        (``stats.certificate``, timed in ``stats.certify_time``).
         """
         t0 = time.perf_counter()
         res = self._solve(wg, d)

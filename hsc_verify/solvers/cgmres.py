@@ -34,25 +34,14 @@ Measured on the twelve reference cases (linear plant, defaults): the largest
 0.0015 m with mu = 1e-4, mean costs within 0.65 % and 0.06 %; the error is
 the barrier's, not GMRES's (k_max = 5 or 20 changes it by < 1e-4 m).
 
-The continuation (discrete time, the ZOH prediction model of the game)
----------------------------------------------------------------------
-Update k receives new data d_k. With the previous solution U_{k-1} and the
-previous update's residual F_{k-1} = F_bar(U_{k-1}; d_{k-1}), C/GMRES solves
+The continuation
+----------------
+One inexact Newton step per update from the previous update's moves, by the
+driver both C/GMRES share (:mod:`hsc_verify.solvers.continuation`: the
+continuation equation, the initial Newton-GMRES solve, the step cut, the
+guards). GMRES's buffers are preallocated; one iteration is about twenty
+NumPy calls on 40-vectors.
 
-    J(U_{k-1}; d_k) dU = (1 - zeta dt) F_{k-1} - F_bar(U_{k-1}; d_k)
-
-for dU and sets U_k = U_{k-1} + dU (then the step cut below). To first order
-this gives F_bar(U_k; d_k) = (1 - zeta dt) F_{k-1}: the residual decays at the
-rate (1 - zeta dt) per update, hence 0 < zeta dt < 2. zeta dt = 1 makes each
-update one (inexact) Newton step on the new data.
-
-The linear system is solved by matrix-free GMRES
-(:func:`hsc_verify.numerics.gmres.gmres`: Arnoldi
-with classical Gram-Schmidt and a conditional second pass, Givens rotations,
-x0 = 0, ``k_max`` iterations, no restart; it stops earlier only when the
-Krylov space is exhausted or the residual estimate is below ``gmres_rtol``
-relative). All buffers are preallocated; one iteration is about twenty NumPy
-calls on 40-vectors.
 Jacobian-vector products are the forward difference of F_bar with step
 h = ``fd_step`` along the unit Arnoldi vector v:
 
@@ -85,18 +74,6 @@ cases it stops with RESIDUAL_GROWTH in 5 of 12 runs (|F| > 1e3 after 2 to
 diagonal; Arnoldi runs on it shifted by -1 (same Krylov space, see
 :func:`~hsc_verify.numerics.gmres.gmres`).
 
-Step cut (fraction to the boundary, componentwise)
---------------------------------------------------
-With tau = ``boundary_fraction`` (0.995), each component may close at most
-the fraction tau of its distance to the bound it moves towards:
-
-    -theta + (1 - tau)(theta + U_prev,i) <= U_i <= theta - (1 - tau)(theta - U_prev,i),
-
-and additionally |U_i| <= theta (1 - 1e-12). So U stays strictly inside and
-the barrier finite. The initial Newton-GMRES solve (first update, or after
-:meth:`CGMRESSolver.reset` or a fallback) starts at U = 0 and uses the same
-cut followed by backtracking (halving) until |F_bar| decreases.
-
 Reported every update
 ---------------------
 ``residual_norm`` = |F_bar|_2 after the update; ``stats``
@@ -108,12 +85,9 @@ system), ``step_cut`` (components cut), ``fd_step`` (the h used), ``newton``
 
 Guards
 ------
-A non-finite value in U or F_bar, or |F_bar|_2 > ``residual_bound`` after an
-update, raises :class:`~hsc_verify.solvers.status.SolverError` naming the
-cause (:attr:`Status.NONFINITE` / :attr:`Status.RESIDUAL_GROWTH`) and the
-update index (counted from the last reset), unless ``fallback`` is true: then
-the exact active-set solution is returned with :attr:`Status.FALLBACK` and
-``stats.fallback_reason``, and the next update re-initialises by Newton-GMRES.
+As the driver's; with ``fallback`` the exact active-set solution answers with
+:attr:`Status.FALLBACK` and ``stats.fallback_reason``, and the next update
+re-initialises by Newton-GMRES.
 """
 
 from __future__ import annotations
@@ -292,10 +266,6 @@ class _Point:
             self.F = Fp + mu2 * phi
 
 
-def _identity(r: np.ndarray) -> np.ndarray:
-    return r
-
-
 class _Residual:
     """F_bar of one update (right-hand side b) for the continuation driver."""
 
@@ -382,12 +352,12 @@ class _Residual:
     def _linear_system(jvp: Callable[[np.ndarray, np.ndarray], None], Dinv: np.ndarray | None,
                        h: float, shift: float) -> LinearSystem:
         if Dinv is None:
-            return LinearSystem(jvp, _identity, shift, {"fd_step": h})
+            return LinearSystem(jvp, shift, fd_step=h)
 
         def scale(r: np.ndarray) -> np.ndarray:
             return r * Dinv
 
-        return LinearSystem(jvp, scale, shift, {"fd_step": h})
+        return LinearSystem(jvp, shift, scale, h)
 
 
 class CGMRESSolver(ContinuationSolver, AbstractQPSolver):

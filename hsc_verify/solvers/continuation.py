@@ -1,39 +1,48 @@
-"""The continuation Newton-GMRES driver of both C/GMRES (linear game and nonlinear game).
+"""The continuation Newton-GMRES of both C/GMRES (Ohtsuka 2004), written once.
 
-Both solvers drive a barrier-augmented residual F_bar(U) of the update's data
-to zero, one inexact Newton step per update from the previous update's moves
-(Ohtsuka 2004). What differs between them is only the residual and its
-Jacobian-vector product, which a :class:`BarrierResidual` gives for one
-update: the linear game's is M U - b plus the barrier, with forward-difference
-products and Jacobi scaling (:mod:`hsc_verify.solvers.cgmres`); the
-nonlinear game's is CasADi's F(U) plus the barrier, with exact products and
-the linear game as preconditioner (:mod:`hsc_verify.solvers.nl_cgmres`). The
-rest is written once here, in the manner of autogenu's
-``continuation_gmres.hpp`` over its matrix-free GMRES
-(:func:`hsc_verify.numerics.gmres.gmres`, which knows only its product):
+The linear game's C/GMRES (:mod:`~hsc_verify.solvers.cgmres`: M U - b, forward
+differences, Jacobi scaling) and the nonlinear game's
+(:mod:`~hsc_verify.solvers.nl_cgmres`: CasADi's F, exact products, the linear
+game as preconditioner) differ only in their barrier-augmented residual
+F_bar(U) and its products, given per update as a :class:`BarrierResidual`;
+the rest is here, over the matrix-free GMRES that knows only its product
+(:func:`hsc_verify.numerics.gmres.gmres`), in the manner of autogenu's
+``continuation_gmres.hpp``.
 
-- :class:`Continuation` keeps the previous update's moves and residual and
-  the update count, and performs one update: the initial Newton-GMRES solve
-  from U = 0 (first update, after a reset or a fallback: ``newton_iters``
-  steps of at most ``newton_k_max`` GMRES iterations, the step cut and then
-  halved until |F_bar| decreases by the Armijo fraction 1e-4, until
-  |F_bar|_2 <= ``newton_tol`` max(1, |F_bar(0)|_2)), or one continuation step
-  J dU = (1 - zeta dt) F_{k-1} - F_bar(U_{k-1}) of at most ``k_max``
-  iterations, cut by :func:`fraction_to_boundary`;
-- :func:`guard_residual` checks |F_bar| after the update; a failure raises
-  :class:`~hsc_verify.solvers.status.SolverError`, or with ``fallback`` is
-  handed to the solver (:attr:`Step.failure`), whose own fallback answers.
+The continuation (discrete time)
+--------------------------------
+Update k receives new data d_k. With the previous solution U_{k-1} and the
+previous update's residual F_{k-1} = F_bar(U_{k-1}; d_{k-1}), C/GMRES solves
 
-Every iterate is kept strictly inside the box |U| < theta_max (the log
-barrier is infinite on the bound).
+    J(U_{k-1}; d_k) dU = (1 - zeta dt) F_{k-1} - F_bar(U_{k-1}; d_k)
+
+by at most ``k_max`` GMRES iterations (x0 = 0, no restart, earlier only at
+``gmres_rtol`` relative) and sets U_k = U_{k-1} + dU, cut by
+:func:`fraction_to_boundary`. To first order F_bar(U_k; d_k) = (1 - zeta dt)
+F_{k-1}: the residual decays at the rate 1 - zeta dt per update, hence
+0 < zeta dt < 2; zeta dt = 1 makes each update one inexact Newton step.
+
+The initial solve (first update, after a reset or a fallback) is Newton-GMRES
+from U = 0: at most ``newton_iters`` steps of at most ``newton_k_max``
+iterations, each step cut and then halved until |F_bar| decreases by the
+Armijo fraction 1e-4, until |F_bar|_2 <= ``newton_tol`` max(1, |F_bar(0)|_2).
+
+Step cut and guards
+-------------------
+With tau = ``boundary_fraction`` each component closes at most the fraction
+tau of its distance to the bound it moves towards, and |U_i| <= theta_max
+(1 - 1e-12): every iterate stays strictly inside, the barrier finite. After
+the update :func:`guard_residual` raises a
+:class:`~hsc_verify.solvers.status.SolverError` for a non-finite value or
+|F_bar|_2 > ``residual_bound`` (naming the update, counted from the last
+reset), unless ``fallback``: then the solver's fallback solver answers.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Generic, NamedTuple, Protocol, TypeVar
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -102,122 +111,69 @@ def guard_residual(solver: str, update: int, U: np.ndarray, F: np.ndarray,
     return rn
 
 
-class _Point(Protocol):
-    """The residual at one U: at least the moves U and F_bar(U)."""
-
-    U: np.ndarray
-    F: np.ndarray
-
-
-P = TypeVar("P", bound=_Point)
+def _identity(r: np.ndarray) -> np.ndarray:
+    return r
 
 
 class LinearSystem(NamedTuple):
-    """The (preconditioned) Newton system at one point, as GMRES sees it.
-
-    Attributes
-    ----------
-    matvec
-        ``matvec(v, out)``: ``out = P^-1 J_bar v - shift v``.
-    precondition
-        r -> P^-1 r (the identity without preconditioning).
-    shift
-        The shift of ``matvec`` (:func:`~hsc_verify.numerics.gmres.gmres`).
-    record
-        Fields of the update's statistics the system sets (the linear
-        game's forward-difference step).
-    """
+    """The Newton system at one point as GMRES sees it: ``matvec(v, out)`` writes
+    P^-1 J_bar v - shift v, ``precondition`` maps r to P^-1 r (default: no
+    preconditioner), ``fd_step`` is the products' difference step (None: exact)."""
 
     matvec: Callable[[np.ndarray, np.ndarray], None]
-    precondition: Callable[[np.ndarray], np.ndarray]
-    shift: float
-    record: dict[str, Any]
+    shift: float = 0.0
+    precondition: Callable[[np.ndarray], np.ndarray] = _identity
+    fd_step: float | None = None
 
 
-class BarrierResidual(Protocol[P]):
-    """F_bar of one update, as the driver uses it.
-
-    Attributes
-    ----------
-    n
-        The number of moves 2 N_c.
-    theta_max
-        The bound, rad (None: unbounded).
-    """
+class BarrierResidual(Protocol):
+    """F_bar of one update: ``n`` moves, the bound ``theta_max`` (rad, None:
+    unbounded), ``point(U)`` (an object with the moves ``U`` and ``F`` =
+    F_bar(U)) and the Newton system at a point."""
 
     n: int
     theta_max: float | None
 
-    def point(self, U: np.ndarray) -> P:
-        """The residual at U."""
+    def point(self, U: np.ndarray) -> Any:
         ...
 
-    def system(self, p: P) -> LinearSystem:
-        """The Newton system at ``p``."""
+    def system(self, p: Any) -> LinearSystem:
         ...
 
 
-class ContinuationSettings(Protocol):
-    """The numerics the driver reads (both C/GMRES settings have them)."""
-
-    k_max: int
-    zeta_dt: float
-    newton_iters: int
-    newton_k_max: int
-    residual_bound: float
-    fallback: bool
-    boundary_fraction: float
-    gmres_rtol: float
-    newton_tol: float
-
-
-@dataclass
-class Step(Generic[P]):
-    """One update of the driver.
-
-    Attributes
-    ----------
-    update
-        Its index since the last reset.
-    U_prev
-        The previous update's moves it started from (None: an initial solve).
-    point
-        The residual at the new moves (None after a failure).
-    residual
-        |F_bar|_2 at the new moves (NaN after a failure).
-    record
-        The statistics' fields (GMRES iterations and estimate, cut components,
-        ``newton`` and its steps).
-    failure
-        The guard failure handed to the solver's fallback, or None.
-    """
+class Step(NamedTuple):
+    """One update: its index, the moves it started from (None: an initial
+    solve), the residual's point at the new moves with |F_bar|_2 and the
+    statistics' fields, or (point None) the guard failure the fallback answers."""
 
     update: int
     U_prev: np.ndarray | None
-    point: P | None = None
+    point: Any = None
     residual: float = math.nan
-    record: dict[str, Any] = field(default_factory=dict)
+    record: dict[str, Any] | None = None
     failure: SolverError | None = None
 
 
-class Continuation(Generic[P]):
-    """The state of one C/GMRES and its Newton-GMRES update (module docstring).
+class Continuation:
+    """The state of one C/GMRES and its update (module docstring).
 
     Parameters
     ----------
     settings
-        The solver's numerics.
+        The solver's numerics (``k_max``, ``zeta_dt``, ``newton_iters``,
+        ``newton_k_max``, ``newton_tol``, ``gmres_rtol``, ``boundary_fraction``,
+        ``residual_bound``, ``fallback``).
 
     Attributes
     ----------
     update_index
-        Updates since the last reset (the index named in a SolverError).
+        Updates since the last reset.
     U, F
-        The previous update's moves and F_bar, or None (the next update is
-        an initial solve).
+        The previous update's moves and F_bar, or None (the next update is an
+        initial solve).
     """
 
-    def __init__(self, settings: ContinuationSettings) -> None:
+    def __init__(self, settings: Any) -> None:
         self.settings = settings
         self.update_index = 0
         self.U: np.ndarray | None = None
@@ -225,7 +181,7 @@ class Continuation(Generic[P]):
         self._ws: tuple[GMRESWorkspace, GMRESWorkspace] | None = None
 
     def reset(self) -> None:
-        """Forget the previous solution: the next update is an initial solve from U = 0."""
+        """Forget the previous solution: the next update is an initial solve."""
         self.update_index = 0
         self.U = self.F = None
 
@@ -233,22 +189,14 @@ class Continuation(Generic[P]):
         """Continue the next update from U with F_bar(U) = F (another solver's answer)."""
         self.U, self.F = U, F
 
-    def update(self, solver: str, res: BarrierResidual[P]) -> Step[P]:
-        """One update of the residual ``res`` (initial solve or continuation step).
-
-        Parameters
-        ----------
-        solver
-            The solver's name (in a SolverError).
-        res
-            The update's residual.
+    def update(self, solver: str, res: BarrierResidual) -> Step:
+        """One update of ``res`` (``solver`` names it in a SolverError).
 
         Raises
         ------
         SolverError
-            On a guard failure (non-finite values, |F_bar| past
-            ``residual_bound``) unless ``fallback`` is set; with it the failure
-            is returned in :attr:`Step.failure` and the next update re-initialises.
+            On a guard failure unless ``fallback`` is set; with it the failure
+            is returned in the :class:`Step` and the next update re-initialises.
         """
         s = self.settings
         k = self.update_index
@@ -272,21 +220,20 @@ class Continuation(Generic[P]):
             self._ws = GMRESWorkspace(n, s.k_max), GMRESWorkspace(n, s.newton_k_max)
         return self._ws
 
-    def _continue(self, res: BarrierResidual[P], U_prev: np.ndarray
-                  ) -> tuple[P, dict[str, Any]]:
-        s = self.settings
-        F_prev = self.F
-        assert F_prev is not None
+    def _continue(self, res: BarrierResidual, U_prev: np.ndarray) -> tuple[Any, dict[str, Any]]:
+        s, F_prev = self.settings, self.F
         p0 = res.point(U_prev)
         rhs = -p0.F if s.zeta_dt == 1.0 else (1.0 - s.zeta_dt) * F_prev - p0.F
         system = res.system(p0)
         dU, gres, it = gmres(system.matvec, system.precondition(rhs), s.k_max,
                              self._workspaces(res.n)[0], s.gmres_rtol, system.shift)
         U, ncut = fraction_to_boundary(U_prev, U_prev + dU, res.theta_max, s.boundary_fraction)
-        return res.point(U), {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut,
-                              "newton": False, **system.record}
+        rec = {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut, "newton": False}
+        if system.fd_step is not None:
+            rec["fd_step"] = system.fd_step
+        return res.point(U), rec
 
-    def _initial(self, res: BarrierResidual[P]) -> tuple[P, dict[str, Any]]:
+    def _initial(self, res: BarrierResidual) -> tuple[Any, dict[str, Any]]:
         s = self.settings
         p = res.point(np.zeros(res.n))
         fn = math.sqrt(float(p.F @ p.F))
@@ -314,28 +261,18 @@ class Continuation(Generic[P]):
 
 
 class ContinuationSolver:
-    """Mixin of both C/GMRES: the driver, and the solver that answers after a guard failure.
-
-    Parameters
-    ----------
-    settings
-        The numerics (default: ``settings_type``'s defaults).
-
-    Attributes
-    ----------
-    continuation
-        The driver (its state is the warm start).
-    """
+    """Mixin of both C/GMRES: the driver (``continuation``), ``update_index``,
+    and ``fallback_type``, the solver that answers after a guard failure
+    (with ``fallback``); ``settings`` default to ``settings_type``'s."""
 
     exact = False
     warm_start = True
     settings_type: Any
-    #: The solver that answers with ``fallback`` after a guard failure.
     fallback_type: Any
 
     def __init__(self, settings: Any = None) -> None:
         self.settings = settings or self.settings_type()
-        self.continuation: Continuation[Any] = Continuation(self.settings)
+        self.continuation = Continuation(self.settings)
         self._fallback = self.fallback_type()
 
     @property

@@ -9,15 +9,11 @@ Ohtsuka 2004), on the nonlinear residual of :mod:`hsc_verify.game.nl_game`:
 
       F_bar(U; d) = F(U; d) + 2 mu U / (theta^2 - U^2)      (elementwise);
 
-- continuation, discrete time, warm-started from the previous update: with
-  the previous solution U_{k-1} and residual F_{k-1}, solve
-
-      J_bar(U_{k-1}; d_k) dU = (1 - zeta dt) F_{k-1} - F_bar(U_{k-1}; d_k)
-
-  by matrix-free GMRES (:func:`hsc_verify.numerics.gmres.gmres`, at most
-  ``cgmres.k_max`` = 10 iterations, no restart) and set U_k = U_{k-1} + dU,
-  cut componentwise to the fraction 0.995 of the distance to the bound
-  (``cgmres.zeta_dt`` = 1: one inexact Newton step per update);
+- the continuation of the linear C/GMRES, by the same driver
+  (:mod:`hsc_verify.solvers.continuation`): one inexact Newton step per
+  update (``cgmres.zeta_dt`` = 1) of at most ``cgmres.k_max`` = 10 GMRES
+  iterations, cut to the fraction 0.995 of the distance to the bound, and
+  the initial Newton-GMRES solve from U = 0;
 - Jacobian-vector products are *exact*: CasADi's forward-over-reverse
   directional derivative of F (``jtimes``), plus the barrier's analytic
   curvature 2 mu (theta^2 + U^2) / (theta^2 - U^2)^2 on the diagonal; no
@@ -35,10 +31,7 @@ Ohtsuka 2004), on the nonlinear residual of :mod:`hsc_verify.game.nl_game`:
   continuation fail at the friction study's grip limit (mu 0.1, 30 m/s,
   active safety), so it is not the default. ``preconditioner = "jacobi"``
   keeps the diagonal only, ``"none"`` no scaling. It changes how far the
-  iterations get, not dU's equation;
-- the initial solve (first update, after :meth:`NLCGMRESSolver.reset` or a
-  fallback) is Newton-GMRES from U = 0 (``cgmres.newton_iters`` steps of at most
-  ``cgmres.newton_k_max`` GMRES iterations, backtracking until |F_bar| decreases).
+  iterations get, not dU's equation.
 
 Cost per update: 2 evaluations of F and at most k_max products (about 0.2 ms
 and 0.4 ms each with CasADi's SX virtual machine at N_p = 100, on a quiet
@@ -47,12 +40,10 @@ machine), one 40 x 40 LU.
 Reported: ``residual_norm`` = |F_bar|_2; :class:`NLCGMRESStats` adds the plain
 natural residual |U - proj(U - F)|_inf (at a barrier solution about mu over
 the bound multiplier), GMRES's iterations and residual estimate, the cut
-components. Guards: a non-finite value or |F_bar|_2 > ``cgmres.residual_bound``
-raises :class:`~hsc_verify.solvers.status.SolverError` (naming the update),
-unless ``cgmres.fallback``: then the semismooth Newton solver, warm-started at
-C/GMRES's previous solution, answers with :attr:`Status.FALLBACK`, and the
-continuation resumes from Newton's answer moved inside the box by
-``1 - boundary_fraction`` of theta_max (the barrier is infinite on the bound).
+components. Guards as the driver's; with ``cgmres.fallback`` the semismooth
+Newton solver, warm-started at C/GMRES's previous solution, answers with
+:attr:`Status.FALLBACK`, and the continuation resumes from Newton's answer
+moved inside the box by ``1 - boundary_fraction`` of theta_max.
 """
 
 from __future__ import annotations
@@ -178,10 +169,6 @@ class _Point:
         self.U, self.F, self.Fp = U, F, Fp
 
 
-def _identity(r: np.ndarray) -> np.ndarray:
-    return r
-
-
 class _Residual:
     """F_bar of one update (the game's CasADi functions at the update's data) for the driver."""
 
@@ -215,7 +202,7 @@ class _Residual:
             def matvec_plain(v: np.ndarray, out: np.ndarray) -> None:
                 out[:] = np.asarray(jvp_fn(U, *args, v)).ravel() + curv * v
 
-            return LinearSystem(matvec_plain, _identity, 0.0, {})
+            return LinearSystem(matvec_plain)
         if kind == "jacobi":
             Dinv = 1.0 / (wg.Mdiag + curv)
 
@@ -231,7 +218,7 @@ class _Residual:
             Jv = np.asarray(jvp_fn(U, *args, v)).ravel()
             out[:] = apply(Jv + curv * v) - v
 
-        return LinearSystem(matvec, apply, 1.0, {})
+        return LinearSystem(matvec, 1.0, apply)
 
 
 class NLCGMRESSolver(ContinuationSolver, AbstractNonlinearNashSolver):
@@ -268,7 +255,7 @@ class NLCGMRESSolver(ContinuationSolver, AbstractNonlinearNashSolver):
         return NashResult(p.U.copy(), Status.SOLVED, stats.gmres_iterations,
                           residual_norm=step.residual, stats=stats)
 
-    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, step: Step[_Point]
+    def _fall_back(self, wg: NonlinearWeightedGame, d: NLUpdateData, step: Step
                    ) -> NashResult:
         """Newton answers from the previous moves; the continuation resumes from its answer."""
         self._fallback.warm(step.U_prev)

@@ -24,20 +24,8 @@ __all__ = ["RecordingSolver"]
 
 
 class RecordingSolver(AbstractNashSolver):
-    """Keeps every update's status and statistics of ``inner``.
-
-    Parameters
-    ----------
-    inner
-        The solver that does the work.
-
-    Attributes
-    ----------
-    records
-        Each update's statistics, in order (since the last reset).
-    statuses
-        Each update's status, in order.
-    """
+    """Keeps each update's statistics (``records``) and status (``statuses``) of
+    ``inner``, the solver that does the work, since the last reset."""
 
     def __init__(self, inner: AbstractNashSolver) -> None:
         self.inner = inner

@@ -1,16 +1,11 @@
 """The one registry of the equilibrium solvers: every solver by prediction model and name.
 
 Each :class:`SolverEntry` names a solver class, in the manner of qpsolvers'
-registry (``available_solvers``): the class's module is imported only when the
-solver is built or its declarations are read (:attr:`SolverEntry.cls`), so
-that the command line can list the names (:func:`solver_names`) without
-loading a model. A name is unique per prediction model; ``ibr`` and
-``cgmres`` exist for both (IBR with Clarabel best responses or with IPOPT's,
-C/GMRES on the potential QP or on CasADi's residual). The command line, the
-API and the explorer read their solver choices from :func:`solver_names`;
-:func:`make_solver` builds a solver from a configuration, and the declared
-capabilities (``exact``, ``warm_start``, ``bounds``, ``accept``) are the
-class's own (:mod:`hsc_verify.solvers.base`).
+``available_solvers``; its module is imported only when the solver is built
+or its declarations (:mod:`hsc_verify.solvers.base`) are read, so that the
+command line lists the names without loading a model. A name is unique per
+prediction model (``ibr`` and ``cgmres`` exist for both). The command line,
+the API and the explorer read their choices from :func:`solver_names`.
 """
 
 from __future__ import annotations
@@ -33,21 +28,10 @@ __all__ = ["SOLVERS", "SolverEntry", "make_solver", "paper_accept", "solver_clas
 
 @dataclass(frozen=True)
 class SolverEntry:
-    """One registered solver.
-
-    Attributes
-    ----------
-    name
-        The solver's name (its class's ``name``).
-    prediction
-        The prediction model of the game it solves (its class's ``prediction``).
-    target
-        ``"module:Class"``, the module relative to :mod:`hsc_verify.solvers`.
-    offered
-        Offered as a choice by the command line, the API and the explorer
-        (False for the stacked solve of the unbounded game only: the
-        scenario's game is bounded).
-    """
+    """One registered solver: its class's ``name`` and ``prediction``, the class as
+    ``"module:Class"`` (relative to :mod:`hsc_verify.solvers`), and whether the
+    command line, the API and the explorer offer it (not the stacked solve of
+    the unbounded game only: the scenario's game is bounded)."""
 
     name: str
     prediction: Prediction
@@ -80,17 +64,9 @@ SOLVERS: tuple[SolverEntry, ...] = (
 def solver_names(prediction: Prediction | None = None) -> tuple[str, ...]:
     """The offered solvers' names, each once, in the command line's order.
 
-    Parameters
-    ----------
-    prediction
-        Only the solvers of this prediction model (None: of either).
-
-    Returns
-    -------
-    tuple of str
-        ``("exact", "ibr", "cgmres", "clarabel", "daqp", "newton")`` for
-        None (``simulate --solver``), ``("cgmres", "newton", "ibr")`` for
-        :attr:`Prediction.NONLINEAR` (``friction --solver``).
+    Only those of ``prediction`` (None: of either): ``("exact", "ibr", "cgmres",
+    "clarabel", "daqp", "newton")`` for None (``simulate --solver``),
+    ``("cgmres", "newton", "ibr")`` for nonlinear (``friction --solver``).
     """
     names = (e.name for e in SOLVERS
              if e.offered and (prediction is None or e.prediction is prediction))
@@ -125,21 +101,10 @@ def solver_class(name: str, prediction: Prediction) -> type[AbstractNashSolver]:
 
 
 def make_solver(name: str, cfg: Config) -> AbstractNashSolver:
-    """A new solver by name for ``cfg``'s prediction model, its settings taken from ``cfg``.
+    """A new solver ``name`` of ``cfg``'s ``mpc.prediction``, its settings from ``cfg``.
 
-    Parameters
-    ----------
-    name
-        A name of :data:`SOLVERS` for ``mpc.prediction``: exact, clarabel,
-        daqp, ibr, cgmres or stacked (linear), ibr, newton or cgmres (nonlinear,
-        ``ibr`` is then the IPOPT reference).
-    cfg
-        A validated configuration (``ibr.*``, ``cgmres.*``, ``nlgame.*``).
-
-    Raises
-    ------
-    ConfigError, ValueError
-        As :func:`solver_class`.
+    With nonlinear prediction ``ibr`` is the IPOPT reference. Raises as
+    :func:`solver_class`.
     """
     return solver_class(name, Prediction(cfg["mpc.prediction"])).from_config(cfg)
 
@@ -147,20 +112,13 @@ def make_solver(name: str, cfg: Config) -> AbstractNashSolver:
 def paper_accept(name: str, cfg: Config | None = None) -> frozenset[Status]:
     """The statuses a closed loop must accept to run solver ``name`` as the paper does.
 
-    The solver's declared ``accept``: the paper's IBR is a fixed number of
-    sweeps (``ibr.max_iter``, 5), which ends at :attr:`Status.MAX_ITER`
-    whenever the step tolerance is not met, so the linear game's ``ibr``
-    declares :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`; every
-    other solver (IBR-IPOPT included: it runs to convergence) declares
-    :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT` (an iteration limit
-    there is a failure), as does an unknown name.
-
-    Parameters
-    ----------
-    name
-        A solver's name.
-    cfg
-        The configuration, for ``mpc.prediction`` (None: linear).
+    The solver's declared ``accept`` for ``cfg``'s prediction (None: linear):
+    the paper's IBR is a fixed number of sweeps (``ibr.max_iter``, 5), which
+    ends at :attr:`Status.MAX_ITER` whenever the step tolerance is not met, so
+    the linear game's ``ibr`` declares
+    :data:`~hsc_verify.solvers.status.ACCEPT_ITERATION_LIMIT`; every other
+    solver (IBR-IPOPT runs to convergence), and an unknown name, gets
+    :data:`~hsc_verify.solvers.status.ACCEPT_DEFAULT`.
     """
     prediction = Prediction.LINEAR if cfg is None else Prediction(cfg["mpc.prediction"])
     entry = _entry(name, prediction)

@@ -93,7 +93,7 @@ class _Affine:
         def matvec(v: np.ndarray, out: np.ndarray) -> None:
             np.matmul(self.A, v, out=out)
 
-        return LinearSystem(matvec, lambda r: r, 0.0, {"fd_step": 0.0})
+        return LinearSystem(matvec, fd_step=0.0)
 
 
 def _affine(seed: int, n: int = 8) -> tuple[np.ndarray, np.ndarray]:
