@@ -93,6 +93,15 @@ def test_reading_the_names_loads_no_solver() -> None:
     assert p.returncode == 0, p.stderr
 
 
+def test_the_predictions_are_the_configurations() -> None:
+    """Prediction's members are exactly the values mpc.prediction takes."""
+    for p in Prediction:
+        assert Prediction(load_config(overrides={"mpc.prediction": p.value})["mpc.prediction"]) is p
+    with pytest.raises(ConfigError, match=r"mpc\.prediction"):
+        load_config(overrides={"mpc.prediction": "quadratic"})
+    assert {e.prediction for e in SOLVERS} == set(Prediction)
+
+
 # ----------------------------------------------------------------- make_solver
 @pytest.mark.parametrize("entry", ENTRIES)
 def test_make_solver_builds_every_registered_solver(entry) -> None:
