@@ -34,25 +34,14 @@ Measured on the twelve reference cases (linear plant, defaults): the largest
 0.0015 m with mu = 1e-4, mean costs within 0.65 % and 0.06 %; the error is
 the barrier's, not GMRES's (k_max = 5 or 20 changes it by < 1e-4 m).
 
-The continuation (discrete time, the ZOH prediction model of the game)
----------------------------------------------------------------------
-Update k receives new data d_k. With the previous solution U_{k-1} and the
-previous update's residual F_{k-1} = F_bar(U_{k-1}; d_{k-1}), C/GMRES solves
+The continuation
+----------------
+One inexact Newton step per update from the previous update's moves, by the
+driver both C/GMRES share (:mod:`hsc_verify.solvers.continuation`: the
+continuation equation, the initial Newton-GMRES solve, the step cut, the
+guards). GMRES's buffers are preallocated; one iteration is about twenty
+NumPy calls on 40-vectors.
 
-    J(U_{k-1}; d_k) dU = (1 - zeta dt) F_{k-1} - F_bar(U_{k-1}; d_k)
-
-for dU and sets U_k = U_{k-1} + dU (then the step cut below). To first order
-this gives F_bar(U_k; d_k) = (1 - zeta dt) F_{k-1}: the residual decays at the
-rate (1 - zeta dt) per update, hence 0 < zeta dt < 2. zeta dt = 1 makes each
-update one (inexact) Newton step on the new data.
-
-The linear system is solved by matrix-free GMRES
-(:func:`hsc_verify.numerics.gmres.gmres`: Arnoldi
-with classical Gram-Schmidt and a conditional second pass, Givens rotations,
-x0 = 0, ``k_max`` iterations, no restart; it stops earlier only when the
-Krylov space is exhausted or the residual estimate is below ``gmres_rtol``
-relative). All buffers are preallocated; one iteration is about twenty NumPy
-calls on 40-vectors.
 Jacobian-vector products are the forward difference of F_bar with step
 h = ``fd_step`` along the unit Arnoldi vector v:
 
@@ -85,18 +74,6 @@ cases it stops with RESIDUAL_GROWTH in 5 of 12 runs (|F| > 1e3 after 2 to
 diagonal; Arnoldi runs on it shifted by -1 (same Krylov space, see
 :func:`~hsc_verify.numerics.gmres.gmres`).
 
-Step cut (fraction to the boundary, componentwise)
---------------------------------------------------
-With tau = ``boundary_fraction`` (0.995), each component may close at most
-the fraction tau of its distance to the bound it moves towards:
-
-    -theta + (1 - tau)(theta + U_prev,i) <= U_i <= theta - (1 - tau)(theta - U_prev,i),
-
-and additionally |U_i| <= theta (1 - 1e-12). So U stays strictly inside and
-the barrier finite. The initial Newton-GMRES solve (first update, or after
-:meth:`CGMRESSolver.reset` or a fallback) starts at U = 0 and uses the same
-cut followed by backtracking (halving) until |F_bar| decreases.
-
 Reported every update
 ---------------------
 ``residual_norm`` = |F_bar|_2 after the update; ``stats``
@@ -108,12 +85,9 @@ system), ``step_cut`` (components cut), ``fd_step`` (the h used), ``newton``
 
 Guards
 ------
-A non-finite value in U or F_bar, or |F_bar|_2 > ``residual_bound`` after an
-update, raises :class:`~hsc_verify.solvers.status.SolverError` naming the
-cause (:attr:`Status.NONFINITE` / :attr:`Status.RESIDUAL_GROWTH`) and the
-update index (counted from the last reset), unless ``fallback`` is true: then
-the exact active-set solution is returned with :attr:`Status.FALLBACK` and
-``stats.fallback_reason``, and the next update re-initialises by Newton-GMRES.
+As the driver's; with ``fallback`` the exact active-set solution answers with
+:attr:`Status.FALLBACK` and ``stats.fallback_reason``, and the next update
+re-initialises by Newton-GMRES.
 """
 
 from __future__ import annotations
@@ -127,13 +101,55 @@ import numpy as np
 
 from ..config import SCHEMA, Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
-from ..numerics.gmres import GMRESWorkspace, gmres
-from .base import AbstractNashSolver
-from .continuation import fraction_to_boundary, guard_residual
+from .base import AbstractQPSolver
+from .continuation import ContinuationSolver, LinearSystem
 from .exact import ExactSolver
-from .status import NashResult, SolverError, SolverStats, Status
+from .status import NashResult, SolverStats, Status
 
 __all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
+
+
+@dataclass(frozen=True)
+class CGMRESStats(SolverStats):
+    """One C/GMRES update (module docstring, "Reported every update").
+
+    Attributes
+    ----------
+    update
+        The update's index since the last reset.
+    newton
+        True on an initial Newton-GMRES solve.
+    gmres_iterations
+        GMRES iterations of the update (summed over Newton steps).
+    residual_barrier
+        |F_bar|_2 after the update (= ``residual_norm``).
+    residual_plain
+        |M U - b|_2 after the update.
+    gmres_residual
+        GMRES's residual estimate for the scaled system (continuation only).
+    step_cut
+        Components cut by the fraction-to-the-boundary rule (continuation only).
+    fd_step
+        The forward-difference step h used (continuation only).
+    newton_iterations
+        Newton steps of an initial solve.
+    fallback_reason
+        The guard failure that made the exact solver answer, or None.
+    exact
+        The exact solver's statistics after a fallback, or None.
+    """
+
+    update: int
+    newton: bool
+    gmres_iterations: int = 0
+    residual_barrier: float = math.nan
+    residual_plain: float = math.nan
+    gmres_residual: float = math.nan
+    step_cut: int = 0
+    fd_step: float = math.nan
+    newton_iterations: int = 0
+    fallback_reason: str | None = None
+    exact: SolverStats | None = None
 
 
 @dataclass(frozen=True)
@@ -210,62 +226,24 @@ class CGMRESSettings:
         return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
 
 
-@dataclass(frozen=True)
-class CGMRESStats(SolverStats):
-    """One C/GMRES update (module docstring, "Reported every update").
-
-    Attributes
-    ----------
-    update
-        The update's index since the last reset.
-    newton
-        True on an initial Newton-GMRES solve.
-    gmres_iterations
-        GMRES iterations of the update (summed over Newton steps).
-    residual_barrier
-        |F_bar|_2 after the update (= ``residual_norm``).
-    residual_plain
-        |M U - b|_2 after the update.
-    gmres_residual
-        GMRES's residual estimate for the scaled system (continuation only).
-    step_cut
-        Components cut by the fraction-to-the-boundary rule (continuation only).
-    fd_step
-        The forward-difference step h used (continuation only).
-    newton_iterations
-        Newton steps of an initial solve.
-    fallback_reason
-        The guard failure that made the exact solver answer, or None.
-    exact
-        The exact solver's statistics after a fallback, or None.
-    """
-
-    update: int
-    newton: bool
-    gmres_iterations: int = 0
-    residual_barrier: float = math.nan
-    residual_plain: float = math.nan
-    gmres_residual: float = math.nan
-    step_cut: int = 0
-    fd_step: float = math.nan
-    newton_iterations: int = 0
-    fallback_reason: str | None = None
-    exact: SolverStats | None = None
-
-
 # ----------------------------------------------------------------- solver
 class _GameData:
-    """Per-weighted-game constants of the solver."""
+    """Per-weighted-game constants of the solver, and the product's buffers."""
 
     def __init__(self, wg: WeightedGame) -> None:
         self.wg = wg
-        self.M = np.ascontiguousarray(wg.M)
-        self.Mdiag = self.M.diagonal().copy()
+        self.M = M = np.ascontiguousarray(wg.M)
+        n = M.shape[0]
+        self.Mdiag = M.diagonal().copy()
         self.Dinv_plain = 1.0 / self.Mdiag
-        self.DM_shifted = self.Dinv_plain[:, None] * self.M - np.eye(self.M.shape[0])
+        self.DM_shifted = self.Dinv_plain[:, None] * M - np.eye(n)
         tm = wg.game.theta_max
         self.tm = None if tm is None else float(tm)
         self.th2 = None if tm is None else float(tm) ** 2
+        self.bw, self.bs, self.DM = np.empty(n), np.empty(n), np.empty((n, n))
+        # writable view of the diagonal of DM
+        self.DMdiag = np.lib.stride_tricks.as_strided(
+            self.DM, shape=(n,), strides=((n + 1) * self.DM.itemsize,))
 
 
 class _Point:
@@ -288,82 +266,29 @@ class _Point:
             self.F = Fp + mu2 * phi
 
 
-class CGMRESSolver(AbstractNashSolver):
-    """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
+class _Residual:
+    """F_bar of one update (right-hand side b) for the continuation driver."""
 
-    ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
-    update after construction, :meth:`reset` or a fallback is the initial
-    Newton-GMRES solve from U = 0. ``update_index`` counts the updates since
-    the last reset (the index named in a :class:`SolverError`).
+    def __init__(self, gd: _GameData, b: np.ndarray, settings: CGMRESSettings) -> None:
+        self.gd, self.b, self.settings = gd, b, settings
+        self.mu2 = 2.0 * settings.barrier
+        self.n = b.shape[0]
+        self.theta_max = gd.tm
 
-    Parameters
-    ----------
-    settings
-        The numerics (default: :class:`CGMRESSettings`' defaults).
-    """
+    def point(self, U: np.ndarray) -> _Point:
+        return _Point(self.gd, U, self.b, self.mu2)
 
-    name = "cgmres"
-    exact = False
-    warm_start = True
-
-    def __init__(self, settings: CGMRESSettings | None = None) -> None:
-        self.settings = settings or CGMRESSettings()
-        s = self.settings
-        self._mu2 = 2.0 * s.barrier
-        self._exact = ExactSolver()
-        self._gd: _GameData | None = None
-        self._ws: GMRESWorkspace | None = None
-        self._ws_newton: GMRESWorkspace | None = None
-        self.update_index = 0
-        self._U: np.ndarray | None = None
-        self._F: np.ndarray | None = None
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> CGMRESSolver:
-        """The solver with the ``cgmres.*`` settings of ``cfg``."""
-        return cls(CGMRESSettings.from_config(cfg))
-
-    # -------------------------------------------------------------- state
-    def reset(self) -> None:
-        """Forget the previous solution: the next update starts by Newton-GMRES from U = 0."""
-        self.update_index = 0
-        self._U = None
-        self._F = None
-        self._exact.reset()
-
-    def _game(self, wg: WeightedGame) -> _GameData:
-        gd = self._gd
-        if gd is None or gd.wg is not wg:
-            gd = self._gd = _GameData(wg)
-            n = gd.M.shape[0]
-            s = self.settings
-            if self._ws is None or self._ws.n != n:
-                self._ws = GMRESWorkspace(n, s.k_max)
-                self._ws_newton = GMRESWorkspace(n, s.newton_k_max)
-                self._bw, self._bs, self._DM = np.empty(n), np.empty(n), np.empty((n, n))
-                # writable view of the diagonal of _DM
-                self._DMdiag = np.lib.stride_tricks.as_strided(
-                    self._DM, shape=(n,), strides=((n + 1) * self._DM.itemsize,))
-        return gd
-
-    def residual(self, wg: WeightedGame, U: np.ndarray, d: UpdateData) -> np.ndarray:
-        """F_bar(U; d), the barrier-augmented residual (F itself without bounds)."""
-        return _Point(_GameData(wg), np.asarray(U, float), wg.rhs(d), self._mu2).F
-
-    # ------------------------------------------------------- linear system
-    def _system(self, gd: _GameData, P: _Point, b: np.ndarray
-                ) -> tuple[Callable[[np.ndarray, np.ndarray], None], np.ndarray | None, float,
-                           float]:
-        """The shifted, scaled Jacobian-vector product at P, D^-1 (or None), step h, shift.
+    def system(self, P: _Point) -> LinearSystem:
+        """The shifted, scaled Jacobian-vector product at P, D^-1 r, shift and step h.
 
         The product is D^-1 J v - shift v with shift = 1 when scaled (the
         scaled Jacobian has a unit diagonal) and 0 otherwise; see
         :func:`~hsc_verify.numerics.gmres.gmres`.
         """
-        s = self.settings
-        U, mu2, M = P.U, self._mu2, gd.M
+        s, gd = self.settings, self.gd
+        U, mu2, M = P.U, self.mu2, gd.M
         h = s.fd_step
-        bw, bs = self._bw, self._bs
+        bw, bs = gd.bw, gd.bs
         shift = 1.0 if s.scaling else 0.0
         if gd.th2 is None:
             Dinv = gd.Dinv_plain if s.scaling else None
@@ -373,10 +298,10 @@ class CGMRESSolver(AbstractNashSolver):
                 def jvp(v: np.ndarray, out: np.ndarray) -> None:
                     np.matmul(A, v, out=out)
 
-                return jvp, Dinv, h, shift
+                return self._linear_system(jvp, Dinv, h, shift)
         else:
-            th2, tm = gd.th2, gd.tm
-            h = min(h, 0.5 * (tm - math.sqrt(float(P.U2.max()))))
+            th2 = gd.th2
+            h = min(h, 0.5 * (gd.tm - math.sqrt(float(P.U2.max()))))
             if s.scaling:
                 curv = th2 + P.U2
                 curv /= P.den
@@ -390,8 +315,8 @@ class CGMRESSolver(AbstractNashSolver):
                 if Dinv is None:
                     A, cD = M, mu2 / h
                 else:
-                    A = np.multiply(Dinv[:, None], M, out=self._DM)
-                    self._DMdiag -= shift
+                    A = np.multiply(Dinv[:, None], M, out=gd.DM)
+                    gd.DMdiag -= shift
                     cD = Dinv * (mu2 / h)
                 phiU = P.phi
 
@@ -407,9 +332,9 @@ class CGMRESSolver(AbstractNashSolver):
                     np.multiply(bs, cD, out=bs)
                     np.add(out, bs, out=out)
 
-                return jvp, Dinv, h, shift
+                return self._linear_system(jvp, Dinv, h, shift)
         # literal forward difference (F_bar(U + h v) - F_bar(U)) / h
-        F0, inv_h = P.F, 1.0 / h
+        F0, inv_h, b = P.F, 1.0 / h, self.b
 
         def jvp_fd(v: np.ndarray, out: np.ndarray) -> None:
             np.multiply(v, h, out=bw)
@@ -421,13 +346,51 @@ class CGMRESSolver(AbstractNashSolver):
                 np.multiply(out, Dinv, out=out)
                 np.subtract(out, v, out=out)
 
-        return jvp_fd, Dinv, h, shift
+        return self._linear_system(jvp_fd, Dinv, h, shift)
 
-    def _cut(self, gd: _GameData, U_prev: np.ndarray, U_raw: np.ndarray) -> tuple[np.ndarray, int]:
-        """Fraction-to-the-boundary cut (module docstring); returns U and the cut count."""
-        return fraction_to_boundary(U_prev, U_raw, gd.tm, self.settings.boundary_fraction)
+    @staticmethod
+    def _linear_system(jvp: Callable[[np.ndarray, np.ndarray], None], Dinv: np.ndarray | None,
+                       h: float, shift: float) -> LinearSystem:
+        if Dinv is None:
+            return LinearSystem(jvp, shift, fd_step=h)
 
-    # ------------------------------------------------------------- solve
+        def scale(r: np.ndarray) -> np.ndarray:
+            return r * Dinv
+
+        return LinearSystem(jvp, shift, scale, h)
+
+
+class CGMRESSolver(ContinuationSolver, AbstractQPSolver):
+    """Ohtsuka's C/GMRES with a log barrier for the bounds (see the module docstring).
+
+    ``solve(wg, d)`` / ``solve_rhs(wg, b)`` perform one update; the first
+    update after construction, :meth:`reset` or a fallback is the initial
+    Newton-GMRES solve from U = 0. ``update_index`` counts the updates since
+    the last reset (the index named in a :class:`SolverError`).
+
+    Parameters
+    ----------
+    settings
+        The numerics (default: :class:`CGMRESSettings`' defaults).
+    """
+
+    name = "cgmres"
+    settings_type = CGMRESSettings
+    fallback_type = ExactSolver
+    settings: CGMRESSettings
+    #: The constants of the last weighted game solved.
+    _gd: _GameData | None = None
+
+    def _game(self, wg: WeightedGame) -> _GameData:
+        gd = self._gd
+        if gd is None or gd.wg is not wg:
+            gd = self._gd = _GameData(wg)
+        return gd
+
+    def residual(self, wg: WeightedGame, U: np.ndarray, d: UpdateData) -> np.ndarray:
+        """F_bar(U; d), the barrier-augmented residual (F itself without bounds)."""
+        return _Residual(_GameData(wg), wg.rhs(d), self.settings).point(np.asarray(U, float)).F
+
     def solve_rhs(self, wg: WeightedGame, b: np.ndarray) -> NashResult:
         """One update for the potential QP's right-hand side b (the data enter only there).
 
@@ -439,79 +402,18 @@ class CGMRESSolver(AbstractNashSolver):
         """
         t0 = time.perf_counter()
         b = np.asarray(b, dtype=float)
-        k = self.update_index
-        self.update_index = k + 1
-        gd = self._game(wg)
-        try:
-            if self._U is None:
-                P, rec = self._newton(gd, b)
-            else:
-                P, rec = self._continue(gd, b)
-            rn = self._check(P, k)
-        except SolverError as err:
-            if not self.settings.fallback:
-                raise
-            return self._fall_back(wg, b, t0, k, err)
-        self._U, self._F = P.U, P.F
+        step = self.continuation.update(self.name, _Residual(self._game(wg), b, self.settings))
+        P = step.point
+        if P is None:  # the exact solution answers; the next update re-initialises
+            r = self._fallback.solve_rhs(wg, b)
+            stats = CGMRESStats(update=step.update, newton=False,
+                                fallback_reason=str(step.failure), exact=r.stats)
+            status = Status.FALLBACK if r.status is Status.SOLVED else r.status
+            res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
+            return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, stats)
+        rn = step.residual
         plain = rn if P.F is P.Fp else math.sqrt(float(P.Fp @ P.Fp))
-        stats = CGMRESStats(update=k, residual_barrier=rn, residual_plain=plain, **rec)
+        stats = CGMRESStats(update=step.update, residual_barrier=rn, residual_plain=plain,
+                            **step.record)
         return NashResult(P.U.copy(), Status.SOLVED, stats.gmres_iterations,
                           time.perf_counter() - t0, rn, stats)
-
-    def _check(self, P: _Point, k: int) -> float:
-        return guard_residual(self.name, k, P.U, P.F, self.settings.residual_bound)
-
-    def _fall_back(self, wg: WeightedGame, b: np.ndarray, t0: float, k: int,
-                   err: SolverError) -> NashResult:
-        r = self._exact.solve_rhs(wg, b)
-        self._U = self._F = None  # the next update re-initialises by Newton-GMRES
-        stats = CGMRESStats(update=k, newton=False, fallback_reason=str(err), exact=r.stats)
-        status = Status.FALLBACK if r.status is Status.SOLVED else r.status
-        res = float(np.linalg.norm(wg.M @ r.U - b)) if np.isfinite(r.U).all() else np.nan
-        return NashResult(r.U, status, r.iterations, time.perf_counter() - t0, res, stats)
-
-    def _continue(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
-        s = self.settings
-        U_prev, F_prev = self._U, self._F
-        assert U_prev is not None and F_prev is not None
-        P0 = _Point(gd, U_prev, b, self._mu2)
-        if s.zeta_dt == 1.0:
-            rhs = -P0.F
-        else:
-            rhs = (1.0 - s.zeta_dt) * F_prev
-            rhs -= P0.F
-        jvp, Dinv, h, shift = self._system(gd, P0, b)
-        if Dinv is not None:
-            rhs *= Dinv
-        dU, gres, it = gmres(jvp, rhs, s.k_max, self._ws, s.gmres_rtol, shift)
-        U, ncut = self._cut(gd, U_prev, U_prev + dU)
-        P = _Point(gd, U, b, self._mu2)
-        rec = {"gmres_iterations": it, "gmres_residual": gres, "step_cut": ncut, "fd_step": h,
-               "newton": False}
-        return P, rec
-
-    def _newton(self, gd: _GameData, b: np.ndarray) -> tuple[_Point, dict]:
-        s = self.settings
-        mu2 = self._mu2
-        P = _Point(gd, np.zeros(b.shape[0]), b, mu2)
-        fn = math.sqrt(float(P.F @ P.F))
-        tol = s.newton_tol * max(1.0, math.sqrt(float(b @ b)))
-        it_total = n_newton = 0
-        while n_newton < s.newton_iters and math.isfinite(fn) and fn > tol:
-            n_newton += 1
-            jvp, Dinv, _, shift = self._system(gd, P, b)
-            r0 = -P.F if Dinv is None else -P.F * Dinv
-            dU, _, gi = gmres(jvp, r0, s.newton_k_max, self._ws_newton, s.gmres_rtol, shift)
-            it_total += gi
-            dU = dU.copy()
-            alpha = 1.0
-            for _ in range(40):  # fraction-to-the-boundary cut, then halving
-                U, _ = self._cut(gd, P.U, P.U + alpha * dU)
-                Pt = _Point(gd, U, b, mu2)
-                ft = math.sqrt(float(Pt.F @ Pt.F))
-                if not math.isfinite(ft) or ft <= (1.0 - 1e-4 * alpha) * fn:
-                    break
-                alpha *= 0.5
-            P, fn = Pt, ft
-        rec = {"gmres_iterations": it_total, "newton": True, "newton_iterations": n_newton}
-        return P, rec
