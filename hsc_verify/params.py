@@ -8,10 +8,10 @@ lives with its geometry in :mod:`hsc_verify.scenario.obstacle`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
-from .config import SCHEMA, Config, ConfigError
+from .config import Config, ConfigError
+from .settings import Checked, Settings
 
 __all__ = [
     "MODES",
@@ -19,29 +19,14 @@ __all__ = [
     "MPCSettings",
     "PlantParams",
     "Weights",
-    "check_fields",
 ]
 
 #: The interaction modes, in the order used everywhere.
 MODES: tuple[str, ...] = ("assistive", "neutral", "active_safety")
 
 
-def check_fields(obj: Any, section: str, rename: dict[str, str] | None = None) -> None:
-    """Run the schema rule of each field of the frozen dataclass ``obj``; store the result.
-
-    A field ``f`` is checked with the rule of the key ``<section>.<f>``
-    (``rename`` maps a field name to another key name); fields without a key
-    are left as they are.
-    """
-    rename = rename or {}
-    for f in fields(obj):
-        key = f"{section}.{rename.get(f.name, f.name)}"
-        if key in SCHEMA:
-            object.__setattr__(obj, f.name, SCHEMA[key][0](key, getattr(obj, f.name)))
-
-
 @dataclass(frozen=True)
-class PlantParams:
+class PlantParams(Settings, prefix="plant.", keys={"wind_lever": "disturbance.lever"}):
     """Steering column and single-track vehicle (model.md, Table 1).
 
     Attributes are in SI units: inertias kg m^2, stiffness N m/rad, mass kg,
@@ -72,11 +57,6 @@ class PlantParams:
     mu: float = 1.0
     wind_lever: float = 0.3
 
-    def __post_init__(self) -> None:
-        check_fields(self, "plant")
-        object.__setattr__(self, "wind_lever",
-                           SCHEMA["disturbance.lever"][0]("disturbance.lever", self.wind_lever))
-
     @property
     def J1(self) -> float:
         """Wheel-side inertia J_SW + J_H, kg m^2."""
@@ -94,24 +74,16 @@ class PlantParams:
             return 0.0
         return -self.assist * self.trail / self.steering_ratio
 
-    @classmethod
-    def from_config(cls, cfg: Config) -> PlantParams:
-        return cls(**cfg.section("plant"), wind_lever=cfg["disturbance.lever"])
-
 
 @dataclass(frozen=True)
-class Impedances:
+class Impedances(Checked, keys={"k_H": "human.k", "b_H": "human.b", "k_A": "human.k",
+                                "b_A": "human.b"}, label="impedance {field}"):
     """Human and automation impedances: stiffness N m/rad, damping N m s/rad."""
 
     k_H: float = 3.0
     b_H: float = 0.5
     k_A: float = 3.0
     b_A: float = 0.5
-
-    def __post_init__(self) -> None:
-        for name, key in (("k_H", "human.k"), ("b_H", "human.b"),
-                          ("k_A", "human.k"), ("b_A", "human.b")):
-            object.__setattr__(self, name, SCHEMA[key][0](f"impedance {name}", getattr(self, name)))
 
     @property
     def ratio(self) -> float:
@@ -134,17 +106,12 @@ class Impedances:
 
 
 @dataclass(frozen=True)
-class Weights:
+class Weights(Checked, prefix="human.", label="weight {field}"):  # both agents: same rules
     """One agent's cost weights (w_R, w_L, w_theta), dimensionless."""
 
     w_R: float
     w_L: float
     w_theta: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("w_R", "w_L", "w_theta"):  # same rules for both agents
-            rule = SCHEMA[f"human.{name}"][0]
-            object.__setattr__(self, name, rule(f"weight {name}", getattr(self, name)))
 
     @property
     def q(self) -> float:
@@ -160,7 +127,7 @@ class Weights:
 
 
 @dataclass(frozen=True)
-class MPCSettings:
+class MPCSettings(Settings, prefix="mpc."):
     """Horizon and timing of the agents' MPC (game.md)."""
 
     dt: float = 0.02
@@ -173,7 +140,7 @@ class MPCSettings:
     prediction: str = "linear"
 
     def __post_init__(self) -> None:
-        check_fields(self, "mpc")
+        super().__post_init__()
         if self.n_predict % self.n_control:
             raise ConfigError("mpc.n_control", self.n_control,
                               f"must divide mpc.n_predict = {self.n_predict}")
@@ -191,7 +158,3 @@ class MPCSettings:
     def steps_per_update(self) -> int:
         """Plant steps per game update, dt / sim_dt."""
         return round(self.dt / self.sim_dt)
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> MPCSettings:
-        return cls(**cfg.section("mpc"))

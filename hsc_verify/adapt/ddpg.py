@@ -49,6 +49,7 @@ import torch
 from torch import nn
 
 from ..config import Config
+from ..settings import Settings
 from ..util.jsonable import jsonable
 from .action import ActionMap, action_map
 from .checkpoint import (
@@ -93,7 +94,7 @@ __all__ = [
 
 # ------------------------------------------------------------------ settings
 @dataclass(frozen=True)
-class DDPGSettings:
+class DDPGSettings(Settings, prefix="adapt."):
     """The DDPG settings (``adapt.*`` keys, the paper's Table 1 where it has a value)."""
 
     episodes: int = 3000
@@ -119,10 +120,6 @@ class DDPGSettings:
     action_kappa: float = 2.0
     action_floor: float = 0.0
     equivariant: bool = True
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> DDPGSettings:
-        return cls(**{f: cfg[f"adapt.{f}"] for f in cls.__dataclass_fields__})
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

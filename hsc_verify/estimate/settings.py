@@ -8,32 +8,18 @@ with the same one-line :class:`~hsc_verify.config.ConfigError`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SCHEMA, Config, ConfigError
+from ..config import ConfigError
+from ..settings import Settings
 
 __all__ = ["FilterSettings", "IntentSettings", "SensorSettings"]
 
 
-def _check(obj: Any, section: str) -> None:
-    """Run each field's schema rule (key ``section.field``); store the normalised value."""
-    for f in fields(obj):
-        key = f"{section}.{f.name}"
-        if key in SCHEMA:
-            object.__setattr__(obj, f.name, SCHEMA[key][0](key, getattr(obj, f.name)))
-
-
-def _from(cls: type, cfg: Config, section: str, **extra: Any) -> Any:
-    """An instance from the keys ``section.<field>`` of cfg (and ``extra``)."""
-    sec = cfg.section(section)
-    return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec}, **extra)
-
-
 @dataclass(frozen=True)
-class SensorSettings:
+class SensorSettings(Settings, prefix="sensors."):
     """Noise of the automation's sensors (estimation.md, "Sensors").
 
     Attributes
@@ -56,23 +42,15 @@ class SensorSettings:
     noise: bool = True
     seed: int = 0
 
-    def __post_init__(self) -> None:
-        _check(self, "sensors")
-
     @property
     def sigmas(self) -> np.ndarray:
         """(6,) standard deviations in the sensor order [tau_T, theta_S, omega_S, r, psi, y]."""
         return np.array([self.sigma_tau, self.sigma_theta, self.sigma_omega,
                          self.sigma_r, self.sigma_psi, self.sigma_y])
 
-    @classmethod
-    def from_config(cls, cfg: Config) -> SensorSettings:
-        """The settings of the keys ``sensors.*`` of a validated configuration."""
-        return _from(cls, cfg, "sensors")
-
 
 @dataclass(frozen=True)
-class FilterSettings:
+class FilterSettings(Settings, prefix="estimation."):
     """The state filter's process noise and initial covariance (estimation.md).
 
     Attributes
@@ -89,17 +67,10 @@ class FilterSettings:
     q_theta_H: float = 1.0
     p0: float = 1e-4
 
-    def __post_init__(self) -> None:
-        _check(self, "estimation")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> FilterSettings:
-        """The settings of the keys ``estimation.*`` of a validated configuration."""
-        return _from(cls, cfg, "estimation")
-
 
 @dataclass(frozen=True)
-class IntentSettings:
+class IntentSettings(Settings, prefix="estimation.",
+                     keys={"sigma_tau": "sensors.sigma_tau"}):
     """The grid Bayes filter over w_HR (estimation.md, "Intent inference").
 
     Attributes
@@ -130,15 +101,8 @@ class IntentSettings:
     sigma_tau: float = 0.02
 
     def __post_init__(self) -> None:
-        _check(self, "estimation")
-        object.__setattr__(self, "sigma_tau",
-                           SCHEMA["sensors.sigma_tau"][0]("sensors.sigma_tau", self.sigma_tau))
+        super().__post_init__()
         if self.prune_nats is not None and self.drift > 0:
             raise ConfigError("estimation.prune_nats", self.prune_nats,
                               f"must be 'none' when estimation.drift = {self.drift:g} > 0"
                               " (pruned hypotheses never return)")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> IntentSettings:
-        """The settings of the keys ``estimation.*`` of a validated configuration."""
-        return _from(cls, cfg, "estimation", sigma_tau=cfg["sensors.sigma_tau"])

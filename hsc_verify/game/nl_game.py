@@ -40,15 +40,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from ..config import SCHEMA, Config
 from ..params import Weights
 from ..plant.linear import IY, NX
+from ..settings import Settings
 from .nl_prediction import NonlinearPrediction
 
 if TYPE_CHECKING:
@@ -63,7 +63,7 @@ __all__ = ["BestResponse", "NLCertificate", "NLGameSettings", "NLUpdateData",
 
 
 @dataclass(frozen=True)
-class NLGameSettings:
+class NLGameSettings(Settings, prefix="nlgame."):
     """IPOPT numerics of the best responses (the ``nlgame.ipopt_*`` keys) and the substeps.
 
     Attributes
@@ -83,16 +83,6 @@ class NLGameSettings:
     ipopt_tol: float = 1e-10
     ipopt_max_iter: int = 500
     ipopt_hessian: str = "limited-memory"
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            key = f"nlgame.{f.name}"
-            object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLGameSettings:
-        sec = cfg.section("nlgame")
-        return cls(**{f.name: sec[f.name] for f in fields(cls)})
 
 
 @dataclass(frozen=True)

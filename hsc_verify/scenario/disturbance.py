@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..config import Config
+from ..settings import Settings
 
 __all__ = ["DISTURBANCE_INPUTS", "Disturbance"]
 
@@ -21,7 +21,7 @@ DISTURBANCE_INPUTS: tuple[str, str] = ("tau_V", "F_w")
 
 
 @dataclass(frozen=True)
-class Disturbance:
+class Disturbance(Settings, prefix="disturbance."):
     """A road disturbance (conflicts.md).
 
     Attributes
@@ -41,14 +41,6 @@ class Disturbance:
     start: float = 0.0
     duration: float = 0.0
     lever: float = 0.3
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("none", "torque", "crosswind"):
-            raise ValueError(f"kind = {self.kind!r}: must be 'none', 'torque' or 'crosswind'")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> Disturbance:
-        return cls(**cfg.section("disturbance"))
 
     def steps(self, sim_dt: float) -> tuple[int, int]:
         """The plant steps [k0, k1) it acts on."""

@@ -6,14 +6,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import Config, ConfigError
-from ..params import check_fields
+from ..config import ConfigError
+from ..settings import Settings
 
 __all__ = ["Scenario", "clearance_metrics", "path_shape", "paths", "preferred_path"]
 
 
 @dataclass(frozen=True)
-class Scenario:
+class Scenario(Settings, prefix="scenario."):
     """The obstacle scenario of game.md (lengths m, duration s)."""
 
     offset: float = 3.5
@@ -28,14 +28,10 @@ class Scenario:
     name: str = "obstacle"
 
     def __post_init__(self) -> None:
-        check_fields(self, "scenario")
+        super().__post_init__()
         if self.ramp_up[1] > self.ramp_down[0]:
             raise ConfigError("scenario.ramp_down", list(self.ramp_down),
                               "must start at or after the end of scenario.ramp_up")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> Scenario:
-        return cls(**cfg.section("scenario"))
 
 
 def _ramp(z: np.ndarray) -> np.ndarray:

@@ -121,13 +121,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SCHEMA, Config, ConfigError
+from ..config import Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.gmres import GMRESWorkspace, gmres
+from ..settings import Settings
 from .base import AbstractNashSolver
 from .continuation import fraction_to_boundary, guard_residual
 from .exact import ExactSolver
@@ -137,7 +138,7 @@ __all__ = ["CGMRESSettings", "CGMRESSolver", "CGMRESStats"]
 
 
 @dataclass(frozen=True)
-class CGMRESSettings:
+class CGMRESSettings(Settings, prefix="cgmres."):
     """Numerics of :class:`CGMRESSolver`; the first eight fields are the ``cgmres.*`` keys.
 
     Attributes
@@ -187,10 +188,7 @@ class CGMRESSettings:
     newton_tol: float = 1e-12
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            key = f"cgmres.{f.name}"
-            if key in SCHEMA:
-                object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
+        super().__post_init__()
         if not isinstance(self.scaling, bool):
             raise ConfigError("cgmres.scaling", self.scaling, "must be true or false")
         tau = self.boundary_fraction
@@ -203,11 +201,6 @@ class CGMRESSettings:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                     math.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"cgmres.{name}", v, "must be a finite number >= 0")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> CGMRESSettings:
-        sec = cfg.section("cgmres")
-        return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
 
 
 @dataclass(frozen=True)

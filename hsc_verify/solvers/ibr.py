@@ -32,14 +32,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from itertools import pairwise
 
 import numpy as np
 
-from ..config import SCHEMA, Config, ConfigError
+from ..config import Config, ConfigError
 from ..game.potential import UpdateData, WeightedGame
 from ..numerics.clarabel_ import BoxQPClarabel
+from ..settings import Settings
 from .base import AbstractNashSolver
 from .status import NashResult, SolverStats, Status
 
@@ -47,7 +48,7 @@ __all__ = ["IBRSettings", "IBRSolver", "IBRStats", "IBRStudy", "ibr_study"]
 
 
 @dataclass(frozen=True)
-class IBRSettings:
+class IBRSettings(Settings, prefix="ibr."):
     """Numerics of :class:`IBRSolver`.
 
     Attributes
@@ -66,19 +67,11 @@ class IBRSettings:
     qp_tol: float = 1e-12
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            key = f"ibr.{f.name}"
-            if key in SCHEMA:
-                object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
+        super().__post_init__()
         v = self.qp_tol
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                 math.isfinite(v) and v > 0.0):
             raise ConfigError("ibr.qp_tol", v, "must be a finite number > 0")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> IBRSettings:
-        sec = cfg.section("ibr")
-        return cls(**{f.name: sec[f.name] for f in fields(cls) if f.name in sec})
 
 
 @dataclass(frozen=True)

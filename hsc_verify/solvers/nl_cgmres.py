@@ -60,14 +60,15 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from ..config import SCHEMA, Config, ConfigError
+from ..config import Config, ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
 from ..numerics.gmres import GMRESWorkspace, gmres
+from ..settings import Settings
 from .continuation import fraction_to_boundary, guard_residual
 from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
 from .nl_newton import NLNewtonSolver
@@ -77,14 +78,10 @@ __all__ = ["NLCGMRESSettings", "NLCGMRESSolver", "NLCGMRESStats"]
 
 #: Admissible ``NLCGMRESSettings.preconditioner`` values.
 _PRECONDITIONERS = ("linear", "jacobi", "none")
-#: Configuration key of each field (the rest are not keys).
-_KEYS = {"k_max": "cgmres.k_max", "zeta_dt": "cgmres.zeta_dt", "barrier": "nlgame.barrier",
-         "newton_iters": "cgmres.newton_iters", "newton_k_max": "cgmres.newton_k_max",
-         "residual_bound": "cgmres.residual_bound", "fallback": "cgmres.fallback"}
 
 
 @dataclass(frozen=True)
-class NLCGMRESSettings:
+class NLCGMRESSettings(Settings, prefix="cgmres.", keys={"barrier": "nlgame.barrier"}):
     """Numerics of :class:`NLCGMRESSolver`: the ``cgmres.*`` keys and ``nlgame.barrier``.
 
     Attributes
@@ -117,10 +114,7 @@ class NLCGMRESSettings:
     preconditioner: str = "linear"
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            key = _KEYS.get(f.name)
-            if key is not None:
-                object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
+        super().__post_init__()
         tau = self.boundary_fraction
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not 0.0 < tau < 1.0:
             raise ConfigError("boundary_fraction", tau, "must lie in (0, 1)")
@@ -132,10 +126,6 @@ class NLCGMRESSettings:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                     math.isfinite(v) and v >= 0.0):
                 raise ConfigError(name, v, "must be a finite number >= 0")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLCGMRESSettings:
-        return cls(**{name: cfg[key] for name, key in _KEYS.items()})
 
 
 @dataclass(frozen=True)

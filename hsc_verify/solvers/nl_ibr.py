@@ -27,12 +27,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SCHEMA, Config
+from ..config import Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
+from ..settings import Settings
 from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
 from .status import NashResult, Status
 
@@ -40,7 +41,7 @@ __all__ = ["NLIBRSettings", "NLIBRSolver", "NLIBRStats"]
 
 
 @dataclass(frozen=True)
-class NLIBRSettings:
+class NLIBRSettings(Settings, prefix="nlgame.ibr_"):
     """Numerics of :class:`NLIBRSolver` (``nlgame.ibr_max_sweeps``, ``nlgame.ibr_tol``).
 
     Attributes
@@ -53,15 +54,6 @@ class NLIBRSettings:
 
     max_sweeps: int = 200
     tol: float = 1e-9
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            key = f"nlgame.ibr_{f.name}"
-            object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLIBRSettings:
-        return cls(cfg["nlgame.ibr_max_sweeps"], cfg["nlgame.ibr_tol"])
 
 
 @dataclass(frozen=True)

@@ -43,8 +43,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SCHEMA, Config
+from ..config import Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
+from ..settings import Settings
 from .nl_base import AbstractNonlinearNashSolver, NLSolverStats
 from .status import NashResult, Status
 
@@ -61,21 +62,12 @@ _PROJECTION_STEPS = 20
 
 
 @dataclass(frozen=True)
-class NLNewtonSettings:
+class NLNewtonSettings(Settings, keys={"max_iter": "nlgame.newton_iters",
+                                       "tol": "nlgame.newton_tol"}):
     """Numerics of :class:`NLNewtonSolver` (``nlgame.newton_iters``, ``nlgame.newton_tol``)."""
 
     max_iter: int = 30
     tol: float = 1e-10
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "max_iter", SCHEMA["nlgame.newton_iters"][0](
-            "nlgame.newton_iters", self.max_iter))
-        object.__setattr__(self, "tol", SCHEMA["nlgame.newton_tol"][0](
-            "nlgame.newton_tol", self.tol))
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLNewtonSettings:
-        return cls(cfg["nlgame.newton_iters"], cfg["nlgame.newton_tol"])
 
 
 @dataclass(frozen=True)

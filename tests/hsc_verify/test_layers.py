@@ -24,7 +24,7 @@ PKG = Path(hsc_verify.__file__).resolve().parent
 LAYERS: dict[str, int] = {
     "_version": 0, "util": 0,
     "config": 1,
-    "params": 2, "numerics": 2,
+    "params": 2, "settings": 2, "numerics": 2,
     "plant": 3, "scenario": 3,
     "game": 4,
     "solvers": 5,
@@ -36,10 +36,11 @@ LAYERS: dict[str, int] = {
     "cli": 11, "explore": 11,  # the front ends: both build on api (simulate_json)
     "__init__": 12,
 }
-#: The shared units (``_version``, ``util``, ``config``, ``params``, ``numerics``)
-#: sit in the lowest layers, so every package above may import them.
-#: Allowed imports between packages of the same layer: none today.
-SIDEWAYS: set[tuple[str, str]] = set()
+#: The shared units (``_version``, ``util``, ``config``, ``settings``, ``params``,
+#: ``numerics``) sit in the lowest layers, so every package above may import them.
+#: Allowed imports between packages of the same layer: params' dataclasses are
+#: settings (:mod:`hsc_verify.settings`, the schema's rules applied by one base).
+SIDEWAYS: set[tuple[str, str]] = {("params", "settings")}
 
 
 def _unit(path: Path) -> str:
