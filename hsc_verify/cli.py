@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -78,14 +79,6 @@ def _error_line(text: str) -> None:
     sys.stderr.flush()
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", metavar="FILE",
-                   help="TOML file (or preset name, e.g. paper_literal) loaded over the defaults")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one key, e.g. --set plant.v_x=15 (repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
-
-
 def _shown(text: str) -> str:
     return text if len(text) <= 60 else f"{text[:40]}… ({len(text)} characters)"
 
@@ -109,66 +102,73 @@ def _parse_number(name: str, text: str, kind: type) -> Any:
         raise argparse.ArgumentTypeError(f"{name} = {_shown(repr(text))}: must be {what}") from None
 
 
-def _integer(name: str):
-    def parse(text: str) -> int:
-        return _parse_number(name, text, int)
+def _number(name: str, kind: type = int, lo: float = -math.inf, hi: float = math.inf,
+            rule: str = ""):
+    """The parser of option ``name``: a ``kind`` in [lo, hi], refused as ``rule`` outside."""
+
+    def parse(text: str) -> Any:
+        v = _parse_number(name, text, kind)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: {rule}")
+        return v
 
     return parse
 
 
 def _unit_interval(name: str):
-    def parse(text: str) -> float:
-        v = _parse_number(name, text, float)
-        if not (0.0 <= v <= 1.0):
-            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [0, 1]")
-        return v
-
-    return parse
+    return _number(name, float, 0.0, 1.0, "must lie in [0, 1]")
 
 
 def _positive_int(name: str):
-    def parse(text: str) -> int:
-        v = _parse_number(name, text, int)
-        if v < 1:
-            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must be >= 1")
-        return v
-
-    return parse
+    return _number(name, int, 1, rule="must be >= 1")
 
 
 def _int_range(name: str, lo: int, hi: int):
-    def parse(text: str) -> int:
-        v = _parse_number(name, text, int)
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [{lo}, {hi}]")
-        return v
-
-    return parse
+    return _number(name, int, lo, hi, f"must lie in [{lo}, {hi}]")
 
 
 def _nonneg_int(name: str):
-    def parse(text: str) -> int:
-        v = _parse_number(name, text, int)
-        if not 0 <= v < 2**32:
-            raise argparse.ArgumentTypeError(f"{name} = {_shown(text)}: must lie in [0, 2^32)")
-        return v
-
-    return parse
+    return _number(name, int, 0, 2**32 - 1, "must lie in [0, 2^32)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="hsc-verify", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+def _solver_choices(command: str) -> tuple[str, ...]:
+    """The ``--solver`` choices of ``command`` (``simulate``: the linear game's solvers,
+    ``friction``: the nonlinear game's), written only here."""
+    return {"simulate": ("exact", "ibr", "cgmres", "clarabel", "daqp", "newton"),
+            "friction": ("cgmres", "newton", "ibr")}[command]
 
-    s = sub.add_parser("simulate", help="one closed-loop run")
-    _common(s)
+
+def _command(sub: Any, name: str, help: str, out_dir: bool = False) -> argparse.ArgumentParser:
+    """The sub-command ``name`` with the common options (and ``--out DIR``, required)."""
+    p = sub.add_parser(name, help=help)
+    p.add_argument("--config", metavar="FILE",
+                   help="TOML file (or preset name, e.g. paper_literal) loaded over the defaults")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key, e.g. --set plant.v_x=15 (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress output on stderr")
+    if out_dir:
+        p.add_argument("--out", required=True, metavar="DIR")
+    return p
+
+
+def _parallel(p: argparse.ArgumentParser, backend: str | None = None, jobs: int | None = None,
+              scheduler: bool = True, aliases: tuple[str, ...] = ()) -> None:
+    """The options of a command that runs in parallel: backend, Dask scheduler, workers."""
+    p.add_argument("--backend", choices=("loky", "dask", "sequential"), default=backend)
+    if scheduler:
+        p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
+    p.add_argument("--jobs", *aliases, dest="jobs", type=_number("--jobs"), default=jobs,
+                   help="workers (-1: all cores)")
+
+
+def _simulate_args(sub: Any) -> None:
+    s = _command(sub, "simulate", "one closed-loop run")
     s.add_argument("--mode", choices=MODES, default="neutral")
     s.add_argument("--w-hr", type=_unit_interval("--w-hr"), default=None,
                    help="human weight on the right path (w_HL = 1 - w_HR); default from config")
     s.add_argument("--w-ar", type=_unit_interval("--w-ar"), default=None,
                    help="automation (initial) weight on the right path; default from config")
-    s.add_argument("--solver", choices=("exact", "ibr", "cgmres", "clarabel", "daqp", "newton"),
-                   default="exact")
+    s.add_argument("--solver", choices=_solver_choices("simulate"), default="exact")
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
     s.add_argument("--policy", choices=POLICIES, default=None,
                    help="intent-adaptation policy (default: adapt.policy); clairvoyant is the "
@@ -183,53 +183,52 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 4 when the run is not certified (a Nash gap or KKT residual "
                    "above the stated tolerance at some update)")
 
-    c = sub.add_parser("crosscheck", help="model and solver cross-check report")
-    _common(c)
-    c.add_argument("--out", required=True, metavar="DIR")
+
+def _crosscheck_args(sub: Any) -> None:
+    c = _command(sub, "crosscheck", "model and solver cross-check report", out_dir=True)
     c.add_argument("--fast", action="store_true",
                    help="fewer closed-loop runs (for smoke tests)")
 
-    mp = sub.add_parser("map", help="convention map (NetCDF data set + figures)")
-    _common(mp)
+
+def _map_args(sub: Any) -> None:
+    mp = _command(sub, "map", "convention map (NetCDF data set + figures)")
     mp.add_argument("--mode", default="all", choices=(*MODES, "all"))
     mp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
                     help=f"points per weight axis (map.grid, 2..{MAX_GRID})")
     mp.add_argument("--out", required=True, metavar="FILE.nc")
-    mp.add_argument("--backend", choices=("loky", "dask", "sequential"), default="loky")
-    mp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    mp.add_argument("--jobs", type=_integer("--jobs"), default=-1, help="workers (-1: all cores)")
+    _parallel(mp, backend="loky", jobs=-1)
     mp.add_argument("--no-mirror", action="store_true",
                     help="run every grid point instead of using the mirror symmetry y -> -y")
     mp.add_argument("--values", action="store_true",
                     help="also draw the paper-style surfaces of V = -J (<stem>_V.png)")
 
-    rp = sub.add_parser("reproduce", help="the paper's figures and tables with a claims report")
-    _common(rp)
-    rp.add_argument("--out", required=True, metavar="DIR")
+
+def _reproduce_args(sub: Any) -> None:
+    rp = _command(sub, "reproduce", "the paper's figures and tables with a claims report",
+                  out_dir=True)
     rp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
                     help=f"map grid (map.grid, 2..{MAX_GRID})")
 
-    for name, hlp in (("stability", "closed-loop spectral radius with Lyapunov certificates"),
-                      ("passivity", "KYP passivity of the column ports")):
-        an = sub.add_parser(name, help=hlp)
-        _common(an)
-        an.add_argument("--out", required=True, metavar="DIR")
 
-    es = sub.add_parser("estimation", help="state observer and intent filter: gains, "
-                        "NEES/NIS Monte Carlo, calibration")
-    _common(es)
-    es.add_argument("--out", required=True, metavar="DIR")
+def _analysis_args(sub: Any) -> None:
+    _command(sub, "stability", "closed-loop spectral radius with Lyapunov certificates",
+             out_dir=True)
+    _command(sub, "passivity", "KYP passivity of the column ports", out_dir=True)
+
+
+def _estimation_args(sub: Any) -> None:
+    es = _command(sub, "estimation", "state observer and intent filter: gains, "
+                  "NEES/NIS Monte Carlo, calibration", out_dir=True)
     es.add_argument("--seeds", type=_positive_int("--seeds"), default=None,
                     help="Monte Carlo seeds per mode (default 50)")
     es.add_argument("--calibration-runs", type=_positive_int("--calibration-runs"),
                     default=None, help="infer-policy runs per mode (default 30)")
-    es.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
-    es.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
+    _parallel(es, scheduler=False)
 
-    cf = sub.add_parser("conflicts", help="conflict study: perception, timing and road "
-                        "disturbances x modes x policies (NetCDF, figures, report)")
-    _common(cf)
-    cf.add_argument("--out", required=True, metavar="DIR")
+
+def _conflicts_args(sub: Any) -> None:
+    cf = _command(sub, "conflicts", "conflict study: perception, timing and road "
+                  "disturbances x modes x policies (NetCDF, figures, report)", out_dir=True)
     cf.add_argument("--forms", metavar="LIST", help="comma-separated conflict forms "
                     "(default: all nine of conflicts.md)")
     cf.add_argument("--severities", metavar="LIST",
@@ -239,15 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="comma-separated policies (default fixed,rule,ddpg,infer)")
     cf.add_argument("--checkpoint", metavar="DIR",
                     help="DDPG checkpoint (default: models/ddpg_default)")
-    cf.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
-    cf.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    cf.add_argument("--jobs", "--n-jobs", dest="jobs", type=_integer("--jobs"), default=None,
-                    help="workers (-1: all cores)")
+    _parallel(cf, aliases=("--n-jobs",))
 
-    fr = sub.add_parser("friction", help="friction study: mu x speed x mode, linear vs "
-                        "nonlinear prediction on the nonlinear plant (NetCDF, figures, report)")
-    _common(fr)
-    fr.add_argument("--out", required=True, metavar="DIR")
+
+def _friction_args(sub: Any) -> None:
+    fr = _command(sub, "friction", "friction study: mu x speed x mode, linear vs "
+                  "nonlinear prediction on the nonlinear plant (NetCDF, figures, report)",
+                  out_dir=True)
     fr.add_argument("--mus", metavar="LIST", help="comma-separated plant.mu values "
                     "(default 1,0.6,0.4,0.3,0.2,0.15,0.1)")
     fr.add_argument("--speeds", metavar="LIST", help="comma-separated plant.v_x values, m/s "
@@ -255,18 +252,17 @@ def build_parser() -> argparse.ArgumentParser:
     fr.add_argument("--modes", metavar="LIST", help="comma-separated modes (default all)")
     fr.add_argument("--predictions", metavar="LIST",
                     help="comma-separated prediction models (default linear,nonlinear)")
-    fr.add_argument("--solver", choices=("cgmres", "newton", "ibr"), default=None,
+    fr.add_argument("--solver", choices=_solver_choices("friction"), default=None,
                     help="solver of the nonlinear game (default cgmres)")
     fr.add_argument("--gap-every", dest="gap_every", type=_positive_int("--gap-every"),
                     default=None, help="certify the nonlinear game's Nash gap every n-th "
                     "update (default 10)")
-    fr.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
-    fr.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    fr.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
+    _parallel(fr)
 
-    tr = sub.add_parser("train", help="DDPG training of the intent-adaptation policy "
-                        "(resumes when DIR holds a training)")
-    _common(tr)
+
+def _train_args(sub: Any) -> None:
+    tr = _command(sub, "train", "DDPG training of the intent-adaptation policy "
+                  "(resumes when DIR holds a training)")
     tr.add_argument("--out", required=True, metavar="DIR",
                     help="checkpoint directory (created; resumed if it holds train_state/)")
     tr.add_argument("--episodes", type=_positive_int("--episodes"), default=None,
@@ -274,8 +270,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
                     help="training seed (default: adapt.seed)")
 
-    ev = sub.add_parser("evaluate", help="the Figs 9/10 evaluation of a DDPG checkpoint")
-    _common(ev)
+
+def _evaluate_args(sub: Any) -> None:
+    ev = _command(sub, "evaluate", "the Figs 9/10 evaluation of a DDPG checkpoint")
     ev.add_argument("--checkpoint", metavar="DIR", default=None,
                     help="checkpoint directory (default: models/ddpg_default)")
     ev.add_argument("--out", required=True, metavar="DIR")
@@ -284,27 +281,37 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--modes", metavar="LIST", help="standard set: comma-separated modes")
     ev.add_argument("--humans", metavar="LIST", help="standard set: comma-separated w_HR")
     ev.add_argument("--no-paper", action="store_true", help="skip the paper's Figs 9/10 part")
-    ev.add_argument("--backend", choices=("loky", "dask", "sequential"), default=None)
-    ev.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler for --backend dask")
-    ev.add_argument("--jobs", type=_integer("--jobs"), default=None, help="workers (-1: all cores)")
+    _parallel(ev)
 
-    ex = sub.add_parser("explore", help="a local web page to click through convention maps "
-                        "and runs (GET /api/simulate returns the JSON of simulate --json)")
-    _common(ex)
+
+def _explore_args(sub: Any) -> None:
+    ex = _command(sub, "explore", "a local web page to click through convention maps "
+                  "and runs (GET /api/simulate returns the JSON of simulate --json)")
     ex.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default loopback; another one is served "
                     "with a warning)")
     ex.add_argument("--port", type=_int_range("--port", 0, 65535), default=8765,
                     help="TCP port (0: pick a free one; the URL is printed)")
     ex.add_argument("--no-browser", action="store_true", help="do not open a browser")
-    ex.add_argument("--jobs", type=_integer("--jobs"), default=-1,
+    ex.add_argument("--jobs", type=_number("--jobs"), default=-1,
                     help="worker processes (-1: all cores; 0: in the server's process)")
 
-    b = sub.add_parser("benchmark", help="timings per update and per run (JSON)")
-    _common(b)
+
+def _benchmark_args(sub: Any) -> None:
+    b = _command(sub, "benchmark", "timings per update and per run (JSON)")
     b.add_argument("--repeat", type=_int_range("--repeat", 1, 1000), default=7,
                    help="runs per timing (median), 1..1000")
     b.add_argument("--out", metavar="FILE", help="also write the JSON here")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser: one builder per sub-command, in the order ``--help`` lists them."""
+    ap = _Parser(prog="hsc-verify", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_simulate_args, _crosscheck_args, _map_args, _reproduce_args, _analysis_args,
+                _estimation_args, _conflicts_args, _friction_args, _train_args,
+                _evaluate_args, _explore_args, _benchmark_args):
+        add(sub)
     return ap
 
 

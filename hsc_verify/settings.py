@@ -67,11 +67,5 @@ class Settings(Checked):
 
     @classmethod
     def from_config(cls, cfg: Config) -> Self:
-        """The settings of a validated configuration: each keyed field from its key.
-
-        Parameters
-        ----------
-        cfg
-            A validated configuration.
-        """
+        """Each keyed field read from its key of ``cfg`` (validated), the rest at their defaults."""
         return cls(**{name: cfg[key] for name, key in cls.config_keys().items()})

@@ -14,7 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import Config, ConfigError
-from ..settings import Checked
 from .obstacle import Scenario, path_shape
 
 __all__ = ["AGENTS", "Perception", "perceptions"]
@@ -24,11 +23,8 @@ AGENTS: tuple[str, str] = ("human", "automation")
 
 
 @dataclass(frozen=True)
-class Perception(Checked, prefix="perception.human.", label="perception.{field}"):
+class Perception:
     """One agent's picture of the obstacle (lengths m, delay s).
-
-    Each field obeys the rule of its ``perception.<agent>.*`` key (the two
-    agents' rules are the same).
 
     Attributes
     ----------
@@ -53,7 +49,9 @@ class Perception(Checked, prefix="perception.human.", label="perception.{field}"
         """The configured perception of ``agent`` (``"human"`` or ``"automation"``)."""
         if agent not in AGENTS:
             raise ValueError(f"agent = {agent!r}: must be 'human' or 'automation'")
-        return cls(**{name: cfg[f"perception.{agent}.{name}"] for name in cls.config_keys()})
+        p = f"perception.{agent}."
+        return cls(cfg[p + "offset_scale"], cfg[p + "x_shift"], cfg[p + "detect_distance"],
+                   cfg[p + "delay"])
 
     @property
     def is_true(self) -> bool:

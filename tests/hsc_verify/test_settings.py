@@ -16,13 +16,12 @@ from typing import Any
 import pytest
 
 from hsc_verify.adapt.ddpg import DDPGSettings
-from hsc_verify.config import SCHEMA, Config, ConfigError, load_config
+from hsc_verify.config import SCHEMA, ConfigError, load_config
 from hsc_verify.estimate.settings import FilterSettings, IntentSettings, SensorSettings
 from hsc_verify.game.nl_game import NLGameSettings
 from hsc_verify.params import Impedances, MPCSettings, PlantParams, Weights
 from hsc_verify.scenario.disturbance import Disturbance
 from hsc_verify.scenario.obstacle import Scenario
-from hsc_verify.scenario.perception import AGENTS, Perception
 from hsc_verify.settings import Checked, Settings
 from hsc_verify.solvers.cgmres import CGMRESSettings
 from hsc_verify.solvers.ibr import IBRSettings
@@ -33,7 +32,7 @@ from hsc_verify.solvers.nl_newton import NLNewtonSettings
 #: Every checked dataclass and its fields that are not configuration keys.
 UNKEYED: dict[type[Checked], set[str]] = {
     PlantParams: set(), Impedances: set(), Weights: set(), MPCSettings: set(),
-    Scenario: set(), Disturbance: set(), Perception: set(),
+    Scenario: set(), Disturbance: set(),
     SensorSettings: set(), FilterSettings: set(), IntentSettings: set(),
     NLGameSettings: set(), DDPGSettings: set(),
     IBRSettings: {"qp_tol"},
@@ -41,11 +40,8 @@ UNKEYED: dict[type[Checked], set[str]] = {
     NLCGMRESSettings: {"boundary_fraction", "gmres_rtol", "newton_tol", "preconditioner"},
     NLIBRSettings: set(), NLNewtonSettings: set(),
 }
-#: The keys of those sections that no settings dataclass reads (the automation's
-#: perception is read through the human's fields; the rest by the closed loop).
-ELSEWHERE = {"adapt.policy", "estimation.enabled", "nlgame.gap_every",
-             *(f"perception.automation.{f}" for f in ("offset_scale", "x_shift",
-                                                      "detect_distance", "delay"))}
+#: The keys of those sections that no settings dataclass reads (the closed loop does).
+ELSEWHERE = {"adapt.policy", "estimation.enabled", "nlgame.gap_every"}
 #: Candidate values, the first that a key's rule refuses is tried on the dataclass.
 _BAD: tuple[Any, ...] = (-1e300, 1e300, "bogus", math.nan, True, [1.0], 1.5, -1, 0)
 
@@ -93,16 +89,6 @@ def test_from_config_reads_every_keyed_field(cls: type[Settings]) -> None:
     s = cls.from_config(cfg)
     assert {name: getattr(s, name) for name in cls.config_keys()} == {
         name: cfg[key] for name, key in cls.config_keys().items()}
-
-
-@pytest.mark.parametrize("agent", AGENTS)
-def test_perception_reads_its_agents_keys(agent: str) -> None:
-    cfg: Config = load_config(sets=[f"perception.{agent}.x_shift=-7.5",
-                                    f"perception.{agent}.detect_distance=40"])
-    p = Perception.from_config(cfg, agent)
-    assert (p.x_shift, p.detect_distance) == (-7.5, 40.0)
-    other = Perception.from_config(cfg, next(a for a in AGENTS if a != agent))
-    assert other == Perception()
 
 
 @pytest.mark.parametrize(("cls", "name", "key"), CASES,
