@@ -103,8 +103,11 @@ def _parse_number(name: str, text: str, kind: type) -> Any:
 
 
 def _number(name: str, kind: type = int, lo: float = -math.inf, hi: float = math.inf,
-            rule: str = ""):
-    """The parser of option ``name``: a ``kind`` in [lo, hi], refused as ``rule`` outside."""
+            rule: str | None = None):
+    """The parser of option ``name``: a ``kind`` in [lo, hi], refused as ``rule`` outside
+    (default: "must be >= lo", or "must lie in [lo, hi]" with both ends)."""
+    if rule is None:
+        rule = f"must be >= {lo:g}" if hi == math.inf else f"must lie in [{lo:g}, {hi:g}]"
 
     def parse(text: str) -> Any:
         v = _parse_number(name, text, kind)
@@ -115,19 +118,7 @@ def _number(name: str, kind: type = int, lo: float = -math.inf, hi: float = math
     return parse
 
 
-def _unit_interval(name: str):
-    return _number(name, float, 0.0, 1.0, "must lie in [0, 1]")
-
-
-def _positive_int(name: str):
-    return _number(name, int, 1, rule="must be >= 1")
-
-
-def _int_range(name: str, lo: int, hi: int):
-    return _number(name, int, lo, hi, f"must lie in [{lo}, {hi}]")
-
-
-def _nonneg_int(name: str):
+def _seed(name: str):
     return _number(name, int, 0, 2**32 - 1, "must lie in [0, 2^32)")
 
 
@@ -164,9 +155,9 @@ def _parallel(p: argparse.ArgumentParser, backend: str | None = None, jobs: int 
 def _simulate_args(sub: Any) -> None:
     s = _command(sub, "simulate", "one closed-loop run")
     s.add_argument("--mode", choices=MODES, default="neutral")
-    s.add_argument("--w-hr", type=_unit_interval("--w-hr"), default=None,
+    s.add_argument("--w-hr", type=_number("--w-hr", float, 0.0, 1.0), default=None,
                    help="human weight on the right path (w_HL = 1 - w_HR); default from config")
-    s.add_argument("--w-ar", type=_unit_interval("--w-ar"), default=None,
+    s.add_argument("--w-ar", type=_number("--w-ar", float, 0.0, 1.0), default=None,
                    help="automation (initial) weight on the right path; default from config")
     s.add_argument("--solver", choices=_solver_choices("simulate"), default="exact")
     s.add_argument("--plant", choices=("linear", "nonlinear"), default="linear")
@@ -175,7 +166,7 @@ def _simulate_args(sub: Any) -> None:
                    "reference that reads w_HR (not deployable)")
     s.add_argument("--checkpoint", metavar="DIR",
                    help="DDPG checkpoint for --policy ddpg (default: models/ddpg_default)")
-    s.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+    s.add_argument("--seed", type=_seed("--seed"), default=None,
                    help="sensor-noise seed (overrides sensors.seed; with estimation.enabled)")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
@@ -193,7 +184,7 @@ def _crosscheck_args(sub: Any) -> None:
 def _map_args(sub: Any) -> None:
     mp = _command(sub, "map", "convention map (NetCDF data set + figures)")
     mp.add_argument("--mode", default="all", choices=(*MODES, "all"))
-    mp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
+    mp.add_argument("--grid", type=_number("--grid", lo=2, hi=MAX_GRID), default=None,
                     help=f"points per weight axis (map.grid, 2..{MAX_GRID})")
     mp.add_argument("--out", required=True, metavar="FILE.nc")
     _parallel(mp, backend="loky", jobs=-1)
@@ -206,7 +197,7 @@ def _map_args(sub: Any) -> None:
 def _reproduce_args(sub: Any) -> None:
     rp = _command(sub, "reproduce", "the paper's figures and tables with a claims report",
                   out_dir=True)
-    rp.add_argument("--grid", type=_int_range("--grid", 2, MAX_GRID), default=None,
+    rp.add_argument("--grid", type=_number("--grid", lo=2, hi=MAX_GRID), default=None,
                     help=f"map grid (map.grid, 2..{MAX_GRID})")
 
 
@@ -219,9 +210,9 @@ def _analysis_args(sub: Any) -> None:
 def _estimation_args(sub: Any) -> None:
     es = _command(sub, "estimation", "state observer and intent filter: gains, "
                   "NEES/NIS Monte Carlo, calibration", out_dir=True)
-    es.add_argument("--seeds", type=_positive_int("--seeds"), default=None,
+    es.add_argument("--seeds", type=_number("--seeds", lo=1), default=None,
                     help="Monte Carlo seeds per mode (default 50)")
-    es.add_argument("--calibration-runs", type=_positive_int("--calibration-runs"),
+    es.add_argument("--calibration-runs", type=_number("--calibration-runs", lo=1),
                     default=None, help="infer-policy runs per mode (default 30)")
     _parallel(es, scheduler=False)
 
@@ -254,7 +245,7 @@ def _friction_args(sub: Any) -> None:
                     help="comma-separated prediction models (default linear,nonlinear)")
     fr.add_argument("--solver", choices=_solver_choices("friction"), default=None,
                     help="solver of the nonlinear game (default cgmres)")
-    fr.add_argument("--gap-every", dest="gap_every", type=_positive_int("--gap-every"),
+    fr.add_argument("--gap-every", dest="gap_every", type=_number("--gap-every", lo=1),
                     default=None, help="certify the nonlinear game's Nash gap every n-th "
                     "update (default 10)")
     _parallel(fr)
@@ -265,9 +256,9 @@ def _train_args(sub: Any) -> None:
                   "(resumes when DIR holds a training)")
     tr.add_argument("--out", required=True, metavar="DIR",
                     help="checkpoint directory (created; resumed if it holds train_state/)")
-    tr.add_argument("--episodes", type=_positive_int("--episodes"), default=None,
+    tr.add_argument("--episodes", type=_number("--episodes", lo=1), default=None,
                     help="total training episodes (default: adapt.episodes)")
-    tr.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+    tr.add_argument("--seed", type=_seed("--seed"), default=None,
                     help="training seed (default: adapt.seed)")
 
 
@@ -276,7 +267,7 @@ def _evaluate_args(sub: Any) -> None:
     ev.add_argument("--checkpoint", metavar="DIR", default=None,
                     help="checkpoint directory (default: models/ddpg_default)")
     ev.add_argument("--out", required=True, metavar="DIR")
-    ev.add_argument("--seeds", type=_nonneg_int("--seeds"), default=None,
+    ev.add_argument("--seeds", type=_seed("--seeds"), default=None,
                     help="sensor-noise seeds per case of the noise-on set (default 16; 0: none)")
     ev.add_argument("--modes", metavar="LIST", help="standard set: comma-separated modes")
     ev.add_argument("--humans", metavar="LIST", help="standard set: comma-separated w_HR")
@@ -290,7 +281,7 @@ def _explore_args(sub: Any) -> None:
     ex.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default loopback; another one is served "
                     "with a warning)")
-    ex.add_argument("--port", type=_int_range("--port", 0, 65535), default=8765,
+    ex.add_argument("--port", type=_number("--port", lo=0, hi=65535), default=8765,
                     help="TCP port (0: pick a free one; the URL is printed)")
     ex.add_argument("--no-browser", action="store_true", help="do not open a browser")
     ex.add_argument("--jobs", type=_number("--jobs"), default=-1,
@@ -299,7 +290,7 @@ def _explore_args(sub: Any) -> None:
 
 def _benchmark_args(sub: Any) -> None:
     b = _command(sub, "benchmark", "timings per update and per run (JSON)")
-    b.add_argument("--repeat", type=_int_range("--repeat", 1, 1000), default=7,
+    b.add_argument("--repeat", type=_number("--repeat", lo=1, hi=1000), default=7,
                    help="runs per timing (median), 1..1000")
     b.add_argument("--out", metavar="FILE", help="also write the JSON here")
 
