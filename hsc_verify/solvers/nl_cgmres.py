@@ -49,13 +49,14 @@ moved inside the box by ``1 - boundary_fraction`` of theta_max.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
 
-from ..config import SCHEMA, Config, ConfigError
+from ..config import ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
+from ..settings import Settings
 from .base import AbstractNonlinearNashSolver
 from .continuation import ContinuationSolver, LinearSystem, Step
 from .nl_newton import NLNewtonSolver
@@ -65,14 +66,10 @@ __all__ = ["NLCGMRESSettings", "NLCGMRESSolver", "NLCGMRESStats"]
 
 #: Admissible ``NLCGMRESSettings.preconditioner`` values.
 _PRECONDITIONERS = ("linear", "jacobi", "none")
-#: Configuration key of each field (the rest are not keys).
-_KEYS = {"k_max": "cgmres.k_max", "zeta_dt": "cgmres.zeta_dt", "barrier": "nlgame.barrier",
-         "newton_iters": "cgmres.newton_iters", "newton_k_max": "cgmres.newton_k_max",
-         "residual_bound": "cgmres.residual_bound", "fallback": "cgmres.fallback"}
 
 
 @dataclass(frozen=True)
-class NLCGMRESSettings:
+class NLCGMRESSettings(Settings, prefix="cgmres.", keys={"barrier": "nlgame.barrier"}):
     """Numerics of :class:`NLCGMRESSolver`: the ``cgmres.*`` keys and ``nlgame.barrier``.
 
     Attributes
@@ -105,10 +102,7 @@ class NLCGMRESSettings:
     preconditioner: str = "linear"
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            key = _KEYS.get(f.name)
-            if key is not None:
-                object.__setattr__(self, f.name, SCHEMA[key][0](key, getattr(self, f.name)))
+        super().__post_init__()
         tau = self.boundary_fraction
         if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not 0.0 < tau < 1.0:
             raise ConfigError("boundary_fraction", tau, "must lie in (0, 1)")
@@ -120,10 +114,6 @@ class NLCGMRESSettings:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
                     math.isfinite(v) and v >= 0.0):
                 raise ConfigError(name, v, "must be a finite number >= 0")
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLCGMRESSettings:
-        return cls(**{name: cfg[key] for name, key in _KEYS.items()})
 
 
 @dataclass(frozen=True)

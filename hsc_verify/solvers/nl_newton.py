@@ -42,8 +42,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import SCHEMA, Config
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
+from ..settings import Settings
 from .base import AbstractNonlinearNashSolver, WarmMoves
 from .status import NashResult, NLSolverStats, Status
 
@@ -89,21 +89,12 @@ class NLNewtonStats(NLSolverStats):
 
 
 @dataclass(frozen=True)
-class NLNewtonSettings:
+class NLNewtonSettings(Settings, keys={"max_iter": "nlgame.newton_iters",
+                                       "tol": "nlgame.newton_tol"}):
     """Numerics of :class:`NLNewtonSolver` (``nlgame.newton_iters``, ``nlgame.newton_tol``)."""
 
     max_iter: int = 30
     tol: float = 1e-10
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "max_iter", SCHEMA["nlgame.newton_iters"][0](
-            "nlgame.newton_iters", self.max_iter))
-        object.__setattr__(self, "tol", SCHEMA["nlgame.newton_tol"][0](
-            "nlgame.newton_tol", self.tol))
-
-    @classmethod
-    def from_config(cls, cfg: Config) -> NLNewtonSettings:
-        return cls(cfg["nlgame.newton_iters"], cfg["nlgame.newton_tol"])
 
 
 class NLNewtonSolver(WarmMoves, AbstractNonlinearNashSolver):
