@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -41,13 +41,14 @@ from ..config import Config, ConfigError, validate
 from ..params import MODES
 from ..solvers.status import SolverError
 from ..util.blas import blas_threads
+from ..util.parallel import BACKENDS, execute, worker_count
 from .dataset import MAP_VARIABLES, MIRRORED_SIGN, SYMMETRY_ATOL, build_dataset
 
 if TYPE_CHECKING:  # xarray is imported lazily: sweep workers do not need it
     import xarray as xr
 
-__all__ = ["MapEstimate", "compute_map", "estimate_map", "execute", "map_run_count",
-           "run_row", "weight_grid"]
+__all__ = ["MapEstimate", "compute_map", "estimate_map", "map_run_count", "run_row",
+           "weight_grid"]
 
 _NAMES = tuple(MAP_VARIABLES)
 
@@ -176,13 +177,6 @@ def estimate_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = N
     return MapEstimate(map_run_count(len(modes), n, mirror), secs, worker_count(n_jobs))
 
 
-def worker_count(n_jobs: int) -> int:
-    """Workers of ``n_jobs``: -1 is every core this process may use (joblib's count)."""
-    import joblib
-
-    return joblib.cpu_count() if n_jobs == -1 else max(1, int(n_jobs))
-
-
 def _plan(w_hr: np.ndarray, w_ar: np.ndarray, mirror: bool) -> list[tuple[int, list[int]]]:
     """(row, columns) to run; with mirror only one point of each mirror pair."""
     n, m = len(w_hr), len(w_ar)
@@ -250,7 +244,7 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
     for md in modes:
         if md not in MODES:
             raise ConfigError("--mode", md, "must be one of " + ", ".join((*MODES, "all")))
-    if backend not in ("loky", "dask", "sequential"):
+    if backend not in BACKENDS:
         raise ConfigError("--backend", backend, "must be 'loky', 'dask' or 'sequential'")
     n = cfg["map.grid"] if grid is None else grid
     a = weight_grid(n) if w_hr is None else _axis("w_HR", w_hr)
@@ -313,106 +307,6 @@ def _indexed(mi: int, i: int, cols: list[int], cfg_values: Mapping[str, Any], mo
 
 def _where(mode: str, w_hr: float, w_ar: float) -> str:
     return f"map point {mode}, w_HR = {w_hr:g}, w_AR = {w_ar:g}"
-
-
-def execute(calls: Iterable[Any], backend: str, n_jobs: int, scheduler: str | None,
-            client: Any, n_tasks: int) -> Iterator[Any]:
-    """Run joblib calls on the chosen backend, yielding results as they finish.
-
-    The sweep engine shared by the maps and the report commands (evaluate,
-    estimation, conflicts).
-
-    Parameters
-    ----------
-    calls
-        ``joblib.delayed`` calls (module-level functions, picklable arguments).
-    backend
-        ``"loky"`` (processes on this machine, one BLAS thread each), ``"dask"``
-        (a ``distributed`` cluster) or ``"sequential"``.
-    n_jobs
-        Workers (-1: all cores); loky uses at most ``n_tasks``.
-    scheduler
-        Address of a Dask scheduler (``backend="dask"``; without it and without
-        ``client`` a ``LocalCluster`` of ``n_jobs`` single-threaded processes).
-    client
-        An existing ``distributed.Client`` (``backend="dask"``).
-    n_tasks
-        The number of calls (bounds the loky workers).
-
-    Yields
-    ------
-    object
-        Each call's return value, in completion order.
-
-    Notes
-    -----
-    Each task run in a worker process (loky, a local Dask cluster) first
-    arms :func:`hsc_verify.util.orphans.die_with` on this process, so that
-    the workers end with it even when it is SIGKILLed (no clean-up runs
-    then), also those that only start their first task after it was killed;
-    workers on another machine (a remote scheduler's) are left alone.
-    """
-    import joblib
-
-    if backend != "sequential":
-        calls = _guarded_calls(calls)
-    if backend == "sequential":
-        yield from joblib.Parallel(n_jobs=1, backend="sequential",
-                                   return_as="generator_unordered")(calls)
-        return
-    if backend == "loky":
-        jobs = worker_count(n_jobs)
-        jobs = min(jobs, n_tasks)
-        if jobs == 1:
-            yield from execute(calls, "sequential", 1, None, None, n_tasks)
-            return
-        with joblib.parallel_config(backend="loky", inner_max_num_threads=1):
-            yield from joblib.Parallel(n_jobs=jobs, return_as="generator_unordered",
-                                       batch_size=1)(calls)
-        return
-    # dask: the same joblib calls through joblib's Dask backend
-    from distributed import Client, LocalCluster
-
-    own: list[Any] = []
-    try:
-        if client is None:
-            if scheduler:
-                client = Client(scheduler, set_as_default=False)
-            else:
-                workers = worker_count(n_jobs)
-                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None)
-                own.append(cluster)
-                client = Client(cluster, set_as_default=False)
-            own.insert(0, client)
-        with joblib.parallel_config(backend="dask", client=client):
-            yield from joblib.Parallel(return_as="generator_unordered", batch_size=1)(calls)
-    finally:
-        for obj in own:
-            obj.close()
-
-
-def _guarded_calls(calls: Iterable[Any]) -> Iterator[Any]:
-    import joblib
-
-    from ..util.orphans import ProcessId
-
-    caller = ProcessId.current()
-    for func, args, kwargs in calls:
-        yield joblib.delayed(_guarded)(caller, func, args, kwargs)
-
-
-def _guarded(caller: Any, func: Any, args: tuple, kwargs: dict[str, Any]) -> Any:
-    """Run one task in a worker that ends when ``caller`` (a
-    :class:`~hsc_verify.util.orphans.ProcessId` on this machine) has ended or ends."""
-    from ..util.orphans import die_with
-
-    die_with(caller)
-    return func(*args, **kwargs)
-
-
-#: The former private name, kept for the modules that import it.
-_execute = execute
 
 
 def _axis(name: str, w: Sequence[float]) -> np.ndarray:

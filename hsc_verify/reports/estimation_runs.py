@@ -1,7 +1,7 @@
 """The runs behind the estimation report (:mod:`hsc_verify.reports.estimation`).
 
 Every unit of work is a picklable task run through the sweep engine's backend
-(:func:`hsc_verify.maps.sweep._execute`: joblib ``loky`` by default, Dask by
+(:func:`hsc_verify.util.parallel.execute`: joblib ``loky`` by default, Dask by
 the same switch, or sequential), each with one BLAS thread:
 
 - ``model``: one mode's filter model (Q_d, R), its gain from filterpy's
@@ -298,7 +298,7 @@ def execute_tasks(cfg: Config, st: EstimationSettings, progress: bool = False
     """Run :func:`plan_tasks` on the sweep engine's backend, yielding results as they end."""
     import joblib
 
-    from ..maps.sweep import _execute
+    from ..util.parallel import execute
 
     tasks = plan_tasks(cfg, st)
     values = dict(cfg.values)
@@ -309,6 +309,6 @@ def execute_tasks(cfg: Config, st: EstimationSettings, progress: bool = False
 
     with tqdm(total=len(tasks), unit="run", file=sys.stderr, disable=not progress,
               desc="estimation", leave=False) as bar:
-        for res in _execute(calls, st.backend, st.n_jobs, st.scheduler, None, len(tasks)):
+        for res in execute(calls, st.backend, st.n_jobs, st.scheduler, None, len(tasks)):
             bar.update(1)
             yield res

@@ -87,6 +87,7 @@ from ..params import MODES
 from ..sim import Setup, run
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
+from ..util.parallel import BACKENDS
 from .evaluate_claims import project_claims
 from .evaluate_runs import RunTrace, Spec, case_config, episode_return, execute, run_task
 
@@ -177,7 +178,7 @@ class EvaluateSettings:
         for w in self.humans:
             if not 0.0 <= w <= 1.0:
                 raise ConfigError("--humans", w, "must be weights in [0, 1]")
-        if self.backend not in ("loky", "dask", "sequential"):
+        if self.backend not in BACKENDS:
             raise ConfigError("--backend", self.backend,
                               "must be 'loky', 'dask' or 'sequential'")
         if not (self.modes and self.humans):

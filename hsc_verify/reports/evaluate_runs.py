@@ -228,7 +228,7 @@ def execute(cfg: Config, checkpoint: str | None, specs: Sequence[Spec], backend:
     import joblib
     from tqdm import tqdm
 
-    from ..maps.sweep import _execute  # the sweep engine's backends (loky, dask, sequential)
+    from ..util import parallel
 
     tasks = _tasks(specs)
     cfg_values = dict(cfg.values)
@@ -237,7 +237,7 @@ def execute(cfg: Config, checkpoint: str | None, specs: Sequence[Spec], backend:
     results: list[Any] = [None] * len(specs)
     with tqdm(total=len(specs), unit="run", file=sys.stderr, disable=not progress,
               desc="evaluate", leave=False) as bar:
-        for ix, res in _execute(calls, backend, n_jobs, scheduler, None, len(tasks)):
+        for ix, res in parallel.execute(calls, backend, n_jobs, scheduler, None, len(tasks)):
             for i, rr in zip(ix, res, strict=True):
                 results[i] = rr
             bar.update(len(ix))

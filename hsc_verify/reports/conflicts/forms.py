@@ -19,6 +19,7 @@ from typing import Any
 
 from ...config import ConfigError
 from ...params import MODES
+from ...util.parallel import BACKENDS
 
 __all__ = ["FORMS", "MAX_SEVERITIES", "METRICS", "STUDY_POLICIES", "Form", "StudySettings",
            "form_by_name"]
@@ -187,7 +188,7 @@ class StudySettings:
                                       + ", ".join(str(a) for a in allowed))
             if len(set(got)) != len(got):
                 raise ConfigError(name, ",".join(map(str, got)), "must not repeat a value")
-        if self.backend not in ("loky", "dask", "sequential"):
+        if self.backend not in BACKENDS:
             raise ConfigError("--backend", self.backend,
                               "must be 'loky', 'dask' or 'sequential'")
         if not 0.0 <= self.w_hr <= 1.0:

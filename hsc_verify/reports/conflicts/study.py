@@ -181,7 +181,7 @@ def run_study(cfg: Config, st: StudySettings,
     """
     import joblib
 
-    from ...maps.sweep import execute
+    from ...util.parallel import execute
 
     t0 = time.perf_counter()
     variants, groups, cell = plan_variants(st)

@@ -45,6 +45,7 @@ from ...config import SCHEMA, Config, ConfigError, validate
 from ...params import MODES
 from ...solvers.status import SolverError, Status
 from ...util.blas import blas_threads
+from ...util.parallel import BACKENDS
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -164,7 +165,7 @@ class FrictionSettings:
             "nlgame.gap_every", self.gap_every))
         if isinstance(self.trace_every, bool) or int(self.trace_every) < 1:
             raise ConfigError("trace_every", self.trace_every, "must be an integer >= 1")
-        if self.backend not in ("loky", "dask", "sequential"):
+        if self.backend not in BACKENDS:
             raise ConfigError("--backend", self.backend,
                               "must be one of loky, dask, sequential")
 
@@ -286,7 +287,7 @@ def run_study(cfg: Config, st: FrictionSettings,
     """
     import joblib
 
-    from ...maps.sweep import execute
+    from ...util.parallel import execute
 
     t0 = time.perf_counter()
     cfg_values = dict(cfg.values)
