@@ -1,211 +1,21 @@
-"""``hsc-verify benchmark``: timings measured in one process, printed as JSON.
-
-Per update: the fast exact solver, a fresh Clarabel solve of the potential QP,
-DAQP's dual active-set solve (warm: its workspace and last working set kept;
-cold: a fresh workspace, i.e. a factorisation, per update), one IBR sweep, one
-C/GMRES update; exact against DAQP also on every reference point of the
-cross-check (all modes), with their ratio; per whole default run (linear plant, 450
-bounded updates, 4,500 plant steps, the mode's model already built) with each
-solver. Per whole run with an adaptation policy (exact solver, no
-certificates, decisions every ``adapt.hold_steps``): ``fixed`` against
-``infer`` (the intent filter's replay of every window for all hypotheses, its
-window model already built), with their ratio (target <= 10). Medians over
-repeats, with ratios. Machines here are noisy: compare figures from one run
-only.
-"""
+"""``hsc-verify benchmark``: the solver timings (:mod:`hsc_verify.studies.benchmark`) as JSON."""
 
 from __future__ import annotations
 
 import json
-import platform
 import sys
-import time
-from typing import Any
-
-import numpy as np
 
 from ..config import Config
-from ..params import MODES
-from ..sim import Setup, run, run_update_data
-from ..solvers import (
-    ClarabelSolver,
-    DAQPSolver,
-    DAQPStats,
-    ExactSolver,
-    IBRSolver,
-    make_solver,
-    paper_accept,
-)
-from ..solvers.clarabel_qp import ClarabelStats
-from ..solvers.ibr import IBRSettings
+from ..studies.benchmark import benchmark
 from ..util.atomic import atomic_write_text
 
 __all__ = ["run_benchmark"]
 
 
-#: The cross-check's reference points (reports/crosscheck/game.py REFERENCE_POINTS:
-#: the paper's Figs 5-7 points and the Fig. 10 conflict), timed in every mode.
-REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.0, 1.0),
-                                                     (0.2, 0.8))
-
-
-def _per_update(solver, wg, upd, warm: bool, inner: dict[type, list[float]] | None = None
-                ) -> float:
-    """Median wall time of ``solver.solve`` over the updates ``upd`` (reset each one if cold).
-
-    ``inner`` collects the solvers' own solve times by statistics type
-    (Clarabel's and DAQP's).
-    """
-    ts = []
-    solver.reset()
-    for d in upd:
-        if not warm:
-            solver.reset()
-        t0 = time.perf_counter()
-        r = solver.solve(wg, d)
-        ts.append(time.perf_counter() - t0)
-        if inner is not None and isinstance(r.stats, ClarabelStats):
-            inner.setdefault(ClarabelStats, []).append(r.stats.clarabel_solve_time)
-        if inner is not None and isinstance(r.stats, DAQPStats):
-            inner.setdefault(DAQPStats, []).append(r.stats.daqp_solve_time)
-    return float(np.median(ts))
-
-
-def exact_vs_daqp(cfg: Config, every: int = 5) -> list[dict[str, Any]]:
-    """Per-update medians (µs) of exact and DAQP, warm and cold, on each reference point.
-
-    For each mode and point of :data:`REFERENCE_POINTS`: the updates (every
-    ``every``-th) of the exact closed loop, each solved by the warm-started
-    exact solver, by DAQP warm (its workspace kept) and cold (a fresh workspace
-    per update); with the ratio DAQP / exact of the warm medians.
-    """
-    rows = []
-    for mode in MODES:
-        setup = Setup.build(cfg, mode)
-        for whr, war in REFERENCE_POINTS:
-            ref = run(setup, whr, war, make_solver("exact", cfg), certify=False)
-            wg = setup.weighted(setup.human(whr), setup.automation(war))
-            upd = run_update_data(setup, ref, every)
-            ex = _per_update(ExactSolver(), wg, upd, True)
-            dw = _per_update(DAQPSolver(), wg, upd, True)
-            dc = _per_update(DAQPSolver(), wg, upd, False)
-            rows.append({"mode": mode, "w_hr": whr, "w_ar": war, "updates": len(upd),
-                         "exact_warm_us": ex * 1e6, "daqp_warm_us": dw * 1e6,
-                         "daqp_cold_us": dc * 1e6, "ratio_daqp_warm_over_exact": dw / ex,
-                         "ratio_daqp_cold_over_exact": dc / ex})
-    return rows
-
-
-def _median_time(fn, repeat: int) -> tuple[float, list[float]]:
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), ts
-
-
-def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
-                ) -> tuple[dict[str, float], dict[str, float]]:
-    """Median seconds of a whole run with the ``fixed`` and with the ``infer`` policy.
-
-    Exact solver, no certificates, estimation off (infer then filters the
-    exact tau_T). *warm*: on the same built model, each policy built once and
-    run once untimed first (its window model and the weighted games of the
-    weights it chooses are then cached, as the solver's factorisations are
-    for the other runs); *cold*: a fresh model and policy for every timed run
-    (every cache empty: model, weighted games, window model).
-
-    Returns
-    -------
-    (warm, cold)
-        {policy name: median seconds}.
-    """
-    from ..adapt.policies import make_policy
-
-    warm: dict[str, float] = {}
-    cold: dict[str, float] = {}
-    for name in ("fixed", "infer"):
-        pol = make_policy(name, cfg)
-        run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False, policy=pol)
-        warm[name], _ = _median_time(
-            lambda p=pol: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False,
-                              policy=p), repeat)
-        cold[name], _ = _median_time(
-            lambda n=name: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
-                               make_solver("exact", cfg), certify=False,
-                               policy=make_policy(n, cfg)), repeat)
-    return warm, cold
-
-
 def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
                   mode: str = "neutral", w_hr: float = 0.2, w_ar: float = 0.8) -> int:
-    """Measure and print the JSON; return 0."""
-    setup = Setup.build(cfg, mode)
-    res: dict[str, Any] = {"case": {"mode": mode, "w_hr": w_hr, "w_ar": w_ar},
-                           "repeat": repeat, "python": platform.python_version(),
-                           "numpy": np.__version__}
-    # warm the mode's caches (weighted game, factorisations) once, as a built model
-    ref = run(setup, w_hr, w_ar, make_solver("exact", cfg))
-    runs: dict[str, float] = {}
-    for name, certify in (("exact", False), ("exact_certified", True)):
-        runs[name], _ = _median_time(
-            lambda c=certify: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=c),
-            repeat)
-    for name in ("clarabel", "daqp", "cgmres", "ibr"):
-        rr = max(1, repeat // 3) if name not in ("cgmres", "daqp") else repeat
-        runs[name], _ = _median_time(
-            lambda n=name: run(setup, w_hr, w_ar, make_solver(n, cfg), certify=False,
-                               accept=paper_accept(n)), rr)
-    res["run_s"] = runs
-    res["run_ratio_clarabel_over_exact"] = runs["clarabel"] / runs["exact"]
-    res["run_ratio_daqp_over_exact"] = runs["daqp"] / runs["exact"]
-    warm, cold = policy_runs(cfg, setup, w_hr, w_ar, repeat)
-    res["policy_run_s"] = warm
-    res["run_ratio_infer_over_fixed"] = warm["infer"] / warm["fixed"]
-    res["policy_run_cold_s"] = cold
-    res["run_ratio_infer_over_fixed_cold"] = cold["infer"] / cold["fixed"]
-    # per-update timings along the reference trajectory's updates
-    wg = setup.weighted(setup.human(w_hr), setup.automation(w_ar))
-    upd = run_update_data(setup, ref, 5)
-    per: dict[str, float] = {}
-    inner: dict[type, list[float]] = {}
-    per["exact_warm"] = _per_update(ExactSolver(), wg, upd, True)
-    per["exact_cold"] = _per_update(ExactSolver(), wg, upd, False)
-    per["clarabel"] = _per_update(ClarabelSolver(), wg, upd, False, inner)
-    per["clarabel_internal_solve_time"] = float(np.median(inner[ClarabelStats]))
-    per["daqp_warm"] = _per_update(DAQPSolver(), wg, upd, True, inner)
-    per["daqp_warm_internal_solve_time"] = float(np.median(inner[DAQPStats]))
-    per["daqp_cold"] = _per_update(DAQPSolver(), wg, upd, False)
-    ibr1 = IBRSolver(IBRSettings(max_iter=1, tol=cfg["ibr.tol"]))
-    per["ibr_one_sweep"] = _per_update(ibr1, wg, upd, True)
-    # C/GMRES along its own closed loop (its warm start is its previous update)
-    cg = run(setup, w_hr, w_ar, make_solver("cgmres", cfg), certify=False)
-    per["cgmres"] = float(np.median(cg.solve_time[1:]))
-    res["update_s"] = per
-    res["update_ratio_cgmres_over_clarabel"] = per["cgmres"] / per["clarabel"]
-    res["update_ratio_cgmres_over_clarabel_internal"] = (
-        per["cgmres"] / per["clarabel_internal_solve_time"])
-    res["update_ratio_clarabel_over_exact"] = per["clarabel"] / per["exact_warm"]
-    res["update_ratio_daqp_warm_over_exact"] = per["daqp_warm"] / per["exact_warm"]
-    res["update_ratio_daqp_cold_over_exact"] = per["daqp_cold"] / per["exact_warm"]
-    cases = exact_vs_daqp(cfg)
-    res["update_exact_vs_daqp_us"] = cases
-    res["update_exact_vs_daqp_range"] = {
-        key: [min(c[key] for c in cases), max(c[key] for c in cases)]
-        for key in ("exact_warm_us", "daqp_warm_us", "daqp_cold_us",
-                    "ratio_daqp_warm_over_exact", "ratio_daqp_cold_over_exact")}
-    res["targets"] = {
-        "exact_run_le_20ms": runs["exact"] <= 0.020,
-        "exact_run_15x_faster_than_clarabel": runs["clarabel"] / runs["exact"] >= 15,
-        "cgmres_update_le_200us": per["cgmres"] <= 200e-6,
-        "cgmres_le_0.3_clarabel": per["cgmres"] <= 0.3 * per["clarabel"],
-        "cgmres_le_0.3_clarabel_internal":
-            per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
-        "infer_run_le_10x_fixed": res["run_ratio_infer_over_fixed"] <= 10.0,
-        "infer_run_le_10x_fixed_cold": res["run_ratio_infer_over_fixed_cold"] <= 10.0,
-    }
-    text = json.dumps(res, indent=1)
+    """Measure, print the JSON (and write it to ``out``); return 0."""
+    text = json.dumps(benchmark(cfg, repeat, mode, w_hr, w_ar), indent=1)
     sys.stdout.write(text + "\n")
     if out:
         atomic_write_text(out, text + "\n")

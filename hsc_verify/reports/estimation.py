@@ -7,7 +7,7 @@ JSON holds, per mode under ``modes.<mode>``, ``process_noise`` (Q_d, 9 × 9),
 the measured figures of every check; the checks themselves are in
 ``sections`` as in every report of the package.
 
-The runs are in :mod:`hsc_verify.reports.estimation_runs` (one task each, on
+The runs are in :mod:`hsc_verify.studies.estimation` (one task each, on
 the sweep engine's backend), the figures in
 :mod:`hsc_verify.reports.estimation_figures`, the numerical helpers in
 :mod:`hsc_verify.estimate.consistency`.
@@ -27,11 +27,11 @@ from ..config import Config
 from ..estimate.consistency import average_test, coverage
 from ..estimate.sensors import SENSORS
 from ..estimate.state import AUG_STATES, NA
+from ..studies.estimation import EstimationSettings, execute_tasks
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 from ._report import Check, Section, n_failed, write_report
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
-from .estimation_runs import EstimationSettings, execute_tasks
 
 if TYPE_CHECKING:
     import argparse

@@ -85,11 +85,11 @@ from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution
 from ..config import Config, ConfigError, models_dir
 from ..params import MODES
 from ..sim import Setup, run
+from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, execute, run_task
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
 from .evaluate_claims import project_claims
-from .evaluate_runs import RunTrace, Spec, case_config, episode_return, execute, run_task
 
 __all__ = [
     "COLUMNS",

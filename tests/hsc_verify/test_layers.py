@@ -31,10 +31,11 @@ LAYERS: dict[str, int] = {
     "sim": 6,
     "estimate": 7, "maps": 7, "analysis": 7,
     "adapt": 8,
-    "reports": 9,
-    "api": 10, "testing": 10,
-    "cli": 11, "explore": 11,  # the front ends: both build on api (simulate_json)
-    "__init__": 12,
+    "studies": 9,  # the Monte Carlo and parameter studies, as data
+    "reports": 10,  # Markdown, JSON and figures of the studies' results
+    "api": 11, "testing": 11,
+    "cli": 12, "explore": 12,  # the front ends: both build on api (simulate_json)
+    "__init__": 13,
 }
 #: The shared units (``_version``, ``util``, ``config``, ``params``, ``numerics``)
 #: sit in the lowest layers, so every package above may import them.

@@ -9,7 +9,7 @@ gust — at every severity, with the policies fixed, rule, ddpg and infer.
 Writes into ``--out DIR``:
 
 - ``conflicts.nc``: the data set (dims ``conflict``, ``severity``, ``mode``,
-  ``policy``; :mod:`~hsc_verify.reports.conflicts.study`), written atomically
+  ``policy``; :mod:`~hsc_verify.studies.conflicts`), written atomically
   once every run is done;
 - ``<form>_grid.png`` and ``<form>_worst.png`` per form
   (:mod:`~hsc_verify.reports.conflicts.figures`);
@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from ...config import Config, ConfigError
-from .study import FORMS, STUDY_POLICIES, Form, StudySettings, form_by_name, run_study
+from ...studies.conflicts import FORMS, STUDY_POLICIES, Form, StudySettings, form_by_name, run_study
 
 __all__ = ["FORMS", "STUDY_POLICIES", "Form", "StudySettings", "conflict_study",
            "conflicts_command", "form_by_name", "run_study", "settings_from_args"]

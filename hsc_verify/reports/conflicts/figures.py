@@ -25,8 +25,8 @@ from matplotlib.patches import Patch, Rectangle
 from ...config import Config
 from ...scenario.obstacle import Scenario, path_shape
 from ...scenario.perception import Perception
+from ...studies.conflicts import Form, form_by_name
 from ...util.atomic import atomic_savefig
-from .study import Form, form_by_name
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -51,7 +51,7 @@ def plot_form_grid(ds: xr.Dataset, form: str, path: Path) -> Path:
     Parameters
     ----------
     ds
-        The study's data set (:func:`~hsc_verify.reports.conflicts.study.run_study`).
+        The study's data set (:func:`~hsc_verify.studies.conflicts.run_study`).
     form
         A ``conflict`` label of ``ds``.
     path

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .study import METRICS
+from ...studies.conflicts import METRICS
 
 if TYPE_CHECKING:
     import xarray as xr

@@ -5,7 +5,7 @@ game keep it? Over road friction ``plant.mu`` and forward speed
 ``plant.v_x``, in every mode, the agents in agreement (w_HR = w_AR = 0.2)
 drive the nonlinear plant predicting either with the linear ZOH model or
 with the nonlinear model (C/GMRES); see
-:mod:`~hsc_verify.reports.friction.study`.
+:mod:`~hsc_verify.studies.friction`.
 
 Writes into ``--out DIR``:
 
@@ -37,8 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from ...config import Config, ConfigError
+from ...studies.friction import METRICS, PREDICTIONS, FrictionSettings, run_study
 from .markdown import BETA_MAX
-from .study import METRICS, PREDICTIONS, FrictionSettings, run_study
 
 __all__ = ["BETA_MAX", "METRICS", "PREDICTIONS", "FrictionSettings", "friction_command",
            "friction_study", "settings_from_args"]

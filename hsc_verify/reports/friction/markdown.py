@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .study import METRICS
+from ...studies.friction import METRICS
 
 if TYPE_CHECKING:
     import xarray as xr

@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from hsc_verify.config import ConfigError
-from hsc_verify.reports.conflicts.forms import FORMS, METRICS, StudySettings, form_by_name
-from hsc_verify.reports.conflicts.study import plan_variants
+from hsc_verify.studies.conflict_forms import FORMS, METRICS, StudySettings, form_by_name
+from hsc_verify.studies.conflicts import plan_variants
 from tests.processes import run_process
 
 FORMS_RUN = ("narrow_perception", "wide_perception", "late_detection_human", "kick_back")
@@ -208,7 +208,7 @@ def test_explicit_no_conflict_settings_are_the_shared_base_run(cfg) -> None:
     """The premise of the deduplication (conflicts.md property 1): each form's severity 0
     written out explicitly (with the disturbance's kind and window) is the base run bit
     for bit."""
-    from hsc_verify.reports.conflicts.study import run_group
+    from hsc_verify.studies.conflicts import run_group
 
     explicit = [tuple(sorted({f.key: f.severities[0], **dict(f.extra)}.items())) for f in FORMS]
     res = run_group(dict(cfg.values), "neutral", [(), *explicit], ["fixed"], 0.2, None)

@@ -18,8 +18,8 @@ import pytest
 from hsc_verify.estimate.state import AugmentedModel
 from hsc_verify.params import MODES
 from hsc_verify.reports.estimation import EstimationSettings
-from hsc_verify.reports.estimation_runs import plan_tasks
 from hsc_verify.sim import Setup
+from hsc_verify.studies.estimation import plan_tasks
 from tests.processes import run_process
 
 FIGURES = ("estimation_traces.png", "estimation_belief.png", "estimation_consistency.png")

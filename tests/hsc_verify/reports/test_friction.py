@@ -18,7 +18,7 @@ import pytest
 from hsc_verify.config import ConfigError, load_config
 from hsc_verify.reports.friction import METRICS, FrictionSettings
 from hsc_verify.reports.friction.markdown import derive_claims, markdown
-from hsc_verify.reports.friction.study import build_dataset
+from hsc_verify.studies.friction import build_dataset
 from tests.processes import run_process
 
 NAMES = list(METRICS)

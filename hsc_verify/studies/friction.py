@@ -41,11 +41,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ...config import SCHEMA, Config, ConfigError, validate
-from ...params import MODES
-from ...solvers.status import SolverError, Status
-from ...util.blas import blas_threads
-from ...util.parallel import BACKENDS
+from ..config import SCHEMA, Config, ConfigError, validate
+from ..params import MODES
+from ..solvers.status import SolverError, Status
+from ..util.blas import blas_threads
+from ..util.parallel import BACKENDS
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -196,10 +196,10 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
     seconds : float
         Wall time of the task, s.
     """
-    from ...plant.nonlinear import tyre_states
-    from ...sim import Setup, run
-    from ...solvers import make_solver
-    from ...solvers.nl_base import RecordingSolver
+    from ..plant.nonlinear import tyre_states
+    from ..sim import Setup, run
+    from ..solvers import make_solver
+    from ..solvers.nl_base import RecordingSolver
 
     t0 = time.perf_counter()
     values = np.full((len(st.predictions), len(_NAMES)), np.nan)
@@ -258,8 +258,8 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
 
 def _newton_check(setup: Any, cfg: Config, st: FrictionSettings) -> dict[str, float]:
     """Re-run a nonlinear-prediction cell with semismooth Newton (each update to 1e-10 rad)."""
-    from ...sim import run
-    from ...solvers import make_solver
+    from ..sim import run
+    from ..solvers import make_solver
 
     try:
         r = run(setup, st.w_hr, st.w_hr, make_solver("newton", cfg), "nonlinear", certify=False)
@@ -287,7 +287,7 @@ def run_study(cfg: Config, st: FrictionSettings,
     """
     import joblib
 
-    from ...util.parallel import execute
+    from ..util.parallel import execute
 
     t0 = time.perf_counter()
     cfg_values = dict(cfg.values)
@@ -337,8 +337,8 @@ def build_dataset(cfg: Config, st: FrictionSettings, values: np.ndarray, traces:
     """
     import xarray as xr
 
-    from ..._version import __version__
-    from ...maps.dataset import config_attrs, config_toml
+    from .._version import __version__
+    from ..maps.dataset import config_attrs, config_toml
 
     dims = ("mu", "v_x", "mode", "prediction")
     data: dict[str, Any] = {}

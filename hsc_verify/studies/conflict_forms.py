@@ -5,7 +5,7 @@ agent in conflict, the configuration key its severity sets, the severities,
 the first of them "no conflict"). :data:`METRICS` names the per-run metrics
 the data set stores, with units. :class:`StudySettings` says what a study
 runs (forms, severities, modes, policies) and where (the sweep engine's
-backend). Nothing here runs anything: :mod:`~hsc_verify.reports.conflicts.study`
+backend). Nothing here runs anything: :mod:`~hsc_verify.studies.conflicts`
 does.
 """
 
@@ -17,9 +17,9 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-from ...config import ConfigError
-from ...params import MODES
-from ...util.parallel import BACKENDS
+from ..config import ConfigError
+from ..params import MODES
+from ..util.parallel import BACKENDS
 
 __all__ = ["FORMS", "MAX_SEVERITIES", "METRICS", "STUDY_POLICIES", "Form", "StudySettings",
            "form_by_name"]
@@ -173,7 +173,7 @@ class StudySettings:
     scheduler: str | None = None
 
     def __post_init__(self) -> None:
-        from ...adapt.policies import POLICY_NAMES
+        from ..adapt.policies import POLICY_NAMES
 
         for name, got, allowed in (("--forms", self.forms, [f.name for f in FORMS]),
                                    ("--modes", self.modes, MODES),

@@ -1,7 +1,7 @@
 """The conflict study of conflicts.md: forms × severities × modes × policies, run and assembled.
 
 The forms × severities table of conflicts.md is data
-(:data:`~hsc_verify.reports.conflicts.forms.FORMS`, re-exported here). A study
+(:data:`~hsc_verify.studies.conflict_forms.FORMS`, re-exported here). A study
 (:func:`run_study`) runs, in every mode, the human and the automation in
 weight agreement (w_HR = w_AR = 0.2 at the start, the Fig. 9 human) under
 every selected form and severity with every selected policy, on the sweep
@@ -32,10 +32,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ...config import Config, validate
-from ...solvers.status import SolverError
-from ...util.blas import blas_threads
-from .forms import FORMS, METRICS, STUDY_POLICIES, Form, StudySettings, form_by_name
+from ..config import Config, validate
+from ..solvers.status import SolverError
+from ..util.blas import blas_threads
+from .conflict_forms import FORMS, METRICS, STUDY_POLICIES, Form, StudySettings, form_by_name
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -92,9 +92,9 @@ def run_group(cfg_values: Mapping[str, Any], mode: str,
         ``("error", solver, update, status, where)`` when a run failed (a
         SolverError is sent back as data and raised again by the caller).
     """
-    from ...adapt.policies import make_policy
-    from ...sim import Setup, run
-    from ...solvers import make_solver
+    from ..adapt.policies import make_policy
+    from ..sim import Setup, run
+    from ..solvers import make_solver
 
     t0 = time.perf_counter()
     values = np.full((len(overrides), len(policies), len(_NAMES)), np.nan)
@@ -181,7 +181,7 @@ def run_study(cfg: Config, st: StudySettings,
     """
     import joblib
 
-    from ...util.parallel import execute
+    from ..util.parallel import execute
 
     t0 = time.perf_counter()
     variants, groups, cell = plan_variants(st)
@@ -257,7 +257,7 @@ def _provenance(cfg: Config, st: StudySettings) -> dict[str, Any]:
     stops the study before any run)."""
     out: dict[str, Any] = {"policies": " ".join(st.policies)}
     if "ddpg" in st.policies:
-        from ...adapt.policies import make_policy
+        from ..adapt.policies import make_policy
 
         pol = make_policy("ddpg", cfg, st.checkpoint)
         out["ddpg_checkpoint"] = str(pol.source)
@@ -301,8 +301,8 @@ def build_dataset(cfg: Config, st: StudySettings, table: np.ndarray, cell: np.nd
     """
     import xarray as xr
 
-    from ..._version import __version__
-    from ...maps.dataset import config_attrs, config_toml
+    from .._version import __version__
+    from ..maps.dataset import config_attrs, config_toml
 
     forms = st.form_objects
     dims = ("conflict", "severity", "mode", "policy")
