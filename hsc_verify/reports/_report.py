@@ -1,8 +1,13 @@
-"""A cross-check record and the report writer (Markdown + JSON + PNG figures)."""
+"""The reports' common parts: the check record, the report writer (Markdown + JSON),
+the files of a study (NetCDF + JSON + Markdown) and the command's summary lines."""
 
 from __future__ import annotations
 
 import json
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,7 +15,9 @@ from typing import Any
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Section", "atomic_write_text", "n_failed", "write_report"]
+__all__ = ["Check", "Section", "atomic_write_text", "executor_options", "finish_report",
+           "n_failed", "names", "report_verdict", "study_command", "study_progress",
+           "study_wrote", "write_report", "write_study"]
 
 
 @dataclass
@@ -84,3 +91,93 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
                             for s in sections]}
     atomic_write_text(out / f"{stem}.json", json.dumps(jsonable(payload), indent=1))
     return all_ok
+
+
+def finish_report(out: Path, title: str, sections: list[Section], t0: float, stem: str,
+                  **meta: Any) -> tuple[bool, list[Section], dict[str, Any]]:
+    """Write a report begun at ``t0`` (``time.perf_counter()``) with its version and time.
+
+    Returns
+    -------
+    (all checks passed, sections, meta)
+        What the report functions (stability, passivity, estimation) return;
+        ``meta`` starts with ``version`` and ``elapsed_s`` (s, 0.1 s), then ``meta``.
+    """
+    from .._version import __version__
+
+    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1), **meta}
+    return write_report(out, title, sections, meta, stem=stem), sections, meta
+
+
+def report_verdict(name: str, ok: bool, sections: list[Section], meta: dict[str, Any],
+                   out: Path, findings: bool = False) -> str:
+    """The command's one line on stderr: the verdict, the time and the report's path.
+
+    ``findings`` also counts the findings not met.
+    """
+    verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
+    unmet = sum(1 for x in sections for c in x.checks if c.finding and not c.passed)
+    if findings and unmet:
+        verdict += f" ({unmet} findings not met, see the report)"
+    return f"{name}: {verdict} in {meta['elapsed_s']} s; report in {out / f'{name}.md'}\n"
+
+
+def names(text: str | None) -> tuple[str, ...] | None:
+    """The names of a comma-separated option (None when it is empty or absent)."""
+    if not text:
+        return None
+    return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
+def executor_options(args: Any) -> dict[str, Any]:
+    """The executor's settings of a study command's options (given ones only):
+    ``backend``, ``scheduler`` and ``n_jobs`` (``--jobs``)."""
+    kw = {n: getattr(args, n) for n in ("backend", "scheduler")
+          if getattr(args, n, None) is not None}
+    if getattr(args, "jobs", None) is not None:
+        kw["n_jobs"] = args.jobs
+    return kw
+
+
+def study_command(study: Callable[..., dict[str, Any]], cfg: Any, args: Any, settings: Any
+                  ) -> tuple[dict[str, Any], float]:
+    """Run a study command's ``study(cfg, args.out, settings, progress=...)``.
+
+    Returns its payload and its start (``time.perf_counter()``); a bar on a
+    terminal's stderr unless ``--quiet``.
+    """
+    quiet = bool(getattr(args, "quiet", False))
+    t0 = time.perf_counter()
+    return study(cfg, args.out, settings, progress=not quiet and sys.stderr.isatty()), t0
+
+
+@contextmanager
+def study_progress(desc: str, total: int | None, enabled: bool
+                   ) -> Iterator[Callable[[int, int], None]]:
+    """A tqdm bar of runs on stderr; yields the study's ``tick(done, total)``."""
+    from tqdm import tqdm
+
+    with tqdm(total=total, unit="run", file=sys.stderr, disable=not enabled, desc=desc,
+              leave=False) as bar:
+        def tick(done: int, n: int) -> None:
+            bar.total = n
+            bar.update(done - bar.n)
+
+        yield tick
+
+
+def write_study(out: Path, stem: str, ds: Any, payload: dict[str, Any], markdown: str
+                ) -> None:
+    """Write a study's ``stem.nc`` (the data set), ``stem.json`` and ``stem.md`` in ``out``."""
+    from ..maps.dataset import write_netcdf
+
+    write_netcdf(ds, out / f"{stem}.nc")
+    atomic_write_text(out / f"{stem}.json", json.dumps(jsonable(payload), indent=1,
+                                                       ensure_ascii=False))
+    atomic_write_text(out / f"{stem}.md", markdown)
+
+
+def study_wrote(out: Path, stem: str, payload: dict[str, Any]) -> list[str]:
+    """The study command's ``wrote`` lines (:func:`write_study` and the payload's figures)."""
+    return [f"wrote {out / f'{stem}.{x}'}" for x in ("nc", "md", "json")] + [
+        f"wrote {len(payload['figures'])} figures in {out}"]

@@ -30,7 +30,7 @@ from ..estimate.state import AUG_STATES, NA
 from ..studies.estimation import EstimationSettings, execute_tasks
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
-from ._report import Check, Section, n_failed, write_report
+from ._report import Check, Section, finish_report, report_verdict
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
 
 if TYPE_CHECKING:
@@ -540,22 +540,12 @@ def _mode_payload(models: dict[str, dict[str, Any]], cons: dict[str, Any],
 
 def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings | None = None,
                       quiet: bool = True) -> tuple[bool, list[Section], dict[str, Any]]:
-    """Run every estimation check; write ``estimation.md``/``.json`` and the figures.
+    """Run every estimation check in ``out`` (created): ``estimation.md``/``.json``, figures.
 
-    Parameters
-    ----------
-    cfg
-        The configuration (each run switches estimation and the sensors' noise on).
-    out
-        Output directory (created).
-    settings
-        Budgets and backend (default :class:`EstimationSettings`: 50 seeds per mode).
-    quiet
-        No progress on stderr.
-
-    Returns
-    -------
-    (all checks passed, sections, meta)
+    Each run switches estimation and the sensors' noise on; ``settings`` sets the
+    budgets and backend (default :class:`EstimationSettings`: 50 seeds per mode);
+    ``quiet``: no progress on stderr. Returns what :func:`._report.finish_report`
+    returns.
     """
     st = settings or EstimationSettings()
     out = Path(out)
@@ -580,12 +570,9 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
     s_i, sum_i = _section_intent(cfg, st, calib, out)
     secs += [s_c, s_i, _section_switch(cfg)]
     secs.insert(0, _section_summary(st, sum_c, sum_i, secs, time.perf_counter() - t0))
-    from .._version import __version__
-
-    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
-            "runs_s": round(t_runs, 1), "backend": st.backend, "seeds": st.seeds,
-            "calibration_runs": st.calibration_runs}
-    ok = write_report(out, TITLE, secs, meta, stem="estimation")
+    ok, secs, meta = finish_report(out, TITLE, secs, t0, "estimation", runs_s=round(t_runs, 1),
+                                   backend=st.backend, seeds=st.seeds,
+                                   calibration_runs=st.calibration_runs)
     payload = json.loads((out / "estimation.json").read_text(encoding="utf-8"))
     payload["modes"] = jsonable(_mode_payload(models, sum_c, sum_i))
     payload["state_order"] = list(AUG_STATES)
@@ -608,10 +595,5 @@ def estimation_command(cfg: Config, args: argparse.Namespace) -> int:
     st = EstimationSettings(**kw)
     ok, secs, meta = estimation_report(cfg, args.out, st, quiet=quiet)
     if not quiet:
-        verdict = "all checks passed" if ok else f"{n_failed(secs)} FAILED"
-        unmet = sum(1 for x in secs for c in x.checks if c.finding and not c.passed)
-        if unmet:
-            verdict += f" ({unmet} findings not met, see the report)"
-        sys.stderr.write(f"estimation: {verdict} in {meta['elapsed_s']} s; report in "
-                         f"{Path(args.out) / 'estimation.md'}\n")
+        sys.stderr.write(report_verdict("estimation", ok, secs, meta, Path(args.out), True))
     return 0 if ok else 1

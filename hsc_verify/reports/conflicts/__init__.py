@@ -28,8 +28,6 @@ Run time: the full study (27 distinct configurations × 3 modes × 4 policies =
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -37,6 +35,14 @@ from typing import Any
 
 from ...config import Config, ConfigError
 from ...studies.conflicts import FORMS, STUDY_POLICIES, Form, StudySettings, form_by_name, run_study
+from .._report import (
+    executor_options,
+    names,
+    study_command,
+    study_progress,
+    study_wrote,
+    write_study,
+)
 
 __all__ = ["FORMS", "STUDY_POLICIES", "Form", "StudySettings", "conflict_study",
            "conflicts_command", "form_by_name", "run_study", "settings_from_args"]
@@ -62,38 +68,19 @@ def conflict_study(cfg: Config, out: str | Path, settings: StudySettings | None 
     dict
         The payload written to ``conflicts.json``.
     """
-    from tqdm import tqdm
-
-    from ...maps.dataset import write_netcdf
-    from ...util.atomic import atomic_write_text
-    from ...util.jsonable import jsonable
     from .figures import make_figures
     from .markdown import derive_claims, markdown, payload
 
     st = settings or StudySettings()
     out = Path(out)
-    with tqdm(total=None, unit="run", file=sys.stderr, disable=not progress,
-              desc="conflicts", leave=False) as bar:
-        def tick(done: int, total: int) -> None:
-            bar.total = total
-            bar.update(done - bar.n)
-
+    with study_progress("conflicts", None, progress) as tick:
         ds = run_study(cfg, st, tick)
     out.mkdir(parents=True, exist_ok=True)
-    write_netcdf(ds, out / "conflicts.nc")
     figs = make_figures(ds, cfg, out)
     claims = derive_claims(ds)
     p = payload(ds, claims, figs)
-    atomic_write_text(out / "conflicts.json", json.dumps(jsonable(p), indent=1,
-                                                         ensure_ascii=False))
-    atomic_write_text(out / "conflicts.md", markdown(ds, claims, figs))
+    write_study(out, "conflicts", ds, p, markdown(ds, claims, figs))
     return p
-
-
-def _names(text: str | None) -> tuple[str, ...] | None:
-    if not text:
-        return None
-    return tuple(s.strip() for s in text.split(",") if s.strip())
 
 
 def settings_from_args(args: argparse.Namespace) -> StudySettings:
@@ -106,10 +93,10 @@ def settings_from_args(args: argparse.Namespace) -> StudySettings:
     """
     kw: dict[str, Any] = {}
     for opt, name in (("forms", "forms"), ("modes", "modes"), ("policies", "policies")):
-        v = _names(getattr(args, opt, None))
+        v = names(getattr(args, opt, None))
         if v is not None:
             kw[name] = v
-    sev = _names(getattr(args, "severities", None))
+    sev = names(getattr(args, "severities", None))
     if sev is not None:
         try:
             kw["severities"] = tuple(int(s) for s in sev)
@@ -118,20 +105,12 @@ def settings_from_args(args: argparse.Namespace) -> StudySettings:
                               "must be comma-separated indices 0..3") from None
     if getattr(args, "checkpoint", None):
         kw["checkpoint"] = args.checkpoint
-    for name in ("backend", "scheduler"):
-        if getattr(args, name, None) is not None:
-            kw[name] = getattr(args, name)
-    if getattr(args, "jobs", None) is not None:
-        kw["n_jobs"] = args.jobs
-    return replace(StudySettings(), **kw)
+    return replace(StudySettings(), **kw, **executor_options(args))
 
 
 def conflicts_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify conflicts --out DIR [--forms ...] ...``: exit 0 (findings, not checks)."""
-    st = settings_from_args(args)
-    quiet = bool(getattr(args, "quiet", False))
-    t0 = time.perf_counter()
-    p = conflict_study(cfg, args.out, st, progress=not quiet and sys.stderr.isatty())
+    p, t0 = study_command(conflict_study, cfg, args, settings_from_args(args))
     m = p["meta"]
     out = Path(args.out)
     lines = [f"conflict study: {m['n_runs']} runs ({m['n_distinct_configurations']} distinct "
@@ -146,7 +125,6 @@ def conflicts_command(cfg: Config, args: argparse.Namespace) -> int:
         lines.append(f"  {c['form']}: modes {', '.join(c['modes_resolving']) or 'none'}; "
                      f"policies {', '.join(c['policies_resolving']) or 'none'}; {best}; "
                      f"{len(c['not_resolved'])} mode × policy pairs collide")
-    lines += [f"wrote {out / 'conflicts.nc'}", f"wrote {out / 'conflicts.md'}",
-              f"wrote {out / 'conflicts.json'}", f"wrote {len(p['figures'])} figures in {out}"]
+    lines += study_wrote(out, "conflicts", p)
     print("\n".join(lines))
     return 0

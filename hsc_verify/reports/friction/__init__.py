@@ -29,8 +29,6 @@ prints its run count and wall time); it is a separate command, not part of
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -38,6 +36,14 @@ from typing import Any
 
 from ...config import Config, ConfigError
 from ...studies.friction import METRICS, PREDICTIONS, FrictionSettings, run_study
+from .._report import (
+    executor_options,
+    names,
+    study_command,
+    study_progress,
+    study_wrote,
+    write_study,
+)
 from .markdown import BETA_MAX
 
 __all__ = ["BETA_MAX", "METRICS", "PREDICTIONS", "FrictionSettings", "friction_command",
@@ -53,30 +59,18 @@ def friction_study(cfg: Config, out: str | Path, settings: FrictionSettings | No
     dict
         The payload written to ``friction.json``.
     """
-    from tqdm import tqdm
-
-    from ...maps.dataset import write_netcdf
-    from ...util.atomic import atomic_write_text
-    from ...util.jsonable import jsonable
     from .figures import make_figures
     from .markdown import derive_claims, markdown, payload
 
     st = settings or FrictionSettings()
     out = Path(out)
-    with tqdm(total=st.n_runs, unit="run", file=sys.stderr, disable=not progress,
-              desc="friction", leave=False) as bar:
-        def tick(done: int, total: int) -> None:
-            bar.update(done - bar.n)
-
+    with study_progress("friction", st.n_runs, progress) as tick:
         ds = run_study(cfg, st, tick)
     out.mkdir(parents=True, exist_ok=True)
-    write_netcdf(ds, out / "friction.nc")
     figs = make_figures(ds, cfg, out, BETA_MAX)
     claims = derive_claims(ds, BETA_MAX)
     p = payload(ds, claims, figs)
-    atomic_write_text(out / "friction.json", json.dumps(jsonable(p), indent=1,
-                                                        ensure_ascii=False))
-    atomic_write_text(out / "friction.md", markdown(ds, claims, figs))
+    write_study(out, "friction", ds, p, markdown(ds, claims, figs))
     return p
 
 
@@ -87,12 +81,6 @@ def _floats(name: str, text: str | None) -> tuple[float, ...] | None:
         return tuple(float(s) for s in text.split(",") if s.strip())
     except ValueError:
         raise ConfigError(name, text, "must be comma-separated numbers") from None
-
-
-def _names(text: str | None) -> tuple[str, ...] | None:
-    if not text:
-        return None
-    return tuple(s.strip() for s in text.split(",") if s.strip())
 
 
 def settings_from_args(args: argparse.Namespace) -> FrictionSettings:
@@ -109,25 +97,18 @@ def settings_from_args(args: argparse.Namespace) -> FrictionSettings:
         if v is not None:
             kw[name] = v
     for opt in ("modes", "predictions"):
-        v = _names(getattr(args, opt, None))
+        v = names(getattr(args, opt, None))
         if v is not None:
             kw[opt] = v
-    for name in ("backend", "scheduler", "solver"):
+    for name in ("solver", "gap_every"):
         if getattr(args, name, None) is not None:
             kw[name] = getattr(args, name)
-    if getattr(args, "jobs", None) is not None:
-        kw["n_jobs"] = args.jobs
-    if getattr(args, "gap_every", None) is not None:
-        kw["gap_every"] = args.gap_every
-    return replace(FrictionSettings(), **kw)
+    return replace(FrictionSettings(), **kw, **executor_options(args))
 
 
 def friction_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify friction --out DIR [--mus ...] ...``: exit 0 (findings, not checks)."""
-    st = settings_from_args(args)
-    quiet = bool(getattr(args, "quiet", False))
-    t0 = time.perf_counter()
-    p = friction_study(cfg, args.out, st, progress=not quiet and sys.stderr.isatty())
+    p, t0 = study_command(friction_study, cfg, args, settings_from_args(args))
     m, c = p["meta"], p["claims"]
     out = Path(args.out)
     lines = [f"friction study: {m['n_runs']} runs ({len(p['mu'])} friction values × "
@@ -141,7 +122,6 @@ def friction_command(cfg: Config, args: argparse.Namespace) -> int:
                 f"{v:g} m/s: {'none' if mu is None else f'{mu:g}'}" for v, mu in first.items()))
     lines.append(f"  nonlinear game keeps safe {len(c['kept'])} cell(s) the linear game's plan "
                  f"loses; the reverse: {len(c['lost'])}")
-    lines += [f"wrote {out / 'friction.nc'}", f"wrote {out / 'friction.md'}",
-              f"wrote {out / 'friction.json'}", f"wrote {len(p['figures'])} figures in {out}"]
+    lines += study_wrote(out, "friction", p)
     print("\n".join(lines))
     return 0
