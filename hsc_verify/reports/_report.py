@@ -17,7 +17,7 @@ from ..util.jsonable import jsonable
 
 __all__ = ["Check", "Section", "atomic_write_text", "executor_options", "finish_report",
            "n_failed", "names", "report_verdict", "study_command", "study_progress",
-           "study_wrote", "write_report", "write_study"]
+           "study_report", "study_wrote", "write_report"]
 
 
 @dataclass
@@ -166,15 +166,46 @@ def study_progress(desc: str, total: int | None, enabled: bool
         yield tick
 
 
-def write_study(out: Path, stem: str, ds: Any, payload: dict[str, Any], markdown: str
-                ) -> None:
-    """Write a study's ``stem.nc`` (the data set), ``stem.json`` and ``stem.md`` in ``out``."""
+def study_report(stem: str, run: Callable[..., Any],
+                 render: Callable[[Any, Path], tuple[dict[str, Any], str]], cfg: Any,
+                 out: str | Path, settings: Any, total: int | None, progress: bool
+                 ) -> dict[str, Any]:
+    """Run a study and write its data set, figures and report into ``out``.
+
+    Parameters
+    ----------
+    stem
+        The files' stem (``stem.nc``, ``stem.json``, ``stem.md``) and the bar's name.
+    run
+        The study, ``run(cfg, settings, tick) -> xarray.Dataset``.
+    render
+        ``render(ds, out) -> (payload, markdown)``; it writes the figures in ``out``.
+    cfg, settings
+        The study's configuration and settings.
+    out
+        Output directory (created once the runs are done).
+    total
+        Runs expected (None: told by the study's first tick).
+    progress
+        A tqdm bar on stderr.
+
+    Returns
+    -------
+    dict
+        The payload written to ``stem.json``.
+    """
     from ..maps.dataset import write_netcdf
 
+    out = Path(out)
+    with study_progress(stem, total, progress) as tick:
+        ds = run(cfg, settings, tick)
+    out.mkdir(parents=True, exist_ok=True)
+    payload, markdown = render(ds, out)
     write_netcdf(ds, out / f"{stem}.nc")
     atomic_write_text(out / f"{stem}.json", json.dumps(jsonable(payload), indent=1,
                                                        ensure_ascii=False))
     atomic_write_text(out / f"{stem}.md", markdown)
+    return payload
 
 
 def study_wrote(out: Path, stem: str, payload: dict[str, Any]) -> list[str]:

@@ -14,12 +14,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any
 
 from ..config import ConfigError
 from ..params import MODES
 from ..util.parallel import BACKENDS
+from .variables import variables
 
 __all__ = ["FORMS", "MAX_SEVERITIES", "METRICS", "STUDY_POLICIES", "Form", "StudySettings",
            "form_by_name"]
@@ -108,21 +108,21 @@ MAX_SEVERITIES = max(len(f.severities) for f in FORMS)
 #: The study's policies (adaptation.md, estimation.md).
 STUDY_POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "infer")
 #: Data variable -> (units, long name); the metric of the run of the same name.
-METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "collision": ("1", "1: a plant step overlaps the true obstacle, 0: none (NaN: no such "
-                  "severity)"),
-    "min_clearance": ("m", "min |y| - (W_obs + W_ego)/2 alongside the true obstacle"),
-    "int_abs_tau_t": ("N m s", "integral of |tau_T| dt, torque-sensor (differential) torque"),
-    "max_abs_tau_t": ("N m", "max |tau_T|"),
-    "rms_lat_err_human": ("m", "RMS of y - r_H-bar, the human's preferred path as the human "
-                          "perceives it"),
-    "final_w_AR": ("1", "automation weight on the right path in force at the end"),
-    "max_nash_gap": ("1", "max over the updates of the Nash gap of the game as solved"),
-    "detected_at_X_human": ("m", "X at which the human first sees the obstacle (NaN: never "
-                            "or not reported)"),
-    "detected_at_X_automation": ("m", "X at which the automation first sees the obstacle "
-                                 "(NaN: never or not reported)"),
-})
+METRICS: Mapping[str, tuple[str, str]] = variables("""
+collision                [1]     1: a plant step overlaps the true obstacle, 0: none (NaN: no
+                                 such severity)
+min_clearance            [m]     min |y| - (W_obs + W_ego)/2 alongside the true obstacle
+int_abs_tau_t            [N m s] integral of |tau_T| dt, torque-sensor (differential) torque
+max_abs_tau_t            [N m]   max |tau_T|
+rms_lat_err_human        [m]     RMS of y - r_H-bar, the human's preferred path as the human
+                                 perceives it
+final_w_AR               [1]     automation weight on the right path in force at the end
+max_nash_gap             [1]     max over the updates of the Nash gap of the game as solved
+detected_at_X_human      [m]     X at which the human first sees the obstacle (NaN: never or
+                                 not reported)
+detected_at_X_automation [m]     X at which the automation first sees the obstacle (NaN: never
+                                 or not reported)
+""")
 
 
 

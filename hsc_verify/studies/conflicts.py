@@ -68,10 +68,8 @@ def run_group(cfg_values: Mapping[str, Any], mode: str,
 
     Parameters
     ----------
-    cfg_values
-        ``dict(cfg.values)`` of the base configuration (picklable).
-    mode
-        Interaction mode.
+    cfg_values, mode
+        The base configuration and the mode, as in :func:`hsc_verify.maps.sweep.run_row`.
     overrides
         The configurations to run, each as sorted (key, value) pairs over the base.
     policies

@@ -36,7 +36,6 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -46,6 +45,7 @@ from ..params import MODES
 from ..solvers.status import SolverError, Status
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
+from .variables import variables
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -57,32 +57,32 @@ __all__ = ["METRICS", "PREDICTIONS", "FrictionSettings", "build_dataset", "run_c
 PREDICTIONS: tuple[str, ...] = ("linear", "nonlinear")
 
 #: Per-run metrics of the data set: name -> (units, long name).
-METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "collision": ("1", "collision with the obstacle (1) or not (0)"),
-    "min_clearance": ("m", "clearance alongside the obstacle (negative: collision)"),
-    "y_at_obstacle": ("m", "lateral position at the plant step nearest the obstacle"),
-    "int_abs_tau_t": ("N m s", "integral of |tau_T| over the run"),
-    "max_abs_tau_t": ("N m", "largest |tau_T|"),
-    "max_abs_a_y": ("m s-2", "largest |lateral acceleration| (tyre forces / m)"),
-    "max_abs_alpha_f": ("rad", "largest |front slip angle|"),
-    "max_abs_alpha_r": ("rad", "largest |rear slip angle|"),
-    "max_use_f": ("1", "largest |F_yf| / (mu F_zf) (1: the front tyre saturates)"),
-    "max_use_r": ("1", "largest |F_yr| / (mu F_zr) (1: the rear tyre saturates)"),
-    "max_abs_psi": ("rad", "largest |yaw angle|"),
-    "max_abs_beta": ("rad", "largest |vehicle side-slip angle atan2(v_y, v_x)|"),
-    "max_kkt_residual": ("rad", "largest natural residual of an update's equilibrium"),
-    "max_nash_gap_rel": ("1", "largest (sampled) Nash gap / max(1, |J|)"),
-    "median_solve_ms": ("ms", "median solve time per update"),
-    "fallback_updates": ("1", "updates answered by the Newton fallback of C/GMRES"),
-    "poor_updates": ("1", "updates whose natural residual exceeds POOR_RESIDUAL rad"),
-    "check_collision": ("1", "the semismooth-Newton re-run of a run with poor updates: "
-                        "collision (NaN: not re-run)"),
-    "check_min_clearance": ("m", "the Newton re-run's clearance"),
-    "check_max_abs_beta": ("rad", "the Newton re-run's largest |side-slip angle|"),
-    "check_failed": ("1", "the Newton re-run stopped on a solver failure"),
-    "failed": ("1", "the run stopped on a solver failure (1) or ran to the end (0)"),
-    "run_seconds": ("s", "wall time of the run (with its certificate)"),
-})
+METRICS: Mapping[str, tuple[str, str]] = variables("""
+collision           [1]     collision with the obstacle (1) or not (0)
+min_clearance       [m]     clearance alongside the obstacle (negative: collision)
+y_at_obstacle       [m]     lateral position at the plant step nearest the obstacle
+int_abs_tau_t       [N m s] integral of |tau_T| over the run
+max_abs_tau_t       [N m]   largest |tau_T|
+max_abs_a_y         [m s-2] largest |lateral acceleration| (tyre forces / m)
+max_abs_alpha_f     [rad]   largest |front slip angle|
+max_abs_alpha_r     [rad]   largest |rear slip angle|
+max_use_f           [1]     largest |F_yf| / (mu F_zf) (1: the front tyre saturates)
+max_use_r           [1]     largest |F_yr| / (mu F_zr) (1: the rear tyre saturates)
+max_abs_psi         [rad]   largest |yaw angle|
+max_abs_beta        [rad]   largest |vehicle side-slip angle atan2(v_y, v_x)|
+max_kkt_residual    [rad]   largest natural residual of an update's equilibrium
+max_nash_gap_rel    [1]     largest (sampled) Nash gap / max(1, |J|)
+median_solve_ms     [ms]    median solve time per update
+fallback_updates    [1]     updates answered by the Newton fallback of C/GMRES
+poor_updates        [1]     updates whose natural residual exceeds POOR_RESIDUAL rad
+check_collision     [1]     the semismooth-Newton re-run of a run with poor updates: collision
+                            (NaN: not re-run)
+check_min_clearance [m]     the Newton re-run's clearance
+check_max_abs_beta  [rad]   the Newton re-run's largest |side-slip angle|
+check_failed        [1]     the Newton re-run stopped on a solver failure
+failed              [1]     the run stopped on a solver failure (1) or ran to the end (0)
+run_seconds         [s]     wall time of the run (with its certificate)
+""")
 _NAMES = tuple(METRICS)
 #: An update is *poor* when its natural residual |U - proj(U - F(U))|_inf exceeds
 #: this, rad (5 % of theta_max; C/GMRES's barrier alone leaves ~1e-3): C/GMRES

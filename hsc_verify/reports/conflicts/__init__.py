@@ -39,9 +39,8 @@ from .._report import (
     executor_options,
     names,
     study_command,
-    study_progress,
+    study_report,
     study_wrote,
-    write_study,
 )
 
 __all__ = ["FORMS", "STUDY_POLICIES", "Form", "StudySettings", "conflict_study",
@@ -71,16 +70,13 @@ def conflict_study(cfg: Config, out: str | Path, settings: StudySettings | None 
     from .figures import make_figures
     from .markdown import derive_claims, markdown, payload
 
-    st = settings or StudySettings()
-    out = Path(out)
-    with study_progress("conflicts", None, progress) as tick:
-        ds = run_study(cfg, st, tick)
-    out.mkdir(parents=True, exist_ok=True)
-    figs = make_figures(ds, cfg, out)
-    claims = derive_claims(ds)
-    p = payload(ds, claims, figs)
-    write_study(out, "conflicts", ds, p, markdown(ds, claims, figs))
-    return p
+    def render(ds: Any, out: Path) -> tuple[dict[str, Any], str]:
+        figs = make_figures(ds, cfg, out)
+        claims = derive_claims(ds)
+        return payload(ds, claims, figs), markdown(ds, claims, figs)
+
+    return study_report("conflicts", run_study, render, cfg, out, settings or StudySettings(), None,
+                        progress)
 
 
 def settings_from_args(args: argparse.Namespace) -> StudySettings:

@@ -40,9 +40,8 @@ from .._report import (
     executor_options,
     names,
     study_command,
-    study_progress,
+    study_report,
     study_wrote,
-    write_study,
 )
 from .markdown import BETA_MAX
 
@@ -62,16 +61,13 @@ def friction_study(cfg: Config, out: str | Path, settings: FrictionSettings | No
     from .figures import make_figures
     from .markdown import derive_claims, markdown, payload
 
+    def render(ds: Any, out: Path) -> tuple[dict[str, Any], str]:
+        figs = make_figures(ds, cfg, out, BETA_MAX)
+        claims = derive_claims(ds, BETA_MAX)
+        return payload(ds, claims, figs), markdown(ds, claims, figs)
+
     st = settings or FrictionSettings()
-    out = Path(out)
-    with study_progress("friction", st.n_runs, progress) as tick:
-        ds = run_study(cfg, st, tick)
-    out.mkdir(parents=True, exist_ok=True)
-    figs = make_figures(ds, cfg, out, BETA_MAX)
-    claims = derive_claims(ds, BETA_MAX)
-    p = payload(ds, claims, figs)
-    write_study(out, "friction", ds, p, markdown(ds, claims, figs))
-    return p
+    return study_report("friction", run_study, render, cfg, out, st, st.n_runs, progress)
 
 
 def _floats(name: str, text: str | None) -> tuple[float, ...] | None:
