@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -15,7 +15,7 @@ from typing import Any
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Section", "atomic_write_text", "executor_options", "finish_report",
+__all__ = ["Check", "Section", "Table", "atomic_write_text", "executor_options", "finish_report",
            "n_failed", "names", "report_verdict", "study_command", "study_progress",
            "study_report", "study_wrote", "write_report"]
 
@@ -44,6 +44,21 @@ class Check:
         tol = f"{self.tolerance:.3g}" if isinstance(self.tolerance, float) else str(self.tolerance)
         unit = f" {self.unit}" if self.unit else ""
         return f"| {self.name} | {meas}{unit} | {tol}{unit} | {verdict} | {self.detail} |"
+
+
+@dataclass
+class Table:
+    """A Markdown table: its header and its rows of cells (already formatted)."""
+
+    header: Sequence[str]
+    rows: list[Sequence[str]] = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        """The table's Markdown lines (header, rule, rows)."""
+        def row(cells: Sequence[str]) -> str:
+            return "| " + " | ".join(cells) + " |"
+
+        return [row(self.header), "|" + "---|" * len(self.header), *map(row, self.rows)]
 
 
 @dataclass

@@ -42,7 +42,7 @@ case, its geometric-mean ratio to the clairvoyant is at most 1.4 noise off and
 1.5 noise on, no collision where agreement does not collide, and its distance
 to infer and to the reference: :func:`~hsc_verify.reports.evaluate_claims.project_claims`)
 and the acceptance claims of the intent filter (issue 10,
-:func:`~hsc_verify.reports.evaluate_tables.acceptance_claims`) are computed
+:func:`~hsc_verify.reports.evaluate_claims.acceptance_claims`) are computed
 from the measured tables; a ✗ is a finding, not an error: the command exits 0.
 
 Every run is the real closed loop (:func:`hsc_verify.sim.run`, exact
@@ -89,7 +89,7 @@ from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, ex
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
-from .evaluate_claims import project_claims
+from .evaluate_claims import acceptance_claims, project_claims
 
 __all__ = [
     "COLUMNS",
@@ -309,7 +309,7 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
     result["noise"] = {
         "n_seeds": st.n_seeds, "base_seed": st.base_seed,
         "seed_generator": SEED_GENERATOR, "rows": parts["noise"], **(noisy or {})}
-    result["acceptance"] = tables.acceptance_claims(result["standard"], noisy,
+    result["acceptance"] = acceptance_claims(result["standard"], noisy,
                                                     complete=_complete(st))
     result["project_claims"] = project_claims(result["standard"], noisy,
                                               complete=_complete(st))

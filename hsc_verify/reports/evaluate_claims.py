@@ -17,57 +17,139 @@ simulated here.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from types import MappingProxyType
 from typing import Any
 
 from .evaluate_tables import geomean, ratio
 
-__all__ = ["PROJECT_CLAIMS", "project_claims"]
+__all__ = ["ACCEPTANCE", "PROJECT_CLAIMS", "TIE_RTOL", "Bound", "acceptance_claims", "bounds",
+           "project_claims"]
 
-#: id -> (bound or None, kind, text). A claim with a bound holds when measured
-#: <= bound, except ``ddpg.vs_bisection`` (strictly below: it must *beat* it).
-PROJECT_CLAIMS: dict[str, tuple[float | None, str, str]] = {
-    "ddpg.vs_bisection": (1.0, "acceptance", "ddpg beats bisection on every ranked case "
-                          "(agreement does not collide), noise off: maximum of ∫|τ_T| ddpg / "
-                          "∫|τ_T| bisection"),
-    "ddpg.off.geomean": (1.4, "acceptance", "ddpg, noise off: geometric mean of the ratio to "
-                         "the clairvoyant reference over the ranked cases"),
-    "ddpg.noise.geomean": (1.5, "acceptance", "ddpg, noise on: geometric mean of the ratio "
-                           "(mean of the per-seed geometric means G_j)"),
-    "ddpg.no_extra_collision": (0.0, "acceptance", "ddpg collides nowhere agreement does not "
-                                "(noise off, all cases): cases where it does"),
-    "ddpg.noise.no_extra_collision": (0.0, "acceptance", "ddpg, noise on: runs that collide "
-                                      "where agreement with the same seed does not"),
-    "ddpg.off.max": (None, "report", "ddpg, noise off: maximum of the ratio to the "
-                     "clairvoyant reference over the ranked cases"),
-    "ddpg.vs_infer.geomean": (None, "report", "ddpg vs infer, noise off: geometric mean over "
-                              "the ranked cases of ∫|τ_T| ddpg / ∫|τ_T| infer"),
-    "ddpg.vs_infer.range": (None, "report", "ddpg vs infer, noise off: smallest and largest "
-                            "∫|τ_T| ddpg / ∫|τ_T| infer over the ranked cases"),
-    "ddpg.noise.vs_infer": (None, "report", "ddpg vs infer, noise on: ratio of their "
-                            "geometric-mean ratios to the clairvoyant"),
-    "ddpg_previous.off.geomean": (None, "report", "ddpg (previous, format 1, no belief), "
-                                  "noise off: geometric mean of the ratio (max in the note)"),
-}
+#: Relative slack of "never worse than bisection" (equal runs differ by rounding only).
+TIE_RTOL = 1e-9
+_ROW = re.compile(r"(\S+)\s+(–|[≤<] \S+)\s+(\S+)\s+(.*)")
 
 
-def _claim(cid: str, measured: float | None, note: str = "", complete: bool = True,
-           text: str | None = None) -> dict[str, Any]:
-    bound, kind, claim = PROJECT_CLAIMS[cid]
-    ok = measured is not None and math.isfinite(measured)
-    if bound is None or not ok:
-        holds = None
-    elif cid == "ddpg.vs_bisection":
-        holds = bool(measured < bound)
-    else:
-        holds = bool(measured <= bound)
-    mt = "not evaluated" if measured is None else (text or f"{measured:.4f}")
-    bt = "–" if bound is None else (f"< {bound:g}" if cid == "ddpg.vs_bisection"
-                                    else f"≤ {bound:g}")
-    if not complete:
-        note = ("on a subset of the standard set; " + note).rstrip("; ")
-    return {"id": cid, "claim": claim, "kind": kind, "measured": measured, "bound": bound,
-            "holds": holds, "measured_text": mt, "bound_text": bt, "note": note}
+@dataclass(frozen=True)
+class Bound:
+    """A claim's bound: measured ≤ value (< when ``strict``; ``slack`` relative).
+
+    ``kind`` is ``acceptance`` (required), ``aim`` (reported beside),
+    ``extension`` (the same bound on more cases) or ``report`` (no bound).
+    """
+
+    value: float | None
+    kind: str
+    text: str
+    strict: bool = False
+    slack: float = 0.0
+
+    def holds(self, measured: float | None) -> bool | None:
+        """The verdict (None: no bound, or nothing finite measured)."""
+        if self.value is None or measured is None or not math.isfinite(measured):
+            return None
+        if self.strict:
+            return bool(measured < self.value)
+        return bool(measured <= self.value * (1 + self.slack) if self.slack
+                    else measured <= self.value)
+
+    @property
+    def bound_text(self) -> str:
+        return "–" if self.value is None else f"{'<' if self.strict else '≤'} {self.value:g}"
+
+    def claim(self, cid: str, measured: float | None, note: str = "", complete: bool = True,
+              text: str | None = None) -> dict[str, Any]:
+        """The claim ``cid`` of a measured value (``text``: its own measured text)."""
+        if not complete:
+            note = ("on a subset of the standard set; " + note).rstrip("; ")
+        return {"id": cid, "claim": self.text, "kind": self.kind, "measured": measured,
+                "bound": self.value, "holds": self.holds(measured),
+                "measured_text": "not evaluated" if measured is None else (
+                    text or f"{measured:.4f}"),
+                "bound_text": self.bound_text, "note": note}
+
+
+def bounds(text: str) -> Mapping[str, Bound]:
+    """The claims of a plain-text table: ``id  bound  kind  text`` a line.
+
+    The bound is ``≤ v``, ``< v`` (strict), ``≤ v~`` (up to :data:`TIE_RTOL`)
+    or ``–`` (none); a line that starts with a blank continues the text above.
+    """
+    out: dict[str, Bound] = {}
+    for line in text.strip("\n").splitlines():
+        if line[:1].isspace():
+            cid = next(reversed(out))
+            out[cid] = replace(out[cid], text=f"{out[cid].text} {line.strip()}")
+            continue
+        m = _ROW.fullmatch(line.rstrip())
+        if m is None:
+            raise ValueError(f"not a claim: {line!r}")
+        b = m[2].split()
+        value = None if len(b) == 1 else float(b[1].rstrip("~"))
+        out[m[1]] = Bound(value, m[3], m[4], strict=b[0] == "<",
+                          slack=TIE_RTOL if m[2].endswith("~") else 0.0)
+    return MappingProxyType(out)
+
+
+#: The bounds of the intent filter's acceptance (issue 10).
+ACCEPTANCE = bounds("""
+infer.off.geomean               ≤ 1.15  acceptance  infer, noise off, complete information:
+                                                    geometric mean of the ratio over the ranked
+                                                    cases
+infer.off.max                   ≤ 2.0   acceptance  infer, noise off, complete information:
+                                                    maximum of the ratio over the ranked cases
+infer.fig10.neutral             ≤ 1.4   acceptance  infer, Fig. 10 case neutral (w_HR = 0.2,
+                                                    w_AR0 = 0.8): ratio
+infer.fig10.active_safety       ≤ 1.03  acceptance  infer, Fig. 10 case active_safety: ratio
+infer.fig10.assistive           ≤ 1.03  acceptance  infer, Fig. 10 case assistive: ratio
+infer.mirrored.neutral          ≤ 1.4   extension   infer, mirrored Fig. 10 case neutral (w_HR =
+                                                    0.8, w_AR0 = 0.2): ratio
+infer.mirrored.active_safety    ≤ 1.03  extension   infer, mirrored case active_safety: ratio
+infer.mirrored.assistive        ≤ 1.03  extension   infer, mirrored case assistive: ratio
+infer.vs_bisection              ≤ 1.0~  acceptance  infer never worse than bisection: maximum
+                                                    over the ranked cases of ∫|τ_T| infer /
+                                                    ∫|τ_T| bisection
+infer.no_extra_collision        ≤ 0.0   acceptance  infer collides nowhere agreement does not
+                                                    (noise off, all cases): cases where it does
+infer.noise.geomean             ≤ 1.2   acceptance  infer, noise on, complete information:
+                                                    geometric mean of the ratio (mean over seeds)
+infer.noise.no_extra_collision  ≤ 0.0   extension   infer, noise on: runs that collide where
+                                                    agreement with the same seed does not
+infer.belief.off.geomean        ≤ 1.3   aim         infer, belief game, noise off: geometric mean
+                                                    of the ratio (to the clairvoyant in the
+                                                    belief game)
+infer.belief.noise.geomean      ≤ 1.3   aim         infer, belief game, noise on: geometric mean
+                                                    of the ratio (mean over seeds)
+""")
+#: This project's claims about the learned policy (issue 11).
+PROJECT_CLAIMS = bounds("""
+ddpg.vs_bisection              < 1.0  acceptance  ddpg beats bisection on every ranked case
+                                                  (agreement does not collide), noise off:
+                                                  maximum of ∫|τ_T| ddpg / ∫|τ_T| bisection
+ddpg.off.geomean               ≤ 1.4  acceptance  ddpg, noise off: geometric mean of the ratio to
+                                                  the clairvoyant reference over the ranked cases
+ddpg.noise.geomean             ≤ 1.5  acceptance  ddpg, noise on: geometric mean of the ratio
+                                                  (mean of the per-seed geometric means G_j)
+ddpg.no_extra_collision        ≤ 0.0  acceptance  ddpg collides nowhere agreement does not (noise
+                                                  off, all cases): cases where it does
+ddpg.noise.no_extra_collision  ≤ 0.0  acceptance  ddpg, noise on: runs that collide where
+                                                  agreement with the same seed does not
+ddpg.off.max                   –      report      ddpg, noise off: maximum of the ratio to the
+                                                  clairvoyant reference over the ranked cases
+ddpg.vs_infer.geomean          –      report      ddpg vs infer, noise off: geometric mean over
+                                                  the ranked cases of ∫|τ_T| ddpg / ∫|τ_T| infer
+ddpg.vs_infer.range            –      report      ddpg vs infer, noise off: smallest and largest
+                                                  ∫|τ_T| ddpg / ∫|τ_T| infer over the ranked
+                                                  cases
+ddpg.noise.vs_infer            –      report      ddpg vs infer, noise on: ratio of their
+                                                  geometric-mean ratios to the clairvoyant
+ddpg_previous.off.geomean      –      report      ddpg (previous, format 1, no belief), noise
+                                                  off: geometric mean of the ratio (max in the
+                                                  note)
+""")
 
 
 def _at(case: Any) -> str:
@@ -104,7 +186,7 @@ def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
     out: list[dict[str, Any]] = []
 
     def add(cid: str, measured: float | None, note: str = "", text: str | None = None) -> None:
-        out.append(_claim(cid, measured, note, complete, text))
+        out.append(PROJECT_CLAIMS[cid].claim(cid, measured, note, complete, text))
 
     d = S.get("ddpg|true")
     vb = _versus(T, "ddpg|true", "bisection|true") if d else []
@@ -144,4 +226,77 @@ def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
     p = S.get("ddpg_previous|true")
     add("ddpg_previous.off.geomean", p and p["geomean_ratio"],
         "" if p is None else f"max {p['max_ratio']:.4f} " + _at(p["max_case"]))
+    return out
+
+
+def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
+                      complete: bool = True) -> list[dict[str, Any]]:
+    """The intent filter's acceptance (issue 10), each claim from the measured tables.
+
+    Parameters
+    ----------
+    standard
+        :func:`standard_table`'s result (``table`` and ``summary``).
+    noise
+        :func:`noise_table`'s result, or None (no noise-on runs: those claims
+        are "not evaluated", ``holds`` None).
+    complete
+        The tables cover the whole standard set (else every note says subset).
+
+    Returns
+    -------
+    list of dict
+        {id, claim, kind, measured, bound, holds (bool, or None when not
+        evaluated), measured_text, bound_text, note}; a claim holds when
+        measured <= bound.
+    """
+    S, T = standard["summary"], standard["table"]
+    out: list[dict[str, Any]] = []
+
+    def add(cid: str, measured: float | None, detail: str = "",
+            text: str | None = None) -> None:
+        out.append(ACCEPTANCE[cid].claim(cid, measured, detail, complete, text))
+
+    inf = S.get("infer|true")
+    add("infer.off.geomean", inf and inf["geomean_ratio"],
+        "" if inf is None else f"over {inf['n_ranked']} ranked cases")
+    add("infer.off.max", inf and inf["max_ratio"], "" if inf is None else _at(inf["max_case"]))
+    for group, w_hr in (("fig10", 0.2), ("mirrored", 0.8)):
+        for mode in ("neutral", "active_safety", "assistive"):
+            case = next((c for c in T if c["mode"] == mode and math.isclose(c["w_hr"], w_hr)),
+                        None)
+            add(f"infer.{group}.{mode}", None if case is None else
+                case["cells"]["infer|true"]["ratio"])
+    worse, worst = [], None
+    for c in T:
+        if not c["ranked"]:
+            continue
+        q = ratio(c["cells"]["infer|true"]["int_abs_tau_t"],
+                  c["cells"]["bisection|true"]["int_abs_tau_t"])
+        worst = q if worst is None else max(worst, q)
+        if q > 1 + TIE_RTOL:
+            worse.append(f"{c['mode']} w_HR = {c['w_hr']:g}: {q:.3f}")
+    add("infer.vs_bisection", worst, "worse in: " + ", ".join(worse) if worse
+        else "no ranked case worse")
+    extra = inf["collisions_where_agreement_does_not"] if inf else None
+    add("infer.no_extra_collision", None if extra is None else float(len(extra)),
+        "; ".join(f"{m} w_HR = {w:g}" for m, w in extra or []),
+        None if extra is None else str(len(extra)))
+    nz = None if noise is None else noise["summary"].get("infer|true")
+    g = None if nz is None else nz["geomean_ratio"]
+    add("infer.noise.geomean", None if g is None else g["mean"],
+        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over "
+        f"{nz['n_seeds']} seeds; max case-mean ratio {nz['max_ratio']:.4f} "
+        + _at(nz["max_case"]))
+    ex = None if nz is None else nz["collisions_where_agreement_does_not"]
+    add("infer.noise.no_extra_collision", None if ex is None else float(len(ex)),
+        "; ".join(f"{m} w_HR = {w:g} seed {s}" for m, w, s in ex or []),
+        None if ex is None else str(len(ex)))
+    b = S.get("infer|belief")
+    add("infer.belief.off.geomean", b and b["geomean_ratio"],
+        "" if b is None else f"max {b['max_ratio']:.4f} " + _at(b["max_case"]))
+    nb = None if noise is None else noise["summary"].get("infer|belief")
+    gb = None if nb is None else nb["geomean_ratio"]
+    add("infer.belief.noise.geomean", None if gb is None else gb["mean"],
+        "" if gb is None else f"95 % CI [{gb['lo']:.4f}, {gb['hi']:.4f}]")
     return out

@@ -8,8 +8,10 @@ JSON does not hold.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
+
+from ._report import Table
 
 __all__ = ["report_markdown"]
 
@@ -34,43 +36,43 @@ def _r(v: float | None, digits: int = 3) -> str:
     return f"{v:.{digits}g}"
 
 
-def _header(cols: Sequence[str], lead: Sequence[str]) -> list[str]:
-    head = [*lead, *cols]
-    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+def _case_table(names: Sequence[str], keys: Sequence[str], cases: Sequence[Mapping[str, Any]],
+                cell: Callable[[Any], str]) -> list[str]:
+    """A per-case table: mode, w_HR, then ``cell`` of each column's entry."""
+    return Table(["mode", "w_HR", *names], [
+        [c["mode"], f"{c['w_hr']:g}", *(cell(c["cells"][k]) for k in keys)]
+        for c in cases]).lines()
 
 
 # ---------------------------------------------------------------- sections
-def _acceptance(claims: Sequence[Mapping[str, Any]]) -> list[str]:
-    L = ["## Acceptance of the intent filter (issue 10)", "",
-         "Each row is computed from the measured tables below; a ✗ is a finding, not an "
-         "error. *acceptance*: the issue's bound; *extension*: the same bound on more cases "
-         "(this evaluation's own); *aim*: reported beside, not required. Ratios are ∫|τ_T| dt "
-         "over the clairvoyant reference of the same case, game and seed.", "",
-         "| | claim | measured | bound | kind | note |", "|---|---|---|---|---|---|"]
-    for c in claims:
-        L.append(f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | "
-                 f"{c['bound_text']} | {c['kind']} | {c['note'] or ''} |")
-    req = [c for c in claims if c["kind"] == "acceptance"]
-    ok = sum(c["holds"] is True for c in req)
-    L += ["", f"{ok} of {len(req)} acceptance claims hold; "
-          f"{sum(c['holds'] is None for c in claims)} not evaluated.", ""]
-    return L
+#: Title and introduction of the two sections of claims with bounds.
+_BOUNDED = {
+    "acceptance": (
+        "## Acceptance of the intent filter (issue 10)",
+        "Each row is computed from the measured tables below; a ✗ is a finding, not an error. "
+        "*acceptance*: the issue's bound; *extension*: the same bound on more cases (this "
+        "evaluation's own); *aim*: reported beside, not required. Ratios are ∫|τ_T| dt over "
+        "the clairvoyant reference of the same case, game and seed."),
+    "project": ("## This project's claims about the learned policy (issue 11)",
+                "The learned policy (ddpg) against the training-free bisection, the intent "
+                "filter (infer) and the clairvoyant reference on the standard case set. "
+                "*acceptance*: the issue's bound, with its verdict; *report*: a distance, "
+                "measured without a bound. Computed from the tables below."),
+}
 
 
-def _project(claims: Sequence[Mapping[str, Any]]) -> list[str]:
-    L = ["## This project's claims about the learned policy (issue 11)", "",
-         "The learned policy (ddpg) against the training-free bisection, the intent filter "
-         "(infer) and the clairvoyant reference on the standard case set. *acceptance*: the "
-         "issue's bound, with its verdict; *report*: a distance, measured without a bound. "
-         "Computed from the tables below.", "",
-         "| | claim | measured | bound | kind | note |", "|---|---|---|---|---|---|"]
-    for c in claims:
-        L.append(f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | "
-                 f"{c['bound_text']} | {c['kind']} | {c['note'] or ''} |")
+def _bounded(section: str, claims: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The section ``acceptance`` or ``project`` of claims with bounds."""
+    title, intro = _BOUNDED[section]
+    L = [title, "", intro, "", *Table(["", "claim", "measured", "bound", "kind", "note"], [
+        [MARK[c["holds"]], c["claim"], c["measured_text"], c["bound_text"], c["kind"],
+         c["note"] or ""] for c in claims]).lines()]
     req = [c for c in claims if c["kind"] == "acceptance"]
     ok = sum(c["holds"] is True for c in req)
+    # the acceptance counts every claim not evaluated, the project's claims the required ones
+    unevaluated = claims if section == "acceptance" else req
     L += ["", f"{ok} of {len(req)} acceptance claims hold; "
-          f"{sum(c['holds'] is None for c in req)} not evaluated.", ""]
+          f"{sum(c['holds'] is None for c in unevaluated)} not evaluated.", ""]
     return L
 
 
@@ -87,20 +89,12 @@ def _standard(std: Mapping[str, Any]) -> list[str]:
          f"**{std['clairvoyant_label']}**; the ratio is {std['reference']}. "
          "**C** = collision.", "",
          "### ∫|τ_T| dt [N·m·s] (ratio to the clairvoyant reference)", ""]
-    L += _header(names, ("mode", "w_HR", "ranked"))
-    for c in std["table"]:
-        cells = []
-        for k in keys:
-            e = c["cells"][k]
-            cells.append(f"{e['int_abs_tau_t']:.4g} ({_r(e['ratio'])})"
-                         + (" **C**" if e["collision"] else ""))
-        L.append(f"| {c['mode']} | {c['w_hr']:g} | {'yes' if c['ranked'] else 'no'} | "
-                 + " | ".join(cells) + " |")
-    L += ["", "### Minimum clearance [m] (negative: inside the collision zone)", ""]
-    L += _header(names, ("mode", "w_HR"))
-    for c in std["table"]:
-        L.append(f"| {c['mode']} | {c['w_hr']:g} | "
-                 + " | ".join(_r(c["cells"][k]["min_clearance"]) for k in keys) + " |")
+    L += Table(["mode", "w_HR", "ranked", *names], [
+        [c["mode"], f"{c['w_hr']:g}", "yes" if c["ranked"] else "no",
+         *(f"{e['int_abs_tau_t']:.4g} ({_r(e['ratio'])})" + (" **C**" if e["collision"] else "")
+           for e in (c["cells"][k] for k in keys))] for c in std["table"]]).lines()
+    L += ["", "### Minimum clearance [m] (negative: inside the collision zone)", "",
+          *_case_table(names, keys, std["table"], lambda e: _r(e["min_clearance"]))]
     L += ["", "### Per column, over the ranked cases", "",
           "| column | geometric mean of the ratio | max ratio | at | collisions (all cases) | "
           "where agreement does not collide |", "|---|---|---|---|---|---|"]
@@ -135,19 +129,10 @@ def _noise(nz: Mapping[str, Any], std: Mapping[str, Any]) -> list[str]:
          "column is computed per seed index j over the ranked cases (G_j) and reported as "
          "the mean of G_j with its interval.", "",
          "### Ratio to the clairvoyant reference, mean [95 % CI]", ""]
-    L += _header(names, ("mode", "w_HR"))
-    for c in nz["table"]:
-        cells = []
-        for k in keys:
-            e = c["cells"][k]
-            cells.append(_ci(e["ratio"]) + (f" **C {e['collisions']}/{e['n']}**"
-                                            if e["collisions"] else ""))
-        L.append(f"| {c['mode']} | {c['w_hr']:g} | " + " | ".join(cells) + " |")
-    L += ["", "### ∫|τ_T| dt [N·m·s], mean [95 % CI]", ""]
-    L += _header(names, ("mode", "w_HR"))
-    for c in nz["table"]:
-        L.append(f"| {c['mode']} | {c['w_hr']:g} | "
-                 + " | ".join(_ci(c["cells"][k]["int_abs_tau_t"]) for k in keys) + " |")
+    L += _case_table(names, keys, nz["table"], lambda e: _ci(e["ratio"]) + (
+        f" **C {e['collisions']}/{e['n']}**" if e["collisions"] else ""))
+    L += ["", "### ∫|τ_T| dt [N·m·s], mean [95 % CI]", "",
+          *_case_table(names, keys, nz["table"], lambda e: _ci(e["int_abs_tau_t"]))]
     L += ["", "### Per column, over the ranked cases", "",
           "| column | geometric mean of the ratio, mean of G_j [95 % CI] | max case-mean ratio "
           "| at | colliding runs | where agreement (same seed) does not |",
@@ -167,10 +152,7 @@ def _paper_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
     keys = ["mode", "w_hr", "w_ar0", "policy", "collision", "min_clearance", "int_abs_tau_t",
             "max_abs_tau_t", "rms_lat_err_human", "final_w_AR", "w_AR_at_obstacle", "return",
             "max_nash_gap"]
-    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        out.append("| " + " | ".join(_fmt(r[k]) for k in keys) + " |")
-    return out
+    return Table(head, [[_fmt(r[k]) for k in keys] for r in rows]).lines()
 
 
 def _paper(res: Mapping[str, Any]) -> list[str]:
@@ -245,8 +227,8 @@ def report_markdown(res: Mapping[str, Any], figs: Mapping[str, str]) -> str:
           "from the start. Settings: " + ", ".join(f"{k} = {v}" for k, v in
                                                   res["settings"].items()) + ".", ""]
     if res.get("project_claims"):
-        L += _project(res["project_claims"])
-    L += _acceptance(res["acceptance"])
+        L += _bounded("project", res["project_claims"])
+    L += _bounded("acceptance", res["acceptance"])
     L += _standard(res["standard"])
     L += _noise(res["noise"], res["standard"])
     if res.get("claims"):

@@ -15,9 +15,9 @@ builds, with no simulation of its own:
   every case: G_j = geomean over cases of ratio(case, seed j)) and reported
   as the mean of G_j with its t-interval; the maximum is the largest
   case-mean ratio;
-- the acceptance claims of the intent filter (:func:`acceptance_claims`) and
-  the paper's claims about the learned policy (:func:`paper_claims`), each
-  with the measured value, the bound and the verdict.
+- the paper's claims about the learned policy (:func:`paper_claims`), each
+  with its verdict and its numbers (the claims with bounds are in
+  :mod:`hsc_verify.reports.evaluate_claims`).
 
 The helpers :func:`ratio`, :func:`geomean` and :func:`t_interval` are the only
 arithmetic; the tests check them against hand-computed values.
@@ -34,8 +34,6 @@ import numpy as np
 from ..params import MODES
 
 __all__ = [
-    "ACCEPTANCE",
-    "acceptance_claims",
     "column_key",
     "column_label",
     "geomean",
@@ -48,39 +46,6 @@ __all__ = [
 
 #: Confidence level of the intervals over seeds.
 LEVEL = 0.95
-#: Relative slack of "never worse than bisection" (equal runs differ by rounding only).
-TIE_RTOL = 1e-9
-#: The bounds of the acceptance (issue 10): id -> (bound, kind, text).
-#: ``kind`` is ``acceptance`` (required), ``aim`` (reported beside) or
-#: ``extension`` (this evaluation's own: the same bound on more cases).
-ACCEPTANCE: dict[str, tuple[float, str, str]] = {
-    "infer.off.geomean": (1.15, "acceptance", "infer, noise off, complete information: "
-                          "geometric mean of the ratio over the ranked cases"),
-    "infer.off.max": (2.0, "acceptance", "infer, noise off, complete information: maximum "
-                      "of the ratio over the ranked cases"),
-    "infer.fig10.neutral": (1.4, "acceptance", "infer, Fig. 10 case neutral (w_HR = 0.2, "
-                            "w_AR0 = 0.8): ratio"),
-    "infer.fig10.active_safety": (1.03, "acceptance", "infer, Fig. 10 case active_safety: "
-                                  "ratio"),
-    "infer.fig10.assistive": (1.03, "acceptance", "infer, Fig. 10 case assistive: ratio"),
-    "infer.mirrored.neutral": (1.4, "extension", "infer, mirrored Fig. 10 case neutral "
-                               "(w_HR = 0.8, w_AR0 = 0.2): ratio"),
-    "infer.mirrored.active_safety": (1.03, "extension", "infer, mirrored case active_safety: "
-                                     "ratio"),
-    "infer.mirrored.assistive": (1.03, "extension", "infer, mirrored case assistive: ratio"),
-    "infer.vs_bisection": (1.0, "acceptance", "infer never worse than bisection: maximum over "
-                           "the ranked cases of ∫|τ_T| infer / ∫|τ_T| bisection"),
-    "infer.no_extra_collision": (0.0, "acceptance", "infer collides nowhere agreement does "
-                                 "not (noise off, all cases): cases where it does"),
-    "infer.noise.geomean": (1.2, "acceptance", "infer, noise on, complete information: "
-                            "geometric mean of the ratio (mean over seeds)"),
-    "infer.noise.no_extra_collision": (0.0, "extension", "infer, noise on: runs that collide "
-                                       "where agreement with the same seed does not"),
-    "infer.belief.off.geomean": (1.3, "aim", "infer, belief game, noise off: geometric mean "
-                                 "of the ratio (to the clairvoyant in the belief game)"),
-    "infer.belief.noise.geomean": (1.3, "aim", "infer, belief game, noise on: geometric mean "
-                                   "of the ratio (mean over seeds)"),
-}
 
 
 # ------------------------------------------------------------------ helpers
@@ -284,97 +249,6 @@ def noise_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, 
 
 
 # ------------------------------------------------------------------- claims
-def _claim(cid: str, measured: float | None, detail: str = "", complete: bool = True,
-           measured_text: str | None = None) -> dict[str, Any]:
-    bound, kind, text = ACCEPTANCE[cid]
-    holds = None if measured is None or not math.isfinite(measured) else bool(
-        measured <= bound * (1 + TIE_RTOL) if cid == "infer.vs_bisection" else measured <= bound)
-    if measured is None:
-        mt = "not evaluated"
-    else:
-        mt = measured_text or f"{measured:.4f}"
-    note = detail if complete else ("on a subset of the standard set; " + detail).rstrip("; ")
-    return {"id": cid, "claim": text, "kind": kind, "measured": measured, "bound": bound,
-            "holds": holds, "measured_text": mt, "bound_text": f"≤ {bound:g}", "note": note}
-
-
-def _at(case: Sequence[Any] | None) -> str:
-    return "" if case is None else f"at {case[0]} w_HR = {case[1]:g}"
-
-
-def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
-                      complete: bool = True) -> list[dict[str, Any]]:
-    """The intent filter's acceptance (issue 10), each claim from the measured tables.
-
-    Parameters
-    ----------
-    standard
-        :func:`standard_table`'s result (``table`` and ``summary``).
-    noise
-        :func:`noise_table`'s result, or None (no noise-on runs: those claims
-        are "not evaluated", ``holds`` None).
-    complete
-        The tables cover the whole standard set (else every note says subset).
-
-    Returns
-    -------
-    list of dict
-        {id, claim, kind, measured, bound, holds (bool, or None when not
-        evaluated), measured_text, bound_text, note}; a claim holds when
-        measured <= bound.
-    """
-    S, T = standard["summary"], standard["table"]
-    out: list[dict[str, Any]] = []
-
-    def add(cid: str, measured: float | None, detail: str = "",
-            text: str | None = None) -> None:
-        out.append(_claim(cid, measured, detail, complete, text))
-
-    inf = S.get("infer|true")
-    add("infer.off.geomean", inf and inf["geomean_ratio"],
-        "" if inf is None else f"over {inf['n_ranked']} ranked cases")
-    add("infer.off.max", inf and inf["max_ratio"], "" if inf is None else _at(inf["max_case"]))
-    for group, w_hr in (("fig10", 0.2), ("mirrored", 0.8)):
-        for mode in ("neutral", "active_safety", "assistive"):
-            case = next((c for c in T if c["mode"] == mode and math.isclose(c["w_hr"], w_hr)),
-                        None)
-            add(f"infer.{group}.{mode}", None if case is None else
-                case["cells"]["infer|true"]["ratio"])
-    worse, worst = [], None
-    for c in T:
-        if not c["ranked"]:
-            continue
-        q = ratio(c["cells"]["infer|true"]["int_abs_tau_t"],
-                  c["cells"]["bisection|true"]["int_abs_tau_t"])
-        worst = q if worst is None else max(worst, q)
-        if q > 1 + TIE_RTOL:
-            worse.append(f"{c['mode']} w_HR = {c['w_hr']:g}: {q:.3f}")
-    add("infer.vs_bisection", worst, "worse in: " + ", ".join(worse) if worse
-        else "no ranked case worse")
-    extra = inf["collisions_where_agreement_does_not"] if inf else None
-    add("infer.no_extra_collision", None if extra is None else float(len(extra)),
-        "; ".join(f"{m} w_HR = {w:g}" for m, w in extra or []),
-        None if extra is None else str(len(extra)))
-    nz = None if noise is None else noise["summary"].get("infer|true")
-    g = None if nz is None else nz["geomean_ratio"]
-    add("infer.noise.geomean", None if g is None else g["mean"],
-        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over "
-        f"{nz['n_seeds']} seeds; max case-mean ratio {nz['max_ratio']:.4f} "
-        + _at(nz["max_case"]))
-    ex = None if nz is None else nz["collisions_where_agreement_does_not"]
-    add("infer.noise.no_extra_collision", None if ex is None else float(len(ex)),
-        "; ".join(f"{m} w_HR = {w:g} seed {s}" for m, w, s in ex or []),
-        None if ex is None else str(len(ex)))
-    b = S.get("infer|belief")
-    add("infer.belief.off.geomean", b and b["geomean_ratio"],
-        "" if b is None else f"max {b['max_ratio']:.4f} " + _at(b["max_case"]))
-    nb = None if noise is None else noise["summary"].get("infer|belief")
-    gb = None if nb is None else nb["geomean_ratio"]
-    add("infer.belief.noise.geomean", None if gb is None else gb["mean"],
-        "" if gb is None else f"95 % CI [{gb['lo']:.4f}, {gb['hi']:.4f}]")
-    return out
-
-
 def _get(rows: Sequence[Mapping[str, Any]], group: str, mode: str, policy: str,
          w_hr: float | None = None) -> Mapping[str, Any]:
     for r in rows:

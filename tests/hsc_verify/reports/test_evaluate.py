@@ -19,8 +19,8 @@ import pytest
 
 from hsc_verify.adapt.policies import CLAIRVOYANT_LABEL, default_checkpoint
 from hsc_verify.reports.evaluate import COLUMNS, EvaluateSettings, case_seeds, evaluate
+from hsc_verify.reports.evaluate_claims import acceptance_claims
 from hsc_verify.reports.evaluate_tables import (
-    acceptance_claims,
     geomean,
     noise_table,
     ratio,
