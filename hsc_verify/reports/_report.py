@@ -15,9 +15,9 @@ from typing import Any
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Section", "Table", "atomic_write_text", "executor_options", "finish_report",
-           "n_failed", "names", "report_verdict", "study_command", "study_progress",
-           "study_report", "study_wrote", "write_report"]
+__all__ = ["Check", "Outcome", "Section", "Table", "atomic_write_text", "executor_options",
+           "finish_report", "n_failed", "n_unmet", "names", "report_verdict", "study_command",
+           "study_progress", "study_report", "study_wrote", "write_report"]
 
 
 @dataclass
@@ -73,9 +73,58 @@ class Section:
     data: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass
+class Outcome:
+    """What a report gives ``hsc-verify reproduce``: its verdict and where it is.
+
+    ``checks`` and ``failed`` count the checks of a report of sections
+    (:meth:`of_report`); ``summary`` replaces the verdict's wording.
+    """
+
+    name: str
+    passed: bool
+    report: str
+    summary: str | None = None
+    checks: int | None = None
+    failed: int | None = None
+    elapsed_s: float | None = None
+
+    @classmethod
+    def of_report(cls, name: str, result: tuple[bool, list[Section], dict[str, Any]]
+                  ) -> Outcome:
+        """The outcome of a report function's (all passed, sections, meta), in ``name/``."""
+        ok, secs, meta = result
+        unmet = n_unmet(secs)  # findings not met: reported, not errors
+        return cls(name, ok, f"{name}/{name}.md",
+                   f"all checks passed; {unmet} findings not met" if ok and unmet else None,
+                   sum(len(sec.checks) for sec in secs), n_failed(secs), meta.get("elapsed_s"))
+
+    @property
+    def verdict(self) -> str:
+        """The verdict in words (the summary, when there is one)."""
+        return self.summary or ("all checks passed" if self.passed else "CHECKS FAILED")
+
+    def row(self) -> str:
+        """The outcome's row of the Markdown table of reports."""
+        extra = "" if self.checks is None else f" ({self.checks} checks, {self.failed} failed)"
+        verdict = self.summary or ("✓ all pass" if self.passed else "✗ failures") + extra
+        return f"| {self.name} | {verdict} | [{self.report}]({self.report}) |"
+
+    def as_json(self) -> dict[str, Any]:
+        """The outcome in ``reproduce.json``: its fields but the name, those it has."""
+        d = asdict(self)
+        return {k: d[k] for k in ("passed", "checks", "failed", "report", "elapsed_s", "summary")
+                if d[k] is not None or (k == "elapsed_s" and self.checks is not None)}
+
+
 def n_failed(sections: list[Section]) -> int:
     """How many checks of ``sections`` failed (a finding never fails)."""
     return sum(1 for s in sections for c in s.checks if not (c.passed or c.finding))
+
+
+def n_unmet(sections: list[Section]) -> int:
+    """How many findings of ``sections`` are not met."""
+    return sum(1 for s in sections for c in s.checks if c.finding and not c.passed)
 
 
 def write_report(out: Path, title: str, sections: list[Section], meta: dict[str, Any],
@@ -131,9 +180,8 @@ def report_verdict(name: str, ok: bool, sections: list[Section], meta: dict[str,
     ``findings`` also counts the findings not met.
     """
     verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
-    unmet = sum(1 for x in sections for c in x.checks if c.finding and not c.passed)
-    if findings and unmet:
-        verdict += f" ({unmet} findings not met, see the report)"
+    if findings and n_unmet(sections):
+        verdict += f" ({n_unmet(sections)} findings not met, see the report)"
     return f"{name}: {verdict} in {meta['elapsed_s']} s; report in {out / f'{name}.md'}\n"
 
 
@@ -185,29 +233,12 @@ def study_report(stem: str, run: Callable[..., Any],
                  render: Callable[[Any, Path], tuple[dict[str, Any], str]], cfg: Any,
                  out: str | Path, settings: Any, total: int | None, progress: bool
                  ) -> dict[str, Any]:
-    """Run a study and write its data set, figures and report into ``out``.
+    """Run a study, ``run(cfg, settings, tick) -> xarray.Dataset`` (``total`` runs, None:
+    told by its first tick; a bar when ``progress``), and write ``stem.nc``,
+    ``stem.json`` and ``stem.md`` into ``out`` (created once the runs are done).
 
-    Parameters
-    ----------
-    stem
-        The files' stem (``stem.nc``, ``stem.json``, ``stem.md``) and the bar's name.
-    run
-        The study, ``run(cfg, settings, tick) -> xarray.Dataset``.
-    render
-        ``render(ds, out) -> (payload, markdown)``; it writes the figures in ``out``.
-    cfg, settings
-        The study's configuration and settings.
-    out
-        Output directory (created once the runs are done).
-    total
-        Runs expected (None: told by the study's first tick).
-    progress
-        A tqdm bar on stderr.
-
-    Returns
-    -------
-    dict
-        The payload written to ``stem.json``.
+    ``render(ds, out) -> (payload, markdown)`` writes the figures in ``out``;
+    the payload is returned.
     """
     from ..maps.dataset import write_netcdf
 

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..estimate.state import AUG_STATES
-from ..util.atomic import atomic_savefig
+from .plots import save_figure
 
 __all__ = ["fig_belief", "fig_consistency", "fig_traces"]
 
@@ -78,8 +78,7 @@ def fig_traces(out: Path, traces: dict[str, dict[str, Any]]) -> str:
                 ax.legend(fontsize=7, loc="upper left", ncol=3)
         axs[-1, j].set_xlabel("t [s]")
     name = "estimation_traces.png"
-    atomic_savefig(fig, out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     return name
 
 
@@ -138,8 +137,7 @@ def fig_belief(out: Path, beliefs: dict[str, dict[str, Any]], clip: float = 20.0
         cb = fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.8)
         cb.set_label("log p(h) − max log p [nats] (per decision)")
     name = "estimation_belief.png"
-    atomic_savefig(fig, out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     return name
 
 
@@ -167,12 +165,10 @@ def fig_consistency(out: Path, summary: dict[str, dict[str, Any]]) -> str:
             lo = min(float(v.min()), tst["lower"]) * 0.9
             hi = max(float(v.max()), tst["upper"], tst["dof"])
             ax.set_ylim(lo, lo + (hi - lo) * 1.45)  # room for the legend above the data
-            ax.set_xlabel("seed")
-            ax.set_ylabel(f"time-averaged {key.upper()}")
+            ax.set(xlabel="seed", ylabel=f"time-averaged {key.upper()}")
             ax.set_title(f"{mode}: {key.upper()} ({tst['dof']} dof)", fontsize=10)
             ax.legend(fontsize=7, loc="upper center", ncol=2, framealpha=0.8)
             ax.grid(alpha=0.3)
     name = "estimation_consistency.png"
-    atomic_savefig(fig, out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     return name

@@ -29,8 +29,8 @@ from matplotlib.patches import Rectangle
 from ..config import Config
 from ..params import MODES
 from ..sim import Setup
-from ..util.atomic import atomic_savefig
 from .evaluate_tables import column_key
+from .plots import save_figure
 
 __all__ = ["make_figures", "plot_heatmap", "plot_traces"]
 
@@ -146,8 +146,7 @@ def plot_heatmap(part: Mapping[str, Any], path: Path, title: str, noise: bool) -
     cb.set_label("ratio to the clairvoyant reference (log scale)")
     ax.set_title(title + "\nhatched: collision" + (" (k/n: seeds that collide)" if noise
                                                     else ""), fontsize=9, pad=18)
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -230,8 +229,7 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
                loc="outside lower center", ncol=3 if len(modes) > 1 else 1, fontsize=8.5)
     fig.suptitle("Automation weight $w_{AR}$ at the decisions (every 0.4 s), noise off unless "
                  f"stated\nthe clairvoyant is the {clairvoyant_label}", fontsize=10)
-    atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, 100)
     return path
 
 
@@ -252,10 +250,8 @@ def _panel_row(axs: Sequence[Any], setup: Setup, runs: Mapping[str, Any], w_hr: 
         axs[2].step(r.t_update, r.w_AR, where="post", color=c, ls=ls, lw=1.3,
                     label=f"{pol}: final {m['final_w_AR']:.2f}")
     axs[2].axhline(w_hr, color="tab:purple", lw=0.8, ls="--", label=f"human $w_{{HR}}$ = {w_hr}")
-    axs[1].set_ylabel("τ_T [N·m]")
-    axs[1].set_xlabel("t [s]")
-    axs[2].set_ylabel("$w_{AR}$")
-    axs[2].set_xlabel("t [s]")
+    axs[1].set(ylabel="τ_T [N·m]", xlabel="t [s]")
+    axs[2].set(ylabel="$w_{AR}$", xlabel="t [s]")
     axs[2].set_ylim(-0.05, 1.05)
     for ax in axs:
         ax.grid(alpha=0.3)
@@ -280,8 +276,7 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
         axs[3].plot(r.t_update, 0.5 * (r.J[:, 0] - r.J[:, 1]), color=c, ls=ls, lw=1.2,
                     label=pol)
     axs[3].axhline(0, color="0.6", lw=0.6)
-    axs[3].set_ylabel("$J_{comp}$ = ($J_H$ - $J_A$)/2")
-    axs[3].set_xlabel("t [s]")
+    axs[3].set(ylabel="$J_{comp}$ = ($J_H$ - $J_A$)/2", xlabel="t [s]")
     axs[3].grid(alpha=0.3)
     axs[3].legend(fontsize=7)
     axs[0].set_title("lateral position y and the two paths")
@@ -290,8 +285,7 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
     axs[3].set_title("competitive cost of each update's equilibrium")
     fig.suptitle("Fig. 9 case: neutral mode, human $w_{HR}$ = 0.2, automation starting at "
                  "$w_{AR}$ = 0.8")
-    atomic_savefig(fig, out / "fig9_neutral.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, out / "fig9_neutral.png", 100)
     figs["fig9"] = "fig9_neutral.png"
     for group, fname, title in (
             ("fig10", "fig10.png", "Fig. 10 cases: human $w_{HR}$ = 0.2, automation starting "
@@ -306,8 +300,7 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
             axs[i, 1].set_title(f"{mode}: τ_T")
             axs[i, 2].set_title(f"{mode}: $w_{{AR}}$")
         fig.suptitle(title)
-        atomic_savefig(fig, out / fname, dpi=90)
-        plt.close(fig)
+        save_figure(fig, out / fname, 90)
         figs[group] = fname
     figs["held_out"] = _held_out_figure(rows, out)
     return figs
@@ -338,6 +331,5 @@ def _held_out_figure(rows: Sequence[Mapping[str, Any]], out: Path) -> str:
         ax.legend(fontsize=8)
     axs[0].set_title("Held-out humans (outside the training support), automation starting at "
                      "1 - $w_{HR}$; red × = collision")
-    atomic_savefig(fig, out / "held_out.png", dpi=90)
-    plt.close(fig)
+    save_figure(fig, out / "held_out.png", 90)
     return "held_out.png"

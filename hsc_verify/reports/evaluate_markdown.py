@@ -64,9 +64,10 @@ _BOUNDED = {
 def _bounded(section: str, claims: Sequence[Mapping[str, Any]]) -> list[str]:
     """The section ``acceptance`` or ``project`` of claims with bounds."""
     title, intro = _BOUNDED[section]
-    L = [title, "", intro, "", *Table(["", "claim", "measured", "bound", "kind", "note"], [
-        [MARK[c["holds"]], c["claim"], c["measured_text"], c["bound_text"], c["kind"],
-         c["note"] or ""] for c in claims]).lines()]
+    L = [title, "", intro, "", "| | claim | measured | bound | kind | note |",
+         "|---|---|---|---|---|---|"]
+    L += [f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | {c['bound_text']} | "
+          f"{c['kind']} | {c['note'] or ''} |" for c in claims]
     req = [c for c in claims if c["kind"] == "acceptance"]
     ok = sum(c["holds"] is True for c in req)
     # the acceptance counts every claim not evaluated, the project's claims the required ones

@@ -35,8 +35,7 @@ from ..maps.dataset import write_netcdf
 from ..maps.sweep import compute_map, estimate_map, map_run_count
 from ..params import MODES
 from ..scenario.obstacle import preferred_path
-from ..util.atomic import atomic_path
-from .plots import draw_scene
+from .plots import draw_scene, save_figure
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -64,16 +63,6 @@ MODE_TITLES: Mapping[str, str] = MappingProxyType(
 
 _LABEL_HR = "$w_{HR}$ (human weight on right path)"
 _LABEL_AR = "$w_{AR}$ (automation weight on right path)"
-
-
-def _savefig(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
-    """Save as PNG atomically (:mod:`hsc_verify.util.atomic`) and close the figure."""
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=dpi, format="png")
-    finally:
-        plt.close(fig)
-    return Path(path)
 
 
 def _edges(c: np.ndarray) -> np.ndarray:
@@ -202,7 +191,7 @@ def plot_map_heatmaps(ds: xr.Dataset, path: str | Path, title: str | None = None
     fig.suptitle(title or (f"Convention maps (costs J; low $J_{{coop}}$ = good){sep}"
                            f"{g['w_HR']} × {g['w_AR']} grid, exact equilibrium, linear plant"),
                  fontsize=11)
-    return _savefig(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_map_values(ds: xr.Dataset, path: str | Path, title: str | None = None) -> Path:
@@ -253,7 +242,7 @@ def plot_map_values(ds: xr.Dataset, path: str | Path, title: str | None = None) 
     fig.suptitle(title or "Convention maps as in the paper's Fig. 4: values V = −J "
                  "(maxima of $V_{coop}$ = minima of $J_{coop}$); dots: Figs 5–7 points",
                  fontsize=11)
-    return _savefig(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult]],
@@ -353,7 +342,7 @@ def plot_marked_cases(setup: Setup, runs: Sequence[tuple[float, float, RunResult
     fig.suptitle(title or (f"{prefix}{MODE_TITLES.get(setup.mode, setup.mode)} mode "
                            f"($z_A$ = {rho:g} $z_H$): human prefers the right path "
                            "($w_{HR}$ = 1, $r_R$ below the obstacle)"), fontsize=11)
-    return _savefig(fig, path)
+    return save_figure(fig, path)
 
 
 # --------------------------------------------------------------- command

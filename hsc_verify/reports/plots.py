@@ -23,6 +23,14 @@ if TYPE_CHECKING:
 __all__ = ["draw_scene", "plot_learning_curve", "plot_run", "plot_runs"]
 
 
+def save_figure(fig: plt.Figure, path: str | Path, dpi: int = 110) -> Path:
+    """Save ``fig`` atomically (:func:`~hsc_verify.util.atomic.atomic_savefig`), close it."""
+    try:
+        return atomic_savefig(fig, path, dpi=dpi)
+    finally:
+        plt.close(fig)
+
+
 def draw_scene(ax: plt.Axes, setup: Setup, X_max: float) -> None:
     """Both paths and the obstacle box on a y-vs-X axis."""
     sc = setup.scenario
@@ -37,8 +45,7 @@ def draw_scene(ax: plt.Axes, setup: Setup, X_max: float) -> None:
     ax.add_patch(Rectangle((sc.obstacle_x - 0.5 * (sc.obstacle_length + sc.ego_length), -half),
                            sc.obstacle_length + sc.ego_length, 2 * half, fill=False,
                            ls=":", color="0.3", label="collision zone (CG)"))
-    ax.set_xlabel("X [m]")
-    ax.set_ylabel("y [m]")
+    ax.set(xlabel="X [m]", ylabel="y [m]")
     ax.axhline(0, color="0.8", lw=0.5)
 
 
@@ -64,12 +71,10 @@ def plot_runs(setup: Setup, runs: Sequence[tuple[str, RunResult]], path: str | P
         axs[3].semilogy(r.t_update, np.maximum(r.J[:, 1], 1e-6), color=c, lw=1.2, ls="--",
                         label=f"{label}: $J_A^*$")
     axs[0].set_title("lateral position")
-    axs[1].set_ylabel("τ_T [N·m]")
-    axs[1].set_title("torque-sensor (differential) torque")
+    axs[1].set(ylabel="τ_T [N·m]", title="torque-sensor (differential) torque")
     axs[2].set_ylabel("intent [rad]")
     axs[2].set_title("intents held between updates (solid: human, dashed: automation)")
-    axs[3].set_ylabel("equilibrium cost")
-    axs[3].set_title("horizon costs at each update")
+    axs[3].set(ylabel="equilibrium cost", title="horizon costs at each update")
     for ax in axs[1:]:
         ax.set_xlabel("t [s]")
     for ax in axs:
@@ -79,8 +84,7 @@ def plot_runs(setup: Setup, runs: Sequence[tuple[str, RunResult]], path: str | P
         fig.suptitle(title)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -144,12 +148,10 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
     axs[0].set_title(f"DDPG learning curve (seed {s.seed}, {R.size} episodes, "
                      f"{s.updates_per_step} update(s) per decision, {wall:.0f} s of episodes)")
     axs[1].set_ylabel("∫|τ_T| dt / clairvoyant's")
-    axs[2].set_ylabel("|w_AR - w_HR|")
-    axs[2].set_xlabel("episode")
+    axs[2].set(ylabel="|w_AR - w_HR|", xlabel="episode")
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="upper right")
     path = Path(path)
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path

@@ -27,7 +27,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -40,6 +40,7 @@ from ..maps.conventions import interaction_class, thresholds
 from ..params import MODES
 from ..scenario.obstacle import Scenario, preferred_path
 from ..util.jsonable import jsonable
+from ._report import Outcome
 
 __all__ = ["Claim", "reproduce", "reproduce_command"]
 
@@ -122,6 +123,18 @@ def _marked(runs: dict[str, list[tuple[float, float, Any]]], mode: str
 def _row_of(runs: dict[str, list[tuple[float, float, Any]]], mode: str, w_ar: float) -> Any:
     """The mode's marked run with automation weight ``w_ar``."""
     return next(r for h, a, r in _marked(runs, mode) if abs(a - w_ar) < 1e-12)
+
+
+def _path_deviation(cfg: Config, sc: Scenario, rows: list[tuple[float, float, Any]],
+                    agent: int) -> float:
+    """Max over ``rows`` of |y - the agent's preferred path| at the obstacle, m.
+
+    ``agent`` 0 is the human (w_HR), 1 the automation (w_AR).
+    """
+    sc_x = cfg["scenario.obstacle_x"]
+    return max(abs(row[2].metrics["y_at_obstacle"]
+                   - float(preferred_path(sc, sc_x, row[agent], 1 - row[agent])))
+               for row in rows)
 
 
 def _claims_fig4(ds: Any) -> list[Claim]:
@@ -251,10 +264,8 @@ def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
 def _claims_fig6(cfg: Config, sc: Scenario,
                  runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
     """Fig. 6: the assistive mode's marked cases."""
-    sc_x = cfg["scenario.obstacle_x"]
     a_rows = _marked(runs, "assistive")
-    devH = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, h, 1 - h)))
-               for h, _, r in a_rows)
+    devH = _path_deviation(cfg, sc, a_rows, 0)
     coll = any(r.metrics["collision"] for _, _, r in a_rows)
     tau_a = max(r.metrics["max_abs_tau_t"] for _, _, r in a_rows)
     tau_conf = min(_row_of(runs, "neutral", 0.0).metrics["max_abs_tau_t"],
@@ -276,10 +287,7 @@ def _claims_fig6(cfg: Config, sc: Scenario,
 def _claims_fig7(cfg: Config, sc: Scenario,
                  runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
     """Fig. 7: the active-safety mode's marked cases."""
-    sc_x = cfg["scenario.obstacle_x"]
-    s_rows = _marked(runs, "active_safety")
-    devA = max(abs(r.metrics["y_at_obstacle"] - float(preferred_path(sc, sc_x, a, 1 - a)))
-               for _, a, r in s_rows)
+    devA = _path_deviation(cfg, sc, _marked(runs, "active_safety"), 1)
     und = _row_of(runs, "active_safety", 0.5).metrics
     s0, s1 = (_row_of(runs, "active_safety", w).metrics for w in (0.0, 1.0))
     rs = s0["max_abs_tau_t"] / max(s1["max_abs_tau_t"], 1e-300)
@@ -526,66 +534,71 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
     return 0 if (p["all_as_expected"] and ok_extra) else 1
 
 
-def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
-    """Add the cross-check, the Figs 9/10 evaluation, the conflict study (conflicts.md)
-    and the stability, passivity and estimation reports.
-
-    Each is written in its own subdirectory; ``reproduce.md`` and
-    ``reproduce.json`` gain a section that links them with their verdicts.
-    """
-    from ..util.atomic import atomic_write_text
-    from ._report import n_failed
+def _crosscheck(cfg: Config, out: Path, quiet: bool) -> Outcome:
     from .crosscheck import run_crosscheck
-    from .estimation import estimation_report
-    from .passivity import passivity_report
-    from .stability import stability_report
 
-    results: dict[str, dict[str, Any]] = {}
     rc = run_crosscheck(cfg, out / "crosscheck", quiet=quiet)
-    results["crosscheck"] = {"passed": rc == 0, "report": "crosscheck/crosscheck.md"}
+    return Outcome("crosscheck", rc == 0, "crosscheck/crosscheck.md")
+
+
+def _evaluation(cfg: Config, out: Path, quiet: bool) -> Outcome:
     from .evaluate import evaluate
 
     ev = evaluate(cfg, None, out / "evaluate", progress=False)
     n_ok = sum(c["holds"] for c in ev["claims"])
     # the paper's Figs 9/10 claims are findings: a failing one is reported, not an error
-    results["evaluate (Figs 9, 10)"] = {
-        "passed": True, "report": "evaluate/evaluation.md",
-        "summary": f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)"}
+    return Outcome("evaluate (Figs 9, 10)", True, "evaluate/evaluation.md",
+                   f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)")
+
+
+def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
     from .conflicts import conflict_study
 
     cf = conflict_study(cfg, out / "conflicts", progress=not quiet and sys.stderr.isatty())
     n_res = sum(c["best_pair"] is not None for c in cf["claims"])
     # the conflict study's claims are findings: which mode and policy resolve each form
-    results["conflicts (conflicts.md)"] = {
-        "passed": True, "report": "conflicts/conflicts.md",
-        "summary": (f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "
-                    f"{n_res} of {len(cf['claims'])} conflict forms resolved by some "
-                    "mode × policy pair")}
-    for name, fn in (("stability", stability_report), ("passivity", passivity_report),
-                     ("estimation", estimation_report)):
-        ok, secs, meta = fn(cfg, out / name, quiet=quiet)
-        n = sum(len(sec.checks) for sec in secs)
-        nfail = n_failed(secs)
-        results[name] = {"passed": ok, "checks": n, "failed": nfail,
-                         "report": f"{name}/{name}.md", "elapsed_s": meta.get("elapsed_s")}
-        unmet = sum(1 for sec in secs for c in sec.checks if c.finding and not c.passed)
-        if ok and unmet:  # findings marked NOT MET are reported, not errors
-            results[name]["summary"] = f"all checks passed; {unmet} findings not met"
-    for name, r in results.items():
-        verdict = r.get("summary") or ("all checks passed" if r["passed"] else "CHECKS FAILED")
-        print(f"{name}: {verdict}; wrote {out / r['report']}")
+    return Outcome("conflicts (conflicts.md)", True, "conflicts/conflicts.md",
+                   f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "
+                   f"{n_res} of {len(cf['claims'])} conflict forms resolved by some "
+                   "mode × policy pair")
+
+
+def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:
+    """The outcome of the report of sections ``name`` (stability, passivity, estimation)."""
+    def outcome(cfg: Config, out: Path, quiet: bool) -> Outcome:
+        from . import estimation, passivity, stability
+
+        report = {"stability": stability.stability_report,
+                  "passivity": passivity.passivity_report,
+                  "estimation": estimation.estimation_report}[name]
+        return Outcome.of_report(name, report(cfg, out / name, quiet=quiet))
+
+    return outcome
+
+
+#: The reports ``hsc-verify reproduce`` adds, in order.
+ANALYSES: tuple[Callable[[Config, Path, bool], Outcome], ...] = (
+    _crosscheck, _evaluation, _conflicts, _sections("stability"), _sections("passivity"),
+    _sections("estimation"))
+
+
+def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
+    """Add the cross-check, the Figs 9/10 evaluation, the conflict study (conflicts.md)
+    and the stability, passivity and estimation reports (:data:`ANALYSES`).
+
+    Each is written in its own subdirectory; ``reproduce.md`` and
+    ``reproduce.json`` gain a section that links them with their verdicts.
+    """
+    from ..util.atomic import atomic_write_text
+
+    results = [analysis(cfg, out, quiet) for analysis in ANALYSES]
+    for r in results:
+        print(f"{r.name}: {r.verdict}; wrote {out / r.report}")
     lines = ["", "## Figs 9–10, cross-check, conflicts, stability, passivity and estimation "
              "reports", "",
-             "| report | verdict | link |", "|---|---|---|"]
-    for name, r in results.items():
-        if "summary" in r:
-            verdict = r["summary"]
-        else:
-            extra = f" ({r['checks']} checks, {r['failed']} failed)" if "checks" in r else ""
-            verdict = ("✓ all pass" if r["passed"] else "✗ failures") + extra
-        lines.append(f"| {name} | {verdict} | [{r['report']}]({r['report']}) |")
+             "| report | verdict | link |", "|---|---|---|", *(r.row() for r in results)]
     md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
     atomic_write_text(out / "reproduce.md", md)
-    payload["reports"] = results
+    payload["reports"] = {r.name: r.as_json() for r in results}
     atomic_write_text(out / "reproduce.json", json.dumps(jsonable(payload), indent=1))
-    return all(r["passed"] for r in results.values())
+    return all(r.passed for r in results)

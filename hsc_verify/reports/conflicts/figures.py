@@ -26,7 +26,7 @@ from ...config import Config
 from ...scenario.obstacle import Scenario, path_shape
 from ...scenario.perception import Perception
 from ...studies.conflicts import Form, form_by_name
-from ...util.atomic import atomic_savefig
+from ..plots import save_figure
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -103,8 +103,7 @@ def plot_form_grid(ds: xr.Dataset, form: str, path: Path) -> Path:
     fig.suptitle(f"{d['title'].values}, {d['agent'].values}: ∫|τ_T| dt per severity and mode\n"
                  f"key {d['key'].values}; human w_HR = automation w_AR0 = "
                  f"{ds.attrs['w_HR']:g}", fontsize=10)
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -166,8 +165,7 @@ def plot_worst_case(ds: xr.Dataset, cfg: Config, form: str, path: Path) -> Path:
         xd = float(cellm[f"detected_at_X_{agent}"])
         if math.isfinite(xd) and "detect_distance" in f.key:
             a0.axvline(xd, color="tab:orange", lw=1, label=f"{agent} detects the obstacle")
-    a0.set_xlabel("X [m]")
-    a0.set_ylabel("y [m]")
+    a0.set(xlabel="X [m]", ylabel="y [m]")
     a0.axhline(0, color="0.8", lw=0.5)
     a0.set_title("lateral position against the road (left positive)")
     t = ds["time"].values
@@ -180,17 +178,14 @@ def plot_worst_case(ds: xr.Dataset, cfg: Config, form: str, path: Path) -> Path:
         t0, dur = float(extra["disturbance.start"]), float(extra["disturbance.duration"])
         a1.axvspan(t0, t0 + dur, color="tab:cyan", alpha=0.2,
                    label=f"{extra['disturbance.kind']} disturbance acts")
-    a1.set_xlabel("t [s]")
-    a1.set_ylabel("τ_T [N·m]")
-    a1.set_title("torque-sensor (differential) torque")
+    a1.set(xlabel="t [s]", ylabel="τ_T [N·m]", title="torque-sensor (differential) torque")
     for ax in (a0, a1):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7.5, loc="best")
     fig.suptitle(f"{d['title'].values}: worst case of the study — severity "
                  f"{d['severity_label'].sel(severity=i).values}, {mode} mode, {pol} policy",
                  fontsize=10)
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

@@ -19,8 +19,8 @@ from ...sim import run as closed_run
 from ...solvers import ACCEPT_ITERATION_LIMIT, SolverError, make_solver
 from ...solvers.clarabel_qp import solve_box_qp_clarabel
 from ...solvers.exact import ExactSolver
-from ...util.atomic import atomic_savefig
 from .._report import Check, Section
+from ..plots import save_figure
 
 __all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
 
@@ -218,13 +218,11 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
         rows.append(f"| {mode} | {whr:g} | {war:g} | {np.median(d5):.3g} | {np.max(d5):.3g} | "
                     f"{np.median(nconv):.0f} | {np.nanmedian(rho):.4f} |")
     ax.axvline(5, color="k", ls=":", label="paper: 5 sweeps")
-    ax.set_xlabel("IBR sweep")
-    ax.set_ylabel("max |U_k − U*| [rad]")
-    ax.set_title("IBR distance to the exact equilibrium")
+    ax.set(xlabel="IBR sweep", ylabel="max |U_k − U*| [rad]",
+           title="IBR distance to the exact equilibrium")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    atomic_savefig(fig, out / "ibr_convergence.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "ibr_convergence.png")
     sec.figures.append(("ibr_convergence.png", "IBR distance to the exact equilibrium per sweep"))
     sec.tables.append("\n".join(rows))
     sec.checks.append(Check("IBR after the paper's 5 sweeps: worst distance to U*",
@@ -279,13 +277,11 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
             axs[1].semilogy(r_cg.t_update, np.maximum(du, 1e-16), label=mode)
     axs[0].set_ylabel("‖F‖ after the update")
     axs[0].set_title("C/GMRES per update, conflict case (w_HR, w_AR) = (0.2, 0.8)")
-    axs[1].set_ylabel("max |U − U*| [rad]")
-    axs[1].set_xlabel("t [s]")
+    axs[1].set(ylabel="max |U − U*| [rad]", xlabel="t [s]")
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    atomic_savefig(fig, out / "cgmres_per_update.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "cgmres_per_update.png")
     sec.figures.append(("cgmres_per_update.png", "C/GMRES residual and distance to the exact "
                         "equilibrium per update"))
     sec.tables.append("\n".join(rows))

@@ -34,8 +34,8 @@ from ...studies.plant_model import (
     zoh_reference,
     zoh_run,
 )
-from ...util.atomic import atomic_savefig
 from .._report import Check, Section
+from ..plots import save_figure
 
 __all__ = ["run"]
 
@@ -47,10 +47,7 @@ SPEC_VEHICLE_HALF_UNIT = 0.005
 def _save(fig: Any, out_dir: Path, name: str) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    atomic_savefig(fig, out_dir / name, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    save_figure(fig, out_dir / name)
     return name
 
 
@@ -165,9 +162,8 @@ def _pole_figure(out_dir: Path, eig: np.ndarray, dt: float, rho: float) -> str:
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.6))
     ax[0].plot(eig.real, eig.imag, "x", ms=9, mew=2)
-    ax[0].set_xlabel("Re λ, rad/s")
-    ax[0].set_ylabel("Im λ, rad/s")
-    ax[0].set_title("Poles of the linear model (neutral mode)")
+    ax[0].set(xlabel="Re λ, rad/s", ylabel="Im λ, rad/s",
+              title="Poles of the linear model (neutral mode)")
     ax[0].grid(True, alpha=0.3)
     ax[0].axvline(0, color="k", lw=0.6)
     tors = eig[np.argmax(eig.imag)]
@@ -190,9 +186,7 @@ def _pole_figure(out_dir: Path, eig: np.ndarray, dt: float, rho: float) -> str:
     ax[1].plot(mu.real, mu.imag, "rx", ms=9, mew=2,
                label=f"eigenvalues of I + dt A (radius {rho:.3f})")
     ax[1].set_aspect("equal")
-    ax[1].set_xlabel("Re μ, -")
-    ax[1].set_ylabel("Im μ, -")
-    ax[1].set_title(f"Explicit Euler at dt = {dt * 1e3:g} ms")
+    ax[1].set(xlabel="Re μ, -", ylabel="Im μ, -", title=f"Explicit Euler at dt = {dt * 1e3:g} ms")
     ax[1].grid(True, alpha=0.3)
     ax[1].legend(loc="lower left", fontsize=8)
     return _save(fig, out_dir, "model_poles.png")
@@ -353,9 +347,8 @@ def _amplitude_figure(out_dir: Path, st: dict[str, np.ndarray], st2: dict[str, n
     e0 = st["err"][small][np.argmin(st["a"][small])]
     aa = np.array([st["a"].min(), st["a"].max()])
     ax[0].loglog(aa, e0 * (aa / a0) ** 2, "k:", label="slope 2 guide")
-    ax[0].set_xlabel("intent amplitude a, rad")
-    ax[0].set_ylabel("max |y_nonlinear - y_linear|, m")
-    ax[0].set_title("Linear-model error vs amplitude")
+    ax[0].set(xlabel="intent amplitude a, rad", ylabel="max |y_nonlinear - y_linear|, m",
+              title="Linear-model error vs amplitude")
     ax[0].grid(True, which="both", alpha=0.3)
     ax[0].legend(fontsize=8)
     ax[1].loglog(st["ay_nl"], 100 * st["rel"], "o-", label=f"{tyre} tyre")
@@ -389,8 +382,7 @@ def _overlay_figure(out_dir: Path, p: PlantParams, z: Impedances, a: float, dt: 
         i = OUTPUTS.index(name)
         axk.plot(t, yl[:, i], "b-", label="linear (ZOH)")
         axk.plot(t, yn[:, i], "r--", label="nonlinear (CVODES)")
-        axk.set_xlabel("time t, s")
-        axk.set_ylabel(label)
+        axk.set(xlabel="time t, s", ylabel=label)
         axk.grid(True, alpha=0.3)
         axk.legend(fontsize=8)
     ax[0, 0].set_title("Lateral position")
@@ -398,9 +390,8 @@ def _overlay_figure(out_dir: Path, p: PlantParams, z: Impedances, a: float, dt: 
     ax[1, 0].set_title("Lateral acceleration")
     ax[1, 1].plot(p.v_x * t, yl[:, OUTPUTS.index("y")], "b-", label="linear (X = v_x t)")
     ax[1, 1].plot(xn[:, 8], yn[:, OUTPUTS.index("y")], "r--", label="nonlinear (integrated X)")
-    ax[1, 1].set_xlabel("longitudinal position X, m")
-    ax[1, 1].set_ylabel("lateral position y, m")
-    ax[1, 1].set_title("Path in the road frame")
+    ax[1, 1].set(xlabel="longitudinal position X, m", ylabel="lateral position y, m",
+                 title="Path in the road frame")
     ax[1, 1].grid(True, alpha=0.3)
     ax[1, 1].legend(fontsize=8)
     fig.suptitle(f"Intent step a = {a:.3g} rad (both agents), neutral mode, v_x = {p.v_x:g} m/s")

@@ -32,8 +32,8 @@ from ...analysis.nl_game import (
 )
 from ...config import Config
 from ...params import MODES
-from ...util.atomic import atomic_savefig
 from .._report import Check, Section
+from ..plots import save_figure
 
 __all__ = ["CLEARANCE_TOL", "ORDER_TOL", "PREDICTION_TOL", "run"]
 
@@ -50,11 +50,9 @@ NEWTON_TOL = 1e-6
 
 
 def _save(fig: Any, out: Path, name: str) -> str:
-    import matplotlib.pyplot as plt
 
     fig.tight_layout()
-    atomic_savefig(fig, out / name, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / name)
     return name
 
 
@@ -134,9 +132,8 @@ def _discretisation_figure(ds: DiscretisationStudy, out: Path) -> str:
         ax.semilogy(k, e2.y_error, "x:", color=line.get_color(), alpha=0.7)
         ax.semilogy(k, e1.y_error_linear, "s--", color=line.get_color(), alpha=0.4)
     ax.axhline(PREDICTION_TOL, color="k", ls=":", lw=1)
-    ax.set_xlabel("sampled update")
-    ax.set_ylabel("max |y − y_CVODES| over 2 s [m]")
-    ax.set_title("prediction error (o: ETD2RK, x: 2 substeps, s: linear ZOH)")
+    ax.set(xlabel="sampled update", ylabel="max |y − y_CVODES| over 2 s [m]",
+           title="prediction error (o: ETD2RK, x: 2 substeps, s: linear ZOH)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return _save(fig, out, "nl_prediction_error.png")
@@ -225,8 +222,7 @@ def _amplitude_figure(fia: AmplitudeStudy, lin: AmplitudeStudy | None, out: Path
         ax.loglog(a, e, sty, label=lab)
         p, c = np.polyfit(np.log(a), np.log(e), 1)
         ax.loglog(a, np.exp(c) * a**p, "k:", lw=0.8)
-    ax.set_xlabel("offset scale a")
-    ax.set_ylabel("difference nonlinear − linear game")
+    ax.set(xlabel="offset scale a", ylabel="difference nonlinear − linear game")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return _save(fig, out, "nl_amplitude_order.png")
@@ -329,8 +325,7 @@ def _agreement_figure(ss: SolverStudy, out: Path) -> str:
                            label=c.mode)
     ax[0].set_ylabel("y [m]")
     ax[0].legend(fontsize=7, ncol=2)
-    ax[1].set_ylabel("max |U_cgmres − U_ibr| [rad]")
-    ax[1].set_xlabel("t [s]")
+    ax[1].set(ylabel="max |U_cgmres − U_ibr| [rad]", xlabel="t [s]")
     for a in ax:
         a.grid(alpha=0.3)
     ax[1].legend(fontsize=7)

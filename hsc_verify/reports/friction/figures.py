@@ -24,7 +24,7 @@ from matplotlib.patches import Rectangle
 
 from ...config import Config
 from ...scenario.obstacle import Scenario
-from ...util.atomic import atomic_savefig
+from ..plots import save_figure
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -70,16 +70,14 @@ def plot_outcomes(ds: xr.Dataset, path: Path, beta_max: float) -> Path:
     axs[0, 0].invert_xaxis()  # one shared x axis: inverted once, mu decreases to the right
     axs[0, 0].set_ylabel("clearance [m] (x: collision)")
     axs[1, 0].set_ylabel("max |side-slip β| [deg] (*: Newton re-run)")
-    axs[2, 0].set_ylabel("∫|τ_T| dt [N m s]")
-    axs[2, 0].set_yscale("log")
+    axs[2, 0].set(ylabel="∫|τ_T| dt [N m s]", yscale="log")
     for a in axs[2]:
         a.set_yscale("log")
     axs[0, -1].legend(fontsize=7)
     fig.suptitle("Friction study: linear (dashed) vs nonlinear (solid) prediction, "
                  "nonlinear plant, agents in agreement")
     fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -111,8 +109,7 @@ def plot_paths(ds: xr.Dataset, cfg: Config, path: Path) -> Path:
         ax.set_ylabel("y [m]")
     axs[0, 0].legend(fontsize=8)
     fig.tight_layout()
-    atomic_savefig(fig, path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
