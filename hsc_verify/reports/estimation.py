@@ -30,7 +30,7 @@ from ..estimate.state import AUG_STATES, NA
 from ..studies.estimation import EstimationSettings, execute_tasks
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
-from ._report import Check, Section, finish_report, report_verdict
+from ._report import Check, Section, executor_options, finish_report, report_verdict
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
 
 if TYPE_CHECKING:
@@ -584,14 +584,8 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
 def estimation_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify estimation --out DIR``: 0 when every check passes, else 1."""
     quiet = bool(getattr(args, "quiet", False))
-    kw: dict[str, Any] = {}
-    for name in ("seeds", "calibration_runs", "backend"):
-        v = getattr(args, name, None)
-        if v is not None:
-            kw[name] = v
-    jobs = getattr(args, "jobs", None)
-    if jobs is not None:
-        kw["n_jobs"] = jobs
+    kw = {n: getattr(args, n) for n in ("seeds", "calibration_runs")
+          if getattr(args, n, None) is not None} | executor_options(args)
     st = EstimationSettings(**kw)
     ok, secs, meta = estimation_report(cfg, args.out, st, quiet=quiet)
     if not quiet:

@@ -89,6 +89,7 @@ from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, ex
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
+from ._report import executor_options, names
 from .evaluate_claims import acceptance_claims, project_claims
 
 __all__ = [
@@ -417,7 +418,7 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
     if getattr(args, "seeds", None) is not None:
         kw["n_seeds"] = args.seeds
     if getattr(args, "modes", None):
-        kw["modes"] = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+        kw["modes"] = names(args.modes)
     if getattr(args, "humans", None):
         try:
             kw["humans"] = tuple(float(w) for w in args.humans.split(",") if w.strip())
@@ -426,12 +427,7 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
                 from None
     if getattr(args, "no_paper", False):
         kw["paper"] = False
-    for name in ("backend", "scheduler"):
-        if getattr(args, name, None) is not None:
-            kw[name] = getattr(args, name)
-    if getattr(args, "jobs", None) is not None:
-        kw["n_jobs"] = args.jobs
-    return replace(st, **kw)
+    return replace(st, **kw, **executor_options(args))
 
 
 def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:

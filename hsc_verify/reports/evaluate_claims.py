@@ -19,10 +19,11 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
+from ..studies.tables import rows
 from .evaluate_tables import geomean, ratio
 
 __all__ = ["ACCEPTANCE", "PROJECT_CLAIMS", "TIE_RTOL", "Bound", "acceptance_claims", "bounds",
@@ -73,25 +74,13 @@ class Bound:
 
 
 def bounds(text: str) -> Mapping[str, Bound]:
-    """The claims of a plain-text table: ``id  bound  kind  text`` a line.
-
-    The bound is ``≤ v``, ``< v`` (strict), ``≤ v~`` (up to :data:`TIE_RTOL`)
-    or ``–`` (none); a line that starts with a blank continues the text above.
-    """
-    out: dict[str, Bound] = {}
-    for line in text.strip("\n").splitlines():
-        if line[:1].isspace():
-            cid = next(reversed(out))
-            out[cid] = replace(out[cid], text=f"{out[cid].text} {line.strip()}")
-            continue
-        m = _ROW.fullmatch(line.rstrip())
-        if m is None:
-            raise ValueError(f"not a claim: {line!r}")
-        b = m[2].split()
-        value = None if len(b) == 1 else float(b[1].rstrip("~"))
-        out[m[1]] = Bound(value, m[3], m[4], strict=b[0] == "<",
-                          slack=TIE_RTOL if m[2].endswith("~") else 0.0)
-    return MappingProxyType(out)
+    """The claims of a plain-text table (:func:`hsc_verify.studies.tables.rows`):
+    ``id  bound  kind  text`` a line, the bound ``≤ v``, ``< v`` (strict), ``≤ v~``
+    (up to :data:`TIE_RTOL`) or ``–`` (none)."""
+    return MappingProxyType({cid: Bound(
+        None if b == "–" else float(b[2:].rstrip("~")), kind, claim, strict=b[0] == "<",
+        slack=TIE_RTOL if b.endswith("~") else 0.0)
+        for cid, b, kind, claim in rows(text, _ROW, "a claim")})
 
 
 #: The bounds of the intent filter's acceptance (issue 10).
@@ -163,25 +152,27 @@ def _versus(table: list[Mapping[str, Any]], a: str, b: str) -> list[tuple[float,
             if c["ranked"] and a in c["cells"] and b in c["cells"]]
 
 
+def _extra(add: Any, cid: str, summary: Mapping[str, Any] | None) -> None:
+    """The claim ``cid`` on a column's collisions where agreement does not collide."""
+    ex = None if summary is None else summary["collisions_where_agreement_does_not"]
+    add(cid, None if ex is None else float(len(ex)),
+        "; ".join(f"{m} w_HR = {w:g}" + "".join(f" seed {s}" for s in seed)
+                  for m, w, *seed in ex or []), None if ex is None else str(len(ex)))
+
+
+def _noise_geomean(add: Any, cid: str, nz: Mapping[str, Any] | None) -> Any:
+    """The claim ``cid`` on a column's noise-on geometric mean; returns that mean's stats."""
+    g = None if nz is None else nz["geomean_ratio"]
+    add(cid, None if g is None else g["mean"],
+        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over {nz['n_seeds']} "
+        f"seeds; max case-mean ratio {nz['max_ratio']:.4f} " + _at(nz["max_case"]))
+    return g
+
+
 def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
                    complete: bool = True) -> list[dict[str, Any]]:
-    """This project's claims about ``ddpg`` (see the module docstring).
-
-    Parameters
-    ----------
-    standard
-        The standard set's noise-off table (``table`` and ``summary``).
-    noise
-        The noise-on table, or None (those claims are not evaluated).
-    complete
-        The tables cover the whole standard set (else every note says subset).
-
-    Returns
-    -------
-    list of dict
-        {id, claim, kind, measured, bound, holds (None for reports and
-        claims not evaluated), measured_text, bound_text, note}.
-    """
+    """This project's claims about ``ddpg`` (the module docstring), as
+    :func:`acceptance_claims` (``holds`` None also for the reports)."""
     S, T = standard["summary"], standard["table"]
     out: list[dict[str, Any]] = []
 
@@ -197,18 +188,9 @@ def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
     add("ddpg.off.geomean", d and d["geomean_ratio"],
         "" if d is None else f"over {d['n_ranked']} ranked cases")
     nz = None if noise is None else noise["summary"].get("ddpg|true")
-    g = None if nz is None else nz["geomean_ratio"]
-    add("ddpg.noise.geomean", None if g is None else g["mean"],
-        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over {nz['n_seeds']} "
-        f"seeds; max case-mean ratio {nz['max_ratio']:.4f} " + _at(nz["max_case"]))
-    extra = None if d is None else d["collisions_where_agreement_does_not"]
-    add("ddpg.no_extra_collision", None if extra is None else float(len(extra)),
-        "; ".join(f"{m} w_HR = {w:g}" for m, w in extra or []),
-        None if extra is None else str(len(extra)))
-    ex = None if nz is None else nz["collisions_where_agreement_does_not"]
-    add("ddpg.noise.no_extra_collision", None if ex is None else float(len(ex)),
-        "; ".join(f"{m} w_HR = {w:g} seed {s}" for m, w, s in ex or []),
-        None if ex is None else str(len(ex)))
+    g = _noise_geomean(add, "ddpg.noise.geomean", nz)
+    _extra(add, "ddpg.no_extra_collision", d)
+    _extra(add, "ddpg.noise.no_extra_collision", nz)
     add("ddpg.off.max", d and d["max_ratio"], "" if d is None else _at(d["max_case"]))
     vi = _versus(T, "ddpg|true", "infer|true") if d else []
     add("ddpg.vs_infer.geomean", geomean([q for q, _ in vi]) if vi else None,
@@ -278,20 +260,10 @@ def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | No
             worse.append(f"{c['mode']} w_HR = {c['w_hr']:g}: {q:.3f}")
     add("infer.vs_bisection", worst, "worse in: " + ", ".join(worse) if worse
         else "no ranked case worse")
-    extra = inf["collisions_where_agreement_does_not"] if inf else None
-    add("infer.no_extra_collision", None if extra is None else float(len(extra)),
-        "; ".join(f"{m} w_HR = {w:g}" for m, w in extra or []),
-        None if extra is None else str(len(extra)))
+    _extra(add, "infer.no_extra_collision", inf or None)
     nz = None if noise is None else noise["summary"].get("infer|true")
-    g = None if nz is None else nz["geomean_ratio"]
-    add("infer.noise.geomean", None if g is None else g["mean"],
-        "" if g is None else f"95 % CI [{g['lo']:.4f}, {g['hi']:.4f}] over "
-        f"{nz['n_seeds']} seeds; max case-mean ratio {nz['max_ratio']:.4f} "
-        + _at(nz["max_case"]))
-    ex = None if nz is None else nz["collisions_where_agreement_does_not"]
-    add("infer.noise.no_extra_collision", None if ex is None else float(len(ex)),
-        "; ".join(f"{m} w_HR = {w:g} seed {s}" for m, w, s in ex or []),
-        None if ex is None else str(len(ex)))
+    _noise_geomean(add, "infer.noise.geomean", nz)
+    _extra(add, "infer.noise.no_extra_collision", nz)
     b = S.get("infer|belief")
     add("infer.belief.off.geomean", b and b["geomean_ratio"],
         "" if b is None else f"max {b['max_ratio']:.4f} " + _at(b["max_case"]))

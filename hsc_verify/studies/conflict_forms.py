@@ -19,7 +19,7 @@ from typing import Any
 from ..config import ConfigError
 from ..params import MODES
 from ..util.parallel import BACKENDS
-from .variables import variables
+from .tables import variables
 
 __all__ = ["FORMS", "MAX_SEVERITIES", "METRICS", "STUDY_POLICIES", "Form", "StudySettings",
            "form_by_name"]

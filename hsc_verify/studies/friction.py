@@ -45,7 +45,7 @@ from ..params import MODES
 from ..solvers.status import SolverError, Status
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
-from .variables import variables
+from .tables import variables
 
 if TYPE_CHECKING:
     import xarray as xr

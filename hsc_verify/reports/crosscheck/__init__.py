@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from ...config import Config
-from .._report import Check, Section, n_failed, write_report
+from .._report import Check, Section, finish_report, n_failed
 
 __all__ = ["Check", "Section", "run_crosscheck"]
 
@@ -27,11 +27,8 @@ def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool
         if not quiet:
             sys.stderr.write(f"crosscheck: {name} checks...\n")
         sections += mod.run(cfg, out, fast=fast)
-    from ..._version import __version__
-
-    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
-            "fast": fast}
-    ok = write_report(out, "hsc_verify cross-check report", sections, meta)
+    ok, _, _ = finish_report(out, "hsc_verify cross-check report", sections, t0, "crosscheck",
+                             fast=fast)
     nfail = n_failed(sections)
     if not quiet:
         sys.stderr.write(f"crosscheck: {'all checks passed' if ok else f'{nfail} check(s) FAILED'}"

@@ -220,3 +220,25 @@ def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
     again = evaluate(cfg, None, tmp_path / "seq", settings=st)
     assert json.loads(json.dumps(again["standard"]["rows"])) == std["rows"]
     assert json.loads(json.dumps(again["noise"]["rows"])) == nz["rows"]
+
+
+def test_bounds_of_the_claim_tables() -> None:
+    """A bound's verdict: ≤, strictly <, ≤ up to TIE_RTOL, none; its text as printed."""
+    from hsc_verify.reports.evaluate_claims import TIE_RTOL, bounds
+
+    b = bounds("""
+le     ≤ 1.5   acceptance  at most
+                           one and a half
+lt     < 1.0   acceptance  strictly below one
+tie    ≤ 1.0~  acceptance  one up to rounding
+none   –       report      no bound
+""")
+    assert b["le"].text == "at most one and a half" and b["le"].bound_text == "≤ 1.5"
+    assert b["le"].holds(1.5) and not b["le"].holds(1.5000001)
+    assert not b["lt"].holds(1.0) and b["lt"].holds(0.999) and b["lt"].bound_text == "< 1"
+    assert b["tie"].holds(1.0 + TIE_RTOL / 2) and not b["tie"].holds(1.0 + 2 * TIE_RTOL)
+    assert b["none"].holds(0.0) is None and b["none"].bound_text == "–"
+    assert b["le"].holds(float("nan")) is None and b["le"].holds(None) is None
+    c = b["le"].claim("le", 1.2, "x", complete=False)
+    assert (c["holds"], c["measured_text"], c["note"]) == (
+        True, "1.2000", "on a subset of the standard set; x")

@@ -1,4 +1,4 @@
-"""The plain-text table of a study's data variables."""
+"""Plain-text tables: rows, continuations, a study's data variables."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 
 from hsc_verify.studies.conflict_forms import METRICS as CONFLICT_METRICS
 from hsc_verify.studies.friction import METRICS as FRICTION_METRICS
-from hsc_verify.studies.variables import variables
+from hsc_verify.studies.tables import rows, variables
 
 
 def test_rows_and_continuations_in_order() -> None:
@@ -33,3 +33,10 @@ def test_the_studies_tables_are_whole(table) -> None:
     assert table["collision"][0] == "1" and table["int_abs_tau_t"][0] == "N m s"
     assert all(name and not name.endswith(" ") and "  " not in name
                for _, name in table.values())
+
+
+def test_rows_join_a_continuation_to_the_last_cell() -> None:
+    import re
+
+    got = rows("a 1 first\n  second\nb 2 third\n", re.compile(r"(\w) (\d) (.*)"), "a row")
+    assert got == [["a", "1", "first second"], ["b", "2", "third"]]
