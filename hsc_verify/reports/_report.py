@@ -9,41 +9,99 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Outcome", "Section", "Table", "atomic_write_text", "executor_options",
-           "finish_report", "n_failed", "n_unmet", "names", "report_verdict", "study_command",
-           "study_progress", "study_report", "study_wrote", "write_report"]
+__all__ = ["Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
+           "executor_options", "finish_report", "n_failed", "n_unmet", "names", "paper_claim",
+           "report_verdict", "study_command", "study_progress", "study_report", "study_wrote",
+           "write_report"]
+
+
+class Kind(StrEnum):
+    """What a verdict decides; the value is its name in the reports."""
+
+    CHECK = "check"  # measured against a tolerance: PASS or FAIL
+    FINDING = "finding"  # a documented result, reported, not required
+    CLAIM = "claim"  # a claim of the paper: holds or not, as the specification expects or not
 
 
 @dataclass
-class Check:
-    """One check: what was measured, against which tolerance, and the verdict.
+class Verdict:
+    """One verdict: what was measured, against which criterion, and whether it holds.
 
-    ``passed`` is decided by the check itself (usually measured <= tolerance);
-    ``finding`` marks a documented result that is reported, not required
-    (for example: the paper's 5 IBR iterations are far from the equilibrium).
+    A check (:class:`Check`, the default kind) decides ``passed`` itself
+    (usually measured <= tolerance); ``finding`` marks a documented result that
+    is reported, not required (for example: the paper's 5 IBR iterations are far
+    from the equilibrium). A claim (:func:`paper_claim`) also names its
+    ``source``, the ``claim`` itself, the verdict the specification ``expected``
+    and the deciding number (``value``); its ``measured`` is a text.
     """
 
     name: str
-    measured: float
+    measured: Any
     tolerance: float | str
     passed: bool
     detail: str = ""
     unit: str = ""
     finding: bool = False
     figure: str | None = None
+    kind: Kind = Kind.CHECK
+    source: str = ""
+    claim: str = ""
+    expected: bool = True
+    value: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.finding:
+            self.kind = Kind.FINDING
+
+    @property
+    def as_expected(self) -> bool:
+        """The verdict is the one expected (a check's: passed, or a finding)."""
+        return self.passed == self.expected or self.finding
 
     def row(self) -> str:
+        """The verdict's row of its report's Markdown table."""
+        if self.kind is Kind.CLAIM:
+            mark = "✓" if self.passed else "✗"
+            exp = "" if self.as_expected else " **(unexpected)**"
+            if not self.expected:
+                exp += " (expected ✗: " + (self.detail or "see note") + ")"
+            return f"| {self.name} | " + " | ".join(str(c).replace("|", "\\|") for c in (
+                self.source, self.claim, self.measured, self.tolerance, mark + exp)) + " |"
         verdict = "finding" if self.finding else ("PASS" if self.passed else "FAIL")
         meas = f"{self.measured:.3g}" if isinstance(self.measured, float) else str(self.measured)
         tol = f"{self.tolerance:.3g}" if isinstance(self.tolerance, float) else str(self.tolerance)
         unit = f" {self.unit}" if self.unit else ""
         return f"| {self.name} | {meas}{unit} | {tol}{unit} | {verdict} | {self.detail} |"
+
+    def as_json(self) -> dict[str, Any]:
+        """The verdict in its report's JSON (a claim's fields under their own names)."""
+        if self.kind is Kind.CLAIM:
+            return {"id": self.name, "source": self.source, "claim": self.claim,
+                    "measured": self.measured, "criterion": self.tolerance,
+                    "holds": self.passed, "expected": self.expected, "note": self.detail,
+                    "value": self.value, "as_expected": self.as_expected}
+        return {k: getattr(self, k) for k in ("name", "measured", "tolerance", "passed",
+                                                "detail", "unit", "finding", "figure")}
+
+
+#: A check (kind check, or finding with ``finding=True``): ``Check(name, measured,
+#: tolerance, passed, detail, unit, finding, figure)``.
+Check = Verdict
+
+
+def paper_claim(cid: str, source: str, claim: str, measured: str, criterion: str, holds: bool,
+                expected: bool = True, note: str = "", value: float | None = None) -> Verdict:
+    """A claim of the paper (kind claim): its id and source, the claim, the measured
+    text, the criterion, the verdict, the one expected, a note and the deciding number."""
+    return Verdict(cid, measured, criterion, holds, note, kind=Kind.CLAIM, source=source,
+                   claim=claim, expected=expected, value=value)
 
 
 @dataclass
@@ -150,7 +208,7 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
             lines += [f"![{cap}]({f})", "", f"*{cap}*", ""]
     atomic_write_text(out / f"{stem}.md", "\n".join(lines))
     payload = {"title": title, "passed": all_ok, "meta": meta,
-               "sections": [{"title": s.title, "checks": [asdict(c) for c in s.checks],
+               "sections": [{"title": s.title, "checks": [c.as_json() for c in s.checks],
                              "data": s.data, "figures": [f for f, _ in s.figures]}
                             for s in sections]}
     atomic_write_text(out / f"{stem}.json", json.dumps(jsonable(payload), indent=1))

@@ -28,7 +28,6 @@ import math
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -40,9 +39,9 @@ from ..maps.conventions import interaction_class, thresholds
 from ..params import MODES
 from ..scenario.obstacle import Scenario, preferred_path
 from ..util.jsonable import jsonable
-from ._report import Outcome
+from ._report import Outcome, Verdict, paper_claim
 
-__all__ = ["Claim", "reproduce", "reproduce_command"]
+__all__ = ["reproduce", "reproduce_command"]
 
 #: Figure number of each mode's marked cases in the paper.
 FIGURE_OF_MODE: Mapping[str, int] = MappingProxyType(
@@ -56,36 +55,6 @@ ROLE_SWAP_GRID = 5
 PATH_TOL = 0.5
 #: "Several times": conflict / agreement ratio of max |tau_T| at least this.
 SEVERAL = 3.0
-
-
-@dataclass
-class Claim:
-    """One claim: where it comes from, the deciding number, the criterion and the verdict."""
-
-    id: str
-    source: str
-    claim: str
-    measured: str
-    criterion: str
-    holds: bool
-    expected: bool = True
-    note: str = ""
-    value: float | None = None
-
-    @property
-    def as_expected(self) -> bool:
-        return self.holds == self.expected
-
-    def row(self) -> str:
-        def cell(text: str) -> str:
-            return text.replace("|", "\\|")
-
-        mark = "✓" if self.holds else "✗"
-        exp = "" if self.as_expected else " **(unexpected)**"
-        if not self.expected:
-            exp += " (expected ✗: " + (self.note or "see note") + ")"
-        return (f"| {self.id} | {cell(self.source)} | {cell(self.claim)} | "
-                f"{cell(self.measured)} | {cell(self.criterion)} | {mark}{cell(exp)} |")
 
 
 def _fmt(v: float, digits: int = 3) -> str:
@@ -137,17 +106,17 @@ def _path_deviation(cfg: Config, sc: Scenario, rows: list[tuple[float, float, An
                for row in rows)
 
 
-def _claims_fig4(ds: Any) -> list[Claim]:
+def _claims_fig4(ds: Any) -> list[Verdict]:
     """Fig. 4 and conventions.md properties 4-5: the maps' corners."""
     from ..maps.properties import corner_values
 
-    claims: list[Claim] = []
+    claims: list[Verdict] = []
     for mode in MODES:
         c = corner_values(ds, mode, "J_coop")
         jmin = float(ds["J_coop"].sel(mode=mode).min())
         jmax = float(ds["J_coop"].sel(mode=mode).max())
         matched = min(c["00"], c["11"])
-        claims.append(Claim(
+        claims.append(paper_claim(
             f"4.coop-best.{mode}", "Fig. 4, §4",
             f"{mode}: the cooperative surface is best (V_coop max, J_coop min) at the matched "
             "corners (0, 0) and (1, 1)",
@@ -157,14 +126,14 @@ def _claims_fig4(ds: Any) -> list[Claim]:
         opp = max(c["01"], c["10"])
         if mode == "neutral":
             gap = 1.0 - opp / jmax
-            claims.append(Claim(
+            claims.append(paper_claim(
                 f"4.coop-worst.{mode}", "conventions.md property 4",
                 "neutral: both intents saturate in conflict, the opposite corners lie within "
                 "2 % of the map's maximum J_coop",
                 f"J_coop(0,1) = {_fmt(opp)}, map max {_fmt(jmax)} ({100 * gap:.2f} % below)",
                 "≤ 2 % below the maximum", gap <= 0.02, value=gap))
         else:
-            claims.append(Claim(
+            claims.append(paper_claim(
                 f"4.coop-worst.{mode}", "conventions.md property 4",
                 f"{mode}: J_coop is largest at the opposite corners (0, 1), (1, 0)",
                 f"J_coop(0,1) = {_fmt(c['01'])}, J_coop(1,0) = {_fmt(c['10'])}; map max "
@@ -173,7 +142,7 @@ def _claims_fig4(ds: Any) -> list[Claim]:
         p = corner_values(ds, mode, "J_comp")
         amax = float(np.abs(ds["J_comp"].sel(mode=mode)).max())
         popp = max(abs(p["01"]), abs(p["10"]))
-        claims.append(Claim(
+        claims.append(paper_claim(
             f"4.comp-extreme.{mode}", "Fig. 4, §4",
             f"{mode}: the competitive surface is extreme (|J_comp| largest) at the opposite "
             "corners (0, 1), (1, 0)",
@@ -187,7 +156,7 @@ def _claims_fig4(ds: Any) -> list[Claim]:
     for mode, sign, who in (("assistive", -1, "the human prevails: J_comp < 0"),
                             ("active_safety", 1, "the automation prevails: J_comp > 0")):
         p = corner_values(ds, mode, "J_comp")
-        claims.append(Claim(
+        claims.append(paper_claim(
             f"4.comp-sign.{mode}", "conventions.md property 5",
             f"{mode}: at the opposite corners {who}",
             f"J_comp(0,1) = {_fmt(p['01'])}, J_comp(1,0) = {_fmt(p['10'])}",
@@ -219,12 +188,12 @@ def _marked_table(cfg: Config, sc: Scenario,
 
 
 def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
-                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Verdict]:
     """Fig. 5: the neutral mode's marked cases."""
     sc_x = cfg["scenario.obstacle_x"]
-    claims: list[Claim] = []
+    claims: list[Verdict] = []
     n0, nh, n1 = (_row_of(runs, "neutral", w).metrics for w in (0.0, 0.5, 1.0))
-    claims.append(Claim(
+    claims.append(paper_claim(
         "5.conflict-collides", "Fig. 5, §4",
         "neutral, opposite intents (w_AR = 0): the commands cancel and the vehicle hits "
         "the obstacle",
@@ -232,7 +201,7 @@ def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
         f"clearance {n0['min_clearance']:.2f} m", "collision", bool(n0["collision"]),
         value=n0["min_clearance"]))
     ratio = min(n0["max_abs_tau_t"], nh["max_abs_tau_t"]) / max(n1["max_abs_tau_t"], 1e-300)
-    claims.append(Claim(
+    claims.append(paper_claim(
         "5.agree-small-torque", "Fig. 5, §4",
         "neutral, same intent (w_AR = w_HR = 1): τ_T much smaller than in the uncooperative "
         "and undecided cases",
@@ -240,7 +209,7 @@ def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
         f"{nh['max_abs_tau_t']:.3g} N·m (ratio {ratio:.3g})", f"ratio ≥ {SEVERAL:g}",
         ratio >= SEVERAL, value=ratio))
     dev = abs(nh["y_at_obstacle"] - float(preferred_path(sc, sc_x, 1.0, 0.0)))
-    claims.append(Claim(
+    claims.append(paper_claim(
         "5.undecided", "Fig. 5, §4",
         "neutral, undecided automation (w_AR = 0.5): τ_T is not zero and the vehicle is "
         "not on the right path",
@@ -249,7 +218,7 @@ def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
         nh["max_abs_tau_t"] > 0.1 and dev > PATH_TOL, value=dev))
     scale = float(ds["J_coop"].sel(mode="neutral").max())
     dcomp = abs(n0["mean_J_comp"] - nh["mean_J_comp"]) / scale
-    claims.append(Claim(
+    claims.append(paper_claim(
         "5.comp-similar", "Fig. 5, §4",
         "neutral: the competitive values of the uncooperative and undecided points are "
         "approximately the same (their cooperative values differ)",
@@ -262,7 +231,7 @@ def _claims_fig5(cfg: Config, sc: Scenario, ds: Any,
 
 
 def _claims_fig6(cfg: Config, sc: Scenario,
-                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Verdict]:
     """Fig. 6: the assistive mode's marked cases."""
     a_rows = _marked(runs, "assistive")
     devH = _path_deviation(cfg, sc, a_rows, 0)
@@ -271,12 +240,12 @@ def _claims_fig6(cfg: Config, sc: Scenario,
     tau_conf = min(_row_of(runs, "neutral", 0.0).metrics["max_abs_tau_t"],
                    _row_of(runs, "active_safety", 0.0).metrics["max_abs_tau_t"])
     return [
-        Claim("6.follows-human", "Fig. 6, §4",
+        paper_claim("6.follows-human", "Fig. 6, §4",
               "assistive: in all three cases the vehicle follows the human's path",
               f"max |y − r̄_H| at the obstacle {devH:.3f} m; any collision: {coll}",
               f"≤ {PATH_TOL:g} m and no collision", devH <= PATH_TOL and not coll,
               value=devH),
-        Claim("6.small-torque", "Fig. 6, §4",
+        paper_claim("6.small-torque", "Fig. 6, §4",
               "assistive: the differential torque is relatively small in all three cases",
               f"max |τ_T| ≤ {tau_a:.3g} N·m vs {tau_conf:.3g} N·m in the "
               "neutral/active-safety conflicts", f"≤ 1/{SEVERAL:g} of the smaller conflict "
@@ -285,21 +254,21 @@ def _claims_fig6(cfg: Config, sc: Scenario,
 
 
 def _claims_fig7(cfg: Config, sc: Scenario,
-                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Claim]:
+                 runs: dict[str, list[tuple[float, float, Any]]]) -> list[Verdict]:
     """Fig. 7: the active-safety mode's marked cases."""
     devA = _path_deviation(cfg, sc, _marked(runs, "active_safety"), 1)
     und = _row_of(runs, "active_safety", 0.5).metrics
     s0, s1 = (_row_of(runs, "active_safety", w).metrics for w in (0.0, 1.0))
     rs = s0["max_abs_tau_t"] / max(s1["max_abs_tau_t"], 1e-300)
     return [
-        Claim("7.follows-automation", "Fig. 7, §4",
+        paper_claim("7.follows-automation", "Fig. 7, §4",
               "active safety: in all three cases the vehicle follows the automation's path",
               f"max |y − r̄_A| at the obstacle {devA:.3f} m", f"≤ {PATH_TOL:g} m",
               devA <= PATH_TOL, value=devA,
               note=("the undecided automation's path is the centre line, so that case "
                     f"collides (clearance {und['min_clearance']:.2f} m)")
               if und["collision"] else ""),
-        Claim("7.conflict-torque", "Fig. 7, §4; conventions.md property 8",
+        paper_claim("7.conflict-torque", "Fig. 7, §4; conventions.md property 8",
               "active safety: max |τ_T| under conflict is several times that under agreement",
               f"{s0['max_abs_tau_t']:.3g} / {s1['max_abs_tau_t']:.3g} N·m = {rs:.3g}",
               f"ratio ≥ {SEVERAL:g}", rs >= SEVERAL, value=rs),
@@ -308,7 +277,7 @@ def _claims_fig7(cfg: Config, sc: Scenario,
 
 def _claims_identity_mirror_nash(cfg: Config, ds: Any,
                                  runs: dict[str, list[tuple[float, float, Any]]]
-                                 ) -> list[Claim]:
+                                 ) -> list[Verdict]:
     """conventions.md properties 1-3 on the default map and the marked runs."""
     ident = max(float(np.nanmax(np.abs(ds["J_H"] - ds["J_coop"] - ds["J_comp"]))),
                 float(np.nanmax(np.abs(ds["J_A"] - ds["J_coop"] + ds["J_comp"]))))
@@ -324,15 +293,15 @@ def _claims_identity_mirror_nash(cfg: Config, ds: Any,
             mir = max(mir, float(np.max(np.abs(r.y + rm.y))) / cfg["scenario.offset"])
     gap = float(np.nanmax(ds["max_nash_gap"]))
     return [
-        Claim("P1.identity", "conventions.md property 1",
+        paper_claim("P1.identity", "conventions.md property 1",
               "J_H = J_coop + J_comp and J_A = J_coop − J_comp at every map point",
               f"max residual {ident:.2g} (costs up to {jscale:.4g})", "≤ 1e-9 × max J_coop",
               ident <= 1e-9 * jscale, value=ident),
-        Claim("P2.mirror", "conventions.md property 2",
+        paper_claim("P2.mirror", "conventions.md property 2",
               "mirror symmetry: costs at (w_HR, w_AR) equal those at (1 − w_HR, 1 − w_AR) and "
               "y is mirrored (the marked runs and their mirror runs)",
               f"max relative difference {mir:.2g}", "≤ 1e-9", mir <= 1e-9, value=mir),
-        Claim("P3.nash", "conventions.md property 3",
+        paper_claim("P3.nash", "conventions.md property 3",
               "every map point is a Nash equilibrium at every update",
               f"max Nash gap {gap:.2g} (costs up to {jscale:.4g})", "≤ 1e-6 × max(1, |J|)",
               gap <= 1e-6 * max(1.0, jscale), value=gap),
@@ -340,7 +309,7 @@ def _claims_identity_mirror_nash(cfg: Config, ds: Any,
 
 
 def _claims_swap_duality(cfg: Config, ds: Any, swap: dict[float, dict[str, float]]
-                         ) -> list[Claim]:
+                         ) -> list[Verdict]:
     """conventions.md properties 6 (role swap against K_T) and 7 (duality of the modes)."""
     from ..maps.properties import duality_size, role_swap_asymmetry
 
@@ -355,13 +324,13 @@ def _claims_swap_duality(cfg: Config, ds: Any, swap: dict[float, dict[str, float
                                      f"{full['comp']:.2g}")
     dual = duality_size(ds)
     return [
-        Claim("P6.role-swap", "conventions.md property 6",
+        paper_claim("P6.role-swap", "conventions.md property 6",
               "neutral: J_coop(a, b) ≈ J_coop(b, a) and J_comp(a, b) ≈ −J_comp(b, a), the "
               "asymmetry vanishing as K_T → ∞",
               desc + " (max differences / max J_coop)",
               "decreasing in K_T, and ≤ 1 % at the largest K_T",
               mono and sizes[-1] <= 0.01, value=sizes[0]),
-        Claim("P7.duality", "conventions.md property 7",
+        paper_claim("P7.duality", "conventions.md property 7",
               "the assistive map equals the active-safety map with the roles swapped",
               f"coop {dual['coop']:.2g}, comp {dual['comp']:.2g} (max differences / max "
               "J_coop)", "≤ 1 %", max(dual["coop"], dual["comp"]) <= 0.01,
@@ -370,7 +339,7 @@ def _claims_swap_duality(cfg: Config, ds: Any, swap: dict[float, dict[str, float
 
 
 def _claims(cfg: Config, ds: Any, runs: dict[str, list[tuple[float, float, Any]]],
-            swap: dict[float, dict[str, float]]) -> tuple[list[Claim], list[dict[str, Any]]]:
+            swap: dict[float, dict[str, float]]) -> tuple[list[Verdict], list[dict[str, Any]]]:
     """Every claim, in report order (Figs 4, 5, 6, 7, then properties), and the marked table."""
     sc = Scenario.from_config(cfg)
     claims = _claims_fig4(ds)
@@ -447,8 +416,8 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
         "version": __version__,
         "all_as_expected": ok,
         "n_claims": len(claims),
-        "n_hold": sum(c.holds for c in claims),
-        "claims": [asdict(c) | {"as_expected": c.as_expected} for c in claims],
+        "n_hold": sum(c.passed for c in claims),
+        "claims": [c.as_json() for c in claims],
         "marked_points": table,
         "role_swap": {f"{k:g}": v for k, v in swap.items()},
         "role_swap_default_map": role_swap_asymmetry(ds, "neutral"),
@@ -464,7 +433,7 @@ def reproduce(cfg: Config, out: str | Path, grid: int | None = None, *, progress
     return payload
 
 
-def _markdown(p: dict[str, Any], claims: list[Claim], table: list[dict[str, Any]],
+def _markdown(p: dict[str, Any], claims: list[Verdict], table: list[dict[str, Any]],
               figs: list[tuple[str, str]], ds: Any) -> str:
     m = p["map"]
     L = [f"# {p['title']}", "",
@@ -485,9 +454,9 @@ def _markdown(p: dict[str, Any], claims: list[Claim], table: list[dict[str, Any]
          "| id | source | claim | measured | criterion | verdict |",
          "|---|---|---|---|---|---|"]
     L += [c.row() for c in claims]
-    notes = [c for c in claims if c.note and c.expected]
+    notes = [c for c in claims if c.detail and c.expected]
     if notes:
-        L += ["", "Notes:", ""] + [f"- {c.id}: {c.note}." for c in notes]
+        L += ["", "Notes:", ""] + [f"- {c.name}: {c.detail}." for c in notes]
     L += ["", "## The marked points (Figs 5–7) and their interaction classes", "",
           "Interaction classes of §3.1 (hsc_verify.maps.conventions; thresholds "
           + ", ".join(f"{k} = {v:g}" for k, v in ds["interaction_class"].attrs.items()
