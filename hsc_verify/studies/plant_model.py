@@ -1,11 +1,6 @@
-"""The cross-check's numerical comparisons of the plant model (model.md).
-
-Independent computations of the same quantities, as numbers: three
-linearisations of the plant, the ZOH model against continuous integrations,
-the column's DC equilibrium, and the nonlinear simulator against the linear
-model over the intent amplitude. Their checks, tables and figures are in
-:mod:`hsc_verify.reports.crosscheck.model`.
-"""
+"""The cross-check's plant-model numerics (model.md): linearisations, ZOH runs, DC
+equilibria, the nonlinear-vs-linear amplitude study (their checks, tables and figures:
+:mod:`hsc_verify.reports.crosscheck.model`)."""
 
 from __future__ import annotations
 
@@ -19,9 +14,8 @@ from ..plant.discrete import zoh
 from ..plant.linear import IY, NU, OUTPUTS, LinearPlant, linear_plant
 
 __all__ = ["LINEARIZE_EPS", "amplitude_study", "crossing", "dc_column", "fit_order",
-           "linear_run", "linearisation_differences",
-           "nonlinear_outputs", "state_rel", "zoh_reference",
-           "zoh_run"]
+           "linear_run", "linearisation_differences", "nonlinear_outputs", "state_rel",
+           "zoh_reference", "zoh_run"]
 
 #: Forward-difference step of control.linearize (its default 1e-6 leaves a
 #: truncation error ~1e-7 from the Fiala tyre's |alpha| alpha term).

@@ -1,12 +1,5 @@
-"""The parallel executor: joblib calls on loky, Dask or in sequence.
-
-One engine for every sweep of the package (the convention maps and the
-studies): a stream of ``joblib.delayed`` calls goes to the chosen backend and
-the results come back as they finish. ``loky`` runs processes on this machine
-(one BLAS thread each), ``dask`` a ``distributed`` cluster (a local one of
-single-threaded processes unless a scheduler or client is given), and
-``sequential`` runs them here, in order.
-"""
+"""The parallel executor of every sweep (the maps, the studies): joblib calls on loky,
+Dask or in sequence, their results yielded as they finish (:func:`execute`)."""
 
 from __future__ import annotations
 
@@ -15,7 +8,6 @@ from typing import Any
 
 __all__ = ["BACKENDS", "execute", "worker_count"]
 
-#: The executor's backends.
 BACKENDS = ("loky", "dask", "sequential")
 
 
