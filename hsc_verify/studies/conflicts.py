@@ -5,7 +5,7 @@ The forms × severities table of conflicts.md is data
 (:func:`run_study`) runs, in every mode, the human and the automation in
 weight agreement (w_HR = w_AR = 0.2 at the start, the Fig. 9 human) under
 every selected form and severity with every selected policy, on the sweep
-engine of the maps (:func:`hsc_verify.maps.sweep.execute`), and returns the
+engine of the maps (:func:`hsc_verify.util.parallel.execute`), and returns the
 labelled :class:`xarray.Dataset` (:func:`build_dataset`).
 
 Deduplication: severity 0 of every form means "no conflict" and, by

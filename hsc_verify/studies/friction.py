@@ -11,7 +11,7 @@ update of the nonlinear game; the linear game's exact certificate at every
 update.
 
 Tasks: one per (mu, speed, mode) running both predictions, on the sweep
-engine of the maps (:func:`hsc_verify.maps.sweep.execute`: joblib loky,
+engine of the maps (:func:`hsc_verify.util.parallel.execute`: joblib loky,
 dask or sequential), one BLAS thread each. C/GMRES runs with
 ``cgmres.fallback = true``: when its residual guard trips, the semismooth
 Newton solver answers that update (counted in ``fallback_updates``); a run

@@ -49,3 +49,51 @@ def test_n_failed_and_write_report(tmp_path: Path) -> None:
     assert payload["passed"] is False
     assert payload["sections"][1]["checks"][1]["measured"] == "inf"
     assert write_report(tmp_path, "T", [Section("c")], {}, stem="s") is True
+
+
+def test_one_verdict_type_writes_each_kind_as_before() -> None:
+    """A check keeps its eight JSON fields; a paper claim its own names and as_expected."""
+    from hsc_verify.reports._report import Kind, Verdict, paper_claim
+
+    assert Check is Verdict
+    c = Check("gap", 1e-9, 1e-6, True, "d", "rad")
+    f = Check("ibr", 0.3, "reported", False, finding=True)
+    assert (c.kind, f.kind) == (Kind.CHECK, Kind.FINDING)
+    assert list(c.as_json()) == ["name", "measured", "tolerance", "passed", "detail", "unit",
+                                 "finding", "figure"]
+    assert c.row() == "| gap | 1e-09 rad | 1e-06 rad | PASS | d |"
+    assert f.row().endswith("| finding |  |")
+    cl = paper_claim("5.x", "Fig. 5", "|τ_T| small", "3 | 4", "ratio ≥ 3", False,
+                     expected=False, note="a note", value=0.5)
+    assert cl.kind is Kind.CLAIM and cl.as_expected
+    assert cl.as_json() == {"id": "5.x", "source": "Fig. 5", "claim": "|τ_T| small",
+                            "measured": "3 | 4", "criterion": "ratio ≥ 3", "holds": False,
+                            "expected": False, "note": "a note", "value": 0.5,
+                            "as_expected": True}
+    assert cl.row() == ("| 5.x | Fig. 5 | \\|τ_T\\| small | 3 \\| 4 | ratio ≥ 3 | "
+                        "✗ (expected ✗: a note) |")
+    bad = paper_claim("4.y", "Fig. 4", "c", "m", "k", False)
+    assert not bad.as_expected and "**(unexpected)**" in bad.row()
+
+
+def test_outcome_of_a_report_and_its_json() -> None:
+    """The outcome reproduce loops over: counts, verdict words, the JSON of each shape."""
+    from hsc_verify.reports._report import Outcome, Table
+
+    secs = [Section("s", checks=[Check("a", 1.0, 2.0, True), Check("b", 3.0, 2.0, False),
+                                 Check("c", 3.0, "x", False, finding=True)])]
+    o = Outcome.of_report("stability", (False, secs, {"elapsed_s": 1.5}))
+    assert (o.checks, o.failed, o.summary, o.verdict) == (3, 1, None, "CHECKS FAILED")
+    assert o.as_json() == {"passed": False, "checks": 3, "failed": 1,
+                           "report": "stability/stability.md", "elapsed_s": 1.5}
+    assert o.row() == ("| stability | ✗ failures (3 checks, 1 failed) | "
+                       "[stability/stability.md](stability/stability.md) |")
+    unmet = [Section("t", checks=secs[0].checks[2:])]
+    ok = Outcome.of_report("passivity", (True, unmet, {}))
+    assert ok.summary == "all checks passed; 1 findings not met"
+    assert ok.as_json()["elapsed_s"] is None and ok.row().startswith(
+        "| passivity | all checks passed; 1 findings not met |")
+    cc = Outcome("crosscheck", True, "crosscheck/crosscheck.md")
+    assert cc.as_json() == {"passed": True, "report": "crosscheck/crosscheck.md"}
+    assert cc.verdict == "all checks passed"
+    assert Table(["a", "b"], [["1", "2"]]).lines() == ["| a | b |", "|---|---|", "| 1 | 2 |"]
