@@ -7,7 +7,7 @@ JSON holds, per mode under ``modes.<mode>``, ``process_noise`` (Q_d, 9 × 9),
 the measured figures of every check; the checks themselves are in
 ``sections`` as in every report of the package.
 
-The runs are in :mod:`hsc_verify.reports.estimation_runs` (one task each, on
+The runs are in :mod:`hsc_verify.studies.estimation` (one task each, on
 the sweep engine's backend), the figures in
 :mod:`hsc_verify.reports.estimation_figures`, the numerical helpers in
 :mod:`hsc_verify.estimate.consistency`.
@@ -27,11 +27,11 @@ from ..config import Config
 from ..estimate.consistency import average_test, coverage
 from ..estimate.sensors import SENSORS
 from ..estimate.state import AUG_STATES, NA
+from ..studies.estimation import EstimationSettings, execute_tasks
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
-from ._report import Check, Section, n_failed, write_report
+from ._report import Check, Section, executor_options, finish_report, report_verdict
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
-from .estimation_runs import EstimationSettings, execute_tasks
 
 if TYPE_CHECKING:
     import argparse
@@ -540,22 +540,12 @@ def _mode_payload(models: dict[str, dict[str, Any]], cons: dict[str, Any],
 
 def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings | None = None,
                       quiet: bool = True) -> tuple[bool, list[Section], dict[str, Any]]:
-    """Run every estimation check; write ``estimation.md``/``.json`` and the figures.
+    """Run every estimation check in ``out`` (created): ``estimation.md``/``.json``, figures.
 
-    Parameters
-    ----------
-    cfg
-        The configuration (each run switches estimation and the sensors' noise on).
-    out
-        Output directory (created).
-    settings
-        Budgets and backend (default :class:`EstimationSettings`: 50 seeds per mode).
-    quiet
-        No progress on stderr.
-
-    Returns
-    -------
-    (all checks passed, sections, meta)
+    Each run switches estimation and the sensors' noise on; ``settings`` sets the
+    budgets and backend (default :class:`EstimationSettings`: 50 seeds per mode);
+    ``quiet``: no progress on stderr. Returns what :func:`._report.finish_report`
+    returns.
     """
     st = settings or EstimationSettings()
     out = Path(out)
@@ -580,12 +570,9 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
     s_i, sum_i = _section_intent(cfg, st, calib, out)
     secs += [s_c, s_i, _section_switch(cfg)]
     secs.insert(0, _section_summary(st, sum_c, sum_i, secs, time.perf_counter() - t0))
-    from .._version import __version__
-
-    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
-            "runs_s": round(t_runs, 1), "backend": st.backend, "seeds": st.seeds,
-            "calibration_runs": st.calibration_runs}
-    ok = write_report(out, TITLE, secs, meta, stem="estimation")
+    ok, secs, meta = finish_report(out, TITLE, secs, t0, "estimation", runs_s=round(t_runs, 1),
+                                   backend=st.backend, seeds=st.seeds,
+                                   calibration_runs=st.calibration_runs)
     payload = json.loads((out / "estimation.json").read_text(encoding="utf-8"))
     payload["modes"] = jsonable(_mode_payload(models, sum_c, sum_i))
     payload["state_order"] = list(AUG_STATES)
@@ -597,21 +584,10 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
 def estimation_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify estimation --out DIR``: 0 when every check passes, else 1."""
     quiet = bool(getattr(args, "quiet", False))
-    kw: dict[str, Any] = {}
-    for name in ("seeds", "calibration_runs", "backend"):
-        v = getattr(args, name, None)
-        if v is not None:
-            kw[name] = v
-    jobs = getattr(args, "jobs", None)
-    if jobs is not None:
-        kw["n_jobs"] = jobs
+    kw = {n: getattr(args, n) for n in ("seeds", "calibration_runs")
+          if getattr(args, n, None) is not None} | executor_options(args)
     st = EstimationSettings(**kw)
     ok, secs, meta = estimation_report(cfg, args.out, st, quiet=quiet)
     if not quiet:
-        verdict = "all checks passed" if ok else f"{n_failed(secs)} FAILED"
-        unmet = sum(1 for x in secs for c in x.checks if c.finding and not c.passed)
-        if unmet:
-            verdict += f" ({unmet} findings not met, see the report)"
-        sys.stderr.write(f"estimation: {verdict} in {meta['elapsed_s']} s; report in "
-                         f"{Path(args.out) / 'estimation.md'}\n")
+        sys.stderr.write(report_verdict("estimation", ok, secs, meta, Path(args.out), True))
     return 0 if ok else 1

@@ -42,7 +42,7 @@ case, its geometric-mean ratio to the clairvoyant is at most 1.4 noise off and
 1.5 noise on, no collision where agreement does not collide, and its distance
 to infer and to the reference: :func:`~hsc_verify.reports.evaluate_claims.project_claims`)
 and the acceptance claims of the intent filter (issue 10,
-:func:`~hsc_verify.reports.evaluate_tables.acceptance_claims`) are computed
+:func:`~hsc_verify.reports.evaluate_claims.acceptance_claims`) are computed
 from the measured tables; a ✗ is a finding, not an error: the command exits 0.
 
 Every run is the real closed loop (:func:`hsc_verify.sim.run`, exact
@@ -85,10 +85,12 @@ from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution
 from ..config import Config, ConfigError, models_dir
 from ..params import MODES
 from ..sim import Setup, run
+from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, execute, run_task
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
-from .evaluate_claims import project_claims
-from .evaluate_runs import RunTrace, Spec, case_config, episode_return, execute, run_task
+from ..util.parallel import BACKENDS
+from ._report import executor_options, names
+from .evaluate_claims import acceptance_claims, project_claims
 
 __all__ = [
     "COLUMNS",
@@ -177,7 +179,7 @@ class EvaluateSettings:
         for w in self.humans:
             if not 0.0 <= w <= 1.0:
                 raise ConfigError("--humans", w, "must be weights in [0, 1]")
-        if self.backend not in ("loky", "dask", "sequential"):
+        if self.backend not in BACKENDS:
             raise ConfigError("--backend", self.backend,
                               "must be 'loky', 'dask' or 'sequential'")
         if not (self.modes and self.humans):
@@ -308,7 +310,7 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
     result["noise"] = {
         "n_seeds": st.n_seeds, "base_seed": st.base_seed,
         "seed_generator": SEED_GENERATOR, "rows": parts["noise"], **(noisy or {})}
-    result["acceptance"] = tables.acceptance_claims(result["standard"], noisy,
+    result["acceptance"] = acceptance_claims(result["standard"], noisy,
                                                     complete=_complete(st))
     result["project_claims"] = project_claims(result["standard"], noisy,
                                               complete=_complete(st))
@@ -416,7 +418,7 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
     if getattr(args, "seeds", None) is not None:
         kw["n_seeds"] = args.seeds
     if getattr(args, "modes", None):
-        kw["modes"] = tuple(m.strip() for m in args.modes.split(",") if m.strip())
+        kw["modes"] = names(args.modes)
     if getattr(args, "humans", None):
         try:
             kw["humans"] = tuple(float(w) for w in args.humans.split(",") if w.strip())
@@ -425,12 +427,7 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
                 from None
     if getattr(args, "no_paper", False):
         kw["paper"] = False
-    for name in ("backend", "scheduler"):
-        if getattr(args, name, None) is not None:
-            kw[name] = getattr(args, name)
-    if getattr(args, "jobs", None) is not None:
-        kw["n_jobs"] = args.jobs
-    return replace(st, **kw)
+    return replace(st, **kw, **executor_options(args))
 
 
 def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:

@@ -11,7 +11,7 @@ update of the nonlinear game; the linear game's exact certificate at every
 update.
 
 Tasks: one per (mu, speed, mode) running both predictions, on the sweep
-engine of the maps (:func:`hsc_verify.maps.sweep.execute`: joblib loky,
+engine of the maps (:func:`hsc_verify.util.parallel.execute`: joblib loky,
 dask or sequential), one BLAS thread each. C/GMRES runs with
 ``cgmres.fallback = true``: when its residual guard trips, the semismooth
 Newton solver answers that update (counted in ``fallback_updates``); a run
@@ -36,15 +36,16 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ...config import SCHEMA, Config, ConfigError, validate
-from ...params import MODES
-from ...solvers.status import SolverError, Status
-from ...util.blas import blas_threads
+from ..config import SCHEMA, Config, ConfigError, validate
+from ..params import MODES
+from ..solvers.status import SolverError, Status
+from ..util.blas import blas_threads
+from ..util.parallel import BACKENDS
+from .tables import variables
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -56,32 +57,32 @@ __all__ = ["METRICS", "PREDICTIONS", "FrictionSettings", "build_dataset", "run_c
 PREDICTIONS: tuple[str, ...] = ("linear", "nonlinear")
 
 #: Per-run metrics of the data set: name -> (units, long name).
-METRICS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "collision": ("1", "collision with the obstacle (1) or not (0)"),
-    "min_clearance": ("m", "clearance alongside the obstacle (negative: collision)"),
-    "y_at_obstacle": ("m", "lateral position at the plant step nearest the obstacle"),
-    "int_abs_tau_t": ("N m s", "integral of |tau_T| over the run"),
-    "max_abs_tau_t": ("N m", "largest |tau_T|"),
-    "max_abs_a_y": ("m s-2", "largest |lateral acceleration| (tyre forces / m)"),
-    "max_abs_alpha_f": ("rad", "largest |front slip angle|"),
-    "max_abs_alpha_r": ("rad", "largest |rear slip angle|"),
-    "max_use_f": ("1", "largest |F_yf| / (mu F_zf) (1: the front tyre saturates)"),
-    "max_use_r": ("1", "largest |F_yr| / (mu F_zr) (1: the rear tyre saturates)"),
-    "max_abs_psi": ("rad", "largest |yaw angle|"),
-    "max_abs_beta": ("rad", "largest |vehicle side-slip angle atan2(v_y, v_x)|"),
-    "max_kkt_residual": ("rad", "largest natural residual of an update's equilibrium"),
-    "max_nash_gap_rel": ("1", "largest (sampled) Nash gap / max(1, |J|)"),
-    "median_solve_ms": ("ms", "median solve time per update"),
-    "fallback_updates": ("1", "updates answered by the Newton fallback of C/GMRES"),
-    "poor_updates": ("1", "updates whose natural residual exceeds POOR_RESIDUAL rad"),
-    "check_collision": ("1", "the semismooth-Newton re-run of a run with poor updates: "
-                        "collision (NaN: not re-run)"),
-    "check_min_clearance": ("m", "the Newton re-run's clearance"),
-    "check_max_abs_beta": ("rad", "the Newton re-run's largest |side-slip angle|"),
-    "check_failed": ("1", "the Newton re-run stopped on a solver failure"),
-    "failed": ("1", "the run stopped on a solver failure (1) or ran to the end (0)"),
-    "run_seconds": ("s", "wall time of the run (with its certificate)"),
-})
+METRICS: Mapping[str, tuple[str, str]] = variables("""
+collision           [1]     collision with the obstacle (1) or not (0)
+min_clearance       [m]     clearance alongside the obstacle (negative: collision)
+y_at_obstacle       [m]     lateral position at the plant step nearest the obstacle
+int_abs_tau_t       [N m s] integral of |tau_T| over the run
+max_abs_tau_t       [N m]   largest |tau_T|
+max_abs_a_y         [m s-2] largest |lateral acceleration| (tyre forces / m)
+max_abs_alpha_f     [rad]   largest |front slip angle|
+max_abs_alpha_r     [rad]   largest |rear slip angle|
+max_use_f           [1]     largest |F_yf| / (mu F_zf) (1: the front tyre saturates)
+max_use_r           [1]     largest |F_yr| / (mu F_zr) (1: the rear tyre saturates)
+max_abs_psi         [rad]   largest |yaw angle|
+max_abs_beta        [rad]   largest |vehicle side-slip angle atan2(v_y, v_x)|
+max_kkt_residual    [rad]   largest natural residual of an update's equilibrium
+max_nash_gap_rel    [1]     largest (sampled) Nash gap / max(1, |J|)
+median_solve_ms     [ms]    median solve time per update
+fallback_updates    [1]     updates answered by the Newton fallback of C/GMRES
+poor_updates        [1]     updates whose natural residual exceeds POOR_RESIDUAL rad
+check_collision     [1]     the semismooth-Newton re-run of a run with poor updates: collision
+                            (NaN: not re-run)
+check_min_clearance [m]     the Newton re-run's clearance
+check_max_abs_beta  [rad]   the Newton re-run's largest |side-slip angle|
+check_failed        [1]     the Newton re-run stopped on a solver failure
+failed              [1]     the run stopped on a solver failure (1) or ran to the end (0)
+run_seconds         [s]     wall time of the run (with its certificate)
+""")
 _NAMES = tuple(METRICS)
 #: An update is *poor* when its natural residual |U - proj(U - F(U))|_inf exceeds
 #: this, rad (5 % of theta_max; C/GMRES's barrier alone leaves ~1e-3): C/GMRES
@@ -164,7 +165,7 @@ class FrictionSettings:
             "nlgame.gap_every", self.gap_every))
         if isinstance(self.trace_every, bool) or int(self.trace_every) < 1:
             raise ConfigError("trace_every", self.trace_every, "must be an integer >= 1")
-        if self.backend not in ("loky", "dask", "sequential"):
+        if self.backend not in BACKENDS:
             raise ConfigError("--backend", self.backend,
                               "must be one of loky, dask, sequential")
 
@@ -195,10 +196,10 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
     seconds : float
         Wall time of the task, s.
     """
-    from ...plant.nonlinear import tyre_states
-    from ...sim import Setup, run
-    from ...solvers import make_solver
-    from ...solvers.recording import RecordingSolver
+    from ..plant.nonlinear import tyre_states
+    from ..sim import Setup, run
+    from ..solvers import make_solver
+    from ..solvers.recording import RecordingSolver
 
     t0 = time.perf_counter()
     values = np.full((len(st.predictions), len(_NAMES)), np.nan)
@@ -257,8 +258,8 @@ def run_cell(cfg_values: Mapping[str, Any], mode: str, mu: float, v_x: float,
 
 def _newton_check(setup: Any, cfg: Config, st: FrictionSettings) -> dict[str, float]:
     """Re-run a nonlinear-prediction cell with semismooth Newton (each update to 1e-10 rad)."""
-    from ...sim import run
-    from ...solvers import make_solver
+    from ..sim import run
+    from ..solvers import make_solver
 
     try:
         r = run(setup, st.w_hr, st.w_hr, make_solver("newton", cfg), "nonlinear", certify=False)
@@ -286,7 +287,7 @@ def run_study(cfg: Config, st: FrictionSettings,
     """
     import joblib
 
-    from ...maps.sweep import execute
+    from ..util.parallel import execute
 
     t0 = time.perf_counter()
     cfg_values = dict(cfg.values)
@@ -336,8 +337,8 @@ def build_dataset(cfg: Config, st: FrictionSettings, values: np.ndarray, traces:
     """
     import xarray as xr
 
-    from ..._version import __version__
-    from ...maps.dataset import config_attrs, config_toml
+    from .._version import __version__
+    from ..maps.dataset import config_attrs, config_toml
 
     dims = ("mu", "v_x", "mode", "prediction")
     data: dict[str, Any] = {}
