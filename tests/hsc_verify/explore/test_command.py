@@ -113,7 +113,9 @@ def test_the_workers_die_with_a_killed_server(cli: Path) -> None:
         assert len(workers) >= 2, workers
         proc.kill()
         proc.wait(10)
-        left = _wait_gone(workers, 5)
+        # 15 s, not 5: on this 2-core machine under a parallel test run the workers (and
+        # the resource tracker, which exits on EOF) were seen to need over 5 s to go
+        left = _wait_gone(workers, 15)
         assert not left, [Path(f"/proc/{p}/cmdline").read_bytes() for p in left]
 
 
