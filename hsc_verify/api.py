@@ -21,6 +21,7 @@ from .config import Config
 from .estimate.observer import make_observer
 from .params import Weights
 from .sim import PlantKind, RunResult, Setup, finite_or_none, run
+from .sim.families import make_driver
 from .solvers.base import AbstractNashSolver
 from .solvers.registry import make_solver, paper_accept
 
@@ -81,7 +82,8 @@ def simulate(cfg: Config, mode: str, w_hr: float, w_ar: float,
         policy = None if policy == "fixed" else make_policy(policy, cfg, checkpoint)
     setup = Setup.build(cfg, mode)
     return run(setup, w_hr, w_ar, solver, plant, certify, with_belief(policy, cfg),
-               accept=accept, observer=make_observer(setup, cfg, seed))
+               accept=accept, observer=make_observer(setup, cfg, seed),
+               driver=make_driver(setup, solver, plant))
 
 
 def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float | None = None,
@@ -155,10 +157,13 @@ def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float
     w_H = (Weights(cfg["human.w_R"], cfg["human.w_L"], cfg["human.w_theta"])
            if w_hr is None else setup.human(w_hr))
     w_ar = cfg["automation.w_R"] if w_ar is None else w_ar
-    r = run(setup, w_H, w_ar, make_solver(solver, cfg), plant, policy=pol, progress=progress,
-            accept=paper_accept(solver, cfg), observer=observer)
+    solver_obj = make_solver(solver, cfg)
+    r = run(setup, w_H, w_ar, solver_obj, plant, policy=pol, progress=progress,
+            accept=paper_accept(solver, cfg), observer=observer,
+            driver=make_driver(setup, solver_obj, plant))
     out: dict[str, Any] = {"mode": mode, "w_hr": w_H.w_R, "w_ar": float(w_ar),
-                           "solver": solver, "plant": plant, "policy": policy_name}
+                           "solver": solver, "plant": plant, "policy": policy_name,
+                           "driver": cfg["driver.model"]}
     label = getattr(pol, "label", None)
     if label:
         out["policy_label"] = label

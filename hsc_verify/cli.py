@@ -46,7 +46,8 @@ OUTPUTS: dict[str, tuple[tuple[str, str, str], ...]] = {
 #: The policies of ``simulate --policy`` (:data:`hsc_verify.adapt.policies.POLICY_NAMES`,
 #: repeated here so that building the parser imports nothing heavy; a test
 #: checks they agree).
-POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant")
+POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant",
+                             "switch")
 
 #: The report commands: name -> "module:function" (relative to the package),
 #: each called as ``function(cfg, args)`` and imported only when used.

@@ -33,6 +33,7 @@ from ..estimate.settings import IntentSettings
 from ..sim.observer import Decision, DecisionContext
 from .action import action_map, finite_action
 from .belief import WindowBelief, window_model
+from .switch import SwitchPolicy
 
 __all__ = [
     "CLAIRVOYANT_LABEL",
@@ -56,7 +57,8 @@ __all__ = [
 ]
 
 #: The policy names of ``make_policy``, ``--policy`` and ``adapt.policy``.
-POLICY_NAMES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant")
+POLICY_NAMES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant",
+                                 "switch")
 #: How every table and figure names the clairvoyant reference.
 CLAIRVOYANT_LABEL = "clairvoyant reference (reads w_HR; not deployable)"
 #: The label of each policy in reports.
@@ -462,7 +464,7 @@ def with_belief(policy: Any, cfg: Config) -> Any:
 
 def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | None = None
                 ) -> (FixedPolicy | RulePolicy | DDPGPolicy | BisectionPolicy | InferPolicy
-                      | ClairvoyantPolicy):
+                      | ClairvoyantPolicy | SwitchPolicy):
     """The policy of a name of :data:`POLICY_NAMES`.
 
     Parameters
@@ -491,6 +493,8 @@ def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | Non
         return InferPolicy.from_config(cfg)
     if name == "clairvoyant":
         return ClairvoyantPolicy()
+    if name == "switch":
+        return SwitchPolicy(cfg["adapt.switch_to"])
     if name == "ddpg":
         pol = DDPGPolicy.load(checkpoint, IntentSettings.from_config(cfg))
         hold = pol.sidecar.get("settings", {}).get("hold_steps")

@@ -533,7 +533,8 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         progress: Callable[[int, int], None] | None = None,
         x0: np.ndarray | None = None, accept: frozenset[Status] | None = None,
         observer: Observer | None = None,
-        automation_game: AutomationGame | str | None = None) -> RunResult:
+        automation_game: AutomationGame | str | None = None,
+        driver: Driver | None = None) -> RunResult:
     """One closed-loop run of the obstacle scenario.
 
     Parameters
@@ -568,6 +569,10 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
     observer, automation_game
         The automation's state estimator and what its game assumes about the
         human (see :class:`SteppedRun`).
+    driver
+        The simulated driver (default: the game player of the model,
+        :mod:`hsc_verify.sim.driver`; :func:`hsc_verify.sim.families.make_driver`
+        builds the one of ``driver.*``).
 
     Raises
     ------
@@ -576,7 +581,7 @@ def run(setup: Setup, w_hr: float | Weights, w_ar: float, solver: AbstractNashSo
         the update and the cause).
     """
     sr = SteppedRun(setup, solver, plant, weighted=setup.weighted, accept=accept,
-                    observer=observer, automation_game=automation_game)
+                    observer=observer, automation_game=automation_game, driver=driver)
     try:
         sr.reset(w_hr, w_ar, x0)
         decisions: list[tuple[int, Decision]] = []

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 
-from ..config import Config, ConfigError
+from ..config import ConfigError
 from ..solvers.base import AbstractNashSolver
 from .driver import Driver
 from .kinds import PlantKind
@@ -39,23 +39,6 @@ class DriverFamily(StrEnum):
     GAME = "game"
     TWO_POINT = "two_point"
     REPLAY = "replay"
-
-
-def deviations(cfg: Config) -> DriverDeviations:
-    """The game driver's deviations of ``driver.*`` (None: as ``human.*``)."""
-    return DriverDeviations(k=cfg["driver.k"], b=cfg["driver.b"], w_theta=cfg["driver.w_theta"],
-                            n_predict=cfg["driver.n_predict"],
-                            intent_noise=cfg["driver.intent_noise"],
-                            noise_tau=cfg["driver.noise_tau"], seed=cfg["driver.seed"])
-
-
-def two_point_settings(cfg: Config) -> TwoPointSettings:
-    """The two-point driver's parameters of ``driver.*``."""
-    return TwoPointSettings(k_far=cfg["driver.k_far"], k_near=cfg["driver.k_near"],
-                            k_integral=cfg["driver.k_integral"],
-                            near_distance=cfg["driver.near_distance"],
-                            far_time=cfg["driver.far_time"],
-                            near_saturation=cfg["driver.near_saturation"], lag=cfg["driver.lag"])
 
 
 def make_driver(setup: Setup, solver: AbstractNashSolver, plant: PlantKind | str
@@ -83,7 +66,7 @@ def make_driver(setup: Setup, solver: AbstractNashSolver, plant: PlantKind | str
     pH = setup.perceptions[0]
     delay = pH.delay_updates(setup.mpc.dt)
     if family is DriverFamily.GAME:
-        dev = deviations(cfg)
+        dev = DriverDeviations.from_config(cfg)
         if dev.none_for(setup):
             return None
         if setup.nonlinear_prediction:
@@ -92,8 +75,8 @@ def make_driver(setup: Setup, solver: AbstractNashSolver, plant: PlantKind | str
         return OwnGameDriver(setup, dev, solver, PlantKind.of(plant), delay)
     if family is DriverFamily.TWO_POINT:
         return TwoPointDriver(setup.scenario, pH, setup.mpc.dt, setup.params.v_x,
-                              setup.mpc.theta_max, delay, two_point_settings(cfg))
+                              setup.mpc.theta_max, delay, TwoPointSettings.from_config(cfg))
     if cfg["driver.file"] is None:
-        raise ConfigError("driver.file", None, "is required with driver.model = replay")
+        raise ConfigError("driver.model", "replay", "needs driver.file (a CSV of t, theta_H)")
     n_updates = setup.n_steps // setup.mpc.steps_per_update
     return ReplayDriver.from_file(cfg["driver.file"], setup.mpc.dt, n_updates)

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..params import Impedances, Weights
 from ..plant.linear import NX
+from ..settings import Settings
 from ..solvers.base import AbstractNashSolver
 from .driver import Driver, DriverMove
 from .kinds import PlantKind
@@ -42,8 +43,8 @@ __all__ = ["DriverDeviations", "OwnGameDriver"]
 
 
 @dataclass(frozen=True)
-class DriverDeviations:
-    """How a game driver differs from the automation's model (None: as ``human.*``).
+class DriverDeviations(Settings, prefix="driver."):
+    """How a game driver differs from the automation's model (``driver.*``; None: as ``human.*``).
 
     Attributes
     ----------

@@ -29,6 +29,7 @@ from ..params import Weights
 from ..plant.linear import IY, STATES
 from ..scenario.obstacle import Scenario
 from ..scenario.perception import Perception
+from ..settings import Settings
 from .driver import Driver, DriverMove
 
 __all__ = ["TwoPointDriver", "TwoPointSettings"]
@@ -38,8 +39,8 @@ IPSI = STATES.index("psi")
 
 
 @dataclass(frozen=True)
-class TwoPointSettings:
-    """The two-point driver's parameters (drivers.md; defaults of Salvucci's ACT-R model).
+class TwoPointSettings(Settings, prefix="driver."):
+    """The two-point driver's parameters (``driver.*``; drivers.md, Salvucci's ACT-R defaults).
 
     Attributes
     ----------

@@ -691,6 +691,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "disturbance.kind": ("none", "torque", "crosswind"),  # conflicts.md
     "mpc.prediction": ("linear", "nonlinear"),  # nonlinear_game.md
     "nlgame.ipopt_hessian": ("limited-memory", "exact"),  # game/nl_game.py
+    "driver.model": ("game", "two_point", "replay"),  # drivers.md
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).

@@ -23,6 +23,8 @@ from hsc_verify.params import Impedances, MPCSettings, PlantParams, Weights
 from hsc_verify.scenario.disturbance import Disturbance
 from hsc_verify.scenario.obstacle import Scenario
 from hsc_verify.settings import Checked, Settings
+from hsc_verify.sim.own_game import DriverDeviations
+from hsc_verify.sim.two_point import TwoPointSettings
 from hsc_verify.solvers.cgmres import CGMRESSettings
 from hsc_verify.solvers.ibr import IBRSettings
 from hsc_verify.solvers.nl_cgmres import NLCGMRESSettings
@@ -39,9 +41,11 @@ UNKEYED: dict[type[Checked], set[str]] = {
     CGMRESSettings: {"scaling", "boundary_fraction", "jvp", "gmres_rtol", "newton_tol"},
     NLCGMRESSettings: {"boundary_fraction", "gmres_rtol", "newton_tol", "preconditioner"},
     NLIBRSettings: set(), NLNewtonSettings: set(),
+    DriverDeviations: set(), TwoPointSettings: set(),
 }
 #: The keys of those sections that no settings dataclass reads (the closed loop does).
-ELSEWHERE = {"adapt.policy", "estimation.enabled", "nlgame.gap_every"}
+ELSEWHERE = {"adapt.policy", "adapt.switch_to", "estimation.enabled", "nlgame.gap_every",
+             "driver.model", "driver.file"}
 #: Candidate values, the first that a key's rule refuses is tried on the dataclass.
 _BAD: tuple[Any, ...] = (-1e300, 1e300, "bogus", math.nan, True, [1.0], 1.5, -1, 0)
 

@@ -21,6 +21,7 @@ from hsc_verify.params import Weights
 from hsc_verify.plant.linear import IY, NX
 from hsc_verify.scenario.obstacle import path_shape
 from hsc_verify.sim import RunResult, Setup, SteppedRun
+from hsc_verify.sim.families import make_driver
 from hsc_verify.sim.two_point import IPSI, TwoPointDriver, TwoPointSettings
 from hsc_verify.solvers import ExactSolver
 from tests import reference
@@ -112,11 +113,11 @@ def test_mirror_symmetry() -> None:
 @pytest.mark.skipif(not DRIVER_CASES, reason="cases_drivers.json not found (CI provides ../shared)")
 @pytest.mark.parametrize("case", DRIVER_CASES, ids=reference.case_id)
 def test_reference_cases(case: dict) -> None:
+    """Through the configuration's driver.* keys and make_driver, as simulate runs them."""
     mode, w_hr, w_ar, sets = reference.parse_full(case)
-    drv_sets = dict(v.split("=") for v in sets if v.startswith("driver."))
-    assert drv_sets.pop("driver.model") == "two_point"
-    s = setup(mode, *(v for v in sets if not v.startswith("driver.")))
-    r = closed_run(s, w_hr, w_ar, driver(s, **{k.split(".")[1]: float(v)
-                                               for k, v in drv_sets.items()}))
+    s = setup(mode, *sets)
+    drv = make_driver(s, ExactSolver(), "linear")
+    assert isinstance(drv, TwoPointDriver)
+    r = closed_run(s, w_hr, w_ar, drv)
     bad = reference.mismatches(r.metrics, case["expected"], reference.driver_tolerance())
     assert not bad, bad
