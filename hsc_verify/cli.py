@@ -40,7 +40,7 @@ OUTPUTS: dict[str, tuple[tuple[str, str, str], ...]] = {
     "benchmark": (("out", "--out", "file"),),
     **{name: (("out", "--out", "dir"),) for name in (
         "crosscheck", "reproduce", "stability", "passivity", "estimation", "conflicts",
-        "friction", "train", "evaluate")},
+        "friction", "train", "evaluate", "population")},
 }
 
 #: The policies of ``simulate --policy`` (:data:`hsc_verify.adapt.policies.POLICY_NAMES`,
@@ -60,6 +60,7 @@ COMMANDS: dict[str, str] = {
     "estimation": "reports.estimation:estimation_command",
     "conflicts": "reports.conflicts:conflicts_command",
     "friction": "reports.friction:friction_command",
+    "population": "reports.population:population_command",
     "explore": "explore.server:explore_command",
 }
 
@@ -254,6 +255,22 @@ def _friction_args(sub: Any) -> None:
     _parallel(fr)
 
 
+def _population_args(sub: Any) -> None:
+    po = _command(sub, "population", "population study: every policy and the hindsight "
+                  "switch on N drivers of a split (NetCDF, figures, report)", out_dir=True)
+    po.add_argument("--population", metavar="NAME",
+                    help="models/populations/NAME.toml or a TOML path (default: default)")
+    po.add_argument("--split", choices=("train", "validation", "test"), default=None,
+                    help="the drivers' split (default test)")
+    po.add_argument("--n", type=_number("--n", lo=1, hi=100_000), default=None,
+                    help="drivers (default 30)")
+    po.add_argument("--policies", metavar="LIST", help="comma-separated policies "
+                    "(default fixed,rule,bisection,infer,ddpg,clairvoyant)")
+    po.add_argument("--checkpoint", metavar="DIR",
+                    help="DDPG checkpoint (default: models/ddpg_default)")
+    _parallel(po)
+
+
 def _train_args(sub: Any) -> None:
     tr = _command(sub, "train", "DDPG training of the intent-adaptation policy "
                   "(resumes when DIR holds a training)")
@@ -303,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hsc-verify", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_simulate_args, _crosscheck_args, _map_args, _reproduce_args, _analysis_args,
-                _estimation_args, _conflicts_args, _friction_args, _train_args,
+                _estimation_args, _conflicts_args, _friction_args, _population_args, _train_args,
                 _evaluate_args, _explore_args, _benchmark_args):
         add(sub)
     return ap

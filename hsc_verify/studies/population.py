@@ -1,0 +1,276 @@
+"""The population study of adaptation.md: every policy and the hindsight switch on N drivers.
+
+For each of the first N drivers of a split of a population
+(:class:`~hsc_verify.scenario.population.Population`), in its mode, from its
+w_AR0, the study runs every selected policy and the 22 runs of its hindsight
+switch (:func:`~hsc_verify.adapt.switch.hindsight_switch`) against that
+driver (:func:`~hsc_verify.sim.families.make_driver`; exact solver, linear
+plant, no certificates: the metrics are what is ranked), one task per driver
+on the sweep engine (:func:`hsc_verify.util.parallel.execute`), and returns a
+labelled :class:`xarray.Dataset`:
+
+- dims ``driver``, ``policy`` and ``candidate`` (the hindsight switch's 22);
+- coordinates: the driver's label, family, mode, w_HR, w_AR0 and every key
+  the population draws (NaN where the driver's family does not draw it;
+  ``"none"`` of a distance key as +inf, "never limited");
+- per (driver, policy): ``int_abs_tau_t`` (N m s), ``collision``,
+  ``min_clearance`` (m), ``max_abs_tau_t`` (N m), ``rms_lat_err_human`` (m),
+  ``ratio`` (to the hindsight switch; NaN when the driver is not ranked),
+  ``avoidable`` (a collision the hindsight switch avoids), ``error`` (the
+  one-line refusal or solver failure of a run that did not finish, else "");
+- per driver: the hindsight switch's best target ``hindsight_c``, its value
+  ``hindsight_int_abs_tau_t`` and ``hindsight_ranked``, and per candidate
+  its runs' ``candidate_int_abs_tau_t`` and ``candidate_collision``.
+
+The clairvoyant reference reads the driver's w_HR and the hindsight switch
+every run's outcome: neither is deployable, and the reports label them so.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..config import Config, ConfigError, validate
+from ..scenario.population import DriverDraw, Population, Split
+from ..solvers.status import SolverError
+from ..util.blas import blas_threads
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = [
+    "METRICS",
+    "POPULATION_POLICIES",
+    "DriverOutcome",
+    "PopulationSettings",
+    "run_driver",
+    "run_population",
+]
+
+#: The policies of the study by default (adaptation.md): the deployable ones, then the
+#: clairvoyant reference.
+POPULATION_POLICIES: tuple[str, ...] = ("fixed", "rule", "bisection", "infer", "ddpg",
+                                        "clairvoyant")
+#: The run metrics kept per (driver, policy).
+METRICS: tuple[str, ...] = ("int_abs_tau_t", "collision", "min_clearance", "max_abs_tau_t",
+                            "rms_lat_err_human")
+
+
+@dataclass(frozen=True)
+class PopulationSettings:
+    """What the population study runs and where.
+
+    Attributes
+    ----------
+    population
+        A name in ``models/populations/`` or a TOML path.
+    split
+        The split drawn (``test`` by default: drivers no policy was tuned on).
+    n
+        Drivers drawn (the first n of the split).
+    policies
+        Policy names of :func:`hsc_verify.adapt.policies.make_policy`.
+    checkpoint
+        DDPG checkpoint (default: the committed one).
+    backend, n_jobs, scheduler
+        The executor (:func:`hsc_verify.util.parallel.execute`).
+    """
+
+    population: str = "default"
+    split: Split = Split.TEST
+    n: int = 30
+    policies: tuple[str, ...] = POPULATION_POLICIES
+    checkpoint: str | None = None
+    backend: str = "loky"
+    n_jobs: int = -1
+    scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "split", Split(self.split))
+        if not (isinstance(self.n, int) and self.n >= 1):
+            raise ConfigError("--n", self.n, "must be an integer >= 1")
+        if not self.policies:
+            raise ConfigError("--policies", "", "needs at least one policy")
+
+
+@dataclass
+class DriverOutcome:
+    """One driver's runs (picklable): per policy its metrics or its error, and the
+    hindsight switch's candidates."""
+
+    index: int
+    metrics: dict[str, dict[str, Any]] = field(default_factory=dict)
+    errors: dict[str, str] = field(default_factory=dict)
+    targets: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    candidate_tau: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    candidate_collision: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    seconds: float = 0.0
+
+
+def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequence[str],
+               checkpoint: str | None) -> DriverOutcome:
+    """A task: every policy and the hindsight switch against one drawn driver.
+
+    A run that is refused or fails is recorded with its one-line message (the
+    study goes on); a driver whose configuration is refused has every run so.
+    """
+    from ..adapt.policies import make_policy
+    from ..adapt.switch import hindsight_switch
+    from ..sim import Setup, run
+    from ..sim.families import make_driver
+    from ..solvers.exact import ExactSolver
+
+    t0 = time.perf_counter()
+    out = DriverOutcome(draw.index)
+    try:
+        cfg = validate({**cfg_values, **dict(draw.keys)})
+        setup = Setup.build(cfg, draw.mode)
+        solver = ExactSolver()
+        driver = make_driver(setup, solver, "linear")
+    except (ConfigError, ValueError) as exc:
+        out.errors = dict.fromkeys(policies, str(exc).splitlines()[0])
+        return out
+
+    def run_with(policy: Any) -> Any:
+        return run(setup, draw.w_HR, draw.w_AR0, solver, "linear", certify=False,
+                   policy=policy, driver=driver)
+
+    with blas_threads(1):
+        for name in policies:
+            try:
+                pol = None if name == "fixed" else make_policy(name, cfg, checkpoint)
+                m = run_with(pol).metrics
+                out.metrics[name] = {k: m[k] for k in METRICS}
+            except (ConfigError, SolverError, ValueError) as exc:
+                out.errors[name] = str(exc).splitlines()[0]
+        try:
+            h = hindsight_switch(run_with, draw.w_HR)
+            out.targets, out.candidate_tau = h.targets, h.int_abs_tau
+            out.candidate_collision = h.collision
+        except (SolverError, ValueError) as exc:
+            out.errors["hindsight"] = str(exc).splitlines()[0]
+    out.seconds = time.perf_counter() - t0
+    return out
+
+
+def _indexed(i: int, cfg_values: Mapping[str, Any], draw: DriverDraw,
+             policies: Sequence[str], checkpoint: str | None) -> tuple[int, DriverOutcome]:
+    return i, run_driver(cfg_values, draw, policies, checkpoint)
+
+
+def run_population(cfg: Config, st: PopulationSettings,
+                   progress: Callable[[int, int], None] | None = None) -> xr.Dataset:
+    """Run the study; return its data set (module docstring).
+
+    Parameters
+    ----------
+    cfg
+        The base configuration (the drivers' keys are set over it).
+    st
+        What to run and where.
+    progress
+        Called as ``progress(runs done, runs in all)`` as drivers finish.
+
+    Raises
+    ------
+    ConfigError
+        The population, a policy name or the checkpoint is refused (one line,
+        before any run).
+    """
+    import joblib
+
+    from ..adapt.policies import make_policy
+    from ..util.parallel import execute
+
+    t0 = time.perf_counter()
+    pop = Population.load(st.population)
+    for name in st.policies:  # refuse a bad name or checkpoint before any run
+        if name != "fixed":
+            make_policy(name, cfg, st.checkpoint)
+    draws = pop.draw(st.split, st.n)
+    cfg_values = dict(cfg.values)
+    per_driver = len(st.policies) + 22
+    calls = (joblib.delayed(_indexed)(i, cfg_values, d, list(st.policies), st.checkpoint)
+             for i, d in enumerate(draws))
+    outcomes: dict[int, DriverOutcome] = {}
+    for i, res in execute(calls, st.backend, st.n_jobs, st.scheduler, None, len(draws)):
+        outcomes[i] = res
+        if progress is not None:
+            progress(len(outcomes) * per_driver, len(draws) * per_driver)
+    meta = {"population": pop.name, "split": st.split.value, "n_drivers": len(draws),
+            "n_runs": len(draws) * per_driver, "wall_seconds": time.perf_counter() - t0,
+            "backend": st.backend, "n_jobs": st.n_jobs, "seed": pop.seed}
+    return build_dataset(pop, draws, [outcomes[i] for i in range(len(draws))],
+                         st.policies, meta)
+
+
+def _coordinate(value: Any) -> float:
+    """A drawn value as a number: ``"none"`` as +inf (never limited)."""
+    if value is None or value == "none":
+        return math.inf
+    return float(value)
+
+
+def build_dataset(pop: Population, draws: Sequence[DriverDraw],
+                  outcomes: Sequence[DriverOutcome], policies: Sequence[str],
+                  meta: dict[str, Any]) -> xr.Dataset:
+    """The study's labelled data set (module docstring) from its outcomes."""
+    import xarray as xr
+
+    from ..adapt.switch import HindsightSwitch
+
+    N, P = len(draws), len(policies)
+    vals = {k: np.full((N, P), np.nan) for k in METRICS}
+    err = np.full((N, P), "", dtype=object)
+    cand_tau, cand_coll = np.full((N, 22), np.nan), np.zeros((N, 22), bool)
+    targets = np.full((N, 22), np.nan)
+    hs_c, hs_v, ranked = np.full(N, np.nan), np.full(N, np.nan), np.zeros(N, bool)
+    for i, o in enumerate(outcomes):
+        for p, name in enumerate(policies):
+            if name in o.metrics:
+                for k in METRICS:
+                    vals[k][i, p] = float(o.metrics[name][k])
+            err[i, p] = o.errors.get(name, "")
+        if o.targets.size:
+            h = HindsightSwitch(draws[i].w_HR, o.targets, o.candidate_tau, o.candidate_collision)
+            targets[i], cand_tau[i], cand_coll[i] = h.targets, h.int_abs_tau, h.collision
+            ranked[i] = h.ranked
+            if h.ranked:
+                hs_c[i], hs_v[i] = h.c, h.value
+    coll = vals["collision"]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(ranked[:, None], vals["int_abs_tau_t"] / hs_v[:, None], np.nan)
+    avoid = (coll == 1.0) & ranked[:, None]
+    coords: dict[str, Any] = {
+        "driver": [d.label for d in draws], "policy": list(policies),
+        "candidate": np.arange(22),
+        "family": ("driver", [d.family for d in draws]),
+        "mode": ("driver", [d.mode for d in draws]),
+        "w_HR": ("driver", [d.w_HR for d in draws]),
+        "w_AR0": ("driver", [d.w_AR0 for d in draws]),
+    }
+    for key in pop.keys:
+        coords[key] = ("driver", [_coordinate(dict(d.keys)[key]) if key in dict(d.keys)
+                                  else math.nan for d in draws])
+    data = {k: (("driver", "policy"), v) for k, v in vals.items() if k != "collision"}
+    data.update(
+        collision=(("driver", "policy"), coll == 1.0),
+        ratio=(("driver", "policy"), ratio), avoidable=(("driver", "policy"), avoid),
+        error=(("driver", "policy"), err.astype(str)),
+        hindsight_c=("driver", hs_c), hindsight_int_abs_tau_t=("driver", hs_v),
+        hindsight_ranked=("driver", ranked),
+        candidate_target=(("driver", "candidate"), targets),
+        candidate_int_abs_tau_t=(("driver", "candidate"), cand_tau),
+        candidate_collision=(("driver", "candidate"), cand_coll),
+        seconds=("driver", np.array([o.seconds for o in outcomes])),
+    )
+    ds = xr.Dataset(data, coords=coords)
+    ds.attrs.update({k: (str(v) if v is None else v) for k, v in meta.items()})
+    ds.attrs["not_deployable"] = "clairvoyant (reads w_HR), hindsight switch (reads every run)"
+    return ds
