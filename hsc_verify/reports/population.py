@@ -77,9 +77,24 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+def trace_rows(ds: xr.Dataset) -> list[dict[str, Any]]:
+    """The traced runs: driver, policy, metrics, reversals of the driver's intent."""
+    if "trace" not in ds.dims:
+        return []
+    cols = ["int_abs_tau_t", "collision", "min_clearance", "max_abs_tau_t", "rms_lat_err_human",
+            "reversals"]
+    return [{"driver": str(ds["trace_driver"].values[k]),
+             "policy": str(ds["trace_policy"].values[k]),
+             **{c: (bool(ds[f"trace_{c}"].values[k]) if c == "collision" else
+                    float(ds[f"trace_{c}"].values[k])) for c in cols}}
+            for k in range(ds.sizes["trace"])]
+
+
 def payload(ds: xr.Dataset, figures: list[str]) -> dict[str, Any]:
-    """The JSON report: settings, overall and per-family tables, drivers not ranked."""
+    """The JSON report: settings, overall and per-family tables, drivers not ranked, the
+    traced runs (the worst drivers and the two-point calibration)."""
     families = sorted(set(ds["family"].values.tolist()))
+    traces = trace_rows(ds)
     return {
         "meta": dict(ds.attrs), "policies": ds["policy"].values.tolist(),
         "overall": policy_rows(ds),
@@ -87,6 +102,8 @@ def payload(ds: xr.Dataset, figures: list[str]) -> dict[str, Any]:
         "not_ranked": [str(d) for d, ok in zip(ds["driver"].values,
                                                ds["hindsight_ranked"].values, strict=True)
                        if not ok],
+        "traced": [t for t in traces if "calibration" not in t["driver"]],
+        "calibration": [t for t in traces if "calibration" in t["driver"]],
         "figures": figures,
     }
 
@@ -108,9 +125,37 @@ def markdown(ds: xr.Dataset, p: dict[str, Any]) -> str:
         lines += [f"## Family `{fam}`", "", *_table(rows), ""]
     lines += ["## Drivers not ranked", "",
               (", ".join(p["not_ranked"]) or "none") + "", ""]
+    lines += ["## The two-point driver's calibration (drivers.md)", "",
+              "Every mode, the automation in agreement (fixed, w_AR = w_HR = 0.2), the "
+              "driver.* defaults. drivers.md: RMS lateral error ≤ 0.1 m, clearance > 0.2 m, "
+              "no oscillation, measured here as at most 2 reversals of y (direction changes "
+              "after a swing of at least 0.1 m; a swerve out and back is one).", "",
+              "| run | RMS lateral error, m | clearance, m | collision | reversals of y | "
+              "holds |", "|---|---|---|---|---|---|"]
+    for t in p["calibration"]:
+        ok = (t["rms_lat_err_human"] <= 0.1 and t["min_clearance"] > 0.2
+              and not t["collision"] and t["reversals"] <= 2)
+        lines.append(f"| {t['driver']} | {t['rms_lat_err_human']:.3f} | "
+                     f"{t['min_clearance']:+.3f} | {t['collision']} | {t['reversals']:.0f} | "
+                     f"{'yes' if ok else 'NO'} |")
+    lines += ["", "## The worst drivers' runs", "",
+              r"| driver | run | ∫\|τ_T\| dt, N·m·s | collision | clearance, m | "
+              "reversals of y |", "|---|---|---|---|---|---|"]
+    for t in p["traced"]:
+        lines.append(f"| {t['driver']} | {t['policy']} | {t['int_abs_tau_t']:.3g} | "
+                     f"{t['collision']} | {t['min_clearance']:+.2f} | {t['reversals']:.0f} |")
+    lines.append("")
     for f in p["figures"]:
         lines += [f"![{f}]({f})", ""]
     return "\n".join(lines)
+
+
+def _log_if_positive(ax: Any) -> None:
+    """A log y axis when the axis shows some positive finite value (else linear)."""
+    xy = [np.asarray(c.get_offsets(), float).reshape(-1, 2) for c in ax.collections]
+    p = np.concatenate(xy) if xy else np.zeros((0, 2))
+    if (np.isfinite(p).all(axis=1) & (p[:, 1] > 0)).any():
+        ax.set_yscale("log")
 
 
 def plot_ratios(ds: xr.Dataset, path: Path) -> Path:
@@ -132,10 +177,65 @@ def plot_ratios(ds: xr.Dataset, path: Path) -> Path:
             ax.scatter(x[~c], r[~c], s=14, color=f"C{k}", label=fam if p == 0 else None)
             ax.scatter(x[c], r[c], s=30, marker="x", color=f"C{k}")
     ax.axhline(1.0, color="k", lw=0.8)
-    ax.set(yscale="log", xticks=range(len(pols)), xticklabels=pols,
+    _log_if_positive(ax)
+    ax.set(xticks=range(len(pols)), xticklabels=pols,
            ylabel="∫|τ_T| dt / hindsight switch", title="Ratio to the hindsight switch "
            "(× = collision)")
     ax.legend(title="family", fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_deviations(ds: xr.Dataset, path: Path) -> Path:
+    """Each deployable policy's ratio against each drawn deviation (one panel per key);
+    avoidable collisions in red."""
+    import matplotlib.pyplot as plt
+
+    from .plots import save_figure
+
+    keys = [k for k in ds.coords if k.startswith(("driver.", "perception."))]
+    pols = [str(p) for p in ds["policy"].values if str(p) not in NOT_DEPLOYABLE]
+    ncol = 3
+    nrow = max(1, math.ceil(len(keys) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(11.0, 2.6 * nrow), squeeze=False)
+    for ax, key in zip(axes.ravel(), keys, strict=False):
+        x = ds[key].values.astype(float)
+        x = np.where(np.isinf(x), np.nan, x)
+        for p, name in enumerate(pols):
+            j = list(ds["policy"].values).index(name)
+            r, av = ds["ratio"].values[:, j], ds["avoidable"].values[:, j]
+            ax.scatter(x[~av], r[~av], s=8, color=f"C{p}", label=name)
+            ax.scatter(x[av], np.where(np.isfinite(r[av]), r[av], 1.0), s=26, marker="x",
+                       color="red")
+        ax.set(xlabel=key, ylabel="ratio")
+        _log_if_positive(ax)
+    for ax in axes.ravel()[len(keys):]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=7)
+    fig.suptitle("Ratio to the hindsight switch against each deviation "
+                 "(red ×: avoidable collision)")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_traces(ds: xr.Dataset, path: Path) -> Path:
+    """The traced runs: y(X) and tau_T(t), one row per driver (worst first, then the
+    two-point calibration)."""
+    import matplotlib.pyplot as plt
+
+    from .plots import save_figure
+
+    drivers = list(dict.fromkeys(ds["trace_driver"].values.tolist()))
+    fig, axes = plt.subplots(len(drivers), 2, figsize=(11.0, 2.4 * len(drivers)),
+                             squeeze=False)
+    for row, drv in zip(axes, drivers, strict=True):
+        for k in np.flatnonzero(ds["trace_driver"].values == drv):
+            lab = str(ds["trace_policy"].values[k])
+            row[0].plot(ds["trace_X"].values[k], ds["trace_y"].values[k], lw=1, label=lab)
+            row[1].plot(ds["trace_t"].values[k], ds["trace_tau_T"].values[k], lw=1, label=lab)
+        row[0].set(title=drv, xlabel="X, m", ylabel="y, m")
+        row[1].set(xlabel="t, s", ylabel="τ_T, N·m")
+        row[0].legend(fontsize=7)
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -144,7 +244,10 @@ def population_study(cfg: Config, out: str | Path, settings: PopulationSettings 
                      *, progress: bool = False) -> dict[str, Any]:
     """Run the study and write its data set, figure and report into ``out``; the payload."""
     def render(ds: Any, out: Path) -> tuple[dict[str, Any], str]:
-        figs = [plot_ratios(ds, out / "population_ratios.png").name]
+        figs = [plot_ratios(ds, out / "population_ratios.png").name,
+                plot_deviations(ds, out / "population_deviations.png").name]
+        if "trace" in ds.dims:
+            figs.append(plot_traces(ds, out / "population_runs.png").name)
         p = payload(ds, figs)
         return p, markdown(ds, p)
 

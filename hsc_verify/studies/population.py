@@ -44,6 +44,8 @@ from ..util.blas import blas_threads
 if TYPE_CHECKING:
     import xarray as xr
 
+MODES = ("assistive", "neutral", "active_safety")
+
 __all__ = [
     "METRICS",
     "POPULATION_POLICIES",
@@ -84,7 +86,7 @@ class PopulationSettings:
 
     population: str = "default"
     split: Split = Split.TEST
-    n: int = 30
+    n: int = 60
     policies: tuple[str, ...] = POPULATION_POLICIES
     checkpoint: str | None = None
     backend: str = "loky"
@@ -159,6 +161,23 @@ def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequen
     return out
 
 
+def _traced(k: int, cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str,
+            w_hr: float, w_ar0: float, policy: str | float, checkpoint: str | None
+            ) -> tuple[int, Trace]:
+    return k, trace_run(cfg_values, keys, mode, w_hr, w_ar0, policy, checkpoint)
+
+
+def _worst_drivers(ds: xr.Dataset) -> list[int]:
+    """The :data:`N_TRACED` drivers to trace: most avoidable collisions of the deployable
+    policies, then the largest ratio."""
+    dep = [p for p, n in enumerate(ds["policy"].values) if n != "clairvoyant"]
+    avoid = ds["avoidable"].values[:, dep].sum(axis=1)
+    r = ds["ratio"].values[:, dep]
+    worst = np.where(np.isfinite(r), r, 0.0).max(axis=1) if r.size else np.zeros(len(avoid))
+    order = sorted(range(len(avoid)), key=lambda i: (-avoid[i], -worst[i]))
+    return order[:N_TRACED]
+
+
 def _indexed(i: int, cfg_values: Mapping[str, Any], draw: DriverDraw,
              policies: Sequence[str], checkpoint: str | None) -> tuple[int, DriverOutcome]:
     return i, run_driver(cfg_values, draw, policies, checkpoint)
@@ -203,11 +222,110 @@ def run_population(cfg: Config, st: PopulationSettings,
         outcomes[i] = res
         if progress is not None:
             progress(len(outcomes) * per_driver, len(draws) * per_driver)
-    meta = {"population": pop.name, "split": st.split.value, "n_drivers": len(draws),
-            "n_runs": len(draws) * per_driver, "wall_seconds": time.perf_counter() - t0,
-            "backend": st.backend, "n_jobs": st.n_jobs, "seed": pop.seed}
-    return build_dataset(pop, draws, [outcomes[i] for i in range(len(draws))],
-                         st.policies, meta)
+    ds = build_dataset(pop, draws, [outcomes[i] for i in range(len(draws))], st.policies, {})
+    # time histories: the worst drivers (each traced policy and its hindsight switch), and
+    # the two-point calibration runs of drivers.md (every mode, agreement, fixed)
+    specs: list[tuple[str, str, tuple[tuple[str, Any], ...], str, float, float, str | float]]
+    specs = []
+    for i in _worst_drivers(ds):
+        d, c = draws[i], float(ds["hindsight_c"].values[i])
+        runs: list[str | float] = [p for p in TRACED_POLICIES if p in st.policies]
+        runs += [] if math.isnan(c) else [c]
+        specs += [(d.label, p if isinstance(p, str) else f"switch to {p:.2f}", d.keys, d.mode,
+                   d.w_HR, d.w_AR0, p) for p in runs]
+    two_point = (("driver.model", "two_point"),)
+    specs += [(f"two_point calibration, {m}", "fixed", two_point, m, CALIBRATION_W,
+               CALIBRATION_W, "fixed") for m in MODES]
+    tcalls = (joblib.delayed(_traced)(k, cfg_values, *spec[2:], st.checkpoint)
+              for k, spec in enumerate(specs))
+    traces: dict[int, Trace] = {}
+    for k, tr in execute(tcalls, st.backend, st.n_jobs, st.scheduler, None, len(specs)):
+        traces[k] = tr
+    ds.attrs.update({"population": pop.name, "split": st.split.value,
+                     "n_drivers": len(draws), "n_runs": len(draws) * per_driver + len(specs),
+                     "wall_seconds": time.perf_counter() - t0, "backend": st.backend,
+                     "n_jobs": st.n_jobs, "seed": pop.seed})
+    return with_traces(ds, [(sp[0], sp[1]) for sp in specs],
+                       [traces[k] for k in range(len(specs))])
+
+
+#: Plant steps between the samples kept of a traced run.
+TRACE_EVERY = 10
+#: Drivers whose runs are traced (the worst ones), and the policies traced.
+N_TRACED = 3
+TRACED_POLICIES = ("fixed", "infer")
+#: The swing (m) of the lateral position that counts as a reversal (oscillation measure).
+REVERSAL_SWING = 0.1
+#: The two-point calibration of drivers.md: agreement w_AR = w_HR = 0.2, fixed policy.
+CALIBRATION_W = 0.2
+
+
+@dataclass
+class Trace:
+    """A run's time histories, every :data:`TRACE_EVERY`-th plant step (picklable)."""
+
+    t: np.ndarray
+    X: np.ndarray
+    y: np.ndarray
+    tau_T: np.ndarray
+    theta_H: np.ndarray
+    w_AR: np.ndarray
+    metrics: dict[str, Any]
+
+
+def trace_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str,
+              w_hr: float, w_ar0: float, policy: str | float, checkpoint: str | None
+              ) -> Trace:
+    """One run with its time histories: a policy name, or a switch target c (a number)."""
+    from ..adapt.policies import make_policy
+    from ..adapt.switch import SwitchPolicy
+    from ..sim import Setup, run
+    from ..sim.families import make_driver
+    from ..solvers.exact import ExactSolver
+
+    cfg = validate({**cfg_values, **dict(keys)})
+    setup, solver = Setup.build(cfg, mode), ExactSolver()
+    pol = (SwitchPolicy(float(policy)) if not isinstance(policy, str) else
+           None if policy == "fixed" else make_policy(policy, cfg, checkpoint))
+    with blas_threads(1):
+        r = run(setup, w_hr, w_ar0, solver, "linear", certify=False, policy=pol,
+                driver=make_driver(setup, solver, "linear"))
+    k = slice(TRACE_EVERY - 1, None, TRACE_EVERY)
+    w_AR = np.repeat(r.w_AR, setup.mpc.steps_per_update)
+    return Trace(r.t[k], r.X[k], r.y[k], r.tau_T[k], r.intents[k, 0], w_AR[k],
+                 {m: r.metrics[m] for m in METRICS})
+
+
+def reversals(x: np.ndarray, swing: float) -> int:
+    """Reversals of a history: its direction changes after a swing of at least ``swing``
+    (a hysteresis, so that small corrections do not count). A swerve out and back is one."""
+    n, ref, direction = 0, float(x[0]), 0
+    for v in x[1:]:
+        d = float(v) - ref
+        if (direction >= 0 and d <= -swing) or (direction <= 0 and d >= swing):
+            n += direction != 0
+            direction, ref = (1 if d > 0 else -1), float(v)
+        elif direction * d > 0:
+            ref = float(v)
+    return n
+
+
+def with_traces(ds: xr.Dataset, labels: Sequence[tuple[str, str]], traces: Sequence[Trace]
+                ) -> xr.Dataset:
+    """``ds`` with the traced runs: dims ``trace`` and ``sample``; coordinates
+    ``trace_driver``, ``trace_policy``; the histories and each run's metrics."""
+    n = min((tr.t.size for tr in traces), default=0)
+    out = ds.assign_coords(trace_driver=("trace", [a for a, _ in labels]),
+                           trace_policy=("trace", [b for _, b in labels]))
+    for name in ("t", "X", "y", "tau_T", "theta_H", "w_AR"):
+        out[f"trace_{name}"] = (("trace", "sample"),
+                                np.array([getattr(tr, name)[:n] for tr in traces]).reshape(
+                                    len(traces), n))
+    for m in METRICS:
+        out[f"trace_{m}"] = ("trace", np.array([float(tr.metrics[m]) for tr in traces]))
+    out["trace_reversals"] = ("trace", np.array([reversals(tr.y, REVERSAL_SWING)
+                                                 for tr in traces]))
+    return out
 
 
 def _coordinate(value: Any) -> float:

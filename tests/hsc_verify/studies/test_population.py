@@ -17,8 +17,15 @@ import pytest
 import xarray as xr
 
 from hsc_verify.config import load_config
-from hsc_verify.reports.population import policy_rows, population_study
-from hsc_verify.studies.population import PopulationSettings, run_population
+from hsc_verify.reports.population import (
+    markdown,
+    payload,
+    plot_deviations,
+    plot_ratios,
+    plot_traces,
+    policy_rows,
+)
+from hsc_verify.studies.population import PopulationSettings, reversals, run_population
 
 ST = PopulationSettings(n=3, policies=("fixed", "bisection", "clairvoyant"),
                         backend="sequential")
@@ -58,13 +65,29 @@ def test_report_recounts_the_data_set(tmp_path: Path, ds: xr.Dataset) -> None:
     rows = policy_rows(ds)
     for p, r in enumerate(rows):
         assert r["collisions"] == int(ds["collision"].values[:, p].sum())
+        assert r["avoidable_collisions"] == int(ds["avoidable"].values[:, p].sum())
         assert r["deployable"] == (r["policy"] != "clairvoyant")
-    out = tmp_path / "pop"
-    pl = population_study(load_config(), out, PopulationSettings(
-        n=2, policies=("fixed", "clairvoyant"), backend="sequential"))
-    for name in ("population.nc", "population.md", "population.json",
-                 "population_ratios.png"):
-        assert (out / name).is_file()
-    assert json.loads((out / "population.json").read_text())["overall"] == json.loads(
-        json.dumps(pl["overall"]))
-    assert "not deployable" in (out / "population.md").read_text()
+    figs = [plot_ratios(ds, tmp_path / "r.png").name, plot_deviations(ds, tmp_path / "d.png").name,
+            plot_traces(ds, tmp_path / "t.png").name]
+    assert all((tmp_path / f).stat().st_size > 10_000 for f in figs)
+    pl = payload(ds, figs)
+    assert len(pl["calibration"]) == 3 and {t["policy"] for t in pl["calibration"]} == {"fixed"}
+    text = markdown(ds, pl)
+    assert "not deployable" in text and text.count("two_point calibration") == 3
+    json.dumps(pl, default=str)  # the payload is JSON
+
+
+def test_calibration_runs_meet_drivers_md(ds: xr.Dataset) -> None:
+    """drivers.md: with the defaults, in agreement, the two-point driver tracks its path
+    (RMS <= 0.1 m), clears the obstacle by more than 0.2 m and does not oscillate."""
+    cal = [t for t in payload(ds, [])["calibration"]]
+    for t in cal:
+        assert t["rms_lat_err_human"] <= 0.1 and t["min_clearance"] > 0.2
+        assert not t["collision"] and t["reversals"] <= 2
+
+
+def test_reversals_count_direction_changes_after_a_swing() -> None:
+    t = np.linspace(0.0, 10.0, 1000)
+    assert reversals(0.1 * np.sin(t), 0.01) == 3  # extrema at pi/2, 3 pi/2, 5 pi/2
+    assert reversals(0.001 * np.sin(t), 0.01) == 0
+    assert reversals(np.array([0.0, 0.5, 0.5, 0.0]), 0.1) == 1
