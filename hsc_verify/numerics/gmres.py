@@ -105,44 +105,16 @@ def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_ma
     m = 0
     for j in range(min(k_max, ws.k)):
         w = V[j + 1]
-        matvec(V[j], w)
-        Vj = V[: j + 1]
-        # one product gives the projections h = Vj w and |w|^2
-        hw = V[: j + 2] @ w
-        h = hw[: j + 1]
-        ww = float(hw[j + 1])
-        w -= h @ Vj
-        hn = math.sqrt(float(w @ w))
+        h, hn, omega = _arnoldi_step(matvec, V, w, j, omega, orth_tol)
         if not math.isfinite(hn):
             x.fill(np.nan)
             return x, float("nan"), j + 1
-        loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
-        if loss > orth_tol:  # second pass
-            h2 = Vj @ w
-            w -= h2 @ Vj
-            np.add(h, h2, out=h)
-            hn2 = math.sqrt(float(w @ w))
-            loss = _EPS * (1.0 + hn / hn2) if hn2 > 0.0 else 0.0
-            hn = hn2
-        omega = max(omega, loss)
         col = h.tolist()
         col[j] += shift
-        for i in range(j):
-            a, c = col[i], col[i + 1]
-            col[i] = cs[i] * a + sn[i] * c
-            col[i + 1] = cs[i] * c - sn[i] * a
-        a = col[j]
-        r = math.hypot(a, hn)
+        r = _givens_step(col, hn, cs, sn, g)
         if r == 0.0:
             break  # A v = 0 in the Krylov space: nothing more to gain
-        c, sg = a / r, hn / r
-        cs.append(c)
-        sn.append(sg)
-        col[j] = r
         R.append(col)
-        gj = g[j]
-        g[j] = c * gj
-        g.append(-sg * gj)
         m = j + 1
         if abs(g[m]) <= tol or hn <= 1e-14 * r:
             break  # converged, or the Krylov space is invariant (exact solution)
@@ -150,11 +122,93 @@ def gmres(matvec: Callable[[np.ndarray, np.ndarray], None], r0: np.ndarray, k_ma
     if m == 0:
         x.fill(0.0)
         return x, beta, 0
-    y = [0.0] * m  # back substitution R y = g
+    np.matmul(np.asarray(_back_substitute(R, g, m)), V[:m], out=x)
+    return x, abs(g[m]), m
+
+
+def _arnoldi_step(matvec: Callable[[np.ndarray, np.ndarray], None], V: np.ndarray,
+                  w: np.ndarray, j: int, omega: float,
+                  orth_tol: float) -> tuple[np.ndarray, float, float]:
+    """Arnoldi step j: write B v_j, orthogonalised against ``V[:j + 1]``, into ``w = V[j + 1]``.
+
+    One classical Gram-Schmidt pass, and a second one when the estimated loss
+    of orthogonality would exceed ``orth_tol`` (see :func:`gmres`). The new
+    vector is left unnormalised.
+
+    Returns
+    -------
+    h : numpy.ndarray
+        The projections on the basis (column j of the Hessenberg matrix without
+        its subdiagonal entry), a view into a temporary.
+    hn : float
+        The norm of the orthogonalised vector (the subdiagonal entry); not
+        finite when B v_j is not.
+    omega : float
+        The updated estimated loss of orthogonality of the basis (meaningless
+        when ``hn`` is not finite).
+    """
+    matvec(V[j], w)
+    Vj = V[: j + 1]
+    # one product gives the projections h = Vj w and |w|^2
+    hw = V[: j + 2] @ w
+    h = hw[: j + 1]
+    ww = hw[j + 1]  # a numpy float64, which is a float
+    w -= h @ Vj
+    hn = math.sqrt(w @ w)
+    if not math.isfinite(hn):
+        return h, hn, omega
+    loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
+    if loss > orth_tol:  # second pass
+        h2 = Vj @ w
+        w -= h2 @ Vj
+        np.add(h, h2, out=h)
+        hn2 = math.sqrt(w @ w)
+        loss = _EPS * (1.0 + hn / hn2) if hn2 > 0.0 else 0.0
+        hn = hn2
+    return h, hn, max(omega, loss)
+
+
+def _givens_step(col: list[float], hn: float, cs: list[float], sn: list[float],
+                 g: list[float]) -> float:
+    """Givens update of the QR factor with the new Hessenberg column ``col``, in place.
+
+    Applies the earlier rotations ``cs``, ``sn`` to ``col`` (whose subdiagonal
+    entry is ``hn``), forms the rotation that zeroes ``hn``, appends it to
+    ``cs``, ``sn``, puts the new diagonal entry of the triangular factor in
+    ``col[-1]`` and rotates the right-hand side ``g`` (one entry longer:
+    its last entry is the residual estimate).
+
+    Returns
+    -------
+    float
+        The new diagonal entry r; 0 when the column vanishes, and then
+        nothing is appended.
+    """
+    j = len(cs)
+    for i in range(j):
+        a, c = col[i], col[i + 1]
+        col[i] = cs[i] * a + sn[i] * c
+        col[i + 1] = cs[i] * c - sn[i] * a
+    a = col[j]
+    r = math.hypot(a, hn)
+    if r == 0.0:
+        return r
+    c, sg = a / r, hn / r
+    cs.append(c)
+    sn.append(sg)
+    col[j] = r
+    gj = g[j]
+    g[j] = c * gj
+    g.append(-sg * gj)
+    return r
+
+
+def _back_substitute(R: list[list[float]], g: list[float], m: int) -> list[float]:
+    """Solve R y = g[:m] by back substitution, R upper triangular given by its columns."""
+    y = [0.0] * m
     for i in range(m - 1, -1, -1):
         acc = g[i]
         for l in range(i + 1, m):
             acc -= R[l][i] * y[l]
         y[i] = acc / R[i][i]
-    np.matmul(np.asarray(y), V[:m], out=x)
-    return x, abs(g[m]), m
+    return y
