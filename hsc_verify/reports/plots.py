@@ -105,7 +105,7 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
     settings; this is the ``plot`` that ``hsc-verify train`` gives to
     :func:`hsc_verify.adapt.train.train`.
     """
-    from ..adapt.train import VALIDATION_CASES  # deferred: it imports torch
+    from ..adapt.validation import VALIDATION_CASES  # deferred: it imports torch
 
     e = log["episode"]
     R = np.asarray(e["return"], dtype=float)

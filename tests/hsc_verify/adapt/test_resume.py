@@ -3,7 +3,7 @@
 Oracles: numpy's own PCG64 states (a well-formed one restores the exact
 stream of draws); the ``.npy`` header format as numpy writes it
 (:func:`numpy.savez` of a real replay buffer); the per-episode log the
-training loop starts from (:func:`hsc_verify.adapt.train._new_log`); the
+training loop starts from (:func:`hsc_verify.adapt.training_log.new_log`); the
 optimizer groups of a real agent.
 """
 
@@ -31,7 +31,7 @@ from hsc_verify.adapt.resume import (
     generator_from,
     npz_specs,
 )
-from hsc_verify.adapt.train import _new_log
+from hsc_verify.adapt.training_log import new_log
 
 P = "state.json"
 
@@ -113,7 +113,7 @@ def test_check_number_passes_finite_numbers() -> None:
 
 # ----------------------------------------------------------------------- log
 def _log(n: int) -> dict:
-    log = _new_log()
+    log = new_log()
     row = {"return": -1.5, "mode": "neutral", "w_hr": 0.2, "w_ar0": 0.8, "collision": False,
            "final_w_AR": 0.3, "critic_loss": None, "actor_loss": 0.1, "wall_s": 0.2}
     for _ in range(n):
@@ -125,12 +125,12 @@ def _log(n: int) -> dict:
 
 
 def test_log_values_cover_the_training_log() -> None:
-    assert set(LOG_VALUES) == set(_new_log()["episode"])
+    assert set(LOG_VALUES) == set(new_log()["episode"])
 
 
 def test_a_consistent_log_passes() -> None:
     check_log(P, _log(3), 3)
-    check_log(P, _new_log(), 0)
+    check_log(P, new_log(), 0)
 
 
 @pytest.mark.parametrize(("edit", "match"), [
