@@ -11,6 +11,9 @@ state in the URL) and the JSON API behind it:
   mode's :class:`~hsc_verify.sim.setup.Setup`; a run's object is that of
   ``simulate --json`` (:func:`hsc_verify.api.simulate_json`);
 - :mod:`~hsc_verify.explore.mapjobs`: maps in chunks, with progress;
+- :mod:`~hsc_verify.explore.handler`: the routes, refusals and answers;
+- :mod:`~hsc_verify.explore.limits`: the bounds of work and connections;
+- :mod:`~hsc_verify.explore.guards`: the ``Host`` guard against DNS rebinding;
 - :mod:`~hsc_verify.explore.server`: the HTTP server and the command.
 
 The plots are drawn by Plotly.js, served from the installed ``plotly``

@@ -24,7 +24,6 @@ from pathlib import Path
 import pytest
 
 from hsc_verify import cli
-from hsc_verify.explore.server import is_loopback
 from tests.conftest import REPO
 from tests.processes import run_process, spawned
 
@@ -151,13 +150,6 @@ def test_bad_options_are_refused_in_one_line(capsys: pytest.CaptureFixture[str])
             status = exc.code
         err = capsys.readouterr().err
         assert status == 2 and line in err and err.count("\n") == 1, err
-
-
-@pytest.mark.parametrize(("host", "loop"), [("127.0.0.1", True), ("::1", True),
-                                            ("localhost", True), ("0.0.0.0", False),
-                                            ("192.0.2.7", False)])
-def test_loopback_hosts(host: str, loop: bool) -> None:
-    assert is_loopback(host) is loop
 
 
 def test_latency_script_runs_with_a_tiny_budget(tmp_path: Path) -> None:

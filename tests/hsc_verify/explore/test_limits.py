@@ -1,12 +1,11 @@
 """The explorer's bounds (issue 19, item 7): servers with small :class:`Limits`, in
 this process, talked to over raw sockets where a browser would not behave.
 
-Oracles: the module docstring of :mod:`hsc_verify.explore.server` and of
+Oracles: the module docstring of :mod:`hsc_verify.explore.limits` and of
 :mod:`hsc_verify.explore.mapjobs` (503 with ``Retry-After`` when the map jobs
 or the run queue are full; a map whose only waiter disconnected is cancelled
 after its grace; the head read within ``head_timeout``; HTTP/0.9 and two
-``Host`` headers refused with 400; a backlog of 64; the guard of a server
-bound to a non-loopback address).
+``Host`` headers refused with 400; a backlog of 64).
 """
 
 from __future__ import annotations
@@ -20,8 +19,9 @@ from collections.abc import Iterator
 import pytest
 
 from hsc_verify.config import load_config
+from hsc_verify.explore.limits import BACKLOG, Limits
 from hsc_verify.explore.queries import MapQuery
-from hsc_verify.explore.server import BACKLOG, Limits, host_header_allowed, make_server
+from hsc_verify.explore.server import make_server
 from tests.hsc_verify.explore.conftest import Running, get
 from tests.processes import listen_backlog
 
@@ -183,17 +183,6 @@ def test_two_host_headers_are_400(small: Running) -> None:
 def test_the_listen_backlog_is_the_documented_one(small: Running) -> None:
     assert BACKLOG == 64 and small.server.request_queue_size == BACKLOG
     assert listen_backlog(small.server.server_address[1]) == BACKLOG
-
-
-@pytest.mark.parametrize(("host", "allowed"), [
-    ("192.0.2.7:8050", True), ("10.1.2.3", True), ("[2001:db8::1]:80", True),
-    ("localhost:8050", True), ("workstation", True), ("WorkStation.", True),
-    ("lab-pc", True), ("evil.example", False), ("workstation.evil.example", False),
-    (None, True)])
-def test_the_guard_of_a_non_loopback_server(host: str | None, allowed: bool) -> None:
-    """Bound to a LAN address, the server answers any IP address, localhost and its own
-    names (here ``workstation`` and ``lab-pc``), never another name."""
-    assert host_header_allowed(host, {"workstation", "lab-pc"}) is allowed
 
 
 def test_limits_are_checked() -> None:

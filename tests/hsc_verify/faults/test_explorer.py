@@ -25,8 +25,8 @@ from typing import Any
 
 import pytest
 
+from hsc_verify.explore.limits import BACKLOG
 from hsc_verify.explore.mapjobs import ABANDON_AFTER_S, MAX_MAP_JOBS
-from hsc_verify.explore.server import BACKLOG
 from tests.hsc_verify.faults.conftest import CLI
 from tests.processes import listen_backlog, spawned
 

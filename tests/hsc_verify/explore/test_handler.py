@@ -1,4 +1,4 @@
-"""The explorer's HTTP API, without a browser (:mod:`hsc_verify.explore.server`).
+"""The explorer's HTTP API, without a browser (:mod:`hsc_verify.explore.handler`).
 
 Oracles: ``hsc-verify simulate --json`` run as a subprocess (``/api/simulate``
 is that object to the last digit, plus ``series`` and ``scene``);
@@ -191,17 +191,6 @@ def test_post_is_refused_in_one_line(explorer: Running) -> None:
         assert json.loads(exc.read())["error"] == "method POST not allowed (GET only)"
     else:
         raise AssertionError("POST was accepted")
-
-
-@pytest.mark.parametrize(("host", "allowed"), [
-    (None, True), ("127.0.0.1:8000", True), ("localhost:8000", True), ("LOCALHOST", True),
-    ("[::1]:8000", True), ("127.5.6.7", True), ("app.localhost:1", True),
-    ("evil.example:8000", False), ("127.0.0.1.evil.example", False), ("10.0.0.1:80", False),
-    ("", False), ("[::1", False)])
-def test_host_header_rule(host: str | None, allowed: bool) -> None:
-    from hsc_verify.explore.server import host_header_allowed
-
-    assert host_header_allowed(host) is allowed
 
 
 def test_a_foreign_host_header_is_403_with_one_line(explorer: Running) -> None:
