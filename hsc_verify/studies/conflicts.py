@@ -299,16 +299,23 @@ def build_dataset(cfg: Config, st: StudySettings, table: np.ndarray, cell: np.nd
     """
     import xarray as xr
 
-    from .._version import __version__
-    from ..maps.dataset import config_attrs, config_toml
+    data = _variables(st, table, worst, worst_runs, ref_runs)
+    coords = _coords(cfg, st, cell, worst_runs[0].t)
+    return xr.Dataset(data, coords, _attrs(cfg, st, meta))
 
-    forms = st.form_objects
+
+def _variables(st: StudySettings, table: np.ndarray, worst: Sequence[tuple[int, int, int]],
+               worst_runs: Sequence[TraceRun], ref_runs: Sequence[TraceRun]
+               ) -> dict[str, Any]:
+    """The data set's variables: the metrics, the worst cases' and references' histories,
+    the worst cases' positions (arguments as in :func:`build_dataset`)."""
+    import xarray as xr
+
     dims = ("conflict", "severity", "mode", "policy")
     data: dict[str, Any] = {}
     for k, name in enumerate(_NAMES):
         units, long_name = METRICS[name]
         data[name] = xr.Variable(dims, table[..., k], {"units": units, "long_name": long_name})
-    t = worst_runs[0].t
     for prefix, runs, what in (("worst", worst_runs, "the form's worst case"),
                                ("reference", ref_runs, "the no-conflict run of the same "
                                 "mode and policy as the worst case")):
@@ -325,8 +332,16 @@ def build_dataset(cfg: Config, st: StudySettings, table: np.ndarray, cell: np.nd
     data["worst_policy"] = xr.Variable("conflict",
                                        np.array([st.policies[p] for _, _, p in worst],
                                                 dtype=object))
+    return data
+
+
+def _coords(cfg: Config, st: StudySettings, cell: np.ndarray, t: np.ndarray
+            ) -> dict[str, Any]:
+    """The data set's coordinates: the forms and their severities, modes, policies and the
+    time ``t`` of the histories, s (``cell`` as in :func:`build_dataset`)."""
+    forms = st.form_objects
     sev = st.severities
-    coords = {
+    return {
         "conflict": ("conflict", np.array([f.name for f in forms], dtype=object),
                      {"long_name": "conflict form (conflicts.md)"}),
         "title": ("conflict", np.array([f.title for f in forms], dtype=object)),
@@ -357,6 +372,13 @@ def build_dataset(cfg: Config, st: StudySettings, table: np.ndarray, cell: np.nd
                    {"long_name": "intent-adaptation policy (adaptation.md)"}),
         "time": ("time", np.asarray(t, float), {"units": "s"}),
     }
+
+
+def _attrs(cfg: Config, st: StudySettings, meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The data set's global attributes: what was run, ``meta``, the configuration."""
+    from .._version import __version__
+    from ..maps.dataset import config_attrs, config_toml
+
     attrs: dict[str, Any] = {
         "title": "hsc_verify conflict study (conflicts.md)",
         "Conventions": "CF-1.8",
@@ -370,4 +392,4 @@ def build_dataset(cfg: Config, st: StudySettings, table: np.ndarray, cell: np.nd
     }
     attrs.update(meta)
     attrs.update(config_attrs(cfg))
-    return xr.Dataset(data, coords, attrs)
+    return attrs
