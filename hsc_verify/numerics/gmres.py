@@ -142,10 +142,9 @@ def _arnoldi_step(matvec: Callable[[np.ndarray, np.ndarray], None], V: np.ndarra
         its subdiagonal entry), a view into a temporary.
     hn : float
         The norm of the orthogonalised vector (the subdiagonal entry); not
-        finite when B v_j is not.
+        finite when B v_j is not, and then ``h`` and ``omega`` are meaningless.
     omega : float
-        The updated estimated loss of orthogonality of the basis (meaningless
-        when ``hn`` is not finite).
+        The updated estimated loss of orthogonality of the basis.
     """
     matvec(V[j], w)
     Vj = V[: j + 1]
@@ -154,9 +153,7 @@ def _arnoldi_step(matvec: Callable[[np.ndarray, np.ndarray], None], V: np.ndarra
     h = hw[: j + 1]
     ww = hw[j + 1]  # a numpy float64, which is a float
     w -= h @ Vj
-    hn = math.sqrt(w @ w)
-    if not math.isfinite(hn):
-        return h, hn, omega
+    hn = math.sqrt(w @ w)  # not finite when B v_j is not: then the rest is moot
     loss = (omega + _EPS) * math.sqrt(ww) / hn if hn > 0.0 else math.inf
     if loss > orth_tol:  # second pass
         h2 = Vj @ w
