@@ -35,12 +35,9 @@ Directory written by :func:`train` (``--out DIR``):
   is written into a temporary directory beside it and renamed into place; an
   error or signal at any point removes the temporary directory.
 
-Stopping: the first SIGINT, SIGTERM or SIGHUP (SIGHUP unless inherited as
-ignored, ``nohup``) finishes the episode, saves the checkpoint and the
-state, then raises :class:`KeyboardInterrupt` (SIGINT) or
-:class:`~hsc_verify.util.signals.Terminated` (the others; the command line
-exits 130, 143 or 129); a second signal interrupts at once. SIGINT is
-handled even when the process inherited it as ignored.
+Stopping: the first SIGINT, SIGTERM or SIGHUP finishes the episode, saves the
+checkpoint and the state, then raises; a second one interrupts at once
+(:mod:`hsc_verify.adapt.stopping`).
 """
 
 from __future__ import annotations
