@@ -67,3 +67,34 @@ def test_refusals_are_one_line() -> None:
     s, drv = _driver("driver.model=two_point", "estimation.enabled=true")
     with pytest.raises(ConfigError, match=re.escape("'TwoPointDriver': is not combined")):
         SteppedRun(s, ExactSolver(), observer=make_observer(s, s.cfg, None), driver=drv)
+
+
+#: (family keys, solver, plant, prediction): the combinations drivers.md's families run in
+#: (a short run each: 3 s of the scenario). ibr and cgmres are approximate procedures: the
+#: run is not certified at their precision, but it runs.
+MATRIX = [
+    *[(("driver.model=two_point",), s, "linear", "linear")
+      for s in ("exact", "clarabel", "daqp", "ibr", "cgmres")],
+    (("driver.model=two_point",), "exact", "nonlinear", "linear"),
+    (("driver.model=two_point",), "newton", "nonlinear", "nonlinear"),
+    (("driver.k=4.0", "driver.n_predict=60"), "daqp", "linear", "linear"),
+    (("driver.k=4.0",), "exact", "nonlinear", "linear"),
+]
+
+
+@pytest.mark.parametrize("keys, solver, plant, prediction", MATRIX,
+                         ids=[f"{k[0]}-{s}-{p}-{q}" for k, s, p, q in MATRIX])
+def test_families_run_with_every_solver_that_fits(keys: tuple[str, ...], solver: str,
+                                                  plant: str, prediction: str) -> None:
+    cfg = load_config(sets=[*keys, "scenario.duration=3", f"mpc.prediction={prediction}",
+                            "nlgame.gap_every=50"])
+    r = simulate(cfg, "neutral", 0.2, 0.2, solver=solver, plant=plant)
+    assert np.isfinite(r.x).all() and r.t[-1] == pytest.approx(3.0)
+    if solver in ("exact", "clarabel", "daqp", "newton"):
+        assert r.metrics["certified"]
+
+
+def test_a_deviating_game_driver_is_refused_with_nonlinear_prediction() -> None:
+    cfg = load_config(sets=["driver.k=4.0", "mpc.prediction=nonlinear"])
+    with pytest.raises(ConfigError, match=re.escape("with mpc.prediction = nonlinear")):
+        simulate(cfg, "neutral", 0.2, 0.2, solver="newton", plant="nonlinear")

@@ -73,3 +73,22 @@ def test_missing_file_and_a_trace_shorter_than_the_run(tmp_path: Path) -> None:
     f = _write(tmp_path / "short.csv", "t,theta_H\n0,0\n1,0\n")
     with pytest.raises(ConfigError, match="shorter than the run"):
         ReplayDriver.from_file(f, 0.02, 450)
+
+
+def test_mirror_symmetry(tmp_path: Path) -> None:
+    """drivers.md: mirroring (y -> -y, w -> 1 - w, the recording's theta_H -> -theta_H)
+    mirrors the run."""
+    s = Setup.build(load_config(), "neutral")
+    t = np.arange(451) * s.mpc.dt
+    theta = 0.3 * np.sin(t)
+    runs = []
+    for sign, w_hr, w_ar in ((1.0, 0.2, 0.7), (-1.0, 0.8, 0.3)):
+        f = _write(tmp_path / f"m{sign:+.0f}.csv", "t,theta_H\n" + "\n".join(
+            f"{a!r},{sign * b!r}" for a, b in zip(t.tolist(), theta.tolist(), strict=True)))
+        sr = SteppedRun(s, ExactSolver(), weighted=s.weighted,
+                        driver=ReplayDriver.from_file(f, s.mpc.dt, 450))
+        sr.reset(w_hr, w_ar)
+        sr.advance(sr.n_steps)
+        runs.append(sr.result())
+    np.testing.assert_allclose(runs[1].y, -runs[0].y, rtol=1e-9, atol=1e-10)
+    np.testing.assert_allclose(runs[1].tau_T, -runs[0].tau_T, rtol=1e-9, atol=1e-10)
