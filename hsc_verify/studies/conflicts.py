@@ -92,6 +92,7 @@ def run_group(cfg_values: Mapping[str, Any], mode: str,
     """
     from ..adapt.policies import make_policy
     from ..sim import Setup, run
+    from ..sim.families import make_driver
     from ..solvers import make_solver
 
     t0 = time.perf_counter()
@@ -102,10 +103,12 @@ def run_group(cfg_values: Mapping[str, Any], mode: str,
             cfg = validate({**cfg_values, **dict(ov)})
             setup = Setup.build(cfg, mode)  # one model per (configuration, mode)
             solver = make_solver("exact", cfg)
+            driver = make_driver(setup, solver, "linear")  # driver.* of the base (drivers.md)
             for j, name in enumerate(policies):
                 policy = None if name == "fixed" else make_policy(name, cfg, checkpoint)
                 try:
-                    r = run(setup, w_hr, w_hr, solver, "linear", certify=True, policy=policy)
+                    r = run(setup, w_hr, w_hr, solver, "linear", certify=True, policy=policy,
+                            driver=driver)
                 except SolverError as exc:
                     where = f"conflict run {mode}, {name}, " + (
                         ", ".join(f"{k} = {v}" for k, v in ov) or "no conflict")
@@ -254,6 +257,8 @@ def _provenance(cfg: Config, st: StudySettings) -> dict[str, Any]:
     """The policies' provenance (the DDPG checkpoint, loaded once here: a refused one
     stops the study before any run)."""
     out: dict[str, Any] = {"policies": " ".join(st.policies)}
+    if cfg["driver.model"] != "game":  # the study against another driver family (drivers.md)
+        out["driver"] = cfg["driver.model"]
     if "ddpg" in st.policies:
         from ..adapt.policies import make_policy
 
