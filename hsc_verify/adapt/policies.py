@@ -33,7 +33,7 @@ from ..estimate.settings import IntentSettings
 from ..sim.observer import Decision, DecisionContext
 from .action import action_map, finite_action
 from .belief import WindowBelief, window_model
-from .switch import SwitchPolicy
+from .switch import FirstDecision, SwitchPolicy
 
 __all__ = [
     "CLAIRVOYANT_LABEL",
@@ -66,6 +66,7 @@ POLICY_LABELS: dict[str, str] = {
     "fixed": "fixed", "rule": "rule (eq. 11)", "ddpg": "ddpg", "ddpg_previous": "ddpg (previous)",
     "bisection": "bisection",
     "infer": "infer (intent filter)", "clairvoyant": CLAIRVOYANT_LABEL,
+    "switch": "switch (a reference: w_AR = adapt.switch_to at the first decision)",
 }
 
 #: Directory name of the committed default checkpoint, under ``models/``.
@@ -365,7 +366,7 @@ class InferPolicy:
         return Decision(w, w_HR_belief=w, estimate=est)
 
 
-class ClairvoyantPolicy:
+class ClairvoyantPolicy(FirstDecision):
     """The clairvoyant reference (estimation.md): it reads the human's true w_HR.
 
     At the first decision w_AR = w_HR (and, in the ``belief`` game, the
@@ -380,18 +381,8 @@ class ClairvoyantPolicy:
     def __init__(self) -> None:
         self.reset()
 
-    def reset(self) -> None:
-        """Before the first decision."""
-        self._decided = False
-
-    def decide(self, k: int, ctx: DecisionContext) -> Decision:
-        """w_AR = the true w_HR at the first decision, then unchanged."""
-        win = ctx.window
-        if win is not None and win.k0 == 0:
-            self.reset()
-        if self._decided:
-            return Decision(float(ctx.w_AR))
-        self._decided = True
+    def first(self, ctx: DecisionContext) -> Decision:
+        """w_AR = the true w_HR (and the belief: the truth)."""
         w = float(ctx.true_w_hr)  # the one policy that reads the human's weight
         return Decision(w, w_HR_belief=w)
 

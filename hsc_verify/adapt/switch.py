@@ -20,16 +20,43 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.observer import DecisionContext
+from ..sim.observer import Decision, DecisionContext
 from ..sim.result import RunResult
 
-__all__ = ["HINDSIGHT_GRID", "HindsightSwitch", "SwitchPolicy", "hindsight_switch"]
+__all__ = ["HINDSIGHT_GRID", "FirstDecision", "HindsightSwitch", "SwitchPolicy",
+           "hindsight_switch"]
 
 #: The grid of switch targets beside w_HR: 0, 0.05, ..., 1 (21 values).
 HINDSIGHT_GRID: tuple[float, ...] = tuple(round(0.05 * i, 2) for i in range(21))
 
 
-class SwitchPolicy:
+class FirstDecision:
+    """A policy that acts once, at the first decision of a run, then holds w_AR.
+
+    Subclasses give :meth:`first` (the decision); a window starting at plant
+    step 0 starts a new run.
+    """
+
+    def reset(self) -> None:
+        """Before the first decision."""
+        self._decided = False
+
+    def first(self, ctx: DecisionContext) -> Decision:
+        """The first decision of a run."""
+        raise NotImplementedError
+
+    def decide(self, k: int, ctx: DecisionContext) -> Decision:
+        """:meth:`first` at the first decision of a run, then the weight in force."""
+        win = ctx.window
+        if win is not None and win.k0 == 0:
+            self.reset()
+        if self._decided:
+            return Decision(float(ctx.w_AR))
+        self._decided = True
+        return self.first(ctx)
+
+
+class SwitchPolicy(FirstDecision):
     """w_AR = ``c`` at the first decision, then unchanged (``adapt.switch_to``).
 
     Parameters
@@ -51,19 +78,9 @@ class SwitchPolicy:
         self.c = float(c)
         self.reset()
 
-    def reset(self) -> None:
-        """Before the first decision."""
-        self._decided = False
-
-    def decide(self, k: int, ctx: DecisionContext) -> float:
-        """``c`` at the first decision of a run, then the weight in force."""
-        win = ctx.window
-        if win is not None and win.k0 == 0:
-            self.reset()
-        if self._decided:
-            return float(ctx.w_AR)
-        self._decided = True
-        return self.c
+    def first(self, ctx: DecisionContext) -> Decision:
+        """w_AR = c."""
+        return Decision(self.c)
 
 
 @dataclass(frozen=True)
