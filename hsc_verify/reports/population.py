@@ -47,11 +47,13 @@ def policy_rows(ds: xr.Dataset, family: str | None = None) -> list[dict[str, Any
     rows = []
     for p, name in enumerate(ds["policy"].values):
         r = ds["ratio"].values[sel, p]
+        free = r[~ds["collision"].values[sel, p]]
         rows.append({
             "policy": str(name), "drivers": int(sel.sum()),
             "ranked": int(np.isfinite(r).sum()),
             "geomean_ratio": _geomean(r),
             "max_ratio": float(np.nanmax(r)) if np.isfinite(r).any() else None,
+            "geomean_ratio_collision_free": _geomean(free),
             "collisions": int(ds["collision"].values[sel, p].sum()),
             "avoidable_collisions": int(ds["avoidable"].values[sel, p].sum()),
             "failed": int((ds["error"].values[sel, p] != "").sum()),
@@ -66,14 +68,14 @@ def _num(v: float | None, fmt: str = ".3f") -> str:
 
 def _table(rows: list[dict[str, Any]]) -> list[str]:
     out = ["| policy | ranked / drivers | ratio to hindsight (geo. mean) | max ratio | "
-           "collisions | avoidable collisions | failed runs |",
-           "|---|---|---|---|---|---|---|"]
+           "geo. mean of its collision-free runs | collisions | avoidable collisions | "
+           "failed runs |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         name = r["policy"] if r["deployable"] else (
             f"{r['policy']} (reference, not deployable: {NOT_DEPLOYABLE[r['policy']]})")
         out.append(f"| {name} | {r['ranked']} / {r['drivers']} | {_num(r['geomean_ratio'])} | "
-                   f"{_num(r['max_ratio'])} | {r['collisions']} | {r['avoidable_collisions']} "
-                   f"| {r['failed']} |")
+                   f"{_num(r['max_ratio'])} | {_num(r['geomean_ratio_collision_free'])} | "
+                   f"{r['collisions']} | {r['avoidable_collisions']} | {r['failed']} |")
     return out
 
 
@@ -119,7 +121,10 @@ def markdown(ds: xr.Dataset, p: dict[str, Any]) -> str:
              "best meaning the smallest ∫|τ_T| dt among the collision-free ones. It reads "
              "every run's outcome and is **not deployable**; neither is the clairvoyant "
              "reference (it reads w_HR). A driver for which no candidate is collision-free is "
-             "not ranked; an *avoidable* collision is one on a ranked driver.", "",
+             "not ranked; an *avoidable* collision is one on a ranked driver. The ratio is over "
+             "the ranked drivers, a colliding run included (its integral can be small: it "
+             "did not swerve); the next column keeps the policy's collision-free runs only.",
+             "",
              "## All drivers", "", *_table(p["overall"]), ""]
     for fam, rows in p["by_family"].items():
         lines += [f"## Family `{fam}`", "", *_table(rows), ""]
