@@ -4,9 +4,10 @@ the files of a study (NetCDF + JSON + Markdown) and the command's summary lines.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
@@ -16,7 +17,7 @@ from typing import Any
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
+__all__ = ["Bound", "Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
            "executor_options", "finish_report", "n_failed", "n_unmet", "names", "paper_claim",
            "report_verdict", "study_command", "study_progress", "study_report", "study_wrote",
            "write_report"]
@@ -28,6 +29,47 @@ class Kind(StrEnum):
     CHECK = "check"  # measured against a tolerance: PASS or FAIL
     FINDING = "finding"  # a documented result, reported, not required
     CLAIM = "claim"  # a claim of the paper: holds or not, as the specification expects or not
+    ACCEPTANCE = "acceptance"  # a claim of this project against its Bound: holds, fails or
+    #                            is not evaluated (None)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """An acceptance claim's bound: measured ≤ value (< when ``strict``; ``slack`` relative).
+
+    ``kind`` is ``acceptance`` (required), ``aim`` (reported beside),
+    ``extension`` (the same bound on more cases) or ``report`` (no bound);
+    ``text`` is the claim.
+    """
+
+    value: float | None
+    kind: str
+    text: str
+    strict: bool = False
+    slack: float = 0.0
+
+    def holds(self, measured: float | None) -> bool | None:
+        """The verdict (None: no bound, or nothing finite measured)."""
+        if self.value is None or measured is None or not math.isfinite(measured):
+            return None
+        if self.strict:
+            return bool(measured < self.value)
+        return bool(measured <= self.value * (1 + self.slack) if self.slack
+                    else measured <= self.value)
+
+    @property
+    def bound_text(self) -> str:
+        return "–" if self.value is None else f"{'<' if self.strict else '≤'} {self.value:g}"
+
+    def claim(self, cid: str, measured: float | None, note: str = "", complete: bool = True,
+              text: str | None = None) -> Verdict:
+        """The acceptance verdict ``cid`` of a measured value (``text``: its own measured
+        text; not ``complete``: measured on a subset of the standard set)."""
+        if not complete:
+            note = ("on a subset of the standard set; " + note).rstrip("; ")
+        return Verdict(cid, "not evaluated" if measured is None else (text or f"{measured:.4f}"),
+                       self.bound_text, self.holds(measured), note, kind=Kind.ACCEPTANCE,
+                       claim=self.text, value=measured, bound=self)
 
 
 @dataclass
@@ -39,13 +81,16 @@ class Verdict:
     is reported, not required (for example: the paper's 5 IBR iterations are far
     from the equilibrium). A claim (:func:`paper_claim`) also names its
     ``source``, the ``claim`` itself, the verdict the specification ``expected``
-    and the deciding number (``value``); its ``measured`` is a text.
+    and the deciding number (``value``); its ``measured`` is a text. An
+    acceptance claim (:meth:`Bound.claim`) has its ``bound``, its measured
+    number in ``value`` and ``passed`` None when it is not evaluated. A
+    study's finding (conflicts, friction) carries its ``record``: its JSON.
     """
 
     name: str
     measured: Any
     tolerance: float | str
-    passed: bool
+    passed: bool | None
     detail: str = ""
     unit: str = ""
     finding: bool = False
@@ -55,6 +100,8 @@ class Verdict:
     claim: str = ""
     expected: bool = True
     value: float | None = None
+    bound: Bound | None = None
+    record: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.finding:
@@ -82,6 +129,13 @@ class Verdict:
 
     def as_json(self) -> dict[str, Any]:
         """The verdict in its report's JSON (a claim's fields under their own names)."""
+        if self.record is not None:
+            return dict(self.record)
+        if self.bound is not None:
+            return {"id": self.name, "claim": self.claim, "kind": self.bound.kind,
+                    "measured": self.value, "bound": self.bound.value, "holds": self.passed,
+                    "measured_text": self.measured, "bound_text": self.tolerance,
+                    "note": self.detail}
         if self.kind is Kind.CLAIM:
             return {"id": self.name, "source": self.source, "claim": self.claim,
                     "measured": self.measured, "criterion": self.tolerance,

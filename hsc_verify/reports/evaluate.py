@@ -89,7 +89,7 @@ from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, ex
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
-from ._report import executor_options, names
+from ._report import Verdict, executor_options, names
 from .evaluate_claims import acceptance_claims, project_claims
 
 __all__ = [
@@ -430,6 +430,12 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
     return replace(st, **kw, **executor_options(args))
 
 
+def _claim_line(c: Verdict) -> str:
+    """An acceptance verdict's line of the command's summary."""
+    mark = {True: "✓", False: "✗", None: "–"}[c.passed]
+    return f"  {mark} {c.claim}: {c.measured} (bound {c.tolerance})"
+
+
 def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify evaluate [--checkpoint DIR] --out DIR [--seeds N] ...``: exit 0.
 
@@ -447,17 +453,13 @@ def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:
         lines.append(f"paper claims (ddpg): {n_ok} of {len(res['claims'])} hold")
         lines += [f"  {'✓' if c['holds'] else '✗'} {c['claim']}" for c in res["claims"]]
     pc = res["project_claims"]
-    req = [c for c in pc if c["kind"] == "acceptance"]
-    lines.append(f"learned-policy claims (issue 11): {sum(c['holds'] is True for c in req)} "
+    req = [c for c in pc if c.bound.kind == "acceptance"]
+    lines.append(f"learned-policy claims (issue 11): {sum(c.passed is True for c in req)} "
                  f"of {len(req)} hold")
-    for c in pc:
-        mark = {True: "✓", False: "✗", None: "–"}[c["holds"]]
-        lines.append(f"  {mark} {c['claim']}: {c['measured_text']} (bound {c['bound_text']})")
+    lines += [_claim_line(c) for c in pc]
     acc = res["acceptance"]
-    n_ok = sum(c["holds"] is True for c in acc)
-    lines.append(f"intent-filter acceptance (issue 10): {n_ok} of {len(acc)} hold")
-    for c in acc:
-        mark = {True: "✓", False: "✗", None: "–"}[c["holds"]]
-        lines.append(f"  {mark} {c['claim']}: {c['measured_text']} (bound {c['bound_text']})")
+    lines.append(f"intent-filter acceptance (issue 10): {sum(c.passed is True for c in acc)} "
+                 f"of {len(acc)} hold")
+    lines += [_claim_line(c) for c in acc]
     print("\n".join(lines))
     return 0

@@ -19,11 +19,11 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
 from ..studies.tables import rows
+from ._report import Bound, Verdict
 from .evaluate_tables import geomean, ratio
 
 __all__ = ["ACCEPTANCE", "PROJECT_CLAIMS", "TIE_RTOL", "Bound", "acceptance_claims", "bounds",
@@ -32,45 +32,6 @@ __all__ = ["ACCEPTANCE", "PROJECT_CLAIMS", "TIE_RTOL", "Bound", "acceptance_clai
 #: Relative slack of "never worse than bisection" (equal runs differ by rounding only).
 TIE_RTOL = 1e-9
 _ROW = re.compile(r"(\S+)\s+(–|[≤<] \S+)\s+(\S+)\s+(.*)")
-
-
-@dataclass(frozen=True)
-class Bound:
-    """A claim's bound: measured ≤ value (< when ``strict``; ``slack`` relative).
-
-    ``kind`` is ``acceptance`` (required), ``aim`` (reported beside),
-    ``extension`` (the same bound on more cases) or ``report`` (no bound).
-    """
-
-    value: float | None
-    kind: str
-    text: str
-    strict: bool = False
-    slack: float = 0.0
-
-    def holds(self, measured: float | None) -> bool | None:
-        """The verdict (None: no bound, or nothing finite measured)."""
-        if self.value is None or measured is None or not math.isfinite(measured):
-            return None
-        if self.strict:
-            return bool(measured < self.value)
-        return bool(measured <= self.value * (1 + self.slack) if self.slack
-                    else measured <= self.value)
-
-    @property
-    def bound_text(self) -> str:
-        return "–" if self.value is None else f"{'<' if self.strict else '≤'} {self.value:g}"
-
-    def claim(self, cid: str, measured: float | None, note: str = "", complete: bool = True,
-              text: str | None = None) -> dict[str, Any]:
-        """The claim ``cid`` of a measured value (``text``: its own measured text)."""
-        if not complete:
-            note = ("on a subset of the standard set; " + note).rstrip("; ")
-        return {"id": cid, "claim": self.text, "kind": self.kind, "measured": measured,
-                "bound": self.value, "holds": self.holds(measured),
-                "measured_text": "not evaluated" if measured is None else (
-                    text or f"{measured:.4f}"),
-                "bound_text": self.bound_text, "note": note}
 
 
 def bounds(text: str) -> Mapping[str, Bound]:
@@ -170,11 +131,11 @@ def _noise_geomean(add: Any, cid: str, nz: Mapping[str, Any] | None) -> Any:
 
 
 def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
-                   complete: bool = True) -> list[dict[str, Any]]:
+                   complete: bool = True) -> list[Verdict]:
     """This project's claims about ``ddpg`` (the module docstring), as
     :func:`acceptance_claims` (``holds`` None also for the reports)."""
     S, T = standard["summary"], standard["table"]
-    out: list[dict[str, Any]] = []
+    out: list[Verdict] = []
 
     def add(cid: str, measured: float | None, note: str = "", text: str | None = None) -> None:
         out.append(PROJECT_CLAIMS[cid].claim(cid, measured, note, complete, text))
@@ -212,7 +173,7 @@ def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
 
 
 def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
-                      complete: bool = True) -> list[dict[str, Any]]:
+                      complete: bool = True) -> list[Verdict]:
     """The intent filter's acceptance (issue 10), each claim from the measured tables.
 
     Parameters
@@ -227,13 +188,12 @@ def acceptance_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | No
 
     Returns
     -------
-    list of dict
-        {id, claim, kind, measured, bound, holds (bool, or None when not
-        evaluated), measured_text, bound_text, note}; a claim holds when
-        measured <= bound.
+    list of Verdict
+        Acceptance verdicts (kind acceptance, their :class:`Bound`; ``passed``
+        None when not evaluated); a claim holds when measured <= bound.
     """
     S, T = standard["summary"], standard["table"]
-    out: list[dict[str, Any]] = []
+    out: list[Verdict] = []
 
     def add(cid: str, measured: float | None, detail: str = "",
             text: str | None = None) -> None:

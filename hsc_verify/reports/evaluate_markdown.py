@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from ._report import Table
+from ._report import Table, Verdict
 
 __all__ = ["report_markdown"]
 
@@ -61,19 +61,19 @@ _BOUNDED = {
 }
 
 
-def _bounded(section: str, claims: Sequence[Mapping[str, Any]]) -> list[str]:
+def _bounded(section: str, claims: Sequence[Verdict]) -> list[str]:
     """The section ``acceptance`` or ``project`` of claims with bounds."""
     title, intro = _BOUNDED[section]
     L = [title, "", intro, "", "| | claim | measured | bound | kind | note |",
          "|---|---|---|---|---|---|"]
-    L += [f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | {c['bound_text']} | "
-          f"{c['kind']} | {c['note'] or ''} |" for c in claims]
-    req = [c for c in claims if c["kind"] == "acceptance"]
-    ok = sum(c["holds"] is True for c in req)
+    L += [f"| {MARK[c.passed]} | {c.claim} | {c.measured} | {c.tolerance} | {c.bound.kind} | "
+          f"{c.detail or ''} |" for c in claims]
+    req = [c for c in claims if c.bound.kind == "acceptance"]
+    ok = sum(c.passed is True for c in req)
     # the acceptance counts every claim not evaluated, the project's claims the required ones
     unevaluated = claims if section == "acceptance" else req
     L += ["", f"{ok} of {len(req)} acceptance claims hold; "
-          f"{sum(c['holds'] is None for c in unevaluated)} not evaluated.", ""]
+          f"{sum(c.passed is None for c in unevaluated)} not evaluated.", ""]
     return L
 
 

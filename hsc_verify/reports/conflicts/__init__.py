@@ -113,7 +113,7 @@ def conflicts_command(cfg: Config, args: argparse.Namespace) -> int:
              f"configurations × {len(p['modes'])} modes × {len(p['policies'])} policies, "
              f"plus {m['n_trace_runs']} for the time histories) in {m['wall_seconds']:.1f} s "
              f"({time.perf_counter() - t0:.1f} s with figures and report)"]
-    for c in p["claims"]:
+    for c in (v.record for v in p["claims"]):
         bp = c["best_pair"]
         best = ("nothing resolves it" if bp is None else
                 f"best {bp['mode']} × {bp['policy']} (∫|τ_T| {bp['mean_int_abs_tau_t']:.3g} "

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ...studies.conflicts import METRICS
+from .._report import Verdict
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -50,7 +51,7 @@ def _best(names: Sequence[str], ok: Sequence[bool], score: Sequence[float]) -> s
     return min(cand)[1] if cand else None
 
 
-def derive_claims(ds: xr.Dataset) -> list[dict[str, Any]]:
+def derive_claims(ds: xr.Dataset) -> list[Verdict]:
     """Per form: the modes, policies and pairs that resolve it, the best ones, and the rest.
 
     Parameters
@@ -60,11 +61,13 @@ def derive_claims(ds: xr.Dataset) -> list[dict[str, Any]]:
 
     Returns
     -------
-    list of dict
-        One entry per ``conflict``, in order (keys: ``form``, ``title``, ``agent``,
-        ``key``, ``modes_resolving``, ``best_mode``, ``policies_resolving``,
-        ``best_policy``, ``pairs_resolving``, ``best_pair``, ``not_resolved``,
-        ``mode_mean_int_abs_tau_t``, ``policy_mean_int_abs_tau_t``).
+    list of Verdict
+        One finding per ``conflict``, in order: it passes when a mode × policy
+        pair resolves the form; its record (the JSON) has the keys ``form``,
+        ``title``, ``agent``, ``key``, ``modes_resolving``, ``best_mode``,
+        ``policies_resolving``, ``best_policy``, ``pairs_resolving``,
+        ``best_pair``, ``not_resolved``, ``mode_mean_int_abs_tau_t``,
+        ``policy_mean_int_abs_tau_t``.
     """
     modes = [str(m) for m in ds["mode"].values]
     pols = [str(p) for p in ds["policy"].values]
@@ -86,7 +89,8 @@ def derive_claims(ds: xr.Dataset) -> list[dict[str, Any]]:
                          "mean_int_abs_tau_t": float(pair_tau[m, p]),
                          "min_clearance": float(np.min(clr[:, m, p]))}
         d = ds.sel(conflict=form)
-        out.append({
+        out.append(Verdict(form, best or "none", "no collision at any severity",
+                           best is not None, str(d["title"].values), finding=True, record={
             "form": form, "title": str(d["title"].values), "agent": str(d["agent"].values),
             "key": str(d["key"].values), "severities": a["labels"],
             "modes_resolving": [modes[m] for m in range(len(modes)) if mode_ok[m]],
@@ -104,7 +108,7 @@ def derive_claims(ds: xr.Dataset) -> list[dict[str, Any]]:
             "mode_mean_int_abs_tau_t": {modes[m]: float(mode_tau[m])
                                         for m in range(len(modes))},
             "policy_mean_int_abs_tau_t": {pols[p]: float(pol_tau[p]) for p in range(len(pols))},
-        })
+        }))
     return out
 
 
@@ -132,7 +136,7 @@ def _records(ds: xr.Dataset) -> list[dict[str, Any]]:
     return rows
 
 
-def payload(ds: xr.Dataset, claims: list[dict[str, Any]],
+def payload(ds: xr.Dataset, claims: list[Verdict],
             figures: Sequence[tuple[str, str, str]]) -> dict[str, Any]:
     """The object written to ``conflicts.json``: settings, counts, claims, every run."""
     from ..._version import __version__
@@ -165,11 +169,11 @@ def _list(v: Sequence[str]) -> str:
     return ", ".join(v) if v else "none"
 
 
-def _claims_table(claims: list[dict[str, Any]]) -> list[str]:
+def _claims_table(claims: list[Verdict]) -> list[str]:
     L = ["| form | agent | modes that resolve it (every policy) | best mode | policies that "
          "resolve it (every mode) | best policy | best mode × policy: ∫\\|τ_T\\| dt, min "
          "clearance | not resolved: collisions at |", "|---|---|---|---|---|---|---|---|"]
-    for c in claims:
+    for c in (v.record for v in claims):
         bp = c["best_pair"]
         bm, bpol = c["best_mode"], c["best_policy"]
         best_m = "none" if bm is None else (
@@ -203,7 +207,7 @@ def _form_table(ds: xr.Dataset, form: str) -> list[str]:
     return L
 
 
-def markdown(ds: xr.Dataset, claims: list[dict[str, Any]],
+def markdown(ds: xr.Dataset, claims: list[Verdict],
              figures: Sequence[tuple[str, str, str]]) -> str:
     """The text of ``conflicts.md``."""
     a = ds.attrs

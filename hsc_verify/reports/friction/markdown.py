@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ...studies.friction import METRICS
+from .._report import Verdict
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -57,8 +58,10 @@ def derive_claims(ds: xr.Dataset, beta_max: float = BETA_MAX) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``per_case``: one entry per (v_x, mode, prediction) with the unsafe mu
-        values, ``first_unsafe_mu`` and ``safe_down_to_mu``; ``kept`` and
+        ``per_case``: one finding (:class:`Verdict`) per (v_x, mode, prediction),
+        passed when it is safe on the whole grid, its record with the unsafe mu
+        values, ``first_unsafe_mu`` and ``safe_down_to_mu``; ``newton_checked``:
+        one finding per run re-run with Newton (passed: the same verdict); ``kept`` and
         ``lost``: the (mu, v_x, mode) cells where only the nonlinear (``kept``)
         or only the linear game (``lost``) is safe; ``linear_first_unsafe`` and
         ``nonlinear_first_unsafe`` per speed (the highest such mu over the
@@ -80,7 +83,10 @@ def derive_claims(ds: xr.Dataset, beta_max: float = BETA_MAX) -> dict[str, Any]:
                         break
                     down_to = float(mus[i])
                 fu = unsafe[0] if unsafe else None
-                per_case.append({
+                per_case.append(Verdict(
+                    f"{float(v):g} m/s {mode} {pred}", "none" if fu is None else f"μ {fu:g}",
+                    f"safe (|β| ≤ {beta_max:g} rad, no collision) on the grid", fu is None,
+                    finding=True, record={
                     "v_x": float(v), "mode": str(mode), "prediction": pred,
                     "unsafe_mu": unsafe, "first_unsafe_mu": fu, "safe_down_to_mu": down_to,
                     "collisions_mu": [float(mus[i]) for i in order
@@ -88,7 +94,7 @@ def derive_claims(ds: xr.Dataset, beta_max: float = BETA_MAX) -> dict[str, Any]:
                     "loss_of_control_mu": [float(mus[i]) for i in order
                                            if d["max_abs_beta"].values[i] > beta_max],
                     "failed_mu": [float(mus[i]) for i in order if d["failed"].values[i] > 0.5],
-                })
+                }))
                 cur = first[pred].get(float(v))
                 if fu is not None and (cur is None or fu > cur):
                     first[pred][float(v)] = fu
@@ -119,13 +125,17 @@ def derive_claims(ds: xr.Dataset, beta_max: float = BETA_MAX) -> dict[str, Any]:
                                and float(ck["check_collision"]) < 0.5
                                and float(ck["check_max_abs_beta"]) <= beta_max)
                     poor = float(d["poor_updates"].values[i])
-                    checked.append({"mu": float(mus[i]), "v_x": float(v), "mode": str(mode),
-                                    "poor_updates": int(poor) if math.isfinite(poor) else None,
-                                    "failed": bool(d["failed"].values[i] > 0.5),
-                                    "safe_cgmres": bool(ok[i]), "safe_newton": bool(safe_ck),
-                                    "beta_cgmres": _fnum(float(d["max_abs_beta"].values[i])),
-                                    "beta_newton": _fnum(float(ck["check_max_abs_beta"])),
-                                    "agree": bool(ok[i]) == bool(safe_ck)})
+                    agree = bool(ok[i]) == bool(safe_ck)
+                    checked.append(Verdict(
+                        f"μ {float(mus[i]):g} / {float(v):g} m/s / {mode}", bool(ok[i]),
+                        "Newton's verdict", agree, finding=True, record={
+                            "mu": float(mus[i]), "v_x": float(v), "mode": str(mode),
+                            "poor_updates": int(poor) if math.isfinite(poor) else None,
+                            "failed": bool(d["failed"].values[i] > 0.5),
+                            "safe_cgmres": bool(ok[i]), "safe_newton": bool(safe_ck),
+                            "beta_cgmres": _fnum(float(d["max_abs_beta"].values[i])),
+                            "beta_newton": _fnum(float(ck["check_max_abs_beta"])),
+                            "agree": agree}))
     return {"beta_max": beta_max, "per_case": per_case, "kept": kept, "lost": lost,
             "newton_checked": checked,
             "linear_first_unsafe": first.get("linear", {}),
@@ -204,7 +214,7 @@ def _mu_list(v: Sequence[float]) -> str:
 def _claims_table(claims: dict[str, Any]) -> list[str]:
     L = ["| v_x [m/s] | mode | prediction | safe down to μ | first unsafe μ | collisions at μ |"
          " loss of control (\\|β\\| > β_max) at μ |", "|---|---|---|---|---|---|---|"]
-    for c in claims["per_case"]:
+    for c in (v.record for v in claims["per_case"]):
         sd = "—" if c["safe_down_to_mu"] is None else f"{c['safe_down_to_mu']:g}"
         fu = "—" if c["first_unsafe_mu"] is None else f"**{c['first_unsafe_mu']:g}**"
         failed = f" (solve failed at {_mu_list(c['failed_mu'])})" if c["failed_mu"] else ""
@@ -269,7 +279,7 @@ def markdown(ds: xr.Dataset, claims: dict[str, Any], figures: Sequence[str]) -> 
                  f"game's plan is not: {cells(kept) or 'none'}.")
         L.append(f"- The reverse (linear safe, nonlinear not): {len(lost)} cell(s)"
                  + (f": {cells(lost)}" if lost else "") + ".")
-    ck = claims["newton_checked"]
+    ck = [v.record for v in claims["newton_checked"]]
     if ck:
         L.append(f"- {len(ck)} nonlinear run(s) had updates where the solver lagged the "
                  "equilibrium (natural residual > 0.05 rad) or stopped on a solver failure, "

@@ -485,7 +485,7 @@ def _check_evaluation(ev: Path) -> None:
     assert {r["policy"] for r in res["standard"]["rows"]} == {
         "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"} | prev
     assert res["checkpoint"]["episodes_done"] == 3
-    assert {c["id"] for c in res["project_claims"]} >= {"ddpg.vs_bisection",
+    assert {c.name for c in res["project_claims"]} >= {"ddpg.vs_bisection",
                                                         "ddpg.off.geomean"}
 
 
@@ -536,7 +536,7 @@ def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
         for k in ("geomean_ratio", "max_ratio", "collisions"):
             assert _close(res["standard"]["summary"][key][k], s[k]), (key, k)
     old = {c["id"]: c for c in committed["acceptance"]}
-    for c in res["acceptance"]:
+    for c in (v.as_json() for v in res["acceptance"]):
         if ".noise." not in c["id"]:  # the noise-on claims need the committed seeds
             assert _close(c["measured"], old[c["id"]]["measured"]), c["id"]
             assert c["holds"] == old[c["id"]]["holds"], c["id"]

@@ -128,14 +128,14 @@ def test_tables_of_a_synthetic_set() -> None:
 
 
 def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
-    ok = {c["id"]: c for c in acceptance_claims(*_tables(
+    ok = {c.name: c.as_json() for c in acceptance_claims(*_tables(
         {"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0}, {m: 1.5 for m in MODES3}))}
     assert all(c["holds"] is True for c in ok.values()), {k: c["measured"] for k, c in
                                                           ok.items() if not c["holds"]}
     assert ok["infer.off.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3))
     assert ok["infer.noise.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3) * 1.15 / 1.3)
     assert ok["infer.vs_bisection"]["measured"] == pytest.approx(1.3 / 1.5)
-    bad = {c["id"]: c for c in acceptance_claims(*_tables(
+    bad = {c.name: c.as_json() for c in acceptance_claims(*_tables(
         {"assistive": 1.0, "neutral": 1.5, "active_safety": 1.05},
         {"assistive": 1.5, "neutral": 1.2, "active_safety": 1.5},
         collides=(("neutral", 0.2),), seed_scales=(1.3, 1.4)))}
@@ -152,7 +152,7 @@ def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
     # without noise-on runs those claims are not evaluated (None), not failed
     std, _ = _tables({"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0},
                      {m: 1.5 for m in MODES3})
-    none = {c["id"]: c for c in acceptance_claims(std, None)}
+    none = {c.name: c.as_json() for c in acceptance_claims(std, None)}
     assert none["infer.noise.geomean"]["holds"] is None
     assert none["infer.noise.geomean"]["measured_text"] == "not evaluated"
 
@@ -167,7 +167,7 @@ def test_project_claims_of_a_passing_and_a_failing_table() -> None:
         std = standard_table(_rows(infer, bis, ddpg=ddpg), COLUMNS, (0.55,))
         nz = noise_table(_rows(infer, bis, seed=1, ddpg=noisy)
                          + _rows(infer, bis, seed=2, ddpg=noisy), COLUMNS, (0.55,))
-        return {c["id"]: c for c in project_claims(std, nz)}
+        return {c.name: c.as_json() for c in project_claims(std, nz)}
 
     ok = claims(1.2, 1.45)
     assert all(c["holds"] is True for c in ok.values() if c["kind"] == "acceptance")
@@ -212,7 +212,7 @@ def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
     assert "rows" not in res  # no paper part
     md = (out / "evaluation.md").read_text()
     assert CLAIRVOYANT_LABEL in md and "on a subset of the standard set" in md
-    for c in res["acceptance"]:
+    for c in res["acceptance"]:  # (the JSON's)
         assert c["holds"] in (True, False, None) and c["bound"] >= 0
     # the same evaluation in this process, sequentially: the same rows bit for bit
     st = EvaluateSettings(n_seeds=2, modes=("neutral",), humans=(0.2,), paper=False,
@@ -239,6 +239,6 @@ none   –       report      no bound
     assert b["tie"].holds(1.0 + TIE_RTOL / 2) and not b["tie"].holds(1.0 + 2 * TIE_RTOL)
     assert b["none"].holds(0.0) is None and b["none"].bound_text == "–"
     assert b["le"].holds(float("nan")) is None and b["le"].holds(None) is None
-    c = b["le"].claim("le", 1.2, "x", complete=False)
+    c = b["le"].claim("le", 1.2, "x", complete=False).as_json()
     assert (c["holds"], c["measured_text"], c["note"]) == (
         True, "1.2000", "on a subset of the standard set; x")

@@ -55,8 +55,9 @@ def _dataset():
 def test_claims_are_read_from_the_data_set() -> None:
     ds = _dataset()
     c = derive_claims(ds, beta_max=0.1)
-    lin = next(p for p in c["per_case"] if p["prediction"] == "linear")
-    nl = next(p for p in c["per_case"] if p["prediction"] == "nonlinear")
+    lin = next(p.record for p in c["per_case"] if p.record["prediction"] == "linear")
+    nl = next(p.record for p in c["per_case"] if p.record["prediction"] == "nonlinear")
+    assert [p.passed for p in c["per_case"]] == [False, False]  # findings: unsafe somewhere
     assert lin["first_unsafe_mu"] == 0.5 and lin["safe_down_to_mu"] == 1.0
     assert lin["collisions_mu"] == [0.2] and lin["loss_of_control_mu"] == [0.5]
     # a failed run counts as unsafe (the claims rest on the C/GMRES runs) ...
@@ -65,7 +66,7 @@ def test_claims_are_read_from_the_data_set() -> None:
     assert [x["mu"] for x in c["kept"]] == [0.2] and c["lost"] == []
     assert c["linear_first_unsafe"] == {20.0: 0.5}
     # ... with Newton's verdict beside it
-    assert c["newton_checked"] == [
+    assert [v.as_json() for v in c["newton_checked"]] == [
         {"mu": 0.5, "v_x": 20.0, "mode": "neutral", "poor_updates": None, "failed": True,
          "safe_cgmres": False, "safe_newton": True, "beta_cgmres": None,
          "beta_newton": 0.03, "agree": False},

@@ -76,6 +76,23 @@ def test_one_verdict_type_writes_each_kind_as_before() -> None:
     assert not bad.as_expected and "**(unexpected)**" in bad.row()
 
 
+def test_acceptance_verdicts_and_a_study_finding_in_json() -> None:
+    """An acceptance claim is decided by its bound (None: not evaluated); a study's finding
+    writes its record; jsonable writes a verdict as its JSON."""
+    from hsc_verify.reports._report import Bound, Kind, Verdict
+
+    b = Bound(1.5, "aim", "at most 1.5")
+    ok, bad, none = b.claim("a", 1.5), b.claim("a", 1.6, "n"), b.claim("a", None)
+    assert ok.kind is Kind.ACCEPTANCE and (ok.passed, bad.passed, none.passed) == (
+        True, False, None)
+    assert bad.as_json() == {"id": "a", "claim": "at most 1.5", "kind": "aim", "measured": 1.6,
+                             "bound": 1.5, "holds": False, "measured_text": "1.6000",
+                             "bound_text": "≤ 1.5", "note": "n"}
+    assert none.as_json()["measured_text"] == "not evaluated"
+    f = Verdict("form", "x", "y", True, kind=Kind.FINDING, record={"form": "form", "n": 1})
+    assert jsonable([f, ok]) == [{"form": "form", "n": 1}, ok.as_json()]
+
+
 def test_outcome_of_a_report_and_its_json() -> None:
     """The outcome reproduce loops over: counts, verdict words, the JSON of each shape."""
     from hsc_verify.reports._report import Outcome, Table
