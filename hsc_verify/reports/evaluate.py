@@ -85,7 +85,15 @@ from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution
 from ..config import Config, ConfigError, models_dir
 from ..params import MODES
 from ..sim import Setup, run
-from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, execute, run_task
+from ..studies.evaluation import (
+    EvalRow,
+    RunTrace,
+    Spec,
+    case_config,
+    episode_return,
+    execute,
+    run_task,
+)
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
@@ -278,14 +286,14 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
     ckpt = None if checkpoint is None else str(checkpoint)
     results = execute(cfg, ckpt, specs, st.backend, st.n_jobs, st.scheduler, progress)
     by_key = {sp.key: res for sp, res in zip(specs, results, strict=True)}
-    parts: dict[str, list[dict[str, Any]]] = {"paper": [], "standard": [], "noise": []}
+    parts: dict[str, list[EvalRow]] = {"paper": [], "standard": [], "noise": []}
     traces: dict[tuple[str, str], dict[str, RunTrace]] = {}
     for part, sp in rows_plan:
         row, trace = by_key[sp.key]
         if part in ("standard", "noise"):
-            parts[part].append(dict(row))
+            parts[part].append(row)
             continue
-        parts["paper"].append({"group": part, **row})
+        parts["paper"].append(replace(row, group=part))
         if trace is not None:
             traces.setdefault((part, sp.mode), {})[sp.policy] = trace
     result: dict[str, Any] = {"checkpoint": _checkpoint_meta(ddpg)}
@@ -344,7 +352,7 @@ def _checkpoint_meta(ddpg: Any) -> dict[str, Any]:
             "episode_distribution": side.get("episode_distribution")}
 
 
-def _paper_part(cfg: Config, ddpg: Any, rows: list[dict[str, Any]]) -> dict[str, Any]:
+def _paper_part(cfg: Config, ddpg: Any, rows: list[EvalRow]) -> dict[str, Any]:
     """The paper part's keys of ``evaluation.json``."""
     from .evaluate_tables import paper_claims
 

@@ -29,6 +29,7 @@ from matplotlib.patches import Rectangle
 from ..config import Config
 from ..params import MODES
 from ..sim import Setup
+from ..studies.evaluation import EvalRow
 from .evaluate_tables import column_key
 from .plots import save_figure
 
@@ -155,9 +156,9 @@ def _steps(w: Sequence[float], dt: float, t_end: float) -> tuple[np.ndarray, np.
     return np.append(t, t_end), np.append(np.asarray(w, dtype=float), w[-1])
 
 
-def _matching(rows: Sequence[Mapping[str, Any]], mode: str, w_hr: float
-              ) -> list[Mapping[str, Any]]:
-    return [r for r in rows if r["mode"] == mode and math.isclose(r["w_hr"], w_hr)]
+def _matching(rows: Sequence[EvalRow], mode: str, w_hr: float
+              ) -> list[EvalRow]:
+    return [r for r in rows if r.mode == mode and math.isclose(r.w_hr, w_hr)]
 
 
 def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], path: Path,
@@ -172,8 +173,8 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
     rows, nrows = std["rows"], noise.get("rows", [])
     dt = cfg["adapt.hold_steps"] * cfg["mpc.sim_dt"]
     t_end = cfg["scenario.duration"]
-    modes = [m for m in MODES if any(r["mode"] == m for r in rows)]
-    cases = [w for w in (0.2, 0.8) if any(math.isclose(r["w_hr"], w) for r in rows)]
+    modes = [m for m in MODES if any(r.mode == m for r in rows)]
+    cases = [w for w in (0.2, 0.8) if any(math.isclose(r.w_hr, w) for r in rows)]
     fig, axs = plt.subplots(len(cases) + 1, len(modes), squeeze=False, sharex=True,
                             figsize=(5.3 * len(modes), 3.3 * len(cases) + 3.9),
                             constrained_layout=True)
@@ -182,14 +183,14 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
         for j, mode in enumerate(modes):
             ax = axs[i, j]
             for r in _matching(nrows, mode, w_hr):
-                if r["policy"] == "infer" and r["game"] == "true":
-                    handles["noise"], = ax.step(*_steps(r["w_AR_decisions"], dt, t_end),
+                if r.policy == "infer" and r.game == "true":
+                    handles["noise"], = ax.step(*_steps(r.w_AR_decisions, dt, t_end),
                                                 where="post", color="tab:blue", lw=0.7,
                                                 alpha=0.4)
             for r in _matching(rows, mode, w_hr):
-                k = column_key(r["policy"], r["game"])
+                k = column_key(r.policy, r.game)
                 c, ls, lw = STYLE.get(k, ("0.5", "-", 1.0))
-                h, = ax.step(*_steps(r["w_AR_decisions"], dt, t_end), where="post", color=c,
+                h, = ax.step(*_steps(r.w_AR_decisions, dt, t_end), where="post", color=c,
                              ls=ls, lw=lw)
                 handles.setdefault(k, h)
             handles["truth"] = ax.axhline(w_hr, color="tab:purple", lw=5, alpha=0.25)
@@ -203,14 +204,14 @@ def plot_traces(cfg: Config, std: Mapping[str, Any], noise: Mapping[str, Any], p
     for j, mode in enumerate(modes):
         ax = axs[-1, j]
         for r in _matching(nrows, mode, w0):
-            if r["policy"] == "infer" and r["game"] == "true":
-                ax.step(*_steps(np.subtract(r["w_AR_decisions"], w0), dt, t_end),
+            if r.policy == "infer" and r.game == "true":
+                ax.step(*_steps(np.subtract(r.w_AR_decisions, w0), dt, t_end),
                         where="post", color="tab:blue", lw=0.7, alpha=0.4)
         for r in _matching(rows, mode, w0):
-            k = column_key(r["policy"], r["game"])
+            k = column_key(r.policy, r.game)
             if k in ("infer|true", "infer|belief", "bisection|true", "ddpg|true"):
                 c, ls, lw = STYLE[k]
-                ax.step(*_steps(np.subtract(r["w_AR_decisions"], w0), dt, t_end),
+                ax.step(*_steps(np.subtract(r.w_AR_decisions, w0), dt, t_end),
                         where="post", color=c, ls=ls, lw=lw)
         ax.axhline(0.0, color="tab:purple", lw=5, alpha=0.25)
         ax.set_yscale("symlog", linthresh=1e-3)
@@ -263,7 +264,7 @@ def _panel_row(axs: Sequence[Any], setup: Setup, runs: Mapping[str, Any], w_hr: 
 
 
 def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any]],
-                  rows: Sequence[Mapping[str, Any]], out: Path) -> dict[str, str]:
+                  rows: Sequence[EvalRow], out: Path) -> dict[str, str]:
     """The paper-like figures of the Figs 9/10 part; returns {name: file name}."""
     figs: dict[str, str] = {}
     setups = {m: Setup.build(cfg, m) for m in MODES}
@@ -306,9 +307,9 @@ def paper_figures(cfg: Config, traces: Mapping[tuple[str, str], Mapping[str, Any
     return figs
 
 
-def _held_out_figure(rows: Sequence[Mapping[str, Any]], out: Path) -> str:
+def _held_out_figure(rows: Sequence[EvalRow], out: Path) -> str:
     """Bars of ∫|τ_T| dt and the RMS lateral error of the held-out humans."""
-    ho = {(r["mode"], r["w_hr"], r["policy"]): r for r in rows if r["group"] == "held_out"}
+    ho = {(r.mode, r.w_hr, r.policy): r for r in rows if r.group == "held_out"}
     cases = sorted({(m, w) for m, w, _ in ho}, key=lambda c: (MODES.index(c[0]), c[1]))
     fig, axs = plt.subplots(2, 1, figsize=(13, 8), constrained_layout=True)
     xs = np.arange(len(cases))
@@ -316,11 +317,11 @@ def _held_out_figure(rows: Sequence[Mapping[str, Any]], out: Path) -> str:
     for j, pol in enumerate(_PAPER):
         c, _ = _PAPER[pol]
         for ax, key in zip(axs, ("int_abs_tau_t", "rms_lat_err_human"), strict=True):
-            vals = [ho[(m, w, pol)][key] for m, w in cases]
+            vals = [getattr(ho[(m, w, pol)], key) for m, w in cases]
             ax.bar(xs + (j - 1.5) * width, vals, width, color=c if pol != "agreement" else "0.2",
                    label=pol)
             for x, (m, w) in zip(xs, cases, strict=True):
-                if ho[(m, w, pol)]["collision"]:
+                if ho[(m, w, pol)].collision:
                     ax.text(x + (j - 1.5) * width, 0, "×", ha="center", va="bottom",
                             color="red", fontsize=11, fontweight="bold")
     for ax, lab in zip(axs, ("∫|τ_T| dt [N·m·s]", "RMS lateral error to $\\bar r_H$ [m]"),

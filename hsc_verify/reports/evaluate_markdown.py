@@ -11,6 +11,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from ..studies.evaluation import EvalRow
 from ._report import Table, Verdict
 
 __all__ = ["report_markdown"]
@@ -146,14 +147,14 @@ def _noise(nz: Mapping[str, Any], std: Mapping[str, Any]) -> list[str]:
     return [*L, ""]
 
 
-def _paper_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+def _paper_table(rows: Sequence[EvalRow]) -> list[str]:
     head = ["mode", "w_HR", "w_AR0", "policy", "collision", "clearance [m]", "∫|τ_T|dt [N·m·s]",
             "max|τ_T| [N·m]", "RMS lat. err. [m]", "final w_AR", "w_AR at obstacle", "return",
             "max Nash gap"]
     keys = ["mode", "w_hr", "w_ar0", "policy", "collision", "min_clearance", "int_abs_tau_t",
             "max_abs_tau_t", "rms_lat_err_human", "final_w_AR", "w_AR_at_obstacle", "return",
             "max_nash_gap"]
-    return Table(head, [[_fmt(r[k]) for k in keys] for r in rows]).lines()
+    return Table(head, [[_fmt(r.metric(k)) for k in keys] for r in rows]).lines()
 
 
 def _paper(res: Mapping[str, Any]) -> list[str]:
@@ -184,7 +185,7 @@ def _paper(res: Mapping[str, Any]) -> list[str]:
     for group, title in (("fig10", "Fig. 10 cases (the neutral row is the Fig. 9 case)"),
                          ("mirrored", "Mirrored cases"), ("held_out", "Held-out humans")):
         L += [f"### {title}", ""]
-        L += _paper_table([r for r in res["rows"] if r["group"] == group])
+        L += _paper_table([r for r in res["rows"] if r.group == group])
         L.append("")
     sw = res.get("assistive_sweep")
     if sw:

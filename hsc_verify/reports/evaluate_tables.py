@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..params import MODES
+from ..studies.evaluation import EvalRow
 
 __all__ = [
     "column_key",
@@ -109,22 +110,22 @@ def _ranked(w_hr: float, unranked: Sequence[float]) -> bool:
     return not any(math.isclose(w_hr, u, abs_tol=1e-12) for u in unranked)
 
 
-def _cases(rows: Sequence[Mapping[str, Any]]) -> list[tuple[str, float, float]]:
+def _cases(rows: Sequence[EvalRow]) -> list[tuple[str, float, float]]:
     seen: dict[tuple[str, float, float], None] = {}
     for r in rows:
-        if r["policy"] != "agreement":
-            seen[(r["mode"], r["w_hr"], r["w_ar0"])] = None
+        if r.policy != "agreement":
+            seen[(r.mode, r.w_hr, r.w_ar0)] = None
     return list(seen)
 
 
-def _index(rows: Sequence[Mapping[str, Any]]) -> dict[tuple[Any, ...], Mapping[str, Any]]:
+def _index(rows: Sequence[EvalRow]) -> dict[tuple[Any, ...], EvalRow]:
     """(mode, w_HR, column key, seed) -> row (the agreement row under its case's w_AR0)."""
-    return {(r["mode"], r["w_hr"], column_key(r["policy"], r["game"]), r.get("seed")): r
+    return {(r.mode, r.w_hr, column_key(r.policy, r.game), r.seed): r
             for r in rows}
 
 
 # ------------------------------------------------------------------- tables
-def standard_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str]],
+def standard_table(rows: Sequence[EvalRow], columns: Sequence[tuple[str, str]],
                    unranked: Sequence[float]) -> dict[str, Any]:
     """The noise-off table of the standard set and its per-column summary.
 
@@ -154,9 +155,9 @@ def standard_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[st
             r = idx[(mode, w_hr, column_key(p, g), None)]
             ref = idx[(mode, w_hr, _reference(p, g, columns), None)]
             cells[column_key(p, g)] = {
-                "collision": bool(r["collision"]), "min_clearance": r["min_clearance"],
-                "int_abs_tau_t": r["int_abs_tau_t"],
-                "ratio": ratio(r["int_abs_tau_t"], ref["int_abs_tau_t"])}
+                "collision": bool(r.collision), "min_clearance": r.min_clearance,
+                "int_abs_tau_t": r.int_abs_tau_t,
+                "ratio": ratio(r.int_abs_tau_t, ref.int_abs_tau_t)}
         table.append({"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0,
                       "ranked": _ranked(w_hr, unranked), "cells": cells})
     summary = {}
@@ -181,7 +182,7 @@ def _stats(v: Sequence[float]) -> dict[str, float]:
     return {"mean": m, "lo": lo, "hi": hi}
 
 
-def noise_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, str]],
+def noise_table(rows: Sequence[EvalRow], columns: Sequence[tuple[str, str]],
                 unranked: Sequence[float]) -> dict[str, Any]:
     """The noise-on table: means over seeds with 95 % t-intervals, paired ratios.
 
@@ -207,21 +208,21 @@ def noise_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, 
     idx = _index(rows)
     table = []
     for mode, w_hr, w_ar0 in _cases(rows):
-        seeds = list(dict.fromkeys(r["seed"] for r in rows
-                                   if r["mode"] == mode and r["w_hr"] == w_hr))
+        seeds = list(dict.fromkeys(r.seed for r in rows
+                                   if r.mode == mode and r.w_hr == w_hr))
         cells: dict[str, Any] = {}
         for p, g in columns:
             ck = column_key(p, g)
             rr = [idx[(mode, w_hr, ck, s)] for s in seeds]
             ref = [idx[(mode, w_hr, _reference(p, g, columns), s)] for s in seeds]
-            rat = [ratio(a["int_abs_tau_t"], b["int_abs_tau_t"]) for a, b in
+            rat = [ratio(a.int_abs_tau_t, b.int_abs_tau_t) for a, b in
                    zip(rr, ref, strict=True)]
-            cells[ck] = {"int_abs_tau_t": _stats([r["int_abs_tau_t"] for r in rr]),
+            cells[ck] = {"int_abs_tau_t": _stats([r.int_abs_tau_t for r in rr]),
                          "ratio": _stats(rat), "ratios": rat,
-                         "min_clearance": _stats([r["min_clearance"] for r in rr]),
-                         "collisions": sum(bool(r["collision"]) for r in rr),
+                         "min_clearance": _stats([r.min_clearance for r in rr]),
+                         "collisions": sum(bool(r.collision) for r in rr),
                          "collided_seeds": [s for s, r in zip(seeds, rr, strict=True)
-                                            if r["collision"]], "n": len(rr)}
+                                            if r.collision], "n": len(rr)}
         table.append({"mode": mode, "w_hr": w_hr, "w_ar0": w_ar0, "seeds": seeds,
                       "ranked": _ranked(w_hr, unranked), "cells": cells})
     summary = {}
@@ -249,16 +250,16 @@ def noise_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[tuple[str, 
 
 
 # ------------------------------------------------------------------- claims
-def _get(rows: Sequence[Mapping[str, Any]], group: str, mode: str, policy: str,
-         w_hr: float | None = None) -> Mapping[str, Any]:
+def _get(rows: Sequence[EvalRow], group: str, mode: str, policy: str,
+         w_hr: float | None = None) -> EvalRow:
     for r in rows:
-        if r["group"] == group and r["mode"] == mode and r["policy"] == policy and (
-                w_hr is None or r["w_hr"] == w_hr):
+        if r.group == group and r.mode == mode and r.policy == policy and (
+                w_hr is None or r.w_hr == w_hr):
             return r
     raise KeyError((group, mode, policy, w_hr))
 
 
-def paper_claims(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def paper_claims(rows: Sequence[EvalRow]) -> list[dict[str, Any]]:
     """The paper's claims about the learned policy, each with a verdict and its numbers."""
     claims: list[dict[str, Any]] = []
     pols = ("fixed", "rule", "ddpg", "agreement")
@@ -268,18 +269,18 @@ def paper_claims(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
 
     for group, label in (("fig10", "Fig. 10 cases (w_HR = 0.2, w_AR0 = 0.8)"),
                          ("mirrored", "mirrored cases (w_HR = 0.8, w_AR0 = 0.2)")):
-        cols = {m: _get(rows, group, m, "ddpg")["collision"] for m in MODES}
-        clr = {m: _get(rows, group, m, "ddpg")["min_clearance"] for m in MODES}
+        cols = {m: _get(rows, group, m, "ddpg").collision for m in MODES}
+        clr = {m: _get(rows, group, m, "ddpg").min_clearance for m in MODES}
         add(f"{group}.no_collision", f"{label}: the learned policy never collides",
             not any(cols.values()), {"collision": cols, "min_clearance": clr})
         for mode in ("neutral", "active_safety"):
-            v = {p: _get(rows, group, mode, p)["int_abs_tau_t"] for p in pols}
+            v = {p: _get(rows, group, mode, p).int_abs_tau_t for p in pols}
             add(f"{group}.{mode}.int_abs_tau", f"{label}, {mode}: the learned policy has a "
                 "lower integral of abs(tau_T) dt than fixed and rule",
                 v["ddpg"] < v["fixed"] and v["ddpg"] < v["rule"],
                 {"int_abs_tau_t": v, "ddpg / min(fixed, rule)": v["ddpg"] / min(v["fixed"],
                                                                               v["rule"])})
-        v = {p: _get(rows, group, "assistive", p)["rms_lat_err_human"] for p in pols}
+        v = {p: _get(rows, group, "assistive", p).rms_lat_err_human for p in pols}
         nums: dict[str, Any] = {"rms_lat_err_human": v, "ddpg - rule [m]": v["ddpg"] - v["rule"]}
         if abs(v["ddpg"] - v["rule"]) < 1e-3:
             nums["note"] = "margin below 1 mm: a tie in practice"
@@ -288,20 +289,20 @@ def paper_claims(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     mir = [c for c in claims if c["id"].startswith("mirrored.")]
     add("mirrored.all", "the learned policy handles the mirrored cases (every claim above "
         "holds for them too)", all(c["holds"] for c in mir), {c["id"]: c["holds"] for c in mir})
-    ho = [r for r in rows if r["group"] == "held_out"]
-    ddpg_cols = [(r["mode"], r["w_hr"]) for r in ho if r["policy"] == "ddpg" and r["collision"]]
-    agree_cols = [(r["mode"], r["w_hr"]) for r in ho
-                  if r["policy"] == "agreement" and r["collision"]]
+    ho = [r for r in rows if r.group == "held_out"]
+    ddpg_cols = [(r.mode, r.w_hr) for r in ho if r.policy == "ddpg" and r.collision]
+    agree_cols = [(r.mode, r.w_hr) for r in ho
+                  if r.policy == "agreement" and r.collision]
     add("held_out.no_collision_beyond_agreement", "held-out humans: the learned policy "
         "collides only where agreement collides too (the human's own path hits the obstacle)",
         set(ddpg_cols) <= set(agree_cols),
         {"ddpg_collisions": [list(c) for c in ddpg_cols],
          "agreement_collisions": [list(c) for c in agree_cols]})
-    tau_cases = [(r["mode"], r["w_hr"]) for r in ho if r["policy"] == "ddpg"
-                 and r["mode"] in ("neutral", "active_safety")]
+    tau_cases = [(r.mode, r.w_hr) for r in ho if r.policy == "ddpg"
+                 and r.mode in ("neutral", "active_safety")]
     worse = []
     for mode, w in tau_cases:
-        v = {p: _get(rows, "held_out", mode, p, w)["int_abs_tau_t"] for p in pols[:3]}
+        v = {p: _get(rows, "held_out", mode, p, w).int_abs_tau_t for p in pols[:3]}
         if not (v["ddpg"] < v["fixed"] and v["ddpg"] < v["rule"]):
             worse.append([mode, w, v])
     add("held_out.int_abs_tau", "held-out humans, neutral and active_safety: the learned "

@@ -524,7 +524,7 @@ def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
     from .conflicts import conflict_study
 
     cf = conflict_study(cfg, out / "conflicts", progress=not quiet and sys.stderr.isatty())
-    n_res = sum(c["best_pair"] is not None for c in cf["claims"])
+    n_res = sum(bool(c.passed) for c in cf["claims"])  # findings: resolved by some pair
     # the conflict study's claims are findings: which mode and policy resolve each form
     return Outcome("conflicts (conflicts.md)", True, "conflicts/conflicts.md",
                    f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "

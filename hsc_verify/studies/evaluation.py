@@ -3,8 +3,8 @@
 A :class:`Spec` names one run (case, policy, automation game, noise seed);
 :func:`run_task` runs the specs of one case and noise setting in one process
 (one BLAS thread, one built model per noise setting) and returns one table
-row per run (:data:`METRICS`, the w_AR at the decisions, infer's final
-estimate) and, when asked, the run's time histories (:class:`RunTrace`);
+row per run (:class:`EvalRow`: :data:`METRICS`, the w_AR at the decisions,
+infer's final estimate) and, when asked, the run's time histories (:class:`RunTrace`);
 :func:`execute` sends the tasks to the backends of
 :mod:`hsc_verify.maps.sweep` (``loky``, ``dask``, ``sequential``) and puts the
 results back in the order of the specs, so the output does not depend on
@@ -25,8 +25,8 @@ from ..config import Config, validate
 from ..sim import RunResult, Setup, Window, run
 from ..util.blas import blas_threads
 
-__all__ = ["METRICS", "NOISE_METRICS", "RunTrace", "Spec", "case_config", "episode_return",
-           "execute", "run_task"]
+__all__ = ["METRICS", "NOISE_METRICS", "EvalRow", "RunTrace", "Spec", "case_config",
+           "episode_return", "execute", "run_task"]
 
 #: Metrics of each row (besides the case), in table order.
 METRICS: tuple[str, ...] = ("collision", "min_clearance", "int_abs_tau_t", "max_abs_tau_t",
@@ -70,6 +70,62 @@ class Spec:
         return (self.mode, self.w_hr, self.w_ar0, self.policy, self.game, self.seed)
 
 
+@dataclass(frozen=True)
+class EvalRow:
+    """The table row of one evaluation run: its case, its metrics, its decisions.
+
+    The metrics are :data:`METRICS` (``episode_return`` is ``return``; the last
+    four are None on a noise-on row, which has :data:`NOISE_METRICS`), the
+    angles in rad, torques in N·m, ∫|τ_T| dt in N·m·s. ``w_AR_decisions``: the
+    automation's weight at each decision (noise-off runs and infer's);
+    ``w_hr_estimate`` and ``w_hr_interval``: infer's last estimate of w_HR
+    (None for the other policies, or when it made none). ``group``: the
+    paper part's group of the run (None in the standard and noise-on sets).
+    """
+
+    mode: str
+    w_hr: float
+    w_ar0: float
+    policy: str
+    game: str
+    noise: bool
+    seed: int | None
+    collision: bool
+    min_clearance: float | None
+    int_abs_tau_t: float | None
+    max_abs_tau_t: float | None
+    rms_lat_err_human: float | None
+    final_w_AR: float | None
+    max_nash_gap: float | None
+    w_AR_at_obstacle: float | None = None
+    episode_return: float | None = None
+    mean_J_coop: float | None = None
+    mean_J_comp: float | None = None
+    w_AR_decisions: tuple[float, ...] | None = None
+    w_hr_estimate: float | None = None
+    w_hr_interval: tuple[float, float] | None = None
+    group: str | None = None
+
+    def metric(self, name: str) -> Any:
+        """The field ``name``, or a metric of :data:`METRICS` (``return``: the episode's)."""
+        return getattr(self, "episode_return" if name == "return" else name)
+
+    def as_json(self) -> dict[str, Any]:
+        """The row in ``evaluation.json``: the case, its set's metrics, then what it has."""
+        head = {} if self.group is None else {"group": self.group}
+        keys = ("mode", "w_hr", "w_ar0", "policy", "game", "noise", "seed")
+        row = {**head, **{k: getattr(self, k) for k in keys}}
+        row.update((k, self.metric(k)) for k in (METRICS if self.seed is None
+                                                  else NOISE_METRICS))
+        if self.seed is None or self.policy == "infer":
+            row["w_AR_decisions"] = list(self.w_AR_decisions)
+        if self.policy == "infer":
+            row["w_hr_estimate"] = self.w_hr_estimate
+            row["w_hr_interval"] = (None if self.w_hr_interval is None
+                                    else list(self.w_hr_interval))
+        return row
+
+
 @dataclass
 class RunTrace:
     """The time histories of a run that the paper's figures draw (picklable, light)."""
@@ -111,7 +167,7 @@ def case_config(cfg_values: Mapping[str, Any], noise: bool) -> Config:
     return validate(v)
 
 
-def _row(spec: Spec, setup: Setup, r: RunResult, pol: Any) -> dict[str, Any]:
+def _row(spec: Spec, setup: Setup, r: RunResult, pol: Any) -> EvalRow:
     """The table row of one run: the case, the metrics, the decisions."""
     cfg = setup.cfg
     m = r.metrics
@@ -121,7 +177,8 @@ def _row(spec: Spec, setup: Setup, r: RunResult, pol: Any) -> dict[str, Any]:
                            "noise": spec.seed is not None, "seed": spec.seed}
     for k in METRICS if spec.seed is None else NOISE_METRICS:
         if k == "return":
-            row[k] = episode_return(setup, r, cfg["adapt.hold_steps"], cfg["adapt.reward_scale"])
+            row["episode_return"] = episode_return(setup, r, cfg["adapt.hold_steps"],
+                                                   cfg["adapt.reward_scale"])
         elif k == "w_AR_at_obstacle":  # the weight of the update nearest X = obstacle_x
             Xu = setup.params.v_x * r.t_update
             row[k] = float(r.w_AR[int(np.argmin(np.abs(Xu - setup.scenario.obstacle_x)))])
@@ -130,12 +187,13 @@ def _row(spec: Spec, setup: Setup, r: RunResult, pol: Any) -> dict[str, Any]:
             row[k] = bool(v) if k == "collision" else (None if v is None else float(v))
     hold = cfg["adapt.hold_steps"]
     if spec.seed is None or spec.policy == "infer":  # (the noise-on traces drawn: infer's)
-        row["w_AR_decisions"] = [float(w) for w in r.w_AR[::hold // setup.mpc.steps_per_update]]
+        row["w_AR_decisions"] = tuple(float(w)
+                                      for w in r.w_AR[::hold // setup.mpc.steps_per_update])
     if spec.policy == "infer":
         ests = pol.estimates
         row["w_hr_estimate"] = float(ests[-1].point(pol.settings.point)) if ests else None
-        row["w_hr_interval"] = [float(v) for v in ests[-1].interval] if ests else None
-    return row
+        row["w_hr_interval"] = tuple(float(v) for v in ests[-1].interval) if ests else None
+    return EvalRow(**row)
 
 
 def _policy(name: str, cfg: Config, checkpoint: str | None, cache: dict[str, Any]) -> Any:
@@ -155,7 +213,7 @@ def _policy(name: str, cfg: Config, checkpoint: str | None, cache: dict[str, Any
 
 
 def run_task(cfg_values: Mapping[str, Any], checkpoint: str | None, specs: Sequence[Spec]
-             ) -> list[tuple[dict[str, Any], RunTrace | None]]:
+             ) -> list[tuple[EvalRow, RunTrace | None]]:
     """Run the specs of one case and noise setting (the unit of parallel work).
 
     Parameters
@@ -175,7 +233,7 @@ def run_task(cfg_values: Mapping[str, Any], checkpoint: str | None, specs: Seque
     from ..estimate import make_observer
     from ..solvers.exact import ExactSolver
 
-    out: list[tuple[dict[str, Any], RunTrace | None]] = []
+    out: list[tuple[EvalRow, RunTrace | None]] = []
     setups: dict[bool, Setup] = {}
     cache: dict[str, Any] = {}
     with blas_threads(1):
@@ -208,7 +266,7 @@ def _indexed(ix: list[int], cfg_values: Mapping[str, Any], checkpoint: str | Non
 
 def execute(cfg: Config, checkpoint: str | None, specs: Sequence[Spec], backend: str = "loky",
             n_jobs: int = -1, scheduler: str | None = None, progress: bool = False
-            ) -> list[tuple[dict[str, Any], RunTrace | None]]:
+            ) -> list[tuple[EvalRow, RunTrace | None]]:
     """Run every spec on the sweep engine; results in the order of ``specs``.
 
     Parameters

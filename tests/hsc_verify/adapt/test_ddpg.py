@@ -504,9 +504,9 @@ def _close(a, b, rtol: float = 1e-6, atol: float = 1e-9) -> bool:
     return abs(a - b) <= atol + rtol * abs(b)
 
 
-def _same_rows(new: list[dict], old: list[dict]) -> None:
+def _same_rows(new: list, old: list[dict]) -> None:
     assert len(new) == len(old)
-    for a, b in zip(new, old, strict=True):
+    for a, b in zip((r.as_json() for r in new), old, strict=True):
         for k, v in b.items():
             assert _close(a[k], v), (b.get("group"), b["mode"], b["w_hr"], b["policy"],
                                      b.get("game"), b.get("seed"), k, a[k], v)

@@ -27,6 +27,8 @@ from hsc_verify.reports.evaluate_tables import (
     standard_table,
     t_interval,
 )
+from hsc_verify.studies.evaluation import EvalRow
+from hsc_verify.util.jsonable import jsonable
 from tests.processes import run_process
 
 MODES3 = ("assistive", "neutral", "active_safety")
@@ -73,7 +75,7 @@ def test_settings_refuse_bad_values_in_one_line() -> None:
 # ------------------------------------------------------- synthetic tables
 def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None = None,
           infer_collides: tuple[tuple[str, float], ...] = (), scale: float = 1.0,
-          ddpg: float = 3.0) -> list[dict]:
+          ddpg: float = 3.0) -> list[EvalRow]:
     """Rows of every column and case: the clairvoyant's integral is 2 everywhere,
     infer's 2 * infer[mode] * scale, bisection's 2 * bisection[mode]; every
     w_HR = 0.55 run collides (agreement too)."""
@@ -85,10 +87,8 @@ def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None
                      "agreement": 0.7, "fixed": 5.0, "rule": 5.0, "ddpg": ddpg,
                      "ddpg_previous": 2.5}.get(p, 1.0)
                 col = w == 0.55 or (p == "infer" and (mode, w) in infer_collides)
-                rows.append({"mode": mode, "w_hr": w, "w_ar0": round(1 - w, 10), "policy": p,
-                             "game": g, "seed": seed, "collision": col,
-                             "min_clearance": -1.0 if col else 0.5,
-                             "int_abs_tau_t": 2.0 * v})
+                rows.append(EvalRow(mode, w, round(1 - w, 10), p, g, seed is not None, seed,
+                                    col, -1.0 if col else 0.5, 2.0 * v, None, None, None, None))
     return rows
 
 
@@ -218,8 +218,8 @@ def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
     st = EvaluateSettings(n_seeds=2, modes=("neutral",), humans=(0.2,), paper=False,
                           backend="sequential")
     again = evaluate(cfg, None, tmp_path / "seq", settings=st)
-    assert json.loads(json.dumps(again["standard"]["rows"])) == std["rows"]
-    assert json.loads(json.dumps(again["noise"]["rows"])) == nz["rows"]
+    assert json.loads(json.dumps(jsonable(again["standard"]["rows"]))) == std["rows"]
+    assert json.loads(json.dumps(jsonable(again["noise"]["rows"]))) == nz["rows"]
 
 
 def test_bounds_of_the_claim_tables() -> None:
