@@ -27,7 +27,14 @@ from ..config import Config
 from ..estimate.consistency import average_test, coverage
 from ..estimate.sensors import SENSORS
 from ..estimate.state import AUG_STATES, NA
-from ..studies.estimation import EstimationSettings, execute_tasks
+from ..studies.estimation import (
+    CalibrationRun,
+    ConsistencyRun,
+    EstimationSettings,
+    FilterModel,
+    MatchedRuns,
+    execute_tasks,
+)
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 from ._report import Check, Section, executor_options, finish_report, report_verdict
@@ -200,14 +207,14 @@ CAPTION_CONSISTENCY = (
 
 
 # ---------------------------------------------------------------- sections
-def _section_model(cfg: Config, models: dict[str, dict[str, Any]]) -> Section:
+def _section_model(cfg: Config, models: dict[str, FilterModel]) -> Section:
     """The filter model: Q_d and R per mode, and the filter's stability."""
     s = Section("The filter model", intro=INTRO_MODEL.format(
         dt=cfg["mpc.sim_dt"], states=", ".join(AUG_STATES), sensors=", ".join(SENSORS),
         qc=cfg["estimation.q_column"], qh=cfg["estimation.q_theta_H"]))
     rows = ["| mode | diag Q_d | diag R | ρ(F − F K H) |", "|---|---|---|---|"]
     for mode, r in models.items():
-        Q, R = np.asarray(r["Q"]), np.asarray(r["R"])
+        Q, R = np.asarray(r.Q), np.asarray(r.R)
         lam = float(np.linalg.eigvalsh(Q).min())
         s.checks.append(Check(f"{mode}: Q_d symmetric positive semi-definite", lam,
                               f"≥ −1e-15·{np.abs(Q).max():.2g}",
@@ -215,45 +222,45 @@ def _section_model(cfg: Config, models: dict[str, dict[str, Any]]) -> Section:
                                    and lam >= -1e-15 * np.abs(Q).max()),
                               "min eigenvalue of Q_d"))
         s.checks.append(Check(f"{mode}: the steady-state filter is stable",
-                              r["filter_spectral_radius"], "< 1", r["filter_spectral_radius"] < 1,
+                              r.filter_spectral_radius, "< 1", r.filter_spectral_radius < 1,
                               f"spectral radius of F − F K H per plant step: "
-                              f"{r['filter_spectral_radius']:.6f}"))
+                              f"{r.filter_spectral_radius:.6f}"))
         rows.append(f"| {mode} | " + ", ".join(f"{v:.2g}" for v in np.diag(Q)) + " | "
                     + ", ".join(f"{v:.2g}" for v in np.diag(R)) + " | "
-                    f"{r['filter_spectral_radius']:.6f} |")
+                    f"{r.filter_spectral_radius:.6f} |")
     s.tables.append("\n".join(rows))
     return s
 
 
-def _section_gain(cfg: Config, models: dict[str, dict[str, Any]]) -> Section:
+def _section_gain(cfg: Config, models: dict[str, FilterModel]) -> Section:
     """The steady-state gain four ways."""
     s = Section("Steady-state gain: filterpy's recursion, scipy DARE, doubling, dlqe",
                 intro=INTRO_GAIN.format(p0=cfg["estimation.p0"]))
     for mode, r in models.items():
         s.checks += [
-            Check(f"{mode}: filterpy KF gain after {r['filter_steps']} steps vs scipy DARE",
-                  r["rel_filter_dare"], GAIN_RTOL, r["rel_filter_dare"] <= GAIN_RTOL,
+            Check(f"{mode}: filterpy KF gain after {r.filter_steps} steps vs scipy DARE",
+                  r.rel_filter_dare, GAIN_RTOL, r.rel_filter_dare <= GAIN_RTOL,
                   "max abs ΔK / max abs K; last change per 1000 steps "
-                  f"{r['filter_last_change']:.1e}; "
-                  f"prior covariance vs DARE P {r['rel_filter_P']:.1e}"),
+                  f"{r.filter_last_change:.1e}; "
+                  f"prior covariance vs DARE P {r.rel_filter_P:.1e}"),
             Check(f"{mode}: doubling (SDA) DARE vs scipy DARE (independent solver)",
-                  r["rel_sda_dare"], DARE_RTOL, r["rel_sda_dare"] <= DARE_RTOL,
-                  f"gain; P differs by {r['rel_sda_P']:.1e}; {r['sda_iterations']} doublings"),
+                  r.rel_sda_dare, DARE_RTOL, r.rel_sda_dare <= DARE_RTOL,
+                  f"gain; P differs by {r.rel_sda_P:.1e}; {r.sda_iterations} doublings"),
             Check(f"{mode}: python-control dlqe vs scipy DARE (NOT independent)",
-                  max(r["rel_dlqe_gain"], r["rel_dlqe_P"]), DARE_RTOL,
-                  max(r["rel_dlqe_gain"], r["rel_dlqe_P"]) <= DARE_RTOL,
+                  max(r.rel_dlqe_gain, r.rel_dlqe_P), DARE_RTOL,
+                  max(r.rel_dlqe_gain, r.rel_dlqe_P) <= DARE_RTOL,
                   "dlqe's L = F K and P; same scipy solver underneath (no slycot), so this "
                   "checks the dual-problem bookkeeping, not the numbers"),
         ]
     return s
 
 
-def _section_ukf(st: EstimationSettings, models: dict[str, dict[str, Any]]) -> Section:
+def _section_ukf(st: EstimationSettings, models: dict[str, FilterModel]) -> Section:
     """UKF against KF on the same linear model."""
     s = Section("A second implementation: filterpy UKF against the KF",
                 intro=INTRO_UKF.format(n=st.ukf_steps))
     for mode, r in models.items():
-        u = r["ukf"]
+        u = r.ukf
         early, late = max(u["mean_early"], u["cov_early"]), max(u["mean_late"], u["cov_late"])
         s.checks += [
             Check(f"{mode}: UKF vs KF, first {u['early']} steps", early, UKF_EARLY_TOL,
@@ -266,15 +273,15 @@ def _section_ukf(st: EstimationSettings, models: dict[str, dict[str, Any]]) -> S
     return s
 
 
-def _section_matched(st: EstimationSettings, matched: dict[str, dict[str, Any]]) -> Section:
+def _section_matched(st: EstimationSettings, matched: dict[str, MatchedRuns]) -> Section:
     """The consistency tests on data from the filter's own model (must hold)."""
     s = Section("Consistency on data from the filter's own model (reference)",
                 intro=INTRO_MATCHED.format(runs=st.seeds if st.matched_runs is None
                                            else st.matched_runs, steps=st.matched_steps))
     for mode, r in matched.items():
-        nees, nis = np.asarray(r["nees"]), np.asarray(r["nis"])
+        nees, nis = np.asarray(r.nees), np.asarray(r.nis)
         t_nees = average_test(nees, NA)
-        t_nis = average_test(nis, 6, n=nis.size * r["steps"])
+        t_nis = average_test(nis, 6, n=nis.size * r.steps)
         s.checks.append(Check(
             f"{mode}: time-averaged NEES over {nees.size} runs", t_nees.average,
             f"[{t_nees.lower:.3g}, {t_nees.upper:.3g}]", t_nees.inside,
@@ -289,24 +296,24 @@ def _section_matched(st: EstimationSettings, matched: dict[str, dict[str, Any]])
 
 
 def _section_consistency(cfg: Config, st: EstimationSettings,
-                         cons: dict[str, list[dict[str, Any]]], out: Path
+                         cons: dict[str, list[ConsistencyRun]], out: Path
                          ) -> tuple[Section, dict[str, Any]]:
     """Closed-loop NEES and NIS over the Monte Carlo seeds; figures (a) and (c)."""
     any_run = next(iter(cons.values()))[0]
     s = Section("Consistency of the state filter in the closed loop (Monte Carlo)",
                 intro=INTRO_CONSISTENCY.format(
                     w_hr=st.w_hr, w_ar=st.w_ar, game=cfg["estimation.automation_game"],
-                    M=st.seeds, last=st.seeds - 1, K=any_run["n"]))
+                    M=st.seeds, last=st.seeds - 1, K=any_run.n))
     summary: dict[str, Any] = {}
     rows = ["| mode | " + " | ".join(f"e²/P ({n})" for n in AUG_STATES) + " |",
             "|---|" + "---|" * NA]
     for mode, runs in cons.items():
-        nees = np.array([r["nees"] for r in runs])
-        nis = np.array([r["nis"] for r in runs])
-        K = runs[0]["n"]
+        nees = np.array([r.nees for r in runs])
+        nis = np.array([r.nis for r in runs])
+        K = runs[0].n
         t_nees, t_nis = average_test(nees, NA), average_test(nis, 6)
         t_white = average_test(nis, 6, n=len(runs) * K)
-        rep = max(r["nees_replay_rel"] for r in runs)
+        rep = max(r.nees_replay_rel for r in runs)
         s.checks += [
             Check(f"{mode}: time-averaged NEES over {len(runs)} seeds", t_nees.average,
                   f"[{t_nees.lower:.3g}, {t_nees.upper:.3g}]", t_nees.inside,
@@ -323,24 +330,24 @@ def _section_consistency(cfg: Config, st: EstimationSettings,
             Check(f"{mode}: observer NEES = e'P⁻¹e with the replayed covariance", rep,
                   REPLAY_RTOL, rep <= REPLAY_RTOL, "max relative difference over the runs"),
         ]
-        refil = next(r["refilter_rel"] for r in runs if "refilter_rel" in r)
+        refil = next(r.refilter_rel for r in runs if r.refilter_rel is not None)
         s.checks.append(Check(
             f"{mode}: observer's estimates = filterpy StateFilter on the same readings",
             refil, REFILTER_RTOL, refil <= REFILTER_RTOL,
             f"seed {st.trace_seed}: readings re-drawn from the seeded sensors, filtered step by "
             "step; max abs Δz / max abs z (the observer applies a precomputed gain schedule)"))
-        per = np.mean([r["per_state"] for r in runs], axis=0)
+        per = np.mean([r.per_state for r in runs], axis=0)
         rows.append(f"| {mode} | " + " | ".join(f"{v:.3g}" for v in per) + " |")
         summary[mode] = {"nees": t_nees.__dict__ | {"inside": t_nees.inside},
                          "nis": t_nis.__dict__ | {"inside": t_nis.inside},
                          "nis_white_band": [t_white.lower, t_white.upper],
                          "per_seed_nees": nees, "per_seed_nis": nis,
                          "per_state_normalised_error": per,
-                         "seconds_per_run": float(np.mean([r["seconds"] for r in runs]))}
+                         "seconds_per_run": float(np.mean([r.seconds for r in runs]))}
     s.tables.append("Mean normalised squared error per state, e_i² / P_ii (1 when "
                     "consistent; < 1: the filter is pessimistic about that state):\n\n"
                     + "\n".join(rows))
-    traces = {m: next(r["trace"] for r in runs if "trace" in r) for m, runs in cons.items()}
+    traces = {m: next(r.trace for r in runs if r.trace is not None) for m, runs in cons.items()}
     s.figures.append((fig_traces(out, traces), CAPTION_TRACES.format(
         seed=st.trace_seed, w_hr=st.w_hr, w_ar=st.w_ar)))
     s.figures.append((fig_consistency(out, summary), CAPTION_CONSISTENCY))
@@ -348,23 +355,23 @@ def _section_consistency(cfg: Config, st: EstimationSettings,
     return s, summary
 
 
-def _calibration_row(rr: list[dict[str, Any]], band: tuple[float, float]) -> dict[str, Any]:
+def _calibration_row(rr: list[CalibrationRun], band: tuple[float, float]) -> dict[str, Any]:
     """The calibration figures of a set of runs."""
-    truth = np.array([r["w_hr"] for r in rr])
-    iv = np.array([r["interval"] for r in rr])
+    truth = np.array([r.w_hr for r in rr])
+    iv = np.array([r.interval for r in rr])
     cov = coverage(truth, iv[:, 0], iv[:, 1])
-    nis = np.concatenate([np.asarray(r["nis"], float) for r in rr])
+    nis = np.concatenate([np.asarray(r.nis, float) for r in rr])
     nis = nis[np.isfinite(nis)]
-    step = rr[0]["grid_step"]
+    step = rr[0].grid_step
     d = np.abs(truth / step - np.round(truth / step))  # distance to the grid, in steps
-    per_run = np.array([np.nanmedian(np.asarray(r["nis"], float)) for r in rr])
+    per_run = np.array([np.nanmedian(np.asarray(r.nis, float)) for r in rr])
     near, far = per_run[d < 0.1], per_run[d > 0.3]
     offgrid = {"near": float(np.median(near)) if near.size else float("nan"),
                "n_near": int(near.size), "n_far": int(far.size),
                "far": float(np.median(far)) if far.size else float("nan")}
     return {"runs": len(rr), "coverage": cov.__dict__,
-            "mean_abs_error": float(np.mean(np.abs([r["mean"] - r["w_hr"] for r in rr]))),
-            "collapsed": float(np.mean([r["p_max"] >= 0.99 for r in rr])),
+            "mean_abs_error": float(np.mean(np.abs([r.mean - r.w_hr for r in rr]))),
+            "collapsed": float(np.mean([r.p_max >= 0.99 for r in rr])),
             "width_median": float(np.median(iv[:, 1] - iv[:, 0])),
             "offgrid": offgrid,
             "nis_median": float(np.median(nis)), "nis_mean": float(nis.mean()),
@@ -373,7 +380,7 @@ def _calibration_row(rr: list[dict[str, Any]], band: tuple[float, float]) -> dic
 
 
 def _section_intent(cfg: Config, st: EstimationSettings,
-                    calib: dict[str, list[dict[str, Any]]], out: Path
+                    calib: dict[str, list[CalibrationRun]], out: Path
                     ) -> tuple[Section, dict[str, Any]]:
     """Calibration of the intent filter's credible interval; figure (b)."""
     from ..estimate.state import chi2_band
@@ -388,10 +395,10 @@ def _section_intent(cfg: Config, st: EstimationSettings,
             "grid point | median interval width | median NIS | NIS in band |",
             "|---|---|---|---|---|---|---|---|"]
     summary: dict[str, Any] = {}
-    groups = [(m, [r for r in runs if r["index"] >= 0]) for m, runs in calib.items()]
+    groups = [(m, [r for r in runs if r.index >= 0]) for m, runs in calib.items()]
     groups.append(("all modes", [r for _, g in groups for r in g]))
     groups.append((f"on-grid reference (w_HR = {st.belief_w_hr:g})",
-                   [r for runs in calib.values() for r in runs if r["index"] < 0]))
+                   [r for runs in calib.values() for r in runs if r.index < 0]))
     for name, rr in groups:
         if not rr:
             continue
@@ -430,7 +437,7 @@ def _section_intent(cfg: Config, st: EstimationSettings,
     s.tables.append(NOTE_GRID.format(ngrid=cfg["estimation.n_hypotheses"],
                                      collapsed=a["collapsed"], nis=a["nis_mean"],
                                      **a["offgrid"]))
-    beliefs = {m: next(r["belief"] for r in runs if "belief" in r) | {"w_hr": st.belief_w_hr}
+    beliefs = {m: next(r.belief for r in runs if r.belief is not None) | {"w_hr": st.belief_w_hr}
                for m, runs in calib.items()}
     s.figures.append((fig_belief(out, beliefs), CAPTION_BELIEF.format(
         w=st.belief_w_hr, seed=st.trace_seed)))
@@ -517,18 +524,18 @@ def _section_summary(st: EstimationSettings, cons: dict[str, Any], intent: dict[
 
 
 # ------------------------------------------------------------------ report
-def _mode_payload(models: dict[str, dict[str, Any]], cons: dict[str, Any],
+def _mode_payload(models: dict[str, FilterModel], cons: dict[str, Any],
                   intent: dict[str, Any]) -> dict[str, Any]:
     """``modes.<mode>`` of estimation.json: the contract's keys, then the figures."""
     out: dict[str, Any] = {}
     for mode, r in models.items():
-        out[mode] = {"process_noise": r["Q"], "measurement_noise": r["R"],
-                     "steady_state_gain": r["K"], "steady_state_covariance": r["P"],
-                     "filter_gain_converged": r["K_filter"],
-                     "gain_checks": {k: r[k] for k in (
+        out[mode] = {"process_noise": r.Q, "measurement_noise": r.R,
+                     "steady_state_gain": r.K, "steady_state_covariance": r.P,
+                     "filter_gain_converged": r.K_filter,
+                     "gain_checks": {k: getattr(r, k) for k in (
                          "rel_filter_dare", "rel_sda_dare", "rel_dlqe_gain", "rel_dlqe_P",
                          "filter_steps", "filter_spectral_radius")},
-                     "ukf_vs_kf": r["ukf"]}
+                     "ukf_vs_kf": r.ukf}
         if mode in cons:
             out[mode]["consistency"] = {k: v for k, v in cons[mode].items()
                                         if not k.startswith("per_seed")}
@@ -554,16 +561,15 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
     if not quiet:
         sys.stderr.write(f"estimation: {st.seeds} seeds and {st.calibration_runs} "
                          f"calibration runs per mode on {st.backend}...\n")
-    res: dict[str, dict[str, Any]] = {k: {m: [] for m in st.modes}
-                                      for k in ("model", "matched", "consistency",
-                                                "calibration")}
+    res: dict[str, dict[str, list[Any]]] = {
+        k: {m: [] for m in st.modes} for k in ("model", "matched", "consistency", "calibration")}
     for kind, mode, _key, r in execute_tasks(cfg, st, progress=not quiet and sys.stderr.isatty()):
         res[kind][mode].extend(r if isinstance(r, list) else [r])
     t_runs = time.perf_counter() - t0
     models = {m: res["model"][m][0] for m in st.modes}
     matched = {m: res["matched"][m][0] for m in st.modes}
-    cons = {m: sorted(res["consistency"][m], key=lambda r: r["seed"]) for m in st.modes}
-    calib = {m: sorted(res["calibration"][m], key=lambda r: r["index"]) for m in st.modes}
+    cons = {m: sorted(res["consistency"][m], key=lambda r: r.seed) for m in st.modes}
+    calib = {m: sorted(res["calibration"][m], key=lambda r: r.index) for m in st.modes}
     secs = [_section_model(cfg, models), _section_gain(cfg, models), _section_ukf(st, models),
             _section_matched(st, matched)]
     s_c, sum_c = _section_consistency(cfg, st, cons, out)

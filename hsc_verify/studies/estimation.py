@@ -31,7 +31,88 @@ import numpy as np
 from ..config import Config, validate
 from ..params import MODES
 
-__all__ = ["EstimationSettings", "execute_tasks", "plan_tasks", "run_task"]
+__all__ = ["CalibrationRun", "ConsistencyRun", "EstimationSettings", "FilterModel",
+           "MatchedRuns", "execute_tasks", "plan_tasks", "run_task"]
+
+
+@dataclass(frozen=True)
+class FilterModel:
+    """A mode's filter model (Q, R: process and measurement noise) and its steady-state gain
+    K and prior covariance P by four routes: filterpy's recursion (``K_filter``, its
+    ``filter_steps``, last change per 1000 steps and time in s), doubling (SDA) and
+    python-control's dlqe, each as a relative difference to scipy's DARE; the
+    spectral radius of F - F K H per plant step and the UKF's agreement with the KF."""
+
+    Q: np.ndarray
+    R: np.ndarray
+    K: np.ndarray
+    P: np.ndarray
+    K_filter: np.ndarray
+    filter_steps: int
+    filter_last_change: float
+    filter_seconds: float
+    rel_filter_dare: float
+    rel_filter_P: float
+    rel_sda_dare: float
+    rel_sda_P: float
+    sda_iterations: int
+    rel_dlqe_gain: float
+    rel_dlqe_P: float
+    filter_spectral_radius: float
+    ukf: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class MatchedRuns:
+    """The filter on data from its own model: per-run time averages of NEES and NIS over
+    ``steps`` steps."""
+
+    nees: np.ndarray
+    nis: np.ndarray
+    steps: int
+
+
+@dataclass(frozen=True)
+class ConsistencyRun:
+    """One closed-loop run with the observer: its time-averaged NEES and NIS over its
+    ``n`` steps, the mean e_i² / P_ii per state, the NEES re-measured with the replayed
+    covariance (max relative difference), collision and time (s); the trace seed's run
+    also has its time histories (``trace``) and its re-filtered estimates' difference."""
+
+    seed: int
+    nees: float
+    nis: float
+    n: int
+    per_state: np.ndarray
+    nees_replay_rel: float
+    collision: bool
+    seconds: float
+    trace: dict[str, np.ndarray] | None = None
+    refilter_rel: float | None = None
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """One closed-loop run of the infer policy: the intent filter's final belief (95 %
+    interval, mean, std, MAP, largest posterior, grid step) about the true ``w_hr``,
+    its best hypothesis' NIS per decision (``n_samples`` each), the final w_AR,
+    collision and time (s); ``index`` -1: the belief-figure run, with its ``belief``."""
+
+    index: int
+    seed: int
+    w_hr: float
+    interval: tuple[float, float]
+    mean: float
+    std: float
+    map: float
+    p_max: float
+    grid_step: float
+    nis: np.ndarray
+    n_samples: int
+    final_w_AR: float
+    collision: bool
+    seconds: float
+    belief: dict[str, Any] | None = None
 
 
 @dataclass
@@ -98,7 +179,7 @@ def _run_cfg(cfg: Config, seed: int) -> Config:
                             "sensors.seed": int(seed)})
 
 
-def _model_task(cfg: Config, mode: str, ukf_steps: int) -> dict[str, Any]:
+def _model_task(cfg: Config, mode: str, ukf_steps: int) -> FilterModel:
     """The filter model of one mode and its gain by four routes; UKF against KF."""
     import control
 
@@ -120,20 +201,15 @@ def _model_task(cfg: Config, mode: str, ukf_steps: int) -> dict[str, Any]:
     L, Pc, _ = control.dlqe(m.F, np.eye(m.F.shape[0]), m.H, m.Q, m.R)
     ukf = ukf_kf_agreement(m, cfg["estimation.p0"], ukf_steps)
     rho = float(np.abs(np.linalg.eigvals(m.F - m.F @ K @ m.H)).max())
-    return {"Q": m.Q, "R": m.R, "K": K, "P": P, "K_filter": conv.K,
-            "filter_steps": conv.steps, "filter_last_change": conv.last_change,
-            "filter_seconds": t_conv,
-            "rel_filter_dare": relative_difference(conv.K, K),
-            "rel_filter_P": relative_difference(conv.P, P),
-            "rel_sda_dare": relative_difference(Ks, K), "rel_sda_P": relative_difference(Ps, P),
-            "sda_iterations": it,
-            "rel_dlqe_gain": relative_difference(L, m.F @ K),
-            "rel_dlqe_P": relative_difference(Pc, P),
-            "filter_spectral_radius": rho, "ukf": ukf.__dict__}
+    return FilterModel(m.Q, m.R, K, P, conv.K, conv.steps, conv.last_change, t_conv,
+                       relative_difference(conv.K, K), relative_difference(conv.P, P),
+                       relative_difference(Ks, K), relative_difference(Ps, P), it,
+                       relative_difference(L, m.F @ K), relative_difference(Pc, P), rho,
+                       ukf.__dict__)
 
 
 def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
-                  ) -> dict[str, Any]:
+                  ) -> MatchedRuns:
     """The filter on data from its own model: per-run time averages of NEES and NIS."""
     from ..estimate.consistency import batch_nees, sampler
     from ..estimate.state import NA, AugmentedModel, StateFilter
@@ -156,11 +232,11 @@ def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
         est, P, ni = StateFilter(m, p0=p0).run(Z, th_A)
         nees[r] = batch_nees(truth - est, P).mean()
         nis[r] = ni.mean()
-    return {"nees": nees, "nis": nis, "steps": steps}
+    return MatchedRuns(nees, nis, steps)
 
 
 def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_ar: float,
-                      trace_seed: int) -> list[dict[str, Any]]:
+                      trace_seed: int) -> list[ConsistencyRun]:
     """Closed-loop runs with the observer (one per seed): time-averaged NEES and NIS."""
     from ..estimate import make_observer
     from ..estimate.consistency import batch_nees
@@ -185,16 +261,15 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
         truth = np.column_stack([r.x, r.intents[:, 0]])
         est = np.column_stack([r.x_hat, r.theta_H_hat])
         nees_re = batch_nees(truth - est, P)
-        res: dict[str, Any] = {
-            "seed": seed, "nees": float(np.mean(r.nees)), "nis": float(np.mean(r.nis_state)),
-            "n": n, "per_state": np.mean(((truth - est) / sig) ** 2, axis=0),
-            "nees_replay_rel": float(np.max(np.abs(nees_re - r.nees)) / np.max(r.nees)),
-            "collision": bool(r.metrics["collision"]), "seconds": secs}
-        if seed == trace_seed:
-            res["trace"] = {"t": r.t, "truth": truth, "est": est, "sigma": sig,
-                            "nees": r.nees, "nis": r.nis_state}
-            res["refilter_rel"] = _refilter(setup, m, c, seed, r, est)
-        out.append(res)
+        traced = seed == trace_seed
+        out.append(ConsistencyRun(
+            seed, float(np.mean(r.nees)), float(np.mean(r.nis_state)), n,
+            np.mean(((truth - est) / sig) ** 2, axis=0),
+            float(np.max(np.abs(nees_re - r.nees)) / np.max(r.nees)),
+            bool(r.metrics["collision"]), secs,
+            {"t": r.t, "truth": truth, "est": est, "sigma": sig, "nees": r.nees,
+             "nis": r.nis_state} if traced else None,
+            _refilter(setup, m, c, seed, r, est) if traced else None))
     return out
 
 
@@ -217,7 +292,7 @@ def _refilter(setup: Any, m: Any, cfg: Config, seed: int, r: Any, est: np.ndarra
 
 
 def _calibration_task(cfg: Config, mode: str, runs: list[tuple[int, float, int, bool]]
-                      ) -> list[dict[str, Any]]:
+                      ) -> list[CalibrationRun]:
     """Closed-loop runs with the infer policy: final intervals and the NIS per decision.
 
     ``runs`` holds (index, true w_HR, sensors.seed, keep the belief) per run;
@@ -240,28 +315,26 @@ def _calibration_task(cfg: Config, mode: str, runs: list[tuple[int, float, int, 
         secs = time.perf_counter() - t0
         ests = [d.estimate for _, d in r.decisions]
         last = ests[-1]
-        res: dict[str, Any] = {
-            "index": index, "seed": seed, "w_hr": float(w_hr), "interval": last.interval,
-            "mean": last.mean, "std": last.std, "map": last.map,
-            "p_max": float(np.max(last.posterior)), "grid_step": last.grid_step,
-            "nis": np.array([e.nis for e in ests]), "n_samples": int(c["adapt.hold_steps"]),
-            "final_w_AR": float(r.w_AR[-1]), "collision": bool(r.metrics["collision"]),
-            "seconds": secs}
+        belief = None
         if keep:
-            res["belief"] = {"h": last.hypotheses,
-                             "log_posterior": np.array([e.log_posterior for e in ests]),
-                             "mean": np.array([e.mean for e in ests]),
-                             "lo": np.array([e.interval[0] for e in ests]),
-                             "hi": np.array([e.interval[1] for e in ests]),
-                             "t_update": r.t_update, "w_AR": r.w_AR, "t_end": float(r.t[-1]),
-                             "t_decision": np.array([k for k, _ in r.decisions], float)
-                             * c["mpc.sim_dt"]}
-        out.append(res)
+            belief = {"h": last.hypotheses,
+                     "log_posterior": np.array([e.log_posterior for e in ests]),
+                     "mean": np.array([e.mean for e in ests]),
+                     "lo": np.array([e.interval[0] for e in ests]),
+                     "hi": np.array([e.interval[1] for e in ests]),
+                     "t_update": r.t_update, "w_AR": r.w_AR, "t_end": float(r.t[-1]),
+                     "t_decision": np.array([k for k, _ in r.decisions], float)
+                     * c["mpc.sim_dt"]}
+        out.append(CalibrationRun(
+            index, seed, float(w_hr), last.interval, last.mean, last.std, last.map,
+            float(np.max(last.posterior)), last.grid_step, np.array([e.nis for e in ests]),
+            int(c["adapt.hold_steps"]), float(r.w_AR[-1]), bool(r.metrics["collision"]), secs,
+            belief))
     return out
 
 
 def run_task(kind: str, cfg_values: Mapping[str, Any], mode: str, key: Any,
-             args: tuple[Any, ...]) -> tuple[str, str, Any, dict[str, Any]]:
+             args: tuple[Any, ...]) -> tuple[str, str, Any, Any]:
     """Run one task (the unit of parallel work): (kind, mode, key, result)."""
     from ..util.blas import blas_threads
 
@@ -294,7 +367,7 @@ def plan_tasks(cfg: Config, st: EstimationSettings) -> list[tuple[str, str, Any,
 
 
 def execute_tasks(cfg: Config, st: EstimationSettings, progress: bool = False
-                  ) -> Iterator[tuple[str, str, Any, dict[str, Any]]]:
+                  ) -> Iterator[tuple[str, str, Any, Any]]:
     """Run :func:`plan_tasks` on the sweep engine's backend, yielding results as they end."""
     import joblib
 
