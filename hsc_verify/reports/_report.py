@@ -160,28 +160,32 @@ def paper_claim(cid: str, source: str, claim: str, measured: str, criterion: str
 
 @dataclass
 class Table:
-    """A Markdown table: its header and its rows of cells (already formatted)."""
+    """A Markdown table: its header and its rows of cells (already formatted), after an
+    optional caption paragraph."""
 
     header: Sequence[str]
     rows: list[Sequence[str]] = field(default_factory=list)
+    caption: str = ""
 
     def lines(self) -> list[str]:
-        """The table's Markdown lines (header, rule, rows)."""
+        """The table's Markdown lines (the caption and a blank line, header, rule, rows)."""
         def row(cells: Sequence[str]) -> str:
             return "| " + " | ".join(cells) + " |"
 
-        return [row(self.header), "|" + "---|" * len(self.header), *map(row, self.rows)]
+        return ([self.caption, ""] if self.caption else []) + [
+            row(self.header), "|" + "---|" * len(self.header), *map(row, self.rows)]
 
 
 @dataclass
 class Section:
-    """A titled group of checks with an introduction and figures."""
+    """A titled group of checks with an introduction, tables, notes and figures."""
 
     title: str
     intro: str = ""
     checks: list[Check] = field(default_factory=list)
     figures: list[tuple[str, str]] = field(default_factory=list)  # (file name, caption)
-    tables: list[str] = field(default_factory=list)  # extra Markdown tables
+    tables: list[Table] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # paragraphs after the tables
     data: dict[str, Any] = field(default_factory=dict)
 
 
@@ -257,7 +261,9 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
             lines += [c.row() for c in s.checks]
             lines.append("")
         for t in s.tables:
-            lines += [t, ""]
+            lines += [*t.lines(), ""]
+        for note in s.notes:
+            lines += [note, ""]
         for f, cap in s.figures:
             lines += [f"![{cap}]({f})", "", f"*{cap}*", ""]
     atomic_write_text(out / f"{stem}.md", "\n".join(lines))

@@ -37,7 +37,7 @@ from ..studies.estimation import (
 )
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
-from ._report import Check, Section, executor_options, finish_report, report_verdict
+from ._report import Check, Section, Table, executor_options, finish_report, report_verdict
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
 
 if TYPE_CHECKING:
@@ -212,7 +212,7 @@ def _section_model(cfg: Config, models: dict[str, FilterModel]) -> Section:
     s = Section("The filter model", intro=INTRO_MODEL.format(
         dt=cfg["mpc.sim_dt"], states=", ".join(AUG_STATES), sensors=", ".join(SENSORS),
         qc=cfg["estimation.q_column"], qh=cfg["estimation.q_theta_H"]))
-    rows = ["| mode | diag Q_d | diag R | ρ(F − F K H) |", "|---|---|---|---|"]
+    table = Table(["mode", "diag Q_d", "diag R", "ρ(F − F K H)"])
     for mode, r in models.items():
         Q, R = np.asarray(r.Q), np.asarray(r.R)
         lam = float(np.linalg.eigvalsh(Q).min())
@@ -225,10 +225,10 @@ def _section_model(cfg: Config, models: dict[str, FilterModel]) -> Section:
                               r.filter_spectral_radius, "< 1", r.filter_spectral_radius < 1,
                               f"spectral radius of F − F K H per plant step: "
                               f"{r.filter_spectral_radius:.6f}"))
-        rows.append(f"| {mode} | " + ", ".join(f"{v:.2g}" for v in np.diag(Q)) + " | "
-                    + ", ".join(f"{v:.2g}" for v in np.diag(R)) + " | "
-                    f"{r.filter_spectral_radius:.6f} |")
-    s.tables.append("\n".join(rows))
+        table.rows.append([mode, ", ".join(f"{v:.2g}" for v in np.diag(Q)),
+                           ", ".join(f"{v:.2g}" for v in np.diag(R)),
+                           f"{r.filter_spectral_radius:.6f}"])
+    s.tables.append(table)
     return s
 
 
@@ -305,8 +305,9 @@ def _section_consistency(cfg: Config, st: EstimationSettings,
                     w_hr=st.w_hr, w_ar=st.w_ar, game=cfg["estimation.automation_game"],
                     M=st.seeds, last=st.seeds - 1, K=any_run.n))
     summary: dict[str, Any] = {}
-    rows = ["| mode | " + " | ".join(f"e²/P ({n})" for n in AUG_STATES) + " |",
-            "|---|" + "---|" * NA]
+    table = Table(["mode", *(f"e²/P ({n})" for n in AUG_STATES)], caption=(
+        "Mean normalised squared error per state, e_i² / P_ii (1 when consistent; < 1: the "
+        "filter is pessimistic about that state):"))
     for mode, runs in cons.items():
         nees = np.array([r.nees for r in runs])
         nis = np.array([r.nis for r in runs])
@@ -337,16 +338,14 @@ def _section_consistency(cfg: Config, st: EstimationSettings,
             f"seed {st.trace_seed}: readings re-drawn from the seeded sensors, filtered step by "
             "step; max abs Δz / max abs z (the observer applies a precomputed gain schedule)"))
         per = np.mean([r.per_state for r in runs], axis=0)
-        rows.append(f"| {mode} | " + " | ".join(f"{v:.3g}" for v in per) + " |")
+        table.rows.append([mode, *(f"{v:.3g}" for v in per)])
         summary[mode] = {"nees": t_nees.__dict__ | {"inside": t_nees.inside},
                          "nis": t_nis.__dict__ | {"inside": t_nis.inside},
                          "nis_white_band": [t_white.lower, t_white.upper],
                          "per_seed_nees": nees, "per_seed_nis": nis,
                          "per_state_normalised_error": per,
                          "seconds_per_run": float(np.mean([r.seconds for r in runs]))}
-    s.tables.append("Mean normalised squared error per state, e_i² / P_ii (1 when "
-                    "consistent; < 1: the filter is pessimistic about that state):\n\n"
-                    + "\n".join(rows))
+    s.tables.append(table)
     traces = {m: next(r.trace for r in runs if r.trace is not None) for m, runs in cons.items()}
     s.figures.append((fig_traces(out, traces), CAPTION_TRACES.format(
         seed=st.trace_seed, w_hr=st.w_hr, w_ar=st.w_ar)))
@@ -391,9 +390,9 @@ def _section_intent(cfg: Config, st: EstimationSettings,
         w_ar0=cfg["automation.w_R"], target=COVERAGE_TARGET, nw=nw,
         ngrid=cfg["estimation.n_hypotheses"], bw=st.belief_w_hr))
     band = chi2_band(1, nw)
-    rows = ["| runs | n | coverage [Clopper–Pearson 95 %] | mean abs(ŵ − w) | collapsed on one "
-            "grid point | median interval width | median NIS | NIS in band |",
-            "|---|---|---|---|---|---|---|---|"]
+    table = Table(["runs", "n", "coverage [Clopper–Pearson 95 %]", "mean abs(ŵ − w)",
+                   "collapsed on one grid point", "median interval width", "median NIS",
+                   "NIS in band"])
     summary: dict[str, Any] = {}
     groups = [(m, [r for r in runs if r.index >= 0]) for m, runs in calib.items()]
     groups.append(("all modes", [r for _, g in groups for r in g]))
@@ -404,10 +403,11 @@ def _section_intent(cfg: Config, st: EstimationSettings,
             continue
         sm = summary[name] = _calibration_row(rr, band)
         cv = sm["coverage"]
-        rows.append(f"| {name} | {sm['runs']} | {cv['hits']}/{cv['n']} = {cv['fraction']:.2f} "
-                    f"[{cv['lower']:.2f}, {cv['upper']:.2f}] | {sm['mean_abs_error']:.2g} | "
-                    f"{sm['collapsed']:.0%} | {sm['width_median']:.4f} | "
-                    f"{sm['nis_median']:.3g} | {sm['nis_in_band']:.0%} |")
+        table.rows.append([name, str(sm["runs"]), f"{cv['hits']}/{cv['n']} = "
+                           f"{cv['fraction']:.2f} [{cv['lower']:.2f}, {cv['upper']:.2f}]",
+                           f"{sm['mean_abs_error']:.2g}", f"{sm['collapsed']:.0%}",
+                           f"{sm['width_median']:.4f}", f"{sm['nis_median']:.3g}",
+                           f"{sm['nis_in_band']:.0%}"])
     a = summary["all modes"]
     cv = a["coverage"]
     s.checks.append(Check(
@@ -433,8 +433,8 @@ def _section_intent(cfg: Config, st: EstimationSettings,
             ref["nis_in_band"] >= NIS_IN_BAND_MIN,
             f"median {ref['nis_median']:.3g}, mean {ref['nis_mean']:.3g}: what is left when "
             "the grid is not the cause", finding=True))
-    s.tables.append("\n".join(rows))
-    s.tables.append(NOTE_GRID.format(ngrid=cfg["estimation.n_hypotheses"],
+    s.tables.append(table)
+    s.notes.append(NOTE_GRID.format(ngrid=cfg["estimation.n_hypotheses"],
                                      collapsed=a["collapsed"], nis=a["nis_mean"],
                                      **a["offgrid"]))
     beliefs = {m: next(r.belief for r in runs if r.belief is not None) | {"w_hr": st.belief_w_hr}
@@ -491,15 +491,15 @@ def _section_switch(cfg: Config) -> Section:
 def _section_summary(st: EstimationSettings, cons: dict[str, Any], intent: dict[str, Any],
                      secs: list[Section], elapsed: float) -> Section:
     """At a glance: the closed-loop NEES/NIS, the coverage, and what failed."""
-    rows = ["| mode | NEES (9 dof) | its band | NIS (6 dof) | its band | coverage | "
-            "best-hypothesis NIS in band |", "|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "NEES (9 dof)", "its band", "NIS (6 dof)", "its band", "coverage",
+                   "best-hypothesis NIS in band"])
     for mode, c in cons.items():
         e, n = c["nees"], c["nis"]
         cv = intent.get(mode, {}).get("coverage", {})
-        rows.append(f"| {mode} | {e['average']:.3f} | [{e['lower']:.3f}, {e['upper']:.3f}] | "
-                    f"{n['average']:.3f} | [{n['lower']:.3f}, {n['upper']:.3f}] | "
-                    f"{cv.get('hits', 0)}/{cv.get('n', 0)} | "
-                    f"{intent.get(mode, {}).get('nis_in_band', float('nan')):.0%} |")
+        table.rows.append([mode, f"{e['average']:.3f}", f"[{e['lower']:.3f}, {e['upper']:.3f}]",
+                           f"{n['average']:.3f}", f"[{n['lower']:.3f}, {n['upper']:.3f}]",
+                           f"{cv.get('hits', 0)}/{cv.get('n', 0)}",
+                           f"{intent.get(mode, {}).get('nis_in_band', float('nan')):.0%}"])
     failed = [c.name for x in secs for c in x.checks if not (c.passed or c.finding)]
     text = (f"{st.seeds} Monte Carlo seeds and {st.calibration_runs} calibration runs per "
             f"mode, {elapsed:.0f} s on the {st.backend} backend. "
@@ -518,9 +518,7 @@ def _section_summary(st: EstimationSettings, cons: dict[str, Any], intent: dict[
         allm = intent.get("all modes", {})
         if allm.get("nis_in_band", 1.0) < NIS_IN_BAND_MIN:
             text += READ_GRID.format(collapsed=allm.get("collapsed", float("nan")))
-    s = Section("Summary", intro=text)
-    s.tables.append("\n".join(rows))
-    return s
+    return Section("Summary", intro=text, tables=[table])
 
 
 # ------------------------------------------------------------------ report

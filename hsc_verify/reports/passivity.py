@@ -33,7 +33,7 @@ from ..analysis.ports import PORTS, PortSystem, energy_certificate, port_system,
 from ..analysis.verdicts import PassivityVerdict
 from ..config import Config
 from ..params import MODES, Impedances, PlantParams
-from ._report import Check, Section, n_failed, write_report
+from ._report import Check, Section, Table, n_failed, write_report
 from .passivity_figures import fig_energy, fig_ratio, fig_sweeps
 
 if TYPE_CHECKING:
@@ -226,36 +226,33 @@ def port_results(cfg: Config) -> Results:
 def _section_realizations(results: Results) -> Section:
     """Section 1: the ports' kept states and PBH minimality."""
     s_r = Section("Ports and their minimal realizations", intro=INTRO_REALIZATIONS)
-    rows = ["| port | mode | road torque | kept states | dropped | PBH ctrb | PBH obsv | ω0 "
-            "[rad/s] | max Re λ [1/s] |", "|---" * 9 + "|"]
+    table = Table(["port", "mode", "road torque", "kept states", "dropped", "PBH ctrb",
+                   "PBH obsv", "ω0 [rad/s]", "max Re λ [1/s]"])
     for (port, mode, rt), r in results.items():
         ps = r.port
-        rows.append(f"| {port} | {mode} | {rt} | {', '.join(ps.states)} | "
-                    f"{', '.join(ps.dropped)} | {r.pbh[0]:.2g} | {r.pbh[1]:.2g} | "
-                    f"{scaled(ps).w0:.4g} | "
-                    f"{float(np.max(np.linalg.eigvals(ps.A).real)):.3g} |")
+        table.rows.append([port, mode, rt, ", ".join(ps.states), ", ".join(ps.dropped),
+                           f"{r.pbh[0]:.2g}", f"{r.pbh[1]:.2g}", f"{scaled(ps).w0:.4g}",
+                           f"{float(np.max(np.linalg.eigvals(ps.A).real)):.3g}"])
         s_r.checks.append(Check(
             f"{port}/{mode}/{rt}: reduced realization minimal (PBH, normalised σ_min)",
             min(r.pbh), 1e-10, min(r.pbh) > 1e-10,
             f"{ps.n} states kept; stable: {r.stable}"))
-    s_r.tables.append("\n".join(rows))
+    s_r.tables.append(table)
     return s_r
 
 
-def _verdict_row(port: str, mode: str, rt: str, r: PassivityResult) -> str:
-    """One row of the verdict table."""
+def _verdict_row(port: str, mode: str, rt: str, r: PassivityResult) -> list[str]:
+    """One row of the verdict table (its cells)."""
     wit = ("—" if r.witness is None
            else f"{r.witness[0]:.6g} ({r.witness[1]:.4g})")
     aw = ("none found" if r.above_witness is None
           else f"{r.above_witness[0]:.4g}, {r.above_witness[1]:.2g}")
     en = ("—" if r.energy is None else f"{r.energy[0]:.1g}, {r.energy[1]:.1g}")
-    return (
-        f"| {port} | {mode} | {rt} | **{r.verdict}** | {r.index:.7g} | "
-        f"{r.index_lmi.value:.3g} | {r.sweep.nu:.7g} | {_fmt(r.sweep.w_nu, '.5g')} | {wit} | "
-        f"{r.at_zero.lam_max_L:.2g} | {r.at_zero.lam_min_P:.3g} | {r.below.source}, "
-        f"{r.below.schur_max:.2g} ({r.below.schur_tol:.1g}), {r.below.lam_max_L:.2g} | "
-        f"{r.above.value:.2g}, {aw} | {en} | {r.index_lmi.status}, "
-        f"{r.index_lmi.iterations} it |")
+    return [port, mode, rt, f"**{r.verdict}**", f"{r.index:.7g}", f"{r.index_lmi.value:.3g}",
+            f"{r.sweep.nu:.7g}", _fmt(r.sweep.w_nu, ".5g"), wit, f"{r.at_zero.lam_max_L:.2g}",
+            f"{r.at_zero.lam_min_P:.3g}", f"{r.below.source}, {r.below.schur_max:.2g} "
+            f"({r.below.schur_tol:.1g}), {r.below.lam_max_L:.2g}", f"{r.above.value:.2g}, {aw}",
+            en, f"{r.index_lmi.status}, {r.index_lmi.iterations} it"]
 
 
 def _verdict_checks(name: str, r: PassivityResult) -> list[Check]:
@@ -314,14 +311,15 @@ def _section_verdicts(results: Results, out: Path) -> Section:
     """Section 2: verdicts with certificates and witnesses, and the cvxopt cross-check."""
     s_v = Section("Passivity verdicts with certificates and witnesses",
                   intro=INTRO_VERDICTS.format(delta=DELTA))
-    rows = ["| port | mode | road torque | **verdict** | IFP index ν* | LMI max ν (raw) | "
-            "sweep inf Re G | at ω [rad/s] | witness ω (Re G < 0) | λ_max L(P,0) | λ_min P | "
-            "ν*−δ: source, Schur λ_max (tol), λ_max L | ν*+δ: t*, witness ω, Re G−ν*−δ | "
-            "energy cert. |PB−C'|, λ_max(A'P+PA)/(‖P‖‖A‖) | Clarabel |", "|---" * 15 + "|"]
+    table = Table(["port", "mode", "road torque", "**verdict**", "IFP index ν*",
+                   "LMI max ν (raw)", "sweep inf Re G", "at ω [rad/s]", "witness ω (Re G < 0)",
+                   "λ_max L(P,0)", "λ_min P", "ν*−δ: source, Schur λ_max (tol), λ_max L",
+                   "ν*+δ: t*, witness ω, Re G−ν*−δ",
+                   "energy cert. |PB−C'|, λ_max(A'P+PA)/(‖P‖‖A‖)", "Clarabel"])
     for (port, mode, rt), r in results.items():
-        rows.append(_verdict_row(port, mode, rt, r))
+        table.rows.append(_verdict_row(port, mode, rt, r))
         s_v.checks += _verdict_checks(f"{port}/{mode}/{rt}", r)
-    s_v.tables.append("\n".join(rows))
+    s_v.tables.append(table)
     s_v.data["results"] = {f"{p}/{m}/{rt}": _verdict_data(r)
                            for (p, m, rt), r in results.items()}
     s_v.figures.append((fig_sweeps(out, results), CAPTION_SWEEPS))
@@ -457,9 +455,9 @@ def _section_torque_limit(cfg: Config, st: PassivitySettings, results: Results,
     s_t = Section("The motor torque limit: what is proven and what is only simulated",
                   intro=INTRO_TORQUE_LIMIT.format(L=L))
     runs = []
-    rows = ["| road torque | mode | limit [N·m] | τ amplitude [N·m] | ω [rad/s] | T [s] | "
-            "min_t W(t) [mJ] | W(T) [mJ] | linear ½a²Re G(jω)·T [mJ] | integration error "
-            "[mJ] | max |τ_M| [N·m] | saturated | result |", "|---" * 13 + "|"]
+    table = Table(["road torque", "mode", "limit [N·m]", "τ amplitude [N·m]", "ω [rad/s]",
+                   "T [s]", "min_t W(t) [mJ]", "W(T) [mJ]", "linear ½a²Re G(jω)·T [mJ]",
+                   "integration error [mJ]", "max |τ_M| [N·m]", "saturated", "result"])
     for rt, mode, lim, amp, w, kind, title in _energy_specs(cfg, results, L):
         c = cfg.with_values({"plant.road_torque": rt, "plant.tyre": "linear",
                              "plant.motor_torque_limit": "none" if lim is None else lim})
@@ -481,12 +479,13 @@ def _section_torque_limit(cfg: Config, st: PassivitySettings, results: Results,
         else:
             res = {"proof": "W ≥ 0, consistent with the proof", "lmi": "W ≥ 0, consistent "
                    "with the LMI verdict"}.get(kind, "W ≥ 0 on this run (no proof)")
-        rows.append(f"| {rt} | {mode} | {_fmt(lim, 'g')} | {amp:g} | {w:.4g} | {T:.3g} | "
-                    f"{wmin * 1e3:.4g} | {run['W'][-1] * 1e3:.4g} | {lin * 1e3:.4g} | "
-                    f"{ierr * 1e3:.1g} | {np.max(np.abs(run['tau_M'])):.3g} | {sat} | {res} |")
+        table.rows.append([rt, mode, _fmt(lim, "g"), f"{amp:g}", f"{w:.4g}", f"{T:.3g}",
+                           f"{wmin * 1e3:.4g}", f"{run['W'][-1] * 1e3:.4g}", f"{lin * 1e3:.4g}",
+                           f"{ierr * 1e3:.1g}", f"{np.max(np.abs(run['tau_M'])):.3g}", str(sat),
+                           res])
         name = f"{rt}/{mode}, limit {_fmt(lim, 'g')} N·m, τ = {amp:g} N·m at {w:.3g} rad/s"
         s_t.checks.append(_energy_check(name, kind, run, T, w, lin, ierr, wmin, sat, res, st))
-    s_t.tables.append("\n".join(rows))
+    s_t.tables.append(table)
     s_t.data["energy_runs"] = [{"title": r["title"], "min_W": float(np.min(r["W"])),
                                 "W_end": float(r["W"][-1])} for r in runs]
     s_t.figures.append((fig_energy(out, runs), CAPTION_ENERGY))

@@ -35,9 +35,9 @@ from ..analysis.stability import (
 from ..analysis.verdicts import StabilityVerdict
 from ..config import Config
 from ..params import MODES, Weights
-from ..plant.linear import NX, STATES
+from ..plant.linear import STATES
 from ..sim import Setup
-from ._report import Check, Section, n_failed, write_report
+from ._report import Check, Section, Table, n_failed, write_report
 from .stability_figures import fig_decay, fig_poles, fig_speed_ratio, fig_weight_maps
 
 if TYPE_CHECKING:
@@ -183,10 +183,9 @@ def _section_construction(cfg0: Config, w_hr0: float, w_ar0: float) -> Section:
     s_con.data["K_neutral"] = cl0.K
     s_con.data["state_order"] = list(STATES)
     s_con.data["open_loop_moduli"] = ol
-    kt = ["| state | " + " | ".join(STATES) + " |", "|---|" + "---|" * NX]
-    for name, row in zip(("θ_H", "θ_A"), cl0.K, strict=True):
-        kt.append(f"| K row {name} (neutral) | " + " | ".join(f"{v:.3g}" for v in row) + " |")
-    s_con.tables.append("\n".join(kt))
+    s_con.tables.append(Table(["state", *STATES], [
+        [f"K row {name} (neutral)", *(f"{v:.3g}" for v in row)]
+        for name, row in zip(("θ_H", "θ_A"), cl0.K, strict=True)]))
     return s_con
 
 
@@ -208,18 +207,18 @@ def _decay_cases(cfg0: Config, st: StabilitySettings) -> list[tuple[str, Config,
 
 
 def _verdict_row(label: str, dt: float, cl: ClosedLoop, cert: LyapunovCertificate,
-                 dec: DecayRun, lerr: float, ltol: float) -> str:
-    """One row of the verdict table."""
+                 dec: DecayRun, lerr: float, ltol: float) -> list[str]:
+    """One row of the verdict table (its cells)."""
     lam = cl.eigenvalues[0]
     stable = cert.verdict is StabilityVerdict.STABLE
     pe = (f"min {cert.P_eigs[0]:.3g}, max {cert.P_eigs[-1]:.3g}" if stable
           else "negative: " + ", ".join(f"{v:.3g}" for v in cert.P_eigs[cert.P_eigs < 0])
           + f"; max {cert.P_eigs[-1]:.3g}")
-    return (f"| {label} | {dt:g} | {cert.spectral_radius:.7f} | "
-            f"{abs(lam):.7f}∠{np.angle(lam):.4g} rad | **{cert.verdict}** | {pe} | "
-            f"{cert.decrease_max_eig:.3g} | {cert.residual:.2g} | {cert.backward_error:.2g} | "
-            f"{dec.rate:.7f} | {lerr:.2g} / {ltol:.2g} | {dec.propagation_error:.2g} | "
-            + (f"{cert.rate_bound:.6f}" if stable else "—") + " |")
+    return [label, f"{dt:g}", f"{cert.spectral_radius:.7f}",
+            f"{abs(lam):.7f}∠{np.angle(lam):.4g} rad", f"**{cert.verdict}**", pe,
+            f"{cert.decrease_max_eig:.3g}", f"{cert.residual:.2g}", f"{cert.backward_error:.2g}",
+            f"{dec.rate:.7f}", f"{lerr:.2g} / {ltol:.2g}", f"{dec.propagation_error:.2g}",
+            f"{cert.rate_bound:.6f}" if stable else "—"]
 
 
 def _verdict_checks(label: str, cert: LyapunovCertificate, dec: DecayRun, lerr: float,
@@ -249,9 +248,9 @@ def _section_verdicts(cfg0: Config, st: StabilitySettings, w_hr0: float, w_ar0: 
     s_ver = Section("Verdicts: spectral radius, Lyapunov certificate, simulated run",
                     intro=INTRO_VERDICTS.format(x0=list(st.x0), y0=st.x0[iy]))
     x0 = np.asarray(st.x0, float)
-    rows = ["| case | dt [s] | ρ(A_cl) | dominant λ | verdict | P eigenvalues | "
-            "λ_max(A'PA−P) | ‖A'PA−P+Q‖/‖Q‖ | backward error | simulated rate | "
-            "log-rate error / tol | sim vs A_cl^k | rate bound |", "|---" * 13 + "|"]
+    table = Table(["case", "dt [s]", "ρ(A_cl)", "dominant λ", "verdict", "P eigenvalues",
+                   "λ_max(A'PA−P)", "‖A'PA−P+Q‖/‖Q‖", "backward error", "simulated rate",
+                   "log-rate error / tol", "sim vs A_cl^k", "rate bound"])
     runs: list[dict[str, Any]] = []
     for label, c, mode, dur in _decay_cases(cfg0, st):
         su = Setup.build(c, mode)
@@ -261,7 +260,7 @@ def _section_verdicts(cfg0: Config, st: StabilitySettings, w_hr0: float, w_ar0: 
         runs.append({"label": label, "cert": cert, "decay": dec, "cl": cl})
         lerr = abs(math.log(dec.rate) - math.log(cert.spectral_radius))
         ltol = rate_tolerance(cert.spectral_radius, dec.norms.size)
-        rows.append(_verdict_row(label, su.mpc.dt, cl, cert, dec, lerr, ltol))
+        table.rows.append(_verdict_row(label, su.mpc.dt, cl, cert, dec, lerr, ltol))
         s_ver.checks += _verdict_checks(label, cert, dec, lerr, ltol)
         s_ver.data[label] = {
             "spectral_radius": cert.spectral_radius, "verdict": cert.verdict,
@@ -271,7 +270,7 @@ def _section_verdicts(cfg0: Config, st: StabilitySettings, w_hr0: float, w_ar0: 
             "decrease_max_eig": cert.decrease_max_eig, "simulated_rate": dec.rate,
             "propagation_error": dec.propagation_error, "rate_bound": cert.rate_bound,
             "K": cl.K, "dt": su.mpc.dt}
-    s_ver.tables.append("\n".join(rows))
+    s_ver.tables.append(table)
     s_ver.figures.append((fig_decay(out, runs), CAPTION_DECAY))
     return s_ver
 

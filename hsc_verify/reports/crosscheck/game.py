@@ -19,7 +19,7 @@ from ...sim import run as closed_run
 from ...solvers import ACCEPT_ITERATION_LIMIT, SolverError, make_solver
 from ...solvers.clarabel_qp import solve_box_qp_clarabel
 from ...solvers.exact import ExactSolver
-from .._report import Check, Section
+from .._report import Check, Section, Table
 from ..plots import save_figure
 
 __all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
@@ -119,14 +119,13 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
     sec.checks.append(Check("unbounded: DAQP vs active set and vs stacked solve, max rel |ΔU|",
                             worst_du, DAQP_RTOL, bool(ok_d and worst_du <= DAQP_RTOL),
                             f"{n} updates"))
-    rows = ["| candidate (same QPs) | max ‖ΔU‖∞ vs active set [rad] | max rel ‖ΔU‖∞ | "
-            "max KKT residual [rad] | max Nash gap / max(1, J) |", "|---|---|---|---|---|"]
-    for key, label in (("clarabel", "Clarabel, interior point (tol 1e-12)"),
-                       ("clarabel_polished", "Clarabel, polished (its active set re-solved)"),
-                       ("daqp", "DAQP, dual active set (fresh solve)")):
-        a = agg[key]
-        rows.append(f"| {label} | {a[0]:.2e} | {a[1]:.2e} | {a[2]:.2e} | {a[3]:.2e} |")
-    sec.tables.append("\n".join(rows))
+    sec.tables.append(Table(
+        ["candidate (same QPs)", "max ‖ΔU‖∞ vs active set [rad]", "max rel ‖ΔU‖∞",
+         "max KKT residual [rad]", "max Nash gap / max(1, J)"],
+        [[label, *(f"{v:.2e}" for v in agg[key][:4])] for key, label in (
+            ("clarabel", "Clarabel, interior point (tol 1e-12)"),
+            ("clarabel_polished", "Clarabel, polished (its active set re-solved)"),
+            ("daqp", "DAQP, dual active set (fresh solve)"))]))
     sec.checks.append(_daqp_closed_loop_check(cfg, setups, runs, fast))
     return sec
 
@@ -166,17 +165,18 @@ def _certificate_section(runs: dict[Any, RunResult]) -> Section:
                   "Every update's candidate is certified by exact best responses of each agent "
                   "(Nash gap) and by the natural residual of the stationarity system. Tolerance "
                   "1e-6·max(1, |J|).")
-    rows = ["| mode | w_HR | w_AR | max Nash gap | max KKT residual | mean J_H | mean J_A |"
-            " y at obstacle [m] | collision |", "|---|---|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "w_HR", "w_AR", "max Nash gap", "max KKT residual", "mean J_H",
+                   "mean J_A", "y at obstacle [m]", "collision"])
     for (mode, whr, war), r in runs.items():
         m = r.metrics
         tol = 1e-6 * max(1.0, float(np.max(np.abs(r.J))))
         sec.checks.append(Check(f"Nash gap {mode} ({whr:g}, {war:g})", m["max_nash_gap"], tol,
                                 m["max_nash_gap"] <= tol))
-        rows.append(f"| {mode} | {whr:g} | {war:g} | {m['max_nash_gap']:.2e} | "
-                    f"{m['max_kkt_residual']:.2e} | {m['mean_J_H']:.4g} | {m['mean_J_A']:.4g} | "
-                    f"{m['y_at_obstacle']:.3f} | {m['collision']} |")
-    sec.tables.append("\n".join(rows))
+        table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{m['max_nash_gap']:.2e}",
+                           f"{m['max_kkt_residual']:.2e}", f"{m['mean_J_H']:.4g}",
+                           f"{m['mean_J_A']:.4g}", f"{m['y_at_obstacle']:.3f}",
+                           str(m["collision"])])
+    sec.tables.append(table)
     return sec
 
 
@@ -192,9 +192,9 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
                   "in the table (the Gauss–Seidel sweep of this potential game contracts faster "
                   "than that in most cases; the slowest are the agreeing neutral cases).")
     fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
-    rows = ["| mode | w_HR | w_AR | median dist. after 5 sweeps [rad] | max dist. after 5 "
-            "[rad] | median sweeps to 1e-8 (extrapolated if not reached) | "
-            "median contraction |", "|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "w_HR", "w_AR", "median dist. after 5 sweeps [rad]",
+                   "max dist. after 5 [rad]",
+                   "median sweeps to 1e-8 (extrapolated if not reached)", "median contraction"])
     n_iter = 60 if not fast else 20
     all_d5: list[float] = []
     picks = (50, 150, 250) if not fast else (150,)
@@ -215,8 +215,9 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
                 ax.semilogy(np.arange(1, dist.size + 1), np.maximum(dist, 1e-16),
                             label=f"{mode} ({whr:g},{war:g}) update {j}")
         all_d5 += d5
-        rows.append(f"| {mode} | {whr:g} | {war:g} | {np.median(d5):.3g} | {np.max(d5):.3g} | "
-                    f"{np.median(nconv):.0f} | {np.nanmedian(rho):.4f} |")
+        table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{np.median(d5):.3g}",
+                           f"{np.max(d5):.3g}", f"{np.median(nconv):.0f}",
+                           f"{np.nanmedian(rho):.4f}"])
     ax.axvline(5, color="k", ls=":", label="paper: 5 sweeps")
     ax.set(xlabel="IBR sweep", ylabel="max |U_k − U*| [rad]",
            title="IBR distance to the exact equilibrium")
@@ -224,7 +225,7 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
     ax.legend(fontsize=7)
     save_figure(fig, out / "ibr_convergence.png")
     sec.figures.append(("ibr_convergence.png", "IBR distance to the exact equilibrium per sweep"))
-    sec.tables.append("\n".join(rows))
+    sec.tables.append(table)
     sec.checks.append(Check("IBR after the paper's 5 sweeps: worst distance to U*",
                             float(np.max(all_d5)), "reported", True,
                             "a finding: the paper's procedure is not at the equilibrium",
@@ -250,8 +251,8 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
                   "its distance to the exact equilibrium at the same state are recorded, and the "
                   "whole runs are compared with the exact runs (|Δy at obstacle| ≤ 0.05 m, mean "
                   "costs within 2 %).")
-    rows = ["| mode | w_HR | w_AR | Δy_obs [m] | ΔJ_H rel | ΔJ_A rel | max ‖F‖ | "
-            "max |U−U*| [rad] | median |U−U*| |", "|---|---|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "w_HR", "w_AR", "Δy_obs [m]", "ΔJ_H rel", "ΔJ_A rel", "max ‖F‖",
+                   "max |U−U*| [rad]", "median |U−U*|"])
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), constrained_layout=True, sharex=True)
     for (mode, whr, war), r_ex in runs.items():
         st = setups[mode]
@@ -270,8 +271,9 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
         sec.checks.append(Check(f"C/GMRES closed loop {mode} ({whr:g}, {war:g})",
                                 max(dy, dJH, dJA), "Δy ≤ 0.05 m, ΔJ ≤ 2 %", ok,
                                 f"Δy {dy:.3g} m, ΔJ_H {dJH:.2%}, ΔJ_A {dJA:.2%}"))
-        rows.append(f"| {mode} | {whr:g} | {war:g} | {dy:.3g} | {dJH:.2e} | {dJA:.2e} | "
-                    f"{np.nanmax(r_cg.residual):.2e} | {du.max():.2e} | {np.median(du):.2e} |")
+        table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{dy:.3g}", f"{dJH:.2e}", f"{dJA:.2e}",
+                           f"{np.nanmax(r_cg.residual):.2e}", f"{du.max():.2e}",
+                           f"{np.median(du):.2e}"])
         if whr == 0.2:
             axs[0].semilogy(r_cg.t_update, r_cg.residual, label=mode)
             axs[1].semilogy(r_cg.t_update, np.maximum(du, 1e-16), label=mode)
@@ -284,7 +286,7 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
     save_figure(fig, out / "cgmres_per_update.png")
     sec.figures.append(("cgmres_per_update.png", "C/GMRES residual and distance to the exact "
                         "equilibrium per update"))
-    sec.tables.append("\n".join(rows))
+    sec.tables.append(table)
     return sec
 
 
@@ -323,23 +325,24 @@ def _nonlinear_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, Ru
                   "The same exact-equilibrium controllers (linear prediction model) drive the "
                   "nonlinear simulator (Fiala tyres, global kinematics, CVODES). The difference "
                   "is a property of the model, reported, not a tolerance on a solver.")
-    rows = ["| mode | w_HR | w_AR | y_obs linear | y_obs nonlinear | Δ [m] | max|τ_T| lin | "
-            "nonlin | collision lin/nonlin |", "|---|---|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "w_HR", "w_AR", "y_obs linear", "y_obs nonlinear", "Δ [m]",
+                   "max|τ_T| lin", "nonlin", "collision lin/nonlin"])
     pts = list(runs.items()) if not fast else list(runs.items())[:3]
     for (mode, whr, war), r in pts:
         rn = closed_run(setups[mode], whr, war, ExactSolver(), plant="nonlinear")
         a, b = r.metrics, rn.metrics
-        rows.append(f"| {mode} | {whr:g} | {war:g} | {a['y_at_obstacle']:.3f} | "
-                    f"{b['y_at_obstacle']:.3f} | {abs(a['y_at_obstacle'] - b['y_at_obstacle']):.3f}"
-                    f" | {a['max_abs_tau_t']:.3f} | {b['max_abs_tau_t']:.3f} | "
-                    f"{a['collision']}/{b['collision']} |")
+        table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{a['y_at_obstacle']:.3f}",
+                           f"{b['y_at_obstacle']:.3f}",
+                           f"{abs(a['y_at_obstacle'] - b['y_at_obstacle']):.3f}",
+                           f"{a['max_abs_tau_t']:.3f}", f"{b['max_abs_tau_t']:.3f}",
+                           f"{a['collision']}/{b['collision']}"])
         sec.checks.append(Check(f"nonlinear closed loop {mode} ({whr:g}, {war:g}) certified",
                                 b["max_nash_gap"], 1e-6 * max(1.0, b["mean_J_H"], b["mean_J_A"]),
                                 b["max_nash_gap"] <= 1e-6 * max(1.0, float(np.max(rn.J)))))
         sec.checks.append(Check(f"linear vs nonlinear |Δy_obs| {mode} ({whr:g}, {war:g})",
                                 abs(a["y_at_obstacle"] - b["y_at_obstacle"]), "reported", True,
                                 "", "m", finding=True))
-    sec.tables.append("\n".join(rows))
+    sec.tables.append(table)
     return sec
 
 

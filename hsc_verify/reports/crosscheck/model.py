@@ -34,7 +34,7 @@ from ...studies.plant_model import (
     zoh_reference,
     zoh_run,
 )
-from .._report import Check, Section
+from .._report import Check, Section, Table
 from ..plots import save_figure
 
 __all__ = ["run"]
@@ -65,8 +65,8 @@ def _linearisation_section(cfg: Config) -> Section:
         "nor move to first order (zero row, zero B row). Tolerance 1e-6 (model.md).",
     )
     cases = [(m, "none") for m in MODES] + [(m, "trail") for m in MODES]
-    rows = ["| mode | road torque | hand vs linearize | hand vs CasADi | CasADi vs linearize "
-            "| max abs X row/col |", "|---|---|---|---|---|---|"]
+    table = Table(["mode", "road torque", "hand vs linearize", "hand vs CasADi",
+                   "CasADi vs linearize", "max abs X row/col"])
     for mode, road in cases:
         c = cfg if road == cfg["plant.road_torque"] else cfg.with_values(
             {"plant.road_torque": road})
@@ -80,10 +80,10 @@ def _linearisation_section(cfg: Config) -> Section:
             f"hand vs linearize {d['hand_vs_linearize']:.1e}, hand vs CasADi "
             f"{d['hand_vs_casadi']:.1e}, CasADi vs linearize {d['casadi_vs_linearize']:.1e}; "
             f"X row/column max {d['x_row_col']:.1e}", "rel"))
-        rows.append(f"| {mode} | {road} | {d['hand_vs_linearize']:.2e} | "
-                    f"{d['hand_vs_casadi']:.2e} | {d['casadi_vs_linearize']:.2e} | "
-                    f"{d['x_row_col']:.1e} |")
-    sec.tables.append("\n".join(rows))
+        table.rows.append([mode, road, f"{d['hand_vs_linearize']:.2e}",
+                           f"{d['hand_vs_casadi']:.2e}", f"{d['casadi_vs_linearize']:.2e}",
+                           f"{d['x_row_col']:.1e}"])
+    sec.tables.append(table)
     return sec
 
 
@@ -326,13 +326,12 @@ def _nonlinear_section(cfg: Config, out_dir: Path, fast: bool) -> Section:
     return sec
 
 
-def _amp_table(st: dict[str, np.ndarray]) -> str:
-    rows = ["| a, rad | max abs Δy, m | relative | peak a_y nonlinear, m/s² | "
-            "peak a_y linear, m/s² |", "|---|---|---|---|---|"]
-    for i in np.argsort(st["a"]):
-        rows.append(f"| {st['a'][i]:.4g} | {st['err'][i]:.3e} | {st['rel'][i]:.3e} | "
-                    f"{st['ay_nl'][i]:.3g} | {st['ay_lin'][i]:.3g} |")
-    return "\n".join(rows)
+def _amp_table(st: dict[str, np.ndarray]) -> Table:
+    return Table(["a, rad", "max abs Δy, m", "relative", "peak a_y nonlinear, m/s²",
+                  "peak a_y linear, m/s²"],
+                 [[f"{st['a'][i]:.4g}", f"{st['err'][i]:.3e}", f"{st['rel'][i]:.3e}",
+                   f"{st['ay_nl'][i]:.3g}", f"{st['ay_lin'][i]:.3g}"]
+                  for i in np.argsort(st["a"])])
 
 
 def _amplitude_figure(out_dir: Path, st: dict[str, np.ndarray], st2: dict[str, np.ndarray],

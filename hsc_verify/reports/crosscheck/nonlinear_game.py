@@ -32,7 +32,7 @@ from ...analysis.nl_game import (
 )
 from ...config import Config
 from ...params import MODES
-from .._report import Check, Section
+from .._report import Check, Section, Table
 from ..plots import save_figure
 
 __all__ = ["CLEARANCE_TOL", "ORDER_TOL", "PREDICTION_TOL", "run"]
@@ -84,17 +84,18 @@ def _discretisation_section(cfg: Config, out: Path, fast: bool) -> Section:
         "exponential part integrates it exactly, but ETD2RK interpolates N linearly across "
         "the step and does not resolve that oscillation, so the error is pre-asymptotic "
         "(its ratio from 1 to 2 to 4 to 8 substeps is ≈ 3, 10, 5) while it stays at 3e-5 m.")
-    rows = ["| case (mode, w_HR, w_AR, μ) | updates | max abs Δy ETD2RK [m] | 2 substeps [m] | "
-            "order | max tyre use | max state error (scaled) | linear ZOH model [m] | "
-            "peak abs y [m] |", "|---|---|---|---|---|---|---|---|---|"]
+    table = Table(["case (mode, w_HR, w_AR, μ)", "updates", "max abs Δy ETD2RK [m]",
+                   "2 substeps [m]", "order", "max tyre use", "max state error (scaled)",
+                   "linear ZOH model [m]", "peak abs y [m]"])
     worst1, worst_lin = ds.worst(1)
     for c, (mode, whr, war, mu) in enumerate(ds.cases):
         e1, e2 = ds.errors[(c, 1)], ds.errors[(c, 2)]
-        rows.append(f"| {mode}, {whr:g}, {war:g}, {mu:g} | {e1.y_error.size} | "
-                    f"{e1.y_error.max():.2e} | {e2.y_error.max():.2e} | {ds.order(c):.2f} | "
-                    f"{ds.tyre_use[c]:.3f} | {e1.state_error.max():.2e} | "
-                    f"{e1.y_error_linear.max():.2e} | {e1.y_peak.max():.2f} |")
-    sec.tables.append("\n".join(rows))
+        table.rows.append([f"{mode}, {whr:g}, {war:g}, {mu:g}", str(e1.y_error.size),
+                           f"{e1.y_error.max():.2e}", f"{e2.y_error.max():.2e}",
+                           f"{ds.order(c):.2f}", f"{ds.tyre_use[c]:.3f}",
+                           f"{e1.state_error.max():.2e}", f"{e1.y_error_linear.max():.2e}",
+                           f"{e1.y_peak.max():.2f}"])
+    sec.tables.append(table)
     sec.checks.append(Check("ETD2RK prediction vs CVODES: max abs Δy over the horizon",
                             worst1, PREDICTION_TOL, worst1 <= PREDICTION_TOL,
                             f"the linear ZOH model's own error on the same cases: "
@@ -184,15 +185,14 @@ def _amplitude_section(cfg: Config, out: Path, fast: bool) -> Section:
     tm = cfg["mpc.theta_max"]
     sec.checks.append(Check("bounds inactive at every amplitude: max abs(U_lin)", peak,
                             f"< {tm}", tm is None or peak < tm, "", "rad"))
-    rows = ["| a | offset [m] | Fiala max abs ΔU [rad] | Fiala ΔU / a | Fiala closed loop "
-            "max abs Δy [m] | linear tyre max abs ΔU [rad] | linear tyre ΔU / a |",
-            "|---|---|---|---|---|---|---|"]
     ldu = np.full(fia.amplitudes.size, np.nan) if lin is None else lin.du
-    for k, a in enumerate(fia.amplitudes):
-        rows.append(f"| {a:g} | {a * cfg['scenario.offset']:.4g} | {fia.du[k]:.3e} | "
-                    f"{fia.du[k] / a:.3e} | {fia.dy[k]:.3e} | {ldu[k]:.3e} | "
-                    f"{ldu[k] / a:.3e} |")
-    sec.tables.append("\n".join(rows))
+    sec.tables.append(Table(
+        ["a", "offset [m]", "Fiala max abs ΔU [rad]", "Fiala ΔU / a",
+         "Fiala closed loop max abs Δy [m]", "linear tyre max abs ΔU [rad]",
+         "linear tyre ΔU / a"],
+        [[f"{a:g}", f"{a * cfg['scenario.offset']:.4g}", f"{fia.du[k]:.3e}",
+          f"{fia.du[k] / a:.3e}", f"{fia.dy[k]:.3e}", f"{ldu[k]:.3e}", f"{ldu[k] / a:.3e}"]
+         for k, a in enumerate(fia.amplitudes)]))
     sec.data["amplitude"] = {s.tyre: {"a": s.amplitudes.tolist(), "du": s.du.tolist(),
                                       "dy": s.dy.tolist(), "u_peak": s.u_peak.tolist(),
                                       "order_du": s.order("du")[0],
@@ -257,10 +257,10 @@ def _agreement_section(ss: SolverStudy, out: Path, fast: bool) -> Section:
         "is approximate by design (its barrier sits about μ/λ inside an active bound, and "
         "it takes one Newton step per update), so its per-update distances are findings; "
         f"the closed-loop clearance must agree within {CLEARANCE_TOL:g} m.")
-    rows = ["| mode | w_HR | w_AR | clearance (reference) [m] | Δ C/GMRES [m] | Δ Newton [m] | "
-            "max abs Δy(t) C/GMRES [m] | max abs ΔU C/GMRES [rad] | median | max abs ΔU Newton "
-            "[rad] | max ΔJ C/GMRES (rel) | C/GMRES max gap / J |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    table = Table(["mode", "w_HR", "w_AR", "clearance (reference) [m]", "Δ C/GMRES [m]",
+                   "Δ Newton [m]", "max abs Δy(t) C/GMRES [m]", "max abs ΔU C/GMRES [rad]",
+                   "median", "max abs ΔU Newton [rad]", "max ΔJ C/GMRES (rel)",
+                   "C/GMRES max gap / J"])
     fig = _agreement_figure(ss, out)
     for c in ss.cases:
         rn = c.reference
@@ -290,11 +290,11 @@ def _agreement_section(ss: SolverStudy, out: Path, fast: bool) -> Section:
                                 f"median {np.median(c.du['cgmres']):.2g} rad; max rel. cost "
                                 f"difference {c.dJ['cgmres'].max():.2g}; max natural residual "
                                 f"{c.kkt.max():.2g} rad", "rad", finding=True))
-        rows.append(f"| {c.mode} | {c.w_hr:g} | {c.w_ar:g} | {clr:+.4f} | "
-                    f"{d_clr['cgmres']:.2e} | {d_clr['newton']:.2e} | {dy:.2e} | "
-                    f"{c.du['cgmres'].max():.2e} | {np.median(c.du['cgmres']):.2e} | "
-                    f"{dn:.2e} | {c.dJ['cgmres'].max():.2e} | {c.gap_rel.max():.2e} |")
-    sec.tables.append("\n".join(rows))
+        table.rows.append([c.mode, f"{c.w_hr:g}", f"{c.w_ar:g}", f"{clr:+.4f}",
+                           f"{d_clr['cgmres']:.2e}", f"{d_clr['newton']:.2e}", f"{dy:.2e}",
+                           f"{c.du['cgmres'].max():.2e}", f"{np.median(c.du['cgmres']):.2e}",
+                           f"{dn:.2e}", f"{c.dJ['cgmres'].max():.2e}", f"{c.gap_rel.max():.2e}"])
+    sec.tables.append(table)
     sec.figures.append((fig, "C/GMRES (solid) against the reference (dashed; IBR-IPOPT, or "
                         "Newton with --fast) in closed loop, and C/GMRES's per-update distance "
                         "to IBR-IPOPT."))
@@ -349,17 +349,16 @@ def _timing_section(ss: SolverStudy) -> Section:
         "start; also the first best response of each update inside the IBR closed loop. "
         "All measured in this process, one after the other (load on the machine inflates "
         "all of them alike).")
-    rows = ["| solver | median per update [ms] | ratio to one IPOPT best response (warm) |",
-            "|---|---|---|"]
-    for k, lab in (("cgmres", "C/GMRES (k_max GMRES, exact JVPs)"),
-                   ("newton", "semismooth Newton"), ("ibr", "IBR-IPOPT to convergence")):
-        rows.append(f"| {lab} | {med[k] * 1e3:.2f} | {med[k] / br_first:.3g} |")
-    rows.append(f"| one IPOPT best response, warm | {br_first * 1e3:.2f} | 1 |")
-    rows.append(f"| one IPOPT best response, cold | {br_cold * 1e3:.2f} | "
-                f"{br_cold / br_first:.3g} |")
-    rows.append(f"| first best response of an IBR update | {br_ibr * 1e3:.2f} | "
-                f"{br_ibr / br_first:.3g} |")
-    sec.tables.append("\n".join(rows))
+    times = [(lab, med[k]) for k, lab in (("cgmres", "C/GMRES (k_max GMRES, exact JVPs)"),
+                                          ("newton", "semismooth Newton"),
+                                          ("ibr", "IBR-IPOPT to convergence"))]
+    times += [("one IPOPT best response, warm", br_first),
+              ("one IPOPT best response, cold", br_cold),
+              ("first best response of an IBR update", br_ibr)]
+    sec.tables.append(Table(
+        ["solver", "median per update [ms]", "ratio to one IPOPT best response (warm)"],
+        [[lab, f"{t * 1e3:.2f}", "1" if lab.endswith("warm") else f"{t / br_first:.3g}"]
+         for lab, t in times]))
     ratio = med["cgmres"] / br_first
     sec.checks.append(Check("C/GMRES per update / one IPOPT best response (warm), median",
                             ratio, "reported", True,

@@ -114,3 +114,4 @@ def test_outcome_of_a_report_and_its_json() -> None:
     assert cc.as_json() == {"passed": True, "report": "crosscheck/crosscheck.md"}
     assert cc.verdict == "all checks passed"
     assert Table(["a", "b"], [["1", "2"]]).lines() == ["| a | b |", "|---|---|", "| 1 | 2 |"]
+    assert Table(["a"], [["x"]], caption="c:").lines() == ["c:", "", "| a |", "|---|", "| x |"]
