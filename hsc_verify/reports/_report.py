@@ -19,6 +19,7 @@ from ..util.jsonable import jsonable
 
 __all__ = ["Bound", "Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
            "executor_options", "finish_report", "n_failed", "n_unmet", "names", "paper_claim",
+           "progress_log",
            "report_verdict", "study_command", "study_progress", "study_report", "study_wrote",
            "write_report"]
 
@@ -301,6 +302,15 @@ def report_verdict(name: str, ok: bool, sections: list[Section], meta: dict[str,
     if findings and n_unmet(sections):
         verdict += f" ({n_unmet(sections)} findings not met, see the report)"
     return f"{name}: {verdict} in {meta['elapsed_s']} s; report in {out / f'{name}.md'}\n"
+
+
+def progress_log(name: str, quiet: bool) -> Callable[[str], None]:
+    """A report's progress lines on stderr (``name: message``), silent when ``quiet``."""
+    def log(msg: str) -> None:
+        if not quiet:
+            sys.stderr.write(f"{name}: {msg}\n")
+
+    return log
 
 
 def names(text: str | None) -> tuple[str, ...] | None:

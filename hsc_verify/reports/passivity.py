@@ -33,7 +33,7 @@ from ..analysis.ports import PORTS, PortSystem, energy_certificate, port_system,
 from ..analysis.verdicts import PassivityVerdict
 from ..config import Config
 from ..params import MODES, Impedances, PlantParams
-from ._report import Check, Section, Table, n_failed, write_report
+from ._report import Check, Section, Table, finish_report, progress_log, report_verdict
 from .passivity_figures import fig_energy, fig_ratio, fig_sweeps
 
 if TYPE_CHECKING:
@@ -516,10 +516,7 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-
-    def log(msg: str) -> None:
-        if not quiet:
-            sys.stderr.write(f"passivity: {msg}\n")
+    log = progress_log("passivity", quiet)
 
     log("ports and LMIs...")
     results = port_results(cfg)
@@ -528,13 +525,7 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
     secs.append(_section_ratio(cfg, st, out))
     log("torque limit: energy-balance runs...")
     secs.append(_section_torque_limit(cfg, st, results, out))
-
-    from .._version import __version__
-
-    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
-            "delta": DELTA}
-    ok = write_report(out, TITLE, secs, meta, stem="passivity")
-    return ok, secs, meta
+    return finish_report(out, TITLE, secs, t0, "passivity", delta=DELTA)
 
 
 def passivity_command(cfg: Config, args: argparse.Namespace) -> int:
@@ -542,7 +533,5 @@ def passivity_command(cfg: Config, args: argparse.Namespace) -> int:
     quiet = bool(getattr(args, "quiet", False))
     ok, secs, meta = passivity_report(cfg, args.out, quiet=quiet)
     if not quiet:
-        verdict = "all checks passed" if ok else f"{n_failed(secs)} FAILED"
-        sys.stderr.write(f"passivity: {verdict} in {meta['elapsed_s']} s; report in "
-                         f"{Path(args.out) / 'passivity.md'}\n")
+        sys.stderr.write(report_verdict("passivity", ok, secs, meta, Path(args.out)))
     return 0 if ok else 1

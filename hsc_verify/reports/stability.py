@@ -37,7 +37,7 @@ from ..config import Config
 from ..params import MODES, Weights
 from ..plant.linear import STATES
 from ..sim import Setup
-from ._report import Check, Section, Table, n_failed, write_report
+from ._report import Check, Section, Table, finish_report, progress_log, report_verdict
 from .stability_figures import fig_decay, fig_poles, fig_speed_ratio, fig_weight_maps
 
 if TYPE_CHECKING:
@@ -407,10 +407,7 @@ def stability_report(cfg: Config, out: str | Path, settings: StabilitySettings |
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-
-    def log(msg: str) -> None:
-        if not quiet:
-            sys.stderr.write(f"stability: {msg}\n")
+    log = progress_log("stability", quiet)
 
     cfg0 = cfg.with_values({"mpc.theta_max": "none"})
     w_hr0, w_ar0 = cfg["human.w_R"], cfg["automation.w_R"]
@@ -424,13 +421,7 @@ def stability_report(cfg: Config, out: str | Path, settings: StabilitySettings |
     secs.append(_section_speed_ratio(cfg0, st, w_hr0, w_ar0, out))
     log("plant poles...")
     secs.append(_section_poles(cfg0, st, out))
-
-    from .._version import __version__
-
-    meta = {"version": __version__, "elapsed_s": round(time.perf_counter() - t0, 1),
-            "w_HR": w_hr0, "w_AR": w_ar0}
-    ok = write_report(out, TITLE, secs, meta, stem="stability")
-    return ok, secs, meta
+    return finish_report(out, TITLE, secs, t0, "stability", w_HR=w_hr0, w_AR=w_ar0)
 
 
 def stability_command(cfg: Config, args: argparse.Namespace) -> int:
@@ -438,7 +429,5 @@ def stability_command(cfg: Config, args: argparse.Namespace) -> int:
     quiet = bool(getattr(args, "quiet", False))
     ok, secs, meta = stability_report(cfg, args.out, quiet=quiet)
     if not quiet:
-        verdict = "all checks passed" if ok else f"{n_failed(secs)} FAILED"
-        sys.stderr.write(f"stability: {verdict} in {meta['elapsed_s']} s; report in "
-                         f"{Path(args.out) / 'stability.md'}\n")
+        sys.stderr.write(report_verdict("stability", ok, secs, meta, Path(args.out)))
     return 0 if ok else 1

@@ -36,14 +36,9 @@ from ..solvers import (
 )
 from ..solvers.clarabel_qp import ClarabelStats
 from ..solvers.ibr import IBRSettings
+from .crosscheck_game import REFERENCE_POINTS  # (timed in every mode)
 
 __all__ = ["benchmark"]
-
-
-#: The cross-check's reference points (reports/crosscheck/game.py REFERENCE_POINTS:
-#: the paper's Figs 5-7 points and the Fig. 10 conflict), timed in every mode.
-REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.0, 1.0),
-                                                     (0.2, 0.8))
 
 
 def _per_update(solver, wg, upd, warm: bool, inner: dict[type, list[float]] | None = None

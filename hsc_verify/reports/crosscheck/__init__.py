@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
 from ...config import Config
-from .._report import Check, Section, finish_report, n_failed
+from .._report import Check, Section, finish_report, n_failed, progress_log
 
 __all__ = ["Check", "Section", "run_crosscheck"]
 
@@ -22,15 +21,13 @@ def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    log = progress_log("crosscheck", quiet)
     sections: list[Section] = []
     for name, mod in (("model", model), ("game", game), ("nonlinear game", nonlinear_game)):
-        if not quiet:
-            sys.stderr.write(f"crosscheck: {name} checks...\n")
+        log(f"{name} checks...")
         sections += mod.run(cfg, out, fast=fast)
     ok, _, _ = finish_report(out, "hsc_verify cross-check report", sections, t0, "crosscheck",
                              fast=fast)
-    nfail = n_failed(sections)
-    if not quiet:
-        sys.stderr.write(f"crosscheck: {'all checks passed' if ok else f'{nfail} check(s) FAILED'}"
-                         f"; report in {out / 'crosscheck.md'}\n")
+    log(f"{'all checks passed' if ok else f'{n_failed(sections)} check(s) FAILED'}; report in "
+        f"{out / 'crosscheck.md'}")
     return 0 if ok else 1

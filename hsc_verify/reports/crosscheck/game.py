@@ -9,38 +9,18 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from ...config import Config, load_config
-from ...game.potential import UpdateData, WeightedGame
-from ...numerics.daqp_ import solve_box_qp as solve_box_qp_daqp
-from ...numerics.daqp_ import solved as daqp_solved
-from ...params import MODES
-from ...sim import RunResult, Setup, run_update_data
-from ...sim import run as closed_run
-from ...solvers import ACCEPT_ITERATION_LIMIT, SolverError, make_solver
-from ...solvers.clarabel_qp import solve_box_qp_clarabel
-from ...solvers.exact import ExactSolver
+from ...config import Config
+from ...sim import RunResult, Setup
+from ...studies import crosscheck_game as cg
 from .._report import Check, Section, Table
 from ..plots import save_figure
 
-__all__ = ["REFERENCE_POINTS", "run", "sample_updates"]
-
-#: The paper's Figs 5-7 points and the Fig. 10 conflict, in every mode.
-REFERENCE_POINTS: tuple[tuple[float, float], ...] = ((1.0, 0.0), (1.0, 0.5), (1.0, 1.0),
-                                                     (0.2, 0.8))
+__all__ = ["run"]
 
 #: Exact vs DAQP, relative to max |U| (issue 13): two active-set answers on
 #: the same working set differ by rounding only (measured ~1e-14 here), where
 #: Clarabel's interior point stops near 1e-8.
 DAQP_RTOL = 1e-10
-
-
-def sample_updates(setup: Setup, r: RunResult, every: int = 10) -> list[UpdateData]:
-    """Update data (state, paths) at every ``every``-th update of a run."""
-    return run_update_data(setup, r, every)
-
-
-def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.max(np.abs(a - b)) / max(1e-12, np.max(np.abs(b))))
 
 
 def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
@@ -54,60 +34,23 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
                   "residual for KKT). Samples: every 10th update of the exact closed-loop runs "
                   "of the reference points in all modes. Then the whole closed loops are run "
                   "again with the DAQP solver (`--solver daqp`, warm-started).")
-    worst_b, worst_p, worst_u, worst_res = 0.0, 0.0, 0.0, 0.0
-    n = n_unpolished = 0
-    # per candidate: max abs |dU| (rad), max rel, max KKT residual (rad), max rel Nash gap
-    agg = {k: np.zeros(4) for k in ("clarabel", "clarabel_polished", "daqp")}
-    worst_du, n_daqp_failed, daqp_flags = 0.0, 0, set()
-    ucfg = cfg.with_values({"mpc.theta_max": "none"})
-    for (mode, whr, war), r in runs.items():
-        st = setups[mode]
-        wg = st.weighted(st.human(whr), st.automation(war))
-        su = Setup.build(ucfg, mode)
-        wgu = su.weighted(su.human(whr), su.automation(war))
-        tm = wg.game.theta_max
-        for d in sample_updates(st, r, 10 if not fast else 45):
-            b = wg.rhs(d)
-            xa = wg.qp.solve(b).x
-            xc, _, _ = solve_box_qp_clarabel(wg.M, b, tm)
-            worst_b = max(worst_b, _rel(xa, xc))
-            worst_res = max(worst_res, wg.qp.natural_residual(xc, b))
-            # polish: Clarabel's own active set, re-solved exactly and KKT-verified
-            Wc = (np.sign(xc) * (np.abs(xc) >= tm * (1 - 1e-6))).astype(np.int8)
-            xp = wg.qp.try_working_set(b, Wc)
-            if xp is None:
-                n_unpolished += 1
-                xp = xc
-            worst_p = max(worst_p, _rel(xa, xp))
-            rd = solve_box_qp_daqp(wg.M, b, tm)
-            daqp_flags.add(rd.status)
-            n_daqp_failed += not daqp_solved(rd.status)
-            for key, x in (("clarabel", xc), ("clarabel_polished", xp), ("daqp", rd.x)):
-                agg[key] = np.maximum(agg[key], _agreement(wg, d, xa, x))
-            bu = wgu.rhs(d)
-            xau = wgu.qp.solve(bu).x
-            xcu, _, _ = solve_box_qp_clarabel(wgu.M, bu, None)
-            rdu = solve_box_qp_daqp(wgu.M, bu, None)
-            n_daqp_failed += not daqp_solved(rdu.status)
-            xs = np.linalg.solve(wgu.M, bu)
-            worst_u = max(worst_u, _rel(xau, xs), _rel(xcu, xs))
-            worst_du = max(worst_du, _rel(xau, rdu.x), _rel(rdu.x, xs))
-            n += 1
+    q = cg.compare_qp_solvers(cfg, setups, runs, fast)
+    n, agg = q.n, q.agreement
     sec.checks.append(Check("bounded: active set vs Clarabel's active set re-solved exactly "
-                            "(polished), max rel |ΔU|", worst_p, 1e-8, worst_p <= 1e-8,
-                            f"{n} updates; {n_unpolished} not polishable"))
+                            "(polished), max rel |ΔU|", q.polished, 1e-8, q.polished <= 1e-8,
+                            f"{n} updates; {q.n_unpolished} not polishable"))
     sec.checks.append(Check("bounded: active set vs raw Clarabel (tol 1e-12), max rel |ΔU|",
-                            worst_b, "reported", True,
+                            q.raw, "reported", True,
                             f"bounded by Clarabel's own accuracy: its worst natural residual "
-                            f"is {worst_res:.2g} rad (the active set's is ~1e-13)",
+                            f"is {q.clarabel_residual:.2g} rad (the active set's is ~1e-13)",
                             finding=True))
     dq = agg["daqp"]
-    ok_d = n_daqp_failed == 0
+    ok_d = q.n_daqp_failed == 0
     sec.checks.append(Check("bounded: active set vs DAQP (dual active set), max rel |ΔU|",
                             float(dq[1]), DAQP_RTOL, bool(ok_d and dq[1] <= DAQP_RTOL),
                             f"{n} updates; max |ΔU| {dq[0]:.2g} rad (raw Clarabel: "
-                            f"{agg['clarabel'][0]:.2g} rad, rel {worst_b:.2g}); DAQP status "
-                            f"{', '.join(sorted(daqp_flags))}"))
+                            f"{agg['clarabel'][0]:.2g} rad, rel {q.raw:.2g}); DAQP status "
+                            f"{', '.join(q.daqp_statuses)}"))
     ok_cert = bool(ok_d and dq[2] <= DAQP_RTOL and dq[3] <= 1e-6)
     sec.checks.append(Check("bounded: DAQP's solutions certified, max KKT natural residual",
                             float(dq[2]), DAQP_RTOL, ok_cert,
@@ -115,9 +58,10 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
                             f"Clarabel's KKT {agg['clarabel'][2]:.2g} rad, Nash gap "
                             f"{agg['clarabel'][3]:.2g}", "rad"))
     sec.checks.append(Check("unbounded: active set and Clarabel vs stacked solve, max rel |ΔU|",
-                            worst_u, 1e-8, worst_u <= 1e-8, f"{n} updates"))
+                            q.unbounded, 1e-8, q.unbounded <= 1e-8, f"{n} updates"))
     sec.checks.append(Check("unbounded: DAQP vs active set and vs stacked solve, max rel |ΔU|",
-                            worst_du, DAQP_RTOL, bool(ok_d and worst_du <= DAQP_RTOL),
+                            q.daqp_unbounded, DAQP_RTOL,
+                            bool(ok_d and q.daqp_unbounded <= DAQP_RTOL),
                             f"{n} updates"))
     sec.tables.append(Table(
         ["candidate (same QPs)", "max ‖ΔU‖∞ vs active set [rad]", "max rel ‖ΔU‖∞",
@@ -130,34 +74,16 @@ def _exact_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRes
     return sec
 
 
-def _agreement(wg: WeightedGame, d: UpdateData, xa: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """[max |x - xa|, relative, KKT natural residual, Nash gap / max(1, |J|)] of x."""
-    if not np.all(np.isfinite(x)):
-        return np.full(4, np.inf)
-    cert = wg.certificate(x, d)
-    return np.array([float(np.max(np.abs(x - xa))), _rel(x, xa), cert.kkt_residual,
-                     cert.nash_gap / max(1.0, *map(abs, cert.costs))])
-
-
 def _daqp_closed_loop_check(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult],
                             fast: bool) -> Check:
     """The reference closed loops with ``make_solver("daqp")``: every update vs the exact run."""
-    worst, worst_y, n_upd = 0.0, 0.0, 0
-    # fast: the conflict point (0.2, 0.8) of each mode, where the bounds are active
-    pts = list(runs.items()) if not fast else list(runs.items())[3::4]
-    try:
-        for (mode, whr, war), r in pts:
-            rd = closed_run(setups[mode], whr, war, make_solver("daqp", cfg), certify=False)
-            worst = max(worst, _rel(rd.U, r.U))
-            worst_y = max(worst_y, abs(rd.metrics["y_at_obstacle"]
-                                       - r.metrics["y_at_obstacle"]))
-            n_upd += len(rd.U)
-    except SolverError as exc:
-        return Check("closed loop: DAQP solver vs active set, every update, max rel |ΔU|",
-                     float("inf"), DAQP_RTOL, False, str(exc))
-    return Check("closed loop: DAQP solver vs active set, every update, max rel |ΔU|", worst,
-                 DAQP_RTOL, worst <= DAQP_RTOL,
-                 f"{len(pts)} runs, {n_upd} updates; max |Δy at obstacle| {worst_y:.2g} m")
+    d = cg.daqp_loops(cfg, setups, runs, fast)
+    name = "closed loop: DAQP solver vs active set, every update, max rel |ΔU|"
+    if d.error is not None:
+        return Check(name, d.worst, DAQP_RTOL, False, d.error)
+    return Check(name, d.worst, DAQP_RTOL, d.worst <= DAQP_RTOL,
+                 f"{d.n_runs} runs, {d.n_updates} updates; max |Δy at obstacle| "
+                 f"{d.worst_y:.2g} m")
 
 
 def _certificate_section(runs: dict[Any, RunResult]) -> Section:
@@ -182,8 +108,6 @@ def _certificate_section(runs: dict[Any, RunResult]) -> Section:
 
 def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResult], out: Path,
                  fast: bool) -> Section:
-    from ...solvers.ibr import ibr_study
-
     sec = Section("Iterated best response (the paper's procedure)",
                   "IBR alternates each agent's own QP (Clarabel) from a cold start (U = 0), at "
                   "updates 50, 150 and 250 of each exact reference run, and the paper's 5 sweeps "
@@ -195,29 +119,16 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
     table = Table(["mode", "w_HR", "w_AR", "median dist. after 5 sweeps [rad]",
                    "max dist. after 5 [rad]",
                    "median sweeps to 1e-8 (extrapolated if not reached)", "median contraction"])
-    n_iter = 60 if not fast else 20
     all_d5: list[float] = []
-    picks = (50, 150, 250) if not fast else (150,)
-    for (mode, whr, war), r in runs.items():
-        st = setups[mode]
-        wg = st.weighted(st.human(whr), st.automation(war))
-        d5, nconv, rho = [], [], []
-        ups = sample_updates(st, r, 1)
-        for j in picks:
-            d = ups[j]
-            Ustar = wg.qp.solve(wg.rhs(d)).x
-            study = ibr_study(wg, d, Ustar, n_iter)
-            dist = np.asarray(study.distances)
-            d5.append(float(dist[4]))
-            nconv.append(float(study.sweeps_to_tol_estimate))
-            rho.append(float(study.contraction))
-            if j == 150 and whr == 0.2:
-                ax.semilogy(np.arange(1, dist.size + 1), np.maximum(dist, 1e-16),
-                            label=f"{mode} ({whr:g},{war:g}) update {j}")
-        all_d5 += d5
-        table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{np.median(d5):.3g}",
-                           f"{np.max(d5):.3g}", f"{np.median(nconv):.0f}",
-                           f"{np.nanmedian(rho):.4f}"])
+    for c in cg.ibr_cases(setups, runs, fast):
+        if c.shown is not None:
+            j, dist = c.shown
+            ax.semilogy(np.arange(1, dist.size + 1), np.maximum(dist, 1e-16),
+                        label=f"{c.mode} ({c.w_hr:g},{c.w_ar:g}) update {j}")
+        all_d5 += c.d5
+        table.rows.append([c.mode, f"{c.w_hr:g}", f"{c.w_ar:g}", f"{np.median(c.d5):.3g}",
+                           f"{np.max(c.d5):.3g}", f"{np.median(c.sweeps):.0f}",
+                           f"{np.nanmedian(c.contraction):.4f}"])
     ax.axvline(5, color="k", ls=":", label="paper: 5 sweeps")
     ax.set(xlabel="IBR sweep", ylabel="max |U_k − U*| [rad]",
            title="IBR distance to the exact equilibrium")
@@ -231,10 +142,8 @@ def _ibr_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunResul
                             "a finding: the paper's procedure is not at the equilibrium",
                             "rad", finding=True))
     # closed-loop IBR vs exact on the conflict case of each mode
-    for mode in MODES:
+    for mode, r_ibr in cg.ibr_closed_loops(cfg, setups).items():  # the paper's 5 sweeps
         r_ex = runs[(mode, 0.2, 0.8)]
-        r_ibr = closed_run(setups[mode], 0.2, 0.8, make_solver("ibr", cfg),
-                           accept=ACCEPT_ITERATION_LIMIT)  # the paper's 5 sweeps, as specified
         dy = abs(r_ibr.metrics["y_at_obstacle"] - r_ex.metrics["y_at_obstacle"])
         sec.checks.append(Check(f"closed loop IBR(5) vs exact, {mode} (0.2, 0.8): |Δy_obs|",
                                 dy, "reported", True,
@@ -254,19 +163,9 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
     table = Table(["mode", "w_HR", "w_AR", "Δy_obs [m]", "ΔJ_H rel", "ΔJ_A rel", "max ‖F‖",
                    "max |U−U*| [rad]", "median |U−U*|"])
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), constrained_layout=True, sharex=True)
-    for (mode, whr, war), r_ex in runs.items():
-        st = setups[mode]
-        r_cg = closed_run(st, whr, war, make_solver("cgmres", cfg))
-        wg = st.weighted(st.human(whr), st.automation(war))
-        # distance to the exact equilibrium at C/GMRES's own states
-        du = []
-        for j, d in enumerate(sample_updates(st, r_cg, 1)):
-            du.append(float(np.max(np.abs(r_cg.U[j] - wg.qp.solve(wg.rhs(d)).x))))
-        du = np.asarray(du)
-        me, mc = r_ex.metrics, r_cg.metrics
-        dy = abs(mc["y_at_obstacle"] - me["y_at_obstacle"])
-        dJH = abs(mc["mean_J_H"] / me["mean_J_H"] - 1)
-        dJA = abs(mc["mean_J_A"] / me["mean_J_A"] - 1)
+    for c in cg.cgmres_cases(cfg, setups, runs):
+        mode, whr, war, r_cg, du = c.mode, c.w_hr, c.w_ar, c.run, c.du
+        dy, dJH, dJA = c.dy, c.dJH, c.dJA
         ok = dy <= 0.05 and dJH <= 0.02 and dJA <= 0.02
         sec.checks.append(Check(f"C/GMRES closed loop {mode} ({whr:g}, {war:g})",
                                 max(dy, dJH, dJA), "Δy ≤ 0.05 m, ΔJ ≤ 2 %", ok,
@@ -291,16 +190,13 @@ def _cgmres_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, RunRe
 
 
 def _paper_literal_section(cfg: Config, out: Path) -> Section:
-    lit = load_config("paper_literal", overrides={
-        k: v for k, v in cfg.values.items() if not k.startswith("mpc.")})
     sec = Section("The paper's literal horizon (preset `paper_literal`)",
                   "N_p = 100 steps at 2 ms is 0.2 s (4 m) of preview. game.md states that with "
                   "it, even when both agents agree, the vehicle is less than 0.5 m off the "
                   "centre line at the obstacle and collides.")
+    st, lit_runs, dflt, r_d = cg.paper_literal_runs(cfg)
     runs = []
-    for whr in (1.0, 0.0):
-        st = Setup.build(lit, "neutral")
-        r = closed_run(st, whr, whr, ExactSolver())
+    for whr, r in zip((1.0, 0.0), lit_runs, strict=True):
         m = r.metrics
         ok = abs(m["y_at_obstacle"]) < 0.5 and m["collision"]
         sec.checks.append(Check(f"paper_literal, agreement w_HR = w_AR = {whr:g}: |y at obstacle|",
@@ -310,8 +206,6 @@ def _paper_literal_section(cfg: Config, out: Path) -> Section:
         runs.append((f"paper_literal agree ({whr:g},{whr:g})", r, st))
     from ..plots import plot_runs
 
-    dflt = Setup.build(cfg, "neutral")
-    r_d = closed_run(dflt, 1.0, 1.0, ExactSolver())
     plot_runs(dflt, [("default horizon (2 s)", r_d), (runs[0][0], runs[0][1])],
               out / "paper_literal.png", "Agreement (w_HR = w_AR = 1), neutral mode: "
               "default vs the paper's literal horizon")
@@ -327,9 +221,7 @@ def _nonlinear_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, Ru
                   "is a property of the model, reported, not a tolerance on a solver.")
     table = Table(["mode", "w_HR", "w_AR", "y_obs linear", "y_obs nonlinear", "Δ [m]",
                    "max|τ_T| lin", "nonlin", "collision lin/nonlin"])
-    pts = list(runs.items()) if not fast else list(runs.items())[:3]
-    for (mode, whr, war), r in pts:
-        rn = closed_run(setups[mode], whr, war, ExactSolver(), plant="nonlinear")
+    for (mode, whr, war), r, rn in cg.nonlinear_runs(setups, runs, fast):
         a, b = r.metrics, rn.metrics
         table.rows.append([mode, f"{whr:g}", f"{war:g}", f"{a['y_at_obstacle']:.3f}",
                            f"{b['y_at_obstacle']:.3f}",
@@ -348,11 +240,7 @@ def _nonlinear_section(cfg: Config, setups: dict[str, Setup], runs: dict[Any, Ru
 
 def run(cfg: Config, out: Path, fast: bool = False) -> list[Section]:
     """All game cross-check sections."""
-    setups = {m: Setup.build(cfg, m) for m in MODES}
-    runs: dict[Any, RunResult] = {}
-    for mode in MODES:
-        for whr, war in REFERENCE_POINTS:
-            runs[(mode, whr, war)] = closed_run(setups[mode], whr, war, ExactSolver())
+    setups, runs = cg.reference_runs(cfg)
     secs = [_exact_section(cfg, setups, runs, fast), _certificate_section(runs)]
     secs.append(_ibr_section(cfg, setups, runs, out, fast))
     secs.append(_cgmres_section(cfg, setups, runs, out))
