@@ -18,10 +18,9 @@ from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
 __all__ = ["Bound", "Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
-           "executor_options", "finish_report", "n_failed", "n_unmet", "names", "paper_claim",
-           "progress_log",
-           "report_verdict", "study_command", "study_progress", "study_report", "study_wrote",
-           "write_report"]
+           "begin_report", "executor_options", "finish_report", "n_failed", "n_unmet", "names",
+           "paper_claim", "report_exit", "study_command", "study_progress", "study_report",
+           "study_wrote", "write_report"]
 
 
 class Kind(StrEnum):
@@ -292,25 +291,32 @@ def finish_report(out: Path, title: str, sections: list[Section], t0: float, ste
     return write_report(out, title, sections, meta, stem=stem), sections, meta
 
 
-def report_verdict(name: str, ok: bool, sections: list[Section], meta: dict[str, Any],
-                   out: Path, findings: bool = False) -> str:
-    """The command's one line on stderr: the verdict, the time and the report's path.
+def report_exit(name: str, result: tuple[bool, list[Section], dict[str, Any]], out: str | Path,
+                quiet: bool, findings: bool = False) -> int:
+    """A report command's exit status (0: every check passed, else 1) and, unless ``quiet``,
+    its one line on stderr: the verdict, the time and the report's path (``findings``:
+    also the findings not met)."""
+    ok, sections, meta = result
+    if not quiet:
+        verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
+        if findings and n_unmet(sections):
+            verdict += f" ({n_unmet(sections)} findings not met, see the report)"
+        sys.stderr.write(f"{name}: {verdict} in {meta['elapsed_s']} s; report in "
+                         f"{Path(out) / f'{name}.md'}\n")
+    return 0 if ok else 1
 
-    ``findings`` also counts the findings not met.
-    """
-    verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
-    if findings and n_unmet(sections):
-        verdict += f" ({n_unmet(sections)} findings not met, see the report)"
-    return f"{name}: {verdict} in {meta['elapsed_s']} s; report in {out / f'{name}.md'}\n"
 
-
-def progress_log(name: str, quiet: bool) -> Callable[[str], None]:
-    """A report's progress lines on stderr (``name: message``), silent when ``quiet``."""
+def begin_report(name: str, out: str | Path, quiet: bool
+                 ) -> tuple[Path, float, Callable[[str], None]]:
+    """A report's directory (created), its start (``time.perf_counter()``) and its
+    progress lines on stderr (``name: message``; silent when ``quiet``)."""
     def log(msg: str) -> None:
         if not quiet:
             sys.stderr.write(f"{name}: {msg}\n")
 
-    return log
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out, time.perf_counter(), log
 
 
 def names(text: str | None) -> tuple[str, ...] | None:

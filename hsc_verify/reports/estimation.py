@@ -37,7 +37,15 @@ from ..studies.estimation import (
 )
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
-from ._report import Check, Section, Table, executor_options, finish_report, report_verdict
+from ._report import (
+    Check,
+    Section,
+    Table,
+    begin_report,
+    executor_options,
+    finish_report,
+    report_exit,
+)
 from .estimation_figures import fig_belief, fig_consistency, fig_traces
 
 if TYPE_CHECKING:
@@ -553,12 +561,9 @@ def estimation_report(cfg: Config, out: str | Path, settings: EstimationSettings
     returns.
     """
     st = settings or EstimationSettings()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    if not quiet:
-        sys.stderr.write(f"estimation: {st.seeds} seeds and {st.calibration_runs} "
-                         f"calibration runs per mode on {st.backend}...\n")
+    out, t0, log = begin_report("estimation", out, quiet)
+    log(f"{st.seeds} seeds and {st.calibration_runs} calibration runs per mode on "
+        f"{st.backend}...")
     res: dict[str, dict[str, list[Any]]] = {
         k: {m: [] for m in st.modes} for k in ("model", "matched", "consistency", "calibration")}
     for kind, mode, _key, r in execute_tasks(cfg, st, progress=not quiet and sys.stderr.isatty()):
@@ -591,7 +596,5 @@ def estimation_command(cfg: Config, args: argparse.Namespace) -> int:
     kw = {n: getattr(args, n) for n in ("seeds", "calibration_runs")
           if getattr(args, n, None) is not None} | executor_options(args)
     st = EstimationSettings(**kw)
-    ok, secs, meta = estimation_report(cfg, args.out, st, quiet=quiet)
-    if not quiet:
-        sys.stderr.write(report_verdict("estimation", ok, secs, meta, Path(args.out), True))
-    return 0 if ok else 1
+    return report_exit("estimation", estimation_report(cfg, args.out, st, quiet=quiet),
+                       args.out, quiet, findings=True)

@@ -11,8 +11,6 @@ figures and provides ``hsc-verify passivity``.
 from __future__ import annotations
 
 import math
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,7 +31,7 @@ from ..analysis.ports import PORTS, PortSystem, energy_certificate, port_system,
 from ..analysis.verdicts import PassivityVerdict
 from ..config import Config
 from ..params import MODES, Impedances, PlantParams
-from ._report import Check, Section, Table, finish_report, progress_log, report_verdict
+from ._report import Check, Section, Table, begin_report, finish_report, report_exit
 from .passivity_figures import fig_energy, fig_ratio, fig_sweeps
 
 if TYPE_CHECKING:
@@ -513,10 +511,7 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
     (all checks passed, sections, meta)
     """
     st = settings or PassivitySettings()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    log = progress_log("passivity", quiet)
+    out, t0, log = begin_report("passivity", out, quiet)
 
     log("ports and LMIs...")
     results = port_results(cfg)
@@ -531,7 +526,4 @@ def passivity_report(cfg: Config, out: str | Path, settings: PassivitySettings |
 def passivity_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify passivity --out DIR``: 0 when every check passes, else 1."""
     quiet = bool(getattr(args, "quiet", False))
-    ok, secs, meta = passivity_report(cfg, args.out, quiet=quiet)
-    if not quiet:
-        sys.stderr.write(report_verdict("passivity", ok, secs, meta, Path(args.out)))
-    return 0 if ok else 1
+    return report_exit("passivity", passivity_report(cfg, args.out, quiet=quiet), args.out, quiet)

@@ -10,8 +10,6 @@ constants), draws the figures and provides ``hsc-verify stability``.
 from __future__ import annotations
 
 import math
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,7 +35,7 @@ from ..config import Config
 from ..params import MODES, Weights
 from ..plant.linear import STATES
 from ..sim import Setup
-from ._report import Check, Section, Table, finish_report, progress_log, report_verdict
+from ._report import Check, Section, Table, begin_report, finish_report, report_exit
 from .stability_figures import fig_decay, fig_poles, fig_speed_ratio, fig_weight_maps
 
 if TYPE_CHECKING:
@@ -404,10 +402,7 @@ def stability_report(cfg: Config, out: str | Path, settings: StabilitySettings |
     (all checks passed, sections, meta)
     """
     st = settings or StabilitySettings()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    log = progress_log("stability", quiet)
+    out, t0, log = begin_report("stability", out, quiet)
 
     cfg0 = cfg.with_values({"mpc.theta_max": "none"})
     w_hr0, w_ar0 = cfg["human.w_R"], cfg["automation.w_R"]
@@ -427,7 +422,4 @@ def stability_report(cfg: Config, out: str | Path, settings: StabilitySettings |
 def stability_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify stability --out DIR``: 0 when every check passes, else 1."""
     quiet = bool(getattr(args, "quiet", False))
-    ok, secs, meta = stability_report(cfg, args.out, quiet=quiet)
-    if not quiet:
-        sys.stderr.write(report_verdict("stability", ok, secs, meta, Path(args.out)))
-    return 0 if ok else 1
+    return report_exit("stability", stability_report(cfg, args.out, quiet=quiet), args.out, quiet)

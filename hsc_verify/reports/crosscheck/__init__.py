@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 from ...config import Config
-from .._report import Check, Section, finish_report, n_failed, progress_log
+from .._report import Check, Section, begin_report, finish_report, n_failed
 
 __all__ = ["Check", "Section", "run_crosscheck"]
 
@@ -18,10 +17,7 @@ def run_crosscheck(cfg: Config, out: str | Path, fast: bool = False, quiet: bool
     matplotlib.use("Agg")
     from . import game, model, nonlinear_game
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    log = progress_log("crosscheck", quiet)
+    out, t0, log = begin_report("crosscheck", out, quiet)
     sections: list[Section] = []
     for name, mod in (("model", model), ("game", game), ("nonlinear game", nonlinear_game)):
         log(f"{name} checks...")
