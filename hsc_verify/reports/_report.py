@@ -4,9 +4,10 @@ the files of a study (NetCDF + JSON + Markdown) and the command's summary lines.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
@@ -16,10 +17,10 @@ from typing import Any
 from ..util.atomic import atomic_write_text
 from ..util.jsonable import jsonable
 
-__all__ = ["Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
-           "executor_options", "finish_report", "n_failed", "n_unmet", "names", "paper_claim",
-           "report_verdict", "study_command", "study_progress", "study_report", "study_wrote",
-           "write_report"]
+__all__ = ["Bound", "Check", "Kind", "Outcome", "Section", "Table", "Verdict", "atomic_write_text",
+           "begin_report", "executor_options", "finish_report", "n_failed", "n_unmet", "names",
+           "paper_claim", "report_exit", "study_command", "study_progress", "study_report",
+           "study_wrote", "write_report"]
 
 
 class Kind(StrEnum):
@@ -28,6 +29,47 @@ class Kind(StrEnum):
     CHECK = "check"  # measured against a tolerance: PASS or FAIL
     FINDING = "finding"  # a documented result, reported, not required
     CLAIM = "claim"  # a claim of the paper: holds or not, as the specification expects or not
+    ACCEPTANCE = "acceptance"  # a claim of this project against its Bound: holds, fails or
+    #                            is not evaluated (None)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """An acceptance claim's bound: measured ≤ value (< when ``strict``; ``slack`` relative).
+
+    ``kind`` is ``acceptance`` (required), ``aim`` (reported beside),
+    ``extension`` (the same bound on more cases) or ``report`` (no bound);
+    ``text`` is the claim.
+    """
+
+    value: float | None
+    kind: str
+    text: str
+    strict: bool = False
+    slack: float = 0.0
+
+    def holds(self, measured: float | None) -> bool | None:
+        """The verdict (None: no bound, or nothing finite measured)."""
+        if self.value is None or measured is None or not math.isfinite(measured):
+            return None
+        if self.strict:
+            return bool(measured < self.value)
+        return bool(measured <= self.value * (1 + self.slack) if self.slack
+                    else measured <= self.value)
+
+    @property
+    def bound_text(self) -> str:
+        return "–" if self.value is None else f"{'<' if self.strict else '≤'} {self.value:g}"
+
+    def claim(self, cid: str, measured: float | None, note: str = "", complete: bool = True,
+              text: str | None = None) -> Verdict:
+        """The acceptance verdict ``cid`` of a measured value (``text``: its own measured
+        text; not ``complete``: measured on a subset of the standard set)."""
+        if not complete:
+            note = ("on a subset of the standard set; " + note).rstrip("; ")
+        return Verdict(cid, "not evaluated" if measured is None else (text or f"{measured:.4f}"),
+                       self.bound_text, self.holds(measured), note, kind=Kind.ACCEPTANCE,
+                       claim=self.text, value=measured, bound=self)
 
 
 @dataclass
@@ -39,13 +81,16 @@ class Verdict:
     is reported, not required (for example: the paper's 5 IBR iterations are far
     from the equilibrium). A claim (:func:`paper_claim`) also names its
     ``source``, the ``claim`` itself, the verdict the specification ``expected``
-    and the deciding number (``value``); its ``measured`` is a text.
+    and the deciding number (``value``); its ``measured`` is a text. An
+    acceptance claim (:meth:`Bound.claim`) has its ``bound``, its measured
+    number in ``value`` and ``passed`` None when it is not evaluated. A
+    study's finding (conflicts, friction) carries its ``record``: its JSON.
     """
 
     name: str
     measured: Any
     tolerance: float | str
-    passed: bool
+    passed: bool | None
     detail: str = ""
     unit: str = ""
     finding: bool = False
@@ -55,6 +100,8 @@ class Verdict:
     claim: str = ""
     expected: bool = True
     value: float | None = None
+    bound: Bound | None = None
+    record: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.finding:
@@ -82,6 +129,13 @@ class Verdict:
 
     def as_json(self) -> dict[str, Any]:
         """The verdict in its report's JSON (a claim's fields under their own names)."""
+        if self.record is not None:
+            return dict(self.record)
+        if self.bound is not None:
+            return {"id": self.name, "claim": self.claim, "kind": self.bound.kind,
+                    "measured": self.value, "bound": self.bound.value, "holds": self.passed,
+                    "measured_text": self.measured, "bound_text": self.tolerance,
+                    "note": self.detail}
         if self.kind is Kind.CLAIM:
             return {"id": self.name, "source": self.source, "claim": self.claim,
                     "measured": self.measured, "criterion": self.tolerance,
@@ -106,28 +160,32 @@ def paper_claim(cid: str, source: str, claim: str, measured: str, criterion: str
 
 @dataclass
 class Table:
-    """A Markdown table: its header and its rows of cells (already formatted)."""
+    """A Markdown table: its header and its rows of cells (already formatted), after an
+    optional caption paragraph."""
 
     header: Sequence[str]
     rows: list[Sequence[str]] = field(default_factory=list)
+    caption: str = ""
 
     def lines(self) -> list[str]:
-        """The table's Markdown lines (header, rule, rows)."""
+        """The table's Markdown lines (the caption and a blank line, header, rule, rows)."""
         def row(cells: Sequence[str]) -> str:
             return "| " + " | ".join(cells) + " |"
 
-        return [row(self.header), "|" + "---|" * len(self.header), *map(row, self.rows)]
+        return ([self.caption, ""] if self.caption else []) + [
+            row(self.header), "|" + "---|" * len(self.header), *map(row, self.rows)]
 
 
 @dataclass
 class Section:
-    """A titled group of checks with an introduction and figures."""
+    """A titled group of checks with an introduction, tables, notes and figures."""
 
     title: str
     intro: str = ""
     checks: list[Check] = field(default_factory=list)
     figures: list[tuple[str, str]] = field(default_factory=list)  # (file name, caption)
-    tables: list[str] = field(default_factory=list)  # extra Markdown tables
+    tables: list[Table] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # paragraphs after the tables
     data: dict[str, Any] = field(default_factory=dict)
 
 
@@ -203,7 +261,9 @@ def write_report(out: Path, title: str, sections: list[Section], meta: dict[str,
             lines += [c.row() for c in s.checks]
             lines.append("")
         for t in s.tables:
-            lines += [t, ""]
+            lines += [*t.lines(), ""]
+        for note in s.notes:
+            lines += [note, ""]
         for f, cap in s.figures:
             lines += [f"![{cap}]({f})", "", f"*{cap}*", ""]
     atomic_write_text(out / f"{stem}.md", "\n".join(lines))
@@ -231,16 +291,32 @@ def finish_report(out: Path, title: str, sections: list[Section], t0: float, ste
     return write_report(out, title, sections, meta, stem=stem), sections, meta
 
 
-def report_verdict(name: str, ok: bool, sections: list[Section], meta: dict[str, Any],
-                   out: Path, findings: bool = False) -> str:
-    """The command's one line on stderr: the verdict, the time and the report's path.
+def report_exit(name: str, result: tuple[bool, list[Section], dict[str, Any]], out: str | Path,
+                quiet: bool, findings: bool = False) -> int:
+    """A report command's exit status (0: every check passed, else 1) and, unless ``quiet``,
+    its one line on stderr: the verdict, the time and the report's path (``findings``:
+    also the findings not met)."""
+    ok, sections, meta = result
+    if not quiet:
+        verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
+        if findings and n_unmet(sections):
+            verdict += f" ({n_unmet(sections)} findings not met, see the report)"
+        sys.stderr.write(f"{name}: {verdict} in {meta['elapsed_s']} s; report in "
+                         f"{Path(out) / f'{name}.md'}\n")
+    return 0 if ok else 1
 
-    ``findings`` also counts the findings not met.
-    """
-    verdict = "all checks passed" if ok else f"{n_failed(sections)} FAILED"
-    if findings and n_unmet(sections):
-        verdict += f" ({n_unmet(sections)} findings not met, see the report)"
-    return f"{name}: {verdict} in {meta['elapsed_s']} s; report in {out / f'{name}.md'}\n"
+
+def begin_report(name: str, out: str | Path, quiet: bool
+                 ) -> tuple[Path, float, Callable[[str], None]]:
+    """A report's directory (created), its start (``time.perf_counter()``) and its
+    progress lines on stderr (``name: message``; silent when ``quiet``)."""
+    def log(msg: str) -> None:
+        if not quiet:
+            sys.stderr.write(f"{name}: {msg}\n")
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out, time.perf_counter(), log
 
 
 def names(text: str | None) -> tuple[str, ...] | None:

@@ -85,11 +85,19 @@ from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution
 from ..config import Config, ConfigError, models_dir
 from ..params import MODES
 from ..sim import Setup, run
-from ..studies.evaluation import RunTrace, Spec, case_config, episode_return, execute, run_task
+from ..studies.evaluation import (
+    EvalRow,
+    RunTrace,
+    Spec,
+    case_config,
+    episode_return,
+    execute,
+    run_task,
+)
 from ..util.atomic import atomic_write_text
 from ..util.blas import blas_threads
 from ..util.parallel import BACKENDS
-from ._report import executor_options, names
+from ._report import Verdict, executor_options, names
 from .evaluate_claims import acceptance_claims, project_claims
 
 __all__ = [
@@ -278,14 +286,14 @@ def evaluate(cfg: Config, checkpoint: str | Path | None, out: str | Path,
     ckpt = None if checkpoint is None else str(checkpoint)
     results = execute(cfg, ckpt, specs, st.backend, st.n_jobs, st.scheduler, progress)
     by_key = {sp.key: res for sp, res in zip(specs, results, strict=True)}
-    parts: dict[str, list[dict[str, Any]]] = {"paper": [], "standard": [], "noise": []}
+    parts: dict[str, list[EvalRow]] = {"paper": [], "standard": [], "noise": []}
     traces: dict[tuple[str, str], dict[str, RunTrace]] = {}
     for part, sp in rows_plan:
         row, trace = by_key[sp.key]
         if part in ("standard", "noise"):
-            parts[part].append(dict(row))
+            parts[part].append(row)
             continue
-        parts["paper"].append({"group": part, **row})
+        parts["paper"].append(replace(row, group=part))
         if trace is not None:
             traces.setdefault((part, sp.mode), {})[sp.policy] = trace
     result: dict[str, Any] = {"checkpoint": _checkpoint_meta(ddpg)}
@@ -344,7 +352,7 @@ def _checkpoint_meta(ddpg: Any) -> dict[str, Any]:
             "episode_distribution": side.get("episode_distribution")}
 
 
-def _paper_part(cfg: Config, ddpg: Any, rows: list[dict[str, Any]]) -> dict[str, Any]:
+def _paper_part(cfg: Config, ddpg: Any, rows: list[EvalRow]) -> dict[str, Any]:
     """The paper part's keys of ``evaluation.json``."""
     from .evaluate_tables import paper_claims
 
@@ -430,6 +438,12 @@ def settings_from_args(args: argparse.Namespace) -> EvaluateSettings:
     return replace(st, **kw, **executor_options(args))
 
 
+def _claim_line(c: Verdict) -> str:
+    """An acceptance verdict's line of the command's summary."""
+    mark = {True: "✓", False: "✗", None: "–"}[c.passed]
+    return f"  {mark} {c.claim}: {c.measured} (bound {c.tolerance})"
+
+
 def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:
     """``hsc-verify evaluate [--checkpoint DIR] --out DIR [--seeds N] ...``: exit 0.
 
@@ -447,17 +461,13 @@ def evaluate_command(cfg: Config, args: argparse.Namespace) -> int:
         lines.append(f"paper claims (ddpg): {n_ok} of {len(res['claims'])} hold")
         lines += [f"  {'✓' if c['holds'] else '✗'} {c['claim']}" for c in res["claims"]]
     pc = res["project_claims"]
-    req = [c for c in pc if c["kind"] == "acceptance"]
-    lines.append(f"learned-policy claims (issue 11): {sum(c['holds'] is True for c in req)} "
+    req = [c for c in pc if c.bound.kind == "acceptance"]
+    lines.append(f"learned-policy claims (issue 11): {sum(c.passed is True for c in req)} "
                  f"of {len(req)} hold")
-    for c in pc:
-        mark = {True: "✓", False: "✗", None: "–"}[c["holds"]]
-        lines.append(f"  {mark} {c['claim']}: {c['measured_text']} (bound {c['bound_text']})")
+    lines += [_claim_line(c) for c in pc]
     acc = res["acceptance"]
-    n_ok = sum(c["holds"] is True for c in acc)
-    lines.append(f"intent-filter acceptance (issue 10): {n_ok} of {len(acc)} hold")
-    for c in acc:
-        mark = {True: "✓", False: "✗", None: "–"}[c["holds"]]
-        lines.append(f"  {mark} {c['claim']}: {c['measured_text']} (bound {c['bound_text']})")
+    lines.append(f"intent-filter acceptance (issue 10): {sum(c.passed is True for c in acc)} "
+                 f"of {len(acc)} hold")
+    lines += [_claim_line(c) for c in acc]
     print("\n".join(lines))
     return 0

@@ -11,7 +11,8 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from ._report import Table
+from ..studies.evaluation import EvalRow
+from ._report import Table, Verdict
 
 __all__ = ["report_markdown"]
 
@@ -61,19 +62,19 @@ _BOUNDED = {
 }
 
 
-def _bounded(section: str, claims: Sequence[Mapping[str, Any]]) -> list[str]:
+def _bounded(section: str, claims: Sequence[Verdict]) -> list[str]:
     """The section ``acceptance`` or ``project`` of claims with bounds."""
     title, intro = _BOUNDED[section]
     L = [title, "", intro, "", "| | claim | measured | bound | kind | note |",
          "|---|---|---|---|---|---|"]
-    L += [f"| {MARK[c['holds']]} | {c['claim']} | {c['measured_text']} | {c['bound_text']} | "
-          f"{c['kind']} | {c['note'] or ''} |" for c in claims]
-    req = [c for c in claims if c["kind"] == "acceptance"]
-    ok = sum(c["holds"] is True for c in req)
+    L += [f"| {MARK[c.passed]} | {c.claim} | {c.measured} | {c.tolerance} | {c.bound.kind} | "
+          f"{c.detail or ''} |" for c in claims]
+    req = [c for c in claims if c.bound.kind == "acceptance"]
+    ok = sum(c.passed is True for c in req)
     # the acceptance counts every claim not evaluated, the project's claims the required ones
     unevaluated = claims if section == "acceptance" else req
     L += ["", f"{ok} of {len(req)} acceptance claims hold; "
-          f"{sum(c['holds'] is None for c in unevaluated)} not evaluated.", ""]
+          f"{sum(c.passed is None for c in unevaluated)} not evaluated.", ""]
     return L
 
 
@@ -146,14 +147,14 @@ def _noise(nz: Mapping[str, Any], std: Mapping[str, Any]) -> list[str]:
     return [*L, ""]
 
 
-def _paper_table(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+def _paper_table(rows: Sequence[EvalRow]) -> list[str]:
     head = ["mode", "w_HR", "w_AR0", "policy", "collision", "clearance [m]", "∫|τ_T|dt [N·m·s]",
             "max|τ_T| [N·m]", "RMS lat. err. [m]", "final w_AR", "w_AR at obstacle", "return",
             "max Nash gap"]
     keys = ["mode", "w_hr", "w_ar0", "policy", "collision", "min_clearance", "int_abs_tau_t",
             "max_abs_tau_t", "rms_lat_err_human", "final_w_AR", "w_AR_at_obstacle", "return",
             "max_nash_gap"]
-    return Table(head, [[_fmt(r[k]) for k in keys] for r in rows]).lines()
+    return Table(head, [[_fmt(r.metric(k)) for k in keys] for r in rows]).lines()
 
 
 def _paper(res: Mapping[str, Any]) -> list[str]:
@@ -184,7 +185,7 @@ def _paper(res: Mapping[str, Any]) -> list[str]:
     for group, title in (("fig10", "Fig. 10 cases (the neutral row is the Fig. 9 case)"),
                          ("mirrored", "Mirrored cases"), ("held_out", "Held-out humans")):
         L += [f"### {title}", ""]
-        L += _paper_table([r for r in res["rows"] if r["group"] == group])
+        L += _paper_table([r for r in res["rows"] if r.group == group])
         L.append("")
     sw = res.get("assistive_sweep")
     if sw:

@@ -485,7 +485,7 @@ def _check_evaluation(ev: Path) -> None:
     assert {r["policy"] for r in res["standard"]["rows"]} == {
         "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"} | prev
     assert res["checkpoint"]["episodes_done"] == 3
-    assert {c["id"] for c in res["project_claims"]} >= {"ddpg.vs_bisection",
+    assert {c.name for c in res["project_claims"]} >= {"ddpg.vs_bisection",
                                                         "ddpg.off.geomean"}
 
 
@@ -504,9 +504,9 @@ def _close(a, b, rtol: float = 1e-6, atol: float = 1e-9) -> bool:
     return abs(a - b) <= atol + rtol * abs(b)
 
 
-def _same_rows(new: list[dict], old: list[dict]) -> None:
+def _same_rows(new: list, old: list[dict]) -> None:
     assert len(new) == len(old)
-    for a, b in zip(new, old, strict=True):
+    for a, b in zip((r.as_json() for r in new), old, strict=True):
         for k, v in b.items():
             assert _close(a[k], v), (b.get("group"), b["mode"], b["w_hr"], b["policy"],
                                      b.get("game"), b.get("seed"), k, a[k], v)
@@ -536,7 +536,7 @@ def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
         for k in ("geomean_ratio", "max_ratio", "collisions"):
             assert _close(res["standard"]["summary"][key][k], s[k]), (key, k)
     old = {c["id"]: c for c in committed["acceptance"]}
-    for c in res["acceptance"]:
+    for c in (v.as_json() for v in res["acceptance"]):
         if ".noise." not in c["id"]:  # the noise-on claims need the committed seeds
             assert _close(c["measured"], old[c["id"]]["measured"]), c["id"]
             assert c["holds"] == old[c["id"]]["holds"], c["id"]

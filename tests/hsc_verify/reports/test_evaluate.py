@@ -27,6 +27,8 @@ from hsc_verify.reports.evaluate_tables import (
     standard_table,
     t_interval,
 )
+from hsc_verify.studies.evaluation import EvalRow
+from hsc_verify.util.jsonable import jsonable
 from tests.processes import run_process
 
 MODES3 = ("assistive", "neutral", "active_safety")
@@ -73,7 +75,7 @@ def test_settings_refuse_bad_values_in_one_line() -> None:
 # ------------------------------------------------------- synthetic tables
 def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None = None,
           infer_collides: tuple[tuple[str, float], ...] = (), scale: float = 1.0,
-          ddpg: float = 3.0) -> list[dict]:
+          ddpg: float = 3.0) -> list[EvalRow]:
     """Rows of every column and case: the clairvoyant's integral is 2 everywhere,
     infer's 2 * infer[mode] * scale, bisection's 2 * bisection[mode]; every
     w_HR = 0.55 run collides (agreement too)."""
@@ -85,10 +87,8 @@ def _rows(infer: dict[str, float], bisection: dict[str, float], seed: int | None
                      "agreement": 0.7, "fixed": 5.0, "rule": 5.0, "ddpg": ddpg,
                      "ddpg_previous": 2.5}.get(p, 1.0)
                 col = w == 0.55 or (p == "infer" and (mode, w) in infer_collides)
-                rows.append({"mode": mode, "w_hr": w, "w_ar0": round(1 - w, 10), "policy": p,
-                             "game": g, "seed": seed, "collision": col,
-                             "min_clearance": -1.0 if col else 0.5,
-                             "int_abs_tau_t": 2.0 * v})
+                rows.append(EvalRow(mode, w, round(1 - w, 10), p, g, seed is not None, seed,
+                                    col, -1.0 if col else 0.5, 2.0 * v, None, None, None, None))
     return rows
 
 
@@ -128,14 +128,14 @@ def test_tables_of_a_synthetic_set() -> None:
 
 
 def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
-    ok = {c["id"]: c for c in acceptance_claims(*_tables(
+    ok = {c.name: c.as_json() for c in acceptance_claims(*_tables(
         {"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0}, {m: 1.5 for m in MODES3}))}
     assert all(c["holds"] is True for c in ok.values()), {k: c["measured"] for k, c in
                                                           ok.items() if not c["holds"]}
     assert ok["infer.off.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3))
     assert ok["infer.noise.geomean"]["measured"] == pytest.approx(1.3 ** (1 / 3) * 1.15 / 1.3)
     assert ok["infer.vs_bisection"]["measured"] == pytest.approx(1.3 / 1.5)
-    bad = {c["id"]: c for c in acceptance_claims(*_tables(
+    bad = {c.name: c.as_json() for c in acceptance_claims(*_tables(
         {"assistive": 1.0, "neutral": 1.5, "active_safety": 1.05},
         {"assistive": 1.5, "neutral": 1.2, "active_safety": 1.5},
         collides=(("neutral", 0.2),), seed_scales=(1.3, 1.4)))}
@@ -152,7 +152,7 @@ def test_acceptance_verdicts_of_a_passing_and_a_failing_table() -> None:
     # without noise-on runs those claims are not evaluated (None), not failed
     std, _ = _tables({"assistive": 1.0, "neutral": 1.3, "active_safety": 1.0},
                      {m: 1.5 for m in MODES3})
-    none = {c["id"]: c for c in acceptance_claims(std, None)}
+    none = {c.name: c.as_json() for c in acceptance_claims(std, None)}
     assert none["infer.noise.geomean"]["holds"] is None
     assert none["infer.noise.geomean"]["measured_text"] == "not evaluated"
 
@@ -167,7 +167,7 @@ def test_project_claims_of_a_passing_and_a_failing_table() -> None:
         std = standard_table(_rows(infer, bis, ddpg=ddpg), COLUMNS, (0.55,))
         nz = noise_table(_rows(infer, bis, seed=1, ddpg=noisy)
                          + _rows(infer, bis, seed=2, ddpg=noisy), COLUMNS, (0.55,))
-        return {c["id"]: c for c in project_claims(std, nz)}
+        return {c.name: c.as_json() for c in project_claims(std, nz)}
 
     ok = claims(1.2, 1.45)
     assert all(c["holds"] is True for c in ok.values() if c["kind"] == "acceptance")
@@ -212,14 +212,14 @@ def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
     assert "rows" not in res  # no paper part
     md = (out / "evaluation.md").read_text()
     assert CLAIRVOYANT_LABEL in md and "on a subset of the standard set" in md
-    for c in res["acceptance"]:
+    for c in res["acceptance"]:  # (the JSON's)
         assert c["holds"] in (True, False, None) and c["bound"] >= 0
     # the same evaluation in this process, sequentially: the same rows bit for bit
     st = EvaluateSettings(n_seeds=2, modes=("neutral",), humans=(0.2,), paper=False,
                           backend="sequential")
     again = evaluate(cfg, None, tmp_path / "seq", settings=st)
-    assert json.loads(json.dumps(again["standard"]["rows"])) == std["rows"]
-    assert json.loads(json.dumps(again["noise"]["rows"])) == nz["rows"]
+    assert json.loads(json.dumps(jsonable(again["standard"]["rows"]))) == std["rows"]
+    assert json.loads(json.dumps(jsonable(again["noise"]["rows"]))) == nz["rows"]
 
 
 def test_bounds_of_the_claim_tables() -> None:
@@ -239,6 +239,6 @@ none   –       report      no bound
     assert b["tie"].holds(1.0 + TIE_RTOL / 2) and not b["tie"].holds(1.0 + 2 * TIE_RTOL)
     assert b["none"].holds(0.0) is None and b["none"].bound_text == "–"
     assert b["le"].holds(float("nan")) is None and b["le"].holds(None) is None
-    c = b["le"].claim("le", 1.2, "x", complete=False)
+    c = b["le"].claim("le", 1.2, "x", complete=False).as_json()
     assert (c["holds"], c["measured_text"], c["note"]) == (
         True, "1.2000", "on a subset of the standard set; x")
