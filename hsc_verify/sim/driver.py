@@ -20,8 +20,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -32,9 +31,8 @@ from .sides import GameSide
 __all__ = ["Driver", "DriverMove", "GameDriver"]
 
 
-@dataclass(frozen=True, slots=True)
-class DriverMove:
-    """A driver's move at one update.
+class DriverMove(NamedTuple):
+    """A driver's move at one update (a named tuple: made at every update, it must be cheap).
 
     Attributes
     ----------
@@ -130,7 +128,9 @@ class GameDriver(Driver):
         return self._side
 
     def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
-        side = self._current()
+        side = self._side
+        if side is None:
+            raise RuntimeError("begin_window() before move()")
         res, b = side.solve(j, x)
         u = res.U[0]
         if self.delay:

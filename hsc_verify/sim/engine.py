@@ -150,7 +150,8 @@ class SteppedRun:
         self._dist = dist.inputs(self.n_steps, mpc.sim_dt) if dist.active(mpc.sim_dt) else None
         if self._linear:  # X is known in advance
             self._Xs0 = setup.params.v_x * mpc.sim_dt * np.arange(1, self.n_steps + 1)
-            self._Xu = setup.params.v_x * mpc.sim_dt * self.spu * np.arange(self.n_updates)
+            self._Xu = (setup.params.v_x * mpc.sim_dt * self.spu
+                        * np.arange(self.n_updates)).tolist()
             self._P, self._Q = self._stepper.block_matrices()
             if self._dist is not None:
                 self._W = self._stepper.disturbance_matrix()
@@ -336,14 +337,14 @@ class SteppedRun:
         nc, M, spu = self.setup.mpc.n_control, self.n_updates, self.spu
         accept, obs, linear, paths = self.accept, self.observer, self._linear, self.paths
         P, Q = (self._P, self._Q) if linear else (None, None)
-        Xu = self._Xu if linear else None  # X_j of the updates on the linear plant
+        Xu = self._Xu if linear else None  # X_j of the updates on the linear plant (a list)
         x, X = self.x, self._X
         rec = self.rec
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
         for j in range(j0, j1):
             if not linear:
                 paths.at_update(j, X)
-            mv = driver.move(j, x, X if Xu is None else float(Xu[j]))
+            mv = driver.move(j, x, X if Xu is None else Xu[j])
             if own is None:
                 res, b = mv.equilibrium, mv.b
                 assert res is not None  # a game player's move carries its equilibrium
