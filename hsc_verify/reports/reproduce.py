@@ -532,6 +532,22 @@ def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
                    "mode × policy pair")
 
 
+def _population(cfg: Config, out: Path, quiet: bool) -> Outcome:
+    from .population import population_study
+
+    p = population_study(cfg, out / "population", progress=not quiet and sys.stderr.isatty())
+    rows = {r["policy"]: r for r in p["overall"]}
+    worst = max((r for r in p["overall"] if r["deployable"]),
+                key=lambda r: r["avoidable_collisions"])
+    # the population study's results are findings: the gap to the hindsight switch
+    return Outcome("population (drivers.md)", True, "population/population.md",
+                   f"{p['meta']['n_drivers']} drivers of the test split; most avoidable "
+                   f"collisions: {worst['policy']} ({worst['avoidable_collisions']}); "
+                   + ", ".join(f"{n} {r['geomean_ratio']:.2f}" for n, r in rows.items()
+                               if r["geomean_ratio"] is not None)
+                   + " × the hindsight switch (geo. mean)")
+
+
 def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:
     """The outcome of the report of sections ``name`` (stability, passivity, estimation)."""
     def outcome(cfg: Config, out: Path, quiet: bool) -> Outcome:
@@ -548,12 +564,13 @@ def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:
 #: The reports ``hsc-verify reproduce`` adds, in order.
 ANALYSES: tuple[Callable[[Config, Path, bool], Outcome], ...] = (
     _crosscheck, _evaluation, _conflicts, _sections("stability"), _sections("passivity"),
-    _sections("estimation"))
+    _sections("estimation"), _population)
 
 
 def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> bool:
-    """Add the cross-check, the Figs 9/10 evaluation, the conflict study (conflicts.md)
-    and the stability, passivity and estimation reports (:data:`ANALYSES`).
+    """Add the cross-check, the Figs 9/10 evaluation, the conflict study (conflicts.md),
+    the stability, passivity and estimation reports and the population study of
+    drivers.md (:data:`ANALYSES`).
 
     Each is written in its own subdirectory; ``reproduce.md`` and
     ``reproduce.json`` gain a section that links them with their verdicts.
@@ -563,8 +580,8 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     results = [analysis(cfg, out, quiet) for analysis in ANALYSES]
     for r in results:
         print(f"{r.name}: {r.verdict}; wrote {out / r.report}")
-    lines = ["", "## Figs 9–10, cross-check, conflicts, stability, passivity and estimation "
-             "reports", "",
+    lines = ["", "## Figs 9–10, cross-check, conflicts, stability, passivity, estimation and "
+             "population reports", "",
              "| report | verdict | link |", "|---|---|---|", *(r.row() for r in results)]
     md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
     atomic_write_text(out / "reproduce.md", md)
