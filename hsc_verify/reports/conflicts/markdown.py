@@ -144,7 +144,7 @@ def payload(ds: xr.Dataset, claims: list[Verdict],
     keys = ("n_runs", "n_trace_runs", "n_distinct_configurations", "wall_seconds",
             "seconds_per_run", "backend", "n_jobs", "policies", "ddpg_checkpoint",
             "ddpg_checkpoint_sha256", "w_HR", "w_AR0", "plant", "solver",
-            "no_conflict_shared")
+            "no_conflict_shared", "driver")
     return {"title": "hsc_verify conflict study (conflicts.md)", "version": __version__,
             "meta": {k: ds.attrs[k] for k in keys if k in ds.attrs},
             "forms": [str(c) for c in ds["conflict"].values],
@@ -213,8 +213,10 @@ def markdown(ds: xr.Dataset, claims: list[Verdict],
     a = ds.attrs
     n_modes, n_pols = ds.sizes["mode"], ds.sizes["policy"]
     ck = a.get("ddpg_checkpoint")
+    drv = (f" The simulated driver is the `{a['driver']}` family of drivers.md, not the "
+           "automation's model." if "driver" in a else "")
     L = ["# Conflicts beyond the weights: perception, timing, road disturbances", "",
-         f"hsc_verify {a['hsc_verify_version']}. In each of {_n(n_modes, 'mode')} "
+         f"hsc_verify {a['hsc_verify_version']}.{drv} In each of {_n(n_modes, 'mode')} "
          f"({', '.join(map(str, ds['mode'].values))}), the human and the automation in weight "
          f"agreement (human w_HR = {a['w_HR']:g}, automation starting at w_AR = "
          f"{a['w_AR0']:g}) under {_n(ds.sizes['conflict'], 'conflict form')} with "
