@@ -5,13 +5,15 @@ Routes (all ``GET``; every answer of ``/api/`` is one JSON object):
 - ``/``: the page; ``/static/app.js``, ``/static/style.css``; and
   ``/static/plotly.min.js``, Plotly.js (MIT) as the ``plotly`` Python package
   ships it, so the page needs no network.
-- ``/api/info``: the modes, solvers, plants and policies (with their
-  labels), the configuration's defaults, the map grids offered.
-- ``/api/simulate?mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``:
+- ``/api/info``: the modes, solvers, plants, policies and driver families
+  (with their labels), the configuration's defaults, the ranges of the
+  driver's deviations, the map grids offered.
+- ``/api/simulate?mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``
+  ``[&driver=D][&delay=S][&driver_k=K][&lag=S]``:
   exactly the object of ``hsc-verify simulate --json`` for that run
   (:func:`hsc_verify.api.simulate_json`), plus ``series`` (the time
   histories, :func:`~hsc_verify.explore.workers.run_series`) and ``scene``
-  (obstacle, collision zone, interaction class, policy label).
+  (obstacle, collision zone, interaction class, policy and driver labels).
 - ``/api/map?mode=M&grid=N``: the convention map (every variable of
   :data:`~hsc_verify.maps.dataset.MAP_VARIABLES` per cell, among them
   J_coop, J_comp and collision, and the interaction class), computed once
@@ -229,7 +231,7 @@ class Handler(BaseHTTPRequestHandler):
 
     def _simulate(self, qs: str) -> None:
         try:
-            q = parse_simulate(qs)
+            q = parse_simulate(qs, self.server.cfg["mpc.dt"])
         except QueryError as exc:
             self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
             return

@@ -1,7 +1,10 @@
 """The explorer's query strings: parsed and checked with the command line's rules.
 
 ``/api/simulate`` takes the options of ``hsc-verify simulate`` (``mode``,
-``w_hr``, ``w_ar``, ``solver``, ``plant``, ``policy``, ``seed``) and
+``w_hr``, ``w_ar``, ``solver``, ``plant``, ``policy``, ``seed``), the
+simulated driver's family and main deviations (``driver``, ``delay``,
+``driver_k``, ``lag``: the ``--set`` keys of :data:`DRIVER_KEYS`; absent, the
+configuration's, so that a query without them is today's run bit for bit) and
 ``/api/map`` those of ``hsc-verify map`` (``mode``, ``grid``). A value the
 command line refuses is refused here with the same rule, as one line that
 names the parameter and the value (e.g. ``w_hr = 2: must lie in [0, 1]``);
@@ -18,15 +21,22 @@ run to every reader.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 from urllib.parse import parse_qsl
 
 from ..adapt.policies import POLICY_NAMES
 from ..api import PLANTS
 from ..config import MAX_GRID
 from ..params import MODES
+from ..sim.families import DriverFamily
 from ..solvers.registry import solver_names
 
 __all__ = [
+    "DELAY_RANGE",
+    "DRIVERS",
+    "DRIVER_KEYS",
+    "DRIVER_K_RANGE",
+    "LAG_RANGE",
     "MapQuery",
     "QueryError",
     "SimulateQuery",
@@ -38,6 +48,19 @@ __all__ = [
 
 class QueryError(ValueError):
     """A refused query; the message is one line naming parameter, value and rule."""
+
+
+#: The driver families a query may pick (``replay`` needs a recording file: not offered).
+DRIVERS: tuple[str, ...] = tuple(f.value for f in DriverFamily if f is not DriverFamily.REPLAY)
+#: The configuration key each driver parameter of a query sets.
+DRIVER_KEYS: dict[str, str] = {"driver": "driver.model", "delay": "perception.human.delay",
+                               "driver_k": "driver.k", "lag": "driver.lag"}
+#: ``delay``: the driver's reaction delay, s (a whole number of ``mpc.dt``).
+DELAY_RANGE: tuple[float, float] = (0.0, 0.3)
+#: ``driver_k``: the driver's arm stiffness in the plant, N m/rad.
+DRIVER_K_RANGE: tuple[float, float] = (1.5, 4.5)
+#: ``lag``: the two-point driver's neuromuscular lag, s.
+LAG_RANGE: tuple[float, float] = (0.0, 0.3)
 
 
 @dataclass(frozen=True)
@@ -57,6 +80,14 @@ class SimulateQuery:
         A name of :data:`hsc_verify.adapt.policies.POLICY_NAMES` (None: ``adapt.policy``).
     seed
         Sensor-noise seed (``estimation.enabled`` only).
+    driver
+        A family of :data:`DRIVERS` (None: ``driver.model``).
+    delay
+        The driver's reaction delay ``perception.human.delay``, s.
+    driver_k
+        The driver's arm stiffness ``driver.k``, N m/rad.
+    lag
+        The two-point driver's lag ``driver.lag``, s (only with ``driver = two_point``).
     """
 
     mode: str = "neutral"
@@ -66,6 +97,15 @@ class SimulateQuery:
     plant: str = "linear"
     policy: str | None = None
     seed: int | None = None
+    driver: str | None = None
+    delay: float | None = None
+    driver_k: float | None = None
+    lag: float | None = None
+
+    def overrides(self) -> dict[str, Any]:
+        """The configuration keys this run sets (:data:`DRIVER_KEYS`; none: the configuration's)."""
+        return {key: getattr(self, name) for name, key in DRIVER_KEYS.items()
+                if getattr(self, name) is not None}
 
 
 @dataclass(frozen=True)
@@ -112,16 +152,38 @@ def _ascii(name: str, text: str, what: str) -> None:
         raise QueryError(f"{name} = {_show(text)}: must be {what} (ASCII digits only)")
 
 
-def _unit_interval(name: str, text: str) -> float:
-    """A weight in [0, 1] (the rule of ``simulate --w-hr``)."""
+def _number(name: str, text: str, lo: float, hi: float) -> float:
+    """A number in [lo, hi]."""
     _ascii(name, text, "a number")
     try:
         v = float(text)
     except ValueError:
         raise QueryError(f"{name} = {_show(text)}: must be a number") from None
-    if not (0.0 <= v <= 1.0):  # also refuses nan
-        raise QueryError(f"{name} = {text}: must lie in [0, 1]")
+    if not (lo <= v <= hi):  # also refuses nan
+        raise QueryError(f"{name} = {text}: must lie in [{lo:g}, {hi:g}]")
     return v
+
+
+def _unit_interval(name: str, text: str) -> float:
+    """A weight in [0, 1] (the rule of ``simulate --w-hr``)."""
+    return _number(name, text, 0.0, 1.0)
+
+
+def _delay(name: str, text: str, dt: float) -> float:
+    """A delay in :data:`DELAY_RANGE`, a whole number of ``dt`` (the configuration's rule)."""
+    v = _number(name, text, *DELAY_RANGE)
+    d = v / dt
+    if abs(d - round(d)) > 1e-9 * max(1.0, d):
+        raise QueryError(f"{name} = {text}: must be a whole number of mpc.dt = {dt:g}")
+    return v
+
+
+def _driver(text: str) -> str:
+    if text == DriverFamily.REPLAY:
+        raise QueryError("driver = 'replay': needs a recording file, which the explorer does "
+                         "not take (hsc-verify simulate --set driver.model=replay "
+                         "--set driver.file=F)")
+    return _choice("driver", text, DRIVERS)
 
 
 def _int_range(name: str, text: str, lo: int, hi: int) -> int:
@@ -149,18 +211,22 @@ def _seed(name: str, text: str) -> int:
 
 
 #: The parameters of ``/api/simulate`` and ``/api/map``.
-SIMULATE_PARAMS: tuple[str, ...] = ("mode", "w_hr", "w_ar", "solver", "plant", "policy", "seed")
+SIMULATE_PARAMS: tuple[str, ...] = ("mode", "w_hr", "w_ar", "solver", "plant", "policy", "seed",
+                                    *DRIVER_KEYS)
 MAP_PARAMS: tuple[str, ...] = ("mode", "grid")
 
 
-def parse_simulate(qs: str) -> SimulateQuery:
+def parse_simulate(qs: str, dt: float = 0.02) -> SimulateQuery:
     """The run of a ``/api/simulate`` query string (without the leading ``?``).
 
     Parameters
     ----------
     qs
-        ``mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``;
-        an omitted parameter takes the command line's default.
+        ``mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``
+        ``[&driver=D][&delay=S][&driver_k=K][&lag=S]``; an omitted parameter
+        takes the command line's default (the configuration's driver).
+    dt
+        The configuration's ``mpc.dt``, s: ``delay`` is a whole number of it.
 
     Raises
     ------
@@ -168,6 +234,9 @@ def parse_simulate(qs: str) -> SimulateQuery:
         An unknown, repeated or refused parameter (one line).
     """
     p = _pairs(qs, SIMULATE_PARAMS)
+    driver = None if "driver" not in p else _driver(p["driver"])
+    if "lag" in p and driver != DriverFamily.TWO_POINT:
+        raise QueryError(f"lag = {_show(p['lag'])}: only with driver=two_point")
     return SimulateQuery(
         mode=_choice("mode", p.get("mode", "neutral"), MODES),
         w_hr=None if "w_hr" not in p else _unit_interval("w_hr", p["w_hr"]),
@@ -176,6 +245,11 @@ def parse_simulate(qs: str) -> SimulateQuery:
         plant=_choice("plant", p.get("plant", "linear"), PLANTS),
         policy=None if "policy" not in p else _choice("policy", p["policy"], POLICY_NAMES),
         seed=None if "seed" not in p else _seed("seed", p["seed"]),
+        driver=driver,
+        delay=None if "delay" not in p else _delay("delay", p["delay"], dt),
+        driver_k=None if "driver_k" not in p else _number("driver_k", p["driver_k"],
+                                                          *DRIVER_K_RANGE),
+        lag=None if "lag" not in p else _number("lag", p["lag"], *LAG_RANGE),
     )
 
 

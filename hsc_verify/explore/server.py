@@ -43,6 +43,7 @@ from .guards import allowed_host_names, guard_text, is_loopback
 from .handler import Handler, one_line
 from .limits import BACKLOG, Limits
 from .mapjobs import MapStore
+from .queries import DELAY_RANGE, DRIVER_K_RANGE, DRIVERS, LAG_RANGE
 from .workers import WorkerPool
 
 __all__ = ["GRIDS", "ExploreServer", "explore_command", "make_server", "plotly_js_path"]
@@ -157,11 +158,23 @@ class ExploreServer(ThreadingHTTPServer):
                           "reference": p == "clairvoyant"} for p in POLICY_NAMES],
             "defaults": {"mode": "neutral", "w_hr": float(cfg["human.w_R"]),
                          "w_ar": float(cfg["automation.w_R"]), "solver": "exact",
-                         "plant": "linear", "policy": cfg["adapt.policy"], "grid": GRIDS[0]},
+                         "plant": "linear", "policy": cfg["adapt.policy"], "grid": GRIDS[0],
+                         "driver": cfg["driver.model"],
+                         "delay": float(cfg["perception.human.delay"]),
+                         "driver_k": cfg["driver.k"], "human_k": float(cfg["human.k"]),
+                         "lag": float(cfg["driver.lag"])},
+            "drivers": [{"name": d, "label": DRIVER_LABELS.get(d, d)} for d in DRIVERS],
+            "driver_ranges": {"delay": [*DELAY_RANGE, float(cfg["mpc.dt"])],
+                              "driver_k": list(DRIVER_K_RANGE), "lag": list(LAG_RANGE)},
             "grids": list(GRIDS), "max_grid": MAX_GRID, "classes": list(CLASSES),
             "estimation": bool(cfg["estimation.enabled"]), "workers": self.pool.jobs,
             "plotly": self.plotly_js is not None, "config": "default", "sets": [], **extra,
         }
+
+
+#: The page's names of the driver families (:data:`~hsc_verify.explore.queries.DRIVERS`).
+DRIVER_LABELS: Mapping[str, str] = {"game": "game player (MPC, its own Nash game)",
+                                    "two_point": "two-point visual (Salvucci & Gray 2004)"}
 
 
 def _read_static(name: str) -> bytes:

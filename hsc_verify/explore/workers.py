@@ -10,7 +10,11 @@ once per configuration (``functools.lru_cache``, one cache per process) and
 reuses them: a reused ``Setup`` keeps the weighted games (with their
 factorisations) of the weight pairs it has seen, and the results are the
 same to the last digit as a fresh build's (the tests check this against
-``hsc-verify simulate --json``).
+``hsc-verify simulate --json``). A run that picks its driver
+(:meth:`~hsc_verify.explore.queries.SimulateQuery.overrides`) runs with the
+configuration :meth:`~hsc_verify.config.Config.with_values` makes of those
+keys, cached under its own items like any other configuration; with no
+driver parameter it is the server's configuration itself.
 
 ``jobs=0`` runs the tasks in one thread of the server's own process (for
 tests and debugging).
@@ -75,8 +79,9 @@ from ..util.orphans import die_with_parent
 from .queries import SimulateQuery
 
 __all__ = ["MAX_SERIES_POINTS", "MAX_WAITING_RUNS", "ORPHAN_POLL_S", "RUN_RETRY_AFTER_S", "Busy",
-           "ConfigItems", "WorkerPool", "config_items", "map_chunk_task", "run_series",
-           "series_indices", "simulate_object", "simulate_task", "warm_task"]
+           "ConfigItems", "WorkerPool", "config_items", "driver_label", "map_chunk_task",
+           "run_items", "run_series", "series_indices", "simulate_object", "simulate_task",
+           "warm_task"]
 
 #: A configuration as a hashable, picklable tuple of its (key, value) items.
 ConfigItems = tuple[tuple[str, Any], ...]
@@ -115,9 +120,42 @@ def config_items(cfg: Config) -> ConfigItems:
     return tuple(sorted(cfg.values.items()))
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=8)
 def _config(items: ConfigItems) -> Config:
     return validate(dict(items))
+
+
+@functools.lru_cache(maxsize=16)
+def _with(items: ConfigItems, overrides: ConfigItems) -> ConfigItems:
+    return config_items(_config(items).with_values(dict(overrides)))
+
+
+def run_items(items: ConfigItems, q: SimulateQuery) -> ConfigItems:
+    """The configuration of run ``q``: ``items`` with the keys the query sets.
+
+    Raises
+    ------
+    ConfigError
+        The configuration refuses a value (e.g. a delay that is no whole
+        number of its ``mpc.dt``).
+    """
+    overrides = q.overrides()
+    return items if not overrides else _with(items, tuple(sorted(overrides.items())))
+
+
+def driver_label(cfg: Config) -> str:
+    """Which driver a run simulates, e.g. ``two-point driver, lag 0.1 s, delay 0.04 s``."""
+    from ..sim.families import DriverFamily
+
+    family = cfg["driver.model"]
+    parts = [f"{family.replace('_', '-')} driver"]
+    if family == DriverFamily.TWO_POINT:
+        parts.append(f"lag {cfg['driver.lag']:g} s")
+    if cfg["perception.human.delay"]:
+        parts.append(f"delay {cfg['perception.human.delay']:g} s")
+    if cfg["driver.k"] is not None:
+        parts.append(f"k {cfg['driver.k']:g} N m/rad")
+    return ", ".join(parts)
 
 
 @functools.lru_cache(maxsize=16)
@@ -206,7 +244,8 @@ def run_series(setup: Any, r: Any, max_points: int = MAX_SERIES_POINTS) -> dict[
 
 def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
     """What the page draws around a run: the obstacle, the collision zone (m), and the
-    interaction class of (w_HR, the initial w_AR) under the configuration's thresholds."""
+    interaction class of (w_HR, the initial w_AR) under the configuration's thresholds,
+    the policy's label and the driver's (:func:`driver_label`)."""
     from ..adapt.policies import POLICY_LABELS
     from ..maps.conventions import interaction_class, thresholds
 
@@ -222,6 +261,7 @@ def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
         "interaction_class": interaction_class(out["w_hr"], out["w_ar"],
                                                **thresholds(setup.cfg)),
         "policy_label": POLICY_LABELS.get(out["policy"], out["policy"]),
+        "driver_label": driver_label(setup.cfg),
     }
 
 
@@ -235,6 +275,7 @@ def simulate_object(items: ConfigItems, q: SimulateQuery) -> dict[str, Any]:
     """
     from ..api import simulate_json
 
+    items = run_items(items, q)
     cfg = _config(items)
     setup = _setup(items, q.mode)
     name = q.policy or cfg["adapt.policy"]
@@ -264,7 +305,7 @@ def simulate_task(items: ConfigItems, q: SimulateQuery) -> tuple[str, Any]:
         (encoded here, in parallel across the workers, not in the server) of
         the object of :func:`hsc_verify.api.simulate_json` with two more keys:
         ``series`` (:func:`run_series`) and ``scene`` (obstacle and collision
-        zone rectangles in m, the interaction class, the policy's label).
+        zone rectangles in m, the interaction class, the policy's and the driver's labels).
     """
     return _guarded(_simulate, items, q)
 
