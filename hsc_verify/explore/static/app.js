@@ -1,7 +1,7 @@
 // hsc_verify explorer: the page's logic (no framework; Plotly.js for the plots).
 //
-// State lives in the URL hash (mode, grid, the run's weights and names, the
-// pinned run), so a copied address reproduces the view. Every request goes to
+// State lives in the URL hash (mode, grid, the run's weights and names, its
+// driver, the pinned run), so a copied address reproduces the view. Every request goes to
 // this page's own server: /api/info, /api/map (+ /api/map/progress while it
 // computes) and /api/simulate. A refused or failed request shows the server's
 // one-line reason in the red box.
@@ -86,13 +86,24 @@ function el(tag, attrs, text) {
 }
 
 // ------------------------------------------------------------------ URL state
-function runKey(s) { return [s.mode, s.w_hr, s.w_ar, s.solver, s.plant, s.policy].join(","); }
+// The driver's parameters: "" is absent (the configuration's value: today's run).
+const DRIVER_PARAMS = ["driver", "delay", "driver_k", "lag"];
+
+function runKey(s) {
+  const names = [s.mode, s.w_hr, s.w_ar, s.solver, s.plant, s.policy];
+  const driver = DRIVER_PARAMS.map((k) => s[k] || "");
+  return (driver.some((v) => v !== "") ? [...names, ...driver] : names).join(",");
+}
 
 function parseRunKey(text) {
   const p = String(text).split(",");
-  if (p.length !== 6) return null;
-  return { mode: p[0], w_hr: p[1], w_ar: p[2], solver: p[3], plant: p[4], policy: p[5] };
+  if (p.length !== 6 && p.length !== 10) return null;
+  const out = { mode: p[0], w_hr: p[1], w_ar: p[2], solver: p[3], plant: p[4], policy: p[5] };
+  DRIVER_PARAMS.forEach((k, i) => { out[k] = p.length === 10 ? p[6 + i] : ""; });
+  return out;
 }
+
+function driverOf(s) { return s.driver || app.info.defaults.driver; }
 
 function readHash() {
   const d = app.info.defaults;
@@ -103,6 +114,8 @@ function readHash() {
     w_hr: get("w_hr", null), w_ar: get("w_ar", null),
     solver: get("solver", d.solver), plant: get("plant", d.plant),
     policy: get("policy", d.policy), pin: h.has("pin") ? parseRunKey(h.get("pin")) : null,
+    driver: get("driver", ""), delay: get("delay", ""), driver_k: get("driver_k", ""),
+    lag: get("lag", ""),
   };
 }
 
@@ -115,6 +128,7 @@ function writeHash() {
   h.set("solver", s.solver);
   h.set("plant", s.plant);
   h.set("policy", s.policy);
+  for (const k of DRIVER_PARAMS) if (s[k]) h.set(k, s[k]);
   if (s.pin) h.set("pin", runKey(s.pin));
   const text = "#" + h.toString().replace(/%2C/g, ",");
   if (location.hash !== text) history.replaceState(null, "", text);
@@ -153,10 +167,12 @@ function buildControls() {
   for (const id of ["solver", "plant", "policy"]) {
     $(id).addEventListener("change", () => { app.state[id] = $(id).value; syncControls(); rerun(); });
   }
+  buildDriverControls();
   $("controls").addEventListener("submit", (ev) => {
     ev.preventDefault();
     app.state.w_hr = $("w_hr").value.trim();
     app.state.w_ar = $("w_ar").value.trim();
+    readDriverInputs();
     runCurrent();
   });
   $("pin").addEventListener("click", () => {
@@ -174,6 +190,52 @@ function buildControls() {
     + (info.estimation ? " · estimation on" : "");
 }
 
+function buildDriverControls() {
+  const info = app.info;
+  const d = info.defaults;
+  const options = info.drivers.map((f) => ({ value: f.name, label: f.label }));
+  if (!options.some((o) => o.value === d.driver)) {
+    options.push({ value: d.driver, label: `${d.driver} (the configuration's)` });
+  }
+  fillSelect($("driver"), options);
+  const r = info.driver_ranges;
+  const limits = { delay: [r.delay[0], r.delay[1], r.delay[2]], driver_k: [...r.driver_k, 0.1],
+    lag: [...r.lag, 0.01] };
+  for (const [id, [lo, hi, step]] of Object.entries(limits)) {
+    Object.assign($(id), { min: lo, max: hi, step });
+  }
+  $("delay").placeholder = String(d.delay);
+  $("driver_k").placeholder = d.driver_k === null ? `as human.k = ${d.human_k}` : String(d.driver_k);
+  $("lag").placeholder = String(d.lag);
+  $("driver").addEventListener("change", () => {
+    const v = $("driver").value;
+    app.state.driver = v === d.driver ? "" : v;
+    readDriverInputs();
+    syncControls();
+    rerun();
+  });
+}
+
+function readDriverInputs() {
+  for (const id of ["delay", "driver_k", "lag"]) app.state[id] = $(id).value.trim();
+}
+
+function driverParams(s) {  // the run's driver parameters; a lag only for two_point
+  const p = { driver: s.driver || "", delay: s.delay || "", driver_k: s.driver_k || "",
+    lag: driverOf(s) === "two_point" ? s.lag || "" : "" };
+  if (p.lag !== "") p.driver = "two_point";  // the query takes a lag with its family only
+  return p;
+}
+
+function driverText(p) {
+  const parts = [];
+  if (p.driver) parts.push(`${p.driver} driver`);
+  if (p.delay) parts.push(`delay ${p.delay} s`);
+  if (p.driver_k) parts.push(`k ${p.driver_k}`);
+  if (p.lag) parts.push(`lag ${p.lag} s`);
+  return parts.length ? ", " + parts.join(", ") : "";
+}
+
 function syncControls() {
   const s = app.state;
   markActive($("mode-buttons"), s.mode);
@@ -183,6 +245,9 @@ function syncControls() {
   $("policy").value = s.policy;
   if (s.w_hr !== null) $("w_hr").value = s.w_hr;
   if (s.w_ar !== null) $("w_ar").value = s.w_ar;
+  $("driver").value = driverOf(s);
+  for (const id of ["delay", "driver_k", "lag"]) $(id).value = s[id] || "";
+  $("lag").disabled = driverOf(s) !== "two_point";
   const ref = app.info.policies.find((p) => p.name === s.policy);
   const note = $("policy-note");
   note.hidden = !(ref && ref.reference);
@@ -192,7 +257,7 @@ function syncControls() {
   $("unpin").disabled = !s.pin;
   $("pin-label").textContent = s.pin
     ? `Pinned: ${s.pin.mode}, w_HR = ${s.pin.w_hr}, w_AR = ${s.pin.w_ar}, ${s.pin.solver}, `
-      + `${s.pin.plant}, ${s.pin.policy}`
+      + `${s.pin.plant}, ${s.pin.policy}${driverText(s.pin)}`
     : "Pin a run to overlay the next ones on it.";
   writeHash();
 }
@@ -353,19 +418,22 @@ function renderMapMarkers() { if (app.mapShown) renderMaps(app.mapShown); }
 function simulateURL(p) {
   const q = new URLSearchParams({ mode: p.mode, w_hr: p.w_hr, w_ar: p.w_ar, solver: p.solver,
     plant: p.plant, policy: p.policy });
+  for (const k of DRIVER_PARAMS) if (p[k]) q.set(k, p[k]);
   return `/api/simulate?${q.toString()}`;
 }
+
+const INPUTS = ["w_hr", "w_ar", "delay", "driver_k", "lag"];
 
 function rerun() { if (app.state.w_hr !== null && app.state.w_ar !== null && app.run) runCurrent(); }
 
 async function runCurrent() {
   const s = app.state;
   const params = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
-    policy: s.policy };
+    policy: s.policy, ...driverParams(s) };
   writeHash();
   const seq = ++app.runSeq;
   $("run-status").hidden = false;
-  for (const id of ["w_hr", "w_ar"]) $(id).classList.remove("invalid");
+  for (const id of INPUTS) $(id).classList.remove("invalid");
   try {
     const data = await getJSON(simulateURL(params));
     if (seq !== app.runSeq) return;
@@ -377,7 +445,7 @@ async function runCurrent() {
   } catch (e) {
     if (seq !== app.runSeq) return;
     showError(e.message);
-    const m = /^(w_hr|w_ar) /.exec(e.message);
+    const m = /^(w_hr|w_ar|delay|driver_k|lag) /.exec(e.message);
     if (m) $(m[1]).classList.add("invalid");
   } finally {
     if (seq === app.runSeq) $("run-status").hidden = true;
@@ -396,7 +464,11 @@ async function loadPin(p) {
   }
 }
 
-function runLabel(p) { return `${p.mode.replace("_", " ")}, w_HR ${p.w_hr}, w_AR ${p.w_ar}`; }
+function runLabel(run) {
+  const p = run.params;
+  return `${p.mode.replace("_", " ")}, w_HR ${p.w_hr}, w_AR ${p.w_ar}, `
+    + run.data.scene.driver_label;
+}
 
 function lineLayout(title, xt, yt, extra) {
   return {
@@ -428,7 +500,8 @@ function renderRun() {
   $("plots").hidden = false;
   $("tables").hidden = false;
   $("run-title").textContent = `Run — ${d.mode.replace("_", " ")}, w_HR = ${d.w_hr}, `
-    + `w_AR = ${d.w_ar}, ${d.solver}, ${d.plant} plant, ${d.scene.policy_label}`;
+    + `w_AR = ${d.w_ar}, ${d.solver}, ${d.plant} plant, ${d.scene.policy_label} · `
+    + d.scene.driver_label;
   const cls = $("class-badge");
   cls.hidden = false;
   cls.textContent = d.scene.interaction_class;
@@ -458,7 +531,7 @@ function renderRun() {
     { type: "scatter", mode: "lines", x: s.X, y: s.r_L, name: "r<sub>L</sub> (left path)",
       line: { dash: "dash", width: 1.3, color: COLORS.left } },
   ];
-  if (pin) yTraces.push(runTraces(pin, "pin", "X", "y", `pinned: ${runLabel(pin.params)}`,
+  if (pin) yTraces.push(runTraces(pin, "pin", "X", "y", `pinned: ${runLabel(pin)}`,
                                   { dash: "dot" }));
   yTraces.push(runTraces(run, "run", "X", "y", "y (this run)"));
   Plotly.react($("plot-y"), yTraces, lineLayout("lateral position y(X) — grey: obstacle, "
@@ -476,7 +549,8 @@ function renderRun() {
     intents.push(runTraces(pin, "pin", "t", "theta_A", "pinned θ<sub>A</sub>",
                            { dash: "dashdot", width: 1.2 }));
   }
-  intents.push(runTraces(run, "run", "t", "theta_H", "θ<sub>H</sub> (human)",
+  intents.push(runTraces(run, "run", "t", "theta_H",
+                         `θ<sub>H</sub> (${d.driver.replace("_", "-")} driver)`,
                          { color: "#6a3d9a" }));
   intents.push(runTraces(run, "run", "t", "theta_A", "θ<sub>A</sub> (automation)",
                          { color: "#1b9e77", dash: "dash" }));

@@ -19,6 +19,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
+from hsc_verify.api import simulate_json
 from hsc_verify.config import load_config
 from hsc_verify.maps.conventions import CLASSES
 from hsc_verify.maps.dataset import MAP_VARIABLES
@@ -65,8 +66,25 @@ def test_the_series_and_the_scene(explorer: Running, cli_json: dict) -> None:
     assert "not deployable" in ref["policy_label"]
 
 
+def test_a_two_point_run_is_simulate_json_with_that_driver(explorer: Running) -> None:
+    """Through the worker processes: the object of a configuration built as ``--set`` builds it."""
+    status, obj = get(explorer.url + "api/simulate?mode=assistive&w_hr=0.3&w_ar=0.7"
+                      "&solver=daqp&driver=two_point&lag=0.04&delay=0.02")
+    assert status == 200, obj
+    ref, _ = simulate_json(load_config(sets=["driver.model=two_point", "driver.lag=0.04",
+                                             "perception.human.delay=0.02"]),
+                           "assistive", 0.3, 0.7, "daqp")
+    assert {k: v for k, v in obj.items() if k not in EXTRA_KEYS} == json.loads(json.dumps(ref))
+    assert obj["driver"] == "two_point"
+    assert obj["scene"]["driver_label"] == "two-point driver, lag 0.04 s, delay 0.02 s"
+
+
 @pytest.mark.parametrize(("query", "line"), [
     ("mode=neutral&w_hr=2&w_ar=0.5", "w_hr = 2: must lie in [0, 1]"),
+    ("mode=neutral&driver=replay", "driver = 'replay': needs a recording file"),
+    ("mode=neutral&delay=0.01", "delay = 0.01: must be a whole number of mpc.dt = 0.02"),
+    ("mode=neutral&driver_k=9", "driver_k = 9: must lie in [1.5, 4.5]"),
+    ("mode=neutral&lag=0.1", "lag = '0.1': only with driver=two_point"),
     ("mode=sport&w_hr=0.2&w_ar=0.5",
      "mode = 'sport': must be one of 'assistive', 'neutral', 'active_safety'"),
     ("mode=neutral&solver=bogus", "solver = 'bogus': must be one of 'exact', "),
@@ -175,8 +193,12 @@ def test_page_static_files_and_info(explorer: Running) -> None:
         "exact", "ibr", "cgmres"]
     assert info["plants"] == ["linear", "nonlinear"]
     names = [p["name"] for p in info["policies"]]
-    assert names == ["fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"]
-    clair = info["policies"][-1]
+    assert names == ["fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "switch"]
+    assert [d["name"] for d in info["drivers"]] == ["game", "two_point"]
+    assert info["defaults"]["driver"] == "game" and info["defaults"]["driver_k"] is None
+    assert info["driver_ranges"] == {"delay": [0.0, 0.3, 0.02], "driver_k": [1.5, 4.5],
+                                     "lag": [0.0, 0.3]}
+    clair = info["policies"][names.index("clairvoyant")]
     assert clair["reference"] and "not deployable" in clair["label"]
     status, obj = get(explorer.url + "nope")
     assert status == 404 and obj["error"] == "not found: /nope"

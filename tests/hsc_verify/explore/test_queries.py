@@ -13,6 +13,8 @@ from hsc_verify.adapt.policies import POLICY_NAMES
 from hsc_verify.api import PLANTS
 from hsc_verify.config import MAX_GRID
 from hsc_verify.explore.queries import (
+    DRIVER_KEYS,
+    DRIVERS,
     MapQuery,
     QueryError,
     SimulateQuery,
@@ -86,3 +88,62 @@ def test_the_rule_text_is_the_command_line_s(capsys: pytest.CaptureFixture[str])
     with pytest.raises(QueryError) as info:
         parse_simulate("w_hr=2")
     assert err.strip().endswith(str(info.value).replace("w_hr", "--w-hr"))
+
+
+def test_the_driver_parameters_default_to_absent() -> None:
+    """No driver parameter: the configuration's driver, no override (today's run)."""
+    q = parse_simulate("mode=neutral&w_hr=0.2&w_ar=0.8")
+    assert (q.driver, q.delay, q.driver_k, q.lag) == (None, None, None, None)
+    assert q.overrides() == {}
+    assert DRIVERS == ("game", "two_point")  # replay needs a file: not offered
+
+
+@pytest.mark.parametrize(("qs", "overrides"), [
+    ("driver=game", {"driver.model": "game"}),
+    ("driver=two_point", {"driver.model": "two_point"}),
+    ("delay=0", {"perception.human.delay": 0.0}),
+    ("delay=0.06", {"perception.human.delay": 0.06}),
+    ("delay=0.3", {"perception.human.delay": 0.3}),
+    ("driver_k=1.5", {"driver.k": 1.5}),
+    ("driver_k=4.5", {"driver.k": 4.5}),
+    ("driver=two_point&lag=0", {"driver.model": "two_point", "driver.lag": 0.0}),
+    ("driver=two_point&lag=0.3&delay=0.1&driver_k=2",
+     {"driver.model": "two_point", "driver.lag": 0.3, "perception.human.delay": 0.1,
+      "driver.k": 2.0}),
+])
+def test_the_driver_parameters_are_configuration_keys(qs: str, overrides: dict) -> None:
+    q = parse_simulate("mode=neutral&" + qs)
+    assert q.overrides() == overrides
+    assert set(overrides) <= set(DRIVER_KEYS.values())
+
+
+@pytest.mark.parametrize(("qs", "line"), [
+    ("driver=replay", "driver = 'replay': needs a recording file, which the explorer does not "
+     "take"),
+    ("driver=human", "driver = 'human': must be one of 'game', 'two_point'"),
+    ("driver=", "driver = '': must be one of 'game', 'two_point'"),
+    ("delay=0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02"),
+    ("delay=0.32", "delay = 0.32: must lie in [0, 0.3]"),
+    ("delay=-0.02", "delay = -0.02: must lie in [0, 0.3]"),
+    ("delay=inf", "delay = inf: must lie in [0, 0.3]"),
+    ("delay=soon", "delay = 'soon': must be a number"),
+    ("driver_k=1.4", "driver_k = 1.4: must lie in [1.5, 4.5]"),
+    ("driver_k=nan", "driver_k = nan: must lie in [1.5, 4.5]"),
+    ("driver_k=%EF%BC%93", "driver_k = '３': must be a number (ASCII digits only)"),
+    ("lag=0.1", "lag = '0.1': only with driver=two_point"),
+    ("driver=game&lag=0.1", "lag = '0.1': only with driver=two_point"),
+    ("driver=two_point&lag=0.31", "lag = 0.31: must lie in [0, 0.3]"),
+    ("driver=two_point&driver=game", "driver: given more than once"),
+])
+def test_driver_refusals_are_one_line_naming_the_parameter(qs: str, line: str) -> None:
+    with pytest.raises(QueryError) as info:
+        parse_simulate("mode=neutral&" + qs)
+    msg = str(info.value)
+    assert msg.startswith(line) and "\n" not in msg
+
+
+def test_the_delay_is_a_whole_number_of_the_configuration_s_step() -> None:
+    assert parse_simulate("delay=0.05", dt=0.01).delay == 0.05
+    with pytest.raises(QueryError, match=r"^delay = 0\.06: must be a whole number of mpc\.dt"
+                       r" = 0\.04$"):
+        parse_simulate("delay=0.06", dt=0.04)
