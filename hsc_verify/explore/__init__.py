@@ -2,8 +2,8 @@
 
 ``hsc-verify explore`` (:func:`~hsc_verify.explore.server.explore_command`)
 serves, on loopback by default, a page (``static/``: the maps of a mode, a
-click's run with its plots, metrics and certificate, two runs overlaid, the
-state in the URL) and the JSON API behind it:
+click's run with its plots, metrics and certificate, the simulated driver's
+family and main deviations, two runs overlaid, the state in the URL) and the JSON API behind it:
 
 - :mod:`~hsc_verify.explore.queries`: the query strings, checked with the
   command line's rules (a refusal is HTTP 400 with one line);

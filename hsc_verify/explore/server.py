@@ -173,8 +173,8 @@ class ExploreServer(ThreadingHTTPServer):
 
 
 #: The page's names of the driver families (:data:`~hsc_verify.explore.queries.DRIVERS`).
-DRIVER_LABELS: Mapping[str, str] = {"game": "game player (MPC, its own Nash game)",
-                                    "two_point": "two-point visual (Salvucci & Gray 2004)"}
+DRIVER_LABELS: Mapping[str, str] = {"game": "game player (MPC)",
+                                    "two_point": "two-point (Salvucci & Gray)"}
 
 
 def _read_static(name: str) -> bytes:

@@ -128,7 +128,8 @@ function writeHash() {
   h.set("solver", s.solver);
   h.set("plant", s.plant);
   h.set("policy", s.policy);
-  for (const k of DRIVER_PARAMS) if (s[k]) h.set(k, s[k]);
+  const driver = driverParams(s);
+  for (const k of DRIVER_PARAMS) if (driver[k]) h.set(k, driver[k]);
   if (s.pin) h.set("pin", runKey(s.pin));
   const text = "#" + h.toString().replace(/%2C/g, ",");
   if (location.hash !== text) history.replaceState(null, "", text);
@@ -205,7 +206,7 @@ function buildDriverControls() {
     Object.assign($(id), { min: lo, max: hi, step });
   }
   $("delay").placeholder = String(d.delay);
-  $("driver_k").placeholder = d.driver_k === null ? `as human.k = ${d.human_k}` : String(d.driver_k);
+  $("driver_k").placeholder = d.driver_k === null ? `${d.human_k} (human.k)` : String(d.driver_k);
   $("lag").placeholder = String(d.lag);
   $("driver").addEventListener("change", () => {
     const v = $("driver").value;
@@ -229,7 +230,7 @@ function driverParams(s) {  // the run's driver parameters; a lag only for two_p
 
 function driverText(p) {
   const parts = [];
-  if (p.driver) parts.push(`${p.driver} driver`);
+  if (p.driver) parts.push(`${p.driver.replace("_", "-")} driver`);
   if (p.delay) parts.push(`delay ${p.delay} s`);
   if (p.driver_k) parts.push(`k ${p.driver_k}`);
   if (p.lag) parts.push(`lag ${p.lag} s`);

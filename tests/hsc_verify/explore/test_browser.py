@@ -200,6 +200,62 @@ def test_a_link_reproduces_the_view(fresh_page: Any, explorer: Running) -> None:
     assert "assistive, w_HR = 1, w_AR = 1" in page.text_content("#pin-label")
 
 
+def _run_trace(pg: Any, plot: str) -> dict[str, Any]:
+    """The current run's trace of a plot (drawn last): its name and values."""
+    return pg.evaluate("""(id) => { const d = document.getElementById(id).data;
+        const t = d[d.length - 1]; return { name: t.name, x: t.x, y: t.y }; }""", plot)
+
+
+def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: Running) -> None:
+    """The family select: the run is redone with that driver; caption, legend, plot, link."""
+    page = fresh_page
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('game driver')")
+    assert page.is_disabled("#lag")  # a lag is the two-point driver's only
+    game_y = _run_trace(page, "plot-y")["y"]
+    page.select_option("#driver", "two_point")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('two-point driver, lag 0.1 s')")
+    assert page.is_enabled("#lag")
+    shown, _ = _shown_metrics(page)
+    assert shown["driver"] == "two_point" and (shown["w_hr"], shown["w_ar"]) == (0.2, 0.8)
+    two_y = _run_trace(page, "plot-y")["y"]
+    assert len(two_y) > 100 and two_y != game_y  # another driver, another path
+    legend = page.evaluate("document.getElementById('plot-intent').data.map(t => t.name)")
+    assert "θ<sub>H</sub> (two-point driver)" in legend
+    assert "driver=two_point" in page.url
+
+    # its deviations from the inputs, into the link and the pinned run's key
+    page.fill("#lag", "0.2")
+    page.fill("#delay", "0.04")
+    page.click("#run")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('lag 0.2 s, delay 0.04 s')")
+    assert "lag=0.2" in page.url and "delay=0.04" in page.url
+    page.click("#pin")
+    assert "pin=neutral,0.2,0.8,exact,linear,fixed,two_point,0.04,,0.2" in page.url
+    page.select_option("#driver", "game")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('game driver, delay 0.04 s')")
+    assert page.is_disabled("#lag") and "lag=" not in page.url.split("pin=")[0]
+    names = page.evaluate("document.getElementById('plot-y').data.map(t => t.name)")
+    assert any(n.startswith("pinned:") and "two-point driver, lag 0.2 s" in n for n in names)
+    assert page.locator("#metrics td.pinned").count() > 0
+    assert "two-point driver, delay 0.04 s, lag 0.2 s" in page.text_content("#pin-label")
+
+    # a copied link is that view again: the run's driver and the pinned one
+    url = page.url
+    again = page.context.new_page()
+    again.goto(url)
+    again.wait_for_function("document.querySelectorAll('#metrics td.pinned').length > 0")
+    assert "game driver, delay 0.04 s" in again.text_content("#run-title")
+    assert again.input_value("#driver") == "game" and again.input_value("#delay") == "0.04"
+    assert _run_trace(again, "plot-y")["y"] == _run_trace(page, "plot-y")["y"]
+    again.close()
+
+
 def test_screenshots_exist() -> None:
     """The committed pictures are there (the first test rewrites them)."""
     for name in ("map.png", "run.png"):

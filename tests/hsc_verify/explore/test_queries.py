@@ -59,6 +59,22 @@ def test_a_full_query_and_the_defaults() -> None:
     ("seed=-1", "seed = -1: must lie in [0, 2^32)"),
     ("w_hr=0.1&w_hr=0.2", "w_hr: given more than once"),
     ("checkpoint=/etc", "'checkpoint': unknown parameter"),
+    ("driver=replay", "driver = 'replay': needs a recording file, which the explorer does not "
+     "take"),
+    ("driver=human", "driver = 'human': must be one of 'game', 'two_point'"),
+    ("driver=", "driver = '': must be one of 'game', 'two_point'"),
+    ("delay=0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02"),
+    ("delay=0.32", "delay = 0.32: must lie in [0, 0.3]"),
+    ("delay=-0.02", "delay = -0.02: must lie in [0, 0.3]"),
+    ("delay=inf", "delay = inf: must lie in [0, 0.3]"),
+    ("delay=soon", "delay = 'soon': must be a number"),
+    ("driver_k=1.4", "driver_k = 1.4: must lie in [1.5, 4.5]"),
+    ("driver_k=nan", "driver_k = nan: must lie in [1.5, 4.5]"),
+    ("driver_k=%EF%BC%93", "driver_k = '３': must be a number (ASCII digits only)"),
+    ("lag=0.1", "lag = '0.1': only with driver=two_point"),
+    ("driver=game&lag=0.1", "lag = '0.1': only with driver=two_point"),
+    ("driver=two_point&lag=0.31", "lag = 0.31: must lie in [0, 0.3]"),
+    ("driver=two_point&driver=game", "driver: given more than once"),
 ])
 def test_refusals_are_one_line_naming_the_parameter(qs: str, line: str) -> None:
     with pytest.raises(QueryError) as info:
@@ -115,31 +131,6 @@ def test_the_driver_parameters_are_configuration_keys(qs: str, overrides: dict) 
     q = parse_simulate("mode=neutral&" + qs)
     assert q.overrides() == overrides
     assert set(overrides) <= set(DRIVER_KEYS.values())
-
-
-@pytest.mark.parametrize(("qs", "line"), [
-    ("driver=replay", "driver = 'replay': needs a recording file, which the explorer does not "
-     "take"),
-    ("driver=human", "driver = 'human': must be one of 'game', 'two_point'"),
-    ("driver=", "driver = '': must be one of 'game', 'two_point'"),
-    ("delay=0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02"),
-    ("delay=0.32", "delay = 0.32: must lie in [0, 0.3]"),
-    ("delay=-0.02", "delay = -0.02: must lie in [0, 0.3]"),
-    ("delay=inf", "delay = inf: must lie in [0, 0.3]"),
-    ("delay=soon", "delay = 'soon': must be a number"),
-    ("driver_k=1.4", "driver_k = 1.4: must lie in [1.5, 4.5]"),
-    ("driver_k=nan", "driver_k = nan: must lie in [1.5, 4.5]"),
-    ("driver_k=%EF%BC%93", "driver_k = '３': must be a number (ASCII digits only)"),
-    ("lag=0.1", "lag = '0.1': only with driver=two_point"),
-    ("driver=game&lag=0.1", "lag = '0.1': only with driver=two_point"),
-    ("driver=two_point&lag=0.31", "lag = 0.31: must lie in [0, 0.3]"),
-    ("driver=two_point&driver=game", "driver: given more than once"),
-])
-def test_driver_refusals_are_one_line_naming_the_parameter(qs: str, line: str) -> None:
-    with pytest.raises(QueryError) as info:
-        parse_simulate("mode=neutral&" + qs)
-    msg = str(info.value)
-    assert msg.startswith(line) and "\n" not in msg
 
 
 def test_the_delay_is_a_whole_number_of_the_configuration_s_step() -> None:
