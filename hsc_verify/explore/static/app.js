@@ -200,6 +200,8 @@ function buildDriverControls() {
   }
   fillSelect($("driver"), options);
   const r = info.driver_ranges;
+  // the arrows' steps; the form is not checked by the browser (novalidate): the server's
+  // one-line rule is the message
   const limits = { delay: [r.delay[0], r.delay[1], r.delay[2]], driver_k: [...r.driver_k, 0.1],
     lag: [...r.lag, 0.01] };
   for (const [id, [lo, hi, step]] of Object.entries(limits)) {

@@ -227,10 +227,18 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
     assert "θ<sub>H</sub> (two-point driver)" in legend
     assert "driver=two_point" in page.url
 
+    # a delay off the game's step: the server's rule in the red box, not the browser's
+    page.fill("#delay", "0.03")
+    page.click("#run")
+    page.wait_for_selector("#error:not([hidden])")
+    assert page.text_content("#error") == "delay = 0.03: must be a whole number of mpc.dt = 0.02"
+    assert "invalid" in (page.get_attribute("#delay", "class") or "")
+
     # its deviations from the inputs, into the link and the pinned run's key
     page.fill("#lag", "0.2")
     page.fill("#delay", "0.04")
     page.click("#run")
+    page.wait_for_selector("#error", state="hidden")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('lag 0.2 s, delay 0.04 s')")
     assert "lag=0.2" in page.url and "delay=0.04" in page.url
