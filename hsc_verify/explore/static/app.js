@@ -1,9 +1,9 @@
 // hsc_verify explorer: the page's logic (no framework; Plotly.js for the plots).
 //
 // State lives in the URL hash (mode, grid, the run's weights and names, its
-// driver, the pinned run), so a copied address reproduces the view. Every request goes to
-// this page's own server: /api/info, /api/map (+ /api/map/progress while it
-// computes) and /api/simulate. A refused or failed request shows the server's
+// driver, the pinned run), so a copied address reproduces the view. Every
+// request goes to this page's own server: /api/info, /api/map (+
+// /api/map/progress while it computes) and /api/simulate. A refused or failed request shows the server's
 // one-line reason in the red box.
 "use strict";
 
