@@ -170,16 +170,21 @@ def test_click_a_cell_shows_that_run(page: Any, explorer: Running, cli_json: dic
     page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
 
 
+def _refused(pg: Any, field: str, value: str, line: str) -> None:
+    """Run with ``value`` in input ``field``: the server's line in the red box, the input marked."""
+    pg.fill(f"#{field}", value)
+    pg.click("#run")
+    pg.wait_for_selector("#error:not([hidden])")
+    assert pg.text_content("#error") == line
+    assert "invalid" in (pg.get_attribute(f"#{field}", "class") or "")
+
+
 def test_bad_input_shows_its_message(page: Any, explorer: Running) -> None:
     if not page.url.startswith(explorer.url):
         page.goto(explorer.url + "#mode=neutral&grid=11")
     page.wait_for_function("document.getElementById('solver').options.length > 0")
-    page.fill("#w_hr", "2")
     page.fill("#w_ar", "0.5")
-    page.click("#run")
-    page.wait_for_selector("#error:not([hidden])")
-    assert page.text_content("#error") == "w_hr = 2: must lie in [0, 1]"
-    assert "invalid" in (page.get_attribute("#w_hr", "class") or "")
+    _refused(page, "w_hr", "2", "w_hr = 2: must lie in [0, 1]")
     page.fill("#w_hr", "0.5")
     page.click("#run")
     page.wait_for_selector("#error", state="hidden")
@@ -228,11 +233,7 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
     assert "driver=two_point" in page.url
 
     # a delay off the game's step: the server's rule in the red box, not the browser's
-    page.fill("#delay", "0.03")
-    page.click("#run")
-    page.wait_for_selector("#error:not([hidden])")
-    assert page.text_content("#error") == "delay = 0.03: must be a whole number of mpc.dt = 0.02"
-    assert "invalid" in (page.get_attribute("#delay", "class") or "")
+    _refused(page, "delay", "0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02")
 
     # its deviations from the inputs, into the link and the pinned run's key
     page.fill("#lag", "0.2")
