@@ -170,16 +170,21 @@ def test_click_a_cell_shows_that_run(page: Any, explorer: Running, cli_json: dic
     page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
 
 
+def _refused(pg: Any, field: str, value: str, line: str) -> None:
+    """Run with ``value`` in input ``field``: the server's line in the red box, the input marked."""
+    pg.fill(f"#{field}", value)
+    pg.click("#run")
+    pg.wait_for_selector("#error:not([hidden])")
+    assert pg.text_content("#error") == line
+    assert "invalid" in (pg.get_attribute(f"#{field}", "class") or "")
+
+
 def test_bad_input_shows_its_message(page: Any, explorer: Running) -> None:
     if not page.url.startswith(explorer.url):
         page.goto(explorer.url + "#mode=neutral&grid=11")
     page.wait_for_function("document.getElementById('solver').options.length > 0")
-    page.fill("#w_hr", "2")
     page.fill("#w_ar", "0.5")
-    page.click("#run")
-    page.wait_for_selector("#error:not([hidden])")
-    assert page.text_content("#error") == "w_hr = 2: must lie in [0, 1]"
-    assert "invalid" in (page.get_attribute("#w_hr", "class") or "")
+    _refused(page, "w_hr", "2", "w_hr = 2: must lie in [0, 1]")
     page.fill("#w_hr", "0.5")
     page.click("#run")
     page.wait_for_selector("#error", state="hidden")
@@ -198,6 +203,66 @@ def test_a_link_reproduces_the_view(fresh_page: Any, explorer: Running) -> None:
     assert page.input_value("#solver") == "ibr" and page.input_value("#policy") == "rule"
     assert page.locator("#mode-buttons button.active").text_content() == "assistive"
     assert "assistive, w_HR = 1, w_AR = 1" in page.text_content("#pin-label")
+
+
+def _run_trace(pg: Any, plot: str) -> dict[str, Any]:
+    """The current run's trace of a plot (drawn last): its name and values."""
+    return pg.evaluate("""(id) => { const d = document.getElementById(id).data;
+        const t = d[d.length - 1]; return { name: t.name, x: t.x, y: t.y }; }""", plot)
+
+
+def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: Running) -> None:
+    """The family select: the run is redone with that driver; caption, legend, plot, link."""
+    page = fresh_page
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('game driver')")
+    assert page.is_disabled("#lag")  # a lag is the two-point driver's only
+    game_y = _run_trace(page, "plot-y")["y"]
+    page.select_option("#driver", "two_point")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('two-point driver, lag 0.1 s')")
+    assert page.is_enabled("#lag")
+    shown, _ = _shown_metrics(page)
+    assert shown["driver"] == "two_point" and (shown["w_hr"], shown["w_ar"]) == (0.2, 0.8)
+    two_y = _run_trace(page, "plot-y")["y"]
+    assert len(two_y) > 100 and two_y != game_y  # another driver, another path
+    legend = page.evaluate("document.getElementById('plot-intent').data.map(t => t.name)")
+    assert "θ<sub>H</sub> (two-point driver)" in legend
+    assert "driver=two_point" in page.url
+
+    # a delay off the game's step: the server's rule in the red box, not the browser's
+    _refused(page, "delay", "0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02")
+
+    # its deviations from the inputs, into the link and the pinned run's key
+    page.fill("#lag", "0.2")
+    page.fill("#delay", "0.04")
+    page.click("#run")
+    page.wait_for_selector("#error", state="hidden")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('lag 0.2 s, delay 0.04 s')")
+    assert "lag=0.2" in page.url and "delay=0.04" in page.url
+    page.click("#pin")
+    assert "pin=neutral,0.2,0.8,exact,linear,fixed,two_point,0.04,,0.2" in page.url
+    page.select_option("#driver", "game")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('game driver, delay 0.04 s')")
+    assert page.is_disabled("#lag") and "lag=" not in page.url.split("pin=")[0]
+    names = page.evaluate("document.getElementById('plot-y').data.map(t => t.name)")
+    assert any(n.startswith("pinned:") and "two-point driver, lag 0.2 s" in n for n in names)
+    assert page.locator("#metrics td.pinned").count() > 0
+    assert "two-point driver, delay 0.04 s, lag 0.2 s" in page.text_content("#pin-label")
+
+    # a copied link is that view again: the run's driver and the pinned one
+    url = page.url
+    again = page.context.new_page()
+    again.goto(url)
+    again.wait_for_function("document.querySelectorAll('#metrics td.pinned').length > 0")
+    assert "game driver, delay 0.04 s" in again.text_content("#run-title")
+    assert again.input_value("#driver") == "game" and again.input_value("#delay") == "0.04"
+    assert _run_trace(again, "plot-y")["y"] == _run_trace(page, "plot-y")["y"]
+    again.close()
 
 
 def test_screenshots_exist() -> None:
