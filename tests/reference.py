@@ -38,40 +38,44 @@ def load(path: Path = CASES_FILE) -> dict[str, Any] | None:
         return json.load(fh)
 
 
+def _cases(path: Path) -> list[dict[str, Any]]:
+    data = load(path)
+    return [] if data is None else data["cases"]
+
+
+def _tolerance(path: Path) -> dict[str, float]:
+    data = load(path)
+    return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
+
+
 def cases() -> list[dict[str, Any]]:
     """The cases of cases.json (empty when absent)."""
-    data = load()
-    return [] if data is None else data["cases"]
+    return _cases(CASES_FILE)
 
 
 def tolerance() -> dict[str, float]:
     """cases.json's tolerance."""
-    data = load()
-    return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
+    return _tolerance(CASES_FILE)
 
 
 def conflict_cases() -> list[dict[str, Any]]:
     """The cases of cases_conflicts.json (empty when absent)."""
-    data = load(CONFLICT_CASES_FILE)
-    return [] if data is None else data["cases"]
+    return _cases(CONFLICT_CASES_FILE)
 
 
 def conflict_tolerance() -> dict[str, float]:
     """cases_conflicts.json's tolerance."""
-    data = load(CONFLICT_CASES_FILE)
-    return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
+    return _tolerance(CONFLICT_CASES_FILE)
 
 
 def driver_cases() -> list[dict[str, Any]]:
     """The cases of cases_drivers.json (drivers.md; empty when absent)."""
-    data = load(DRIVER_CASES_FILE)
-    return [] if data is None else data["cases"]
+    return _cases(DRIVER_CASES_FILE)
 
 
 def driver_tolerance() -> dict[str, float]:
     """cases_drivers.json's tolerance."""
-    data = load(DRIVER_CASES_FILE)
-    return dict(_DEFAULT_TOLERANCE) if data is None else data["tolerance"]
+    return _tolerance(DRIVER_CASES_FILE)
 
 
 def parse_full(case: dict[str, Any]) -> tuple[str, float, float, list[str]]:
