@@ -132,12 +132,12 @@ class GameDriver(Driver):
         if side is None:
             raise RuntimeError("begin_window() before move()")
         res, b = side.solve(j, x)
-        u = res.U[0]
+        u = res.U[0]  # a numpy float64: a float
         if self.delay:
             d, f = self.delay, self._first
             f[j] = u
             u = f[j - d] if j >= d else 0.0
-        return DriverMove(float(u), res, b, side.game)
+        return DriverMove(u, res, b, side.game)
 
     def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray:
         return self._current().costs(U, X0, R)

@@ -205,7 +205,8 @@ class SteppedRun:
         self._xs = np.empty((N, NX))
         self._Xs = self._Xs0 if self._linear else np.empty(N)
         self.paths.reset()
-        self._view = self.paths.view(automation_only=not self.driver.plays_game)
+        self._mixed = self.paths.view()  # each agent its own picture
+        self._view = self._mixed if self.driver.plays_game else self.paths.view(True)
         self.driver.reset(M, self.w_H)
         self.rec = UpdateRecords.allocate(M, nc, self.dual)
         self.w_AR = float(w_ar)
@@ -307,7 +308,7 @@ class SteppedRun:
         """The game of weights (``w_H``, the automation's ``w_ar``) for this window, played
         with the paths ``view`` (default: each agent its own picture)."""
         s = self.setup
-        v = self.paths.view() if view is None else view
+        v = self._mixed if view is None else view
         qp = None if s.nonlinear_prediction else self._weighted(w_ar, w_H)
         return game_side(s, w_H, s.automation(w_ar), solver, qp, v.b_amplitude, v.SG,
                          v.left_paths_at)
@@ -341,10 +342,11 @@ class SteppedRun:
         x, X = self.x, self._X
         rec = self.rec
         wbel = math.nan if self.w_HR_belief is None else self.w_HR_belief
+        move = driver.move
         for j in range(j0, j1):
             if not linear:
                 paths.at_update(j, X)
-            mv = driver.move(j, x, X if Xu is None else Xu[j])
+            mv = move(j, x, X if Xu is None else Xu[j])
             if own is None:
                 res, b = mv.equilibrium, mv.b
                 assert res is not None  # a game player's move carries its equilibrium
@@ -356,10 +358,12 @@ class SteppedRun:
                 raise self._refusal(res, j)
             rec.X0[j], rec.B[j], rec.U[j] = x, b, res.U
             rec.w_AR[j] = self.w_AR
-            Ua, t_a, r_a = res.U, 0.0, res.residual_norm
-            if auto is not None:
+            Ua = res.U
+            if auto is None:
+                rec.solve_time[j], rec.residual[j] = res.solve_time, res.residual_norm
+            else:
                 xh = x if obs is None else obs.x_hat
-                ba = b
+                ba, t_a, r_a = b, 0.0, res.residual_norm
                 if auto.game is not mv.game or not np.array_equal(xh, x):
                     resa, ba = auto.solve(j, xh)
                     if resa.status not in accept or not np.isfinite(resa.U).all():
@@ -367,8 +371,8 @@ class SteppedRun:
                     Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
                 rec.X0_auto[j], rec.B_auto[j], rec.U_auto[j] = xh, ba, Ua
                 rec.belief[j] = wbel
-            rec.solve_time[j] = res.solve_time + t_a
-            rec.residual[j] = max(res.residual_norm, r_a)
+                rec.solve_time[j] = res.solve_time + t_a
+                rec.residual[j] = max(res.residual_norm, r_a)
             self._apply(j, mv.theta, Ua[nc])
             x, X = self._plant_block(j, x, X, P, Q)
             if obs is not None:
