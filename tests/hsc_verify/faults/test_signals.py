@@ -118,7 +118,8 @@ def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
 @pytest.mark.parametrize("argv", [
     ["conflicts", "--forms", "narrow_perception"],
     ["evaluate", "--seeds", "50"],
-], ids=["conflicts", "evaluate"])
+    ["population", "--n", "30"],
+], ids=["conflicts", "evaluate", "population"])
 def test_reports_stop_cleanly_on_sigterm(tmp_path: Path, argv: list[str]) -> None:
     out = tmp_path / "report"
     code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM, after=2.5)
@@ -127,6 +128,7 @@ def test_reports_stop_cleanly_on_sigterm(tmp_path: Path, argv: list[str]) -> Non
     assert not any("Traceback" in ln for ln in lines), lines
     assert not left, _cmdlines(left)
     assert _leftovers(out) == []
+    assert not list(out.glob("*.nc"))  # no data set, not even a half-written one
 
 
 @pytest.mark.parametrize("backend", ["loky", "dask"])

@@ -76,14 +76,22 @@ MATRIX = [
     *[(("driver.model=two_point",), s, "linear", "linear")
       for s in ("exact", "clarabel", "daqp", "ibr", "cgmres")],
     (("driver.model=two_point",), "exact", "nonlinear", "linear"),
-    (("driver.model=two_point",), "newton", "nonlinear", "nonlinear"),
+    # 10 s (the nonlinear game's CasADi functions are built): slow, the default suite's
+    # budget; the nonlinear-prediction loop itself is in tests/hsc_verify/sim/test_nl_loop.py
+    pytest.param(("driver.model=two_point",), "newton", "nonlinear", "nonlinear",
+                 marks=pytest.mark.slow),
     (("driver.k=4.0", "driver.n_predict=60"), "daqp", "linear", "linear"),
     (("driver.k=4.0",), "exact", "nonlinear", "linear"),
 ]
 
 
+def _id(case: object) -> str:
+    k, s, p, q = case.values if hasattr(case, "values") else case  # type: ignore[attr-defined]
+    return f"{k[0]}-{s}-{p}-{q}"
+
+
 @pytest.mark.parametrize("keys, solver, plant, prediction", MATRIX,
-                         ids=[f"{k[0]}-{s}-{p}-{q}" for k, s, p, q in MATRIX])
+                         ids=[_id(c) for c in MATRIX])
 def test_families_run_with_every_solver_that_fits(keys: tuple[str, ...], solver: str,
                                                   plant: str, prediction: str) -> None:
     cfg = load_config(sets=[*keys, "scenario.duration=3", f"mpc.prediction={prediction}",
