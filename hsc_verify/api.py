@@ -181,4 +181,6 @@ def simulate_json(cfg: Config, mode: str, w_hr: float | None = None, w_ar: float
         out["w_hr_interval"] = (None if est is None else
                                 [finite_or_none(float(v)) for v in est.interval])
         out["nis"] = None if est is None else finite_or_none(float(est.nis))
+        if est is not None and est.confidence is not None:  # estimation.confidence
+            out["model_confidence"] = finite_or_none(float(est.confidence))
     return out, r

@@ -274,6 +274,10 @@ def _cross_checks(v: dict[str, Any]) -> None:
                               f"mpc.n_predict / mpc.n_control = {block} (steps per move)")
     if v["mpc.prediction"] == "nonlinear":
         _nonlinear_prediction_checks(v)
+    if v["estimation.prune_nats"] is not None and v["estimation.confidence"]:
+        raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
+                          "must be 'none' when estimation.confidence = true (the stubborn "
+                          "mixing keeps every hypothesis)")
     if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"

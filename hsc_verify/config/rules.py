@@ -17,7 +17,8 @@ import numpy as np
 from .errors import ConfigError
 
 __all__ = ["FINITE", "NONNEG", "POS", "Rule", "boolean", "choice", "game_assumption",
-           "integer", "interval", "is_number", "none_or", "number", "path_or_none", "physical",
+           "integer", "interval", "is_number", "levels", "none_or", "number", "path_or_none",
+           "physical",
            "to_float"]
 
 #: A rule: (key, value) -> the accepted value.
@@ -137,6 +138,16 @@ def game_assumption(key: str, v: Any) -> str:
     if v is True or (isinstance(v, str) and v in ("true", "belief")):
         return "true" if v is True else v
     raise ConfigError(key, v, "must be one of 'true', 'belief'")
+
+
+def levels(key: str, v: Any) -> tuple[float, ...]:
+    """Distinct numbers in (0, 1], one of them 1 (likelihood temperatures)."""
+    if (not isinstance(v, (list, tuple)) or not v or not all(is_number(e) for e in v)):
+        raise ConfigError(key, v, "must be a non-empty list of numbers in (0, 1]")
+    b = tuple(to_float(key, e) for e in v)
+    if not all(0.0 < e <= 1.0 for e in b) or 1.0 not in b or len(set(b)) != len(b):
+        raise ConfigError(key, v, "must be distinct numbers in (0, 1], one of them 1")
+    return b
 
 
 def path_or_none(key: str, v: Any) -> str | None:

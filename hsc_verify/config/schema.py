@@ -16,6 +16,7 @@ from .rules import (
     game_assumption,
     integer,
     interval,
+    levels,
     none_or,
     number,
     path_or_none,
@@ -164,6 +165,11 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "estimation.drift": (number(0.0, hi=1.0), "std of the w_HR random walk per decision, -"),
     "estimation.automation_game": (game_assumption, "what the automation's game assumes"),
     "estimation.point": (choice("hybrid", "mean", "map"), "point estimate of w_HR for infer"),
+    "estimation.confidence": (boolean, "also infer the model confidence (hypotheses over "
+                              "w_HR and a likelihood temperature beta)"),
+    "estimation.confidence_levels": (levels, "the likelihood temperatures beta, one of them 1"),
+    "estimation.stubborn": (number(0.0, hi=1.0, hi_open=True),
+                            "fraction of the uniform prior mixed in after each window"),
     # conflicts beyond the weights (conflicts.md)
     "perception.human.offset_scale": (number(0.0, hi=100.0),
                                       "human's path amplitude / scenario.offset, -"),

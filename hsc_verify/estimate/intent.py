@@ -23,6 +23,7 @@ estimate), a Gaussian filter would collapse onto one value.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from filterpy.discrete_bayes import normalize
@@ -30,6 +31,9 @@ from filterpy.discrete_bayes import normalize
 from ..params import Weights
 from .settings import IntentSettings
 from .window import WindowModel, start_state
+
+if TYPE_CHECKING:
+    from .confidence import ConfidencePosterior
 
 __all__ = [
     "POINT_KINDS",
@@ -158,6 +162,9 @@ class IntentEstimate:
         the first window.
     n_windows
         Windows assimilated so far.
+    confidence
+        The model confidence P(beta = 1 | data) (:mod:`hsc_verify.estimate.confidence`),
+        or None without ``estimation.confidence``.
     """
 
     hypotheses: np.ndarray
@@ -170,6 +177,8 @@ class IntentEstimate:
     interval: tuple[float, float]
     nis: float
     n_windows: int
+    #: The model confidence c = P(beta = 1 | data) with ``estimation.confidence``, else None.
+    confidence: float | None = None
 
     @property
     def grid_step(self) -> float:
@@ -312,7 +321,15 @@ class IntentFilter:
     def __init__(self, model: WindowModel, settings: IntentSettings) -> None:
         self.model = model
         self.settings = settings
-        self.grid = GridPosterior(settings.n_hypotheses, settings.prune_nats, settings.drift)
+        self.grid: GridPosterior | ConfidencePosterior
+        if settings.confidence:  # hypotheses (w_HR, beta): estimation.md, model confidence
+            from .confidence import ConfidencePosterior
+
+            self.grid = ConfidencePosterior(settings.n_hypotheses, settings.confidence_levels,
+                                            settings.stubborn, settings.drift)
+        else:
+            self.grid = GridPosterior(settings.n_hypotheses, settings.prune_nats,
+                                      settings.drift)
 
     @property
     def hypotheses(self) -> np.ndarray:

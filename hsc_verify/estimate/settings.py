@@ -91,6 +91,13 @@ class IntentSettings(Settings, prefix="estimation.",
         The point estimate: ``"hybrid"``, ``"mean"`` or ``"map"``.
     sigma_tau
         Nominal torque-sensor noise of the likelihood, N m (``sensors.sigma_tau``).
+    confidence
+        Also infer the model confidence (hypotheses over (w_HR, beta),
+        :mod:`hsc_verify.estimate.confidence`); False: the grid filter alone.
+    confidence_levels
+        The likelihood temperatures beta, in (0, 1], one of them 1.
+    stubborn
+        Fraction of the uniform prior mixed in after each window (confidence only).
     """
 
     n_hypotheses: int = 101
@@ -99,6 +106,9 @@ class IntentSettings(Settings, prefix="estimation.",
     automation_game: str = "true"
     point: str = "hybrid"
     sigma_tau: float = 0.02
+    confidence: bool = False
+    confidence_levels: tuple[float, ...] = (1.0, 0.3, 0.1, 0.03)
+    stubborn: float = 0.02
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -106,3 +116,7 @@ class IntentSettings(Settings, prefix="estimation.",
             raise ConfigError("estimation.prune_nats", self.prune_nats,
                               f"must be 'none' when estimation.drift = {self.drift:g} > 0"
                               " (pruned hypotheses never return)")
+        if self.prune_nats is not None and self.confidence:
+            raise ConfigError("estimation.prune_nats", self.prune_nats,
+                              "must be 'none' when estimation.confidence = true (the stubborn "
+                              "mixing keeps every hypothesis)")
