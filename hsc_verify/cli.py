@@ -47,7 +47,7 @@ OUTPUTS: dict[str, tuple[tuple[str, str, str], ...]] = {
 #: repeated here so that building the parser imports nothing heavy; a test
 #: checks they agree).
 POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant",
-                             "switch")
+                             "switch", "robust")
 
 #: The report commands: name -> "module:function" (relative to the package),
 #: each called as ``function(cfg, args)`` and imported only when used.

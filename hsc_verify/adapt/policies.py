@@ -23,7 +23,7 @@ import copy
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from ..sim.observer import Decision, DecisionContext
 from .action import action_map, finite_action
 from .belief import WindowBelief, window_model
 from .switch import FirstDecision, SwitchPolicy
+
+if TYPE_CHECKING:
+    from .robust import RobustPolicy
 
 __all__ = [
     "CLAIRVOYANT_LABEL",
@@ -58,7 +61,7 @@ __all__ = [
 
 #: The policy names of ``make_policy``, ``--policy`` and ``adapt.policy``.
 POLICY_NAMES: tuple[str, ...] = ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant",
-                                 "switch")
+                                 "switch", "robust")
 #: How every table and figure names the clairvoyant reference.
 CLAIRVOYANT_LABEL = "clairvoyant reference (reads w_HR; not deployable)"
 #: The label of each policy in reports.
@@ -67,6 +70,7 @@ POLICY_LABELS: dict[str, str] = {
     "bisection": "bisection",
     "infer": "infer (intent filter)", "clairvoyant": CLAIRVOYANT_LABEL,
     "switch": "switch (a reference: w_AR = adapt.switch_to at the first decision)",
+    "robust": "robust (infer while the model explains the driver)",
 }
 
 #: Directory name of the committed default checkpoint, under ``models/``.
@@ -455,7 +459,7 @@ def with_belief(policy: Any, cfg: Config) -> Any:
 
 def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | None = None
                 ) -> (FixedPolicy | RulePolicy | DDPGPolicy | BisectionPolicy | InferPolicy
-                      | ClairvoyantPolicy | SwitchPolicy):
+                      | ClairvoyantPolicy | SwitchPolicy | RobustPolicy):
     """The policy of a name of :data:`POLICY_NAMES`.
 
     Parameters
@@ -486,6 +490,10 @@ def make_policy(name: str, cfg: Config, checkpoint: str | os.PathLike[str] | Non
         return ClairvoyantPolicy()
     if name == "switch":
         return SwitchPolicy(cfg["adapt.switch_to"])
+    if name == "robust":
+        from .robust import RobustPolicy  # it builds on BisectionPolicy: imported when named
+
+        return RobustPolicy.from_config(cfg)
     if name == "ddpg":
         pol = DDPGPolicy.load(checkpoint, IntentSettings.from_config(cfg))
         hold = pol.sidecar.get("settings", {}).get("hold_steps")

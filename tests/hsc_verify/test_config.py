@@ -692,6 +692,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "mpc.prediction": ("linear", "nonlinear"),  # nonlinear_game.md
     "nlgame.ipopt_hessian": ("limited-memory", "exact"),  # game/nl_game.py
     "driver.model": ("game", "two_point", "replay"),  # drivers.md
+    "adapt.robust_fallback": ("hold", "bisection", "yield"),  # adapt/robust.py
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
@@ -709,7 +710,13 @@ def _accepts(key: str, v: Any) -> bool:
     return True
 
 
+#: Keys of their own shapes: a file name, likelihood temperatures (estimation.md).
+OWN_KINDS: dict[str, str] = {"driver.file": "path", "estimation.confidence_levels": "levels"}
+
+
 def _kind(key: str, default: Any) -> str:
+    if key in OWN_KINDS:
+        return OWN_KINDS[key]
     if isinstance(default, bool):
         return "bool"
     if isinstance(default, str):
@@ -748,6 +755,16 @@ _NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf])
 
 def _bad_values(key: str, default: Any) -> st.SearchStrategy[Any]:
     kind = _kind(key, default)
+    if kind == "path":  # a non-empty string or 'none'
+        return st.one_of(st.integers(), st.floats(), st.booleans(),
+                         st.sampled_from(["", "   "]), st.lists(st.text(), max_size=2))
+    if kind == "levels":  # distinct numbers in (0, 1], one of them 1
+        return st.one_of(
+            st.lists(st.floats(0.01, 0.99), min_size=1, max_size=4),  # no 1
+            st.lists(st.floats(0.01, 0.99), max_size=3).map(lambda v: [1.0, *v, 0.0]),
+            st.lists(st.floats(1.01, 1e6), min_size=1, max_size=3).map(lambda v: [1.0, *v]),
+            st.just([1.0, 1.0]), st.just([]), st.floats(), st.text(max_size=4), st.none(),
+        )
     if kind == "bool":
         return st.one_of(st.integers(-5, 5), st.floats(), st.text(max_size=5), _ANY_JUNK)
     if kind == "choice":
