@@ -57,8 +57,8 @@ __all__ = [
 
 #: The policies of the study by default (adaptation.md): the deployable ones, then the
 #: clairvoyant reference.
-POPULATION_POLICIES: tuple[str, ...] = ("fixed", "rule", "bisection", "infer", "ddpg",
-                                        "clairvoyant")
+POPULATION_POLICIES: tuple[str, ...] = ("fixed", "rule", "bisection", "infer", "robust",
+                                        "ddpg", "clairvoyant")
 #: The run metrics kept per (driver, policy).
 METRICS: tuple[str, ...] = ("int_abs_tau_t", "collision", "min_clearance", "max_abs_tau_t",
                             "rms_lat_err_human")
@@ -253,7 +253,7 @@ def run_population(cfg: Config, st: PopulationSettings,
 TRACE_EVERY = 10
 #: Drivers whose runs are traced (the worst ones), and the policies traced.
 N_TRACED = 3
-TRACED_POLICIES = ("fixed", "infer")
+TRACED_POLICIES = ("fixed", "infer", "robust")
 #: The swing (m) of the lateral position that counts as a reversal (oscillation measure).
 REVERSAL_SWING = 0.1
 #: The two-point calibration of drivers.md: agreement w_AR = w_HR = 0.2, fixed policy.
