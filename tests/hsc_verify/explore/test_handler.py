@@ -193,7 +193,8 @@ def test_page_static_files_and_info(explorer: Running) -> None:
         "exact", "ibr", "cgmres"]
     assert info["plants"] == ["linear", "nonlinear"]
     names = [p["name"] for p in info["policies"]]
-    assert names == ["fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "switch"]
+    assert names == ["fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "switch",
+                     "robust"]
     assert [d["name"] for d in info["drivers"]] == ["game", "two_point"]
     assert info["defaults"]["driver"] == "game" and info["defaults"]["driver_k"] is None
     assert info["driver_ranges"] == {"delay": [0.0, 0.3, 0.02], "driver_k": [1.5, 4.5],
