@@ -53,13 +53,24 @@ class Checked:
     @classmethod
     def config_keys(cls) -> dict[str, str]:
         """Field name -> configuration key, for every field that has a key in the schema."""
-        named = ((f.name, cls._keys.get(f.name, cls._prefix + f.name)) for f in fields(cls))
-        return {name: key for name, key in named if key in SCHEMA}
+        return {name: key for name, key, _, _ in cls._checks()}
+
+    @classmethod
+    def _checks(cls) -> tuple[tuple[str, str, str, Any], ...]:
+        """(field, key, shown name, rule) of every keyed field, built once per class (a
+        settings value such as ``Weights`` is made at every decision window)."""
+        cached = cls.__dict__.get("_checks_cache")
+        if cached is None:
+            named = ((f.name, cls._keys.get(f.name, cls._prefix + f.name)) for f in fields(cls))
+            cached = tuple(
+                (name, key, key if cls._label is None else cls._label.format(field=name),
+                 SCHEMA[key][0]) for name, key in named if key in SCHEMA)
+            cls._checks_cache = cached  # a class attribute: immutable, one per class
+        return cached
 
     def __post_init__(self) -> None:
-        for name, key in self.config_keys().items():
-            shown = key if self._label is None else self._label.format(field=name)
-            object.__setattr__(self, name, SCHEMA[key][0](shown, getattr(self, name)))
+        for name, _key, shown, rule in self._checks():
+            object.__setattr__(self, name, rule(shown, getattr(self, name)))
 
 
 class Settings(Checked):
