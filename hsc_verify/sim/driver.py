@@ -75,18 +75,19 @@ class Driver(ABC):
     def reset(self, n_updates: int, w_H: Weights) -> None:
         """Start a run of ``n_updates`` updates with the driver's path weights ``w_H``."""
 
-    @abstractmethod
     def begin_window(self, w_ar: float) -> None:
-        """Start a window of updates in which the automation's weight is ``w_ar``."""
+        """Start a window of updates in which the automation's weight is ``w_ar``
+        (default: nothing, for a driver that does not feel it)."""
+        return
 
     @abstractmethod
     def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
         """The driver's move at update ``j`` from the true state ``x`` (NX,) at X (m)."""
 
-    @abstractmethod
     def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> np.ndarray | None:
-        """The agents' costs (K, 2) of the driver's equilibria in its own game, or None
-        when the driver plays no game (arguments as :meth:`GameSide.costs`)."""
+        """The agents' costs (K, 2) of the driver's equilibria in the model's game, or None
+        (default) when it plays none (arguments as :meth:`GameSide.costs`)."""
+        return None
 
 
     def certificates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

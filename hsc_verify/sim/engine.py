@@ -367,7 +367,7 @@ class SteppedRun:
                 if auto.game is not mv.game or not np.array_equal(xh, x):
                     resa, ba = auto.solve(j, xh)
                     if resa.status not in accept or not np.isfinite(resa.U).all():
-                        raise self._refusal(resa, j, auto.solver)
+                        raise self._refusal(resa, j, f"{auto.solver.name} (automation's game)")
                     Ua, t_a, r_a = resa.U, resa.solve_time, resa.residual_norm
                 rec.X0_auto[j], rec.B_auto[j], rec.U_auto[j] = xh, ba, Ua
                 rec.belief[j] = wbel
@@ -448,17 +448,14 @@ class SteppedRun:
     def _check(self, res: NashResult, j: int, whose: str) -> None:
         """Refuse update j's result of ``whose`` game unless accepted and finite."""
         if res.status not in self.accept or not np.isfinite(res.U).all():
-            detail = res.stats.describe() if res.stats is not None else ""
-            st = res.status if res.status not in self.accept else Status.NONFINITE
-            raise SolverError(f"{self.solver.name} ({whose})", j, st, detail)
+            raise self._refusal(res, j, f"{self.solver.name} ({whose})")
 
-    def _refusal(self, res: NashResult, j: int,
-                 solver: AbstractNashSolver | None = None) -> SolverError:
-        """The error of update j's refused result: its status, or NONFINITE when accepted."""
+    def _refusal(self, res: NashResult, j: int, name: str | None = None) -> SolverError:
+        """The error of update j's refused result: its status, or NONFINITE when accepted;
+        ``name`` names the solver and game (default: the run's solver)."""
         detail = res.stats.describe() if res.stats is not None else ""
         st = res.status if res.status not in self.accept else Status.NONFINITE
-        name = self.solver.name if solver is None else f"{solver.name} (automation's game)"
-        return SolverError(name, j, st, detail)
+        return SolverError(self.solver.name if name is None else name, j, st, detail)
 
     # ----------------------------------------------------------------- result
     def result(self, certify: bool = False,

@@ -175,9 +175,6 @@ class OwnGameDriver(Driver):
             u = self._first[j - self.delay] if j >= self.delay else 0.0
         return DriverMove(float(u + self._noise[j]), res, b, self._side.game)
 
-    def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> None:
-        return None
-
     def certificates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(J, kkt, gap) of the driver's equilibria in its own game.
 

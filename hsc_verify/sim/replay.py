@@ -129,11 +129,5 @@ class ReplayDriver(Driver):
         if n_updates > self._theta.size:
             self._theta = self.trace.at(np.arange(n_updates) * self.dt)
 
-    def begin_window(self, w_ar: float) -> None:
-        """Nothing: a recording does not react."""
-
     def move(self, j: int, x: np.ndarray, X: float) -> DriverMove:
         return DriverMove(float(self._theta[j]))
-
-    def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> None:
-        return None

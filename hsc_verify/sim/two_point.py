@@ -110,9 +110,6 @@ class TwoPointDriver(Driver):
         self._prev: tuple[float, float] | None = None
         self._demand = np.zeros(n_updates)
 
-    def begin_window(self, w_ar: float) -> None:
-        """Nothing: the driver does not feel the automation's weight."""
-
     def preferred(self, X: float) -> float:
         """The driver's preferred path at X, m (0 before it detects the obstacle)."""
         if not self._detected:
@@ -142,6 +139,3 @@ class TwoPointDriver(Driver):
         d = self._demand[j - D] if j >= D else 0.0
         self._theta = self._a * self._theta + (1.0 - self._a) * d
         return DriverMove(self._theta)
-
-    def costs(self, U: np.ndarray, X0: np.ndarray, R: np.ndarray) -> None:
-        return None
