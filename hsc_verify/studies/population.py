@@ -51,6 +51,7 @@ __all__ = [
     "POPULATION_POLICIES",
     "DriverOutcome",
     "PopulationSettings",
+    "driver_run",
     "run_driver",
     "run_population",
 ]
@@ -115,6 +116,26 @@ class DriverOutcome:
     seconds: float = 0.0
 
 
+def driver_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str
+               ) -> tuple[Config, Any, Any, Any]:
+    """(cfg, setup, solver, driver) of a drawn driver: the base with its keys, the mode's
+    model, an exact solver and the driver of its ``driver.*`` (the one set-up of a run of
+    the study, shared by the sweep and the traced runs).
+
+    Raises
+    ------
+    ConfigError
+        A drawn value the configuration refuses.
+    """
+    from ..sim import Setup
+    from ..sim.families import make_driver
+    from ..solvers.exact import ExactSolver
+
+    cfg = validate({**cfg_values, **dict(keys)})
+    setup, solver = Setup.build(cfg, mode), ExactSolver()
+    return cfg, setup, solver, make_driver(setup, solver, "linear")
+
+
 def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequence[str],
                checkpoint: str | None) -> DriverOutcome:
     """A task: every policy and the hindsight switch against one drawn driver.
@@ -124,17 +145,12 @@ def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequen
     """
     from ..adapt.policies import make_policy
     from ..adapt.switch import hindsight_switch
-    from ..sim import Setup, run
-    from ..sim.families import make_driver
-    from ..solvers.exact import ExactSolver
+    from ..sim import run
 
     t0 = time.perf_counter()
     out = DriverOutcome(draw.index)
     try:
-        cfg = validate({**cfg_values, **dict(draw.keys)})
-        setup = Setup.build(cfg, draw.mode)
-        solver = ExactSolver()
-        driver = make_driver(setup, solver, "linear")
+        cfg, setup, solver, driver = driver_run(cfg_values, draw.keys, draw.mode)
     except (ConfigError, ValueError) as exc:
         out.errors = dict.fromkeys(policies, str(exc).splitlines()[0])
         return out
@@ -279,17 +295,14 @@ def trace_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mo
     """One run with its time histories: a policy name, or a switch target c (a number)."""
     from ..adapt.policies import make_policy
     from ..adapt.switch import SwitchPolicy
-    from ..sim import Setup, run
-    from ..sim.families import make_driver
-    from ..solvers.exact import ExactSolver
+    from ..sim import run
 
-    cfg = validate({**cfg_values, **dict(keys)})
-    setup, solver = Setup.build(cfg, mode), ExactSolver()
+    cfg, setup, solver, driver = driver_run(cfg_values, keys, mode)
     pol = (SwitchPolicy(float(policy)) if not isinstance(policy, str) else
            None if policy == "fixed" else make_policy(policy, cfg, checkpoint))
     with blas_threads(1):
         r = run(setup, w_hr, w_ar0, solver, "linear", certify=False, policy=pol,
-                driver=make_driver(setup, solver, "linear"))
+                driver=driver)
     k = slice(TRACE_EVERY - 1, None, TRACE_EVERY)
     w_AR = np.repeat(r.w_AR, setup.mpc.steps_per_update)
     return Trace(r.t[k], r.X[k], r.y[k], r.tau_T[k], r.intents[k, 0], w_AR[k],
