@@ -4,10 +4,28 @@ model-free fallback when it does not.
 At each decision the intent filter with model confidence
 (:mod:`hsc_verify.estimate.confidence`) assimilates the window. While the
 model confidence c = P(beta = 1 | data) is at least ``adapt.robust_threshold``
-the policy does what ``infer`` does (w_AR = the point estimate of w_HR); below
-it, the filter's w_HR is not to be trusted and the fallback
-(``adapt.robust_fallback``, a :class:`Fallback`) decides:
+the policy does what ``infer`` does: w_AR = the point estimate of w_HR given
+that the model explains the driver (beta = 1;
+:attr:`~hsc_verify.estimate.intent.IntentEstimate.given_model`, which in the
+matched case is the plain filter's to a few 1e-3: robust is within 0.3 % of
+infer on the standard case set). Below it, the filter's w_HR is not to be
+trusted and the fallback (``adapt.robust_fallback``, a :class:`Fallback`)
+decides:
 
+- ``mirror`` (the default): yield to the driver's side once. When the mean
+  tau_T over the last 50 plant steps exceeds the bisection's 0.05 N m and
+  pulls across w = 0.5 (tau_T > 0 with w_AR > 0.5, or tau_T < 0 with
+  w_AR < 0.5: the driver wants the other side of the obstacle), w_AR becomes
+  its mirror 1 - w_AR (the same commitment to a side, on the driver's) and
+  stays there for the rest of the run, whatever the filter says later;
+  otherwise the weight in force is held. Why: the collisions of the
+  population are in the middle of [0, 1] (a weight near 0.5 steers at the
+  obstacle), and both ``infer`` against a driver it cannot explain and the
+  stepping fallbacks (``bisection``, ``yield``) spend decisions there; one
+  jump across the middle and no return avoids them. Note that where
+  w_AR0 = 1 - w_HR (the standard cases, the default population) the mirror is
+  the driver's own weight; the population report measures the policy also
+  with w_AR0 drawn independently of w_HR;
 - ``hold``: keep the weight in force (do not act on a model that does not
   explain the driver);
 - ``bisection``: the model-free torque-sign step of the bisection policy,
@@ -18,7 +36,8 @@ it, the filter's w_HR is not to be trusted and the fallback
 
 Deployable: it reads only what the automation measures and did. Which
 fallback is the default is decided by the population study's validation
-split (the closing note of issue 22's first stop gives the comparison).
+split (:mod:`hsc_verify.studies.robust_design` runs the comparison; the
+population report shows it).
 """
 
 from __future__ import annotations
@@ -45,6 +64,7 @@ class Fallback(StrEnum):
     """``adapt.robust_fallback``: what ``robust`` does when the model does not explain
     the driver (its value is the key's)."""
 
+    MIRROR = "mirror"
     HOLD = "hold"
     BISECTION = "bisection"
     YIELD = "yield"
@@ -67,13 +87,14 @@ class RobustPolicy:
     name = "robust"
 
     def __init__(self, settings: IntentSettings | None = None,
-                 fallback: Fallback | str = Fallback.HOLD, threshold: float = 0.5) -> None:
+                 fallback: Fallback | str = Fallback.MIRROR, threshold: float = 0.5) -> None:
         s = IntentSettings() if settings is None else settings
         self.belief = WindowBelief(replace(s, confidence=True, prune_nats=None))
         self.fallback = Fallback(fallback)
         self.threshold = float(threshold)
         self._bisect = BisectionPolicy()
         self.decisions: list[tuple[int, float, bool]] = []
+        self.yielded = False
 
     @classmethod
     def from_config(cls, cfg: Config) -> RobustPolicy:
@@ -96,26 +117,31 @@ class RobustPolicy:
         self.belief.reset()
         self._bisect.reset()
         self.decisions = []
+        self.yielded = False
 
     def decide(self, k: int, ctx: DecisionContext) -> Decision:
         """Infer while the model is trusted, else the fallback (module docstring)."""
         win = ctx.window
         if win.k0 == 0:
-            self.decisions = []
+            self.decisions, self.yielded = [], False
         est = self.belief.update(win, ctx.setup)
         stepped = self._bisect.decide(k, ctx)  # the model-free step, every decision
-        point = est.point(self.settings.point)
+        given = est.given_model if est.given_model is not None else est
+        point = given.point(self.settings.point)
         trusted = est.confidence is not None and est.confidence >= self.threshold
-        if trusted:
+        w = float(ctx.w_AR)
+        tau = float(np.mean(np.asarray(ctx.tau_T, dtype=float)[-self._bisect.n_last:]))
+        pulls = abs(tau) > self._bisect.threshold
+        if self.yielded:  # mirror: once across, never back
+            pass
+        elif trusted:
             w = point
-        elif self.fallback is Fallback.HOLD:
-            w = float(ctx.w_AR)
+        elif self.fallback is Fallback.MIRROR:
+            if pulls and (tau > 0) == (w > 0.5) and w != 0.5:
+                w, self.yielded = 1.0 - w, True
         elif self.fallback is Fallback.BISECTION:
             w = stepped
-        else:
-            tau = float(np.mean(np.asarray(ctx.tau_T, dtype=float)[-self._bisect.n_last:]))
-            w = float(ctx.w_AR)
-            if abs(tau) > self._bisect.threshold:
-                w = float(np.clip(w - np.sign(tau) * YIELD_STEP, 0.0, 1.0))
+        elif self.fallback is Fallback.YIELD and pulls:
+            w = float(np.clip(w - np.sign(tau) * YIELD_STEP, 0.0, 1.0))
         self.decisions.append((k, w, trusted))
         return Decision(w, w_HR_belief=point, estimate=est)

@@ -118,7 +118,7 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
                      "intent-adaptation policy (clairvoyant: the reference that reads w_HR)"),
     "adapt.hold_steps": (integer(1, 10**7), "plant steps between decisions"),
     "adapt.switch_to": (number(0.0, hi=1.0), "switch: the w_AR set at the first decision"),
-    "adapt.robust_fallback": (choice("hold", "bisection", "yield"),
+    "adapt.robust_fallback": (choice("mirror", "hold", "bisection", "yield"),
                               "robust: what decides while the model does not explain the driver"),
     "adapt.robust_threshold": (number(0.0, hi=1.0),
                                "robust: the model confidence below which the fallback decides"),

@@ -76,6 +76,7 @@ class ConfidencePosterior:
         self.active = np.ones(n, dtype=bool)
         self.nis = float("nan")
         self.n_windows = 0
+        self._filtered = self._p
 
     @property
     def posterior(self) -> np.ndarray:
@@ -132,6 +133,7 @@ class ConfidencePosterior:
         with np.errstate(under="ignore"):
             p = np.exp(lp - top)
         p = p / p.sum()
+        self._filtered = p
         self._set((1.0 - self.stubborn) * p + self.stubborn / p.size)
         self.nis = float(chi[int(np.argmax(ll))] / n_samples)
         self.n_windows += 1
@@ -142,13 +144,26 @@ class ConfidencePosterior:
         with np.errstate(divide="ignore"):
             self.logpost = np.log(self._p)
 
-    def estimate(self) -> IntentEstimate:
-        """The marginal's summaries, with the model confidence."""
-        h, p = self.h, self.posterior
+    def _summaries(self, p: np.ndarray, **extra: object) -> IntentEstimate:
+        h = self.h
         with np.errstate(divide="ignore"):
             lp = np.log(p)
         mean = float(p @ h)
         std = float(np.sqrt(max(0.0, p @ (h - mean) ** 2)))
         return IntentEstimate(h.copy(), p, lp, self.active.copy(), mean, std,
                               refined_map(h, lp), credible_interval(h, p), self.nis,
-                              self.n_windows, confidence=self.confidence)
+                              self.n_windows, **extra)  # type: ignore[arg-type]
+
+    def estimate(self) -> IntentEstimate:
+        """The marginal's summaries, with the model confidence and the belief given
+        beta = 1 (:attr:`IntentEstimate.given_model`).
+
+        The belief given beta = 1 is that of the window just assimilated, before
+        the stubborn mixing: the mixing provides for a change before the next
+        window, and its uniform floor would pull every point estimate toward 0.5
+        (by 0.0025 at w_HR = 0 with the defaults, which costs a matched run
+        20 % of its integral torque).
+        """
+        one = self._filtered[self._one]
+        given = self._summaries(one / one.sum())
+        return self._summaries(self.posterior, confidence=self.confidence, given_model=given)

@@ -165,6 +165,9 @@ class IntentEstimate:
     confidence
         The model confidence P(beta = 1 | data) (:mod:`hsc_verify.estimate.confidence`),
         or None without ``estimation.confidence``.
+    given_model
+        With ``estimation.confidence``: the belief over w_HR conditional on beta = 1
+        (the model explains the driver), else None.
     """
 
     hypotheses: np.ndarray
@@ -179,6 +182,8 @@ class IntentEstimate:
     n_windows: int
     #: The model confidence c = P(beta = 1 | data) with ``estimation.confidence``, else None.
     confidence: float | None = None
+    #: The belief over w_HR given beta = 1 with ``estimation.confidence``, else None.
+    given_model: IntentEstimate | None = None
 
     @property
     def grid_step(self) -> float:
