@@ -76,7 +76,7 @@ class ConfidencePosterior:
         self.active = np.ones(n, dtype=bool)
         self.nis = float("nan")
         self.n_windows = 0
-        self._filtered = self._p
+        self._given_log = self.logpost[self._one].copy()
 
     @property
     def posterior(self) -> np.ndarray:
@@ -133,7 +133,7 @@ class ConfidencePosterior:
         with np.errstate(under="ignore"):
             p = np.exp(lp - top)
         p = p / p.sum()
-        self._filtered = p
+        self._given_log = lp[self._one]  # unnormalised: normalised in the log domain below
         self._set((1.0 - self.stubborn) * p + self.stubborn / p.size)
         self.nis = float(chi[int(np.argmax(ll))] / n_samples)
         self.n_windows += 1
@@ -164,6 +164,7 @@ class ConfidencePosterior:
         (by 0.0025 at w_HR = 0 with the defaults, which costs a matched run
         20 % of its integral torque).
         """
-        one = self._filtered[self._one]
+        with np.errstate(under="ignore"):
+            one = np.exp(self._given_log - self._given_log.max())  # no underflow to 0/0
         given = self._summaries(one / one.sum())
         return self._summaries(self.posterior, confidence=self.confidence, given_model=given)

@@ -22,7 +22,8 @@ the Fig. 10 and the mirrored cases; the w_HR = 0.55 humans collide even in
 agreement and are reported, not ranked: :data:`UNRANKED_W_HR`), run with
 every column of :data:`COLUMNS`: ``fixed``, ``rule``, ``ddpg``, ``ddpg
 (previous)`` (the previous default checkpoint ``models/ddpg_v1``, format 1,
-when present), ``bisection``, ``infer``, the clairvoyant reference
+when present), ``bisection``, ``infer``, ``robust`` (adaptation.md: with
+the exact game driver it must stay within 1.05 x infer), the clairvoyant reference
 (:data:`~hsc_verify.adapt.policies.CLAIRVOYANT_LABEL`) and ``agreement`` in
 the complete-information game (``estimation.automation_game = true``), and
 ``infer`` and the clairvoyant in the ``belief`` game. Each run's ∫|τ_T| dt is
@@ -132,7 +133,7 @@ UNRANKED_W_HR: tuple[float, ...] = (0.55,)
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("fixed", "true"), ("rule", "true"), ("ddpg", "true"), ("ddpg_previous", "true"),
     ("bisection", "true"),
-    ("infer", "true"), ("clairvoyant", "true"), ("agreement", "true"),
+    ("infer", "true"), ("robust", "true"), ("clairvoyant", "true"), ("agreement", "true"),
     ("infer", "belief"), ("clairvoyant", "belief"),
 )
 #: How :func:`case_seeds` draws a case's noise seeds (written into the reports).

@@ -1,4 +1,5 @@
-"""This project's claims about the learned policy (issue 11), from the measured tables.
+"""This project's claims about the learned policy (issue 11) and the robust policy
+(issue 22), from the measured tables.
 
 The paper's claims (:func:`~hsc_verify.reports.evaluate_tables.paper_claims`)
 compare the learned policy with the fixed weight and the paper's rule only,
@@ -8,6 +9,11 @@ set of adaptation.md (noise off and on), and say how far it is from them:
 
 - *acceptance*: the issue's bounds, each with a verdict;
 - *report*: a distance, measured and stated without a bound (``holds`` None).
+
+``robust`` is ranked against ``infer`` on the same cases: with the exact game
+driver (the standard set) the model explains the driver, and safety against
+other drivers (the population study) must not cost this matched case more
+than 5 % (geometric mean).
 
 Every number is read from :func:`~hsc_verify.reports.evaluate_tables.standard_table`
 and :func:`~hsc_verify.reports.evaluate_tables.noise_table`; nothing is
@@ -99,6 +105,14 @@ ddpg.noise.vs_infer            –      report      ddpg vs infer, noise on: rat
 ddpg_previous.off.geomean      –      report      ddpg (previous, format 1, no belief), noise
                                                   off: geometric mean of the ratio (max in the
                                                   note)
+robust.vs_infer.geomean        ≤ 1.05 acceptance  robust costs the matched driver nothing
+                                                  (issue 22), noise off: geometric mean over
+                                                  the ranked cases of ∫|τ_T| robust /
+                                                  ∫|τ_T| infer
+robust.no_extra_collision      ≤ 0.0  acceptance  robust collides nowhere agreement does not
+                                                  (noise off, all cases): cases where it does
+robust.noise.vs_infer          –      report      robust vs infer, noise on: ratio of their
+                                                  geometric-mean ratios to the clairvoyant
 """)
 
 
@@ -132,7 +146,7 @@ def _noise_geomean(add: Any, cid: str, nz: Mapping[str, Any] | None) -> Any:
 
 def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
                    complete: bool = True) -> list[Verdict]:
-    """This project's claims about ``ddpg`` (the module docstring), as
+    """This project's claims about ``ddpg`` and ``robust`` (the module docstring), as
     :func:`acceptance_claims` (``holds`` None also for the reports)."""
     S, T = standard["summary"], standard["table"]
     out: list[Verdict] = []
@@ -169,6 +183,18 @@ def project_claims(standard: Mapping[str, Any], noise: Mapping[str, Any] | None,
     p = S.get("ddpg_previous|true")
     add("ddpg_previous.off.geomean", p and p["geomean_ratio"],
         "" if p is None else f"max {p['max_ratio']:.4f} " + _at(p["max_case"]))
+    rb = S.get("robust|true")
+    vr = _versus(T, "robust|true", "infer|true") if rb else []
+    add("robust.vs_infer.geomean", geomean([q for q, _ in vr]) if vr else None,
+        "" if not vr else f"from {min(vr)[0]:.4f} ({min(vr)[1]}) to {max(vr)[0]:.4f} "
+        f"({max(vr)[1]})")
+    _extra(add, "robust.no_extra_collision", rb)
+    nr = None if noise is None else noise["summary"].get("robust|true")
+    gr = None if nr is None else nr["geomean_ratio"]
+    add("robust.noise.vs_infer", None if gr is None or ni is None else
+        gr["mean"] / ni["geomean_ratio"]["mean"],
+        "" if gr is None or ni is None else f"robust {gr['mean']:.4f}, infer "
+        f"{ni['geomean_ratio']['mean']:.4f}")
     return out
 
 

@@ -40,7 +40,8 @@ STYLE: dict[str, tuple[str, str, float]] = {
     "fixed|true": ("tab:gray", "-", 1.4), "rule|true": ("tab:orange", "-", 1.4),
     "ddpg|true": ("tab:green", "-", 2.0), "ddpg_previous|true": ("tab:olive", "--", 1.2),
     "bisection|true": ("tab:brown", "-", 1.4),
-    "infer|true": ("tab:blue", "-", 2.4), "clairvoyant|true": ("tab:red", "--", 1.6),
+    "infer|true": ("tab:blue", "-", 2.4), "robust|true": ("tab:purple", "--", 1.8),
+    "clairvoyant|true": ("tab:red", "--", 1.6),
     "agreement|true": ("k", ":", 1.6), "infer|belief": ("tab:cyan", "-.", 1.8),
     "clairvoyant|belief": ("tab:pink", (0, (1, 2)), 1.8),
 }
@@ -48,7 +49,7 @@ STYLE: dict[str, tuple[str, str, float]] = {
 SHORT: dict[str, str] = {
     "fixed|true": "fixed", "rule|true": "rule", "ddpg|true": "ddpg",
     "ddpg_previous|true": "ddpg (previous)",
-    "bisection|true": "bisection", "infer|true": "infer",
+    "bisection|true": "bisection", "infer|true": "infer", "robust|true": "robust",
     "clairvoyant|true": "clairvoyant ref.*", "agreement|true": "agreement",
     "infer|belief": "infer (belief game)", "clairvoyant|belief": "clairvoyant ref.* (belief)",
 }

@@ -50,6 +50,7 @@ __all__ = [
     "METRICS",
     "POPULATION_POLICIES",
     "DriverOutcome",
+    "PolicyVariant",
     "PopulationSettings",
     "driver_run",
     "run_driver",
@@ -66,6 +67,58 @@ METRICS: tuple[str, ...] = ("int_abs_tau_t", "collision", "min_clearance", "max_
 
 
 @dataclass(frozen=True)
+class PolicyVariant:
+    """A policy of the study: a name of :func:`hsc_verify.adapt.policies.make_policy` and
+    configuration overrides of its own (``robust`` with another fallback, ...).
+
+    Attributes
+    ----------
+    label
+        Its name in the data set and the tables.
+    name
+        The policy's name (``fixed`` included).
+    overrides
+        ``(key, value)`` pairs set over the driver's configuration for this policy only.
+    """
+
+    label: str
+    name: str
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    @classmethod
+    def parse(cls, text: str) -> PolicyVariant:
+        """``name`` or ``name@key=value[;key=value]`` (``--policies``'s items), e.g.
+        ``robust@adapt.robust_fallback=hold``; the values are parsed as ``--set``'s.
+
+        Raises
+        ------
+        ConfigError
+            An item without a name or with a malformed or unknown key.
+        """
+        from ..config import parse_set
+
+        name, _, rest = text.partition("@")
+        if not name.strip():
+            raise ConfigError("--policies", text, "an item needs a policy name")
+        pairs = tuple(parse_set(item) for item in rest.split(";") if item.strip())
+        return cls(text.strip(), name.strip(), pairs)
+
+    def make(self, cfg: Config, checkpoint: str | None) -> Any:
+        """The policy object (None for ``fixed``) under ``cfg`` with the overrides."""
+        from ..adapt.policies import make_policy
+
+        if self.name == "fixed":
+            return None
+        c = validate({**cfg.values, **dict(self.overrides)}) if self.overrides else cfg
+        return make_policy(self.name, c, checkpoint)
+
+
+def _variants(policies: Sequence[str | PolicyVariant]) -> tuple[PolicyVariant, ...]:
+    return tuple(p if isinstance(p, PolicyVariant) else PolicyVariant.parse(p)
+                 for p in policies)
+
+
+@dataclass(frozen=True)
 class PopulationSettings:
     """What the population study runs and where.
 
@@ -78,7 +131,8 @@ class PopulationSettings:
     n
         Drivers drawn (the first n of the split).
     policies
-        Policy names of :func:`hsc_verify.adapt.policies.make_policy`.
+        Policy names of :func:`hsc_verify.adapt.policies.make_policy` or
+        :class:`PolicyVariant` (a name is the variant of no override).
     checkpoint
         DDPG checkpoint (default: the committed one).
     backend, n_jobs, scheduler
@@ -88,7 +142,7 @@ class PopulationSettings:
     population: str = "default"
     split: Split = Split.TEST
     n: int = 60
-    policies: tuple[str, ...] = POPULATION_POLICIES
+    policies: tuple[str | PolicyVariant, ...] = POPULATION_POLICIES
     checkpoint: str | None = None
     backend: str = "loky"
     n_jobs: int = -1
@@ -96,10 +150,24 @@ class PopulationSettings:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "split", Split(self.split))
+        object.__setattr__(self, "policies", _variants(self.policies))
+        labels = [p.label for p in self.variants]
+        if len(set(labels)) != len(labels):
+            raise ConfigError("--policies", ",".join(labels), "names a policy twice")
         if not (isinstance(self.n, int) and self.n >= 1):
             raise ConfigError("--n", self.n, "must be an integer >= 1")
         if not self.policies:
             raise ConfigError("--policies", "", "needs at least one policy")
+
+    @property
+    def variants(self) -> tuple[PolicyVariant, ...]:
+        """The policies as variants (after construction every item is one)."""
+        return tuple(p for p in self.policies if isinstance(p, PolicyVariant))
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The policies' labels, in order."""
+        return tuple(p.label for p in self.variants)
 
 
 @dataclass
@@ -136,23 +204,23 @@ def driver_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], m
     return cfg, setup, solver, make_driver(setup, solver, "linear")
 
 
-def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequence[str],
-               checkpoint: str | None) -> DriverOutcome:
+def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw,
+               policies: Sequence[str | PolicyVariant], checkpoint: str | None) -> DriverOutcome:
     """A task: every policy and the hindsight switch against one drawn driver.
 
     A run that is refused or fails is recorded with its one-line message (the
     study goes on); a driver whose configuration is refused has every run so.
     """
-    from ..adapt.policies import make_policy
     from ..adapt.switch import hindsight_switch
     from ..sim import run
 
     t0 = time.perf_counter()
     out = DriverOutcome(draw.index)
+    variants = _variants(policies)
     try:
         cfg, setup, solver, driver = driver_run(cfg_values, draw.keys, draw.mode)
     except (ConfigError, ValueError) as exc:
-        out.errors = dict.fromkeys(policies, str(exc).splitlines()[0])
+        out.errors = dict.fromkeys([v.label for v in variants], str(exc).splitlines()[0])
         return out
 
     def run_with(policy: Any) -> Any:
@@ -160,13 +228,12 @@ def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw, policies: Sequen
                    policy=policy, driver=driver)
 
     with blas_threads(1):
-        for name in policies:
+        for v in variants:
             try:
-                pol = None if name == "fixed" else make_policy(name, cfg, checkpoint)
-                m = run_with(pol).metrics
-                out.metrics[name] = {k: m[k] for k in METRICS}
+                m = run_with(v.make(cfg, checkpoint)).metrics
+                out.metrics[v.label] = {k: m[k] for k in METRICS}
             except (ConfigError, SolverError, ValueError) as exc:
-                out.errors[name] = str(exc).splitlines()[0]
+                out.errors[v.label] = str(exc).splitlines()[0]
         try:
             h = hindsight_switch(run_with, draw.w_HR)
             out.targets, out.candidate_tau = h.targets, h.int_abs_tau
@@ -195,7 +262,8 @@ def _worst_drivers(ds: xr.Dataset) -> list[int]:
 
 
 def _indexed(i: int, cfg_values: Mapping[str, Any], draw: DriverDraw,
-             policies: Sequence[str], checkpoint: str | None) -> tuple[int, DriverOutcome]:
+             policies: Sequence[PolicyVariant], checkpoint: str | None
+             ) -> tuple[int, DriverOutcome]:
     return i, run_driver(cfg_values, draw, policies, checkpoint)
 
 
@@ -220,32 +288,30 @@ def run_population(cfg: Config, st: PopulationSettings,
     """
     import joblib
 
-    from ..adapt.policies import make_policy
     from ..util.parallel import execute
 
     t0 = time.perf_counter()
     pop = Population.load(st.population)
-    for name in st.policies:  # refuse a bad name or checkpoint before any run
-        if name != "fixed":
-            make_policy(name, cfg, st.checkpoint)
+    for v in st.variants:  # refuse a bad name, override or checkpoint before any run
+        v.make(cfg, st.checkpoint)
     draws = pop.draw(st.split, st.n)
     cfg_values = dict(cfg.values)
     per_driver = len(st.policies) + 22
-    calls = (joblib.delayed(_indexed)(i, cfg_values, d, list(st.policies), st.checkpoint)
+    calls = (joblib.delayed(_indexed)(i, cfg_values, d, st.variants, st.checkpoint)
              for i, d in enumerate(draws))
     outcomes: dict[int, DriverOutcome] = {}
     for i, res in execute(calls, st.backend, st.n_jobs, st.scheduler, None, len(draws)):
         outcomes[i] = res
         if progress is not None:
             progress(len(outcomes) * per_driver, len(draws) * per_driver)
-    ds = build_dataset(pop, draws, [outcomes[i] for i in range(len(draws))], st.policies, {})
+    ds = build_dataset(pop, draws, [outcomes[i] for i in range(len(draws))], st.labels, {})
     # time histories: the worst drivers (each traced policy and its hindsight switch), and
     # the two-point calibration runs of drivers.md (every mode, agreement, fixed)
     specs: list[tuple[str, str, tuple[tuple[str, Any], ...], str, float, float, str | float]]
     specs = []
     for i in _worst_drivers(ds):
         d, c = draws[i], float(ds["hindsight_c"].values[i])
-        runs: list[str | float] = [p for p in TRACED_POLICIES if p in st.policies]
+        runs: list[str | float] = [p for p in TRACED_POLICIES if p in st.labels]
         runs += [] if math.isnan(c) else [c]
         specs += [(d.label, p if isinstance(p, str) else f"switch to {p:.2f}", d.keys, d.mode,
                    d.w_HR, d.w_AR0, p) for p in runs]

@@ -4,8 +4,9 @@ Oracles: with a threshold the confidence never reaches (its ceiling is
 1 - stubborn (levels - 1) / levels) and the ``hold`` fallback the policy never
 moves w_AR, so the run is the fixed run bit for bit; with threshold 0 it
 always trusts the model and w_AR is its filter's point estimate at every
-decision; the confidence it reports tells the model driver from a two-point
-driver; deployable (it never reads the true w_HR: the context's field is
+decision (its belief given beta = 1); the ``mirror`` fallback, never trusting,
+moves once to 1 - w_AR0 (hand computation) when the driver pulls across 0.5 and
+stays there; deployable (it never reads the true w_HR: the context's field is
 poisoned in a run and nothing changes).
 """
 
@@ -39,11 +40,30 @@ def test_always_trusting_follows_its_point_estimate() -> None:
     s = _setup()
     pol = RobustPolicy(threshold=0.0)
     r = run(s, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
-    pts = [e.point(pol.settings.point) for e in pol.belief.estimates]
+    pts = [e.given_model.point(pol.settings.point) for e in pol.belief.estimates]
     assert [w for _, w, _ in pol.decisions] == pytest.approx(pts)
     assert all(t for _, _, t in pol.decisions)
     assert r.w_AR[-1] == pytest.approx(pts[-1])
     assert all(e.confidence is not None for e in pol.belief.estimates)
+
+
+@pytest.mark.parametrize("w_hr", [0.2, 0.87])
+def test_mirror_yields_once_and_stays(w_hr: float) -> None:
+    s = _setup()
+    pol = RobustPolicy(fallback=Fallback.MIRROR, threshold=1.0)  # never trusts the model
+    r = run(s, w_hr, 1.0 - w_hr, ExactSolver(), certify=False, policy=pol)
+    ws = [w for _, w, _ in pol.decisions]
+    assert ws == [pytest.approx(w_hr, abs=1e-12)] * len(ws)  # 1 - w_AR0, at once, for good
+    assert pol.yielded and not r.metrics["collision"]
+
+
+def test_mirror_holds_without_a_pull_across_the_middle() -> None:
+    """In agreement the driver's torque does not pull across 0.5: the weight is held."""
+    s = _setup()
+    pol = RobustPolicy(fallback=Fallback.MIRROR, threshold=1.0)
+    run(s, 0.2, 0.2, ExactSolver(), certify=False, policy=pol)
+    assert [w for _, w, _ in pol.decisions] == [0.2] * len(pol.decisions)
+    assert not pol.yielded
 
 
 def test_it_does_not_read_the_true_weight() -> None:

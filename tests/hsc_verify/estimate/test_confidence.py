@@ -5,7 +5,10 @@ grid filter's (two implementations of Bayes' rule); the closed-form evidence
 of a level, -beta chi / 2 + (n / 2) log beta, is largest at beta = n / chi,
 so residuals at the nominal noise (chi = n) favour beta = 1 and residuals 30x
 the nominal variance favour beta = 0.03; the stubborn mixing bounds every
-hypothesis' probability from below; off by default, and pruning refused with it.
+hypothesis' probability from below; the belief given beta = 1 is Bayes' rule
+on the beta = 1 row before the mixing (computed here by hand from the
+log-likelihoods: two windows from the uniform prior); off by default, and
+pruning refused with it.
 """
 
 from __future__ import annotations
@@ -54,6 +57,29 @@ def test_stubborn_mixing_keeps_every_hypothesis() -> None:
         c.update(np.array([-1e6, -1e5, 0.0, -1e5, -1e6, -1e6, -1e6]), 100)
     assert c.joint.min() >= 0.02 / c.joint.size * (1 - 1e-12)
     assert c.estimate().confidence == c.confidence and 0.0 < c.confidence < 1.0
+
+
+def test_the_belief_given_the_model_is_the_unmixed_beta_one_row() -> None:
+    rng = np.random.default_rng(4)
+    c = ConfidencePosterior(9, LEVELS, 0.05)
+    lls = [-rng.uniform(0.0, 40.0, 9) for _ in range(2)]
+    n = 50
+    # by hand: the joint after window 1 (uniform prior, levels' evidence), mixed, then
+    # window 2; the beta = 1 row of window 2's posterior before mixing, normalised
+    b = np.asarray(LEVELS)[:, None]
+    lp = np.log(np.full((4, 9), 1 / 36)) + b * lls[0] + n / 2 * np.log(b)
+    p = np.exp(lp - lp.max())
+    p = 0.95 * p / p.sum() + 0.05 / 36
+    lp = np.log(p) + b * lls[1] + n / 2 * np.log(b)
+    p = np.exp(lp - lp.max())
+    row = p[0] / p[0].sum()
+    for ll in lls:
+        c.update(ll, n)
+    est = c.estimate()
+    np.testing.assert_allclose(est.given_model.posterior, row, rtol=1e-10, atol=1e-300)
+    assert est.given_model.confidence is None and est.given_model.given_model is None
+    mixed = c.joint[0] / c.joint[0].sum()  # the mixed row differs: the floor is in it
+    assert not np.allclose(mixed, row, rtol=1e-6)
 
 
 def test_bad_levels_and_stubbornness_are_refused() -> None:
