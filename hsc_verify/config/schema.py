@@ -122,6 +122,15 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
                               "robust: what decides while the model does not explain the driver"),
     "adapt.robust_threshold": (number(0.0, hi=1.0),
                                "robust: the model confidence below which the fallback decides"),
+    "adapt.robust_margin": (number(0.0, hi=0.49),
+                            "robust: a trusted estimate inside (0.5 - margin, 0.5 + margin) is "
+                            "moved to that band's edge (the far one when the belief is across)"),
+    "adapt.robust_persist": (integer(1),
+                             "robust, mirror: consecutive decisions the driver's torque must "
+                             "pull across 0.5 (not decaying) before the automation yields"),
+    "adapt.robust_beyond": (number(0.0, hi=0.5),
+                            "robust, mirror: the yield goes this much further from 0.5 than "
+                            "the mirror 1 - w_AR"),
     "adapt.reward_scale": (number(0.0, lo_open=True, hi=1e6), "reward scaling, -"),
     # DDPG training (adaptation.md, the paper's Table 1)
     "adapt.episodes": (integer(1, 10**7), "DDPG training episodes (runs of the scenario)"),

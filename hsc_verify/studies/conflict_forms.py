@@ -106,7 +106,7 @@ FORMS: tuple[Form, ...] = (
 #: Severities of the longest form (the ``severity`` dimension's full length).
 MAX_SEVERITIES = max(len(f.severities) for f in FORMS)
 #: The study's policies (adaptation.md, estimation.md).
-STUDY_POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "infer")
+STUDY_POLICIES: tuple[str, ...] = ("fixed", "rule", "ddpg", "infer", "robust")
 #: Data variable -> (units, long name); the metric of the run of the same name.
 METRICS: Mapping[str, tuple[str, str]] = variables("""
 collision                [1]     1: a plant step overlaps the true obstacle, 0: none (NaN: no

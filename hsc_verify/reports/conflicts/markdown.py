@@ -12,7 +12,12 @@ modes and which policies resolve it and which do not:
   mode the mean over the policies too, for a policy over the modes too);
 - the rest are listed with the severities at which they collide.
 
-The claims are findings of the study, not pass/fail checks.
+The claims are findings of the study, not pass/fail checks, except one:
+:func:`worse_than_fixed` lists, per adaptive policy, the cells (form x
+severity x mode) where it collides and the fixed automation does not; for
+``robust`` (adaptation.md: it must stay safe where the model does not explain
+the situation) an empty list is a check (issue 22's acceptance), for the
+others it is a finding.
 """
 
 from __future__ import annotations
@@ -29,7 +34,10 @@ from .._report import Verdict
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["derive_claims", "markdown", "payload"]
+__all__ = ["derive_claims", "markdown", "payload", "worse_than_fixed"]
+
+#: The policies for which "no collision where fixed has none" is a check, not a finding.
+MUST_NOT_BE_WORSE = ("robust",)
 
 
 def _form_arrays(ds: xr.Dataset, form: str) -> dict[str, Any]:
@@ -112,6 +120,35 @@ def derive_claims(ds: xr.Dataset) -> list[Verdict]:
     return out
 
 
+def worse_than_fixed(ds: xr.Dataset) -> list[Verdict]:
+    """Per policy but ``fixed``: the form x severity x mode cells where it collides and the
+    fixed automation does not (empty: it is nowhere less safe). A check for the policies
+    of :data:`MUST_NOT_BE_WORSE`, a finding for the others; nothing when ``fixed`` is not
+    among the policies."""
+    pols = [str(p) for p in ds["policy"].values]
+    if "fixed" not in pols:
+        return []
+    f = pols.index("fixed")
+    modes = [str(m) for m in ds["mode"].values]
+    out = []
+    for p, name in enumerate(pols):
+        if p == f:
+            continue
+        cells = []
+        for form in (str(c) for c in ds["conflict"].values):
+            a = _form_arrays(ds, form)
+            bad = a["coll"][:, :, p] & ~a["coll"][:, :, f]  # (severity, mode)
+            cells += [f"{form} {a['labels'][s] or 'none'} {modes[m]}"
+                      for s, m in zip(*np.nonzero(bad), strict=True)]
+        out.append(Verdict(f"{name}.no_collision_where_fixed_has_none", str(len(cells)),
+                           "0 cells", not cells,
+                           f"{name} collides nowhere the fixed automation does not "
+                           "(form × severity × mode)",
+                           finding=name not in MUST_NOT_BE_WORSE,
+                           record={"policy": name, "cells": cells}))
+    return out
+
+
 def _records(ds: xr.Dataset) -> list[dict[str, Any]]:
     """Every cell of the table: form, severity, mode, policy and the metrics."""
     rows = []
@@ -150,7 +187,7 @@ def payload(ds: xr.Dataset, claims: list[Verdict],
             "forms": [str(c) for c in ds["conflict"].values],
             "modes": [str(m) for m in ds["mode"].values],
             "policies": [str(p) for p in ds["policy"].values],
-            "claims": claims, "runs": _records(ds),
+            "claims": claims, "safety": worse_than_fixed(ds), "runs": _records(ds),
             "figures": [f for _, f, _ in figures], "config_toml": ds.attrs["config_toml"]}
 
 
@@ -252,6 +289,17 @@ def markdown(ds: xr.Dataset, claims: list[Verdict],
           "the policies, for a policy over the modes). These are findings, not pass/fail "
           "checks.", ""]
     L += _claims_table(claims)
+    L += ["", "## Collisions where the fixed automation has none", "",
+          "Per policy, the form × severity × mode cells where it collides and the fixed "
+          "automation (the paper's non-adaptive case) does not. For robust this is a check "
+          "(adaptation.md: it must stay safe when the model does not explain the situation); "
+          "for the others a finding.", "",
+          "| policy | kind | cells | verdict | where |", "|---|---|---|---|---|"]
+    for v in worse_than_fixed(ds):
+        kind = "finding" if v.finding else "check"
+        mark = "✓" if v.passed else ("✗ finding" if v.finding else "✗ FAIL")
+        L.append(f"| {v.record['policy']} | {kind} | {v.measured} | {mark} | "
+                 f"{', '.join(v.record['cells']) or '–'} |")
     L += ["", "## Per-form results", "",
           "Each cell: ∫|τ_T| dt [N·m·s] / minimum clearance to the true obstacle [m]; "
           "**✗ bold**: collision.", ""]
