@@ -22,16 +22,70 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..config import Config
-from ..studies.population import PopulationSettings, run_population
-from ._report import executor_options, names, study_command, study_report, study_wrote
+from ..scenario.population import Split
+from ..studies.population import CONFIDENCE_RUN, PopulationSettings, run_population
+from ._report import (
+    Verdict,
+    executor_options,
+    names,
+    study_command,
+    study_report,
+    study_wrote,
+)
 
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["policy_rows", "population_command", "population_study", "settings_from_args"]
+__all__ = ["FALLBACK_DESIGNS", "acceptance", "fallback_settings", "policy_rows",
+           "population_command", "population_study", "settings_from_args"]
 
 #: The policies whose row is labelled "not deployable".
 NOT_DEPLOYABLE = {"clairvoyant": "reads the driver's w_HR"}
+#: The designs of robust compared on the validation split (issue 22): the default
+#: (mirror, 2 non-decaying pulls, 0.05 beyond the mirror, middle band 0.25) and each of
+#: its parts undone, the other fallbacks, and the baselines.
+FALLBACK_DESIGNS: tuple[str, ...] = (
+    "fixed", "bisection", "infer", "robust",
+    "robust@adapt.robust_beyond=0.0", "robust@adapt.robust_persist=1",
+    "robust@adapt.robust_margin=0.0",
+    "robust@adapt.robust_persist=1;adapt.robust_beyond=0.0;adapt.robust_margin=0.0",
+    "robust@adapt.robust_fallback=hold", "robust@adapt.robust_fallback=bisection",
+    "robust@adapt.robust_fallback=yield", "clairvoyant")
+#: The issue's bars for robust on the test split: no avoidable collision, geometric-mean
+#: ratio to the hindsight switch at most this.
+ROBUST_MAX_RATIO = 1.5
+#: Drivers the test split must have for the bars to be judged.
+ROBUST_MIN_DRIVERS = 60
+
+
+def fallback_settings(**kw: Any) -> PopulationSettings:
+    """The comparison of robust's designs: :data:`FALLBACK_DESIGNS` on 40 drivers of the
+    validation split (where the default was chosen)."""
+    return PopulationSettings(**{"split": Split.VALIDATION, "n": 40,
+                                 "policies": FALLBACK_DESIGNS, **kw})
+
+
+def acceptance(ds: xr.Dataset) -> list[Verdict]:
+    """robust's bars (issue 22) when it is among the policies: no avoidable collision, and
+    a geometric-mean ratio to the hindsight switch of at most :data:`ROBUST_MAX_RATIO`;
+    checks on a test split of at least :data:`ROBUST_MIN_DRIVERS` drivers, findings
+    otherwise."""
+    rows = {r["policy"]: r for r in policy_rows(ds)}
+    r = rows.get("robust")
+    if r is None:
+        return []
+    judged = ds.attrs.get("split") == "test" and r["drivers"] >= ROBUST_MIN_DRIVERS
+    where = f"{ds.attrs.get('split')} split, {r['drivers']} drivers"
+    g = r["geomean_ratio"]
+    return [
+        Verdict("robust.avoidable", r["avoidable_collisions"], 0,
+                r["avoidable_collisions"] == 0,
+                f"robust: {r['avoidable_collisions']} avoidable collisions ({where})",
+                finding=not judged),
+        Verdict("robust.ratio", g, ROBUST_MAX_RATIO, g is not None and g <= ROBUST_MAX_RATIO,
+                f"robust: ratio {_num(g)} to the hindsight switch (bound "
+                f"{ROBUST_MAX_RATIO}; {where})", finding=not judged),
+    ]
 
 
 def _geomean(x: np.ndarray) -> float | None:
@@ -92,6 +146,35 @@ def trace_rows(ds: xr.Dataset) -> list[dict[str, Any]]:
             for k in range(ds.sizes["trace"])]
 
 
+def _confidence_runs(ds: xr.Dataset) -> list[int]:
+    if "trace" not in ds.dims or "trace_confidence" not in ds:
+        return []
+    return [int(k) for k in np.flatnonzero(ds["trace_policy"].values == CONFIDENCE_RUN)]
+
+
+def confidence_rows(ds: xr.Dataset) -> list[dict[str, Any]]:
+    """Per driver of the model-confidence figure: its family, w_HR, the robust run's
+    outcome, and its model confidence (first, smallest, last) and last belief."""
+    out = []
+    labels = ds["driver"].values.tolist()
+    for k in _confidence_runs(ds):
+        drv = str(ds["trace_driver"].values[k])
+        i = labels.index(drv)
+        c = ds["trace_confidence"].values[k]
+        c = c[np.isfinite(c)]
+        m = ds["trace_belief_mean"].values[k]
+        m = m[np.isfinite(m)]
+        out.append({"driver": drv, "family": str(ds["family"].values[i]),
+                    "w_HR": float(ds["w_HR"].values[i]),
+                    "collision": bool(ds["trace_collision"].values[k]),
+                    "int_abs_tau_t": float(ds["trace_int_abs_tau_t"].values[k]),
+                    "confidence_first": float(c[0]) if c.size else None,
+                    "confidence_min": float(c.min()) if c.size else None,
+                    "confidence_last": float(c[-1]) if c.size else None,
+                    "belief_mean_last": float(m[-1]) if m.size else None})
+    return out
+
+
 def payload(ds: xr.Dataset, figures: list[str]) -> dict[str, Any]:
     """The JSON report: settings, overall and per-family tables, drivers not ranked, the
     traced runs (the worst drivers and the two-point calibration)."""
@@ -104,8 +187,11 @@ def payload(ds: xr.Dataset, figures: list[str]) -> dict[str, Any]:
         "not_ranked": [str(d) for d, ok in zip(ds["driver"].values,
                                                ds["hindsight_ranked"].values, strict=True)
                        if not ok],
-        "traced": [t for t in traces if "calibration" not in t["driver"]],
+        "traced": [t for t in traces if "calibration" not in t["driver"]
+                   and t["policy"] != CONFIDENCE_RUN],
         "calibration": [t for t in traces if "calibration" in t["driver"]],
+        "confidence": confidence_rows(ds),
+        "acceptance": acceptance(ds),
         "figures": figures,
     }
 
@@ -126,6 +212,13 @@ def markdown(ds: xr.Dataset, p: dict[str, Any]) -> str:
              "did not swerve); the next column keeps the policy's collision-free runs only.",
              "",
              "## All drivers", "", *_table(p["overall"]), ""]
+    if p["acceptance"]:
+        lines += ["## robust's bars (issue 22)", "",
+                  "| bar | verdict | kind |", "|---|---|---|"]
+        for v in p["acceptance"]:
+            kind = "finding (not the test split of ≥ 60 drivers)" if v.finding else "check"
+            lines.append(f"| {v.detail} | {'✓' if v.passed else '✗'} | {kind} |")
+        lines.append("")
     for fam, rows in p["by_family"].items():
         lines += [f"## Family `{fam}`", "", *_table(rows), ""]
     lines += ["## Drivers not ranked", "",
@@ -143,6 +236,21 @@ def markdown(ds: xr.Dataset, p: dict[str, Any]) -> str:
         lines.append(f"| {t['driver']} | {t['rms_lat_err_human']:.3f} | "
                      f"{t['min_clearance']:+.3f} | {t['collision']} | {t['reversals']:.0f} | "
                      f"{'yes' if ok else 'NO'} |")
+    if p["confidence"]:
+        lines += ["", "## Model confidence over time (robust)", "",
+                  "The robust policy's runs against the first drivers of each family: the "
+                  "intent filter's belief over w_HR (mean and 95 % interval; the driver's "
+                  "w_HR dotted, read here for the figure only, never by the policy), the "
+                  "automation's w_AR, and the model confidence c = P(β = 1 | data) "
+                  "(estimation.md) at every decision; the policy trusts its model while "
+                  "c ≥ adapt.robust_threshold.", "",
+                  "| driver | family | w_HR | c first | c min | c last | belief mean last | "
+                  r"∫\|τ_T\| dt, N·m·s | collision |", "|---|---|---|---|---|---|---|---|---|"]
+        for t in p["confidence"]:
+            lines.append(f"| {t['driver']} | {t['family']} | {t['w_HR']:g} | "
+                         f"{_num(t['confidence_first'])} | {_num(t['confidence_min'])} | "
+                         f"{_num(t['confidence_last'])} | {_num(t['belief_mean_last'])} | "
+                         f"{t['int_abs_tau_t']:.3g} | {t['collision']} |")
     lines += ["", "## The worst drivers' runs", "",
               r"| driver | run | ∫\|τ_T\| dt, N·m·s | collision | clearance, m | "
               "reversals of y |", "|---|---|---|---|---|---|"]
@@ -230,17 +338,54 @@ def plot_traces(ds: xr.Dataset, path: Path) -> Path:
 
     from .plots import save_figure
 
-    drivers = list(dict.fromkeys(ds["trace_driver"].values.tolist()))
+    conf = set(_confidence_runs(ds))
+    keep = [k for k in range(ds.sizes["trace"]) if k not in conf]
+    drivers = list(dict.fromkeys(ds["trace_driver"].values[keep].tolist()))
     fig, axes = plt.subplots(len(drivers), 2, figsize=(11.0, 2.4 * len(drivers)),
                              squeeze=False)
     for row, drv in zip(axes, drivers, strict=True):
-        for k in np.flatnonzero(ds["trace_driver"].values == drv):
+        for k in (k for k in keep if ds["trace_driver"].values[k] == drv):
             lab = str(ds["trace_policy"].values[k])
             row[0].plot(ds["trace_X"].values[k], ds["trace_y"].values[k], lw=1, label=lab)
             row[1].plot(ds["trace_t"].values[k], ds["trace_tau_T"].values[k], lw=1, label=lab)
         row[0].set(title=drv, xlabel="X, m", ylabel="y, m")
         row[1].set(xlabel="t, s", ylabel="τ_T, N·m")
         row[0].legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_confidence(ds: xr.Dataset, path: Path) -> Path:
+    """The robust runs of the confidence figure: per driver, the belief over w_HR (mean,
+    95 % interval), w_AR and the driver's w_HR (dotted); beside it the model confidence."""
+    import matplotlib.pyplot as plt
+
+    from .plots import save_figure
+
+    runs = _confidence_runs(ds)
+    labels = ds["driver"].values.tolist()
+    fig, axes = plt.subplots(len(runs), 2, figsize=(11.0, 2.2 * len(runs)), squeeze=False)
+    for row, k in zip(axes, runs, strict=True):
+        drv = str(ds["trace_driver"].values[k])
+        i = labels.index(drv)
+        t = ds["trace_decision_t"].values[k]
+        ok = np.isfinite(t)
+        row[0].fill_between(t[ok], ds["trace_belief_lo"].values[k][ok],
+                            ds["trace_belief_hi"].values[k][ok], color="C0", alpha=0.25,
+                            step="post", label="95 % interval")
+        row[0].step(t[ok], ds["trace_belief_mean"].values[k][ok], where="post", color="C0",
+                    label="belief mean")
+        row[0].plot(ds["trace_t"].values[k], ds["trace_w_AR"].values[k], color="C3", lw=1,
+                    label="w_AR")
+        row[0].axhline(float(ds["w_HR"].values[i]), color="k", ls=":", lw=1,
+                       label="driver's w_HR")
+        row[0].set(ylim=(-0.05, 1.05), ylabel="w", xlabel="t, s",
+                   title=f"{drv} ({ds['mode'].values[i]})")
+        row[1].step(t[ok], ds["trace_confidence"].values[k][ok], where="post", color="C2")
+        row[1].set(ylim=(-0.05, 1.05), ylabel="c = P(β = 1 | data)", xlabel="t, s",
+                   title="model confidence")
+    if runs:
+        axes[0][0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -253,6 +398,8 @@ def population_study(cfg: Config, out: str | Path, settings: PopulationSettings 
                 plot_deviations(ds, out / "population_deviations.png").name]
         if "trace" in ds.dims:
             figs.append(plot_traces(ds, out / "population_runs.png").name)
+        if _confidence_runs(ds):
+            figs.append(plot_confidence(ds, out / "population_confidence.png").name)
         p = payload(ds, figs)
         return p, markdown(ds, p)
 

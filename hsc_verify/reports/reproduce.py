@@ -525,27 +525,40 @@ def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
 
     cf = conflict_study(cfg, out / "conflicts", progress=not quiet and sys.stderr.isatty())
     n_res = sum(bool(c.passed) for c in cf["claims"])  # findings: resolved by some pair
-    # the conflict study's claims are findings: which mode and policy resolve each form
-    return Outcome("conflicts (conflicts.md)", True, "conflicts/conflicts.md",
+    # the claims are findings (which mode and policy resolve each form); robust's "no
+    # collision where fixed has none" is a check
+    checks = [v for v in cf["safety"] if not v.finding]
+    worse = "; ".join(f"{v.record['policy']} collides where fixed does not in "
+                      f"{len(v.record['cells'])} cells" for v in cf["safety"])
+    return Outcome("conflicts (conflicts.md)", all(v.passed for v in checks),
+                   "conflicts/conflicts.md",
                    f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "
                    f"{n_res} of {len(cf['claims'])} conflict forms resolved by some "
-                   "mode × policy pair")
+                   f"mode × policy pair; {worse}")
 
 
 def _population(cfg: Config, out: Path, quiet: bool) -> Outcome:
-    from .population import population_study
+    from .population import fallback_settings, population_study
 
-    p = population_study(cfg, out / "population", progress=not quiet and sys.stderr.isatty())
+    tty = not quiet and sys.stderr.isatty()
+    # the design of robust's fallback, compared on the validation split (its choice was
+    # made there), then every policy on the test split
+    population_study(cfg, out / "population" / "fallbacks", fallback_settings(), progress=tty)
+    p = population_study(cfg, out / "population", progress=tty)
     rows = {r["policy"]: r for r in p["overall"]}
     worst = max((r for r in p["overall"] if r["deployable"]),
                 key=lambda r: r["avoidable_collisions"])
-    # the population study's results are findings: the gap to the hindsight switch
-    return Outcome("population (drivers.md)", True, "population/population.md",
+    acc = p["acceptance"]
+    return Outcome("population (drivers.md)", all(v.passed for v in acc),
+                   "population/population.md",
                    f"{p['meta']['n_drivers']} drivers of the test split; most avoidable "
                    f"collisions: {worst['policy']} ({worst['avoidable_collisions']}); "
                    + ", ".join(f"{n} {r['geomean_ratio']:.2f}" for n, r in rows.items()
                                if r["geomean_ratio"] is not None)
-                   + " × the hindsight switch (geo. mean)")
+                   + " × the hindsight switch (geo. mean); robust's acceptance: "
+                   + "; ".join(f"{v.detail} {'✓' if v.passed else '✗'}" for v in acc)
+                   + "; the fallbacks compared on the validation split: "
+                   "population/fallbacks/population.md")
 
 
 def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:

@@ -315,6 +315,11 @@ def run_population(cfg: Config, st: PopulationSettings,
         runs += [] if math.isnan(c) else [c]
         specs += [(d.label, p if isinstance(p, str) else f"switch to {p:.2f}", d.keys, d.mode,
                    d.w_HR, d.w_AR0, p) for p in runs]
+    if "robust" in st.labels:  # the model confidence over time, a few drivers per family
+        for fam in sorted({d.family for d in draws}):
+            for d in [d for d in draws if d.family == fam][:N_CONFIDENCE]:
+                specs.append((d.label, CONFIDENCE_RUN, d.keys, d.mode, d.w_HR, d.w_AR0,
+                              "robust"))
     two_point = (("driver.model", "two_point"),)
     specs += [(f"two_point calibration, {m}", "fixed", two_point, m, CALIBRATION_W,
                CALIBRATION_W, "fixed") for m in MODES]
@@ -336,6 +341,11 @@ TRACE_EVERY = 10
 #: Drivers whose runs are traced (the worst ones), and the policies traced.
 N_TRACED = 3
 TRACED_POLICIES = ("fixed", "infer", "robust")
+#: Drivers per family whose robust run is traced for the model-confidence figure (the
+#: first ones of the split).
+N_CONFIDENCE = 2
+#: The trace label of those runs.
+CONFIDENCE_RUN = "robust (confidence)"
 #: The swing (m) of the lateral position that counts as a reversal (oscillation measure).
 REVERSAL_SWING = 0.1
 #: The two-point calibration of drivers.md: agreement w_AR = w_HR = 0.2, fixed policy.
@@ -353,6 +363,27 @@ class Trace:
     theta_H: np.ndarray
     w_AR: np.ndarray
     metrics: dict[str, Any]
+    #: Per decision of a policy with an intent filter (else empty): its time (s), the
+    #: belief's mean and 95 % interval of w_HR, and the model confidence (NaN without).
+    decision_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    belief_mean: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    belief_lo: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    belief_hi: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    confidence: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def _beliefs(r: Any, setup: Any) -> dict[str, np.ndarray]:
+    """The decisions' beliefs of a run (those whose record is an intent estimate)."""
+    from ..estimate.intent import IntentEstimate
+
+    rows = [(k, d.estimate) for k, d in r.decisions if isinstance(d.estimate, IntentEstimate)]
+    dt = setup.mpc.sim_dt
+    return {"decision_t": np.array([k * dt for k, _ in rows]),
+            "belief_mean": np.array([e.mean for _, e in rows]),
+            "belief_lo": np.array([e.interval[0] for _, e in rows]),
+            "belief_hi": np.array([e.interval[1] for _, e in rows]),
+            "confidence": np.array([np.nan if e.confidence is None else e.confidence
+                                    for _, e in rows])}
 
 
 def trace_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str,
@@ -372,7 +403,7 @@ def trace_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mo
     k = slice(TRACE_EVERY - 1, None, TRACE_EVERY)
     w_AR = np.repeat(r.w_AR, setup.mpc.steps_per_update)
     return Trace(r.t[k], r.X[k], r.y[k], r.tau_T[k], r.intents[k, 0], w_AR[k],
-                 {m: r.metrics[m] for m in METRICS})
+                 {m: r.metrics[m] for m in METRICS}, **_beliefs(r, setup))
 
 
 def reversals(x: np.ndarray, swing: float) -> int:
@@ -404,6 +435,13 @@ def with_traces(ds: xr.Dataset, labels: Sequence[tuple[str, str]], traces: Seque
         out[f"trace_{m}"] = ("trace", np.array([float(tr.metrics[m]) for tr in traces]))
     out["trace_reversals"] = ("trace", np.array([reversals(tr.y, REVERSAL_SWING)
                                                  for tr in traces]))
+    nd = max((tr.decision_t.size for tr in traces), default=0)
+    for name in ("decision_t", "belief_mean", "belief_lo", "belief_hi", "confidence"):
+        v = np.full((len(traces), nd), np.nan)
+        for j, tr in enumerate(traces):
+            a = getattr(tr, name)
+            v[j, :a.size] = a
+        out[f"trace_{name}"] = (("trace", "decision"), v)
     return out
 
 

@@ -17,11 +17,13 @@ Writes into ``--out DIR``:
   the claims table, derived from the data set
   (:mod:`~hsc_verify.reports.conflicts.markdown`).
 
-Exit status 0 (the claims are findings), 2 on a configuration error, 130 on
-an interrupt (nothing is written before the runs are done).
+Exit status 0 (the claims are findings; robust's "no collision where fixed
+has none" is a check, whose verdict the report and ``reproduce`` show), 2 on a
+configuration error, 130 on an interrupt (nothing is written before the runs
+are done).
 
-Run time: the full study (27 distinct configurations × 3 modes × 4 policies =
-324 runs, plus 18 runs again for the time histories) takes well under the
+Run time: the full study (27 distinct configurations × 3 modes × 5 policies =
+405 runs, plus 18 runs again for the time histories) takes well under the
 5-minute budget on 2 cores; the command prints its run count and wall time.
 """
 

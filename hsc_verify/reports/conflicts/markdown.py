@@ -140,12 +140,13 @@ def worse_than_fixed(ds: xr.Dataset) -> list[Verdict]:
             bad = a["coll"][:, :, p] & ~a["coll"][:, :, f]  # (severity, mode)
             cells += [f"{form} {a['labels'][s] or 'none'} {modes[m]}"
                       for s, m in zip(*np.nonzero(bad), strict=True)]
+        finding = name not in MUST_NOT_BE_WORSE
         out.append(Verdict(f"{name}.no_collision_where_fixed_has_none", str(len(cells)),
                            "0 cells", not cells,
                            f"{name} collides nowhere the fixed automation does not "
-                           "(form × severity × mode)",
-                           finding=name not in MUST_NOT_BE_WORSE,
-                           record={"policy": name, "cells": cells}))
+                           "(form × severity × mode)", finding=finding,
+                           record={"policy": name, "kind": "finding" if finding else "check",
+                                   "passed": not cells, "cells": cells}))
     return out
 
 

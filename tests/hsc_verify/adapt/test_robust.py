@@ -6,7 +6,13 @@ moves w_AR, so the run is the fixed run bit for bit; with threshold 0 it
 always trusts the model and w_AR is its filter's point estimate at every
 decision (its belief given beta = 1); the ``mirror`` fallback, never trusting,
 moves once to 1 - w_AR0 (hand computation) when the driver pulls across 0.5 and
-stays there; deployable (it never reads the true w_HR: the context's field is
+stays there; with ``persist = 2`` and ``beyond = 0.05`` a steady pull (the
+standard Fig. 10 disagreement: tau_T = +3 N m at every decision) yields at the
+second decision to 1 - 0.8 - 0.05 = 0.15, and a decaying pull (the automation
+swerving 10 m early, the driver resisting less and less: tau_T -2.87, -2.68,
+-2.44 N m ...) never yields; a trusted estimate of 0.5 (a driver who has not
+seen the obstacle drives straight) is moved to the middle band's near edge
+0.5 - margin; deployable (it never reads the true w_HR: the context's field is
 poisoned in a run and nothing changes).
 """
 
@@ -64,6 +70,42 @@ def test_mirror_holds_without_a_pull_across_the_middle() -> None:
     run(s, 0.2, 0.2, ExactSolver(), certify=False, policy=pol)
     assert [w for _, w, _ in pol.decisions] == [0.2] * len(pol.decisions)
     assert not pol.yielded
+
+
+def test_a_steady_pull_yields_after_persist_decisions_beyond_the_mirror() -> None:
+    s = _setup()
+    pol = RobustPolicy(fallback=Fallback.MIRROR, threshold=1.0, persist=2, beyond=0.05)
+    run(s, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
+    ws = [w for _, w, _ in pol.decisions]
+    assert ws[0] == 0.8 and ws[1:] == [pytest.approx(0.15, abs=1e-12)] * (len(ws) - 1)
+
+
+def test_a_decaying_pull_never_yields() -> None:
+    cfg = load_config(sets=["perception.automation.x_shift=-10"])
+    s = Setup.build(cfg, "neutral")
+    pol = RobustPolicy(fallback=Fallback.MIRROR, threshold=1.0, persist=2)
+    r = run(s, 0.2, 0.2, ExactSolver(), certify=False, policy=pol)
+    tau = [float(np.mean(r.tau_T[k - 50:k])) for k in (200, 400, 600)]
+    assert tau[0] < tau[1] < tau[2] < -2.0  # pulls across (w_AR < 0.5, tau < 0), weaker
+    assert not pol.yielded and {w for _, w, _ in pol.decisions} == {0.2}
+    assert not r.metrics["collision"]
+
+
+def test_a_trusted_straight_estimate_goes_to_the_near_edge_of_the_middle() -> None:
+    cfg = load_config(sets=["perception.human.detect_distance=40"])
+    s = Setup.build(cfg, "neutral")
+    pol = RobustPolicy(threshold=0.5, margin=0.25)
+    run(s, 0.2, 0.2, ExactSolver(), certify=False, policy=pol)
+    k, w, trusted = pol.decisions[0]
+    est = pol.belief.estimates[0].given_model
+    assert trusted and abs(est.point(pol.settings.point) - 0.5) < 0.01
+    assert w == 0.25
+
+
+def test_bad_margin_persist_beyond_are_refused() -> None:
+    for kw in ({"margin": 0.5}, {"persist": 0}, {"beyond": 0.6}):
+        with pytest.raises(ValueError):
+            RobustPolicy(**kw)
 
 
 def test_it_does_not_read_the_true_weight() -> None:

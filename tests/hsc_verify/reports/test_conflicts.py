@@ -8,7 +8,8 @@ with the report's code) and compared with ``conflicts.json`` and
 ``conflicts.md``; the no-conflict runs shared by every form (identical
 severity-0 entries); and the engine's reaction to a conflict (the narrow
 perception and the kick-back change the run: these fail if the engine ignores
-``perception.*`` or ``disturbance.*``).
+``perception.*`` or ``disturbance.*``); the "collides where fixed does not"
+cells re-derived from the NetCDF (a check for robust, a finding for infer).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from tests.processes import run_process
 
 FORMS_RUN = ("narrow_perception", "wide_perception", "late_detection_human", "kick_back")
 MODES_RUN = ("assistive", "neutral")
-POLICIES_RUN = ("fixed", "infer")
+POLICIES_RUN = ("fixed", "infer", "robust")
 
 
 def test_unknown_form_exits_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
@@ -65,7 +66,7 @@ def _open(out: Path):
 
 def test_netcdf_dims_coords_attrs(study: Path) -> None:
     ds = _open(study)
-    assert dict(ds.sizes) == {"conflict": 4, "severity": 2, "mode": 2, "policy": 2,
+    assert dict(ds.sizes) == {"conflict": 4, "severity": 2, "mode": 2, "policy": 3,
                               "time": ds.sizes["time"]}
     assert list(ds["conflict"].values) == list(FORMS_RUN)
     assert list(ds["severity"].values) == [0, 3]
@@ -85,11 +86,11 @@ def test_netcdf_dims_coords_attrs(study: Path) -> None:
     wide3 = ds["int_abs_tau_t"].sel(conflict="wide_perception", severity=3)
     assert bool(np.all(np.isnan(wide3)))  # no such severity
     a = ds.attrs
-    assert a["n_runs"] == 4 * 2 * 2 and a["n_distinct_configurations"] == 4
+    assert a["n_runs"] == 4 * 2 * 3 and a["n_distinct_configurations"] == 4
     assert a["wall_seconds"] > 0 and "shared by all forms" in a["no_conflict_shared"]
     toml = tomllib.loads(a["config_toml"])
     assert toml["perception"]["automation"]["offset_scale"] == 1.0
-    assert toml["disturbance"]["kind"] == "none" and a["policies"] == "fixed infer"
+    assert toml["disturbance"]["kind"] == "none" and a["policies"] == "fixed infer robust"
     assert np.all(ds["max_nash_gap"].fillna(0.0) < 1e-6)  # every update an equilibrium
     for f in FORMS_RUN:
         assert (study / f"{f}_grid.png").stat().st_size > 0
@@ -149,3 +150,18 @@ def test_two_claims_rederived_from_the_netcdf(study: Path) -> None:
     assert claims["wide_perception"]["severities"] == ["none"]
     # the narrow perception in the neutral mode collides: that mode does not resolve it
     assert "neutral" not in claims["narrow_perception"]["modes_resolving"]
+
+
+def test_worse_than_fixed_rederived_from_the_netcdf(study: Path) -> None:
+    ds = _open(study)
+    payload = json.loads((study / "conflicts.json").read_text(encoding="utf-8"))
+    safety = {v["policy"]: v for v in payload["safety"]}
+    assert set(safety) == {"infer", "robust"}
+    c = ds["collision"] > 0.5
+    for pol in ("infer", "robust"):
+        bad = c.sel(policy=pol) & ~c.sel(policy="fixed")
+        assert len(safety[pol]["cells"]) == int(bad.sum())
+        assert safety[pol]["passed"] == (int(bad.sum()) == 0)
+    assert safety["robust"]["kind"] == "check" and safety["infer"]["kind"] == "finding"
+    md = (study / "conflicts.md").read_text(encoding="utf-8")
+    assert "## Collisions where the fixed automation has none" in md

@@ -49,11 +49,11 @@ def test_forms_are_the_table_of_the_spec() -> None:
                             "detected_at_X_human", "detected_at_X_automation"}
 
 
-def test_the_full_study_is_27_configurations_and_324_runs() -> None:
+def test_the_full_study_is_27_configurations_and_405_runs() -> None:
     st = StudySettings()
     variants, groups, cell = plan_variants(st)
     assert len(variants) == 27 and groups.count("base") == 1
-    assert len(variants) * len(st.modes) * len(st.policies) == 324
+    assert len(variants) * len(st.modes) * len(st.policies) == 405
     assert np.all(cell[:, 0] == 0)  # every form's no-conflict cell is the shared run
     assert cell[st.forms.index("wide_perception"), 3] == -1  # the 3-severity form's padding
     assert len(set(cell[cell > 0].tolist())) == 26

@@ -4,7 +4,8 @@ Oracles: the hindsight switch contains the clairvoyant run (c = w_HR), so a
 collision-free clairvoyant run has a ratio of at least 1; a ratio is the
 policy's integral over the yardstick's, recomputed here from the data set; an
 avoidable collision is one on a ranked driver; the report's tables recount
-the data set.
+the data set; a policy variant's overrides reach its policy and no other; the
+confidence figure's runs are robust's, with one model confidence per decision.
 """
 
 from __future__ import annotations
@@ -25,7 +26,14 @@ from hsc_verify.reports.population import (
     plot_traces,
     policy_rows,
 )
-from hsc_verify.studies.population import PopulationSettings, reversals, run_population
+from hsc_verify.config import ConfigError
+from hsc_verify.studies.population import (
+    CONFIDENCE_RUN,
+    PolicyVariant,
+    PopulationSettings,
+    reversals,
+    run_population,
+)
 
 ST = PopulationSettings(n=3, policies=("fixed", "bisection", "clairvoyant"),
                         backend="sequential")
@@ -91,3 +99,41 @@ def test_reversals_count_direction_changes_after_a_swing() -> None:
     assert reversals(0.1 * np.sin(t), 0.01) == 3  # extrema at pi/2, 3 pi/2, 5 pi/2
     assert reversals(0.001 * np.sin(t), 0.01) == 0
     assert reversals(np.array([0.0, 0.5, 0.5, 0.0]), 0.1) == 1
+
+
+def test_policy_variants_parse_and_refuse() -> None:
+    v = PolicyVariant.parse("robust@adapt.robust_fallback=hold;adapt.robust_margin=0.1")
+    assert (v.label, v.name) == ("robust@adapt.robust_fallback=hold;adapt.robust_margin=0.1",
+                                 "robust")
+    assert dict(v.overrides) == {"adapt.robust_fallback": "hold", "adapt.robust_margin": 0.1}
+    pol = v.make(load_config(), None)
+    assert pol.fallback.value == "hold" and pol.margin == 0.1
+    assert load_config()["adapt.robust_fallback"] == "mirror"  # the base is untouched
+    with pytest.raises(ConfigError):
+        PolicyVariant.parse("@adapt.robust_margin=0.1")
+    with pytest.raises(ConfigError):
+        PopulationSettings(policies=("fixed", "fixed"))
+    with pytest.raises(ConfigError):
+        run_population(load_config(), PopulationSettings(
+            n=1, policies=("robust@adapt.robust_margin=0.7",), backend="sequential"))
+
+
+def test_variants_and_the_confidence_figure(tmp_path: Path) -> None:
+    from hsc_verify.reports.population import confidence_rows, plot_confidence
+
+    st = PopulationSettings(n=2, policies=("robust", "robust@adapt.robust_fallback=hold"),
+                            backend="sequential")
+    d = run_population(load_config(), st)
+    assert list(d["policy"].values) == list(st.labels)
+    runs = np.flatnonzero(d["trace_policy"].values == CONFIDENCE_RUN)
+    assert runs.size == 2  # both drivers (one per family here) have their robust run
+    for k in runs:
+        n = np.isfinite(d["trace_decision_t"].values[k]).sum()
+        c = d["trace_confidence"].values[k][:n]
+        assert n == 22 and np.isfinite(c).all() and ((c > 0) & (c < 1)).all()
+        # the traced robust run is the study's robust run
+        i = list(d["driver"].values).index(d["trace_driver"].values[k])
+        assert d["trace_int_abs_tau_t"].values[k] == d["int_abs_tau_t"].values[i, 0]
+    rows = confidence_rows(d)
+    assert len(rows) == 2 and all(r["confidence_last"] is not None for r in rows)
+    assert (tmp_path / plot_confidence(d, tmp_path / "c.png").name).stat().st_size > 10_000
