@@ -125,10 +125,10 @@ def test_reproduce_joins_the_estimation_report(cfg, tmp_path: Path, monkeypatch)
     monkeypatch.setattr(crosscheck, "run_crosscheck", lambda c, out, quiet=True: 0)
     monkeypatch.setattr(evaluate, "evaluate", lambda *a, **k: {"claims": []})
     monkeypatch.setattr(conflicts, "conflict_study", lambda *a, **k: {
-        "claims": [], "meta": {"n_runs": 0, "wall_seconds": 0.0}})
+        "claims": [], "safety": [], "meta": {"n_runs": 0, "wall_seconds": 0.0}})
     monkeypatch.setattr(population, "population_study", lambda *a, **k: {
         "overall": [{"policy": "fixed", "deployable": True, "avoidable_collisions": 0,
-                     "geomean_ratio": 1.5}], "meta": {"n_drivers": 0}})
+                     "geomean_ratio": 1.5}], "meta": {"n_drivers": 0}, "acceptance": []})
     monkeypatch.setattr(stability, "stability_report", report("stability", True))
     monkeypatch.setattr(passivity, "passivity_report", report("passivity", True))
     monkeypatch.setattr(estimation, "estimation_report", report("estimation", False))
