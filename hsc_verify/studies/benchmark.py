@@ -99,7 +99,7 @@ def _median_time(fn, repeat: int) -> tuple[float, list[float]]:
 
 def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
                 ) -> tuple[dict[str, float], dict[str, float]]:
-    """Median seconds of a whole run with the ``fixed`` and with the ``infer`` policy.
+    """Median seconds of a whole run with the ``fixed``, ``infer`` and ``robust`` policies.
 
     Exact solver, no certificates, estimation off (infer then filters the
     exact tau_T). *warm*: on the same built model, each policy built once and
@@ -117,7 +117,7 @@ def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
 
     warm: dict[str, float] = {}
     cold: dict[str, float] = {}
-    for name in ("fixed", "infer"):
+    for name in ("fixed", "infer", "robust"):
         pol = make_policy(name, cfg)
         run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False, policy=pol)
         warm[name], _ = _median_time(
@@ -157,6 +157,8 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
     res["run_ratio_infer_over_fixed"] = warm["infer"] / warm["fixed"]
     res["policy_run_cold_s"] = cold
     res["run_ratio_infer_over_fixed_cold"] = cold["infer"] / cold["fixed"]
+    res["run_ratio_robust_over_fixed"] = warm["robust"] / warm["fixed"]
+    res["run_ratio_robust_over_fixed_cold"] = cold["robust"] / cold["fixed"]
     # per-update timings along the reference trajectory's updates
     wg = setup.weighted(setup.human(w_hr), setup.automation(w_ar))
     upd = run_update_data(setup, ref, 5)
@@ -196,5 +198,8 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
             per["cgmres"] <= 0.3 * per["clarabel_internal_solve_time"],
         "infer_run_le_10x_fixed": res["run_ratio_infer_over_fixed"] <= 10.0,
         "infer_run_le_10x_fixed_cold": res["run_ratio_infer_over_fixed_cold"] <= 10.0,
+        # issue 22: an infer or robust run costs at most 4x a fixed run
+        "infer_run_le_4x_fixed": res["run_ratio_infer_over_fixed"] <= 4.0,
+        "robust_run_le_4x_fixed": res["run_ratio_robust_over_fixed"] <= 4.0,
     }
     return res
