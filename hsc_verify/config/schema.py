@@ -159,10 +159,18 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "sensors.seed": (integer(0, 2**32 - 1), "seed of the sensor noise"),
     "estimation.enabled": (boolean, "sensors, state filter and intent filter on"),
     "estimation.q_column": (physical(1e-12, 1e6),
-                            "process-noise density on omega_SW' and omega_S', rad^2/s^3"),
+                            "process-noise density on omega_SW' and omega_S' (the column "
+                            "model's error; 0 on the linear plant, floored), rad^2/s^3"),
     "estimation.q_theta_H": (physical(1e-12, 1e6),
-                             "random-walk density of the human's intent, rad^2/s"),
+                             "the human's intent as a random walk: intensity of theta_H' "
+                             "(jump model: E[jump^2] per game update / mpc.dt), rad^2/s"),
+    "estimation.theta_H_model": (choice("jump", "random_walk"),
+                                 "theta_H's process model: held, jumping at each game update "
+                                 "(variance q_theta_H mpc.dt), or white noise at every step"),
     "estimation.p0": (physical(1e-12, 1e6), "initial covariance P0 = p0 I of the state filter"),
+    "estimation.p0_theta_H": (none_or(physical(1e-12, 1e6)),
+                              "initial variance of theta_H (the human's first move), rad^2, "
+                              "or 'none' (p0)"),
     "estimation.n_hypotheses": (integer(3, 100_000), "grid points of the w_HR hypotheses"),
     "estimation.prune_nats": (none_or(number(0.0, lo_open=True, hi=1e6)),
                               "prune hypotheses this far below the best, or 'none'"),

@@ -24,7 +24,14 @@ import numpy as np
 from scipy.stats import beta
 
 from .sensors import NZ
-from .state import NA, AugmentedModel, StateFilter, chi2_band, unscented_twin
+from .state import (
+    NA,
+    AugmentedModel,
+    StateFilter,
+    chi2_band,
+    initial_covariance,
+    unscented_twin,
+)
 
 __all__ = [
     "ChiSquareTest",
@@ -64,44 +71,54 @@ class GainConvergence:
     last_change: float
 
 
-def converged_gain(model: AugmentedModel, p0: float, block: int = 1000,
+def converged_gain(model: AugmentedModel, p0: float | np.ndarray, block: int = 1000,
                    change_tol: float = 1e-13, max_steps: int = 60_000) -> GainConvergence:
     """Step a :class:`StateFilter` until its gain changes by less than ``change_tol``.
+
+    With theta_H's jumps the gain is periodic: K and P are those of the last
+    jump step (the phase of :meth:`AugmentedModel.steady_state`).
 
     Parameters
     ----------
     model
         The augmented model.
     p0
-        Initial covariance P0 = p0 I (the configured ``estimation.p0``).
+        Initial covariance P0 = p0 I, or its (9,) diagonal (the configured
+        :attr:`~hsc_verify.estimate.settings.FilterSettings.P0`).
     block
-        Steps between two comparisons of the gain.
+        Steps between two comparisons of the gain (a multiple of the jump period).
     change_tol
         Stop when the relative change over one block is at most this.
     max_steps
         Stop here in any case (the slowest filter pole is about 0.9995 per step:
         about 17 000 steps to 1e-9, 30 000 to rounding).
     """
+    if block % model.period:
+        raise ValueError(f"block = {block}: must be a multiple of the period {model.period}")
     f = StateFilter(model, p0=p0)
-    zero_u, zero_m = np.zeros(2), np.zeros(NZ)
+    zero_m = np.zeros(NZ)
     kf = f.kf
     prev = None
     change = float("inf")
     steps = 0
     P_prior = np.array(kf.P)
+    K = np.array(kf.K)
     while steps < max_steps:
         for _ in range(block):
-            kf.predict(u=zero_u)
-            P_prior = kf.P.copy()
+            phase = f.k % model.period == 0
+            f.predict(0.0)
+            if phase:
+                P_prior = kf.P.copy()
             kf.update(zero_m)
+            if phase:
+                K = np.array(kf.K)
         steps += block
-        K = np.array(kf.K)
         if prev is not None:
             change = float(np.abs(K - prev).max() / np.abs(K).max())
             if change <= change_tol:
                 break
         prev = K
-    return GainConvergence(np.array(kf.K), np.array(P_prior), steps, change)
+    return GainConvergence(K, P_prior, steps, change)
 
 
 def dare_doubling(F: np.ndarray, H: np.ndarray, Q: np.ndarray, R: np.ndarray,
@@ -177,25 +194,30 @@ def sampler(C: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))
 
 
-def ukf_kf_agreement(model: AugmentedModel, p0: float = 1e-4, steps: int = 400,
+def ukf_kf_agreement(model: AugmentedModel, p0: float | np.ndarray = 1e-4, steps: int = 400,
                      early: int = 100, seed: int = 1) -> UKFAgreement:
     """Run :func:`~hsc_verify.estimate.state.unscented_twin` beside a :class:`StateFilter`.
 
-    Data drawn from the model itself (process noise Q, readings noise R, the
-    automation's intent 0.3 sin(0.01 k) rad), both filters from z = 0, P0 = p0 I.
+    Data drawn from the model itself (process noise ``model.Q_at(k)``, readings
+    noise R, the automation's intent 0.3 sin(0.01 k) rad), both filters from
+    z = 0, P0 = p0 I (or diag(p0)); the UKF's Q is set to the same Q_at(k).
     """
     rng = np.random.default_rng(seed)
     kf = StateFilter(model, p0=p0)
-    ukf = unscented_twin(model, np.zeros(NA), p0 * np.eye(NA))
+    ukf = unscented_twin(model, np.zeros(NA), initial_covariance(p0))
     L = sampler(model.Q)
+    Lj = sampler(model.Q_at(model.period)) if model.jumps else L
     sd = np.sqrt(np.diag(model.R))
     z = np.zeros(NA)
     worst = np.zeros((2, 2))  # [early, late] x [mean, cov]
     for k in range(steps):
         u = np.array([0.3 * np.sin(0.01 * k), 0.0])
-        z = model.F @ z + model.B @ u + L @ rng.standard_normal(NA)
+        Qk = model.Q_at(k)
+        z = (model.F @ z + model.B @ u
+             + (Lj if Qk is not model.Q else L) @ rng.standard_normal(NA))
         m = model.H @ z + sd * rng.standard_normal(NZ)
         kf.step(float(u[0]), m)
+        ukf.Q = Qk
         ukf.predict(u=u)
         ukf.update(m)
         s = np.sqrt(np.diag(kf.P))

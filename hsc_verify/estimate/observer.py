@@ -29,7 +29,10 @@ convergence reuses the last gain: the schedule stops (is *frozen*) at the
 first step where both K_k and the prior covariance P_k^- equal the steady
 state of the DARE (:meth:`~hsc_verify.estimate.state.AugmentedModel.steady_state`)
 to :data:`FREEZE_RTOL` relative (max norm; the DARE itself is accurate to
-~1e-12). A 9 s run (4500 steps) never freezes.
+~1e-12). A 9 s run (4500 steps) never freezes. With theta_H's jumps
+(``estimation.theta_H_model = "jump"``) the gain is periodic: the test is made
+at the jump steps against the lifted model's steady state, the schedule keeps
+one more period, and later steps repeat that last period.
 
 Units: those of the augmented state (rad, rad/s, m/s, m) and of the sensors.
 """
@@ -48,7 +51,7 @@ from ..plant.linear import NX, STATES
 from ..sim.observer import ObserverTrace
 from .sensors import NZ, Sensors
 from .settings import FilterSettings, SensorSettings
-from .state import NA, AugmentedModel
+from .state import NA, AugmentedModel, initial_covariance
 
 __all__ = ["FREEZE_RTOL", "GainSchedule", "KalmanObserver", "make_observer"]
 
@@ -70,7 +73,10 @@ class GainSchedule:
     P_inv, S_inv
         (n, 9, 9) inverses of P_k and (n, 6, 6) of the innovation covariances S_k.
     frozen
-        True when the schedule stopped at convergence: step k > n uses step n.
+        True when the schedule stopped at convergence: a step k > n uses step
+        n - period + (k - n + period) mod period (step n when period = 1).
+    period
+        The period of the gains (the model's jump period; 1 without jumps).
     """
 
     A: np.ndarray
@@ -80,6 +86,7 @@ class GainSchedule:
     P_inv: np.ndarray
     S_inv: np.ndarray
     frozen: bool
+    period: int = 1
 
     @property
     def n(self) -> int:
@@ -87,16 +94,16 @@ class GainSchedule:
         return self.K.shape[0]
 
     @classmethod
-    def compute(cls, model: AugmentedModel, p0: float, n_steps: int,
+    def compute(cls, model: AugmentedModel, p0: float | np.ndarray, n_steps: int,
                 rtol: float = FREEZE_RTOL) -> GainSchedule:
         """Run filterpy's ``KalmanFilter`` on zeros for ``n_steps`` steps (or to convergence).
 
         Parameters
         ----------
         model
-            The discrete augmented model.
+            The discrete augmented model (its ``Q_at(k)`` at step k).
         p0
-            Initial covariance P0 = p0 I.
+            Initial covariance P0 = p0 I, or its (9,) diagonal.
         n_steps
             Steps a run needs (>= 1).
         rtol
@@ -105,44 +112,53 @@ class GainSchedule:
         kf = KalmanFilter(dim_x=NA, dim_z=NZ, dim_u=2)
         kf.F, kf.B, kf.H = model.F.copy(), model.B.copy(), model.H.copy()
         kf.Q, kf.R = model.Q.copy(), model.R.copy()
-        kf.x, kf.P = np.zeros(NA), p0 * np.eye(NA)
+        kf.x, kf.P = np.zeros(NA), initial_covariance(p0)
         K_ss, P_ss = model.steady_state()
         kscale, pscale = np.abs(K_ss).max(), np.abs(P_ss).max()
-        n = int(n_steps)
+        n, per = int(n_steps), model.period
         K, P, S = np.empty((n, NA, NZ)), np.empty((n, NA, NA)), np.empty((n, NZ, NZ))
         z, u = np.zeros(NZ), np.zeros(2)
         frozen = False
+        stop = -1  # the last step to keep once converged (a whole period after it)
         for k in range(n):
+            if model.jumps:
+                kf.Q = model.Q_at(k)
             kf.predict(u=u)
             prior = kf.P.copy()
             kf.update(z)
             K[k], P[k], S[k] = kf.K, kf.P, kf.S
-            if (np.abs(K[k] - K_ss).max() <= rtol * kscale
+            if (stop < 0 and k % per == 0 and np.abs(K[k] - K_ss).max() <= rtol * kscale
                     and np.abs(prior - P_ss).max() <= rtol * pscale):
+                stop = k + per - 1
+            if k == stop:
                 K, P, S, frozen = K[:k + 1], P[:k + 1], S[:k + 1], True
                 break
         IKH = np.eye(NA)[None] - K @ model.H
         return cls(IKH @ model.F, IKH @ model.B, K, P, np.linalg.inv(P), np.linalg.inv(S),
-                   frozen)
+                   frozen, per)
 
     def rows(self, k0: int, k1: int) -> slice | np.ndarray:
         """Index of the schedule for plant steps k0+1..k1: a slice, or (once the
-        steps pass a frozen schedule's end) indices with the last one repeated."""
+        steps pass a frozen schedule's end) indices repeating its last period."""
         if k1 <= self.n:
             return slice(k0, k1)
         if not self.frozen:
             raise ValueError(f"the schedule holds {self.n} steps, step {k1} was asked")
-        return np.minimum(np.arange(k0, k1), self.n - 1)
+        k, base = np.arange(k0, k1), self.n - self.period
+        return np.where(k < self.n, k, base + (k - base) % self.period)
 
 
-def gain_schedule(model: AugmentedModel, p0: float, n_steps: int) -> GainSchedule:
-    """The :class:`GainSchedule` of (model, p0) for n_steps, computed once and kept on the model."""
+def gain_schedule(model: AugmentedModel, p0: float | np.ndarray, n_steps: int
+                  ) -> GainSchedule:
+    """The :class:`GainSchedule` of (model, P0) for n_steps, computed once and kept on the
+    model (P0 = p0 I, or diag(p0) for a (9,) diagonal)."""
     per = model.schedules
+    key = tuple(float(v) for v in np.diag(initial_covariance(p0)))
     for (p, n), sched in per.items():
-        if p == p0 and (n >= n_steps or sched.frozen):
+        if p == key and (n >= n_steps or sched.frozen):
             return sched
     sched = GainSchedule.compute(model, p0, n_steps)
-    per[(float(p0), int(n_steps))] = sched
+    per[(key, int(n_steps))] = sched
     return sched
 
 
@@ -158,7 +174,8 @@ class KalmanObserver:
     sensors
         Noise levels, on/off and seed of the sensors.
     p0
-        Initial covariance P0 = p0 I (``estimation.p0``).
+        Initial covariance P0 = p0 I, or its (9,) diagonal (``estimation.p0``,
+        ``estimation.p0_theta_H``: :attr:`FilterSettings.P0`).
     seed
         Seed of the sensor noise (default ``sensors.seed``); every
         :meth:`reset` restarts the stream, so a reused observer repeats a run.
@@ -169,10 +186,10 @@ class KalmanObserver:
     starts at rest) and theta_H-hat = 0.
     """
 
-    def __init__(self, model: AugmentedModel, sensors: SensorSettings, p0: float = 1e-4,
-                 seed: int | None = None) -> None:
+    def __init__(self, model: AugmentedModel, sensors: SensorSettings,
+                 p0: float | np.ndarray = 1e-4, seed: int | None = None) -> None:
         self.model = model
-        self.p0 = float(p0)
+        self.p0 = np.diag(initial_covariance(p0))
         self.sensors = Sensors(sensors, float(model.H[0, STATES.index("theta_SW")]))
         self.seed = sensors.seed if seed is None else int(seed)
         self._FT, self._BT, self._HT = model.F.T.copy(), model.B.T.copy(), model.H.T.copy()
@@ -189,8 +206,8 @@ class KalmanObserver:
         # the model and its gain schedule are built once per Setup and settings
         key = ("augmented_model", dataclasses.replace(sensors, seed=0, noise=True), noise)
         model = setup.derived(key, lambda: AugmentedModel.build(
-            setup.plant, setup.mpc.sim_dt, sensors, noise))
-        return cls(model, sensors, noise.p0, seed)
+            setup.plant, setup.mpc.sim_dt, sensors, noise, setup.mpc.steps_per_update))
+        return cls(model, sensors, noise.P0, seed)
 
     # --------------------------------------------------------------- protocol
     def reset(self, x0: np.ndarray, n_steps: int) -> None:

@@ -56,16 +56,39 @@ class FilterSettings(Settings, prefix="estimation."):
     Attributes
     ----------
     q_column
-        White-noise spectral density on omega_SW' and on omega_S', rad^2/s^3.
+        White-noise spectral density on omega_SW' and on omega_S', rad^2/s^3:
+        the column model's error (0 on the linear plant, whose exact ZOH is
+        the filter's model; the default 1e-12 is the rule's floor).
     q_theta_H
-        Random-walk spectral density of the human's intent angle, rad^2/s.
+        The human's intent angle as a random walk of this intensity, rad^2/s.
+        With ``theta_H_model = "jump"`` it is the equivalent intensity of the
+        jumps at the game updates: each jump has variance q_theta_H * mpc.dt
+        (the default: the measured mean squared jump over the update period).
+    theta_H_model
+        ``"jump"``: theta_H is held between game updates and jumps at each
+        update's first plant step; ``"random_walk"``: white noise on theta_H'
+        at every plant step (estimation.md's model).
     p0
         Initial covariance P0 = p0 I (9 x 9), mixed units (rad^2, (rad/s)^2, ...).
+    p0_theta_H
+        Initial variance of theta_H, rad^2 (the human's first move, a jump from
+        rest), or None: ``p0``.
     """
 
-    q_column: float = 1e-2
-    q_theta_H: float = 1.0
+    q_column: float = 1e-12
+    q_theta_H: float = 2.65e-3
+    theta_H_model: str = "jump"
     p0: float = 1e-4
+    p0_theta_H: float | None = 0.333
+
+    @property
+    def P0(self) -> np.ndarray:
+        """(9,) the diagonal of the initial covariance: p0 for the plant state, then
+        p0_theta_H (p0 when None) for theta_H."""
+        d = np.full(9, self.p0)
+        if self.p0_theta_H is not None:
+            d[-1] = self.p0_theta_H
+        return d
 
 
 @dataclass(frozen=True)

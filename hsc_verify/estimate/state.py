@@ -1,15 +1,29 @@
 """The state and intent-angle filter (estimation.md, "State and intent-angle filter").
 
-The plant of model.md augmented with the human's applied intent angle theta_H
-as a random walk: z = [theta_SW, omega_SW, theta_S, omega_S, v_y, r, psi, y,
-theta_H] (9 states; theta_H enters the column exactly as the input theta_H),
-the automation's own theta_A (and the road torque tau_V, 0 by default) known
+The plant of model.md augmented with the human's applied intent angle theta_H:
+z = [theta_SW, omega_SW, theta_S, omega_S, v_y, r, psi, y, theta_H] (9
+states; theta_H enters the column exactly as the input theta_H), the
+automation's own theta_A (and the road torque tau_V, 0 by default) known
 inputs. Discretised exactly (ZOH) at the plant step ``mpc.sim_dt``; the
-process noise Q_d by Van Loan's matrix exponential. The filter is filterpy's
-``KalmanFilter``; its steady-state gain is computed independently from the
-discrete algebraic Riccati equation (scipy), and a filterpy
-``UnscentedKalmanFilter`` on the same model is a second implementation of
-the filter algebra (:func:`unscented_twin`).
+white process noise Q_d by Van Loan's matrix exponential.
+
+theta_H's process model (``estimation.theta_H_model``). ``"random_walk"``
+(estimation.md's): white noise of intensity q_theta_H on theta_H' at every
+plant step. ``"jump"`` (the default): theta_H is the human's MPC move, held
+between game updates; at the first plant step of each update (step k = j p,
+j >= 1, p = ``mpc.steps_per_update``) it jumps by a zero-mean jump of
+variance s^2 = q_theta_H p dt (q_theta_H keeps its meaning, the equivalent
+random-walk intensity E[jump^2] / mpc.dt), applied before that step as the
+new move is: Q_k = Q_d + s^2 F e e' F' (e the theta_H axis) at those steps,
+Q_d elsewhere. The first move (update 0) is the initial covariance's
+(``estimation.p0_theta_H``). The filter's gain is then periodic with period
+p; its steady state is that of the lifted model over one update period
+(:meth:`AugmentedModel.lifted`), a DARE with correlated noise.
+
+The filter is filterpy's ``KalmanFilter``; its steady-state gain is computed
+independently from the discrete algebraic Riccati equation (scipy), and a
+filterpy ``UnscentedKalmanFilter`` on the same model is a second
+implementation of the filter algebra (:func:`unscented_twin`).
 
 Units: angles rad, rates rad/s, v_y m/s, y m, tau_T N m.
 """
@@ -36,6 +50,7 @@ __all__ = [
     "StateFilter",
     "augmented_continuous",
     "chi2_band",
+    "initial_covariance",
     "noise_input",
     "unscented_twin",
     "van_loan",
@@ -112,11 +127,16 @@ class AugmentedModel:
     H
         (6, 9) measurement matrix (:func:`~hsc_verify.estimate.sensors.measurement_matrix`).
     Q
-        (9, 9) process-noise covariance Q_d (Van Loan).
+        (9, 9) white process-noise covariance Q_d of every plant step (Van Loan).
     R
         (6, 6) measurement-noise covariance diag(sigma^2).
     dt
         The plant step, s.
+    Q_jump
+        (9, 9) covariance s^2 F e e' F' of theta_H's jump, added at the jump
+        steps (``theta_H_model = "jump"``), or None (random walk: Q every step).
+    period
+        Plant steps between jumps (``mpc.steps_per_update``); 1 without jumps.
     """
 
     F: np.ndarray
@@ -125,40 +145,153 @@ class AugmentedModel:
     Q: np.ndarray
     R: np.ndarray
     dt: float
+    Q_jump: np.ndarray | None = None
+    period: int = 1
     #: Gain schedules computed for this model, by (p0, n_steps) (see
     #: :func:`hsc_verify.estimate.observer.gain_schedule`); not part of its value.
     schedules: dict = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def build(cls, plant: LinearPlant, dt: float, sensors: SensorSettings,
-              noise: FilterSettings) -> AugmentedModel:
-        """The model of one mode's plant at plant step ``dt`` (s)."""
+              noise: FilterSettings, period: int = 1) -> AugmentedModel:
+        """The model of one mode's plant at plant step ``dt`` (s).
+
+        ``period``: plant steps per game update (``mpc.steps_per_update``), the
+        spacing of theta_H's jumps when ``noise.theta_H_model == "jump"``.
+        """
         Az, Bz = augmented_continuous(plant)
         F, B = zoh(Az, Bz, dt)
         G, Qc = noise_input(noise)
+        jump = noise.theta_H_model == "jump"
+        if jump:
+            Qc[2, 2] = 0.0  # theta_H moves only at the jumps
         Q = van_loan(Az, G @ Qc @ G.T, dt)
+        Qj = None
+        if jump:
+            Fe = F[:, NA - 1]
+            Qj = noise.q_theta_H * int(period) * float(dt) * np.outer(Fe, Fe)
         return cls(F, B, measurement_matrix(plant.params.K_T, NA), Q,
-                   noise_covariance(sensors), float(dt))
+                   noise_covariance(sensors), float(dt), Qj, int(period) if jump else 1)
 
     @classmethod
     def from_setup(cls, setup: Any) -> AugmentedModel:
-        """From a closed-loop ``Setup`` (``plant``, ``mpc.sim_dt`` and ``cfg``, like
-        :class:`hsc_verify.sim.setup.Setup`) with the configured sensors and noise."""
+        """From a closed-loop ``Setup`` (``plant``, ``mpc.sim_dt``,
+        ``mpc.steps_per_update`` and ``cfg``, like :class:`hsc_verify.sim.setup.Setup`)
+        with the configured sensors and noise."""
         return cls.build(setup.plant, setup.mpc.sim_dt, SensorSettings.from_config(setup.cfg),
-                         FilterSettings.from_config(setup.cfg))
+                         FilterSettings.from_config(setup.cfg), setup.mpc.steps_per_update)
+
+    @property
+    def jumps(self) -> bool:
+        """True when theta_H jumps every ``period`` steps (Q_jump is set)."""
+        return self.Q_jump is not None
+
+    def Q_at(self, k: int) -> np.ndarray:
+        """The process noise of predict step k (0-based: the step producing z_k).
+
+        Q + Q_jump at the jump steps k = j period, j >= 1 (the first move is
+        the initial covariance's), Q elsewhere.
+        """
+        if self.Q_jump is not None and k > 0 and k % self.period == 0:
+            return self.Q + self.Q_jump
+        return self.Q
+
+    def lifted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The model over one jump period p, from a jump step's prior to the next's.
+
+        With z_0 the state at a jump step and w_l the noise of predict l
+        (covariance Q, Q + Q_jump at l = p), the p readings m_i = H z_i + v_i
+        (i = 0..p-1) and the next jump step's state are
+        y = H_L z_0 + n_y, z_p = F_L z_0 + n_x, F_L = F^p, H_L = [H; H F; ...;
+        H F^(p-1)], n_x = sum_l F^(p-l) w_l, n_y,i = H sum_(l<=i) F^(i-l) w_l + v_i.
+
+        Returns
+        -------
+        F_L, H_L, Q_L, R_L, S
+            (9, 9), (6p, 9), Cov(n_x) (9, 9), Cov(n_y) (6p, 6p) and
+            Cov(n_x, n_y) (9, 6p): the Kalman predictor of this model gives
+            the jump steps' priors of the step-by-step filter exactly.
+        """
+        p, F, H = self.period, self.F, self.H
+        nz = H.shape[0]
+        Fp = [np.eye(NA)]
+        for _ in range(p):
+            Fp.append(F @ Fp[-1])
+        nw = NA * p + nz * p
+        Mx, My = np.zeros((NA, nw)), np.zeros((nz * p, nw))
+        cov = np.zeros((nw, nw))
+        for l in range(1, p + 1):
+            c = slice(NA * (l - 1), NA * l)
+            Mx[:, c] = Fp[p - l]
+            for i in range(l, p):
+                My[nz * i:nz * (i + 1), c] = H @ Fp[i - l]
+            cov[c, c] = self.Q_at(p) if l == p else self.Q
+        for i in range(p):
+            c = slice(NA * p + nz * i, NA * p + nz * (i + 1))
+            My[nz * i:nz * (i + 1), c] = np.eye(nz)
+            cov[c, c] = self.R
+        H_L = np.vstack([H @ Fp[i] for i in range(p)])
+        Q_L, R_L = Mx @ cov @ Mx.T, My @ cov @ My.T
+        return Fp[p], H_L, 0.5 * (Q_L + Q_L.T), 0.5 * (R_L + R_L.T), Mx @ cov @ My.T
+
+    def dare_problem(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, C, W, V) of the filter DARE without cross-covariance whose solution is
+        the steady prior P of :meth:`steady_state`.
+
+        Without jumps (F, H, Q, R). With jumps the lifted model (:meth:`lifted`)
+        with its cross-covariance removed: A = F_L - S R_L^-1 H_L,
+        W = Q_L - S R_L^-1 S' (the standard decorrelation), C = H_L, V = R_L.
+        """
+        if not self.jumps:
+            return self.F, self.H, self.Q, self.R
+        F_L, H_L, Q_L, R_L, S = self.lifted()
+        G = np.linalg.solve(R_L, S.T).T  # S R_L^-1
+        W = Q_L - G @ S.T
+        return F_L - G @ H_L, H_L, 0.5 * (W + W.T), R_L
 
     def steady_state(self) -> tuple[np.ndarray, np.ndarray]:
         """(K (9, 6), P (9, 9)): the steady-state filter gain and prior covariance.
 
         P solves the filter DARE P = F P F' - F P H' (H P H' + R)^-1 H P F' + Q
         (scipy's ``solve_discrete_are`` on the dual pair (F', H')), and
-        K = P H' (H P H' + R)^-1 is the gain of x+ = x- + K (m - H x-).
+        K = P H' (H P H' + R)^-1 is the gain of x+ = x- + K (m - H x-). With
+        jumps, the gain is periodic: P is the prior at a jump step, the DARE of
+        the lifted model (:meth:`lifted`, with its cross-covariance S), and K
+        that step's gain (:meth:`phase_gains` gives the other steps').
         """
-        P = solve_discrete_are(self.F.T, self.H.T, self.Q, self.R)
+        if self.jumps:
+            F_L, H_L, Q_L, R_L, S_L = self.lifted()
+            P = solve_discrete_are(F_L.T, H_L.T, Q_L, R_L, s=S_L)
+        else:
+            P = solve_discrete_are(self.F.T, self.H.T, self.Q, self.R)
         P = 0.5 * (P + P.T)
         S = self.H @ P @ self.H.T + self.R
         K = np.linalg.solve(S, self.H @ P).T
         return K, P
+
+    def phase_gains(self) -> tuple[np.ndarray, np.ndarray]:
+        """(K (p, 9, 6), P (p, 9, 9)): the periodic steady state's gains and priors at
+        the p steps of a period, from the jump step's (:meth:`steady_state`) on."""
+        _, P = self.steady_state()
+        p, H, R = self.period, self.H, self.R
+        Ks, Ps = np.empty((p, NA, H.shape[0])), np.empty((p, NA, NA))
+        eye = np.eye(NA)
+        for i in range(p):
+            Ps[i] = P
+            Ks[i] = np.linalg.solve(H @ P @ H.T + R, H @ P).T
+            IKH = eye - Ks[i] @ H
+            P = IKH @ P @ IKH.T + Ks[i] @ R @ Ks[i].T
+            P = self.F @ P @ self.F.T + self.Q_at(i + 1 if i + 1 < p else p)
+        return Ks, Ps
+
+    def spectral_radius(self) -> float:
+        """Per plant step, the spectral radius of the steady-state prior-error map:
+        rho(F - F K H) without jumps, rho(prod_i F (I - K_i H))^(1/p) with them."""
+        Ks, _ = self.phase_gains() if self.jumps else (self.steady_state()[0][None], None)
+        Phi = np.eye(NA)
+        for K in Ks:
+            Phi = self.F @ (np.eye(NA) - K @ self.H) @ Phi
+        return float(np.abs(np.linalg.eigvals(Phi)).max() ** (1.0 / len(Ks)))
 
     def steady_state_gain(self) -> np.ndarray:
         """The steady-state Kalman gain K (9, 6) (see :meth:`steady_state`)."""
@@ -178,18 +311,20 @@ class StateFilter:
     theta_H0
         Initial estimate of the human's intent angle, rad.
     p0
-        Initial covariance P0 = p0 I.
+        Initial covariance P0 = p0 I, or its (9,) diagonal.
 
     Notes
     -----
     One plant step is :meth:`predict` with the automation's intent held over
     that step, then :meth:`update` with the readings taken after it
-    (:meth:`step` does both).
+    (:meth:`step` does both). With jumps (:attr:`AugmentedModel.jumps`) the
+    k-th predict uses ``model.Q_at(k)``.
     """
 
     def __init__(self, model: AugmentedModel, x0: np.ndarray | None = None,
-                 theta_H0: float = 0.0, p0: float = 1e-4) -> None:
+                 theta_H0: float = 0.0, p0: float | np.ndarray = 1e-4) -> None:
         self.model = model
+        self.k = 0
         kf = KalmanFilter(dim_x=NA, dim_z=NZ, dim_u=2)
         kf.F, kf.B, kf.H = model.F.copy(), model.B.copy(), model.H.copy()
         kf.Q, kf.R = model.Q.copy(), model.R.copy()
@@ -197,7 +332,7 @@ class StateFilter:
         if x0 is not None:
             kf.x[:NX] = np.asarray(x0, dtype=float).reshape(NX)
         kf.x[NX] = float(theta_H0)
-        kf.P = p0 * np.eye(NA)
+        kf.P = initial_covariance(p0)
         self.kf = kf
 
     # ------------------------------------------------------------ estimates
@@ -244,7 +379,10 @@ class StateFilter:
     # ---------------------------------------------------------------- steps
     def predict(self, theta_A: float, tau_V: float = 0.0) -> None:
         """Propagate over one plant step with the known inputs held (rad, N m)."""
+        if self.model.jumps:
+            self.kf.Q = self.model.Q_at(self.k)
         self.kf.predict(u=np.array([theta_A, tau_V]))
+        self.k += 1
 
     def update(self, m: np.ndarray) -> None:
         """Correct with the readings m (6,) [tau_T, theta_S, omega_S, r, psi, y]."""
@@ -298,6 +436,11 @@ def unscented_twin(model: AugmentedModel, x0: np.ndarray, P0: np.ndarray
     ukf.P = np.asarray(P0, dtype=float).copy()
     ukf.Q, ukf.R = model.Q.copy(), model.R.copy()
     return ukf
+
+
+def initial_covariance(p0: float | np.ndarray) -> np.ndarray:
+    """P0 (9, 9): p0 I for a number, diag(p0) for a (9,) diagonal."""
+    return np.diag(np.broadcast_to(np.asarray(p0, dtype=float), (NA,))).copy()
 
 
 def chi2_band(dof: int, n: int, level: float = 0.95) -> tuple[float, float]:

@@ -60,6 +60,8 @@ class FilterModel:
     rel_dlqe_P: float
     filter_spectral_radius: float
     ukf: dict[str, Any]
+    Q_jump: np.ndarray | None = None
+    period: int = 1
 
 
 @dataclass(frozen=True)
@@ -189,23 +191,28 @@ def _model_task(cfg: Config, mode: str, ukf_steps: int) -> FilterModel:
         relative_difference,
         ukf_kf_agreement,
     )
+    from ..estimate.settings import FilterSettings
     from ..estimate.state import AugmentedModel
     from ..sim import Setup
 
     m = AugmentedModel.from_setup(Setup.build(cfg, mode))
+    P0 = FilterSettings.from_config(cfg).P0
     K, P = m.steady_state()
     t0 = time.perf_counter()
-    conv = converged_gain(m, cfg["estimation.p0"])
+    conv = converged_gain(m, P0)
     t_conv = time.perf_counter() - t0
-    Ks, Ps, it = dare_doubling(m.F, m.H, m.Q, m.R)
-    L, Pc, _ = control.dlqe(m.F, np.eye(m.F.shape[0]), m.H, m.Q, m.R)
-    ukf = ukf_kf_agreement(m, cfg["estimation.p0"], ukf_steps)
-    rho = float(np.abs(np.linalg.eigvals(m.F - m.F @ K @ m.H)).max())
+    # the DARE without cross-covariance (the lifted, decorrelated one with jumps)
+    A, C, W, V = m.dare_problem()
+    _, Ps, it = dare_doubling(A, C, W, V)
+    Ks = np.linalg.solve(m.H @ Ps @ m.H.T + m.R, m.H @ Ps).T
+    L, Pc, _ = control.dlqe(A, np.eye(A.shape[0]), C, W, V)
+    L_ref = A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + V)  # its predictor gain
+    ukf = ukf_kf_agreement(m, P0, ukf_steps)
     return FilterModel(m.Q, m.R, K, P, conv.K, conv.steps, conv.last_change, t_conv,
                        relative_difference(conv.K, K), relative_difference(conv.P, P),
                        relative_difference(Ks, K), relative_difference(Ps, P), it,
-                       relative_difference(L, m.F @ K), relative_difference(Pc, P), rho,
-                       ukf.__dict__)
+                       relative_difference(L, L_ref), relative_difference(Pc, P),
+                       m.spectral_radius(), ukf.__dict__, m.Q_jump, m.period)
 
 
 def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
@@ -218,6 +225,7 @@ def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
     m = AugmentedModel.from_setup(Setup.build(cfg, mode))
     p0 = 1e-12  # the truth starts from N(0, p0 I): with 0 exactly, a slow direction of P
     L = sampler(m.Q)  # still remembers P0 and the NEES is too small (test_state.py)
+    Lj = sampler(m.Q_at(m.period)) if m.jumps else L  # theta_H's jumps, every period
     sd = np.sqrt(np.diag(m.R))
     th_A = 0.2 * np.sin(0.005 * np.arange(steps))
     nees, nis = np.empty(runs), np.empty(runs)
@@ -226,7 +234,8 @@ def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
         z = np.sqrt(p0) * rng.standard_normal(NA)
         truth, Z = np.empty((steps, NA)), np.empty((steps, sd.size))
         for k in range(steps):
-            z = m.F @ z + m.B @ np.array([th_A[k], 0.0]) + L @ rng.standard_normal(NA)
+            Lk = Lj if m.Q_at(k) is not m.Q else L
+            z = m.F @ z + m.B @ np.array([th_A[k], 0.0]) + Lk @ rng.standard_normal(NA)
             truth[k] = z
             Z[k] = m.H @ z + sd * rng.standard_normal(sd.size)
         est, P, ni = StateFilter(m, p0=p0).run(Z, th_A)
@@ -240,6 +249,7 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
     """Closed-loop runs with the observer (one per seed): time-averaged NEES and NIS."""
     from ..estimate import make_observer
     from ..estimate.consistency import batch_nees
+    from ..estimate.settings import FilterSettings
     from ..estimate.state import AugmentedModel, StateFilter
     from ..sim import Setup, run
     from ..solvers.exact import ExactSolver
@@ -248,9 +258,9 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
     setup = Setup.build(c, mode)  # one Setup: the observer's gain schedule is built once
     m = AugmentedModel.from_setup(setup)
     n = setup.n_steps
+    P0 = FilterSettings.from_config(c).P0
     # the covariance recursion does not depend on the readings: run it alone, once
-    _, P, _ = StateFilter(m, p0=c["estimation.p0"]).run(np.zeros((n, m.H.shape[0])),
-                                                         np.zeros(n))
+    _, P, _ = StateFilter(m, p0=P0).run(np.zeros((n, m.H.shape[0])), np.zeros(n))
     sig = np.sqrt(np.diagonal(P, axis1=1, axis2=2))
     out = []
     for seed in seeds:
@@ -282,12 +292,12 @@ def _refilter(setup: Any, m: Any, cfg: Config, seed: int, r: Any, est: np.ndarra
     max |z_refilter - z_observer| / max |z_observer|.
     """
     from ..estimate.sensors import Sensors
-    from ..estimate.settings import SensorSettings
+    from ..estimate.settings import FilterSettings, SensorSettings
     from ..estimate.state import StateFilter
 
     sens = Sensors(SensorSettings.from_config(_run_cfg(cfg, seed)), setup.params.K_T)
     Z = sens.measure(r.x)
-    ref, _, _ = StateFilter(m, p0=cfg["estimation.p0"]).run(Z, r.intents[:, 1])
+    ref, _, _ = StateFilter(m, p0=FilterSettings.from_config(cfg).P0).run(Z, r.intents[:, 1])
     return float(np.abs(ref - est).max() / np.abs(est).max())
 
 
