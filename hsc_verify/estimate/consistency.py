@@ -229,10 +229,17 @@ def ukf_kf_agreement(model: AugmentedModel, p0: float | np.ndarray = 1e-4, steps
 
 
 def batch_nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """e_k' P_k^-1 e_k for errors (N, n) and covariances (N, n, n): (N,)."""
+    """e_k' P_k^-1 e_k for errors (N, n) and covariances (N, n, n): (N,).
+
+    Solved on the correlation matrices (e/d)' C^-1 (e/d), d = sqrt(diag P), which
+    takes the states' spread of scales out of the condition number.
+    """
     err = np.asarray(err, dtype=float)
-    sol = np.linalg.solve(np.asarray(P, dtype=float), err[..., None])[..., 0]
-    return np.einsum("ki,ki->k", err, sol)
+    P = np.asarray(P, dtype=float)
+    d = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
+    u = err / d
+    sol = np.linalg.solve(P / (d[..., :, None] * d[..., None, :]), u[..., None])[..., 0]
+    return np.einsum("ki,ki->k", u, sol)
 
 
 @dataclass(frozen=True)

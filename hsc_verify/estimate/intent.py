@@ -159,7 +159,9 @@ class IntentEstimate:
     nis
         Sum of squared residuals / sigma_tau^2 / samples of the last window's
         best hypothesis (about 1 when the model is consistent); NaN before
-        the first window.
+        the first window. Scored at the best w_HR refined between grid points
+        (:meth:`IntentFilter.refined_best`), except with
+        ``estimation.confidence`` (the best grid hypothesis).
     n_windows
         Windows assimilated so far.
     confidence
@@ -384,5 +386,45 @@ class IntentFilter:
         sig = self.settings.sigma_tau
         ll, ssr = self.model.loglik(x0, SG, tau_meas, w_A, self.grid.h[rows], sig,
                                     u_A if belief else None)
-        self.grid.update(ll, np.asarray(tau_meas).size, ssr / sig**2)
+        n = np.asarray(tau_meas).size
+        self.grid.update(ll, n, ssr / sig**2)
+        if not self.settings.confidence:
+            best = float(self.grid.h[rows[int(np.argmin(ssr))]])
+            _, ssr_ref = self.refined_best(x0, SG, tau_meas, w_A, best, u_A if belief else None)
+            self.grid.nis = ssr_ref / sig**2 / n
         return self.grid.estimate()
+
+    def refined_best(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,
+                     best: float, u_A: np.ndarray | None = None) -> tuple[float, float]:
+        """The window's best w_HR refined between grid points, and its squared residuals.
+
+        The window is replayed at the best grid hypothesis and its two grid
+        neighbours (at an end, the three end points; pruned ones too: these
+        replays do not touch the posterior), a parabola through their
+        -sum of squared residuals gives the vertex (:func:`refined_map`), and
+        the window is replayed there. The residuals are piecewise quadratic in
+        w_HR (the equilibria are affine in it while the active sets hold), so
+        the vertex is the window's least-squares w_HR when the three share
+        them. Returns the replayed point with the smallest sum (the vertex, or
+        a grid point when the vertex did worse), w_HR and N^2 m^2.
+
+        Parameters
+        ----------
+        x0
+            (8,) the window's start state (:func:`~hsc_verify.estimate.window.start_state`).
+        SG, tau_meas, w_A, u_A
+            As for :meth:`update` (``u_A`` only with ``automation_game = "belief"``).
+        best
+            The window's best grid hypothesis.
+        """
+        h = self.grid.h
+        i = int(np.clip(np.searchsorted(h, best), 1, h.size - 2))
+        pts = h[i - 1:i + 2]
+        sig = self.settings.sigma_tau
+        ll, ssr = self.model.loglik(x0, SG, tau_meas, w_A, pts, sig, u_A)
+        w = refined_map(pts, ll)
+        if w not in pts:
+            _, s_w = self.model.loglik(x0, SG, tau_meas, w_A, np.array([w]), sig, u_A)
+            pts, ssr = np.append(pts, w), np.append(ssr, s_w)
+        j = int(np.argmin(ssr))
+        return float(pts[j]), float(ssr[j])

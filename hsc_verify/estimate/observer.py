@@ -53,7 +53,7 @@ from .sensors import NZ, Sensors
 from .settings import FilterSettings, SensorSettings
 from .state import NA, AugmentedModel, initial_covariance
 
-__all__ = ["FREEZE_RTOL", "GainSchedule", "KalmanObserver", "make_observer"]
+__all__ = ["FREEZE_RTOL", "GainSchedule", "KalmanObserver", "make_observer", "scaled_inverse"]
 
 #: Relative distance (max norm) of K_k and P_k^- to the DARE steady state at
 #: which the gain schedule is frozen.
@@ -134,7 +134,7 @@ class GainSchedule:
                 K, P, S, frozen = K[:k + 1], P[:k + 1], S[:k + 1], True
                 break
         IKH = np.eye(NA)[None] - K @ model.H
-        return cls(IKH @ model.F, IKH @ model.B, K, P, np.linalg.inv(P), np.linalg.inv(S),
+        return cls(IKH @ model.F, IKH @ model.B, K, P, scaled_inverse(P), np.linalg.inv(S),
                    frozen, per)
 
     def rows(self, k0: int, k1: int) -> slice | np.ndarray:
@@ -146,6 +146,19 @@ class GainSchedule:
             raise ValueError(f"the schedule holds {self.n} steps, step {k1} was asked")
         k, base = np.arange(k0, k1), self.n - self.period
         return np.where(k < self.n, k, base + (k - base) % self.period)
+
+
+def scaled_inverse(P: np.ndarray) -> np.ndarray:
+    """Inverses of symmetric positive definite matrices P (..., n, n), computed on their
+    correlation matrices: P^-1 = D^-1 C^-1 D^-1, D = diag(sqrt(P_ii)), C = D^-1 P D^-1.
+
+    The augmented state's variances span ~12 decades (theta_H's first move against the
+    twist the torque sensor measures), which inverting C instead of P takes out of the
+    condition number (measured: 2.5e11 -> 2.7e7 with the defaults).
+    """
+    d = np.sqrt(np.diagonal(P, axis1=-2, axis2=-1))
+    outer = d[..., :, None] * d[..., None, :]
+    return np.linalg.inv(P / outer) / outer
 
 
 def gain_schedule(model: AugmentedModel, p0: float | np.ndarray, n_steps: int

@@ -32,7 +32,7 @@ from ..config import Config, validate
 from ..params import MODES
 
 __all__ = ["CalibrationRun", "ConsistencyRun", "EstimationSettings", "FilterModel",
-           "MatchedRuns", "execute_tasks", "plan_tasks", "run_task"]
+           "MatchedRuns", "execute_tasks", "jump_intensity", "plan_tasks", "run_task"]
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,9 @@ class ConsistencyRun:
     """One closed-loop run with the observer: its time-averaged NEES and NIS over its
     ``n`` steps, the mean e_i² / P_ii per state, the NEES re-measured with the replayed
     covariance (max relative difference), collision and time (s); the trace seed's run
-    also has its time histories (``trace``) and its re-filtered estimates' difference."""
+    also has its time histories (``trace``) and its re-filtered estimates' difference.
+    ``nees_replay_rel`` is max_k |NEES_k - e_k'P_k^-1 e_k| / (|e_k|'|P_k^-1||e_k|), the
+    difference in units of the quadratic form's rounding scale."""
 
     seed: int
     nees: float
@@ -91,6 +93,10 @@ class ConsistencyRun:
     seconds: float
     trace: dict[str, np.ndarray] | None = None
     refilter_rel: float | None = None
+    #: The human's moves as a random walk: sum of squared jumps of the applied theta_H
+    #: at the game updates / the run's duration after the first move, rad^2/s (the
+    #: derivation of estimation.q_theta_H: E[jump^2] / mpc.dt).
+    jump_intensity: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -248,7 +254,7 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
                       trace_seed: int) -> list[ConsistencyRun]:
     """Closed-loop runs with the observer (one per seed): time-averaged NEES and NIS."""
     from ..estimate import make_observer
-    from ..estimate.consistency import batch_nees
+    from ..estimate.observer import scaled_inverse
     from ..estimate.settings import FilterSettings
     from ..estimate.state import AugmentedModel, StateFilter
     from ..sim import Setup, run
@@ -262,6 +268,7 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
     # the covariance recursion does not depend on the readings: run it alone, once
     _, P, _ = StateFilter(m, p0=P0).run(np.zeros((n, m.H.shape[0])), np.zeros(n))
     sig = np.sqrt(np.diagonal(P, axis1=1, axis2=2))
+    P_inv = scaled_inverse(P)
     out = []
     for seed in seeds:
         obs = make_observer(setup, _run_cfg(cfg, seed), seed=seed)
@@ -270,17 +277,36 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
         secs = time.perf_counter() - t0
         truth = np.column_stack([r.x, r.intents[:, 0]])
         est = np.column_stack([r.x_hat, r.theta_H_hat])
-        nees_re = batch_nees(truth - est, P)
+        err = truth - est
+        # e'P^-1e with the replayed covariance; its rounding scale is |e|'|P^-1||e| (the
+        # form cancels: P^-1 has entries ~1e10 of both signs where the torque sensor
+        # pins the twist, so two summation orders differ by ~1e-6 of the NEES)
+        nees_re = np.einsum("ki,kij,kj->k", err, P_inv, err)
+        scale = np.einsum("ki,kij,kj->k", np.abs(err), np.abs(P_inv), np.abs(err))
         traced = seed == trace_seed
         out.append(ConsistencyRun(
             seed, float(np.mean(r.nees)), float(np.mean(r.nis_state)), n,
             np.mean(((truth - est) / sig) ** 2, axis=0),
-            float(np.max(np.abs(nees_re - r.nees)) / np.max(r.nees)),
+            float(np.max(np.abs(nees_re - r.nees) / scale)),
             bool(r.metrics["collision"]), secs,
             {"t": r.t, "truth": truth, "est": est, "sigma": sig, "nees": r.nees,
              "nis": r.nis_state} if traced else None,
-            _refilter(setup, m, c, seed, r, est) if traced else None))
+            _refilter(setup, m, c, seed, r, est) if traced else None,
+            jump_intensity(r.intents[:, 0], c["mpc.sim_dt"])))
     return out
+
+
+def jump_intensity(theta_H: np.ndarray, sim_dt: float) -> float:
+    """The equivalent random-walk intensity of a held, jumping move, rad^2/s.
+
+    ``theta_H`` (K,) the applied move after each plant step (rad); returns
+    sum_k (theta_H,k - theta_H,k-1)^2 / ((K - 1) sim_dt): the jumps' mean square
+    per game update over the update period when the jumps fall at the updates
+    (E[jump^2] / mpc.dt). The first move (from rest) is not a jump here: it is
+    ``estimation.p0_theta_H``'s.
+    """
+    th = np.asarray(theta_H, dtype=float).reshape(-1)
+    return float(np.sum(np.diff(th) ** 2) / ((th.size - 1) * float(sim_dt)))
 
 
 def _refilter(setup: Any, m: Any, cfg: Config, seed: int, r: Any, est: np.ndarray) -> float:
