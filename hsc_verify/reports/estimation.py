@@ -274,10 +274,18 @@ def _section_model(cfg: Config, models: dict[str, FilterModel]) -> Section:
                               bool(np.allclose(Q, Q.T, rtol=0, atol=0)
                                    and lam >= -1e-15 * np.abs(Q).max()),
                               "min eigenvalue of Q_d"))
+        if r.Q_jump is not None:
+            Qk = Q + np.asarray(r.Q_jump)
+            lam = float(np.linalg.eigvalsh(Qk).min())
+            s.checks.append(Check(
+                f"{mode}: a jump step's Q_d + s² F e e' F' symmetric positive semi-definite",
+                lam, f"≥ −1e-15·{np.abs(Qk).max():.2g}",
+                bool(np.array_equal(Qk, Qk.T) and lam >= -1e-15 * np.abs(Qk).max()),
+                "min eigenvalue"))
         s.checks.append(Check(f"{mode}: the steady-state filter is stable",
                               r.filter_spectral_radius, "< 1", r.filter_spectral_radius < 1,
                               ("spectral radius of F − F K H" if r.Q_jump is None else
-                               "spectral radius of the period's error map, per step")
+                               "spectral radius of the period's error map")
                               + f" per plant step: {r.filter_spectral_radius:.6f}"))
         Qj = "—" if r.Q_jump is None else ", ".join(f"{v:.2g}" for v in np.diag(r.Q_jump))
         table.rows.append([mode, ", ".join(f"{v:.2g}" for v in np.diag(Q)), Qj,

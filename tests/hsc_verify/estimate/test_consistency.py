@@ -21,6 +21,7 @@ from hsc_verify.estimate.consistency import (
     relative_difference,
     ukf_kf_agreement,
 )
+from hsc_verify.estimate.settings import FilterSettings
 from hsc_verify.estimate.state import AugmentedModel
 
 # Tolerances (the reasons):
@@ -126,10 +127,33 @@ def test_sda_solves_the_filter_dare() -> None:
 
 
 def test_sda_and_filter_gain_agree_with_the_model_gain(aug: AugmentedModel) -> None:
-    K_ref = aug.steady_state_gain()
-    K, _, _ = dare_doubling(aug.F, aug.H, aug.Q, aug.R)
+    """The defaults' jump model: SDA on the decorrelated lifted DARE, and filterpy's
+    recursion read at its jump steps, give the jump step's gain."""
+    assert aug.jumps
+    K_ref, P_ref = aug.steady_state()
+    _, P, _ = dare_doubling(*aug.dare_problem())
+    assert relative_difference(P, P_ref) <= SDA_RTOL
+    K = np.linalg.solve(aug.H @ P @ aug.H.T + aug.R, aug.H @ P).T
     assert relative_difference(K, K_ref) <= SDA_RTOL
-    g = converged_gain(aug, p0=1e-4)
+    g = converged_gain(aug, p0=FilterSettings().P0)
+    assert g.last_change <= 1e-13 and g.steps <= 60_000
+    assert relative_difference(g.K, K_ref) <= GAIN_RTOL
+    assert relative_difference(g.P, P_ref) <= GAIN_RTOL
+    with pytest.raises(ValueError, match="multiple of the period"):
+        converged_gain(aug, 1e-4, block=1005)
+
+
+def test_sda_and_filter_gain_agree_with_the_random_walk_gain(setup) -> None:
+    """estimation.md's random walk (constant Q): SDA on the filter DARE itself."""
+    from hsc_verify.estimate.settings import SensorSettings
+
+    noise = FilterSettings(q_column=1e-2, q_theta_H=1.0, theta_H_model="random_walk")
+    m = AugmentedModel.build(setup.plant, setup.mpc.sim_dt, SensorSettings(), noise, 10)
+    assert not m.jumps and m.dare_problem()[2] is m.Q
+    K_ref = m.steady_state_gain()
+    K, _, _ = dare_doubling(m.F, m.H, m.Q, m.R)
+    assert relative_difference(K, K_ref) <= SDA_RTOL
+    g = converged_gain(m, p0=1e-4)
     assert g.last_change <= 1e-13 and g.steps <= 60_000
     assert relative_difference(g.K, K_ref) <= GAIN_RTOL
 

@@ -29,6 +29,7 @@ from hsc_verify.estimate import (
     StateFilter,
     make_observer,
 )
+from hsc_verify.estimate.settings import FilterSettings
 from hsc_verify.estimate.state import NA
 from hsc_verify.plant.linear import NX
 from hsc_verify.sim import RunResult, Setup, run
@@ -43,6 +44,9 @@ FILTERPY_RTOL = 1e-12
 STAT_RTOL = 1e-11
 # noise-off error recursion, relative to the largest error (measured ~1e-13).
 RECURSION_RTOL = 1e-10
+# the observer's NEES vs e'P^-1e in units of |e|'|P^-1||e| (two inverses of an
+# ill-conditioned P, cond ~2.5e11, and their quadratic forms; measured ~1e-13).
+FORM_RTOL = 1e-11
 
 ON = ["estimation.enabled=true"]
 OFF_NOISE = [*ON, "sensors.noise=false"]
@@ -71,42 +75,65 @@ def test_fast_path_equals_filterpy(noisy) -> None:
     sens = Sensors(SensorSettings.from_config(s.cfg), s.params.K_T)
     m = sens.measure(r.x)  # the same seed: the same readings
     np.testing.assert_array_equal(m[:, 0], r.tau_meas)
-    ref = StateFilter(obs.model, p0=s.cfg["estimation.p0"])
+    ref = StateFilter(obs.model, p0=FilterSettings.from_config(s.cfg).P0)
     Z, P, nis = ref.run(m, r.intents[:, 1])
     scale = np.abs(Z).max()
     assert np.abs(Z[:, :NX] - r.x_hat).max() <= FILTERPY_RTOL * scale
     assert np.abs(Z[:, NX] - r.theta_H_hat).max() <= FILTERPY_RTOL * scale
     np.testing.assert_allclose(r.nis_state, nis, rtol=STAT_RTOL)
     e = np.column_stack([r.x, r.intents[:, 0]]) - Z
-    nees = np.einsum("ki,kij,kj->k", e, np.linalg.inv(P), e)
-    np.testing.assert_allclose(r.nees, nees, rtol=STAT_RTOL)
+    Pi = np.linalg.inv(P)
+    nees = np.einsum("ki,kij,kj->k", e, Pi, e)
+    # e'P^-1e cancels (P^-1 has entries ~1e10 of both signs where the torque sensor pins
+    # the twist): compare in units of its rounding scale |e|'|P^-1||e|
+    form = np.einsum("ki,kij,kj->k", np.abs(e), np.abs(Pi), np.abs(e))
+    assert np.max(np.abs(r.nees - nees) / form) <= FORM_RTOL
     assert r.x_hat.shape == (s.n_steps, NX) and r.nees.shape == (s.n_steps,)
 
 
 def test_gain_schedule_is_filterpys_and_freezes_at_the_dare(noisy) -> None:
+    """The defaults' jump model: a periodic schedule, frozen a whole period after the
+    jump step where it reaches the lifted DARE's gain; later steps repeat that period."""
     s, obs, _ = noisy
-    ref = StateFilter(obs.model, p0=s.cfg["estimation.p0"])
-    sched = GainSchedule.compute(obs.model, s.cfg["estimation.p0"], 300)
-    assert sched.n == 300 and not sched.frozen
+    P0 = FilterSettings.from_config(s.cfg).P0
+    ref = StateFilter(obs.model, p0=P0)
+    sched = GainSchedule.compute(obs.model, P0, 300)
+    assert sched.n == 300 and not sched.frozen and sched.period == 10
     for k in range(300):
         ref.step(0.0, np.zeros(6))
-        if k in (0, 1, 99, 299):
+        if k in (0, 1, 99, 100, 299):
             np.testing.assert_array_equal(sched.K[k], ref.K)
             np.testing.assert_array_equal(sched.P[k], ref.P)
-    # freezing: with a loose tolerance it stops early, at the DARE gain
+    # freezing: with a loose tolerance it stops early, at the DARE gain of a jump step
     K_ss, _ = obs.model.steady_state()
-    loose = GainSchedule.compute(obs.model, s.cfg["estimation.p0"], 20_000, rtol=1e-3)
-    assert loose.frozen and loose.n < 20_000
-    assert np.abs(loose.K[-1] - K_ss).max() <= 1e-3 * np.abs(K_ss).max()
-    np.testing.assert_array_equal(loose.rows(loose.n + 5, loose.n + 8), loose.n - 1)
+    loose = GainSchedule.compute(obs.model, P0, 20_000, rtol=1e-3)
+    assert loose.frozen and loose.n < 20_000 and loose.n % 10 == 0
+    assert np.abs(loose.K[-10] - K_ss).max() <= 1e-3 * np.abs(K_ss).max()
+    np.testing.assert_array_equal(loose.rows(loose.n + 5, loose.n + 8),
+                                  [loose.n - 5, loose.n - 4, loose.n - 3])
+    np.testing.assert_array_equal(loose.rows(loose.n - 2, loose.n + 1),
+                                  [loose.n - 2, loose.n - 1, loose.n - 10])
     with pytest.raises(ValueError, match="schedule"):
         sched.rows(295, 305)
+
+
+def test_random_walk_schedule_freezes_at_the_dare_and_repeats_its_last_gain(noisy) -> None:
+    """estimation.md's random walk: period 1, the last gain repeated."""
+    s, _, _ = noisy
+    cfg = load_config(sets=[*ON, "estimation.theta_H_model=random_walk",
+                            "estimation.q_theta_H=1", "estimation.q_column=1e-2"])
+    m = AugmentedModel.from_setup(Setup.build(cfg, "neutral"))
+    K_ss, _ = m.steady_state()
+    loose = GainSchedule.compute(m, 1e-4, 20_000, rtol=1e-3)
+    assert loose.frozen and loose.period == 1 and loose.n < 20_000
+    assert np.abs(loose.K[-1] - K_ss).max() <= 1e-3 * np.abs(K_ss).max()
+    np.testing.assert_array_equal(loose.rows(loose.n + 5, loose.n + 8), loose.n - 1)
 
 
 def test_frozen_schedule_continues_with_the_last_gain(noisy) -> None:
     """Past a frozen schedule's end the recursion uses its last gain."""
     s, obs, r = noisy
-    model, p0 = obs.model, s.cfg["estimation.p0"]
+    model, p0 = obs.model, FilterSettings.from_config(s.cfg).P0
     loose = GainSchedule.compute(model, p0, 20_000, rtol=1e-2)
     n = loose.n + 40
     ob = KalmanObserver(model, SensorSettings(noise=False), p0)
@@ -117,8 +144,9 @@ def test_frozen_schedule_continues_with_the_last_gain(noisy) -> None:
         ob.observe(xs[k0:k0 + 10], u[k0])
     z = np.zeros(NA)
     m = Sensors(SensorSettings(noise=False), s.params.K_T).measure(xs)
+    base = loose.n - loose.period
     for k in range(n):
-        i = min(k, loose.n - 1)
+        i = k if k < loose.n else base + (k - base) % loose.period
         z = loose.A[i] @ z + loose.C[i] @ np.array([u[k, 1], 0.0]) + loose.K[i] @ m[k]
     np.testing.assert_allclose(ob.z_hat, z, rtol=1e-12, atol=1e-14)
 
@@ -126,9 +154,9 @@ def test_frozen_schedule_continues_with_the_last_gain(noisy) -> None:
 def test_noise_off_readings_are_exact_and_the_error_is_the_filters_response() -> None:
     """With exact readings x-hat - x follows the filter's error recursion (1e-10).
 
-    It is not zero: theta_H is a random walk in the filter's model but steps
-    at every update in truth (up to ~1 rad at the start), and the filter's
-    slowest error mode decays with |lambda| ~ 0.9995 per step (~4 s).
+    It is not zero: theta_H steps at every update in truth (up to ~1 rad at
+    the start) by amounts the filter's model only knows in distribution, and
+    the filter's slowest error mode decays with |lambda| ~ 0.9995 per step (~4 s).
     """
     s = Setup.build(load_config(sets=OFF_NOISE), "neutral")
     obs = make_observer(s)
@@ -146,14 +174,17 @@ def test_noise_off_readings_are_exact_and_the_error_is_the_filters_response() ->
         E[k] = e
     got = np.column_stack([r.x_hat - r.x, r.theta_H_hat - th])
     assert np.abs(got - E).max() <= RECURSION_RTOL * np.abs(E).max()
-    # the error decays where the human's intent settles (the run's last 0.4 s)
-    assert np.abs(got[:, :NX]).max() > 1e-2 and np.abs(got[-200:, 7]).max() < 1e-6
+    # the error decays where the human's intent settles (the run's last 0.4 s; measured
+    # 1.7e-5 of the largest error with the defaults' jump model)
+    worst = np.abs(got[:, :NX]).max()
+    assert worst > 1e-2 and np.abs(got[-200:, 7]).max() < 1e-4 * worst
 
 
 def test_noise_off_and_a_constant_theta_H_tracks_exactly(noisy) -> None:
     """No intent step (theta_H = its initial estimate 0): x-hat = x to rounding."""
     s, obs, _ = noisy
-    ob = KalmanObserver(obs.model, SensorSettings(noise=False), s.cfg["estimation.p0"])
+    ob = KalmanObserver(obs.model, SensorSettings(noise=False),
+                        FilterSettings.from_config(s.cfg).P0)
     stp = s.make_stepper("linear")
     x, _ = stp.reset()
     ob.reset(x, 2000)

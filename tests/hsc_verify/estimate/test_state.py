@@ -48,18 +48,31 @@ UKF_LATE_RTOL = 1e-8
 VAN_LOAN_RTOL = 1e-9
 
 
+#: estimation.md's random walk with its process noise: the constant-Q model whose
+#: algebra the oracles below check (the defaults' jump model has its own tests).
+RANDOM_WALK = FilterSettings(q_column=1e-2, q_theta_H=1.0, theta_H_model="random_walk",
+                             p0_theta_H=None)
+
+
 def _plant(cfg, mode: str = "neutral"):
     return linear_plant(PlantParams.from_config(cfg), Impedances.for_mode(cfg, mode))
 
 
-def _model(cfg, mode: str = "neutral") -> AugmentedModel:
+def _model(cfg, mode: str = "neutral", noise: FilterSettings = RANDOM_WALK) -> AugmentedModel:
     return AugmentedModel.build(_plant(cfg, mode), cfg["mpc.sim_dt"],
-                                SensorSettings.from_config(cfg), FilterSettings.from_config(cfg))
+                                SensorSettings.from_config(cfg), noise,
+                                round(cfg["mpc.dt"] / cfg["mpc.sim_dt"]))
 
 
 @pytest.fixture(scope="module")
 def model(cfg) -> AugmentedModel:
     return _model(cfg)
+
+
+@pytest.fixture(scope="module")
+def jump_model(cfg) -> AugmentedModel:
+    """The defaults' model: theta_H jumps every mpc.dt / mpc.sim_dt = 10 plant steps."""
+    return _model(cfg, noise=FilterSettings.from_config(cfg))
 
 
 def _sampler(Q: np.ndarray) -> np.ndarray:
@@ -92,7 +105,7 @@ def test_augmented_continuous_places_theta_H_like_the_input(cfg) -> None:
 
 def test_van_loan_equals_quadrature(cfg) -> None:
     Az, _ = augmented_continuous(_plant(cfg))
-    G, Qc = noise_input(FilterSettings())
+    G, Qc = noise_input(RANDOM_WALK)
     W = G @ Qc @ G.T
     dt = cfg["mpc.sim_dt"]
     Qd = van_loan(Az, W, dt)
@@ -240,8 +253,110 @@ def test_chi2_band() -> None:
     assert lo < 6 < hi and hi - lo < 0.3
 
 
-def test_model_from_setup_is_the_configured_model(cfg, setup, model: AugmentedModel) -> None:
+def test_model_from_setup_is_the_configured_model(cfg, setup, jump_model: AugmentedModel
+                                                   ) -> None:
     m = AugmentedModel.from_setup(setup)
-    for name in ("F", "B", "H", "Q", "R"):
-        np.testing.assert_array_equal(getattr(m, name), getattr(model, name))
-    assert m.dt == cfg["mpc.sim_dt"]
+    for name in ("F", "B", "H", "Q", "R", "Q_jump"):
+        np.testing.assert_array_equal(getattr(m, name), getattr(jump_model, name))
+    assert m.dt == cfg["mpc.sim_dt"] and m.period == setup.mpc.steps_per_update == 10
+
+
+# ------------------------------------------------------------ theta_H's jumps
+def test_jump_model_adds_the_jump_at_the_update_steps(cfg, jump_model: AugmentedModel) -> None:
+    """Q_k = Q_d + s^2 F e e' F' at k = 10 j (j >= 1), s^2 = q_theta_H mpc.dt; no white
+    noise on theta_H' (Q_d's theta_H entries are 0)."""
+    m, q = jump_model, cfg["estimation.q_theta_H"]
+    assert m.jumps and m.period == 10
+    assert np.all(m.Q[NX] == 0.0) and np.all(m.Q[:, NX] == 0.0)
+    e = np.zeros(NA)
+    e[NX] = 1.0
+    ref = q * cfg["mpc.dt"] * np.outer(m.F @ e, m.F @ e)
+    np.testing.assert_allclose(m.Q_jump, ref, rtol=1e-12, atol=0)
+    assert m.Q_jump[NX, NX] == pytest.approx(q * cfg["mpc.dt"], rel=1e-12)  # F e = e + ...
+    jumps = [k for k in range(35) if m.Q_at(k) is not m.Q]
+    assert jumps == [10, 20, 30]
+    np.testing.assert_array_equal(m.Q_at(20), m.Q + m.Q_jump)
+    # the random walk has no jumps: Q at every step
+    rw = _model(cfg)
+    assert not rw.jumps and rw.period == 1 and rw.Q_at(10) is rw.Q
+
+
+def test_jump_model_steady_state_is_the_lifted_dare_and_the_recursions_limit(
+        jump_model: AugmentedModel) -> None:
+    """The filterpy recursion's gains at the 10 phases of a period converge to the
+    lifted model's DARE (with cross-covariance, scipy) and its phase gains; the
+    decorrelated DARE (no cross term) has the same solution."""
+    from scipy.linalg import solve_discrete_are
+
+    m = jump_model
+    K_ref, P_ref = m.steady_state()
+    Ks, Ps = m.phase_gains()
+    np.testing.assert_array_equal(Ks[0], K_ref)
+    A, C, W, V = m.dare_problem()
+    P2 = solve_discrete_are(A.T, C.T, W, V)
+    assert np.abs(P2 - P_ref).max() <= 1e-9 * np.abs(P_ref).max()
+    f = StateFilter(m, p0=FilterSettings().P0)
+    for _ in range(30000):  # whole periods; slowest pole ~0.9995 per step
+        f.step(0.0, np.zeros(6))
+    assert f.k % m.period == 0
+    for i in range(m.period):
+        f.predict(0.0)
+        prior = f.P
+        f.update(np.zeros(6))
+        assert np.abs(f.K - Ks[i]).max() <= GAIN_RTOL * np.abs(Ks[i]).max()
+        assert np.abs(prior - Ps[i]).max() <= GAIN_RTOL * np.abs(Ps[i]).max()
+    assert m.spectral_radius() < 1.0
+
+
+def _simulate_jumps(model: AugmentedModel, rng: np.random.Generator, n: int, th_A: np.ndarray,
+                    p0_theta_H: float) -> tuple[np.ndarray, np.ndarray]:
+    """Truth and readings of the jump model: theta_H drawn from N(0, p0_theta_H), then
+    held and jumping by N(0, s^2) at every period (the white Q_d is ~0 and omitted
+    only where it is exactly the model's: it is sampled too)."""
+    L, Lj = _sampler(model.Q), _sampler(model.Q_at(model.period))
+    sd = np.sqrt(np.diag(model.R))
+    z = np.sqrt(P0) * rng.standard_normal(NA)
+    z[NX] = np.sqrt(p0_theta_H) * rng.standard_normal()
+    truth, Z = np.empty((n, NA)), np.empty((n, 6))
+    for k in range(n):
+        Lk = Lj if model.Q_at(k) is not model.Q else L
+        z = model.F @ z + model.B @ np.array([th_A[k], 0.0]) + Lk @ rng.standard_normal(NA)
+        truth[k] = z
+        Z[k] = model.H @ z + sd * rng.standard_normal(6)
+    return truth, Z
+
+
+def test_jump_filter_nees_is_consistent_over_runs(jump_model: AugmentedModel) -> None:
+    """On data from the jump model (first move ~ N(0, p0_theta_H)), the NEES at fixed
+    times, a jump step and the steps before and after it, lies in the runs' band."""
+    runs, n, p0h = 40, 300, 0.333
+    P0d = np.full(NA, P0)
+    P0d[NX] = p0h
+    th_A = 0.2 * np.sin(0.005 * np.arange(n))
+    times = (199, 200, 201, 299)
+    nees = np.empty((runs, len(times)))
+    for r in range(runs):
+        truth, Z = _simulate_jumps(jump_model, np.random.default_rng(300 + r), n, th_A, p0h)
+        est, P, _ = StateFilter(jump_model, p0=P0d).run(Z, th_A)
+        for c, k in enumerate(times):
+            e = truth[k] - est[k]
+            nees[r, c] = e @ np.linalg.solve(P[k], e)
+    lo, hi = chi2_band(NA, runs)
+    assert np.all((lo <= nees.mean(axis=0)) & (nees.mean(axis=0) <= hi)), nees.mean(axis=0)
+
+
+def test_random_walk_filter_is_pessimistic_on_jumps(cfg, jump_model: AugmentedModel) -> None:
+    """The same jump data filtered with the spec's random walk (q_theta_H = 1): the NEES
+    falls below its band (the failure the jump model removes)."""
+    runs, n, p0h = 40, 300, 0.333
+    P0d = np.full(NA, P0)
+    P0d[NX] = p0h
+    th_A = 0.2 * np.sin(0.005 * np.arange(n))
+    rw = _model(cfg)
+    nees = np.empty(runs)
+    for r in range(runs):
+        truth, Z = _simulate_jumps(jump_model, np.random.default_rng(300 + r), n, th_A, p0h)
+        est, P, _ = StateFilter(rw, p0=P0d).run(Z, th_A)
+        e = truth[299] - est[299]
+        nees[r] = e @ np.linalg.solve(P[299], e)
+    assert nees.mean() < chi2_band(NA, runs)[0]
