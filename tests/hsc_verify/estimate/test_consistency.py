@@ -163,3 +163,33 @@ def test_ukf_agrees_with_kf(aug: AugmentedModel) -> None:
     assert a.steps == 150 and a.early == 50
     assert max(a.mean_early, a.cov_early) <= 1e-6
     assert max(a.mean_late, a.cov_late) <= 1e-8
+
+
+# ------------------------------------- the derivation of estimation.q_theta_H
+def test_jump_intensity_of_a_held_move() -> None:
+    """Jumps d_j every 10 steps of 2 ms: sum d_j^2 / ((K - 1) dt) = E[d^2] / (10 dt)."""
+    from hsc_verify.studies.estimation import jump_intensity
+
+    d = np.array([0.3, -0.1, 0.2, 0.05])
+    th = np.repeat(np.concatenate([[0.7], 0.7 + np.cumsum(d)]), 10)
+    assert jump_intensity(th, 0.002) == pytest.approx(np.sum(d**2) / (49 * 0.002), rel=1e-12)
+    assert jump_intensity(np.full(50, 0.4), 0.002) == 0.0  # a held first move is no jump
+
+
+def test_q_theta_H_default_reproduces_from_its_formula(cfg) -> None:
+    """One noisy Fig. 10 run per mode (the report uses 50 seeds; the human's moves hardly
+    depend on the sensors' noise: per-seed spread < 0.5 %): the mean over the modes of
+    sum of squared jumps / duration is the default q_theta_H (2.65e-3) to 1 %."""
+    from hsc_verify.estimate import make_observer
+    from hsc_verify.sim import Setup, run
+    from hsc_verify.solvers.exact import ExactSolver
+    from hsc_verify.studies.estimation import jump_intensity
+
+    c = cfg.with_values({"estimation.enabled": True, "sensors.noise": True})
+    q = []
+    for mode in ("assistive", "neutral", "active_safety"):
+        s = Setup.build(c, mode)
+        r = run(s, 0.2, 0.8, ExactSolver(), certify=False, observer=make_observer(s, seed=3))
+        q.append(jump_intensity(r.intents[:, 0], c["mpc.sim_dt"]))
+    assert np.mean(q) == pytest.approx(cfg["estimation.q_theta_H"], rel=0.01)
+    assert min(q) < 0.3 * cfg["estimation.q_theta_H"] < max(q)  # the modes differ (5.4e-4..4.1e-3)

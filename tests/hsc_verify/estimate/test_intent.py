@@ -284,3 +284,51 @@ def test_filter_with_drift_diffuses_between_windows(engine_window: EngineWindow)
     # removes most of it again
     assert b.posterior[a.hypotheses > 0.6].sum() < 1e-6
     assert b.posterior.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+# ------------------------------------------- the NIS at the refined best hypothesis
+OFF_GRID = 0.2037  # a truth 0.37 grid steps from the nearest hypothesis (0.20)
+
+
+def test_nis_is_scored_at_the_refined_best_and_equals_a_direct_replay(setup, model) -> None:
+    """Exact data from a truth between grid points (a window past the plateau): the
+    NIS is that of a direct replay at the refined best w_HR, which lands near the truth
+    (the residuals are quadratic in w_HR while the active sets hold; here they change
+    within the three points' span, so the vertex is 0.03 grid steps off), so it is far
+    below the best grid point's."""
+    from hsc_verify.estimate.window import start_state
+
+    sr = SteppedRun(setup)
+    sr.reset(OFF_GRID, W_AR)
+    first = sr.advance(3000)  # steps 3000-3200: past the plateau (before ~2 s and after)
+    win = sr.advance(200)
+    spu = setup.mpc.steps_per_update
+    SG = window_path_terms(setup, model, 3000 // spu, 200 // spu)
+    w_A = setup.automation(W_AR)
+    x, tau0 = first.x[-1], float(first.tau_T[-1])
+    filt = IntentFilter(model, IntentSettings(prune_nats=None))
+    est = filt.update(x, tau0, SG, win.tau_T, w_A)
+    sig, n = filt.settings.sigma_tau, win.tau_T.size
+    x0 = start_state(x, tau0, model.K_T)
+    w, ssr = filt.refined_best(x0, SG, win.tau_T, w_A, 0.20)
+    assert w == pytest.approx(OFF_GRID, abs=0.05 * 0.01)
+    _, direct = model.loglik(x0, SG, win.tau_T, w_A, np.array([w]), sig)
+    assert est.nis == filt.grid.nis == direct[0] / sig**2 / n == ssr / sig**2 / n
+    _, grid = model.loglik(x0, SG, win.tau_T, w_A, np.array([0.20]), sig)
+    assert est.nis < 0.05 * grid[0] / sig**2 / n
+    # the posterior is untouched by the scoring: the grid's best is still 0.20
+    assert est.hypotheses[np.argmax(est.posterior)] == pytest.approx(0.20)
+
+
+def test_refined_best_on_a_plateau_is_a_direct_replay(engine_window: EngineWindow) -> None:
+    """The first windows' plateau (the intents at the bound, every w_HR near 0 fits to
+    rounding): the refined point stays between the end points and its sum is a replay's."""
+    ew = engine_window
+    filt = IntentFilter(ew.model, IntentSettings(prune_nats=None))
+    from hsc_verify.estimate.window import start_state
+
+    x0 = start_state(ew.x0, ew.tau0, ew.model.K_T)
+    w_A = ew.setup.automation(W_AR)
+    w, ssr = filt.refined_best(x0, ew.SG, ew.tau, w_A, 0.0)
+    _, direct = ew.model.loglik(x0, ew.SG, ew.tau, w_A, np.array([w]), 0.02)
+    assert ssr == direct[0] and 0.0 <= w <= 0.02 and ssr < 1e-20

@@ -117,9 +117,8 @@ def test_gain_schedule_is_filterpys_and_freezes_at_the_dare(noisy) -> None:
         sched.rows(295, 305)
 
 
-def test_random_walk_schedule_freezes_at_the_dare_and_repeats_its_last_gain(noisy) -> None:
+def test_random_walk_schedule_freezes_at_the_dare_and_repeats_its_last_gain() -> None:
     """estimation.md's random walk: period 1, the last gain repeated."""
-    s, _, _ = noisy
     cfg = load_config(sets=[*ON, "estimation.theta_H_model=random_walk",
                             "estimation.q_theta_H=1", "estimation.q_column=1e-2"])
     m = AugmentedModel.from_setup(Setup.build(cfg, "neutral"))

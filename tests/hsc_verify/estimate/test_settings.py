@@ -18,7 +18,8 @@ from hsc_verify.estimate.settings import FilterSettings, IntentSettings, SensorS
 SPEC: dict[str, Any] = {
     "sensors.sigma_tau": 0.02, "sensors.sigma_theta": 1e-3, "sensors.sigma_omega": 0.02,
     "sensors.sigma_r": 2e-3, "sensors.sigma_psi": 2e-3, "sensors.sigma_y": 0.05,
-    "estimation.enabled": False, "estimation.p0": 1e-4, "estimation.n_hypotheses": 101, "estimation.prune_nats": 30.0,
+    "estimation.enabled": False, "estimation.p0": 1e-4, "estimation.n_hypotheses": 101,
+    "estimation.prune_nats": 30.0,
     "estimation.drift": 0.0, "estimation.automation_game": "true",
     "estimation.point": "hybrid",
 }
