@@ -37,8 +37,7 @@ def cli_report(cli: Path, tmp_path_factory: pytest.TempPathFactory
 
 def test_cli_writes_the_report(cli_report: tuple[Path, subprocess.CompletedProcess]) -> None:
     out, r = cli_report
-    # a 2-seed budget may fail a 95 % test (and the spec's closed-loop NEES fails
-    # in any case, see the report): exit status 1, never a crash
+    # a 2-seed budget may fail a 95 % test: exit status 1, never a crash
     assert r.returncode in (0, 1) and "Traceback" not in r.stderr, r.stderr
     for f in ("estimation.md", "estimation.json", *FIGURES):
         assert (out / f).stat().st_size > 0, f
@@ -69,6 +68,9 @@ def test_json_contract_per_mode(cfg, cli_report: tuple[Path, subprocess.Complete
         np.testing.assert_array_equal(K, ref.steady_state_gain())
         np.testing.assert_array_equal(Q, ref.Q)
         np.testing.assert_array_equal(R, ref.R)
+        # the defaults' theta_H jumps: their covariance and period
+        np.testing.assert_array_equal(np.array(m["process_noise_jump"]), ref.Q_jump)
+        assert m["jump_period"] == ref.period == 10
         # and filterpy's converged gain agrees with it to the spec's 1e-6
         Kf = np.array(m["filter_gain_converged"])
         assert np.abs(Kf - K).max() <= 1e-6 * np.abs(K).max()
