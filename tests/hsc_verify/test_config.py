@@ -687,6 +687,7 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "adapt.policy": ("fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant"),
     "estimation.automation_game": ("true", "belief"),  # estimation.md (TOML's bare true too)
     "estimation.point": ("hybrid", "mean", "map"),
+    "estimation.theta_H_model": ("jump", "random_walk"),  # estimate/state.py
     "adapt.action": ("belief_residual", "absolute"),  # adapt/action.py
     "disturbance.kind": ("none", "torque", "crosswind"),  # conflicts.md
     "mpc.prediction": ("linear", "nonlinear"),  # nonlinear_game.md
