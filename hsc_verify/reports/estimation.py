@@ -111,7 +111,8 @@ MODEL_TEXT = {
 
 INTRO_GAIN = (
     "Four routes to the steady-state gain. (1) filterpy's KalmanFilter — the one in the "
-    "loop — stepped from P₀ = p0·I (estimation.p0 = {p0:g}) until its gain changes by "
+    "loop — stepped from P₀ = diag(p0, …, p0, p0_theta_H) (estimation.p0 = {p0:g}, "
+    "estimation.p0_theta_H = {p0h}) until its gain changes by "
     "< 1e-13 relative per 1000 steps; its slowest pole is ≈ 0.9995 per step, so this "
     "takes ~25 000 steps. (2) scipy's `solve_discrete_are` (Schur method) on the dual "
     "pair (F', H'), K = P H'(H P H' + R)⁻¹: the reference, `AugmentedModel.steady_state`. "
@@ -130,8 +131,9 @@ GAIN_JUMP = (
     "noises are correlated), solved by scipy's DARE with the cross-covariance (2); the "
     "doubling (3) and dlqe (4) solve the same DARE decorrelated (A = F_L − S R_L⁻¹ H_L, "
     "W = Q_L − S R_L⁻¹ S', python-control's dlqe takes no cross term); K and P are "
-    "those of a jump step, and filterpy's recursion (1) is read at its jump steps; "
-    "ρ below is the per-step spectral radius of the period's error map.")
+    "those of a jump step, filterpy's recursion (1) is read at its jump steps, and dlqe's "
+    "L is the lifted predictor gain A P C'(C P C' + V)⁻¹; the filter model's ρ is the "
+    "per-step spectral radius of the period's error map.")
 
 INTRO_UKF = (
     "A filterpy UnscentedKalmanFilter on the same linear model (sigma points of Van der "
@@ -199,8 +201,9 @@ INTRO_INTENT = (
 NOTE_GRID = (
     "Note on the grid. The likelihood of a window is far narrower than the grid step "
     "1/(n − 1) of the {ngrid} hypotheses: a truth a fraction of a step away from the "
-    "nearest hypothesis inflates that hypothesis' NIS (the previous report, scored at the "
-    "best grid point: median 1.25 within 0.1 step of a grid point, 4.72 beyond 0.3 step, "
+    "nearest hypothesis inflates that hypothesis' NIS (the previous report, with the "
+    "spec's process noise and scored at the best grid point: median 1.25 within 0.1 step "
+    "of a grid point, 4.72 beyond 0.3 step, "
     "37 % of the decisions in band), which the scoring at the refined best removes "
     "(median NIS per run {near:.3g} for the {n_near} runs whose truth lies within 0.1 "
     "step of a grid point, {far:.3g} for the {n_far} runs beyond 0.3 step; mean over all "
@@ -300,6 +303,8 @@ def _section_gain(cfg: Config, models: dict[str, FilterModel]) -> Section:
     s = Section("Steady-state gain: filterpy's recursion, scipy DARE, doubling, dlqe",
                 intro=INTRO_GAIN.format(
                     p0=cfg["estimation.p0"],
+                    p0h=("none (p0)" if cfg["estimation.p0_theta_H"] is None
+                         else f"{cfg['estimation.p0_theta_H']:g}"),
                     jump="" if cfg["estimation.theta_H_model"] != "jump" else GAIN_JUMP.format(
                         p=round(cfg["mpc.dt"] / cfg["mpc.sim_dt"]))))
     for mode, r in models.items():
@@ -315,7 +320,9 @@ def _section_gain(cfg: Config, models: dict[str, FilterModel]) -> Section:
             Check(f"{mode}: python-control dlqe vs scipy DARE (NOT independent)",
                   max(r.rel_dlqe_gain, r.rel_dlqe_P), DARE_RTOL,
                   max(r.rel_dlqe_gain, r.rel_dlqe_P) <= DARE_RTOL,
-                  "dlqe's L = F K and P; same scipy solver underneath (no slycot), so this "
+                  ("dlqe's L = F K and P" if r.Q_jump is None else
+                   "dlqe's L and P on the decorrelated lifted DARE")
+                  + "; same scipy solver underneath (no slycot), so this "
                   "checks the dual-problem bookkeeping, not the numbers"),
         ]
     return s
