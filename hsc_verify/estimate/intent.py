@@ -400,13 +400,18 @@ class IntentFilter:
 
         The window is replayed at the best grid hypothesis and its two grid
         neighbours (at an end, the three end points; pruned ones too: these
-        replays do not touch the posterior), a parabola through their
-        -sum of squared residuals gives the vertex (:func:`refined_map`), and
-        the window is replayed there. The residuals are piecewise quadratic in
-        w_HR (the equilibria are affine in it while the active sets hold), so
-        the vertex is the window's least-squares w_HR when the three share
-        them. Returns the replayed point with the smallest sum (the vertex, or
-        a grid point when the vertex did worse), w_HR and N^2 m^2.
+        replays do not touch the posterior), and a parabola through their
+        -sum of squared residuals gives the vertex (:func:`refined_map`). The
+        predicted trace is piecewise affine in w_HR (the equilibria are affine
+        in it while the active sets hold), so the residuals are piecewise
+        quadratic and the vertex is the window's least-squares w_HR when the
+        three share their active sets. Its trace is then interpolated from
+        the two grid points around it when it lies between the three and
+        their replays' moves and traces are affine in w_HR to rounding (1e-11
+        of their largest value), and replayed at the vertex otherwise. Returns
+        the point with the smallest sum (the vertex, or a grid point when the
+        vertex did worse): w_HR and N^2 m^2. Cost: one replay of three rows per
+        decision, rarely two (measured: a 9 s infer run 0.04 -> 0.07 s).
 
         Parameters
         ----------
@@ -420,11 +425,24 @@ class IntentFilter:
         h = self.grid.h
         i = int(np.clip(np.searchsorted(h, best), 1, h.size - 2))
         pts = h[i - 1:i + 2]
-        sig = self.settings.sigma_tau
-        ll, ssr = self.model.loglik(x0, SG, tau_meas, w_A, pts, sig, u_A)
-        w = refined_map(pts, ll)
+        meas = np.asarray(tau_meas, dtype=float).reshape(-1)
+        rep = self.model.replay(x0, SG, w_A, pts, u_A)
+        tau, mv = rep.tau_T, rep.moves
+        ssr = np.einsum("ij,ij->i", tau - meas, tau - meas)
+        w = refined_map(pts, -ssr / (2.0 * self.settings.sigma_tau**2))
         if w not in pts:
-            _, s_w = self.model.loglik(x0, SG, tau_meas, w_A, np.array([w]), sig, u_A)
+            def affine(a: np.ndarray) -> bool:
+                return bool(np.abs(a[1] - 0.5 * (a[0] + a[2])).max()
+                            <= 1e-11 * max(1.0, float(np.abs(a).max())))
+
+            if pts[0] <= w <= pts[2] and affine(tau) and affine(mv):
+                k = 0 if w < pts[1] else 1
+                t = (w - pts[k]) / (pts[k + 1] - pts[k])
+                r_w = (1.0 - t) * tau[k] + t * tau[k + 1] - meas
+                s_w = float(r_w @ r_w)
+            else:
+                s_w = float(self.model.loglik(x0, SG, meas, w_A, np.array([w]),
+                                              self.settings.sigma_tau, u_A)[1][0])
             pts, ssr = np.append(pts, w), np.append(ssr, s_w)
         j = int(np.argmin(ssr))
         return float(pts[j]), float(ssr[j])

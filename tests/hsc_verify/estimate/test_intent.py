@@ -313,7 +313,9 @@ def test_nis_is_scored_at_the_refined_best_and_equals_a_direct_replay(setup, mod
     w, ssr = filt.refined_best(x0, SG, win.tau_T, w_A, 0.20)
     assert w == pytest.approx(OFF_GRID, abs=0.05 * 0.01)
     _, direct = model.loglik(x0, SG, win.tau_T, w_A, np.array([w]), sig)
-    assert est.nis == filt.grid.nis == direct[0] / sig**2 / n == ssr / sig**2 / n
+    assert est.nis == filt.grid.nis == ssr / sig**2 / n
+    # the vertex's sum, interpolated or replayed, is a direct replay's (to rounding)
+    assert ssr == pytest.approx(direct[0], rel=1e-9)
     _, grid = model.loglik(x0, SG, win.tau_T, w_A, np.array([0.20]), sig)
     assert est.nis < 0.05 * grid[0] / sig**2 / n
     # the posterior is untouched by the scoring: the grid's best is still 0.20
@@ -331,4 +333,39 @@ def test_refined_best_on_a_plateau_is_a_direct_replay(engine_window: EngineWindo
     w_A = ew.setup.automation(W_AR)
     w, ssr = filt.refined_best(x0, ew.SG, ew.tau, w_A, 0.0)
     _, direct = ew.model.loglik(x0, ew.SG, ew.tau, w_A, np.array([w]), 0.02)
-    assert ssr == direct[0] and 0.0 <= w <= 0.02 and ssr < 1e-20
+    assert ssr == pytest.approx(direct[0], rel=1e-6, abs=1e-24)
+    assert 0.0 <= w <= 0.02 and ssr < 1e-20
+
+
+def test_refined_best_interpolates_only_affine_replays(setup, model, monkeypatch) -> None:
+    """Where the three replays are affine in w_HR the vertex's trace is interpolated
+    (no fourth replay) and equals a replay there; elsewhere it is replayed."""
+    from hsc_verify.estimate.window import start_state
+
+    sr = SteppedRun(setup)
+    sr.reset(OFF_GRID, W_AR)
+    first = sr.advance(3000)
+    win = sr.advance(200)
+    SG = window_path_terms(setup, model, 300, 20)
+    w_A = setup.automation(W_AR)
+    x0 = start_state(first.x[-1], float(first.tau_T[-1]), model.K_T)
+    filt = IntentFilter(model, IntentSettings(prune_nats=None))
+    calls: list[int] = []
+    orig = type(model).loglik
+
+    def counted(self, *a, **k):
+        calls.append(1)
+        return orig(self, *a, **k)
+
+    monkeypatch.setattr(type(model), "loglik", counted)
+    # a span inside one active-set region (a grid step of 1e-5 around the truth): affine
+    fine = IntentFilter(model, IntentSettings(n_hypotheses=100_000, prune_nats=None))
+    near = float(fine.hypotheses[np.argmin(np.abs(fine.hypotheses - OFF_GRID))])
+    w, ssr = fine.refined_best(x0, SG, win.tau_T, w_A, near)
+    assert not calls  # interpolated
+    _, direct = orig(model, x0, SG, win.tau_T, w_A, np.array([w]), 0.02)
+    assert ssr == pytest.approx(direct[0], rel=1e-9, abs=1e-18)
+    assert w == pytest.approx(OFF_GRID, abs=1e-9) and ssr < 1e-20  # exact data: the truth
+    # the 0.01 grid's span holds an active-set change: the vertex is replayed
+    w, ssr = filt.refined_best(x0, SG, win.tau_T, w_A, 0.20)
+    assert calls
