@@ -3,8 +3,10 @@
 - :mod:`.sensors`: the automation's sensors [tau_T, theta_S, omega_S, r, psi, y],
   their measurement matrix H and noise covariance R, a seeded :class:`Sensors`.
 - :mod:`.state`: the plant augmented with the human's intent angle theta_H
-  (a random walk), its exact ZOH and Van Loan process noise, the filterpy
-  Kalman filter :class:`StateFilter` and its independent steady-state gain.
+  (held and jumping at each game update by default, or a random walk), its
+  exact ZOH and Van Loan process noise, the filterpy Kalman filter
+  :class:`StateFilter` and its independent (with jumps: periodic, lifted)
+  steady-state gain.
 - :mod:`.window`: the window replay, the game as the likelihood model of w_HR
   (:class:`WindowModel`), all hypotheses in one batched exact solve per update
   (:mod:`.batch`).
