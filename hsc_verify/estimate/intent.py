@@ -159,7 +159,9 @@ class IntentEstimate:
     nis
         Sum of squared residuals / sigma_tau^2 / samples of the last window's
         best hypothesis (about 1 when the model is consistent); NaN before
-        the first window.
+        the first window. Scored at the best w_HR refined between grid points
+        (:meth:`IntentFilter.refined_best`), except with
+        ``estimation.confidence`` (the best grid hypothesis).
     n_windows
         Windows assimilated so far.
     confidence
@@ -384,5 +386,63 @@ class IntentFilter:
         sig = self.settings.sigma_tau
         ll, ssr = self.model.loglik(x0, SG, tau_meas, w_A, self.grid.h[rows], sig,
                                     u_A if belief else None)
-        self.grid.update(ll, np.asarray(tau_meas).size, ssr / sig**2)
+        n = np.asarray(tau_meas).size
+        self.grid.update(ll, n, ssr / sig**2)
+        if not self.settings.confidence:
+            best = float(self.grid.h[rows[int(np.argmin(ssr))]])
+            _, ssr_ref = self.refined_best(x0, SG, tau_meas, w_A, best, u_A if belief else None)
+            self.grid.nis = ssr_ref / sig**2 / n
         return self.grid.estimate()
+
+    def refined_best(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,
+                     best: float, u_A: np.ndarray | None = None) -> tuple[float, float]:
+        """The window's best w_HR refined between grid points, and its squared residuals.
+
+        The window is replayed at the best grid hypothesis and its two grid
+        neighbours (at an end, the three end points; pruned ones too: these
+        replays do not touch the posterior), and a parabola through their
+        -sum of squared residuals gives the vertex (:func:`refined_map`). The
+        predicted trace is piecewise affine in w_HR (the equilibria are affine
+        in it while the active sets hold), so the residuals are piecewise
+        quadratic and the vertex is the window's least-squares w_HR when the
+        three share their active sets. Its trace is then interpolated from
+        the two grid points around it when it lies between the three and
+        their replays' moves and traces are affine in w_HR to rounding (1e-11
+        of their largest value), and replayed at the vertex otherwise. Returns
+        the point with the smallest sum (the vertex, or a grid point when the
+        vertex did worse): w_HR and N^2 m^2. Cost: one replay of three rows per
+        decision, rarely two (measured: a 9 s infer run 0.04 -> 0.07 s).
+
+        Parameters
+        ----------
+        x0
+            (8,) the window's start state (:func:`~hsc_verify.estimate.window.start_state`).
+        SG, tau_meas, w_A, u_A
+            As for :meth:`update` (``u_A`` only with ``automation_game = "belief"``).
+        best
+            The window's best grid hypothesis.
+        """
+        h = self.grid.h
+        i = int(np.clip(np.searchsorted(h, best), 1, h.size - 2))
+        pts = h[i - 1:i + 2]
+        meas = np.asarray(tau_meas, dtype=float).reshape(-1)
+        rep = self.model.replay(x0, SG, w_A, pts, u_A)
+        tau, mv = rep.tau_T, rep.moves
+        ssr = np.einsum("ij,ij->i", tau - meas, tau - meas)
+        w = refined_map(pts, -ssr / (2.0 * self.settings.sigma_tau**2))
+        if w not in pts:
+            def affine(a: np.ndarray) -> bool:
+                return bool(np.abs(a[1] - 0.5 * (a[0] + a[2])).max()
+                            <= 1e-11 * max(1.0, float(np.abs(a).max())))
+
+            if pts[0] <= w <= pts[2] and affine(tau) and affine(mv):
+                k = 0 if w < pts[1] else 1
+                t = (w - pts[k]) / (pts[k + 1] - pts[k])
+                r_w = (1.0 - t) * tau[k] + t * tau[k + 1] - meas
+                s_w = float(r_w @ r_w)
+            else:
+                s_w = float(self.model.loglik(x0, SG, meas, w_A, np.array([w]),
+                                              self.settings.sigma_tau, u_A)[1][0])
+            pts, ssr = np.append(pts, w), np.append(ssr, s_w)
+        j = int(np.argmin(ssr))
+        return float(pts[j]), float(ssr[j])

@@ -32,7 +32,7 @@ from ..config import Config, validate
 from ..params import MODES
 
 __all__ = ["CalibrationRun", "ConsistencyRun", "EstimationSettings", "FilterModel",
-           "MatchedRuns", "execute_tasks", "plan_tasks", "run_task"]
+           "MatchedRuns", "execute_tasks", "jump_intensity", "plan_tasks", "run_task"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,8 @@ class FilterModel:
     rel_dlqe_P: float
     filter_spectral_radius: float
     ukf: dict[str, Any]
+    Q_jump: np.ndarray | None = None
+    period: int = 1
 
 
 @dataclass(frozen=True)
@@ -77,7 +79,9 @@ class ConsistencyRun:
     """One closed-loop run with the observer: its time-averaged NEES and NIS over its
     ``n`` steps, the mean e_i² / P_ii per state, the NEES re-measured with the replayed
     covariance (max relative difference), collision and time (s); the trace seed's run
-    also has its time histories (``trace``) and its re-filtered estimates' difference."""
+    also has its time histories (``trace``) and its re-filtered estimates' difference.
+    ``nees_replay_rel`` is max_k |NEES_k - e_k'P_k^-1 e_k| / (|e_k|'|P_k^-1||e_k|), the
+    difference in units of the quadratic form's rounding scale."""
 
     seed: int
     nees: float
@@ -89,6 +93,10 @@ class ConsistencyRun:
     seconds: float
     trace: dict[str, np.ndarray] | None = None
     refilter_rel: float | None = None
+    #: The human's moves as a random walk: sum of squared jumps of the applied theta_H
+    #: at the game updates / the run's duration after the first move, rad^2/s (the
+    #: derivation of estimation.q_theta_H: E[jump^2] / mpc.dt).
+    jump_intensity: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -189,23 +197,28 @@ def _model_task(cfg: Config, mode: str, ukf_steps: int) -> FilterModel:
         relative_difference,
         ukf_kf_agreement,
     )
+    from ..estimate.settings import FilterSettings
     from ..estimate.state import AugmentedModel
     from ..sim import Setup
 
     m = AugmentedModel.from_setup(Setup.build(cfg, mode))
+    P0 = FilterSettings.from_config(cfg).P0
     K, P = m.steady_state()
     t0 = time.perf_counter()
-    conv = converged_gain(m, cfg["estimation.p0"])
+    conv = converged_gain(m, P0)
     t_conv = time.perf_counter() - t0
-    Ks, Ps, it = dare_doubling(m.F, m.H, m.Q, m.R)
-    L, Pc, _ = control.dlqe(m.F, np.eye(m.F.shape[0]), m.H, m.Q, m.R)
-    ukf = ukf_kf_agreement(m, cfg["estimation.p0"], ukf_steps)
-    rho = float(np.abs(np.linalg.eigvals(m.F - m.F @ K @ m.H)).max())
+    # the DARE without cross-covariance (the lifted, decorrelated one with jumps)
+    A, C, W, V = m.dare_problem()
+    _, Ps, it = dare_doubling(A, C, W, V)
+    Ks = np.linalg.solve(m.H @ Ps @ m.H.T + m.R, m.H @ Ps).T
+    L, Pc, _ = control.dlqe(A, np.eye(A.shape[0]), C, W, V)
+    L_ref = A @ P @ C.T @ np.linalg.inv(C @ P @ C.T + V)  # its predictor gain
+    ukf = ukf_kf_agreement(m, P0, ukf_steps)
     return FilterModel(m.Q, m.R, K, P, conv.K, conv.steps, conv.last_change, t_conv,
                        relative_difference(conv.K, K), relative_difference(conv.P, P),
                        relative_difference(Ks, K), relative_difference(Ps, P), it,
-                       relative_difference(L, m.F @ K), relative_difference(Pc, P), rho,
-                       ukf.__dict__)
+                       relative_difference(L, L_ref), relative_difference(Pc, P),
+                       m.spectral_radius(), ukf.__dict__, m.Q_jump, m.period)
 
 
 def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
@@ -218,6 +231,7 @@ def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
     m = AugmentedModel.from_setup(Setup.build(cfg, mode))
     p0 = 1e-12  # the truth starts from N(0, p0 I): with 0 exactly, a slow direction of P
     L = sampler(m.Q)  # still remembers P0 and the NEES is too small (test_state.py)
+    Lj = sampler(m.Q_at(m.period)) if m.jumps else L  # theta_H's jumps, every period
     sd = np.sqrt(np.diag(m.R))
     th_A = 0.2 * np.sin(0.005 * np.arange(steps))
     nees, nis = np.empty(runs), np.empty(runs)
@@ -226,7 +240,8 @@ def _matched_task(cfg: Config, mode: str, runs: int, steps: int, stream: int
         z = np.sqrt(p0) * rng.standard_normal(NA)
         truth, Z = np.empty((steps, NA)), np.empty((steps, sd.size))
         for k in range(steps):
-            z = m.F @ z + m.B @ np.array([th_A[k], 0.0]) + L @ rng.standard_normal(NA)
+            Lk = Lj if m.Q_at(k) is not m.Q else L
+            z = m.F @ z + m.B @ np.array([th_A[k], 0.0]) + Lk @ rng.standard_normal(NA)
             truth[k] = z
             Z[k] = m.H @ z + sd * rng.standard_normal(sd.size)
         est, P, ni = StateFilter(m, p0=p0).run(Z, th_A)
@@ -239,7 +254,8 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
                       trace_seed: int) -> list[ConsistencyRun]:
     """Closed-loop runs with the observer (one per seed): time-averaged NEES and NIS."""
     from ..estimate import make_observer
-    from ..estimate.consistency import batch_nees
+    from ..estimate.observer import scaled_inverse
+    from ..estimate.settings import FilterSettings
     from ..estimate.state import AugmentedModel, StateFilter
     from ..sim import Setup, run
     from ..solvers.exact import ExactSolver
@@ -248,10 +264,11 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
     setup = Setup.build(c, mode)  # one Setup: the observer's gain schedule is built once
     m = AugmentedModel.from_setup(setup)
     n = setup.n_steps
+    P0 = FilterSettings.from_config(c).P0
     # the covariance recursion does not depend on the readings: run it alone, once
-    _, P, _ = StateFilter(m, p0=c["estimation.p0"]).run(np.zeros((n, m.H.shape[0])),
-                                                         np.zeros(n))
+    _, P, _ = StateFilter(m, p0=P0).run(np.zeros((n, m.H.shape[0])), np.zeros(n))
     sig = np.sqrt(np.diagonal(P, axis1=1, axis2=2))
+    P_inv = scaled_inverse(P)
     out = []
     for seed in seeds:
         obs = make_observer(setup, _run_cfg(cfg, seed), seed=seed)
@@ -260,17 +277,36 @@ def _consistency_task(cfg: Config, mode: str, seeds: list[int], w_hr: float, w_a
         secs = time.perf_counter() - t0
         truth = np.column_stack([r.x, r.intents[:, 0]])
         est = np.column_stack([r.x_hat, r.theta_H_hat])
-        nees_re = batch_nees(truth - est, P)
+        err = truth - est
+        # e'P^-1e with the replayed covariance; its rounding scale is |e|'|P^-1||e| (the
+        # form cancels: P^-1 has entries ~1e10 of both signs where the torque sensor
+        # pins the twist, so two summation orders differ by ~1e-6 of the NEES)
+        nees_re = np.einsum("ki,kij,kj->k", err, P_inv, err)
+        scale = np.einsum("ki,kij,kj->k", np.abs(err), np.abs(P_inv), np.abs(err))
         traced = seed == trace_seed
         out.append(ConsistencyRun(
             seed, float(np.mean(r.nees)), float(np.mean(r.nis_state)), n,
             np.mean(((truth - est) / sig) ** 2, axis=0),
-            float(np.max(np.abs(nees_re - r.nees)) / np.max(r.nees)),
+            float(np.max(np.abs(nees_re - r.nees) / scale)),
             bool(r.metrics["collision"]), secs,
             {"t": r.t, "truth": truth, "est": est, "sigma": sig, "nees": r.nees,
              "nis": r.nis_state} if traced else None,
-            _refilter(setup, m, c, seed, r, est) if traced else None))
+            _refilter(setup, m, c, seed, r, est) if traced else None,
+            jump_intensity(r.intents[:, 0], c["mpc.sim_dt"])))
     return out
+
+
+def jump_intensity(theta_H: np.ndarray, sim_dt: float) -> float:
+    """The equivalent random-walk intensity of a held, jumping move, rad^2/s.
+
+    ``theta_H`` (K,) the applied move after each plant step (rad); returns
+    sum_k (theta_H,k - theta_H,k-1)^2 / ((K - 1) sim_dt): the jumps' mean square
+    per game update over the update period when the jumps fall at the updates
+    (E[jump^2] / mpc.dt). The first move (from rest) is not a jump here: it is
+    ``estimation.p0_theta_H``'s.
+    """
+    th = np.asarray(theta_H, dtype=float).reshape(-1)
+    return float(np.sum(np.diff(th) ** 2) / ((th.size - 1) * float(sim_dt)))
 
 
 def _refilter(setup: Any, m: Any, cfg: Config, seed: int, r: Any, est: np.ndarray) -> float:
@@ -282,12 +318,12 @@ def _refilter(setup: Any, m: Any, cfg: Config, seed: int, r: Any, est: np.ndarra
     max |z_refilter - z_observer| / max |z_observer|.
     """
     from ..estimate.sensors import Sensors
-    from ..estimate.settings import SensorSettings
+    from ..estimate.settings import FilterSettings, SensorSettings
     from ..estimate.state import StateFilter
 
     sens = Sensors(SensorSettings.from_config(_run_cfg(cfg, seed)), setup.params.K_T)
     Z = sens.measure(r.x)
-    ref, _, _ = StateFilter(m, p0=cfg["estimation.p0"]).run(Z, r.intents[:, 1])
+    ref, _, _ = StateFilter(m, p0=FilterSettings.from_config(cfg).P0).run(Z, r.intents[:, 1])
     return float(np.abs(ref - est).max() / np.abs(est).max())
 
 

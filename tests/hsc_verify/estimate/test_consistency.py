@@ -21,6 +21,7 @@ from hsc_verify.estimate.consistency import (
     relative_difference,
     ukf_kf_agreement,
 )
+from hsc_verify.estimate.settings import FilterSettings
 from hsc_verify.estimate.state import AugmentedModel
 
 # Tolerances (the reasons):
@@ -126,10 +127,33 @@ def test_sda_solves_the_filter_dare() -> None:
 
 
 def test_sda_and_filter_gain_agree_with_the_model_gain(aug: AugmentedModel) -> None:
-    K_ref = aug.steady_state_gain()
-    K, _, _ = dare_doubling(aug.F, aug.H, aug.Q, aug.R)
+    """The defaults' jump model: SDA on the decorrelated lifted DARE, and filterpy's
+    recursion read at its jump steps, give the jump step's gain."""
+    assert aug.jumps
+    K_ref, P_ref = aug.steady_state()
+    _, P, _ = dare_doubling(*aug.dare_problem())
+    assert relative_difference(P, P_ref) <= SDA_RTOL
+    K = np.linalg.solve(aug.H @ P @ aug.H.T + aug.R, aug.H @ P).T
     assert relative_difference(K, K_ref) <= SDA_RTOL
-    g = converged_gain(aug, p0=1e-4)
+    g = converged_gain(aug, p0=FilterSettings().P0)
+    assert g.last_change <= 1e-13 and g.steps <= 60_000
+    assert relative_difference(g.K, K_ref) <= GAIN_RTOL
+    assert relative_difference(g.P, P_ref) <= GAIN_RTOL
+    with pytest.raises(ValueError, match="multiple of the period"):
+        converged_gain(aug, 1e-4, block=1005)
+
+
+def test_sda_and_filter_gain_agree_with_the_random_walk_gain(setup) -> None:
+    """estimation.md's random walk (constant Q): SDA on the filter DARE itself."""
+    from hsc_verify.estimate.settings import SensorSettings
+
+    noise = FilterSettings(q_column=1e-2, q_theta_H=1.0, theta_H_model="random_walk")
+    m = AugmentedModel.build(setup.plant, setup.mpc.sim_dt, SensorSettings(), noise, 10)
+    assert not m.jumps and m.dare_problem()[2] is m.Q
+    K_ref = m.steady_state_gain()
+    K, _, _ = dare_doubling(m.F, m.H, m.Q, m.R)
+    assert relative_difference(K, K_ref) <= SDA_RTOL
+    g = converged_gain(m, p0=1e-4)
     assert g.last_change <= 1e-13 and g.steps <= 60_000
     assert relative_difference(g.K, K_ref) <= GAIN_RTOL
 
@@ -139,3 +163,33 @@ def test_ukf_agrees_with_kf(aug: AugmentedModel) -> None:
     assert a.steps == 150 and a.early == 50
     assert max(a.mean_early, a.cov_early) <= 1e-6
     assert max(a.mean_late, a.cov_late) <= 1e-8
+
+
+# ------------------------------------- the derivation of estimation.q_theta_H
+def test_jump_intensity_of_a_held_move() -> None:
+    """Jumps d_j every 10 steps of 2 ms: sum d_j^2 / ((K - 1) dt) = E[d^2] / (10 dt)."""
+    from hsc_verify.studies.estimation import jump_intensity
+
+    d = np.array([0.3, -0.1, 0.2, 0.05])
+    th = np.repeat(np.concatenate([[0.7], 0.7 + np.cumsum(d)]), 10)
+    assert jump_intensity(th, 0.002) == pytest.approx(np.sum(d**2) / (49 * 0.002), rel=1e-12)
+    assert jump_intensity(np.full(50, 0.4), 0.002) == 0.0  # a held first move is no jump
+
+
+def test_q_theta_H_default_reproduces_from_its_formula(cfg) -> None:
+    """One noisy Fig. 10 run per mode (the report uses 50 seeds; the human's moves hardly
+    depend on the sensors' noise: per-seed spread < 0.5 %): the mean over the modes of
+    sum of squared jumps / duration is the default q_theta_H (2.65e-3) to 1 %."""
+    from hsc_verify.estimate import make_observer
+    from hsc_verify.sim import Setup, run
+    from hsc_verify.solvers.exact import ExactSolver
+    from hsc_verify.studies.estimation import jump_intensity
+
+    c = cfg.with_values({"estimation.enabled": True, "sensors.noise": True})
+    q = []
+    for mode in ("assistive", "neutral", "active_safety"):
+        s = Setup.build(c, mode)
+        r = run(s, 0.2, 0.8, ExactSolver(), certify=False, observer=make_observer(s, seed=3))
+        q.append(jump_intensity(r.intents[:, 0], c["mpc.sim_dt"]))
+    assert np.mean(q) == pytest.approx(cfg["estimation.q_theta_H"], rel=0.01)
+    assert min(q) < 0.3 * cfg["estimation.q_theta_H"] < max(q)  # the modes differ (5.4e-4..4.1e-3)
