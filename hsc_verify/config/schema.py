@@ -191,6 +191,9 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "estimation.confidence_levels": (levels, "the likelihood temperatures beta, one of them 1"),
     "estimation.stubborn": (number(0.0, hi=1.0, hi_open=True),
                             "fraction of the uniform prior mixed in after each window"),
+    "estimation.refine_nis": (boolean, "score the intent NIS at the window's best w_HR "
+                              "refined between grid points (one more replay per decision; "
+                              "a diagnostic, on in the estimation report)"),
     # conflicts beyond the weights (conflicts.md)
     "perception.human.offset_scale": (number(0.0, hi=100.0),
                                       "human's path amplitude / scenario.offset, -"),

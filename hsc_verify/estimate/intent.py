@@ -388,7 +388,7 @@ class IntentFilter:
                                     u_A if belief else None)
         n = np.asarray(tau_meas).size
         self.grid.update(ll, n, ssr / sig**2)
-        if not self.settings.confidence:
+        if self.settings.refine_nis and not self.settings.confidence:
             best = float(self.grid.h[rows[int(np.argmin(ssr))]])
             _, ssr_ref = self.refined_best(x0, SG, tau_meas, w_A, best, u_A if belief else None)
             self.grid.nis = ssr_ref / sig**2 / n

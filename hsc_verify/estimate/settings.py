@@ -121,6 +121,12 @@ class IntentSettings(Settings, prefix="estimation.",
         The likelihood temperatures beta, in (0, 1], one of them 1.
     stubborn
         Fraction of the uniform prior mixed in after each window (confidence only).
+    refine_nis
+        Score the NIS of the best hypothesis at the window's best w_HR refined
+        between grid points (:meth:`~hsc_verify.estimate.intent.IntentFilter.refined_best`:
+        one more replay per decision; the estimation report turns it on), else at
+        the best grid point. A diagnostic: the posterior and the decisions do not
+        depend on it.
     """
 
     n_hypotheses: int = 101
@@ -132,6 +138,7 @@ class IntentSettings(Settings, prefix="estimation.",
     confidence: bool = False
     confidence_levels: tuple[float, ...] = (1.0, 0.3, 0.1, 0.03)
     stubborn: float = 0.02
+    refine_nis: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -182,9 +182,10 @@ class EstimationSettings:
 
 # ------------------------------------------------------------------ tasks
 def _run_cfg(cfg: Config, seed: int) -> Config:
-    """The configuration of a run with the sensors' noise on (seed ``seed``)."""
+    """The configuration of a run with the sensors' noise on (seed ``seed``) and the intent
+    NIS scored at the refined best w_HR (``estimation.refine_nis``)."""
     return cfg.with_values({"estimation.enabled": True, "sensors.noise": True,
-                            "sensors.seed": int(seed)})
+                            "sensors.seed": int(seed), "estimation.refine_nis": True})
 
 
 def _model_task(cfg: Config, mode: str, ukf_steps: int) -> FilterModel:

@@ -96,7 +96,7 @@ def test_a_trusted_straight_estimate_goes_to_the_near_edge_of_the_middle() -> No
     s = Setup.build(cfg, "neutral")
     pol = RobustPolicy(threshold=0.5, margin=0.25)
     run(s, 0.2, 0.2, ExactSolver(), certify=False, policy=pol)
-    k, w, trusted = pol.decisions[0]
+    _, w, trusted = pol.decisions[0]
     est = pol.belief.estimates[0].given_model
     assert trusted and abs(est.point(pol.settings.point) - 0.5) < 0.01
     assert w == 0.25

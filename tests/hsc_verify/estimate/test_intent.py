@@ -306,9 +306,12 @@ def test_nis_is_scored_at_the_refined_best_and_equals_a_direct_replay(setup, mod
     SG = window_path_terms(setup, model, 3000 // spu, 200 // spu)
     w_A = setup.automation(W_AR)
     x, tau0 = first.x[-1], float(first.tau_T[-1])
-    filt = IntentFilter(model, IntentSettings(prune_nats=None))
+    filt = IntentFilter(model, IntentSettings(prune_nats=None, refine_nis=True))
     est = filt.update(x, tau0, SG, win.tau_T, w_A)
     sig, n = filt.settings.sigma_tau, win.tau_T.size
+    plain = IntentFilter(model, IntentSettings(prune_nats=None)).update(x, tau0, SG,
+                                                                          win.tau_T, w_A)
+    np.testing.assert_array_equal(plain.posterior, est.posterior)  # a diagnostic only
     x0 = start_state(x, tau0, model.K_T)
     w, ssr = filt.refined_best(x0, SG, win.tau_T, w_A, 0.20)
     assert w == pytest.approx(OFF_GRID, abs=0.05 * 0.01)
@@ -318,6 +321,7 @@ def test_nis_is_scored_at_the_refined_best_and_equals_a_direct_replay(setup, mod
     assert ssr == pytest.approx(direct[0], rel=1e-9)
     _, grid = model.loglik(x0, SG, win.tau_T, w_A, np.array([0.20]), sig)
     assert est.nis < 0.05 * grid[0] / sig**2 / n
+    assert plain.nis == pytest.approx(grid[0] / sig**2 / n, rel=1e-9)  # off: the grid's
     # the posterior is untouched by the scoring: the grid's best is still 0.20
     assert est.hypotheses[np.argmax(est.posterior)] == pytest.approx(0.20)
 

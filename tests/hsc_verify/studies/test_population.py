@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from hsc_verify.config import load_config
+from hsc_verify.config import ConfigError, load_config
 from hsc_verify.reports.population import (
     markdown,
     payload,
@@ -26,7 +26,6 @@ from hsc_verify.reports.population import (
     plot_traces,
     policy_rows,
 )
-from hsc_verify.config import ConfigError
 from hsc_verify.studies.population import (
     CONFIDENCE_RUN,
     PolicyVariant,
