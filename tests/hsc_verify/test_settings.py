@@ -45,7 +45,8 @@ UNKEYED: dict[type[Checked], set[str]] = {
 }
 #: The keys of those sections that no settings dataclass reads (the closed loop does).
 ELSEWHERE = {"adapt.policy", "adapt.switch_to", "adapt.robust_fallback",
-             "adapt.robust_threshold", "estimation.enabled", "nlgame.gap_every",
+             "adapt.robust_threshold", "adapt.robust_margin", "adapt.robust_persist",
+             "adapt.robust_beyond", "estimation.enabled", "nlgame.gap_every",
              "driver.model", "driver.file"}
 #: Candidate values, the first that a key's rule refuses is tried on the dataclass.
 _BAD: tuple[Any, ...] = (-1e300, 1e300, "bogus", math.nan, True, [1.0], 1.5, -1, 0)
