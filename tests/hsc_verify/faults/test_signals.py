@@ -77,6 +77,12 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+def _terminal_sighup() -> None:
+    """SIGHUP as in a terminal session: the test suite may run under nohup, whose
+    ignored SIGHUP the command would inherit (and rightly keep: the next test)."""
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
 def _stop(argv: Sequence[object], signum: int, after: float,
           preexec: Callable[[], None] | None = None) -> tuple[int, list[str], list[int]]:
     """Run ``hsc-verify argv``, send ``signum`` ``after`` s after its start: (status,
@@ -100,7 +106,7 @@ def _stop(argv: Sequence[object], signum: int, after: float,
 
 @pytest.mark.parametrize(("signum", "status", "line", "preexec"), [
     (signal.SIGTERM, 143, "hsc-verify: stopped by SIGTERM", None),
-    (signal.SIGHUP, 129, "hsc-verify: stopped by SIGHUP", None),
+    (signal.SIGHUP, 129, "hsc-verify: stopped by SIGHUP", _terminal_sighup),
     (signal.SIGINT, 130, "hsc-verify: interrupted", _ignore_sigint),
 ], ids=["sigterm", "sighup", "sigint-inherited-ignored"])
 def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
@@ -113,6 +119,30 @@ def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
     assert not any("Traceback" in ln for ln in lines), lines
     assert not left, _cmdlines(left)
     assert list(out.iterdir()) == []  # nothing written, no temporary file
+
+
+def test_an_inherited_ignored_sighup_is_kept(tmp_path: Path) -> None:
+    """Under nohup (SIGHUP inherited as ignored) a hangup does not stop the command; a
+    SIGTERM still does, cleanly."""
+    if not CLI.exists():
+        pytest.skip(f"console script {CLI} is not installed (pip install -e .)")
+
+    def nohup() -> None:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    out = tmp_path / "maps"
+    with spawned([CLI, "map", "--mode", "neutral", "--grid", "101", "--out", out / "m.nc"],
+                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                 preexec_fn=nohup) as proc:
+        time.sleep(3.0)
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.5)
+        assert proc.poll() is None  # still running
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(STOP_S)
+        assert proc.returncode == 143
+    assert not _wait_session_gone(proc.pid, ORPHAN_S)
+    assert list(out.iterdir()) == []
 
 
 @pytest.mark.parametrize("argv", [
