@@ -265,7 +265,9 @@ def _population_args(sub: Any) -> None:
     po.add_argument("--n", type=_number("--n", lo=1, hi=100_000), default=None,
                     help="drivers (default 30)")
     po.add_argument("--policies", metavar="LIST", help="comma-separated policies "
-                    "(default fixed,rule,bisection,infer,robust,ddpg,clairvoyant)")
+                    "(default fixed,rule,bisection,infer,robust,ddpg,clairvoyant); an item "
+                    "may set keys for its policy alone: robust@adapt.robust_fallback=hold"
+                    "[;KEY=VALUE...]")
     po.add_argument("--checkpoint", metavar="DIR",
                     help="DDPG checkpoint (default: models/ddpg_default)")
     _parallel(po)
