@@ -3,7 +3,9 @@
 The intent filter solves, at each replayed update, one potential QP per
 hypothesis; they share the Hessian M and differ only in b. For a guessed
 working set W (-1 lower, 0 free, +1 upper per component) the solution is an
-affine map of b, so all rows that share a guess cost one matrix product. Each
+affine map of b, so consecutive rows that share a guess cost one matrix
+product (the intent filter's rows are hypotheses sorted by w_HR, whose
+neighbours mostly share their working sets). Each
 row is then verified by the KKT conditions of the box QP (primal feasibility
 of the free components, signs of the bound multipliers), with the tolerances
 of :meth:`hsc_verify.numerics.boxqp.BoxQP.try_working_set`; a row whose guess
@@ -12,8 +14,6 @@ therefore the exact minimiser for every row, whatever the guesses.
 """
 
 from __future__ import annotations
-
-import itertools
 
 import numpy as np
 
@@ -52,10 +52,6 @@ class BatchBoxQP:
         self._Minv = np.linalg.inv(self.M)
         self._MT = np.ascontiguousarray(self.M.T)
         self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-        # weights of the working-set hash (a collision only merges two guesses:
-        # every row is verified against the working set actually used)
-        self._hash = np.random.default_rng(0x5EED).integers(
-            1, 2**62, size=self.n, dtype=np.int64) | 1
         self.n_fallback = 0
         self.n_rows = 0
 
@@ -154,21 +150,18 @@ class BatchBoxQP:
         return X, Wout
 
     def _affine_solve(self, B: np.ndarray, W: np.ndarray) -> np.ndarray:
-        """Each row's minimiser on its working set (W is overwritten where a hash collides)."""
+        """Each row's minimiser on its working set: rows are taken in runs of equal
+        working sets, in their order (the hypotheses come sorted by w_HR, whose
+        neighbours mostly share their working set), one product per run."""
         K = B.shape[0]
         if K == 1:
             T, c = self._affine(W[0])
             return B @ T + c
-        keys = W.astype(np.int64) @ self._hash  # wraps modulo 2^64: a hash
-        order = np.argsort(keys, kind="stable")
-        ks = keys[order]
-        cuts = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1], [True]]))
-        Bs = B[order]
-        Xs = np.empty_like(Bs)
-        for a, b in itertools.pairwise(cuts):
-            T, c = self._affine(W[order[a]])
-            Xs[a:b] = Bs[a:b] @ T + c
-        W[order] = np.repeat(W[order[cuts[:-1]]], np.diff(cuts), axis=0)
-        X = np.empty_like(Xs)
-        X[order] = Xs
+        cuts = np.flatnonzero((W[1:] != W[:-1]).any(axis=1)) + 1
+        X = np.empty_like(B)
+        a = 0
+        for b in (*cuts.tolist(), K):
+            T, c = self._affine(W[a])
+            X[a:b] = B[a:b] @ T + c
+            a = b
         return X
