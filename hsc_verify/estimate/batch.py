@@ -124,23 +124,36 @@ class BatchBoxQP:
         if self.theta_max is None:
             return B @ self._Minv.T, np.zeros((K, n), np.int8)
         tm = self.theta_max
+        tm_over = tm * (1 + 1e-12)
         Wout = self.guess(B) if W is None else np.array(W, dtype=np.int8, copy=True)
-        X = np.empty((K, n))
         tol = 1e-11 * np.maximum(1.0, np.abs(B).max(axis=1))
-        todo = np.arange(K)
+        X = np.empty((K, n))
+        todo: np.ndarray | None = None  # the first round takes every row, without copies
         for _ in range(self.max_rounds):
-            if todo.size == 0:
+            if todo is None:
+                Bt, Wt, tolt = B, Wout, tol[:, None]
+            elif todo.size == 0:
                 break
-            Bt, Wt = B[todo], Wout[todo]
+            else:
+                Bt, Wt, tolt = B[todo], Wout[todo], tol[todo, None]
             Xt = self._affine_solve(Bt, Wt)
-            Gt = Xt @ self._MT - Bt
-            over = (np.abs(Xt) > tm * (1 + 1e-12)) & (Wt == 0)
-            wrong = (Wt * Gt) > tol[todo, None]
-            bad = over.any(axis=1) | wrong.any(axis=1)
-            X[todo] = np.clip(Xt, -tm, tm)
-            Wn = np.where(wrong, np.int8(0), Wt)
-            Wout[todo] = np.where(over, np.sign(Xt), Wn).astype(np.int8)
-            todo = todo[bad]
+            Gt = Xt @ self._MT
+            Gt -= Bt
+            over = np.abs(Xt) > tm_over
+            over &= Wt == 0
+            wrong = (Wt * Gt) > tolt
+            bad = over.any(axis=1)
+            bad |= wrong.any(axis=1)
+            Wn = np.where(over, np.sign(Xt), np.where(wrong, np.int8(0), Wt)).astype(np.int8)
+            if todo is None:
+                np.clip(Xt, -tm, tm, out=X)
+                Wout = Wn
+                todo = np.flatnonzero(bad)
+            else:
+                X[todo] = np.clip(Xt, -tm, tm)
+                Wout[todo] = Wn
+                todo = todo[bad]
+        assert todo is not None
         for k in todo:
             res = self.qp.solve(B[k], working=Wout[k])
             if res.status is not QPStatus.SOLVED:
