@@ -33,6 +33,7 @@ def test_script_help_lists_its_dataclass_options(script: str) -> None:
     assert "--out" in p.stdout and "(default:" in p.stdout
 
 
+@pytest.mark.slow  # 27 s (the budget); the script runs whole in every reproduce
 def test_crosscheck_script_fast(tmp_path: Path) -> None:
     out = tmp_path / "crosscheck"
     p = _run("crosscheck.py", "--fast", "--out", str(out), timeout=300)

@@ -106,6 +106,7 @@ def test_train_summary_survives_an_ascii_stdout(trained: Trained) -> None:
     assert "clairvoyant's: geometric mean" in o.stdout and o.lines == []
 
 
+@pytest.mark.slow  # 8 s: two more training runs
 def test_read_only_caches_and_a_c_locale_change_nothing(ck: Path, tmp_path: Path) -> None:
     """XDG_CACHE_HOME, XDG_CONFIG_HOME and TORCH_HOME on a read-only mount (matplotlib
     would warn in two lines: the command gives it a private temporary directory) and a C

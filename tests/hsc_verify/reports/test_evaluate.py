@@ -191,6 +191,7 @@ needs_default = pytest.mark.skipif(not (default_checkpoint() / "policy.json").ex
                                    reason="models/ddpg_default is not present")
 
 
+@pytest.mark.slow  # 17 s (budget); backends agree: maps/test_sweep.py, util/test_parallel.py
 @needs_default
 def test_tiny_evaluate_through_the_cli_equals_another_backend(cli: Path, cfg,
                                                              tmp_path: Path) -> None:
