@@ -11,9 +11,9 @@ matched case is the plain filter's to a few 1e-3: robust is within 0.3 % of
 infer on the standard case set), kept out of the middle band
 (0.5 - ``adapt.robust_margin``, 0.5 + margin) where a weight steers at the
 obstacle (a driver who has not seen the obstacle yet drives straight, which
-the model explains as w_HR = 0.5 with full confidence). Below it, the filter's w_HR is not to be
-trusted and the fallback (``adapt.robust_fallback``, a :class:`Fallback`)
-decides:
+the model explains as w_HR = 0.5 with full confidence). Below it, the
+filter's w_HR is not to be trusted and the fallback (``adapt.robust_fallback``,
+a :class:`Fallback`) decides:
 
 - ``mirror`` (the default): yield to the driver's side once. A decision
   *pulls across* when the mean tau_T over the last 50 plant steps exceeds the
@@ -43,8 +43,8 @@ decides:
 
 Deployable: it reads only what the automation measures and did. Which
 fallback is the default is decided by the population study's validation
-split (:mod:`hsc_verify.studies.robust_design` runs the comparison; the
-population report shows it).
+split: :data:`hsc_verify.reports.population.FALLBACK_DESIGNS`, which ``reproduce``
+runs into ``population/fallbacks/``.
 """
 
 from __future__ import annotations

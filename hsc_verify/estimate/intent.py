@@ -159,9 +159,9 @@ class IntentEstimate:
     nis
         Sum of squared residuals / sigma_tau^2 / samples of the last window's
         best hypothesis (about 1 when the model is consistent); NaN before
-        the first window. Scored at the best w_HR refined between grid points
-        (:meth:`IntentFilter.refined_best`), except with
-        ``estimation.confidence`` (the best grid hypothesis).
+        the first window. Scored at the best grid hypothesis, or with
+        ``estimation.refine_nis`` (and without ``estimation.confidence``) at
+        the best w_HR refined between grid points (:meth:`IntentFilter.refined_best`).
     n_windows
         Windows assimilated so far.
     confidence

@@ -70,12 +70,12 @@ def conflict_study(cfg: Config, out: str | Path, settings: StudySettings | None 
         The payload written to ``conflicts.json``.
     """
     from .figures import make_figures
-    from .markdown import derive_claims, markdown, payload
+    from .markdown import derive_claims, markdown, payload, worse_than_fixed
 
     def render(ds: Any, out: Path) -> tuple[dict[str, Any], str]:
         figs = make_figures(ds, cfg, out)
-        claims = derive_claims(ds)
-        return payload(ds, claims, figs), markdown(ds, claims, figs)
+        claims, safety = derive_claims(ds), worse_than_fixed(ds)
+        return payload(ds, claims, safety, figs), markdown(ds, claims, safety, figs)
 
     return study_report("conflicts", run_study, render, cfg, out, settings or StudySettings(), None,
                         progress)

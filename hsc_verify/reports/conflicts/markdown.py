@@ -174,9 +174,10 @@ def _records(ds: xr.Dataset) -> list[dict[str, Any]]:
     return rows
 
 
-def payload(ds: xr.Dataset, claims: list[Verdict],
+def payload(ds: xr.Dataset, claims: list[Verdict], safety: list[Verdict],
             figures: Sequence[tuple[str, str, str]]) -> dict[str, Any]:
-    """The object written to ``conflicts.json``: settings, counts, claims, every run."""
+    """The object written to ``conflicts.json``: settings, counts, claims, the safety
+    verdicts (:func:`worse_than_fixed`), every run."""
     from ..._version import __version__
 
     keys = ("n_runs", "n_trace_runs", "n_distinct_configurations", "wall_seconds",
@@ -188,7 +189,7 @@ def payload(ds: xr.Dataset, claims: list[Verdict],
             "forms": [str(c) for c in ds["conflict"].values],
             "modes": [str(m) for m in ds["mode"].values],
             "policies": [str(p) for p in ds["policy"].values],
-            "claims": claims, "safety": worse_than_fixed(ds), "runs": _records(ds),
+            "claims": claims, "safety": safety, "runs": _records(ds),
             "figures": [f for _, f, _ in figures], "config_toml": ds.attrs["config_toml"]}
 
 
@@ -245,7 +246,7 @@ def _form_table(ds: xr.Dataset, form: str) -> list[str]:
     return L
 
 
-def markdown(ds: xr.Dataset, claims: list[Verdict],
+def markdown(ds: xr.Dataset, claims: list[Verdict], safety: list[Verdict],
              figures: Sequence[tuple[str, str, str]]) -> str:
     """The text of ``conflicts.md``."""
     a = ds.attrs
@@ -296,7 +297,7 @@ def markdown(ds: xr.Dataset, claims: list[Verdict],
           "(adaptation.md: it must stay safe when the model does not explain the situation); "
           "for the others a finding.", "",
           "| policy | kind | cells | verdict | where |", "|---|---|---|---|---|"]
-    for v in worse_than_fixed(ds):
+    for v in safety:
         kind = "finding" if v.finding else "check"
         mark = "✓" if v.passed else ("✗ finding" if v.finding else "✗ FAIL")
         L.append(f"| {v.record['policy']} | {kind} | {v.measured} | {mark} | "
