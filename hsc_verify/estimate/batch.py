@@ -51,34 +51,38 @@ class BatchBoxQP:
         self.max_rounds = int(max_rounds)
         self._Minv = np.linalg.inv(self.M)
         self._MT = np.ascontiguousarray(self.M.T)
-        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[bytes, np.ndarray] = {}
+        self._row = np.dtype((np.void, self.n))  # a working set as one comparable value
+        self._zero_row = np.zeros((), self._row)
         self.n_fallback = 0
         self.n_rows = 0
 
-    def _affine(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(T' (n, n), c (n,)) with x = b @ T' + c the minimiser on working set W."""
+    def _affine(self, W: np.ndarray) -> np.ndarray:
+        """(n + 1, n) [T'; c] with x = [b, 1] @ [T'; c] the minimiser on working set W.
+
+        The rows of T' of the working-set components are zero and c holds their
+        bounds there, so those components come out as +-theta_max exactly.
+        """
         key = W.tobytes()
         hit = self._cache.get(key)
         if hit is not None:
             return hit
         n, M = self.n, self.M
-        T = np.zeros((n, n))
-        c = np.zeros(n)
+        Ta = np.zeros((n + 1, n))
         iF = np.flatnonzero(W == 0)
         iW = np.flatnonzero(W != 0)
         if iW.size:
             xW = W[iW] * self.theta_max
-            c[iW] = xW
+            Ta[n, iW] = xW
             if iF.size:
                 Kinv = np.linalg.inv(M[np.ix_(iF, iF)])
-                T[np.ix_(iF, iF)] = Kinv
-                c[iF] = -Kinv @ (M[np.ix_(iF, iW)] @ xW)
+                Ta[np.ix_(iF, iF)] = Kinv.T
+                Ta[n, iF] = -Kinv @ (M[np.ix_(iF, iW)] @ xW)
         else:
-            T[:] = self._Minv
-        hit = (np.ascontiguousarray(T.T), c)
+            Ta[:n] = self._Minv.T
         if len(self._cache) < self.cache_size:
-            self._cache[key] = hit
-        return hit
+            self._cache[key] = hit = Ta
+        return Ta
 
     def guess(self, B: np.ndarray) -> np.ndarray:
         """A working-set guess per row: the bounds the unbounded minimiser violates."""
@@ -112,6 +116,9 @@ class BatchBoxQP:
 
         Notes
         -----
+        The guesses are checked for every row at once against the least
+        tolerance (1e-11); only the rows that fail it are checked against
+        their own (1e-11 max(1, |b|_inf), as :meth:`BoxQP.try_working_set`).
         Rows whose guess fails are corrected in batches for up to
         ``max_rounds`` rounds of a primal-dual active-set step (every violated
         bound joins the working set, every bound with a multiplier of the
@@ -120,61 +127,91 @@ class BatchBoxQP:
         """
         B = np.asarray(B, dtype=float)
         K, n = B.shape
+        Ba = np.empty((K, n + 1))
+        Ba[:, :n] = B
+        Ba[:, n] = 1.0
+        return self.solve_augmented(Ba, None if W is None else np.array(W, dtype=np.int8))
+
+    def solve_augmented(self, Ba: np.ndarray, W: np.ndarray | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`solve` for right-hand sides given as rows [b, 1] of Ba (K, n + 1).
+
+        The form in which :class:`~hsc_verify.estimate.window.WindowModel`
+        builds them (no copy); W (K, n) int8, if given, is overwritten with
+        the optimal working sets and returned.
+        """
+        K, n = Ba.shape[0], self.n
         self.n_rows += K
         if self.theta_max is None:
-            return B @ self._Minv.T, np.zeros((K, n), np.int8)
+            return Ba[:, :n] @ self._Minv.T, np.zeros((K, n), np.int8)
+        Wout = self.guess(Ba[:, :n]) if W is None else W
         tm = self.theta_max
-        tm_over = tm * (1 + 1e-12)
-        Wout = self.guess(B) if W is None else np.array(W, dtype=np.int8, copy=True)
-        tol = 1e-11 * np.maximum(1.0, np.abs(B).max(axis=1))
-        X = np.empty((K, n))
-        todo: np.ndarray | None = None  # the first round takes every row, without copies
-        for _ in range(self.max_rounds):
-            if todo is None:
-                Bt, Wt, tolt = B, Wout, tol[:, None]
-            elif todo.size == 0:
+        X = self._affine_solve(Ba, Wout)  # round 1, every row: its guess
+        todo, over = self._failed(X, Wout, Ba)
+        if todo.size:
+            Wout[todo] = self._next_sets(X[todo], Wout[todo], Ba[todo])
+        if over:  # free components beyond the bound (by at most the tolerance if solved)
+            np.clip(X, -tm, tm, out=X)
+        for _ in range(self.max_rounds - 1):
+            if todo.size == 0:
                 break
-            else:
-                Bt, Wt, tolt = B[todo], Wout[todo], tol[todo, None]
+            Bt, Wt = Ba[todo], Wout[todo]
             Xt = self._affine_solve(Bt, Wt)
-            Gt = Xt @ self._MT
-            Gt -= Bt
-            over = np.abs(Xt) > tm_over
-            over &= Wt == 0
-            wrong = (Wt * Gt) > tolt
-            bad = over.any(axis=1)
-            bad |= wrong.any(axis=1)
-            Wn = np.where(over, np.sign(Xt), np.where(wrong, np.int8(0), Wt)).astype(np.int8)
-            if todo is None:
-                np.clip(Xt, -tm, tm, out=X)
-                Wout = Wn
-                todo = np.flatnonzero(bad)
-            else:
-                X[todo] = np.clip(Xt, -tm, tm)
-                Wout[todo] = Wn
-                todo = todo[bad]
-        assert todo is not None
+            bad, _ = self._failed(Xt, Wt, Bt)
+            X[todo] = np.clip(Xt, -tm, tm)
+            todo = todo[bad]
+            if todo.size:
+                Wout[todo] = self._next_sets(Xt[bad], Wt[bad], Bt[bad])
         for k in todo:
-            res = self.qp.solve(B[k], working=Wout[k])
+            res = self.qp.solve(Ba[k, :n], working=Wout[k])
             if res.status is not QPStatus.SOLVED:
                 raise RuntimeError(f"box QP of row {k}: {res.status.value}")
             X[k], Wout[k] = res.x, res.working
             self.n_fallback += 1
         return X, Wout
 
-    def _affine_solve(self, B: np.ndarray, W: np.ndarray) -> np.ndarray:
+    def _failed(self, X: np.ndarray, W: np.ndarray, Ba: np.ndarray
+                ) -> tuple[np.ndarray, bool]:
+        """Indices of the rows whose working set is not optimal (KKT, BoxQP's
+        tolerances), and whether any component exceeds the bound at all."""
+        tm = self.theta_max
+        n = self.n
+        G = X @ self._MT
+        G -= Ba[:, :n]
+        G *= W  # the multipliers' signs; zero off the working set
+        beyond = np.abs(X) > tm  # only free components can (see _affine)
+        flag = G > 1e-11
+        flag |= beyond
+        if not flag.any():
+            return np.zeros(0, np.intp), False
+        rows = np.flatnonzero(flag.view(self._row)[:, 0] != self._zero_row)
+        # the rows' own tolerances (at least those above: only these rows can fail them)
+        tol = 1e-11 * np.maximum(1.0, np.abs(Ba[rows, :n]).max(axis=1))
+        really = ((np.abs(X[rows]) > tm * (1 + 1e-12)).any(axis=1)
+                  | (G[rows] > tol[:, None]).any(axis=1))
+        return rows[really], bool(beyond.any())
+
+    def _next_sets(self, X: np.ndarray, W: np.ndarray, Ba: np.ndarray) -> np.ndarray:
+        """One primal-dual active-set step of failed rows: violated bounds join the
+        working set, bounds whose multiplier has the wrong sign leave it."""
+        n = self.n
+        over = np.abs(X) > self.theta_max * (1 + 1e-12)
+        tol = 1e-11 * np.maximum(1.0, np.abs(Ba[:, :n]).max(axis=1))
+        wrong = (W * (X @ self._MT - Ba[:, :n])) > tol[:, None]
+        return np.where(over, np.sign(X), np.where(wrong, np.int8(0), W)).astype(np.int8)
+
+    def _affine_solve(self, Ba: np.ndarray, W: np.ndarray) -> np.ndarray:
         """Each row's minimiser on its working set: rows are taken in runs of equal
         working sets, in their order (the hypotheses come sorted by w_HR, whose
         neighbours mostly share their working set), one product per run."""
-        K = B.shape[0]
+        K = Ba.shape[0]
         if K == 1:
-            T, c = self._affine(W[0])
-            return B @ T + c
-        cuts = np.flatnonzero((W[1:] != W[:-1]).any(axis=1)) + 1
-        X = np.empty_like(B)
+            return Ba @ self._affine(W[0])
+        v = W.view(self._row)[:, 0]
+        cuts = np.flatnonzero(v[1:] != v[:-1]) + 1
+        X = np.empty((K, self.n))
         a = 0
         for b in (*cuts.tolist(), K):
-            T, c = self._affine(W[a])
-            X[a:b] = B[a:b] @ T + c
+            np.matmul(Ba[a:b], self._affine(W[a]), out=X[a:b])
             a = b
         return X

@@ -24,7 +24,11 @@ import numpy as np
 
 from .intent import IntentEstimate, credible_interval, refined_map, reflecting_kernel
 
-__all__ = ["ConfidencePosterior"]
+__all__ = ["RETIRE_NATS", "ConfidencePosterior"]
+
+#: Nats below the best beyond which a hypothesis' probability underflows to 0
+#: exactly (float64 exp underflows below -745.1; the rest is margin).
+RETIRE_NATS = 800.0
 
 
 class ConfidencePosterior:
@@ -137,6 +141,39 @@ class ConfidencePosterior:
         self._set((1.0 - self.stubborn) * p + self.stubborn / p.size)
         self.nis = float(chi[int(np.argmax(ll))] / n_samples)
         self.n_windows += 1
+
+    def caps(self, best: int, chi_best: float, n_samples: int) -> np.ndarray:
+        """(n,) the chi = SSR / sigma^2 of each hypothesis beyond which its exact
+        value cannot change the next :meth:`update`.
+
+        Given the exact chi of one hypothesis (``best``, the window fully
+        replayed for it), a hypothesis h whose log posterior at every level
+        ends more than ``RETIRE_NATS`` (800) below that of ``best`` at any level
+        (at beta = 1: below ``best``'s at beta = 1) has ``exp(lp - top)`` = 0
+        exactly in float64 (it underflows below -745.1), before and after the
+        stubborn mixing; its log posterior falls as chi grows, so once its
+        running sum passes the cap its remaining updates need not be replayed.
+        The cap is also at least ``best``'s chi (plus one), so a retired
+        hypothesis is never the best (the NIS is unchanged).
+
+        Parameters
+        ----------
+        best
+            Index of the fully replayed hypothesis.
+        chi_best
+            Its SSR / sigma^2 over the window.
+        n_samples
+            Samples of the window.
+        """
+        lb = np.log(self.beta)[:, None]
+        half = 0.5 * n_samples * lb
+        lp_best = self.logpost[:, best] - 0.5 * self.beta * chi_best + half[:, 0]
+        thr = np.full(self.beta.size, float(lp_best.max()) - RETIRE_NATS)
+        thr[self._one] = float(lp_best[self._one]) - RETIRE_NATS
+        with np.errstate(invalid="ignore"):
+            need = (self.logpost + half - thr[:, None]) / (0.5 * self.beta[:, None])
+        cap = np.nan_to_num(need.max(axis=0), nan=np.inf, neginf=-np.inf)
+        return np.maximum(cap, chi_best * (1.0 + 1e-9) + 1.0)
 
     def _set(self, p: np.ndarray) -> None:
         p = np.asarray(p, dtype=float)

@@ -318,6 +318,11 @@ class IntentFilter:
     settings
         Grid size, pruning, drift, the automation-game setting, the point
         estimate and sigma_tau.
+    retire
+        With model confidence, stop replaying a hypothesis within a window
+        once its exact likelihood can no longer matter (:meth:`_retired_sums`;
+        the posterior is the same to rounding). False replays every
+        hypothesis to the end (the reference of the tests).
 
     Notes
     -----
@@ -325,9 +330,13 @@ class IntentFilter:
     drift (if any) is applied before every window but the first.
     """
 
-    def __init__(self, model: WindowModel, settings: IntentSettings) -> None:
+    def __init__(self, model: WindowModel, settings: IntentSettings,
+                 retire: bool = True) -> None:
         self.model = model
         self.settings = settings
+        self.retire = bool(retire)
+        self._best_rate = 0.0
+        self.n_recaps = 0  # windows whose guessed caps failed (a diagnostic)
         self.grid: GridPosterior | ConfidencePosterior
         if settings.confidence:  # hypotheses (w_HR, beta): estimation.md, model confidence
             from .confidence import ConfidencePosterior
@@ -346,6 +355,7 @@ class IntentFilter:
     def reset(self) -> None:
         """Back to the uniform prior."""
         self.grid.reset()
+        self._best_rate = 0.0
 
     def estimate(self) -> IntentEstimate:
         """The summaries of the current belief (the prior before any window)."""
@@ -384,8 +394,12 @@ class IntentFilter:
         rows = np.flatnonzero(self.grid.active)
         x0 = start_state(x_hat, tau0, self.model.K_T)
         sig = self.settings.sigma_tau
-        ll, ssr = self.model.loglik(x0, SG, tau_meas, w_A, self.grid.h[rows], sig,
-                                    u_A if belief else None)
+        u = u_A if belief else None
+        if self.retire and self.settings.confidence:
+            ssr = self._retired_sums(x0, SG, tau_meas, w_A, u)
+        else:
+            ssr, _ = self.model.sums(x0, SG, tau_meas, w_A, self.grid.h[rows], u)
+        ll = -ssr / (2.0 * sig**2)
         n = np.asarray(tau_meas).size
         self.grid.update(ll, n, ssr / sig**2)
         if self.settings.refine_nis and not self.settings.confidence:
@@ -393,6 +407,50 @@ class IntentFilter:
             _, ssr_ref = self.refined_best(x0, SG, tau_meas, w_A, best, u_A if belief else None)
             self.grid.nis = ssr_ref / sig**2 / n
         return self.grid.estimate()
+
+    def _retired_sums(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray,
+                      w_A: Weights, u_A: np.ndarray | None) -> np.ndarray:
+        """The confidence filter's sums of squares, hypotheses retired where their
+        exact value cannot matter (:meth:`ConfidencePosterior.caps`), N^2 m^2.
+
+        The caps need the exact sum of one hypothesis: that most probable
+        given beta = 1 before the window, whose sum is guessed (at most
+        ``max(4, 2 r) n`` for a window of n samples, r the last window's best
+        sum per sample over sigma^2) and checked after the replay. When it
+        holds, the caps were at least the exact caps (they fall as that sum
+        falls); when not (counted in :attr:`n_recaps`), the caps are
+        recomputed from the best row replayed to the end (the candidate,
+        replayed alone, if every row was retired), and the retired rows whose
+        partial sums do not reach them are replayed again. Either way the posterior is that of every
+        hypothesis replayed to the end, up to the rounding of the batched
+        products (whose groups of rows change).
+        """
+        grid, model = self.grid, self.model
+        sig2 = self.settings.sigma_tau ** 2
+        n = np.asarray(tau_meas).size
+        one = grid.logpost[grid.beta == 1.0][0]
+        c = int(np.argmax(one))
+        guess = max(4.0, 2.0 * self._best_rate) * n
+        cap = grid.caps(c, guess, n) * sig2
+        ssr, done = model.sums(x0, SG, tau_meas, w_A, grid.h, u_A, cap)
+        chi = ssr / sig2
+        if not (done[c] and chi[c] <= guess):
+            self.n_recaps += 1
+            full = np.flatnonzero(done)
+            if full.size:
+                r = int(full[np.argmax(one[full] - 0.5 * chi[full])])
+            else:  # every row retired: replay the candidate to the end
+                r = c
+                ssr[c:c + 1], done[c:c + 1] = model.sums(x0, SG, tau_meas, w_A,
+                                                         grid.h[c:c + 1], u_A)
+                chi[c] = ssr[c] / sig2
+            cap = grid.caps(r, float(chi[r]), n) * sig2
+            again = np.flatnonzero(~done & (ssr <= cap))
+            if again.size:
+                ssr[again], done[again] = model.sums(x0, SG, tau_meas, w_A, grid.h[again],
+                                                     u_A, cap[again])
+        self._best_rate = float(np.min(ssr[done])) / sig2 / n
+        return ssr
 
     def refined_best(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,
                      best: float, u_A: np.ndarray | None = None) -> tuple[float, float]:

@@ -105,10 +105,8 @@ class WindowModel:
     w_theta_A: float = 1.0
     qp: BoxQP = field(init=False, repr=False)
     batch: BatchBoxQP = field(init=False, repr=False)
-    _Tp: np.ndarray = field(init=False, repr=False)
-    _Tq: np.ndarray = field(init=False, repr=False)
-    _Pn: np.ndarray = field(init=False, repr=False)
-    _Qn: np.ndarray = field(init=False, repr=False)
+    _step: np.ndarray = field(init=False, repr=False)
+    _gtphi: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         spu = int(self.steps_per_update)
@@ -121,10 +119,19 @@ class WindowModel:
         Q = Q[:, :, :2]  # inputs [theta_H, theta_A]; tau_V = 0
         c = np.zeros(NX)
         c[_ITH_SW], c[_ITH_S] = self.K_T, -self.K_T
+        Tp, Tq = np.einsum("i,kij->kj", c, P), np.einsum("i,kij->kj", c, Q)
+        Pn, Qn = P[-1], Q[-1]
+        GtPhiT = self.game.GtPhi.T
+        m = GtPhiT.shape[1]
+        step = np.zeros((NX + 2, spu + NX + m + 1))
+        step[:NX, :spu], step[NX:, :spu] = Tp.T, Tq.T
+        step[:NX, spu:spu + NX], step[NX:, spu:spu + NX] = Pn.T, Qn.T
+        step[:NX, spu + NX:spu + NX + m] = Pn.T @ GtPhiT
+        step[NX:, spu + NX:spu + NX + m] = Qn.T @ GtPhiT
+        gtphi = np.zeros((NX, m + 1))
+        gtphi[:, :m] = GtPhiT
         for name, value in (("steps_per_update", spu), ("qp", qp), ("batch", BatchBoxQP(qp)),
-                            ("_Tp", np.einsum("i,kij->kj", c, P)),
-                            ("_Tq", np.einsum("i,kij->kj", c, Q)),
-                            ("_Pn", P[-1].copy()), ("_Qn", Q[-1].copy())):
+                            ("_step", step), ("_gtphi", gtphi)):
             object.__setattr__(self, name, value)
 
     @classmethod
@@ -196,26 +203,118 @@ class WindowModel:
         WindowReplay
             The predicted tau_T traces, applied moves and final states.
         """
+        tau, moves, X, _, _ = self._run(x0, SG, w_A, h, u_A, working)
+        return WindowReplay(tau, moves, X)
+
+    def _run(self, x0: np.ndarray, SG: np.ndarray, w_A: Weights, h: np.ndarray,
+             u_A: np.ndarray | None, working: np.ndarray | None,
+             meas: np.ndarray | None = None, cap: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The replay loop, written once: the traces, or with ``meas`` the residuals.
+
+        With ``meas`` ((n * steps_per_update,), N m) the rows' residuals are
+        kept instead of their traces; with ``cap`` ((H,), N^2 m^2) too, a row
+        is retired as soon as its running sum of squared residuals exceeds its
+        cap (the sum only grows). Returns (tau or residuals (H, n spu), moves
+        (H, n, 2), final states (H, 8), sums of squared residuals (H,): the
+        whole window's for complete rows, at least the cap for retired ones,
+        completed (H,) bool); retired rows' traces, moves and states are NaN
+        from their retirement on.
+        """
         SG = np.atleast_2d(np.asarray(SG, dtype=float))
         n, nc, spu = SG.shape[0], self.n_control, self.steps_per_update
         coefA = self.coefficients(h, w_A) * self.offset
-        H = coefA.shape[0]
+        H, m = coefA.shape
         if u_A is not None:
             u_A = np.asarray(u_A, dtype=float).reshape(n)
-        X = np.repeat(np.asarray(x0, dtype=float).reshape(1, NX), H, axis=0)
-        GtPhiT = self.game.GtPhi.T
-        tau = np.empty((H, n * spu))
-        moves = np.empty((H, n, 2))
+        # b = coef A SG_j - G'Phi x, augmented by a 1 for the batch's affine maps
+        base = np.empty((H, n, m + 1))
+        np.multiply(coefA[:, None, :], SG[None], out=base[:, :, :m])
+        base[:, :, m] = 1.0
+        xu = np.empty((H, NX + 2))  # [x, theta_H, theta_A] of each row
+        xu[:, :NX] = np.asarray(x0, dtype=float).reshape(1, NX)
+        step = self._step  # [x, u] -> [tau_T samples, x after the update, G'Phi x, 0]
+        Ba = base[:, 0] - xu[:, :NX] @ self._gtphi
+        out = np.full((H, n * spu), np.nan)
+        moves = np.full((H, n, 2), np.nan)
+        x_end = np.full((H, NX), np.nan)
+        run = np.zeros(H) if cap is not None else None
+        live: np.ndarray | None = None  # None: every row, in order
         W = working
         for j in range(n):
-            B = coefA * SG[j] - X @ GtPhiT
-            U, W = self.batch.solve(B, W)
-            u = moves[:, j]
-            u[:, 0] = U[:, 0]
-            u[:, 1] = U[:, nc] if u_A is None else u_A[j]
-            tau[:, j * spu:(j + 1) * spu] = X @ self._Tp.T + u @ self._Tq.T
-            X = X @ self._Pn.T + u @ self._Qn.T
-        return WindowReplay(tau, moves, X)
+            U, W = self.batch.solve_augmented(Ba, W)
+            xu[:, NX] = U[:, 0]
+            xu[:, NX + 1] = U[:, nc] if u_A is None else u_A[j]
+            Y = xu @ step
+            t = Y[:, :spu]
+            cols = slice(j * spu, (j + 1) * spu)
+            if meas is not None:
+                t -= meas[cols]
+            if live is None:
+                out[:, cols] = t
+                if meas is None:
+                    moves[:, j] = xu[:, NX:]
+            else:
+                out[live, cols] = t
+            if j + 1 == n:
+                xu[:, :NX] = Y[:, spu:spu + NX]
+                break
+            xu[:, :NX] = Y[:, spu:spu + NX]
+            Ba = base[:, j + 1] - Y[:, spu + NX:]
+            if run is not None and cap is not None:
+                run += np.einsum("ij,ij->i", t, t)
+                keep = run <= cap
+                if not keep.all():
+                    live = np.flatnonzero(keep) if live is None else live[keep]
+                    base, xu, W, Ba = base[keep], xu[keep], W[keep], Ba[keep]
+                    run, cap = run[keep], cap[keep]
+                    if live.size == 0:
+                        break
+        done = np.ones(H, dtype=bool) if live is None else np.isin(np.arange(H), live)
+        if live is None:
+            x_end[:] = xu[:, :NX]
+        else:
+            x_end[live] = xu[:, :NX]
+        ssr = np.full(H, np.nan)
+        if meas is not None:
+            ssr[done] = np.einsum("ij,ij->i", out[done], out[done])
+            if not done.all():
+                part = np.where(np.isnan(out[~done]), 0.0, out[~done])
+                ssr[~done] = np.einsum("ij,ij->i", part, part)
+        return out, moves, x_end, ssr, done
+
+    def sums(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,
+             h: np.ndarray, u_A: np.ndarray | None = None, cap: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Sums of squared residuals of the window's replay for every hypothesis in h.
+
+        Parameters
+        ----------
+        tau_meas
+            (n * steps_per_update,) measured tau_T after each plant step, N m.
+        cap
+            (H,) optional retirement thresholds, N^2 m^2: a row whose running
+            sum exceeds its cap is not replayed further (the sum only grows),
+            and its sum is then only a bound, at least the cap. The caller
+            chooses caps beyond which a row's exact value cannot matter.
+        x0, SG, w_A, h, u_A
+            As for :meth:`replay`.
+
+        Returns
+        -------
+        ssr, complete
+            (H,) sums of squared residuals, N^2 m^2 (partial sums for retired
+            rows), and (H,) bool, True for the rows replayed to the end.
+        """
+        SG = np.atleast_2d(np.asarray(SG, dtype=float))
+        tau_meas = np.asarray(tau_meas, dtype=float).reshape(-1)
+        if tau_meas.size != SG.shape[0] * self.steps_per_update:
+            raise ValueError(f"tau_meas has {tau_meas.size} samples: the window's "
+                             f"{SG.shape[0]} updates give {SG.shape[0] * self.steps_per_update}")
+        if cap is not None:
+            cap = np.asarray(cap, dtype=float).reshape(-1).copy()
+        _, _, _, ssr, done = self._run(x0, SG, w_A, h, u_A, None, tau_meas, cap)
+        return ssr, done
 
     def loglik(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,
                h: np.ndarray, sigma_tau: float, u_A: np.ndarray | None = None
@@ -236,11 +335,5 @@ class WindowModel:
         loglik, ssr
             (H,) log-likelihoods (nats) and sums of squared residuals (N^2 m^2).
         """
-        rep = self.replay(x0, SG, w_A, h, u_A)
-        tau_meas = np.asarray(tau_meas, dtype=float).reshape(-1)
-        if tau_meas.size != rep.tau_T.shape[1]:
-            raise ValueError(f"tau_meas has {tau_meas.size} samples: the window's "
-                             f"{SG.shape[0]} updates give {rep.tau_T.shape[1]}")
-        r = rep.tau_T - tau_meas
-        ssr = np.einsum("ij,ij->i", r, r)
+        ssr, _ = self.sums(x0, SG, tau_meas, w_A, h, u_A)
         return -ssr / (2.0 * sigma_tau**2), ssr

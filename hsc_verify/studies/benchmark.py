@@ -106,7 +106,9 @@ def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
     run once untimed first (its window model and the weighted games of the
     weights it chooses are then cached, as the solver's factorisations are
     for the other runs); *cold*: a fresh model and policy for every timed run
-    (every cache empty: model, weighted games, window model).
+    (every cache empty: model, weighted games, window model). The policies'
+    runs are interleaved (fixed, infer, robust, fixed, ...), so that a slow
+    spell of the machine falls on all three and not on one policy's ratio.
 
     Returns
     -------
@@ -115,19 +117,25 @@ def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
     """
     from ..adapt.policies import make_policy
 
-    warm: dict[str, float] = {}
-    cold: dict[str, float] = {}
-    for name in ("fixed", "infer", "robust"):
-        pol = make_policy(name, cfg)
+    names = ("fixed", "infer", "robust")
+    pols = {name: make_policy(name, cfg) for name in names}
+    for pol in pols.values():
         run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False, policy=pol)
-        warm[name], _ = _median_time(
-            lambda p=pol: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False,
-                              policy=p), repeat)
-        cold[name], _ = _median_time(
-            lambda n=name: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
-                               make_solver("exact", cfg), certify=False,
-                               policy=make_policy(n, cfg)), repeat)
-    return warm, cold
+    warm: dict[str, list[float]] = {name: [] for name in names}
+    cold: dict[str, list[float]] = {name: [] for name in names}
+    for _ in range(repeat):
+        for name in names:
+            warm[name].append(_median_time(
+                lambda p=pols[name]: run(setup, w_hr, w_ar, make_solver("exact", cfg),
+                                         certify=False, policy=p), 1)[0])
+    for _ in range(repeat):
+        for name in names:
+            cold[name].append(_median_time(
+                lambda n=name: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
+                                   make_solver("exact", cfg), certify=False,
+                                   policy=make_policy(n, cfg)), 1)[0])
+    return ({n: float(np.median(v)) for n, v in warm.items()},
+            {n: float(np.median(v)) for n, v in cold.items()})
 
 
 def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float = 0.2,

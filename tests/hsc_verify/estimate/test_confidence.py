@@ -17,6 +17,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given
+from hypothesis import strategies as st
 
 from hsc_verify.api import simulate_json
 from hsc_verify.config import ConfigError, load_config
@@ -103,3 +105,90 @@ def test_off_by_default_and_the_confidence_tells_a_driver_apart() -> None:
     other, _ = simulate_json(on.with_values({"driver.model": "two_point"}), "neutral", 0.2,
                              0.8, policy="infer")
     assert model["model_confidence"] > 0.9 > 0.1 > other["model_confidence"]
+
+
+# ------------------------------------------------------- hypotheses retired early
+@given(seed=st.integers(0, 2**32 - 1), best=st.integers(0, 20),
+       spread=st.floats(2.0, 7.0), stubborn=st.sampled_from([0.0, 0.02, 0.2]))
+def test_a_sum_beyond_its_cap_cannot_change_the_update(seed: int, best: int, spread: float,
+                                                       stubborn: float) -> None:
+    """The certificate of :meth:`ConfidencePosterior.caps`: replace every chi
+    beyond its cap by any value beyond it (what a retired row reports) and the
+    update is the same bit for bit: joint, confidence, NIS and the belief
+    given beta = 1."""
+    rng = np.random.default_rng(seed)
+    n, ns = 21, 200
+    a, b = ConfidencePosterior(n, LEVELS, stubborn), ConfidencePosterior(n, LEVELS, stubborn)
+    for _ in range(2):  # a prior that is not uniform
+        ll = -rng.uniform(0.0, 400.0, n)
+        a.update(ll, ns)
+        b.update(ll, ns)
+    chi = 10.0 ** rng.uniform(0.0, spread, n)
+    cap = a.caps(best, float(chi[best]), ns)
+    beyond = chi > cap
+    assume(beyond.any())
+    chi_b = chi.copy()
+    chi_b[beyond] = cap[beyond] + (chi[beyond] - cap[beyond]) * rng.uniform(1e-6, 1.0,
+                                                                              beyond.sum())
+    assert np.all(chi_b[beyond] > cap[beyond])
+    a.update(-chi / 2, ns, chi)
+    b.update(-chi_b / 2, ns, chi_b)
+    np.testing.assert_array_equal(a.joint, b.joint)
+    assert a.confidence == b.confidence and a.nis == b.nis
+    ea, eb = a.estimate(), b.estimate()
+    np.testing.assert_array_equal(ea.given_model.posterior, eb.given_model.posterior)
+    assert ea.mean == eb.mean and ea.map == eb.map
+
+
+class _Recorder:
+    """A policy that keeps the windows it is shown and lets another decide."""
+
+    def __init__(self, policy) -> None:
+        self.policy, self.windows = policy, []
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def decide(self, k, ctx):
+        self.windows.append(ctx.window)
+        return self.policy.decide(k, ctx)
+
+
+def test_retiring_hypotheses_leaves_the_filter_unchanged() -> None:
+    """Two implementations: the confidence filter replaying every hypothesis to the
+    end (``retire=False``) and retiring them (the default), over whole runs of the
+    model driver and of a driver who is not the model, with sensor noise."""
+    from hsc_verify.adapt.belief import window_model
+    from hsc_verify.adapt.policies import make_policy
+    from hsc_verify.estimate.intent import IntentFilter
+    from hsc_verify.estimate.settings import IntentSettings
+    from hsc_verify.sim import Setup, run
+    from hsc_verify.solvers.registry import make_solver
+
+    st_ = IntentSettings(prune_nats=None, confidence=True)
+    recaps = 0
+    for sets in ([], ["driver.model=two_point"],
+                 ["estimation.enabled=true", "sensors.noise=true", "sensors.seed=3"]):
+        cfg = load_config(sets=sets)
+        setup = Setup.build(cfg, "neutral")
+        wins = _Recorder(make_policy("fixed", cfg))
+        run(setup, 0.2, 0.8, make_solver("exact", cfg), certify=False, policy=wins)
+        model = window_model(setup)
+        on, off = IntentFilter(model, st_), IntentFilter(model, st_, retire=False)
+        rows_on = rows_off = 0
+        assert len(wins.windows) > 10
+        for win in wins.windows:
+            meas = win.tau_meas if win.tau_meas is not None else win.tau_T
+            r0 = model.batch.n_rows
+            e_on = on.update(win.x_start, win.tau_start, win.SG, meas, setup.automation(0.8))
+            r1 = model.batch.n_rows
+            e_off = off.update(win.x_start, win.tau_start, win.SG, meas, setup.automation(0.8))
+            rows_on, rows_off = rows_on + r1 - r0, rows_off + model.batch.n_rows - r1
+            np.testing.assert_allclose(e_on.posterior, e_off.posterior, rtol=1e-9, atol=1e-300)
+            np.testing.assert_allclose(e_on.given_model.posterior, e_off.given_model.posterior,
+                                       rtol=1e-9, atol=1e-300)
+            assert e_on.confidence == pytest.approx(e_off.confidence, rel=1e-9, abs=1e-300)
+            assert e_on.nis == pytest.approx(e_off.nis, rel=1e-9)
+        assert rows_on < rows_off  # something was retired
+        recaps += on.n_recaps
+    assert recaps > 0  # the guessed caps failed at least once and were recomputed

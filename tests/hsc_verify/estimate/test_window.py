@@ -218,3 +218,24 @@ def test_window_replay_cost(engine_window: EngineWindow) -> None:
         ew.model.replay(x0, ew.SG, w_A, GRID)
         best = min(best, time.perf_counter() - t)
     assert best < 0.1
+
+
+# ------------------------------------------------------------- retired hypotheses
+def test_sums_with_caps_retire_rows_only_beyond_their_cap(engine_window: EngineWindow) -> None:
+    """Oracle: the same replay without caps. A retired row's partial sum exceeds
+    its cap and is at most its whole sum; a row within its cap is replayed to
+    the end and its sum is the uncapped one (to the rounding of the batch)."""
+    ew = engine_window
+    x0 = start_state(ew.x0, ew.tau0, ew.model.K_T)
+    w_A = ew.setup.automation(W_AR)
+    full, done_all = ew.model.sums(x0, ew.SG, ew.tau, w_A, GRID)
+    assert done_all.all()
+    _, ssr_ll = ew.model.loglik(x0, ew.SG, ew.tau, w_A, GRID, 0.02)
+    np.testing.assert_array_equal(full, ssr_ll)
+    cap = np.full(GRID.size, float(np.median(full)))
+    part, done = ew.model.sums(x0, ew.SG, ew.tau, w_A, GRID, cap=cap)
+    assert 0 < done.sum() < GRID.size
+    np.testing.assert_allclose(part[done], full[done], rtol=1e-12, atol=1e-20)
+    gone = ~done
+    assert np.all(part[gone] > cap[gone]) and np.all(part[gone] <= full[gone] * (1 + 1e-12))
+    assert np.all(full[gone] > cap[gone]) and np.all(done[full <= cap])
