@@ -123,13 +123,18 @@ class WindowModel:
         Pn, Qn = P[-1], Q[-1]
         GtPhiT = self.game.GtPhi.T
         m = GtPhiT.shape[1]
-        step = np.zeros((NX + 2, spu + NX + m + 1))
-        step[:NX, :spu], step[NX:, :spu] = Tp.T, Tq.T
-        step[:NX, spu:spu + NX], step[NX:, spu:spu + NX] = Pn.T, Qn.T
-        step[:NX, spu + NX:spu + NX + m] = Pn.T @ GtPhiT
-        step[NX:, spu + NX:spu + NX + m] = Qn.T @ GtPhiT
-        gtphi = np.zeros((NX, m + 1))
-        gtphi[:, :m] = GtPhiT
+        # rows [x, theta_H, theta_A, a, 1] -> columns [tau_T samples, x after the
+        # update, b of the next update, 1]; the rows a (the human's coef A) and 1
+        # get the next update's path terms per window (_steps)
+        step = np.zeros((NX + 4, spu + NX + m + 1))
+        step[:NX, :spu], step[NX:NX + 2, :spu] = Tp.T, Tq.T
+        step[:NX, spu:spu + NX], step[NX:NX + 2, spu:spu + NX] = Pn.T, Qn.T
+        step[:NX, spu + NX:spu + NX + m] = -(Pn.T @ GtPhiT)
+        step[NX:NX + 2, spu + NX:spu + NX + m] = -(Qn.T @ GtPhiT)
+        step[NX + 3, -1] = 1.0
+        gtphi = np.zeros((NX + 4, m + 1))  # the same map to the first update's b
+        gtphi[:NX, :m] = -GtPhiT
+        gtphi[NX + 3, m] = 1.0
         for name, value in (("steps_per_update", spu), ("qp", qp), ("batch", BatchBoxQP(qp)),
                             ("_step", step), ("_gtphi", gtphi)):
             object.__setattr__(self, name, value)
@@ -227,25 +232,36 @@ class WindowModel:
         H, m = coefA.shape
         if u_A is not None:
             u_A = np.asarray(u_A, dtype=float).reshape(n)
-        # b = coef A SG_j - G'Phi x, augmented by a 1 for the batch's affine maps
-        base = np.empty((H, n, m + 1))
-        np.multiply(coefA[:, None, :], SG[None], out=base[:, :, :m])
-        base[:, :, m] = 1.0
-        xu = np.empty((H, NX + 2))  # [x, theta_H, theta_A] of each row
+        # b_j = coef A SG_j - G'Phi x = a uH_j + vA_j - G'Phi x: rank two in the rows
+        # (a = the human's coef A per row, the automation's is the same in all)
+        uH = np.zeros((n + 1, m + 1))
+        vA = np.zeros((n + 1, m + 1))
+        uH[:n, :nc] = SG[:, :nc]
+        vA[:n, nc:m] = coefA[0, nc:] * SG[:, nc:]
+        vA[:, m] = 1.0
+        steps = np.repeat(self._step[None], n, axis=0)
+        steps[:, NX + 2, spu + NX:] = uH[1:]
+        steps[:, NX + 3, spu + NX:] = vA[1:]
+        xu = np.empty((H, NX + 4))  # [x, theta_H, theta_A, a, 1] of each row
         xu[:, :NX] = np.asarray(x0, dtype=float).reshape(1, NX)
-        step = self._step  # [x, u] -> [tau_T samples, x after the update, G'Phi x, 0]
-        Ba = base[:, 0] - xu[:, :NX] @ self._gtphi
+        xu[:, NX:NX + 2] = 0.0
+        xu[:, NX + 2] = coefA[:, 0]
+        xu[:, NX + 3] = 1.0
+        first = self._gtphi.copy()
+        first[NX + 2], first[NX + 3] = uH[0], vA[0]
+        Ba = xu @ first
         out = np.full((H, n * spu), np.nan)
         moves = np.full((H, n, 2), np.nan)
         x_end = np.full((H, NX), np.nan)
         run = np.zeros(H) if cap is not None else None
+        partial = np.full(H, np.nan)  # the sums of the rows retired, at retirement
         live: np.ndarray | None = None  # None: every row, in order
         W = working
         for j in range(n):
             U, W = self.batch.solve_augmented(Ba, W)
             xu[:, NX] = U[:, 0]
             xu[:, NX + 1] = U[:, nc] if u_A is None else u_A[j]
-            Y = xu @ step
+            Y = xu @ steps[j]
             t = Y[:, :spu]
             cols = slice(j * spu, (j + 1) * spu)
             if meas is not None:
@@ -253,34 +269,34 @@ class WindowModel:
             if live is None:
                 out[:, cols] = t
                 if meas is None:
-                    moves[:, j] = xu[:, NX:]
+                    moves[:, j] = xu[:, NX:NX + 2]
             else:
                 out[live, cols] = t
             if j + 1 == n:
                 xu[:, :NX] = Y[:, spu:spu + NX]
                 break
             xu[:, :NX] = Y[:, spu:spu + NX]
-            Ba = base[:, j + 1] - Y[:, spu + NX:]
+            Ba = Y[:, spu + NX:]
             if run is not None and cap is not None:
                 run += np.einsum("ij,ij->i", t, t)
                 keep = run <= cap
                 if not keep.all():
-                    live = np.flatnonzero(keep) if live is None else live[keep]
-                    base, xu, W, Ba = base[keep], xu[keep], W[keep], Ba[keep]
+                    rows = np.arange(H) if live is None else live
+                    partial[rows[~keep]] = run[~keep]
+                    live = rows[keep]
+                    xu, W, Ba = xu[keep], W[keep], Ba[keep]
                     run, cap = run[keep], cap[keep]
                     if live.size == 0:
                         break
-        done = np.ones(H, dtype=bool) if live is None else np.isin(np.arange(H), live)
-        if live is None:
-            x_end[:] = xu[:, :NX]
-        else:
-            x_end[live] = xu[:, :NX]
+        done = np.ones(H, dtype=bool)
+        if live is not None:
+            done[:] = False
+            done[live] = True
+        x_end[done] = xu[:, :NX]
         ssr = np.full(H, np.nan)
         if meas is not None:
             ssr[done] = np.einsum("ij,ij->i", out[done], out[done])
-            if not done.all():
-                part = np.where(np.isnan(out[~done]), 0.0, out[~done])
-                ssr[~done] = np.einsum("ij,ij->i", part, part)
+            ssr[~done] = partial[~done]
         return out, moves, x_end, ssr, done
 
     def sums(self, x0: np.ndarray, SG: np.ndarray, tau_meas: np.ndarray, w_A: Weights,

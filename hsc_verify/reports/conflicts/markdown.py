@@ -55,8 +55,14 @@ def _form_arrays(ds: xr.Dataset, form: str) -> dict[str, Any]:
 
 
 def _best(names: Sequence[str], ok: Sequence[bool], score: Sequence[float]) -> str | None:
+    """The name with the least score among those ok; scores within 1e-9 (relative)
+    of the least are a tie, won by the first in ``names`` (a policy that chose
+    what another chose scores the same up to rounding, which must not pick it)."""
     cand = [(s, n) for n, o, s in zip(names, ok, score, strict=True) if o]
-    return min(cand)[1] if cand else None
+    if not cand:
+        return None
+    least = min(s for s, _ in cand)
+    return next(n for s, n in cand if s <= least + 1e-9 * abs(least))
 
 
 def derive_claims(ds: xr.Dataset) -> list[Verdict]:

@@ -165,3 +165,15 @@ def test_worse_than_fixed_rederived_from_the_netcdf(study: Path) -> None:
     assert safety["robust"]["kind"] == "check" and safety["infer"]["kind"] == "finding"
     md = (study / "conflicts.md").read_text(encoding="utf-8")
     assert "## Collisions where the fixed automation has none" in md
+
+
+def test_a_tie_within_rounding_goes_to_the_first_name() -> None:
+    """Two policies that chose the same weights score the same up to the last digit:
+    the best is the first listed, not whichever rounded lower."""
+    from hsc_verify.reports.conflicts.markdown import _best
+
+    assert _best(["fixed", "robust"], [True, True], [0.930521058449466, 0.9305210584494655]) \
+        == "fixed"
+    assert _best(["fixed", "robust"], [True, True], [0.93, 0.92]) == "robust"
+    assert _best(["fixed", "robust"], [False, True], [0.90, 0.93]) == "robust"
+    assert _best(["fixed", "robust"], [False, False], [0.90, 0.93]) is None
