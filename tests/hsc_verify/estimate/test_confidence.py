@@ -161,18 +161,21 @@ def test_retiring_hypotheses_leaves_the_filter_unchanged() -> None:
     from hsc_verify.adapt.belief import window_model
     from hsc_verify.adapt.policies import make_policy
     from hsc_verify.estimate.intent import IntentFilter
+    from hsc_verify.estimate.observer import make_observer
     from hsc_verify.estimate.settings import IntentSettings
     from hsc_verify.sim import Setup, run
+    from hsc_verify.sim.families import make_driver
     from hsc_verify.solvers.registry import make_solver
 
     st_ = IntentSettings(prune_nats=None, confidence=True)
     recaps = 0
-    for sets in ([], ["driver.model=two_point"],
+    for sets in ([], ["driver.model=two_point"], ["perception.human.delay=0.1"],
                  ["estimation.enabled=true", "sensors.noise=true", "sensors.seed=3"]):
         cfg = load_config(sets=sets)
         setup = Setup.build(cfg, "neutral")
-        wins = _Recorder(make_policy("fixed", cfg))
-        run(setup, 0.2, 0.8, make_solver("exact", cfg), certify=False, policy=wins)
+        wins, solver = _Recorder(make_policy("fixed", cfg)), make_solver("exact", cfg)
+        run(setup, 0.2, 0.8, solver, certify=False, policy=wins,
+            observer=make_observer(setup, cfg, None), driver=make_driver(setup, solver, "linear"))
         model = window_model(setup)
         on, off = IntentFilter(model, st_), IntentFilter(model, st_, retire=False)
         rows_on = rows_off = 0
