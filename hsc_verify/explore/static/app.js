@@ -13,8 +13,11 @@ const COLORS = {
 };
 const FLOOR = 1e-16;  // a zero certificate on the log axis
 const CLASS_COLORS = ["#c4c8d0", "#d7301f", "#f4a259", "#2e9e5b", "#8fb8de"];
-const PLOT_CONFIG = { responsive: true, displaylogo: false,
-  modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d"] };
+// no path off this machine: Plotly's "Share chart..." (an upload to its cloud, on by
+// default, to plotlyServerURL) is turned off, its button removed and its address emptied
+const PLOT_CONFIG = { responsive: true, displaylogo: false, showSendToCloud: false,
+  plotlyServerURL: "",
+  modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d", "sendChartToCloud"] };
 const FONT = { family: "system-ui, -apple-system, 'Segoe UI', Roboto, 'DejaVu Sans', sans-serif",
   size: 12, color: "#1d2330" };
 const MAP_VARS = [
@@ -28,16 +31,35 @@ const $ = (id) => document.getElementById(id);
 const app = {
   info: null, state: null, run: null, pinned: null, maps: {}, runSeq: 0, pinSeq: 0,
   mapSeq: 0, mapShown: null, bound: new Set(),
+  // the view the address holds: what the maps and the last successful run show (a value the
+  // server refused never gets there)
+  committed: null, runAbort: null, mapAbort: null,
 };
+// the run's fields of the state (those a refused request must not commit)
+const RUN_FIELDS = ["w_hr", "w_ar", "solver", "plant", "policy", "driver", "delay", "driver_k",
+  "lag"];
+
+// Plotly.js loads without blocking the page's first paint (async): the controls are built
+// meanwhile, and the plots wait for it
+const plotlyReady = new Promise((resolve, reject) => {
+  if (typeof Plotly !== "undefined") { resolve(); return; }
+  const tag = document.getElementById("plotly-js");
+  tag.addEventListener("load", () => (typeof Plotly !== "undefined" ? resolve()
+    : reject(new Error("no Plotly"))));
+  tag.addEventListener("error", () => reject(new Error("no Plotly")));
+});
 
 // ------------------------------------------------------------------ helpers
 class RequestError extends Error {}
 
-async function getJSON(url) {
+class Superseded extends Error {}  // a request aborted because a newer one replaced it
+
+async function getJSON(url, signal) {
   let r;
   try {
-    r = await fetch(url, { cache: "no-store" });
+    r = await fetch(url, { cache: "no-store", signal });
   } catch (e) {
+    if (e && e.name === "AbortError") throw new Superseded("superseded");
     throw new RequestError("cannot reach the server (is hsc-verify explore still running?)");
   }
   let body = null;
@@ -57,6 +79,42 @@ function showError(message) {
 }
 
 function clearError() { $("error").hidden = true; $("error").textContent = ""; }
+
+// A panel whose content no longer matches the controls: dimmed, its clicks blocked, a note
+// saying why (``note`` null: fresh again).
+function markPanel(panelId, noteId, note) {
+  $(panelId).classList.toggle("stale", note !== null);
+  $(noteId).hidden = note === null;
+  $(noteId).textContent = note || "";
+}
+
+const CONTROL_IDS = ["w_hr", "w_ar", "delay", "driver_k", "lag", "solver", "plant", "policy",
+  "driver"];
+
+function clearFieldErrors() {
+  for (const id of CONTROL_IDS) {
+    $(id).classList.remove("invalid");
+    $(`${id}-error`).hidden = true;
+    $(`${id}-error`).textContent = "";
+  }
+}
+
+function showFieldError(message) {  // the server's line beside the control it names
+  const m = /^(w_hr|w_ar|delay|driver_k|lag|solver|plant|policy|driver) /.exec(message);
+  if (!m) return;
+  $(m[1]).classList.add("invalid");
+  $(`${m[1]}-error`).textContent = message;
+  $(`${m[1]}-error`).hidden = false;
+}
+
+function runMatchesControls() {  // the run shown is that of the controls
+  if (!app.run) return true;
+  const s = { ...app.state };
+  for (const id of ["w_hr", "w_ar", "delay", "driver_k", "lag"]) s[id] = $(id).value.trim();
+  const want = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
+    policy: s.policy, ...driverParams(s) };
+  return runKey(want) === runKey(app.run.params);
+}
 
 function clean(w) {  // a grid weight for display: 0.30000000000000004 -> 0.3
   return String(Number(Number(w).toPrecision(12)));
@@ -120,7 +178,7 @@ function readHash() {
 }
 
 function writeHash() {
-  const s = app.state;
+  const s = app.committed || app.state;
   const h = new URLSearchParams();
   h.set("mode", s.mode);
   h.set("grid", s.grid);
@@ -159,16 +217,20 @@ function fillSelect(select, options) {
 function buildControls() {
   const info = app.info;
   segmented($("mode-buttons"), info.modes, info.modes.map((m) => m.replace("_", " ")),
-            (m) => { app.state.mode = m; syncControls(); loadMap(); rerun(); });
+            (m) => { app.state.mode = m; app.committed.mode = m; syncControls(); loadMap();
+              rerun(); });
   fillSelect($("solver"), info.solvers.map((s) => ({ value: s, label: s })));
   fillSelect($("plant"), info.plants.map((p) => ({ value: p, label: p })));
   fillSelect($("policy"), info.policies.map((p) => ({ value: p.name, label: p.label })));
   segmented($("grid-buttons"), info.grids, info.grids.map((g) => `${g} × ${g}`),
-            (g) => { app.state.grid = g; syncControls(); loadMap(); });
+            (g) => { app.state.grid = g; app.committed.grid = g; syncControls(); loadMap(); });
   for (const id of ["solver", "plant", "policy"]) {
     $(id).addEventListener("change", () => { app.state[id] = $(id).value; syncControls(); rerun(); });
   }
   buildDriverControls();
+  for (const id of ["w_hr", "w_ar", "delay", "driver_k", "lag"]) {
+    $(id).addEventListener("input", () => markRunPanel());
+  }
   $("controls").addEventListener("submit", (ev) => {
     ev.preventDefault();
     app.state.w_hr = $("w_hr").value.trim();
@@ -180,10 +242,12 @@ function buildControls() {
     if (!app.run) return;
     app.pinned = app.run;
     app.state.pin = { ...app.run.params };
+    app.committed.pin = app.state.pin;
     syncControls(); renderRun(); renderMapMarkers();
   });
   $("unpin").addEventListener("click", () => {
-    app.pinned = null; app.state.pin = null; syncControls(); renderRun(); renderMapMarkers();
+    app.pinned = null; app.state.pin = null; app.committed.pin = null;
+    syncControls(); renderRun(); renderMapMarkers();
   });
   const s = info.sets && info.sets.length ? ` · ${info.sets.join(" ")}` : "";
   $("server-info").textContent = `hsc_verify ${info.version} · config ${info.config}${s} · `
@@ -270,15 +334,32 @@ function mapURL(mode, grid, what) {
   return `/api/${what}?mode=${encodeURIComponent(mode)}&grid=${encodeURIComponent(grid)}`;
 }
 
+function markMaps(note) { markPanel("maps-panel", "maps-stale", note); }
+
 async function loadMap() {
   const { mode, grid } = app.state;
   const key = `${mode}|${grid}`;
   const seq = ++app.mapSeq;
-  if (app.maps[key]) { renderMaps(app.maps[key]); hideMapStatus(); return; }
+  if (app.mapAbort) app.mapAbort.abort();  // the server drops a map no client waits for
+  app.mapAbort = null;
+  if (app.maps[key]) {
+    hideMapStatus();
+    await plotlyReady.catch(() => null);
+    if (seq === app.mapSeq) { renderMaps(app.maps[key]); markMaps(null); }
+    return;
+  }
   const coarser = Object.values(app.maps).filter((m) => m.mode === mode)
     .sort((a, b) => b.grid - a.grid)[0];
-  if (coarser) renderMaps(coarser);
+  const label = `${mode.replace("_", " ")} ${grid} × ${grid}`;
+  if (coarser) {
+    renderMaps(coarser);  // the same mode: its cells are right, a click runs what it shows
+    markMaps(null);
+  } else if (app.mapShown) {
+    markMaps(`Out of date: these are the ${app.mapShown.mode.replace("_", " ")} maps; `
+      + `the ${label} map is computing (clicks wait for it).`);
+  }
   showMapStatus(`computing the ${grid} × ${grid} map of ${mode.replace("_", " ")}…`, 0, 1);
+  const abort = app.mapAbort = new AbortController();
   const poll = setInterval(async () => {
     try {
       const p = await getJSON(mapURL(mode, grid, "map/progress"));
@@ -289,11 +370,19 @@ async function loadMap() {
     } catch (e) { /* the map request reports its own error */ }
   }, 300);
   try {
-    const m = await getJSON(mapURL(mode, grid, "map"));
+    const m = await getJSON(mapURL(mode, grid, "map"), abort.signal);
     app.maps[key] = m;
-    if (seq === app.mapSeq) { renderMaps(m); clearErrorIfMap(); }
+    await plotlyReady.catch(() => null);
+    if (seq === app.mapSeq) { renderMaps(m); markMaps(null); clearErrorIfMap(); }
   } catch (e) {
-    if (seq === app.mapSeq) showError(`map: ${e.message}`);
+    if (e instanceof Superseded) return;
+    if (seq === app.mapSeq) {
+      showError(`map: ${e.message}`);
+      if (app.mapShown && app.mapShown.mode !== mode) {
+        markMaps(`Out of date: the ${label} map failed (${e.message}); these are the `
+          + `${app.mapShown.mode.replace("_", " ")} maps.`);
+      }
+    }
   } finally {
     clearInterval(poll);
     if (seq === app.mapSeq) hideMapStatus();
@@ -406,6 +495,8 @@ function renderMaps(m) {
         if (!ev || !ev.points || !ev.points.length) return;
         const p = ev.points[0];
         if (p.x === null || p.y === null || p.x === undefined) return;
+        // a map of another mode than the controls' (out of date) runs nothing
+        if (!app.mapShown || app.mapShown.mode !== app.state.mode) return;
         app.state.w_hr = clean(p.x);
         app.state.w_ar = clean(p.y);
         syncControls();
@@ -425,31 +516,46 @@ function simulateURL(p) {
   return `/api/simulate?${q.toString()}`;
 }
 
-const INPUTS = ["w_hr", "w_ar", "delay", "driver_k", "lag"];
-
 function rerun() { if (app.state.w_hr !== null && app.state.w_ar !== null && app.run) runCurrent(); }
+
+// The run panel against the controls: out of date while they differ from the run it shows.
+function markRunPanel(note) {
+  if (note === undefined) {
+    note = runMatchesControls() ? null
+      : "Out of date: the controls differ from this run (press Run).";
+  }
+  markPanel("run-panel", "run-stale", app.run ? note : null);
+}
 
 async function runCurrent() {
   const s = app.state;
   const params = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
     policy: s.policy, ...driverParams(s) };
-  writeHash();
+  const fields = Object.fromEntries(RUN_FIELDS.map((k) => [k, s[k]]));
   const seq = ++app.runSeq;
+  if (app.runAbort) app.runAbort.abort();  // superseded: the server cancels it if queued
+  const abort = app.runAbort = new AbortController();
   $("run-status").hidden = false;
-  for (const id of INPUTS) $(id).classList.remove("invalid");
+  clearFieldErrors();
+  if (app.run && runKey(params) !== runKey(app.run.params)) {
+    markRunPanel("Out of date: the run of the controls is computing.");
+  }
   try {
-    const data = await getJSON(simulateURL(params));
+    const data = await getJSON(simulateURL(params), abort.signal);
+    await plotlyReady.catch(() => null);
     if (seq !== app.runSeq) return;
     app.run = { params, data };
+    Object.assign(app.committed, fields, { mode: s.mode });
     clearError();
     syncControls();
     renderRun();
     renderMapMarkers();
+    markRunPanel(null);
   } catch (e) {
-    if (seq !== app.runSeq) return;
+    if (e instanceof Superseded || seq !== app.runSeq) return;
     showError(e.message);
-    const m = /^(w_hr|w_ar|delay|driver_k|lag) /.exec(e.message);
-    if (m) $(m[1]).classList.add("invalid");
+    showFieldError(e.message);
+    if (app.run) markRunPanel(`Not updated: ${e.message}. The panel shows the previous run.`);
   } finally {
     if (seq === app.runSeq) $("run-status").hidden = true;
   }
@@ -459,6 +565,7 @@ async function loadPin(p) {
   const seq = ++app.pinSeq;
   try {
     const data = await getJSON(simulateURL(p));
+    await plotlyReady.catch(() => null);
     if (seq !== app.pinSeq) return;
     app.pinned = { params: p, data };
     renderRun(); renderMapMarkers();
@@ -669,6 +776,7 @@ function renderTables() {
 // ------------------------------------------------------------------ start
 function applyState(s) {
   app.state = s;
+  app.committed = { ...s };  // the address's own view
   syncControls();
   loadMap();
   if (s.w_hr !== null && s.w_ar !== null) runCurrent();
@@ -676,10 +784,8 @@ function applyState(s) {
 }
 
 async function start() {
-  if (typeof Plotly === "undefined") {
-    showError("Plotly.js did not load (is the plotly package installed?): the plots cannot draw");
-    return;
-  }
+  plotlyReady.catch(() => showError("Plotly.js did not load (is the plotly package "
+    + "installed?): the plots cannot draw"));
   try {
     app.info = await getJSON("/api/info");
   } catch (e) {

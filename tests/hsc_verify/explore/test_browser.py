@@ -62,7 +62,9 @@ class Tab:
         self.errors: list[str] = []
         self.foreign: list[str] = []
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
-        self.page.on("request", lambda r: None if r.url.startswith((origin, "data:"))
+        # blob: of the page's own origin is a picture it made itself (Download plot)
+        self.page.on("request", lambda r: None if r.url.startswith((origin, "data:",
+                                                                    "blob:" + origin))
                      else self.foreign.append(r.url))
         self.page.set_default_timeout(60_000)
 
@@ -263,6 +265,114 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
     assert again.input_value("#driver") == "game" and again.input_value("#delay") == "0.04"
     assert _run_trace(again, "plot-y")["y"] == _run_trace(page, "plot-y")["y"]
     again.close()
+
+
+def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Running) -> None:
+    """Plotly's "Share chart..." uploads to its cloud by default: no plot offers it, and
+    pressing every button of every mode bar asks nothing of any other host and opens no
+    window (the fixture fails on any request off the server)."""
+    page = fresh_page
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed")
+    _wait_map(page, 11)
+    page.wait_for_function("document.querySelectorAll('#plot-y .scatterlayer .trace')"
+                           ".length >= 2")
+    plots = page.evaluate("Array.from(document.querySelectorAll('.js-plotly-plot')).map(d => "
+                          "[d.id, d._context.showSendToCloud, d._context.plotlyServerURL])")
+    assert len(plots) == 9 and all(c is False and url == "" for _, c, url in plots), plots
+    titles = page.evaluate("Array.from(document.querySelectorAll('.modebar-btn'))"
+                           ".map(b => b.getAttribute('data-title'))")
+    assert titles and not [t for t in titles if "share" in t.lower() or "cloud" in t.lower()]
+    for pid, _, _ in plots:
+        div = page.locator(f"#{pid}")
+        div.hover()
+        for k in range(div.locator(".modebar-btn").count()):
+            btn = div.locator(".modebar-btn").nth(k)
+            if (btn.get_attribute("data-title") or "").startswith("Download"):
+                with page.expect_download():  # a picture saved here, not sent anywhere
+                    btn.click()
+            else:
+                btn.click()
+    assert len(page.context.pages) == 1
+
+
+def test_plotly_does_not_block_the_first_paint(fresh_page: Any, explorer: Running) -> None:
+    """Plotly.js (4.8 MB) held back: the controls are there and usable meanwhile; the
+    plots draw once it arrives."""
+    page = fresh_page
+    held: list[Any] = []
+    page.route("**/static/plotly.min.js", held.append)
+    page.goto(explorer.url + "#mode=neutral&grid=11", wait_until="domcontentloaded")
+    page.wait_for_function("document.querySelectorAll('#mode-buttons button').length === 3"
+                           " && document.getElementById('solver').options.length > 0")
+    assert held and page.evaluate("typeof Plotly") == "undefined"
+    assert page.is_visible("#run") and page.is_hidden("#error")
+    held[0].continue_()
+    page.unroute("**/static/plotly.min.js")
+    _wait_map(page, 11)
+
+
+def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: Running) -> None:
+    """A mode switch marks the old maps out of date and their clicks run nothing until
+    the new map arrives; a refused value is shown beside its control, leaves the run
+    panel marked and never reaches the address; a superseded run is aborted."""
+    page = fresh_page
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed")
+    _wait_map(page, 11)
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('neutral')")
+    sims: list[str] = []
+    page.on("request", lambda r: sims.append(r.url) if "/api/simulate" in r.url else None)
+
+    held: list[Any] = []
+    page.route("**/api/map?mode=active_safety*", held.append)
+    page.click("#mode-buttons button[data-value='active_safety']")
+    page.wait_for_function("document.getElementById('maps-panel').classList.contains('stale')")
+    assert "neutral maps" in page.text_content("#maps-stale")
+    page.wait_for_function("!document.getElementById('run-status').hidden"
+                           " || !document.getElementById('run-panel').classList.contains('stale')")
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('active')")  # the run redone in the new mode
+    n = len(sims)
+    page.evaluate("""() => { const gd = document.getElementById('map-J_coop');
+        gd.emit('plotly_click', { points: [{ x: 0.5, y: 0.5 }] }); }""")
+    page.wait_for_timeout(300)
+    assert len(sims) == n and page.input_value("#w_hr") == "0.2"  # the old map ran nothing
+    held[0].continue_()
+    page.unroute("**/api/map?mode=active_safety*")
+    page.wait_for_function("!document.getElementById('maps-panel').classList.contains('stale')")
+    assert "active safety" in page.text_content("#maps-title")
+
+    # a refused value: beside its control, the panel marked, the address unchanged
+    url = page.url
+    page.fill("#w_hr", "abc")
+    assert "differ" in page.text_content("#run-stale")
+    page.click("#run")
+    page.wait_for_selector("#w_hr-error:not([hidden])")
+    assert page.text_content("#w_hr-error") == "w_hr = 'abc': must be a number"
+    assert page.text_content("#error") == "w_hr = 'abc': must be a number"
+    assert "Not updated" in page.text_content("#run-stale")
+    assert page.evaluate("document.getElementById('run-panel').classList.contains('stale')")
+    assert page.url == url and "abc" not in page.url
+    page.fill("#w_hr", "0.3")
+    page.click("#run")
+    page.wait_for_function("!document.getElementById('run-panel').classList.contains('stale')")
+    assert page.is_hidden("#w_hr-error") and "w_hr=0.3" in page.url
+
+    # superseded runs: only the last one is shown, the others aborted by the page
+    failed: list[str] = []
+    page.on("requestfailed", lambda r: failed.append(r.url) if "/api/simulate" in r.url
+            else None)
+    page.select_option("#plant", "nonlinear")
+    for w in ("0.1", "0.2", "0.35"):
+        page.fill("#w_hr", w)
+        page.click("#run")
+    page.wait_for_function("!document.getElementById('run-panel').classList.contains('stale')"
+                           " && document.getElementById('run-status').hidden", timeout=120_000)
+    shown, _ = _shown_metrics(page)
+    assert shown["w_hr"] == 0.35 and shown["plant"] == "nonlinear"
+    assert len(failed) >= 2 and all("ERR_ABORTED" in f or "/api/simulate" in f for f in failed)
 
 
 def test_screenshots_exist() -> None:

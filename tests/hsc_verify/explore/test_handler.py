@@ -178,7 +178,8 @@ def test_page_static_files_and_info(explorer: Running) -> None:
     with urllib.request.urlopen(explorer.url, timeout=30) as r:
         html = r.read().decode()
         assert r.headers["Content-Type"].startswith("text/html")
-    assert '<script src="/static/plotly.min.js">' in html and "/static/app.js" in html
+    assert '<script id="plotly-js" src="/static/plotly.min.js" async>' in html  # not blocking
+    assert "/static/app.js" in html
     assert "http://" not in html and "https://" not in html  # nothing from the network
     for path, needle in (("static/app.js", "/api/simulate"), ("static/style.css", ".error"),
                          ("static/plotly.min.js", "window.Plotly")):
