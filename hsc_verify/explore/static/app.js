@@ -34,6 +34,7 @@ const app = {
   // the view the address holds: what the maps and the last successful run show (a value the
   // server refused never gets there)
   committed: null, runAbort: null, mapAbort: null,
+  dirty: new Set(),  // inputs typed into since they were last read: a finished run keeps them
 };
 // the run's fields of the state (those a refused request must not commit)
 const RUN_FIELDS = ["w_hr", "w_ar", "solver", "plant", "policy", "driver", "delay", "driver_k",
@@ -229,13 +230,14 @@ function buildControls() {
   }
   buildDriverControls();
   for (const id of ["w_hr", "w_ar", "delay", "driver_k", "lag"]) {
-    $(id).addEventListener("input", () => markRunPanel());
+    $(id).addEventListener("input", () => { app.dirty.add(id); markRunPanel(); });
   }
   $("controls").addEventListener("submit", (ev) => {
     ev.preventDefault();
     app.state.w_hr = $("w_hr").value.trim();
     app.state.w_ar = $("w_ar").value.trim();
     readDriverInputs();
+    app.dirty.clear();
     runCurrent();
   });
   $("pin").addEventListener("click", () => {
@@ -284,7 +286,10 @@ function buildDriverControls() {
 }
 
 function readDriverInputs() {
-  for (const id of ["delay", "driver_k", "lag"]) app.state[id] = $(id).value.trim();
+  for (const id of ["delay", "driver_k", "lag"]) {
+    app.state[id] = $(id).value.trim();
+    app.dirty.delete(id);
+  }
 }
 
 function driverParams(s) {  // the run's driver parameters; a lag only for two_point
@@ -310,10 +315,13 @@ function syncControls() {
   $("solver").value = s.solver;
   $("plant").value = s.plant;
   $("policy").value = s.policy;
-  if (s.w_hr !== null) $("w_hr").value = s.w_hr;
-  if (s.w_ar !== null) $("w_ar").value = s.w_ar;
+  // an input typed into and not yet read keeps its text (a run finishing meanwhile)
+  if (s.w_hr !== null && !app.dirty.has("w_hr")) $("w_hr").value = s.w_hr;
+  if (s.w_ar !== null && !app.dirty.has("w_ar")) $("w_ar").value = s.w_ar;
   $("driver").value = driverOf(s);
-  for (const id of ["delay", "driver_k", "lag"]) $(id).value = s[id] || "";
+  for (const id of ["delay", "driver_k", "lag"]) {
+    if (!app.dirty.has(id)) $(id).value = s[id] || "";
+  }
   $("lag").disabled = driverOf(s) !== "two_point";
   const ref = app.info.policies.find((p) => p.name === s.policy);
   const note = $("policy-note");
@@ -499,6 +507,8 @@ function renderMaps(m) {
         if (!app.mapShown || app.mapShown.mode !== app.state.mode) return;
         app.state.w_hr = clean(p.x);
         app.state.w_ar = clean(p.y);
+        app.dirty.delete("w_hr");
+        app.dirty.delete("w_ar");
         syncControls();
         runCurrent();
       });
@@ -777,6 +787,7 @@ function renderTables() {
 function applyState(s) {
   app.state = s;
   app.committed = { ...s };  // the address's own view
+  app.dirty.clear();
   syncControls();
   loadMap();
   if (s.w_hr !== null && s.w_ar !== null) runCurrent();

@@ -328,6 +328,7 @@ def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: R
     held: list[Any] = []
     page.route("**/api/map?mode=active_safety*", held.append)
     page.click("#mode-buttons button[data-value='active_safety']")
+    page.fill("#w_hr", "0.25")  # typed while the mode's run is computing: kept when it ends
     page.wait_for_function("document.getElementById('maps-panel').classList.contains('stale')")
     assert "neutral maps" in page.text_content("#maps-stale")
     page.wait_for_function("!document.getElementById('run-status').hidden"
@@ -338,7 +339,7 @@ def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: R
     page.evaluate("""() => { const gd = document.getElementById('map-J_coop');
         gd.emit('plotly_click', { points: [{ x: 0.5, y: 0.5 }] }); }""")
     page.wait_for_timeout(300)
-    assert len(sims) == n and page.input_value("#w_hr") == "0.2"  # the old map ran nothing
+    assert len(sims) == n and page.input_value("#w_hr") == "0.25"  # the old map ran nothing
     held[0].continue_()
     page.unroute("**/api/map?mode=active_safety*")
     page.wait_for_function("!document.getElementById('maps-panel').classList.contains('stale')")
