@@ -35,7 +35,7 @@ MAX_ERROR_LINE = 400
 #: option, kind), ...), kind "dir" (created) or "file" (its directory created;
 #: never a device, FIFO, socket or directory).
 OUTPUTS: dict[str, tuple[tuple[str, str, str], ...]] = {
-    "simulate": (("plot", "--plot", "file"),),
+    "simulate": (("plot", "--plot", "file"), ("csv", "--csv", "file")),
     "map": (("out", "--out", "file"),),
     "benchmark": (("out", "--out", "file"),),
     **{name: (("out", "--out", "dir"),) for name in (
@@ -173,6 +173,12 @@ def _simulate_args(sub: Any) -> None:
     s.add_argument("--seed", type=_seed("--seed"), default=None,
                    help="sensor-noise seed (overrides sensors.seed; with estimation.enabled)")
     s.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    s.add_argument("--series", action="store_true",
+                   help="with --json: add the run's time histories at every plant step "
+                   "(\"series\": t, X, y, tau_T, theta_H, theta_A, r_L, r_R; per update "
+                   "t_update, w_AR, J_H, J_A, nash_gap, kkt)")
+    s.add_argument("--csv", metavar="FILE",
+                   help="write the run's per-step time histories as CSV (units in the header)")
     s.add_argument("--plot", metavar="FILE", help="write a PNG of the run")
     s.add_argument("--strict", action="store_true",
                    help="exit 4 when the run is not certified (a Nash gap or KKT residual "
@@ -364,6 +370,16 @@ def _simulate(args: argparse.Namespace, cfg: Config) -> int:
             f"KKT residual <= {tol['kkt_atol']:g} rad); worst update {out['worst_update']} "
             f"(t = {out['worst_update_t']:.2f} s): Nash gap {out['worst_nash_gap']:.3g}, "
             f"KKT residual {out['worst_kkt_residual']:.3g}\n")
+    if args.series or args.csv:
+        from .sim.series import run_series, series_csv
+
+        series = run_series(setup, r)
+        if args.series:
+            out["series"] = series
+        if args.csv:
+            from .util.atomic import atomic_write_text
+
+            atomic_write_text(args.csv, series_csv(series))
     if args.json:
         sys.stdout.write(json.dumps(out) + "\n")
     else:

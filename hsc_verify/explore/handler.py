@@ -47,6 +47,7 @@ from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 from .._version import __version__
+from ..sim.series import series_csv
 from .guards import guard_text, host_header_allowed
 from .limits import BoundedReader, client_closed
 from .queries import QueryError, parse_map, parse_progress, parse_simulate
@@ -211,6 +212,8 @@ class Handler(BaseHTTPRequestHandler):
             self._json(self.server.info)
         elif path == "/api/simulate":
             self._simulate(qs)
+        elif path in ("/api/simulate.csv", "/api/simulate.json"):
+            self._simulate(qs, download=path.rsplit(".", 1)[1])
         elif path == "/api/map":
             self._map(qs)
         elif path == "/api/map/progress":
@@ -229,23 +232,35 @@ class Handler(BaseHTTPRequestHandler):
         self._json({"error": str(exc)}, HTTPStatus.SERVICE_UNAVAILABLE,
                    headers={"Retry-After": str(exc.retry_after)})
 
-    def _simulate(self, qs: str) -> None:
+    def _simulate(self, qs: str, download: str | None = None) -> None:
+        """A run for the page, or (``download`` "csv" / "json") its file at every plant
+        step: the JSON of ``simulate --json --series`` plus the scene, or the CSV of
+        ``simulate --csv``."""
         try:
             q = parse_simulate(qs, self.server.cfg["mpc.dt"])
         except QueryError as exc:
             self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
             return
         try:
-            kind, payload = self.server.pool.simulate(q, client_gone=self._client_gone)
+            kind, payload = self.server.pool.simulate(q, client_gone=self._client_gone,
+                                                      full=download is not None)
         except Busy as exc:
             self._busy(exc)
             return
         if kind == "gone":  # the client left before its run started: it was cancelled
             self.close_connection = True
-        elif kind == "ok":  # JSON text, encoded by the worker
+        elif kind != "ok":
+            self._json({"error": payload}, _STATUS[kind])
+        elif download is None:  # JSON text, encoded by the worker
             self._send((payload + "\n").encode(), "application/json", "no-store")
         else:
-            self._json({"error": payload}, _STATUS[kind])
+            name = "hsc_verify_run_" + "_".join(
+                str(v) for v in (q.mode, q.w_hr, q.w_ar, q.solver, q.plant, q.policy or "default"))
+            body = (series_csv(json.loads(payload)["series"]) if download == "csv"
+                    else payload + "\n").encode()
+            ctype = "text/csv; charset=utf-8" if download == "csv" else "application/json"
+            self._send(body, ctype, "no-store", headers={
+                "Content-Disposition": f'attachment; filename="{name}.{download}"'})
 
     def _map(self, qs: str) -> None:
         try:

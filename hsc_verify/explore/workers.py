@@ -55,7 +55,6 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import multiprocessing
 import os
 import signal
@@ -75,6 +74,7 @@ import numpy as np
 
 from ..config import Config, ConfigError, validate
 from ..params import MODES
+from ..sim import series as _series
 from ..util.orphans import die_with_parent
 from .queries import SimulateQuery
 
@@ -191,55 +191,17 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> tuple[str, Any]:
         return "internal", _one_line(exc)
 
 
-def _floats(a: np.ndarray) -> list[float | None]:
-    """A float array as a JSON-safe list (non-finite values become None)."""
-    return [float(v) if math.isfinite(v) else None for v in np.asarray(a, float).tolist()]
+def series_indices(n: int, spiky: np.ndarray, max_points: int | None = MAX_SERIES_POINTS
+                   ) -> np.ndarray:
+    """:func:`hsc_verify.sim.series.series_indices` at the page's default bound."""
+    return _series.series_indices(n, spiky, max_points)
 
 
-def series_indices(n: int, spiky: np.ndarray, max_points: int = MAX_SERIES_POINTS) -> np.ndarray:
-    """Samples to keep of ``n``: min-max decimation, so that no peak is lost.
-
-    The samples are cut into buckets of ``step`` (about ``max_points / 3`` of
-    them); of each the first sample and those where ``spiky`` (n,) is
-    smallest and largest are kept, and the last sample of all.
-    """
-    step = max(1, math.ceil(3 * n / max_points))
-    if step == 1 or n == 0:
-        return np.arange(n)
-    starts = np.arange(0, n, step)
-    pad = np.full(starts.size * step, np.nan)
-    pad[:n] = spiky
-    buckets = pad.reshape(starts.size, step)
-    keep = np.concatenate([starts, starts + np.nanargmin(buckets, axis=1),
-                           starts + np.nanargmax(buckets, axis=1), [n - 1]])
-    return np.unique(keep)
-
-
-def run_series(setup: Any, r: Any, max_points: int = MAX_SERIES_POINTS) -> dict[str, Any]:
-    """The time histories the page plots, at most ``max_points`` samples of each.
-
-    The samples are those of :func:`series_indices` on tau_T (its extremes
-    are kept: the series' max abs(tau_T) is the run's). Returns the samples'
-    ``t`` (s), ``X`` and ``y`` (m), ``tau_T`` (N m), the held intents
-    ``theta_H``, ``theta_A`` (rad), both paths ``r_L``, ``r_R`` (m) at those
-    ``X``, and per update ``t_update`` (s), ``w_AR``, ``J_H``, ``J_A``,
-    ``nash_gap`` and ``kkt`` (rad; None when not certified).
-    """
-    from ..scenario.obstacle import paths
-
-    idx = series_indices(len(r.t), r.tau_T, max_points)
-    X = r.X[idx]
-    r_R, r_L = paths(setup.scenario, X)
-    return {
-        "samples": int(idx.size), "of": len(r.t),
-        "t": _floats(r.t[idx]), "X": _floats(X), "y": _floats(r.y[idx]),
-        "tau_T": _floats(r.tau_T[idx]),
-        "theta_H": _floats(r.intents[idx, 0]), "theta_A": _floats(r.intents[idx, 1]),
-        "r_L": _floats(r_L), "r_R": _floats(r_R),
-        "t_update": _floats(r.t_update), "w_AR": _floats(r.w_AR),
-        "J_H": _floats(r.J[:, 0]), "J_A": _floats(r.J[:, 1]),
-        "nash_gap": _floats(r.gap), "kkt": _floats(r.kkt),
-    }
+def run_series(setup: Any, r: Any, max_points: int | None = MAX_SERIES_POINTS
+               ) -> dict[str, Any]:
+    """The time histories the page plots (at most ``max_points`` samples of each; None:
+    every plant step, the export): :func:`hsc_verify.sim.series.run_series`."""
+    return _series.run_series(setup, r, max_points)
 
 
 def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
@@ -265,8 +227,11 @@ def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def simulate_object(items: ConfigItems, q: SimulateQuery) -> dict[str, Any]:
+def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False
+                    ) -> dict[str, Any]:
     """The answer of ``/api/simulate`` for ``q`` (see :func:`simulate_task`), in this process.
+
+    ``full``: the series at every plant step (the downloads), not decimated for the plots.
 
     Raises
     ------
@@ -281,14 +246,16 @@ def simulate_object(items: ConfigItems, q: SimulateQuery) -> dict[str, Any]:
     name = q.policy or cfg["adapt.policy"]
     out, r = simulate_json(cfg, q.mode, q.w_hr, q.w_ar, q.solver, q.plant, name, None, q.seed,
                            setup=setup, policy_object=_policy(items, name))
-    return {**out, "series": run_series(setup, r), "scene": _scene(setup, out)}
+    series = run_series(setup, r, None if full else MAX_SERIES_POINTS)
+    return {**out, "series": series, "scene": _scene(setup, out)}
 
 
-def _simulate(items: ConfigItems, q: SimulateQuery) -> str:
-    return json.dumps(simulate_object(items, q), allow_nan=False)
+def _simulate(items: ConfigItems, q: SimulateQuery, full: bool) -> str:
+    return json.dumps(simulate_object(items, q, full), allow_nan=False)
 
 
-def simulate_task(items: ConfigItems, q: SimulateQuery) -> tuple[str, Any]:
+def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False
+                  ) -> tuple[str, Any]:
     """One run: the object of ``simulate --json`` plus ``series`` and ``scene``.
 
     Parameters
@@ -307,7 +274,7 @@ def simulate_task(items: ConfigItems, q: SimulateQuery) -> tuple[str, Any]:
         ``series`` (:func:`run_series`) and ``scene`` (obstacle and collision
         zone rectangles in m, the interaction class, the policy's and the driver's labels).
     """
-    return _guarded(_simulate, items, q)
+    return _guarded(_simulate, items, q, full)
 
 
 def _map_chunk(items: ConfigItems, mode: str, w_hr: float, w_ars: Sequence[float]
@@ -411,8 +378,8 @@ class WorkerPool:
         """Submit a task (a module-level function of this module)."""
         return self._executor.submit(fn, *args)
 
-    def simulate(self, q: SimulateQuery, client_gone: Callable[[], bool] | None = None
-                 ) -> tuple[str, Any]:
+    def simulate(self, q: SimulateQuery, client_gone: Callable[[], bool] | None = None,
+                 full: bool = False) -> tuple[str, Any]:
         """Run ``q`` on a worker and wait for it (see :func:`simulate_task`).
 
         Parameters
@@ -439,7 +406,7 @@ class WorkerPool:
                        f"{self.workers} worker{'s' if self.workers != 1 else ''}: try again in "
                        f"{RUN_RETRY_AFTER_S} s", RUN_RETRY_AFTER_S)
         try:
-            fut = self.submit(simulate_task, self.items, q)
+            fut = self.submit(simulate_task, self.items, q, full)
             while True:
                 try:
                     return fut.result(timeout=None if client_gone is None else _CLIENT_POLL_S)

@@ -247,6 +247,20 @@ function buildControls() {
     app.committed.pin = app.state.pin;
     syncControls(); renderRun(); renderMapMarkers();
   });
+  $("copy-command").addEventListener("click", async () => {
+    const text = $("run-command").textContent;
+    try {
+      await navigator.clipboard.writeText(text);
+      $("copy-command").textContent = "Copied ✓";
+    } catch (e) {  // no clipboard here: select the text for a manual copy
+      const range = document.createRange();
+      range.selectNodeContents($("run-command"));
+      window.getSelection().removeAllRanges();
+      window.getSelection().addRange(range);
+      $("copy-command").textContent = "Selected: press Ctrl+C";
+    }
+    setTimeout(() => { $("copy-command").textContent = "Copy command"; }, 2500);
+  });
   $("unpin").addEventListener("click", () => {
     app.pinned = null; app.state.pin = null; app.committed.pin = null;
     syncControls(); renderRun(); renderMapMarkers();
@@ -610,12 +624,39 @@ function runTraces(run, key, x, y, name, style) {
       ...(style || {}) } };
 }
 
+// The command line that gives the run shown (its JSON, with every plant step).
+function runCommand(p) {
+  const parts = ["hsc-verify simulate", `--mode ${p.mode}`, `--w-hr ${p.w_hr}`,
+    `--w-ar ${p.w_ar}`, `--solver ${p.solver}`, `--plant ${p.plant}`, `--policy ${p.policy}`];
+  const sets = app.info.sets || [];
+  for (const kv of sets) parts.push(`--set ${kv}`);
+  if (app.info.config && app.info.config !== "default") parts.push(`--config ${app.info.config}`);
+  const keys = { driver: "driver.model", delay: "perception.human.delay", driver_k: "driver.k",
+    lag: "driver.lag" };
+  for (const [k, key] of Object.entries(keys)) if (p[k]) parts.push(`--set ${key}=${p[k]}`);
+  return [...parts, "--json --series"].join(" ");
+}
+
+function renderExport(run) {
+  const url = simulateURL(run.params);
+  $("run-export").hidden = false;
+  $("export-csv").href = url.replace("/api/simulate?", "/api/simulate.csv?");
+  $("export-json").href = url.replace("/api/simulate?", "/api/simulate.json?");
+  $("run-command").textContent = runCommand(run.params);
+  const s = run.data.series;
+  $("decimated").textContent = s.samples < s.of
+    ? `The plots draw ${s.samples} of the ${s.of} plant steps (min-max decimation: no peak `
+      + "is lost); the files have all of them."
+    : `The plots draw all ${s.of} plant steps.`;
+}
+
 function renderRun() {
   const run = app.run;
   if (!run) return;
   const d = run.data;
   const s = d.series;
   const pin = app.pinned;
+  renderExport(run);
   $("run-empty").hidden = true;
   $("plots").hidden = false;
   $("tables").hidden = false;

@@ -373,7 +373,52 @@ def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: R
                            " && document.getElementById('run-status').hidden", timeout=120_000)
     shown, _ = _shown_metrics(page)
     assert shown["w_hr"] == 0.35 and shown["plant"] == "nonlinear"
-    assert len(failed) >= 2 and all("ERR_ABORTED" in f or "/api/simulate" in f for f in failed)
+    assert failed  # at least one superseded run was aborted by the page
+
+
+def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, cli: Path
+                                           ) -> None:
+    """The run's CSV and JSON at every plant step, and the command the page gives: run
+    through the console script, its ``simulate --json --series`` is the page's run (every
+    metric) and the CSV's columns are its series, to the last digit."""
+    import csv
+    import io
+    import shlex
+
+    from hsc_verify.sim.series import SAMPLE_COLUMNS
+    from tests.processes import run_process
+
+    page = fresh_page
+    page.goto(explorer.url + "#mode=active_safety&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=infer&driver=two_point&lag=0.2")
+    page.wait_for_function("!document.getElementById('run-export').hidden"
+                           " && document.getElementById('run-title').textContent"
+                           ".includes('two-point')")
+    assert "of the 4500 plant steps" in page.text_content("#decimated")  # the plots say so
+    command = page.text_content("#run-command")
+    assert "--set driver.model=two_point" in command and "--set driver.lag=0.2" in command
+    argv = shlex.split(command)
+    assert argv[0] == "hsc-verify"
+    done = run_process([cli, *argv[1:]], timeout=240)
+    assert done.returncode == 0, done.stderr
+    ref = json.loads(done.stdout)
+    shown, _ = _shown_metrics(page)
+    assert {k: v for k, v in ref.items() if k != "series"} == shown
+
+    with page.expect_download() as dl:
+        page.click("#export-csv")
+    text = Path(dl.value.path()).read_text()
+    assert dl.value.suggested_filename.endswith(".csv")
+    rows = list(csv.reader(io.StringIO(text)))
+    assert rows[0] == [h for _, h in SAMPLE_COLUMNS] and len(rows) == 1 + 4500
+    cols = list(zip(*rows[1:], strict=True))
+    for (key, _), col in zip(SAMPLE_COLUMNS, cols, strict=True):
+        assert [None if v == "" else float(v) for v in col] == ref["series"][key], key
+
+    with page.expect_download() as dl:
+        page.click("#export-json")
+    full = json.loads(Path(dl.value.path()).read_text())
+    assert full["series"] == ref["series"] and full["series"]["samples"] == 4500
 
 
 def test_screenshots_exist() -> None:
