@@ -216,6 +216,8 @@ class Handler(BaseHTTPRequestHandler):
             self._simulate(qs, download=path.rsplit(".", 1)[1])
         elif path == "/api/map":
             self._map(qs)
+        elif path == "/api/map.nc":
+            self._map(qs, netcdf=True)
         elif path == "/api/map/progress":
             try:
                 q = parse_progress(qs)
@@ -262,7 +264,8 @@ class Handler(BaseHTTPRequestHandler):
             self._send(body, ctype, "no-store", headers={
                 "Content-Disposition": f'attachment; filename="{name}.{download}"'})
 
-    def _map(self, qs: str) -> None:
+    def _map(self, qs: str, netcdf: bool = False) -> None:
+        """A map for the page, or (``netcdf``) its NetCDF file (that of ``hsc-verify map``)."""
         try:
             q = parse_map(qs)
         except QueryError as exc:
@@ -282,6 +285,11 @@ class Handler(BaseHTTPRequestHandler):
                     return
         finally:
             job.detach(gone)
+        if job.result is not None and netcdf:
+            q_name = f"hsc_verify_map_{q.mode}_{q.grid}.nc"
+            self._send(job.netcdf(), "application/x-netcdf", "no-store", headers={
+                "Content-Disposition": f'attachment; filename="{q_name}"'})
+            return
         if job.result is not None:
             self._json(job.result)
             return

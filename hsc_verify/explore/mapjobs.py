@@ -232,6 +232,34 @@ class MapJob:
         with self._lock:
             self.result, self.state = result, "done"
 
+    def netcdf(self) -> bytes:
+        """The finished map as a NetCDF file (that of ``hsc-verify map``: one mode,
+        :func:`hsc_verify.maps.dataset.build_dataset`), bytes.
+
+        Raises
+        ------
+        RuntimeError
+            The map is not finished.
+        """
+        import os
+        import tempfile
+
+        from ..maps.dataset import build_dataset, write_netcdf
+
+        if self.result is None:
+            raise RuntimeError("the map is not finished")
+        ds = build_dataset(self.pool.cfg, [self.query.mode], self.w, self.w, self._values[None],
+                           {"mirror_symmetry_used": 1, "solver": "exact",
+                            "source": "hsc-verify explore"})
+        fd, tmp = tempfile.mkstemp(suffix=".nc")
+        os.close(fd)
+        try:
+            write_netcdf(ds, tmp)
+            with open(tmp, "rb") as f:
+                return f.read()
+        finally:
+            os.unlink(tmp)
+
     def _assemble(self) -> dict[str, Any]:
         n, w, v = self.query.grid, self.w, self._values
         sign = np.array([MIRRORED_SIGN[k] for k in _NAMES])

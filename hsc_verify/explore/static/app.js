@@ -12,11 +12,14 @@ const COLORS = {
   obstacle: "rgba(80, 86, 100, 0.75)", zone: "rgba(80, 86, 100, 0.9)",
 };
 const FLOOR = 1e-16;  // a zero certificate on the log axis
-const CLASS_COLORS = ["#c4c8d0", "#d7301f", "#f4a259", "#2e9e5b", "#8fb8de"];
+// the classes' colours (Okabe & Ito's colour-blind-safe set: told apart under deuteranopia,
+// protanopia and in grey; a test simulates deuteranopia on them): undecided human,
+// uncooperative, undecided, cooperative, unclassified
+const CLASS_COLORS = ["#bbbbbb", "#d55e00", "#f0e442", "#0072b2", "#56b4e9"];
 // no path off this machine: Plotly's "Share chart..." (an upload to its cloud, on by
 // default, to plotlyServerURL) is turned off, its button removed and its address emptied
 const PLOT_CONFIG = { responsive: true, displaylogo: false, showSendToCloud: false,
-  plotlyServerURL: "",
+  plotlyServerURL: "", toImageButtonOptions: { format: "svg" },  // a vector figure
   modeBarButtonsToRemove: ["select2d", "lasso2d", "autoScale2d", "sendChartToCloud"] };
 const FONT = { family: "system-ui, -apple-system, 'Segoe UI', Roboto, 'DejaVu Sans', sans-serif",
   size: 12, color: "#1d2330" };
@@ -75,7 +78,7 @@ async function getJSON(url, signal) {
 function showError(message) {
   const box = $("error");
   box.textContent = message;
-  box.title = message;
+  box.title = `${message} (click to dismiss)`;
   box.hidden = false;
 }
 
@@ -453,14 +456,18 @@ function mapTraces(m, key) {
   };
   if (key === "J_coop") {
     const z = transpose(v.J_coop.map((row) => row.map((x) => (x > 0 ? Math.log10(x) : null))));
-    return [{ ...base, z, colorscale: "Viridis" }];
+    return [{ ...base, z, colorscale: "Viridis", colorbar: { ...HCOLORBAR,
+      title: { text: "log<sub>10</sub> of (J<sub>H</sub> + J<sub>A</sub>) / 2", side: "top",
+        font: { size: 10 } } } }];
   }
   if (key === "J_comp") {
     const z = transpose(v.J_comp);
     let lim = 0;
     for (const row of z) for (const x of row) if (x !== null) lim = Math.max(lim, Math.abs(x));
     return [{ ...base, z, colorscale: "RdBu", reversescale: true, zmid: 0,
-      zmin: -lim || -1, zmax: lim || 1 }];
+      zmin: -lim || -1, zmax: lim || 1, colorbar: { ...HCOLORBAR,
+        title: { text: "(J<sub>H</sub> − J<sub>A</sub>) / 2; &gt; 0: the human pays more",
+          side: "top", font: { size: 10 } } } }];
   }
   if (key === "collision") {
     const z = transpose(v.collision.map((row) => row.map((c) => (c ? 1 : 0))));
@@ -491,6 +498,10 @@ function markerTraces(mode) {
 
 function renderMaps(m) {
   app.mapShown = m;
+  $("export-map").hidden = false;
+  $("export-map").href = mapURL(m.mode, m.grid, "map.nc");
+  $("export-map").title = `the ${m.grid} × ${m.grid} map of ${m.mode.replace("_", " ")} as `
+    + "NetCDF (as hsc-verify map writes it)";
   $("maps-empty").hidden = true;
   $("maps-title").textContent = `Convention maps — ${m.mode.replace("_", " ")}, `
     + `${m.grid} × ${m.grid} grid (${m.n_runs} runs, mirror symmetry)`;
@@ -836,6 +847,7 @@ function applyState(s) {
 }
 
 async function start() {
+  $("error").addEventListener("click", clearError);  // the banner is dismissed by a click
   plotlyReady.catch(() => showError("Plotly.js did not load (is the plotly package "
     + "installed?): the plots cannot draw"));
   try {

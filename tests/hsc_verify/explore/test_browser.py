@@ -420,6 +420,27 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
     full = json.loads(Path(dl.value.path()).read_text())
     assert full["series"] == ref["series"] and full["series"]["samples"] == 4500
 
+    # the map as NetCDF (hsc-verify map's data set): the values the page draws
+    _wait_map(page, 11)
+    with page.expect_download() as dl:
+        page.click("#export-map")
+    from hsc_verify.maps.dataset import open_map
+
+    shown_map = page.evaluate("app.mapShown")
+    with open_map(dl.value.path()) as ds:
+        assert list(ds["mode"].values) == ["active_safety"] and ds.sizes["w_HR"] == 11
+        got = ds["J_coop"].sel(mode="active_safety").values.tolist()
+        assert got == shown_map["variables"]["J_coop"]
+        assert ds["collision"].sel(mode="active_safety").values.tolist() == \
+            shown_map["variables"]["collision"]
+
+    # a plot as SVG (the camera button of every plot: a vector figure)
+    page.locator("#plot-y").hover()
+    with page.expect_download() as dl:
+        page.locator("#plot-y .modebar-btn[data-title^='Download']").click()
+    assert dl.value.suggested_filename.endswith(".svg")
+    assert Path(dl.value.path()).read_text()[:200].lstrip().startswith("<svg")
+
 
 def test_screenshots_exist() -> None:
     """The committed pictures are there (the first test rewrites them)."""
