@@ -78,10 +78,25 @@ from ..sim import series as _series
 from ..util.orphans import die_with_parent
 from .queries import SimulateQuery
 
-__all__ = ["MAX_SERIES_POINTS", "MAX_WAITING_RUNS", "ORPHAN_POLL_S", "RUN_RETRY_AFTER_S", "Busy",
-           "ConfigItems", "WorkerPool", "config_items", "driver_label", "map_chunk_task",
-           "run_items", "run_series", "series_indices", "simulate_object", "simulate_task",
-           "warm_task"]
+__all__ = [
+    "MAX_SERIES_POINTS",
+    "MAX_WAITING_RUNS",
+    "ORPHAN_POLL_S",
+    "RUN_RETRY_AFTER_S",
+    "Busy",
+    "ConfigItems",
+    "WorkerPool",
+    "belief_series",
+    "config_items",
+    "driver_label",
+    "map_chunk_task",
+    "run_items",
+    "run_series",
+    "series_indices",
+    "simulate_object",
+    "simulate_task",
+    "warm_task",
+]
 
 #: A configuration as a hashable, picklable tuple of its (key, value) items.
 ConfigItems = tuple[tuple[str, Any], ...]
@@ -244,10 +259,32 @@ def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False
     cfg = _config(items)
     setup = _setup(items, q.mode)
     name = q.policy or cfg["adapt.policy"]
+    policy = _policy(items, name)
     out, r = simulate_json(cfg, q.mode, q.w_hr, q.w_ar, q.solver, q.plant, name, None, q.seed,
-                           setup=setup, policy_object=_policy(items, name))
+                           setup=setup, policy_object=policy)
     series = run_series(setup, r, None if full else MAX_SERIES_POINTS)
+    series["belief"] = belief_series(policy, setup)
     return {**out, "series": series, "scene": _scene(setup, out)}
+
+
+def belief_series(policy: Any, setup: Any) -> dict[str, Any] | None:
+    """The belief over w_HR of a policy with an intent filter after each decision, or None.
+
+    ``t`` (s, the end of each decision's window), the posterior ``mean``, the 95 %
+    credible interval ``lo``..``hi`` and (robust) the model confidence
+    ``confidence`` (None for a filter without it).
+    """
+    belief = getattr(policy, "belief", None)
+    ests = getattr(belief, "estimates", None)
+    if not ests:
+        return None
+    dt = setup.mpc.sim_dt * setup.cfg["adapt.hold_steps"]
+    return {"t": [round((j + 1) * dt, 12) for j in range(len(ests))],
+            "mean": _series.json_floats(np.array([e.mean for e in ests])),
+            "lo": _series.json_floats(np.array([e.interval[0] for e in ests])),
+            "hi": _series.json_floats(np.array([e.interval[1] for e in ests])),
+            "confidence": [None if e.confidence is None else float(e.confidence)
+                           for e in ests]}
 
 
 def _simulate(items: ConfigItems, q: SimulateQuery, full: bool) -> str:

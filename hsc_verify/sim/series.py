@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SAMPLE_COLUMNS", "run_series", "series_csv", "series_indices"]
+__all__ = ["SAMPLE_COLUMNS", "json_floats", "run_series", "series_csv", "series_indices"]
 
 #: The per-plant-step columns of a series: (key, CSV header with the unit).
 SAMPLE_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -27,7 +27,7 @@ SAMPLE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("r_R", "r_R [m]"))
 
 
-def _floats(a: np.ndarray) -> list[float | None]:
+def json_floats(a: np.ndarray) -> list[float | None]:
     """A float array as a JSON-safe list (non-finite values become None)."""
     return [float(v) if math.isfinite(v) else None for v in np.asarray(a, float).tolist()]
 
@@ -69,13 +69,13 @@ def run_series(setup: Any, r: Any, max_points: int | None = None) -> dict[str, A
     r_R, r_L = paths(setup.scenario, X)
     return {
         "samples": int(idx.size), "of": len(r.t),
-        "t": _floats(r.t[idx]), "X": _floats(X), "y": _floats(r.y[idx]),
-        "tau_T": _floats(r.tau_T[idx]),
-        "theta_H": _floats(r.intents[idx, 0]), "theta_A": _floats(r.intents[idx, 1]),
-        "r_L": _floats(r_L), "r_R": _floats(r_R),
-        "t_update": _floats(r.t_update), "w_AR": _floats(r.w_AR),
-        "J_H": _floats(r.J[:, 0]), "J_A": _floats(r.J[:, 1]),
-        "nash_gap": _floats(r.gap), "kkt": _floats(r.kkt),
+        "t": json_floats(r.t[idx]), "X": json_floats(X), "y": json_floats(r.y[idx]),
+        "tau_T": json_floats(r.tau_T[idx]),
+        "theta_H": json_floats(r.intents[idx, 0]), "theta_A": json_floats(r.intents[idx, 1]),
+        "r_L": json_floats(r_L), "r_R": json_floats(r_R),
+        "t_update": json_floats(r.t_update), "w_AR": json_floats(r.w_AR),
+        "J_H": json_floats(r.J[:, 0]), "J_A": json_floats(r.J[:, 1]),
+        "nash_gap": json_floats(r.gap), "kkt": json_floats(r.kkt),
     }
 
 

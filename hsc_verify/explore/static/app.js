@@ -661,6 +661,37 @@ function renderExport(run) {
     : `The plots draw all ${s.of} plant steps.`;
 }
 
+// The intent filter's belief over w_HR after each decision (infer, robust, a ddpg that
+// sees it) with the human's true w_HR, and robust's model confidence; hidden otherwise.
+function renderBelief(d) {
+  const b = d.series.belief;
+  const div = $("plot-belief");
+  div.hidden = !b;
+  if (!b) { if (div.data) Plotly.purge(div); return; }
+  const traces = [
+    { type: "scatter", mode: "lines", x: b.t, y: b.hi, line: { width: 0 }, hoverinfo: "skip",
+      showlegend: false },
+    { type: "scatter", mode: "lines", x: b.t, y: b.lo, fill: "tonexty",
+      fillcolor: "rgba(36, 88, 198, 0.18)", line: { width: 0 }, name: "95 % credible interval" },
+    { type: "scatter", mode: "lines+markers", x: b.t, y: b.mean, name: "posterior mean",
+      line: { width: 2, color: COLORS.left }, marker: { size: 5 } },
+    { type: "scatter", mode: "lines", x: [0, b.t[b.t.length - 1]], y: [d.w_hr, d.w_hr],
+      name: "true w<sub>HR</sub> (the simulation's; the policy does not read it)",
+      line: { dash: "dash", width: 1.5, color: COLORS.run } },
+  ];
+  const extra = { yaxis: { title: { text: "w<sub>HR</sub>", standoff: 4 }, range: [-0.02, 1.02] } };
+  if (b.confidence.some((c) => c !== null)) {
+    traces.push({ type: "scatter", mode: "lines+markers", x: b.t, y: b.confidence, yaxis: "y2",
+      name: "model confidence c = P(β = 1)", line: { width: 1.5, color: COLORS.pin },
+      marker: { size: 5, symbol: "square" } });
+    extra.yaxis2 = { title: { text: "c", standoff: 4 }, overlaying: "y", side: "right",
+      range: [-0.02, 1.02], zeroline: false, showgrid: false };
+    extra.margin = { l: 56, r: 40, t: 52, b: 40 };
+  }
+  Plotly.react(div, traces, lineLayout("intent filter: belief over w<sub>HR</sub> after each "
+    + "decision", "t [s]", "", extra), PLOT_CONFIG);
+}
+
 function renderRun() {
   const run = app.run;
   if (!run) return;
@@ -762,6 +793,8 @@ function renderRun() {
   Plotly.react($("plot-cert"), certTraces, lineLayout("certificate at each update (zeros drawn "
     + "at 10<sup>-16</sup>)", "t [s]", "", { yaxis: { type: "log", exponentformat: "power" } }),
   PLOT_CONFIG);
+
+  renderBelief(d);
 
   renderTables();
 }

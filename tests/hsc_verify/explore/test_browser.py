@@ -331,8 +331,6 @@ def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: R
     page.fill("#w_hr", "0.25")  # typed while the mode's run is computing: kept when it ends
     page.wait_for_function("document.getElementById('maps-panel').classList.contains('stale')")
     assert "neutral maps" in page.text_content("#maps-stale")
-    page.wait_for_function("!document.getElementById('run-status').hidden"
-                           " || !document.getElementById('run-panel').classList.contains('stale')")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('active')")  # the run redone in the new mode
     n = len(sims)
@@ -418,7 +416,9 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
     with page.expect_download() as dl:
         page.click("#export-json")
     full = json.loads(Path(dl.value.path()).read_text())
-    assert full["series"] == ref["series"] and full["series"]["samples"] == 4500
+    # the page's JSON: the command's series, and the belief the command does not give
+    assert {k: v for k, v in full["series"].items() if k != "belief"} == ref["series"]
+    assert full["series"]["samples"] == 4500 and len(full["series"]["belief"]["mean"]) == 22
 
     # the map as NetCDF (hsc-verify map's data set): the values the page draws
     _wait_map(page, 11)
@@ -440,6 +440,35 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
         page.locator("#plot-y .modebar-btn[data-title^='Download']").click()
     assert dl.value.suggested_filename.endswith(".svg")
     assert Path(dl.value.path()).read_text()[:200].lstrip().startswith("<svg")
+
+
+def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer: Running
+                                                       ) -> None:
+    """robust against the two-point driver: the plot of the belief over w_HR after each
+    decision and of the model confidence is that of the policy run through the API (an
+    independent run in this process); a fixed run has no such plot."""
+    from hsc_verify.adapt.policies import make_policy
+    from hsc_verify.api import simulate_json
+
+    page = fresh_page
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=robust&driver=two_point")
+    page.wait_for_function("!document.getElementById('plot-belief').hidden && "
+                           "(document.getElementById('plot-belief').data || []).length >= 5")
+    traces = page.evaluate("document.getElementById('plot-belief').data"
+                           ".map(t => [t.name, t.x, t.y])")
+    by_name = {n: (x, y) for n, x, y in traces if n}
+    cfg = load_config().with_values({"driver.model": "two_point"})
+    pol = make_policy("robust", cfg)
+    simulate_json(cfg, "neutral", 0.2, 0.8, "exact", "linear", "robust", policy_object=pol)
+    ests = pol.belief.estimates
+    # to rounding: the server's workers run BLAS on one thread, this process on several
+    assert by_name["posterior mean"][1] == pytest.approx([e.mean for e in ests], rel=1e-12)
+    assert by_name["model confidence c = P(β = 1)"][1] == pytest.approx(
+        [e.confidence for e in ests], rel=1e-9, abs=1e-12)
+    assert len(by_name["posterior mean"][0]) == 22 and by_name["posterior mean"][0][0] == 0.4
+    page.select_option("#policy", "fixed")
+    page.wait_for_function("document.getElementById('plot-belief').hidden")
 
 
 def test_screenshots_exist() -> None:
