@@ -799,20 +799,42 @@ function renderRun() {
   renderTables();
 }
 
+// What each key of simulate --json is, with its unit (the table keeps the key beside it).
+const METRIC_LABELS = {
+  mode: "interaction mode", w_hr: "human's w_HR (right path)",
+  w_ar: "automation's initial w_AR", solver: "equilibrium solver", plant: "plant model",
+  policy: "adaptation policy", driver: "simulated driver", estimation: "sensors and filters on",
+  y_at_obstacle: "lateral position at the obstacle [m]",
+  min_clearance: "least clearance to the obstacle [m] (< 0: overlap)", collision: "collision",
+  passed_obstacle: "passed the whole obstacle", max_abs_tau_t: "max |τ_T| [N·m]",
+  rms_tau_t: "RMS τ_T [N·m]", int_abs_tau_t: "∫|τ_T| dt [N·m·s]",
+  mean_J_H: "mean J_H (human's cost)", mean_J_A: "mean J_A (automation's cost)",
+  mean_J_coop: "mean J_coop = (J_H + J_A)/2", mean_J_comp: "mean J_comp = (J_H − J_A)/2",
+  max_kkt_residual: "max KKT residual [rad]", max_nash_gap: "max Nash gap (cost units)",
+  final_w_AR: "final w_AR", rms_lat_err_human: "RMS lateral error to the human's path [m]",
+  detected_at_X_human: "human detects the obstacle at X [m]",
+  detected_at_X_automation: "automation detects the obstacle at X [m]",
+  certified: "certified (every update within tolerance)",
+  certify_tolerance: "certificate tolerances", uncertified_updates: "updates over tolerance",
+  worst_update: "worst update (nearest its tolerance)", worst_update_t: "its time [s]",
+  worst_nash_gap: "its Nash gap (cost units)", worst_kkt_residual: "its KKT residual [rad]",
+  model_confidence: "model confidence c at the end",
+};
+
 function certificateRows(d) {
   const tol = d.certify_tolerance || {};
   return [
     ["certified", d.certified],
-    ["max Nash gap", d.max_nash_gap],
-    ["max KKT residual [rad]", d.max_kkt_residual],
+    ["max Nash gap, over all updates (cost units)", d.max_nash_gap],
+    ["max KKT residual, over all updates [rad]", d.max_kkt_residual],
     ["tolerance: Nash gap", tol.nash_gap_rtol !== undefined
       ? `≤ ${fmt(tol.nash_gap_rtol)} · max(1, |J|)` : "—"],
     ["tolerance: KKT [rad]", tol.kkt_atol !== undefined ? `≤ ${fmt(tol.kkt_atol)}` : "—"],
     ["uncertified updates", d.uncertified_updates],
-    ["worst update", d.worst_update === undefined ? null
+    ["worst update: the nearest its tolerance", d.worst_update === undefined ? null
       : `${d.worst_update} (t = ${fmt(d.worst_update_t)} s)`],
-    ["worst Nash gap", d.worst_nash_gap],
-    ["worst KKT residual", d.worst_kkt_residual],
+    ["its Nash gap (cost units; at most the max above)", d.worst_nash_gap],
+    ["its KKT residual [rad]", d.worst_kkt_residual],
   ];
 }
 
@@ -852,7 +874,7 @@ function renderTables() {
   t.replaceChildren();
   const head = el("thead");
   const tr = el("tr");
-  tr.append(el("th", {}, "key"), el("th", {}, "this run"));
+  tr.append(el("th", {}, "metric (JSON key)"), el("th", {}, "this run"));
   if (p) tr.appendChild(el("th", {}, "pinned"));
   head.appendChild(tr);
   t.appendChild(head);
@@ -860,7 +882,9 @@ function renderTables() {
   for (const [k, v] of Object.entries(d)) {
     if (k === "series" || k === "scene") continue;
     const row = el("tr");
-    row.appendChild(el("th", {}, k));
+    const th = el("th", {}, METRIC_LABELS[k] || k);
+    if (METRIC_LABELS[k]) th.appendChild(el("code", { class: "key" }, k));
+    row.appendChild(th);
     row.appendChild(cell(v, k, false));
     if (p) row.appendChild(cell(p[k], null, true));
     body.appendChild(row);
