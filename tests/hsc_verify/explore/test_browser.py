@@ -267,16 +267,22 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
     again.close()
 
 
+def _open_neutral_run(page: Any, explorer: Running) -> None:
+    """The neutral 11 x 11 map and the run at (0.2, 0.8), drawn."""
+    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed")
+    _wait_map(page, 11)
+    page.wait_for_function("document.getElementById('run-title').textContent"
+                           ".includes('neutral') && document.querySelectorAll("
+                           "'#plot-y .scatterlayer .trace').length >= 2")
+
+
 def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Running) -> None:
     """Plotly's "Share chart..." uploads to its cloud by default: no plot offers it, and
     pressing every button of every mode bar asks nothing of any other host and opens no
     window (the fixture fails on any request off the server)."""
     page = fresh_page
-    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
-              "&plant=linear&policy=fixed")
-    _wait_map(page, 11)
-    page.wait_for_function("document.querySelectorAll('#plot-y .scatterlayer .trace')"
-                           ".length >= 2")
+    _open_neutral_run(page, explorer)
     plots = page.evaluate("Array.from(document.querySelectorAll('.js-plotly-plot')).map(d => "
                           "[d.id, d._context.showSendToCloud, d._context.plotlyServerURL])")
     assert len(plots) == 9 and all(c is False and url == "" for _, c, url in plots), plots
@@ -317,11 +323,7 @@ def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: R
     the new map arrives; a refused value is shown beside its control, leaves the run
     panel marked and never reaches the address; a superseded run is aborted."""
     page = fresh_page
-    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
-              "&plant=linear&policy=fixed")
-    _wait_map(page, 11)
-    page.wait_for_function("document.getElementById('run-title').textContent"
-                           ".includes('neutral')")
+    _open_neutral_run(page, explorer)
     sims: list[str] = []
     page.on("request", lambda r: sims.append(r.url) if "/api/simulate" in r.url else None)
 
