@@ -38,6 +38,7 @@ const app = {
   // server refused never gets there)
   committed: null, runAbort: null, mapAbort: null,
   dirty: new Set(),  // inputs typed into since they were last read: a finished run keeps them
+  scrollToRun: false,  // a map tap on a phone: show the run once drawn
 };
 // the run's fields of the state (those a refused request must not commit)
 const RUN_FIELDS = ["w_hr", "w_ar", "solver", "plant", "policy", "driver", "delay", "driver_k",
@@ -535,10 +536,19 @@ function renderMaps(m) {
         app.dirty.delete("w_hr");
         app.dirty.delete("w_ar");
         syncControls();
+        app.scrollToRun = true;  // once it is drawn (scrollToRun)
+        scrollToRun();
         runCurrent();
       });
     }
   }
+}
+
+// One column (a phone): the run is below the controls and the maps, out of sight of the
+// tap that asked for it; bring it into view (again once drawn: it grows).
+function scrollToRun() {
+  if (!window.matchMedia("(max-width: 900px)").matches) return;
+  $("run-panel").scrollIntoView({ block: "start" });
 }
 
 function renderMapMarkers() { if (app.mapShown) renderMaps(app.mapShown); }
@@ -586,6 +596,7 @@ async function runCurrent() {
     renderRun();
     renderMapMarkers();
     markRunPanel(null);
+    if (app.scrollToRun) { app.scrollToRun = false; scrollToRun(); }
   } catch (e) {
     if (e instanceof Superseded || seq !== app.runSeq) return;
     showError(e.message);

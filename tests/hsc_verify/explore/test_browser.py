@@ -473,8 +473,35 @@ def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer
     page.wait_for_function("document.getElementById('plot-belief').hidden")
 
 
+def test_a_phone_has_no_overflow_and_a_tap_scrolls_to_the_run(browser: Any,
+                                                                explorer: Running) -> None:
+    """390 x 844 (a phone): nothing wider than the screen; a tap on a map cell runs it
+    and brings the run panel into view. The picture is ``phone.png``."""
+    ctx = browser.new_context(viewport={"width": 390, "height": 844}, device_scale_factor=1,
+                              has_touch=True, is_mobile=True)
+    try:
+        page = ctx.new_page()
+        page.set_default_timeout(60_000)
+        page.goto(explorer.url + "#mode=neutral&grid=11&solver=exact&plant=linear&policy=fixed")
+        _wait_map(page, 11)
+        width = page.evaluate("document.documentElement.scrollWidth")
+        assert width <= 390, f"the page is {width} px wide on a 390 px screen"
+        page.locator("#map-J_coop").scroll_into_view_if_needed()
+        x, y = _cell_xy(page, "map-J_coop", 0.2, 0.8)
+        page.mouse.click(x, y)
+        page.wait_for_function("(document.querySelector('#metrics td[data-key=\"w_ar\"]') "
+                               "|| {}).textContent === '0.8'")
+        page.wait_for_function("(t => t >= -1 && t < 120)(document.getElementById("
+                               "'run-panel').getBoundingClientRect().top)")  # in view, at the top
+        assert page.evaluate("document.documentElement.scrollWidth") <= 390
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(SHOTS / "phone.png"))
+    finally:
+        ctx.close()
+
+
 def test_screenshots_exist() -> None:
     """The committed pictures are there (the first test rewrites them)."""
-    for name in ("map.png", "run.png"):
+    for name in ("map.png", "run.png", "phone.png"):
         path = Path(SHOTS / name)
         assert path.is_file() and path.stat().st_size > 20_000, path
