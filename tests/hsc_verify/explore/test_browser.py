@@ -278,8 +278,9 @@ def _open_neutral_run(page: Any, explorer: Running) -> None:
 
 
 def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Running) -> None:
-    """Plotly's "Share chart..." uploads to its cloud by default: no plot offers it, and
-    pressing every button of every mode bar asks nothing of any other host and opens no
+    """Plotly's "Share chart..." uploads to its cloud by default: no plot offers it (the
+    configuration of all nine, the buttons of every mode bar), and pressing every button
+    of a map's and a run plot's mode bar asks nothing of any other host and opens no
     window (the fixture fails on any request off the server)."""
     page = fresh_page
     _open_neutral_run(page, explorer)
@@ -289,7 +290,9 @@ def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Runn
     titles = page.evaluate("Array.from(document.querySelectorAll('.modebar-btn'))"
                            ".map(b => b.getAttribute('data-title'))")
     assert titles and not [t for t in titles if "share" in t.lower() or "cloud" in t.lower()]
-    for pid, _, _ in plots:
+    # every plot has the same configuration (checked above): press every button of a
+    # map's mode bar and of a run plot's (each has the other's kinds of buttons)
+    for pid in ("map-J_coop", "plot-y"):
         div = page.locator(f"#{pid}")
         div.hover()
         for k in range(div.locator(".modebar-btn").count()):
