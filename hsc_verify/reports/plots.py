@@ -151,7 +151,8 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
     axs[2].set(ylabel="|w_AR - w_HR|", xlabel="episode")
     for ax in axs:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        if ax.get_legend_handles_labels()[0]:  # a run stopped before any validation has none
+            ax.legend(fontsize=8, loc="upper right")
     path = Path(path)
     save_figure(fig, path)
     return path
