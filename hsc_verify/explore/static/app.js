@@ -497,8 +497,21 @@ function markerTraces(mode) {
   return out;
 }
 
+// The interaction classes as the maps decide them (maps.conventions, first match wins),
+// with the configuration's thresholds.
+function classRules(th) {
+  const f = (v) => fmt(v);
+  return "Interaction class, the first that holds (w_HL = 1 − w_HR, w_AL = 1 − w_AR): "
+    + `undecided human |w_HR − w_HL| ≤ ${f(th.eps_undecided)}; `
+    + `uncooperative |w_HR − w_AL| or |w_HL − w_AR| ≤ ${f(th.eps_comp)}; `
+    + `undecided |w_AR − w_AL| ≤ ${f(th.eps_undecided)}; `
+    + `cooperative |w_HR − w_AR| or |w_HL − w_AL| ≤ ${f(th.eps_coop)}; else unclassified `
+    + "(map.eps_undecided, map.eps_comp, map.eps_coop).";
+}
+
 function renderMaps(m) {
   app.mapShown = m;
+  if (m.thresholds) $("class-rules").textContent = classRules(m.thresholds);
   $("export-map").hidden = false;
   $("export-map").href = mapURL(m.mode, m.grid, "map.nc");
   $("export-map").title = `the ${m.grid} × ${m.grid} map of ${m.mode.replace("_", " ")} as `

@@ -151,8 +151,12 @@ def test_click_a_cell_shows_that_run(page: Any, explorer: Running, cli_json: dic
     for k, v in expected.items():
         if not isinstance(v, dict | list):
             _check_text(k, v, text[k])
-    cls = interaction_class(0.2, 0.8, **thresholds(load_config()))
+    th = thresholds(load_config())
+    cls = interaction_class(0.2, 0.8, **th)
     assert page.text_content("#class-badge") == cls
+    rules = page.text_content("#class-rules")  # the classes' definitions, on the page
+    assert f"undecided human |w_HR − w_HL| ≤ {th['eps_undecided']:g}" in rules
+    assert f"cooperative |w_HR − w_AR| or |w_HL − w_AL| ≤ {th['eps_coop']:g}" in rules
     cert = page.text_content("#cert-badge")
     assert cert == ("certified ✓" if expected["certified"] else "not certified")
     assert "w_hr=0.2" in page.url and "w_ar=0.8" in page.url
