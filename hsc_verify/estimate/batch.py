@@ -81,7 +81,7 @@ class BatchBoxQP:
         else:
             Ta[:n] = self._Minv.T
         if len(self._cache) < self.cache_size:
-            self._cache[key] = hit = Ta
+            self._cache[key] = Ta
         return Ta
 
     def guess(self, B: np.ndarray) -> np.ndarray:
@@ -147,9 +147,8 @@ class BatchBoxQP:
         Wout = self.guess(Ba[:, :n]) if W is None else W
         tm = self.theta_max
         X = self._affine_solve(Ba, Wout)  # round 1, every row: its guess
-        todo, over = self._failed(X, Wout, Ba)
-        if todo.size:
-            Wout[todo] = self._next_sets(X[todo], Wout[todo], Ba[todo])
+        todo, Wn, over = self._check(X, Wout, Ba)
+        Wout[todo] = Wn
         if over:  # free components beyond the bound (by at most the tolerance if solved)
             np.clip(X, -tm, tm, out=X)
         for _ in range(self.max_rounds - 1):
@@ -157,11 +156,10 @@ class BatchBoxQP:
                 break
             Bt, Wt = Ba[todo], Wout[todo]
             Xt = self._affine_solve(Bt, Wt)
-            bad, _ = self._failed(Xt, Wt, Bt)
+            bad, Wn, _ = self._check(Xt, Wt, Bt)
             X[todo] = np.clip(Xt, -tm, tm)
             todo = todo[bad]
-            if todo.size:
-                Wout[todo] = self._next_sets(Xt[bad], Wt[bad], Bt[bad])
+            Wout[todo] = Wn
         for k in todo:
             res = self.qp.solve(Ba[k, :n], working=Wout[k])
             if res.status is not QPStatus.SOLVED:
@@ -170,10 +168,15 @@ class BatchBoxQP:
             self.n_fallback += 1
         return X, Wout
 
-    def _failed(self, X: np.ndarray, W: np.ndarray, Ba: np.ndarray
-                ) -> tuple[np.ndarray, bool]:
-        """Indices of the rows whose working set is not optimal (KKT, BoxQP's
-        tolerances), and whether any component exceeds the bound at all."""
+    def _check(self, X: np.ndarray, W: np.ndarray, Ba: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The KKT check of each row's working set (BoxQP's tolerances).
+
+        Returns the indices of the rows whose set is not optimal, their next
+        sets (one primal-dual active-set step: violated bounds join the working
+        set, bounds whose multiplier has the wrong sign leave it), and whether
+        any component exceeds the bound at all.
+        """
         tm = self.theta_max
         n = self.n
         G = X @ self._MT
@@ -183,22 +186,17 @@ class BatchBoxQP:
         flag = G > 1e-11
         flag |= beyond
         if not flag.any():
-            return np.zeros(0, np.intp), False
+            return np.zeros(0, np.intp), np.zeros((0, n), np.int8), False
         rows = np.flatnonzero(flag.view(self._row)[:, 0] != self._zero_row)
         # the rows' own tolerances (at least those above: only these rows can fail them)
         tol = 1e-11 * np.maximum(1.0, np.abs(Ba[rows, :n]).max(axis=1))
-        really = ((np.abs(X[rows]) > tm * (1 + 1e-12)).any(axis=1)
-                  | (G[rows] > tol[:, None]).any(axis=1))
-        return rows[really], bool(beyond.any())
-
-    def _next_sets(self, X: np.ndarray, W: np.ndarray, Ba: np.ndarray) -> np.ndarray:
-        """One primal-dual active-set step of failed rows: violated bounds join the
-        working set, bounds whose multiplier has the wrong sign leave it."""
-        n = self.n
-        over = np.abs(X) > self.theta_max * (1 + 1e-12)
-        tol = 1e-11 * np.maximum(1.0, np.abs(Ba[:, :n]).max(axis=1))
-        wrong = (W * (X @ self._MT - Ba[:, :n])) > tol[:, None]
-        return np.where(over, np.sign(X), np.where(wrong, np.int8(0), W)).astype(np.int8)
+        Xr = X[rows]
+        over = np.abs(Xr) > tm * (1 + 1e-12)
+        wrong = G[rows] > tol[:, None]
+        really = over.any(axis=1) | wrong.any(axis=1)
+        Wr = W[rows]
+        Wn = np.where(over, np.sign(Xr), np.where(wrong, np.int8(0), Wr)).astype(np.int8)
+        return rows[really], Wn[really], bool(beyond.any())
 
     def _affine_solve(self, Ba: np.ndarray, W: np.ndarray) -> np.ndarray:
         """Each row's minimiser on its working set: rows are taken in runs of equal

@@ -421,9 +421,9 @@ class IntentFilter:
         falls); when not (counted in :attr:`n_recaps`), the caps are
         recomputed from the best row replayed to the end (the candidate,
         replayed alone, if every row was retired), and the retired rows whose
-        partial sums do not reach them are replayed again. Either way the posterior is that of every
-        hypothesis replayed to the end, up to the rounding of the batched
-        products (whose groups of rows change).
+        partial sums do not reach them are replayed again. Either way the
+        posterior is that of every hypothesis replayed to the end, up to the
+        rounding of the batched products (whose groups of rows change).
         """
         grid, model = self.grid, self.model
         sig2 = self.settings.sigma_tau ** 2

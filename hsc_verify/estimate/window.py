@@ -272,10 +272,9 @@ class WindowModel:
                     moves[:, j] = xu[:, NX:NX + 2]
             else:
                 out[live, cols] = t
-            if j + 1 == n:
-                xu[:, :NX] = Y[:, spu:spu + NX]
-                break
             xu[:, :NX] = Y[:, spu:spu + NX]
+            if j + 1 == n:
+                break
             Ba = Y[:, spu + NX:]
             if run is not None and cap is not None:
                 run += np.einsum("ij,ij->i", t, t)
@@ -328,7 +327,7 @@ class WindowModel:
             raise ValueError(f"tau_meas has {tau_meas.size} samples: the window's "
                              f"{SG.shape[0]} updates give {SG.shape[0] * self.steps_per_update}")
         if cap is not None:
-            cap = np.asarray(cap, dtype=float).reshape(-1).copy()
+            cap = np.asarray(cap, dtype=float).reshape(-1)
         _, _, _, ssr, done = self._run(x0, SG, w_A, h, u_A, None, tau_meas, cap)
         return ssr, done
 
@@ -339,12 +338,10 @@ class WindowModel:
 
         Parameters
         ----------
-        tau_meas
-            (n * steps_per_update,) measured tau_T after each plant step, N m.
         sigma_tau
             Nominal torque-sensor noise, N m.
-        x0, SG, w_A, h, u_A
-            As for :meth:`replay`.
+        x0, SG, tau_meas, w_A, h, u_A
+            As for :meth:`sums` (every hypothesis replayed to the end).
 
         Returns
         -------

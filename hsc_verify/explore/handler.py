@@ -12,7 +12,7 @@ Routes (all ``GET``; every answer of ``/api/`` is one JSON object):
   ``[&driver=D][&delay=S][&driver_k=K][&lag=S]``:
   exactly the object of ``hsc-verify simulate --json`` for that run
   (:func:`hsc_verify.api.simulate_json`), plus ``series`` (the time
-  histories, :func:`~hsc_verify.explore.workers.run_series`) and ``scene``
+  histories, :func:`~hsc_verify.sim.series.run_series`) and ``scene``
   (obstacle, collision zone, interaction class, policy and driver labels).
 - ``/api/map?mode=M&grid=N``: the convention map (every variable of
   :data:`~hsc_verify.maps.dataset.MAP_VARIABLES` per cell, among them
@@ -286,9 +286,9 @@ class Handler(BaseHTTPRequestHandler):
         finally:
             job.detach(gone)
         if job.result is not None and netcdf:
-            q_name = f"hsc_verify_map_{q.mode}_{q.grid}.nc"
+            name = f"hsc_verify_map_{q.mode}_{q.grid}.nc"
             self._send(job.netcdf(), "application/x-netcdf", "no-store", headers={
-                "Content-Disposition": f'attachment; filename="{q_name}"'})
+                "Content-Disposition": f'attachment; filename="{name}"'})
             return
         if job.result is not None:
             self._json(job.result)

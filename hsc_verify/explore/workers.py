@@ -91,8 +91,6 @@ __all__ = [
     "driver_label",
     "map_chunk_task",
     "run_items",
-    "run_series",
-    "series_indices",
     "simulate_object",
     "simulate_task",
     "warm_task",
@@ -206,19 +204,6 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> tuple[str, Any]:
         return "internal", _one_line(exc)
 
 
-def series_indices(n: int, spiky: np.ndarray, max_points: int | None = MAX_SERIES_POINTS
-                   ) -> np.ndarray:
-    """:func:`hsc_verify.sim.series.series_indices` at the page's default bound."""
-    return _series.series_indices(n, spiky, max_points)
-
-
-def run_series(setup: Any, r: Any, max_points: int | None = MAX_SERIES_POINTS
-               ) -> dict[str, Any]:
-    """The time histories the page plots (at most ``max_points`` samples of each; None:
-    every plant step, the export): :func:`hsc_verify.sim.series.run_series`."""
-    return _series.run_series(setup, r, max_points)
-
-
 def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
     """What the page draws around a run: the obstacle, the collision zone (m), and the
     interaction class of (w_HR, the initial w_AR) under the configuration's thresholds,
@@ -262,7 +247,7 @@ def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False
     policy = _policy(items, name)
     out, r = simulate_json(cfg, q.mode, q.w_hr, q.w_ar, q.solver, q.plant, name, None, q.seed,
                            setup=setup, policy_object=policy)
-    series = run_series(setup, r, None if full else MAX_SERIES_POINTS)
+    series = _series.run_series(setup, r, None if full else MAX_SERIES_POINTS)
     series["belief"] = belief_series(policy, setup)
     return {**out, "series": series, "scene": _scene(setup, out)}
 
@@ -308,7 +293,8 @@ def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False
         ``(kind, payload)`` (module docstring); ``"ok"`` carries the JSON text
         (encoded here, in parallel across the workers, not in the server) of
         the object of :func:`hsc_verify.api.simulate_json` with two more keys:
-        ``series`` (:func:`run_series`) and ``scene`` (obstacle and collision
+        ``series`` (:func:`hsc_verify.sim.series.run_series`, with the belief of
+        :func:`belief_series`) and ``scene`` (obstacle and collision
         zone rectangles in m, the interaction class, the policy's and the driver's labels).
     """
     return _guarded(_simulate, items, q, full)

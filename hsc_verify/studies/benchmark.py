@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import platform
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -121,21 +122,25 @@ def policy_runs(cfg: Config, setup: Setup, w_hr: float, w_ar: float, repeat: int
     pols = {name: make_policy(name, cfg) for name in names}
     for pol in pols.values():
         run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=False, policy=pol)
-    warm: dict[str, list[float]] = {name: [] for name in names}
-    cold: dict[str, list[float]] = {name: [] for name in names}
+    warm = _interleaved({n: lambda p=pols[n]: run(setup, w_hr, w_ar, make_solver("exact", cfg),
+                                                    certify=False, policy=p)
+                         for n in names}, repeat)
+    cold = _interleaved({n: lambda n=n: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
+                                            make_solver("exact", cfg), certify=False,
+                                            policy=make_policy(n, cfg))
+                         for n in names}, repeat)
+    return warm, cold
+
+
+def _interleaved(calls: dict[str, Callable[[], Any]], repeat: int) -> dict[str, float]:
+    """Median seconds of each call, the calls taken in turn ``repeat`` times."""
+    ts: dict[str, list[float]] = {name: [] for name in calls}
     for _ in range(repeat):
-        for name in names:
-            warm[name].append(_median_time(
-                lambda p=pols[name]: run(setup, w_hr, w_ar, make_solver("exact", cfg),
-                                         certify=False, policy=p), 1)[0])
-    for _ in range(repeat):
-        for name in names:
-            cold[name].append(_median_time(
-                lambda n=name: run(Setup.build(cfg, setup.mode), w_hr, w_ar,
-                                   make_solver("exact", cfg), certify=False,
-                                   policy=make_policy(n, cfg)), 1)[0])
-    return ({n: float(np.median(v)) for n, v in warm.items()},
-            {n: float(np.median(v)) for n, v in cold.items()})
+        for name, fn in calls.items():
+            t0 = time.perf_counter()
+            fn()
+            ts[name].append(time.perf_counter() - t0)
+    return {name: float(np.median(v)) for name, v in ts.items()}
 
 
 def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float = 0.2,

@@ -12,9 +12,9 @@ const COLORS = {
   obstacle: "rgba(80, 86, 100, 0.75)", zone: "rgba(80, 86, 100, 0.9)",
 };
 const FLOOR = 1e-16;  // a zero certificate on the log axis
-// the classes' colours (Okabe & Ito's colour-blind-safe set: told apart under deuteranopia,
-// protanopia and in grey; a test simulates deuteranopia on them): undecided human,
-// uncooperative, undecided, cooperative, unclassified
+// the classes' colours (Okabe & Ito's colour-blind-safe set: told apart under deuteranopia
+// and protanopia, which a test simulates; not in grey): undecided human, uncooperative,
+// undecided, cooperative, unclassified
 const CLASS_COLORS = ["#bbbbbb", "#d55e00", "#f0e442", "#0072b2", "#56b4e9"];
 // no path off this machine: Plotly's "Share chart..." (an upload to its cloud, on by
 // default, to plotlyServerURL) is turned off, its button removed and its address emptied
@@ -93,8 +93,10 @@ function markPanel(panelId, noteId, note) {
   $(noteId).textContent = note || "";
 }
 
-const CONTROL_IDS = ["w_hr", "w_ar", "delay", "driver_k", "lag", "solver", "plant", "policy",
-  "driver"];
+// the typed inputs, and every control a refusal can name
+const TYPED_IDS = ["w_hr", "w_ar", "delay", "driver_k", "lag"];
+const CONTROL_IDS = [...TYPED_IDS, "solver", "plant", "policy", "driver"];
+const NAMED = new RegExp(`^(${CONTROL_IDS.join("|")}) `);
 
 function clearFieldErrors() {
   for (const id of CONTROL_IDS) {
@@ -105,7 +107,7 @@ function clearFieldErrors() {
 }
 
 function showFieldError(message) {  // the server's line beside the control it names
-  const m = /^(w_hr|w_ar|delay|driver_k|lag|solver|plant|policy|driver) /.exec(message);
+  const m = NAMED.exec(message);
   if (!m) return;
   $(m[1]).classList.add("invalid");
   $(`${m[1]}-error`).textContent = message;
@@ -115,7 +117,7 @@ function showFieldError(message) {  // the server's line beside the control it n
 function runMatchesControls() {  // the run shown is that of the controls
   if (!app.run) return true;
   const s = { ...app.state };
-  for (const id of ["w_hr", "w_ar", "delay", "driver_k", "lag"]) s[id] = $(id).value.trim();
+  for (const id of TYPED_IDS) s[id] = $(id).value.trim();
   const want = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
     policy: s.policy, ...driverParams(s) };
   return runKey(want) === runKey(app.run.params);
@@ -233,7 +235,7 @@ function buildControls() {
     $(id).addEventListener("change", () => { app.state[id] = $(id).value; syncControls(); rerun(); });
   }
   buildDriverControls();
-  for (const id of ["w_hr", "w_ar", "delay", "driver_k", "lag"]) {
+  for (const id of TYPED_IDS) {
     $(id).addEventListener("input", () => { app.dirty.add(id); markRunPanel(); });
   }
   $("controls").addEventListener("submit", (ev) => {
@@ -500,12 +502,11 @@ function markerTraces(mode) {
 // The interaction classes as the maps decide them (maps.conventions, first match wins),
 // with the configuration's thresholds.
 function classRules(th) {
-  const f = (v) => fmt(v);
   return "Interaction class, the first that holds (w_HL = 1 − w_HR, w_AL = 1 − w_AR): "
-    + `undecided human |w_HR − w_HL| ≤ ${f(th.eps_undecided)}; `
-    + `uncooperative |w_HR − w_AL| or |w_HL − w_AR| ≤ ${f(th.eps_comp)}; `
-    + `undecided |w_AR − w_AL| ≤ ${f(th.eps_undecided)}; `
-    + `cooperative |w_HR − w_AR| or |w_HL − w_AL| ≤ ${f(th.eps_coop)}; else unclassified `
+    + `undecided human |w_HR − w_HL| ≤ ${fmt(th.eps_undecided)}; `
+    + `uncooperative |w_HR − w_AL| or |w_HL − w_AR| ≤ ${fmt(th.eps_comp)}; `
+    + `undecided |w_AR − w_AL| ≤ ${fmt(th.eps_undecided)}; `
+    + `cooperative |w_HR − w_AR| or |w_HL − w_AL| ≤ ${fmt(th.eps_coop)}; else unclassified `
     + "(map.eps_undecided, map.eps_comp, map.eps_coop).";
 }
 
