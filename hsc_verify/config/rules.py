@@ -101,6 +101,7 @@ def choice(*options: str) -> Rule:
             raise ConfigError(key, v, "must be one of " + ", ".join(repr(o) for o in options))
         return v
 
+    rule.options = options  # type: ignore[attr-defined]  # what the explorer's panel offers
     return rule
 
 

@@ -5,19 +5,21 @@ Routes (all ``GET``; every answer of ``/api/`` is one JSON object):
 - ``/``: the page; ``/static/app.js``, ``/static/style.css``; and
   ``/static/plotly.min.js``, Plotly.js (MIT) as the ``plotly`` Python package
   ships it, so the page needs no network.
-- ``/api/info``: the modes, solvers, plants, policies and driver families
-  (with their labels), the configuration's defaults, the ranges of the
-  driver's deviations, the map grids offered.
+- ``/api/info``: the modes, solvers (with the predictions each solves),
+  plants and policies (with their labels), the configuration's defaults, the
+  parameter panel (:func:`~hsc_verify.explore.panel.panel_info`), the map
+  grids offered.
 - ``/api/simulate?mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``
-  ``[&driver=D][&delay=S][&driver_k=K][&lag=S]``:
+  ``[&KEY=VALUE...]`` (KEY a panel key, as ``--set`` takes it):
   exactly the object of ``hsc-verify simulate --json`` for that run
   (:func:`hsc_verify.api.simulate_json`), plus ``series`` (the time
   histories, :func:`~hsc_verify.sim.series.run_series`) and ``scene``
   (obstacle, collision zone, interaction class, policy and driver labels).
-- ``/api/map?mode=M&grid=N``: the convention map (every variable of
+- ``/api/map?mode=M&grid=N[&KEY=VALUE...]``: the convention map (every variable of
   :data:`~hsc_verify.maps.dataset.MAP_VARIABLES` per cell, among them
-  J_coop, J_comp and collision, and the interaction class), computed once
-  per server and then served from memory; the request waits for it.
+  J_coop, J_comp and collision, and the interaction class) with the panel
+  keys given, computed once per server and then served from memory; the
+  request waits for it.
 - ``/api/map/progress?mode=M&grid=N``: runs done of that map so far.
 
 A refused query is HTTP 400 with ``{"error": line}`` (the command line's
@@ -220,7 +222,7 @@ class Handler(BaseHTTPRequestHandler):
             self._map(qs, netcdf=True)
         elif path == "/api/map/progress":
             try:
-                q = parse_progress(qs)
+                q = parse_progress(qs, self.server.cfg)
             except QueryError as exc:
                 self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
                 return
@@ -239,7 +241,7 @@ class Handler(BaseHTTPRequestHandler):
         step: the JSON of ``simulate --json --series`` plus the scene, or the CSV of
         ``simulate --csv``."""
         try:
-            q = parse_simulate(qs, self.server.cfg["mpc.dt"])
+            q = parse_simulate(qs, self.server.cfg)
         except QueryError as exc:
             self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
             return
@@ -267,7 +269,7 @@ class Handler(BaseHTTPRequestHandler):
     def _map(self, qs: str, netcdf: bool = False) -> None:
         """A map for the page, or (``netcdf``) its NetCDF file (that of ``hsc-verify map``)."""
         try:
-            q = parse_map(qs)
+            q = parse_map(qs, self.server.cfg)
         except QueryError as exc:
             self._json({"error": str(exc)}, HTTPStatus.BAD_REQUEST)
             return

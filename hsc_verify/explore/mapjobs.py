@@ -1,17 +1,21 @@
 """Convention maps for the explorer, computed on the worker pool with progress.
 
 A :class:`MapJob` sweeps one mode's grid as :func:`hsc_verify.maps.sweep.compute_map`
-does — the exact solver, :func:`~hsc_verify.maps.sweep.weight_grid`, and the
-mirror symmetry of conventions.md (only one point of each mirror pair runs;
-the other is filled in with :data:`~hsc_verify.maps.dataset.MIRRORED_SIGN`)
-— but in chunks of a few points of one w_HR row, with at most one chunk per
-worker in flight, so that a click's run waits for one chunk at most and the
-page can show how many runs are done. The values are those of
+does — the exact solver, :func:`~hsc_verify.maps.sweep.weight_grid`, the
+server's configuration with the query's panel keys, and the mirror symmetry
+of conventions.md where that configuration keeps it
+(:func:`~hsc_verify.maps.sweep.mirror_breaker`: only one point of each
+mirror pair runs; the other is filled in with
+:data:`~hsc_verify.maps.dataset.MIRRORED_SIGN`) — but in chunks of a few
+points of one w_HR row, with at most one chunk per worker in flight, so
+that a click's run waits for one chunk at most and the page can show how
+many runs are done. The values are those of
 ``compute_map`` (the tests compare them).
 
-A :class:`MapStore` keeps the jobs of one server by (mode, grid): a map is
-computed once and served from memory afterwards; a failed job is forgotten
-once its error was reported, so that asking again retries. Requests for a
+A :class:`MapStore` keeps the jobs of one server by query (mode, grid, panel
+keys), at most :data:`MAX_STORED_MAPS` (the oldest finished ones are dropped
+first): a map is computed once and served from memory afterwards; a failed
+job is forgotten once its error was reported, so that asking again retries. Requests for a
 map being computed share its job.
 
 Limits:
@@ -46,19 +50,23 @@ from typing import Any
 
 import numpy as np
 
+from ..config import validate
 from ..maps.conventions import CLASSES, interaction_classes, thresholds
 from ..maps.dataset import MAP_VARIABLES, MIRRORED_SIGN
-from ..maps.sweep import weight_grid
+from ..maps.sweep import mirror_breaker, weight_grid
+from .panel import value_text
 from .queries import MapQuery
-from .workers import Busy, WorkerPool, map_chunk_task
+from .workers import Busy, WorkerPool, map_chunk_task, run_items
 
-__all__ = ["ABANDON_AFTER_S", "CHUNK_POINTS", "MAP_RETRY_AFTER_S", "MAX_MAP_JOBS", "MapJob",
-           "MapStore", "map_plan"]
+__all__ = ["ABANDON_AFTER_S", "CHUNK_POINTS", "MAP_RETRY_AFTER_S", "MAX_MAP_JOBS",
+           "MAX_STORED_MAPS", "MapJob", "MapStore", "map_plan"]
 
 #: Points per task: about 0.2 s of runs, the longest a click waits behind a map.
 CHUNK_POINTS = 6
 #: Maps computed at once by a server; a request that would start one more is refused.
 MAX_MAP_JOBS = 4
+#: Maps a server keeps (finished, failed or computing); beyond, the oldest finished go.
+MAX_STORED_MAPS = 64
 #: ``Retry-After`` of a refused map, s.
 MAP_RETRY_AFTER_S = 5
 #: Grace of a job whose last waiter disconnected, s (module docstring).
@@ -68,12 +76,15 @@ _TICK_S = 0.25
 _NAMES = tuple(MAP_VARIABLES)
 
 
-def map_plan(n: int) -> list[tuple[int, list[int]]]:
-    """(row, columns) of an n x n grid to run: one point of each mirror pair.
+def map_plan(n: int, mirror: bool = True) -> list[tuple[int, list[int]]]:
+    """(row, columns) of an n x n grid to run: one point of each mirror pair
+    (``mirror`` False: every point).
 
     Point (i, j) mirrors (n-1-i, n-1-j); the rows below the middle run in
     full, the middle row (odd n) up to its middle point.
     """
+    if not mirror:
+        return [(i, list(range(n))) for i in range(n)]
     rows = []
     for i in range(n):
         if i < n - 1 - i:
@@ -91,7 +102,7 @@ class MapJob:
     pool
         The workers.
     query
-        Mode and grid.
+        Mode, grid and panel keys.
     abandon_after
         Grace of the job once its last waiter disconnected, s (module docstring).
     """
@@ -103,7 +114,13 @@ class MapJob:
         self.abandon_after = float(abandon_after)
         self.w = weight_grid(query.grid)
         n = query.grid
-        self._chunks = [(i, cols[k:k + CHUNK_POINTS]) for i, cols in map_plan(n)
+        #: the configuration of every run: the server's with the query's panel keys
+        self.items = run_items(pool.items, query.sets)
+        self.cfg = validate(dict(self.items))
+        #: why the mirror symmetry is not used (None: it is)
+        self.no_mirror = mirror_breaker(self.cfg)
+        self._plan = map_plan(n, self.no_mirror is None)
+        self._chunks = [(i, cols[k:k + CHUNK_POINTS]) for i, cols in self._plan
                         for k in range(0, len(cols), CHUNK_POINTS)]
         self.total = sum(len(c) for _, c in self._chunks)
         self.done_runs = 0
@@ -209,7 +226,7 @@ class MapJob:
                 break
             while todo and len(running) < self.pool.workers and not self._stop.is_set():
                 i, cols = todo.pop()
-                fut = self.pool.submit(map_chunk_task, self.pool.items, self.query.mode,
+                fut = self.pool.submit(map_chunk_task, self.items, self.query.mode,
                                        float(self.w[i]), [float(self.w[j]) for j in cols])
                 running[fut] = (i, cols)
             finished, _ = wait(list(running), timeout=_TICK_S, return_when=FIRST_COMPLETED)
@@ -248,8 +265,8 @@ class MapJob:
 
         if self.result is None:
             raise RuntimeError("the map is not finished")
-        ds = build_dataset(self.pool.cfg, [self.query.mode], self.w, self.w, self._values[None],
-                           {"mirror_symmetry_used": 1, "solver": "exact",
+        ds = build_dataset(self.cfg, [self.query.mode], self.w, self.w, self._values[None],
+                           {"mirror_symmetry_used": int(self.no_mirror is None), "solver": "exact",
                             "source": "hsc-verify explore"})
         fd, tmp = tempfile.mkstemp(suffix=".nc")
         os.close(fd)
@@ -263,11 +280,12 @@ class MapJob:
     def _assemble(self) -> dict[str, Any]:
         n, w, v = self.query.grid, self.w, self._values
         sign = np.array([MIRRORED_SIGN[k] for k in _NAMES])
-        for i, cols in map_plan(n):
-            for j in cols:
-                if (n - 1 - i, n - 1 - j) != (i, j):
-                    v[n - 1 - i, n - 1 - j] = v[i, j] * sign
-        cfg = self.pool.cfg
+        if self.no_mirror is None:
+            for i, cols in self._plan:
+                for j in cols:
+                    if (n - 1 - i, n - 1 - j) != (i, j):
+                        v[n - 1 - i, n - 1 - j] = v[i, j] * sign
+        cfg = self.cfg
         th = thresholds(cfg)
         codes = interaction_classes(w, w, **th)
         variables: dict[str, Any] = {}
@@ -286,7 +304,9 @@ class MapJob:
             "units": {name: MAP_VARIABLES[name][1] for name in _NAMES},
             "long_names": {name: MAP_VARIABLES[name][2] for name in _NAMES},
             "class": codes.astype(int).tolist(), "classes": list(CLASSES),
-            "thresholds": th, "mirror_symmetry_used": True, "n_runs": self.total,
+            "thresholds": th, "mirror_symmetry_used": self.no_mirror is None,
+            "no_mirror": self.no_mirror, "n_runs": self.total,
+            "sets": {k: value_text(x) for k, x in self.query.sets},
             "wall_seconds": round(time.perf_counter() - self._t0, 3),
         }
 
@@ -311,7 +331,7 @@ class MapStore:
         self.pool = pool
         self.max_jobs = int(max_jobs)
         self.abandon_after = float(abandon_after)
-        self._jobs: dict[tuple[str, int], MapJob] = {}
+        self._jobs: dict[MapQuery, MapJob] = {}  # in the order they were started
         self._lock = threading.Lock()
 
     def job(self, query: MapQuery, waiting: bool = False) -> MapJob:
@@ -330,7 +350,7 @@ class MapStore:
         Busy
             A new job is needed and ``max_jobs`` are computing.
         """
-        key = (query.mode, query.grid)
+        key = query
         with self._lock:
             job = self._jobs.get(key)
             if job is not None and (job.attach() if waiting else job.state != "cancelled"):
@@ -339,7 +359,11 @@ class MapStore:
             if busy >= self.max_jobs:
                 raise Busy(f"{busy} maps are being computed, at most {self.max_jobs} at once: "
                            f"try again in {MAP_RETRY_AFTER_S} s", MAP_RETRY_AFTER_S)
+            self._jobs.pop(key, None)
             job = self._jobs[key] = MapJob(self.pool, query, self.abandon_after)
+            finished = [q for q, j in self._jobs.items() if j.state != "running"]
+            for q in finished[:max(0, len(self._jobs) - MAX_STORED_MAPS)]:
+                del self._jobs[q]  # the oldest finished maps
             if waiting:
                 job.attach()
             return job
@@ -348,18 +372,20 @@ class MapStore:
         """The job's progress (a poll: :meth:`MapJob.touch`), or ``state = "idle"`` when it
         was never asked for."""
         with self._lock:
-            job = self._jobs.get((query.mode, query.grid))
+            job = self._jobs.get(query)
         if job is None:
+            cfg = validate(dict(run_items(self.pool.items, query.sets)))
+            plan = map_plan(query.grid, mirror_breaker(cfg) is None)
             return {"mode": query.mode, "grid": query.grid, "state": "idle", "done": 0,
-                    "total": sum(len(c) for _, c in map_plan(query.grid)), "seconds": 0.0}
+                    "total": sum(len(c) for _, c in plan), "seconds": 0.0}
         job.touch()
         return job.progress()
 
     def forget(self, job: MapJob) -> None:
         """Drop a failed job (asking again retries)."""
         with self._lock:
-            if self._jobs.get((job.query.mode, job.query.grid)) is job:
-                del self._jobs[(job.query.mode, job.query.grid)]
+            if self._jobs.get(job.query) is job:
+                del self._jobs[job.query]
 
     def stop(self) -> None:
         """Stop every running job."""

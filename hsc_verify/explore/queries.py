@@ -1,15 +1,16 @@
 """The explorer's query strings: parsed and checked with the command line's rules.
 
 ``/api/simulate`` takes the options of ``hsc-verify simulate`` (``mode``,
-``w_hr``, ``w_ar``, ``solver``, ``plant``, ``policy``, ``seed``), the
-simulated driver's family and main deviations (``driver``, ``delay``,
-``driver_k``, ``lag``: the ``--set`` keys of :data:`DRIVER_KEYS`; absent, the
-configuration's, so that a query without them is today's run bit for bit) and
-``/api/map`` those of ``hsc-verify map`` (``mode``, ``grid``). A value the
-command line refuses is refused here with the same rule, as one line that
-names the parameter and the value (e.g. ``w_hr = 2: must lie in [0, 1]``);
-so is an unknown or repeated parameter. The server answers a refusal with
-HTTP 400 and that line.
+``w_hr``, ``w_ar``, ``solver``, ``plant``, ``policy``, ``seed``) and any key of
+the parameter panel under its configuration name
+(:data:`~hsc_verify.explore.panel.PANEL_KEYS`, e.g. ``plant.v_x=15``,
+``driver.model=two_point``), read and checked as ``--set`` reads and checks it
+(:mod:`hsc_verify.explore.panel`); ``/api/map`` takes those of ``hsc-verify
+map`` (``mode``, ``grid``) and the same panel keys. A value the command line
+refuses is refused here with the same rule, as one line that names the
+parameter and the value (e.g. ``w_hr = 2: must lie in [0, 1]``,
+``plant.v_x = -1: must lie in [0.1, 100]``); so is an unknown or repeated
+parameter. The server answers a refusal with HTTP 400 and that line.
 
 A number is ASCII: Python's :func:`float` and :func:`int` also read other
 scripts' digits (fullwidth ``０.５``, Arabic-Indic ``٠.٥``), which the command
@@ -26,41 +27,28 @@ from urllib.parse import parse_qsl
 
 from ..adapt.policies import POLICY_NAMES
 from ..api import PLANTS
-from ..config import MAX_GRID
+from ..config import MAX_GRID, Config, ConfigError
+from ..maps.sweep import check_map_config
 from ..params import MODES
-from ..sim.families import DriverFamily
 from ..solvers.registry import solver_names
+from .panel import PANEL, parse_value
 
 __all__ = [
-    "DELAY_RANGE",
-    "DRIVERS",
-    "DRIVER_KEYS",
-    "DRIVER_K_RANGE",
-    "LAG_RANGE",
     "MapQuery",
     "QueryError",
+    "Sets",
     "SimulateQuery",
     "parse_map",
     "parse_progress",
     "parse_simulate",
 ]
 
+#: Panel keys a query changes, as sorted (key, typed value) pairs (hashable: a cache key).
+Sets = tuple[tuple[str, Any], ...]
+
 
 class QueryError(ValueError):
     """A refused query; the message is one line naming parameter, value and rule."""
-
-
-#: The driver families a query may pick (``replay`` needs a recording file: not offered).
-DRIVERS: tuple[str, ...] = tuple(f.value for f in DriverFamily if f is not DriverFamily.REPLAY)
-#: The configuration key each driver parameter of a query sets.
-DRIVER_KEYS: dict[str, str] = {"driver": "driver.model", "delay": "perception.human.delay",
-                               "driver_k": "driver.k", "lag": "driver.lag"}
-#: ``delay``: the driver's reaction delay, s (a whole number of ``mpc.dt``).
-DELAY_RANGE: tuple[float, float] = (0.0, 0.3)
-#: ``driver_k``: the driver's arm stiffness in the plant, N m/rad.
-DRIVER_K_RANGE: tuple[float, float] = (1.5, 4.5)
-#: ``lag``: the two-point driver's neuromuscular lag, s.
-LAG_RANGE: tuple[float, float] = (0.0, 0.3)
 
 
 @dataclass(frozen=True)
@@ -79,15 +67,9 @@ class SimulateQuery:
     policy
         A name of :data:`hsc_verify.adapt.policies.POLICY_NAMES` (None: ``adapt.policy``).
     seed
-        Sensor-noise seed (``estimation.enabled`` only).
-    driver
-        A family of :data:`DRIVERS` (None: ``driver.model``).
-    delay
-        The driver's reaction delay ``perception.human.delay``, s.
-    driver_k
-        The driver's arm stiffness ``driver.k``, N m/rad.
-    lag
-        The two-point driver's lag ``driver.lag``, s (only with ``driver = two_point``).
+        Sensor-noise seed (``estimation.enabled`` only; ``simulate --seed``).
+    sets
+        The panel keys the run changes (:data:`Sets`; empty: the server's configuration).
     """
 
     mode: str = "neutral"
@@ -97,23 +79,17 @@ class SimulateQuery:
     plant: str = "linear"
     policy: str | None = None
     seed: int | None = None
-    driver: str | None = None
-    delay: float | None = None
-    driver_k: float | None = None
-    lag: float | None = None
-
-    def overrides(self) -> dict[str, Any]:
-        """The configuration keys this run sets (:data:`DRIVER_KEYS`; none: the configuration's)."""
-        return {key: getattr(self, name) for name, key in DRIVER_KEYS.items()
-                if getattr(self, name) is not None}
+    sets: Sets = ()
 
 
 @dataclass(frozen=True)
 class MapQuery:
-    """A convention map as ``hsc-verify map`` takes it: one mode, ``grid`` points per axis."""
+    """A convention map as ``hsc-verify map`` takes it: one mode, ``grid`` points per
+    axis, with the panel keys ``sets`` changed."""
 
     mode: str
     grid: int
+    sets: Sets = ()
 
 
 def _show(text: str) -> str:
@@ -169,23 +145,6 @@ def _unit_interval(name: str, text: str) -> float:
     return _number(name, text, 0.0, 1.0)
 
 
-def _delay(name: str, text: str, dt: float) -> float:
-    """A delay in :data:`DELAY_RANGE`, a whole number of ``dt`` (the configuration's rule)."""
-    v = _number(name, text, *DELAY_RANGE)
-    d = v / dt
-    if abs(d - round(d)) > 1e-9 * max(1.0, d):
-        raise QueryError(f"{name} = {text}: must be a whole number of mpc.dt = {dt:g}")
-    return v
-
-
-def _driver(text: str) -> str:
-    if text == DriverFamily.REPLAY:
-        raise QueryError("driver = 'replay': needs a recording file, which the explorer does "
-                         "not take (hsc-verify simulate --set driver.model=replay "
-                         "--set driver.file=F)")
-    return _choice("driver", text, DRIVERS)
-
-
 def _int_range(name: str, text: str, lo: int, hi: int) -> int:
     """An integer in [lo, hi] (the rule of ``map --grid``)."""
     _ascii(name, text, "an integer")
@@ -210,33 +169,56 @@ def _seed(name: str, text: str) -> int:
     return v
 
 
-#: The parameters of ``/api/simulate`` and ``/api/map``.
-SIMULATE_PARAMS: tuple[str, ...] = ("mode", "w_hr", "w_ar", "solver", "plant", "policy", "seed",
-                                    *DRIVER_KEYS)
+def _sets(p: dict[str, str], cfg: Config | None) -> Sets:
+    """The panel keys of query ``p``, read as ``--set`` reads them and (``cfg`` given) checked
+    by the configuration with all of them applied; sorted by key."""
+    sets: dict[str, Any] = {}
+    for key in (pk.key for pk in PANEL):  # the panel's order: the first refusal is the first
+        if key in p:
+            if key == "driver.model" and p[key] == "replay":
+                raise QueryError("driver.model = 'replay': needs a recording file, which the "
+                                 "explorer does not take (hsc-verify simulate --set "
+                                 "driver.model=replay --set driver.file=F)")
+            try:
+                value = parse_value(key, p[key])
+            except ConfigError as exc:
+                raise QueryError(str(exc)) from None
+            sets[key] = tuple(value) if isinstance(value, list) else value  # hashable
+    if sets and cfg is not None:
+        try:
+            cfg.with_values(sets)
+        except ConfigError as exc:
+            raise QueryError(str(exc).splitlines()[0]) from None
+    return tuple(sorted(sets.items()))
+
+
+#: The parameters of ``/api/simulate`` and ``/api/map`` (and any key of the panel).
+SIMULATE_PARAMS: tuple[str, ...] = ("mode", "w_hr", "w_ar", "solver", "plant", "policy", "seed")
 MAP_PARAMS: tuple[str, ...] = ("mode", "grid")
+_PANEL_PARAMS: tuple[str, ...] = tuple(pk.key for pk in PANEL)
 
 
-def parse_simulate(qs: str, dt: float = 0.02) -> SimulateQuery:
+def parse_simulate(qs: str, cfg: Config | None = None) -> SimulateQuery:
     """The run of a ``/api/simulate`` query string (without the leading ``?``).
 
     Parameters
     ----------
     qs
         ``mode=M&w_hr=X&w_ar=Y[&solver=S][&plant=P][&policy=Q][&seed=N]``
-        ``[&driver=D][&delay=S][&driver_k=K][&lag=S]``; an omitted parameter
-        takes the command line's default (the configuration's driver).
-    dt
-        The configuration's ``mpc.dt``, s: ``delay`` is a whole number of it.
+        ``[&KEY=VALUE...]`` with KEY a panel key
+        (:data:`~hsc_verify.explore.panel.PANEL_KEYS`); an omitted parameter
+        takes the command line's default (the configuration's value).
+    cfg
+        The server's configuration: the panel keys are checked against it
+        (the rules of ``--set``, the cross-key ones included); None: each is
+        only read (the worker checks them when it builds the run).
 
     Raises
     ------
     QueryError
         An unknown, repeated or refused parameter (one line).
     """
-    p = _pairs(qs, SIMULATE_PARAMS)
-    driver = None if "driver" not in p else _driver(p["driver"])
-    if "lag" in p and driver != DriverFamily.TWO_POINT:
-        raise QueryError(f"lag = {_show(p['lag'])}: only with driver=two_point")
+    p = _pairs(qs, SIMULATE_PARAMS + _PANEL_PARAMS)
     return SimulateQuery(
         mode=_choice("mode", p.get("mode", "neutral"), MODES),
         w_hr=None if "w_hr" not in p else _unit_interval("w_hr", p["w_hr"]),
@@ -245,31 +227,36 @@ def parse_simulate(qs: str, dt: float = 0.02) -> SimulateQuery:
         plant=_choice("plant", p.get("plant", "linear"), PLANTS),
         policy=None if "policy" not in p else _choice("policy", p["policy"], POLICY_NAMES),
         seed=None if "seed" not in p else _seed("seed", p["seed"]),
-        driver=driver,
-        delay=None if "delay" not in p else _delay("delay", p["delay"], dt),
-        driver_k=None if "driver_k" not in p else _number("driver_k", p["driver_k"],
-                                                          *DRIVER_K_RANGE),
-        lag=None if "lag" not in p else _number("lag", p["lag"], *LAG_RANGE),
+        sets=_sets(p, cfg),
     )
 
 
-def parse_map(qs: str) -> MapQuery:
-    """The map of a ``/api/map`` query string: ``mode=M&grid=N`` (both required).
+def parse_map(qs: str, cfg: Config | None = None) -> MapQuery:
+    """The map of a ``/api/map`` query string: ``mode=M&grid=N`` (both required) and any
+    panel keys (as :func:`parse_simulate`).
 
     Raises
     ------
     QueryError
         A missing, unknown, repeated or refused parameter (one line); the grid
-        must lie in [2, :data:`hsc_verify.config.MAX_GRID`] as for ``map --grid``.
+        must lie in [2, :data:`hsc_verify.config.MAX_GRID`] as for ``map --grid``,
+        and the configuration one a map runs
+        (:func:`~hsc_verify.maps.sweep.check_map_config`).
     """
-    p = _pairs(qs, MAP_PARAMS)
+    p = _pairs(qs, MAP_PARAMS + _PANEL_PARAMS)
     for name in MAP_PARAMS:
         if name not in p:
             raise QueryError(f"{name}: missing (expected mode=M&grid=N)")
-    return MapQuery(mode=_choice("mode", p["mode"], MODES),
-                    grid=_int_range("grid", p["grid"], 2, MAX_GRID))
+    q = MapQuery(mode=_choice("mode", p["mode"], MODES),
+                 grid=_int_range("grid", p["grid"], 2, MAX_GRID), sets=_sets(p, cfg))
+    if cfg is not None:
+        try:
+            check_map_config(cfg.with_values(dict(q.sets)))
+        except ConfigError as exc:
+            raise QueryError(str(exc)) from None
+    return q
 
 
-def parse_progress(qs: str) -> MapQuery:
+def parse_progress(qs: str, cfg: Config | None = None) -> MapQuery:
     """The map whose progress ``/api/map/progress`` reports (as :func:`parse_map`)."""
-    return parse_map(qs)
+    return parse_map(qs, cfg)

@@ -36,14 +36,14 @@ from ..adapt.policies import POLICY_LABELS, POLICY_NAMES
 from ..api import PLANTS
 from ..config import MAX_GRID, Config, ConfigError
 from ..maps.conventions import CLASSES
-from ..params import MODES
+from ..params import MODES, Prediction
 from ..solvers.registry import solver_names
 from ..util.signals import stop_signals_handled
 from .guards import allowed_host_names, guard_text, is_loopback
 from .handler import Handler, one_line
 from .limits import BACKLOG, Limits
 from .mapjobs import MapStore
-from .queries import DELAY_RANGE, DRIVER_K_RANGE, DRIVERS, LAG_RANGE
+from .panel import panel_info
 from .workers import WorkerPool
 
 __all__ = ["GRIDS", "ExploreServer", "explore_command", "make_server", "plotly_js_path"]
@@ -153,28 +153,21 @@ class ExploreServer(ThreadingHTTPServer):
         cfg = self.cfg
         return {
             "version": __version__,
-            "modes": list(MODES), "solvers": list(solver_names()), "plants": list(PLANTS),
+            "modes": list(MODES), "plants": list(PLANTS),
+            # each solver with the predictions it solves: the page disables the others
+            "solvers": [{"name": n, "predictions": [p.value for p in Prediction
+                                                    if n in solver_names(p)]}
+                        for n in solver_names()],
             "policies": [{"name": p, "label": POLICY_LABELS.get(p, p),
                           "reference": p == "clairvoyant"} for p in POLICY_NAMES],
             "defaults": {"mode": "neutral", "w_hr": float(cfg["human.w_R"]),
                          "w_ar": float(cfg["automation.w_R"]), "solver": "exact",
-                         "plant": "linear", "policy": cfg["adapt.policy"], "grid": GRIDS[0],
-                         "driver": cfg["driver.model"],
-                         "delay": float(cfg["perception.human.delay"]),
-                         "driver_k": cfg["driver.k"], "human_k": float(cfg["human.k"]),
-                         "lag": float(cfg["driver.lag"])},
-            "drivers": [{"name": d, "label": DRIVER_LABELS.get(d, d)} for d in DRIVERS],
-            "driver_ranges": {"delay": [*DELAY_RANGE, float(cfg["mpc.dt"])],
-                              "driver_k": list(DRIVER_K_RANGE), "lag": list(LAG_RANGE)},
+                         "plant": "linear", "policy": cfg["adapt.policy"], "grid": GRIDS[0]},
+            "panel": panel_info(cfg),
             "grids": list(GRIDS), "max_grid": MAX_GRID, "classes": list(CLASSES),
             "estimation": bool(cfg["estimation.enabled"]), "workers": self.pool.jobs,
             "plotly": self.plotly_js is not None, "config": "default", "sets": [], **extra,
         }
-
-
-#: The page's names of the driver families (:data:`~hsc_verify.explore.queries.DRIVERS`).
-DRIVER_LABELS: Mapping[str, str] = {"game": "game player (MPC)",
-                                    "two_point": "two-point (Salvucci & Gray)"}
 
 
 def _read_static(name: str) -> bytes:

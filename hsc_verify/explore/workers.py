@@ -10,11 +10,11 @@ once per configuration (``functools.lru_cache``, one cache per process) and
 reuses them: a reused ``Setup`` keeps the weighted games (with their
 factorisations) of the weight pairs it has seen, and the results are the
 same to the last digit as a fresh build's (the tests check this against
-``hsc-verify simulate --json``). A run that picks its driver
-(:meth:`~hsc_verify.explore.queries.SimulateQuery.overrides`) runs with the
-configuration :meth:`~hsc_verify.config.Config.with_values` makes of those
-keys, cached under its own items like any other configuration; with no
-driver parameter it is the server's configuration itself.
+``hsc-verify simulate --json``). A run or map that changes panel keys
+(:attr:`~hsc_verify.explore.queries.SimulateQuery.sets`) runs with the
+configuration :meth:`~hsc_verify.config.Config.with_values` makes of them
+(:func:`run_items`), cached under its own items like any other configuration;
+with none it is the server's configuration itself.
 
 ``jobs=0`` runs the tasks in one thread of the server's own process (for
 tests and debugging).
@@ -41,10 +41,16 @@ workers instead.
 
 Runs waiting for a worker are bounded: at most ``max_waiting`` (default
 :data:`MAX_WAITING_RUNS`) beyond one per worker; one more is refused with
-:class:`Busy` (the server answers HTTP 503 with ``Retry-After``). A run
-still queued when its client disconnects is cancelled.
+:class:`Busy` (the server answers HTTP 503 with ``Retry-After``). A run whose
+client disconnects (the page aborts a superseded request) is cancelled: one
+still queued never starts, one running stops at its next game update. Each
+run waiting or running holds one slot of a shared byte array (one slot per
+run :attr:`WorkerPool.max_runs` admits, handed to the workers when they are
+created); the server sets the slot's byte, and the run's progress callback,
+called after every update, raises :class:`RunCancelled` when it reads it set.
 
-Tasks return ``(kind, payload)``: ``("ok", value)``, ``("solver", line)``
+Tasks return ``(kind, payload)``: ``("ok", value)``, ``("cancelled", "")``
+for a run stopped by its slot, ``("solver", line)``
 for a :class:`~hsc_verify.solvers.status.SolverError`, ``("config", line)``
 for a :class:`~hsc_verify.config.ConfigError`, ``("internal", line)`` for
 anything else; exceptions never cross the process boundary (a
@@ -57,6 +63,7 @@ import functools
 import json
 import multiprocessing
 import os
+import queue
 import signal
 import threading
 from collections.abc import Callable, Sequence
@@ -76,7 +83,7 @@ from ..config import Config, ConfigError, validate
 from ..params import MODES
 from ..sim import series as _series
 from ..util.orphans import die_with_parent
-from .queries import SimulateQuery
+from .queries import Sets, SimulateQuery
 
 __all__ = [
     "MAX_SERIES_POINTS",
@@ -85,6 +92,7 @@ __all__ = [
     "RUN_RETRY_AFTER_S",
     "Busy",
     "ConfigItems",
+    "RunCancelled",
     "WorkerPool",
     "belief_series",
     "config_items",
@@ -128,6 +136,31 @@ class Busy(RuntimeError):
         self.retry_after = int(retry_after)
 
 
+class RunCancelled(Exception):
+    """A run stopped at a game update because its client went away (module docstring)."""
+
+
+class _CancelFlags:
+    """The cancel slots of a worker process (module docstring), set once by
+    :func:`_init_worker`; the thread of ``jobs=0`` is handed its pool's with each task."""
+
+    flags: Any = None
+
+    @classmethod
+    def check(cls, slot: int | None, flags: Any = None) -> Callable[[int, int], None] | None:
+        """The progress callback of a run holding ``slot`` of ``flags`` (default: this
+        process's); None without a slot."""
+        flags = cls.flags if flags is None else flags
+        if slot is None or flags is None:
+            return None
+
+        def progress(done: int, total: int) -> None:
+            if flags[slot]:
+                raise RunCancelled(f"cancelled after update {done} of {total}")
+
+        return progress
+
+
 def config_items(cfg: Config) -> ConfigItems:
     """``cfg`` as a hashable tuple of its items (sorted by key)."""
     return tuple(sorted(cfg.values.items()))
@@ -143,8 +176,9 @@ def _with(items: ConfigItems, overrides: ConfigItems) -> ConfigItems:
     return config_items(_config(items).with_values(dict(overrides)))
 
 
-def run_items(items: ConfigItems, q: SimulateQuery) -> ConfigItems:
-    """The configuration of run ``q``: ``items`` with the keys the query sets.
+def run_items(items: ConfigItems, sets: Sets) -> ConfigItems:
+    """The configuration ``items`` with the panel keys ``sets`` changed (a query's
+    :attr:`~hsc_verify.explore.queries.SimulateQuery.sets`).
 
     Raises
     ------
@@ -152,8 +186,7 @@ def run_items(items: ConfigItems, q: SimulateQuery) -> ConfigItems:
         The configuration refuses a value (e.g. a delay that is no whole
         number of its ``mpc.dt``).
     """
-    overrides = q.overrides()
-    return items if not overrides else _with(items, tuple(sorted(overrides.items())))
+    return items if not sets else _with(items, tuple(sorted(sets)))
 
 
 def driver_label(cfg: Config) -> str:
@@ -196,6 +229,8 @@ def _guarded(fn: Callable[..., Any], *args: Any) -> tuple[str, Any]:
 
     try:
         return "ok", fn(*args)
+    except RunCancelled:
+        return "cancelled", ""
     except SolverError as exc:
         return "solver", str(exc).splitlines()[0]
     except ConfigError as exc:
@@ -227,11 +262,12 @@ def _scene(setup: Any, out: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False
-                    ) -> dict[str, Any]:
+def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False,
+                    progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """The answer of ``/api/simulate`` for ``q`` (see :func:`simulate_task`), in this process.
 
     ``full``: the series at every plant step (the downloads), not decimated for the plots.
+    ``progress``: called after every game update (it may raise :class:`RunCancelled`).
 
     Raises
     ------
@@ -240,13 +276,13 @@ def simulate_object(items: ConfigItems, q: SimulateQuery, full: bool = False
     """
     from ..api import simulate_json
 
-    items = run_items(items, q)
+    items = run_items(items, q.sets)
     cfg = _config(items)
     setup = _setup(items, q.mode)
     name = q.policy or cfg["adapt.policy"]
     policy = _policy(items, name)
     out, r = simulate_json(cfg, q.mode, q.w_hr, q.w_ar, q.solver, q.plant, name, None, q.seed,
-                           setup=setup, policy_object=policy)
+                           setup=setup, policy_object=policy, progress=progress)
     series = _series.run_series(setup, r, None if full else MAX_SERIES_POINTS)
     series["belief"] = belief_series(policy, setup)
     return {**out, "series": series, "scene": _scene(setup, out)}
@@ -272,12 +308,14 @@ def belief_series(policy: Any, setup: Any) -> dict[str, Any] | None:
                            for e in ests]}
 
 
-def _simulate(items: ConfigItems, q: SimulateQuery, full: bool) -> str:
-    return json.dumps(simulate_object(items, q, full), allow_nan=False)
+def _simulate(items: ConfigItems, q: SimulateQuery, full: bool, slot: int | None,
+              flags: Any) -> str:
+    return json.dumps(simulate_object(items, q, full, _CancelFlags.check(slot, flags)),
+                      allow_nan=False)
 
 
-def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False
-                  ) -> tuple[str, Any]:
+def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False,
+                  slot: int | None = None, flags: Any = None) -> tuple[str, Any]:
     """One run: the object of ``simulate --json`` plus ``series`` and ``scene``.
 
     Parameters
@@ -286,6 +324,13 @@ def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False
         The configuration (:func:`config_items`).
     q
         The run.
+    full
+        The series at every plant step (not decimated).
+    slot
+        The run's cancel slot (module docstring); None: it cannot be cancelled
+        once started.
+    flags
+        The slots (None: the worker process's; given only in-process, ``jobs=0``).
 
     Returns
     -------
@@ -297,7 +342,7 @@ def simulate_task(items: ConfigItems, q: SimulateQuery, full: bool = False
         :func:`belief_series`) and ``scene`` (obstacle and collision
         zone rectangles in m, the interaction class, the policy's and the driver's labels).
     """
-    return _guarded(_simulate, items, q, full)
+    return _guarded(_simulate, items, q, full, slot, flags)
 
 
 def _map_chunk(items: ConfigItems, mode: str, w_hr: float, w_ars: Sequence[float]
@@ -330,10 +375,12 @@ def warm_task(items: ConfigItems, modes: Sequence[str] = MODES) -> tuple[str, An
     return _guarded(_warm, items, tuple(modes))
 
 
-def _init_worker(server: int, pdeathsig: bool, gate: Any) -> None:
+def _init_worker(server: int, pdeathsig: bool, gate: Any, flags: Any) -> None:
     """A worker process: SIGINT ignored (the server stops the pool), dying with the server
-    (``server``: its process id; module docstring), one BLAS thread; then wait at ``gate``."""
+    (``server``: its process id; module docstring), one BLAS thread, reading the cancel
+    slots ``flags``; then wait at ``gate``."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _CancelFlags.flags = flags
     die_with_parent(server, interval=ORPHAN_POLL_S, pdeathsig=pdeathsig)
     from .. import api  # noqa: F401  (import the models' code once, before the first task)
     from ..util.blas import set_blas_threads
@@ -365,18 +412,24 @@ class WorkerPool:
         self.jobs = jobs
         self.max_runs = self.workers + max_waiting
         self._runs = threading.BoundedSemaphore(self.max_runs)
+        # the cancel slots (module docstring): a free one for each admitted run
+        self._free = queue.SimpleQueue()
+        for slot in range(self.max_runs):
+            self._free.put(slot)
         self._processes: tuple[Any, ...] = ()
         self._executor: Executor
         if jobs == 0:
+            self._flags: Any = bytearray(self.max_runs)
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="explore")
             self.submit(warm_task, self.items)
             return
         ctx = multiprocessing.get_context("spawn")
         main = threading.current_thread() is threading.main_thread()
         gate = ctx.Event()
+        self._flags = ctx.RawArray("b", self.max_runs)
         self._executor = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                              initializer=_init_worker,
-                                             initargs=(os.getpid(), main, gate))
+                                             initargs=(os.getpid(), main, gate, self._flags))
         # workers are spawned on submit (module docstring): start them all now, here, with
         # SIGINT ignored from the first instruction on (the disposition is inherited), then
         # restore it and open the gate
@@ -410,8 +463,9 @@ class WorkerPool:
         q
             The run.
         client_gone
-            Asked every 0.25 s while the run waits: True cancels a run that
-            has not started and gives ``("gone", "")``.
+            Asked every 0.25 s while the run waits or runs: True cancels it (a
+            queued run never starts, a running one stops at its next update)
+            and gives ``("gone", "")``.
 
         Returns
         -------
@@ -428,17 +482,25 @@ class WorkerPool:
             raise Busy(f"{self.max_runs} runs are already running or waiting for the "
                        f"{self.workers} worker{'s' if self.workers != 1 else ''}: try again in "
                        f"{RUN_RETRY_AFTER_S} s", RUN_RETRY_AFTER_S)
+        slot = self._free.get_nowait()  # one per admitted run: never empty here
+        self._flags[slot] = 0
         try:
-            fut = self.submit(simulate_task, self.items, q, full)
+            fut = self.submit(simulate_task, self.items, q, full, slot,
+                              self._flags if self.jobs == 0 else None)
             while True:
                 try:
-                    return fut.result(timeout=None if client_gone is None else _CLIENT_POLL_S)
+                    kind, payload = fut.result(
+                        timeout=None if client_gone is None else _CLIENT_POLL_S)
+                    return ("gone", "") if kind == "cancelled" else (kind, payload)
                 except TimeoutError:
-                    if client_gone is not None and client_gone() and fut.cancel():
-                        return "gone", ""
+                    if client_gone is not None and client_gone():
+                        if fut.cancel():
+                            return "gone", ""
+                        self._flags[slot] = 1  # running: it stops at its next update
         except (BrokenExecutor, CancelledError, RuntimeError) as exc:
             return "internal", f"the workers cannot run it ({_one_line(exc)})"
         finally:
+            self._free.put(slot)
             self._runs.release()
 
     def shutdown(self, wait: bool = True) -> None:

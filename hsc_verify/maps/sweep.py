@@ -47,8 +47,8 @@ from .dataset import MAP_VARIABLES, MIRRORED_SIGN, SYMMETRY_ATOL, build_dataset
 if TYPE_CHECKING:  # xarray is imported lazily: sweep workers do not need it
     import xarray as xr
 
-__all__ = ["MapEstimate", "compute_map", "estimate_map", "map_run_count", "run_row",
-           "weight_grid"]
+__all__ = ["MapEstimate", "check_map_config", "compute_map", "estimate_map", "map_run_count",
+           "mirror_breaker", "run_row", "weight_grid"]
 
 _NAMES = tuple(MAP_VARIABLES)
 
@@ -66,6 +66,44 @@ def weight_grid(n: int) -> np.ndarray:
 
 def _symmetric(w: np.ndarray) -> bool:
     return bool(np.allclose(w + w[::-1], 1.0, rtol=0.0, atol=SYMMETRY_ATOL))
+
+
+def mirror_breaker(cfg: Config) -> str | None:
+    """What in ``cfg`` breaks the mirror symmetry of conventions.md, or None when it holds.
+
+    The symmetry maps y to -y and every weight w to 1 - w; it holds for the
+    scenario, the column, both agents' pictures of the obstacle and both
+    driver families' laws, but not for what is not mirrored with them: a road
+    disturbance (the same torque or force at both points of a pair), a game
+    driver's intent noise (the same draws at both), a replayed recording.
+    """
+    if (cfg["disturbance.kind"] != "none" and cfg["disturbance.amplitude"] != 0
+            and cfg["disturbance.duration"] > 0):
+        return "a road disturbance (disturbance.kind) is not mirrored"
+    if cfg["driver.model"] == "game" and cfg["driver.intent_noise"] > 0:
+        return "the driver's intent noise (driver.intent_noise) is not mirrored"
+    if cfg["driver.model"] == "replay":
+        return "a replayed recording (driver.model = replay) is not mirrored"
+    return None
+
+
+def check_map_config(cfg: Config) -> None:
+    """Refuse a configuration a map does not run as ``hsc-verify simulate`` would.
+
+    A map's runs are fixed-weight runs with the configuration's driver
+    (:func:`hsc_verify.sim.families.make_driver`) and no observer: with
+    ``estimation.enabled`` the automation would play on its state estimate,
+    which a map (below the estimators' layer) does not build.
+
+    Raises
+    ------
+    ConfigError
+        ``estimation.enabled = true``.
+    """
+    if cfg["estimation.enabled"]:
+        raise ConfigError("estimation.enabled", True, "maps run without the sensors and "
+                          "filters (set it false, or run single points with hsc-verify "
+                          "simulate)")
 
 
 def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequence[float],
@@ -99,6 +137,7 @@ def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequen
         A run failed; the message names the map point and the update.
     """
     from ..sim import Setup, run
+    from ..sim.families import make_driver
     from ..solvers import make_solver, paper_accept
 
     t0 = time.perf_counter()
@@ -108,9 +147,10 @@ def run_row(cfg_values: Mapping[str, Any], mode: str, w_hr: float, w_ars: Sequen
         setup = Setup.build(cfg, mode)
         sol = make_solver(solver, cfg)
         for j, w_ar in enumerate(w_ars):
-            try:
+            try:  # the driver of cfg, as hsc-verify simulate runs it
                 m = run(setup, float(w_hr), float(w_ar), sol, "linear", certify=True,
-                        accept=paper_accept(solver)).metrics
+                        accept=paper_accept(solver),
+                        driver=make_driver(setup, sol, "linear")).metrics
             except SolverError as exc:
                 err = SolverError(exc.solver, exc.update, exc.status, _where(mode, w_hr, w_ar))
                 err.point = (mode, float(w_hr), float(w_ar))
@@ -174,7 +214,8 @@ def estimate_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = N
             t0 = time.perf_counter()
             run(setup, 0.5, 0.5, sol, "linear", certify=True, accept=paper_accept(solver))
             secs = min(secs, time.perf_counter() - t0)
-    return MapEstimate(map_run_count(len(modes), n, mirror), secs, worker_count(n_jobs))
+    return MapEstimate(map_run_count(len(modes), n, mirror and mirror_breaker(cfg) is None), secs,
+                       worker_count(n_jobs))
 
 
 def _plan(w_hr: np.ndarray, w_ar: np.ndarray, mirror: bool) -> list[tuple[int, list[int]]]:
@@ -221,8 +262,9 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
     client
         An existing ``distributed.Client`` for ``backend="dask"``.
     mirror
-        Use mirror symmetry when both axes are symmetric about 1/2 (module
-        docstring); False runs every point.
+        Use mirror symmetry when both axes are symmetric about 1/2 and the
+        configuration keeps it (:func:`mirror_breaker`; module docstring);
+        False runs every point.
     progress
         Show a tqdm bar on stderr.
     solver
@@ -246,10 +288,11 @@ def compute_map(cfg: Config, modes: Sequence[str] = MODES, grid: int | None = No
             raise ConfigError("--mode", md, "must be one of " + ", ".join((*MODES, "all")))
     if backend not in BACKENDS:
         raise ConfigError("--backend", backend, "must be 'loky', 'dask' or 'sequential'")
+    check_map_config(cfg)
     n = cfg["map.grid"] if grid is None else grid
     a = weight_grid(n) if w_hr is None else _axis("w_HR", w_hr)
     b = weight_grid(n) if w_ar is None else _axis("w_AR", w_ar)
-    use_mirror = bool(mirror and _symmetric(a) and _symmetric(b))
+    use_mirror = bool(mirror and _symmetric(a) and _symmetric(b) and mirror_breaker(cfg) is None)
     plan = _plan(a, b, use_mirror)
     cfg_values = dict(cfg.values)
     tasks = [(mi, i, cols) for mi in range(len(modes)) for i, cols in plan]

@@ -1,16 +1,22 @@
 // hsc_verify explorer: the page's logic (no framework; Plotly.js for the plots).
 //
-// State lives in the URL hash (mode, grid, the run's weights and names, its
-// driver, the pinned run), so a copied address reproduces the view. Every
-// request goes to this page's own server: /api/info, /api/map (+
-// /api/map/progress while it computes) and /api/simulate. A refused or failed request shows the server's
-// one-line reason in the red box.
+// State lives in the URL hash (mode, grid, the run's weights and names, the parameter
+// panel's changed keys under their configuration names, the pinned runs), so a copied
+// address reproduces the view. Every request goes to this page's own server: /api/info,
+// /api/map (+ /api/map/progress while it computes) and /api/simulate. A refused or failed
+// request shows the server's one-line reason beside the control it names and in the red box.
 "use strict";
 
 const COLORS = {
-  run: "#1d2330", pin: "#e07b00", right: "#c0392b", left: "#2458c6",
+  run: "#1d2330", right: "#c0392b", left: "#2458c6",
   obstacle: "rgba(80, 86, 100, 0.75)", zone: "rgba(80, 86, 100, 0.9)",
 };
+// the pinned runs' colours and dashes (Okabe & Ito's set, then grey and wine), in pin order
+const PIN_COLORS = ["#e69f00", "#009e73", "#cc79a7", "#56b4e9", "#d55e00", "#0072b2",
+  "#7f7f7f", "#882255"];
+const PIN_DASHES = ["dot", "dashdot", "longdash", "dash", "longdashdot", "dot", "dashdot",
+  "longdash"];
+const MAX_PINS = PIN_COLORS.length;
 const FLOOR = 1e-16;  // a zero certificate on the log axis
 // the classes' colours (Okabe & Ito's colour-blind-safe set: told apart under deuteranopia
 // and protanopia, which a test simulates; not in grey): undecided human, uncooperative,
@@ -29,20 +35,23 @@ const MAP_VARS = [
   { key: "collision", title: "collision" },
   { key: "class", title: "interaction class" },
 ];
+const NARROW = "(max-width: 900px)";  // one column: a phone
 
 const $ = (id) => document.getElementById(id);
 const app = {
-  info: null, state: null, run: null, pinned: null, maps: {}, runSeq: 0, pinSeq: 0,
-  mapSeq: 0, mapShown: null, bound: new Set(),
+  info: null, state: null, run: null, maps: {}, runSeq: 0, mapSeq: 0, mapShown: null,
+  bound: new Set(),
+  pins: [],  // the pinned runs: { params, data } (data null while it loads)
+  diffRef: 0,  // the pin the difference column compares this run with
   // the view the address holds: what the maps and the last successful run show (a value the
   // server refused never gets there)
   committed: null, runAbort: null, mapAbort: null,
   dirty: new Set(),  // inputs typed into since they were last read: a finished run keeps them
   scrollToRun: false,  // a map tap on a phone: show the run once drawn
+  cursor: null,  // the keyboard's map cell: { i, j } into the map's w_HR, w_AR
 };
 // the run's fields of the state (those a refused request must not commit)
-const RUN_FIELDS = ["w_hr", "w_ar", "solver", "plant", "policy", "driver", "delay", "driver_k",
-  "lag"];
+const RUN_FIELDS = ["w_hr", "w_ar", "solver", "plant", "policy", "sets"];
 
 // Plotly.js loads without blocking the page's first paint (async): the controls are built
 // meanwhile, and the plots wait for it
@@ -93,13 +102,23 @@ function markPanel(panelId, noteId, note) {
   $(noteId).textContent = note || "";
 }
 
-// the typed inputs, and every control a refusal can name
-const TYPED_IDS = ["w_hr", "w_ar", "delay", "driver_k", "lag"];
-const CONTROL_IDS = [...TYPED_IDS, "solver", "plant", "policy", "driver"];
-const NAMED = new RegExp(`^(${CONTROL_IDS.join("|")}) `);
+// The element id of a panel key (plant.v_x -> p-plant-v_x): no dots, a plain CSS selector.
+function panelId(key) { return `p-${key.replace(/\./g, "-")}`; }
+
+function escapeRe(text) { return text.replace(/[.*+?^${}()|[\]\\]/g, "\\$&"); }
+
+// the typed inputs of the run fieldset, and every control a refusal can name: its name as
+// the server's line starts with it -> the element's id
+const TYPED_IDS = ["w_hr", "w_ar"];
+function controlIds() {
+  const ids = { w_hr: "w_hr", w_ar: "w_ar", solver: "solver", plant: "plant", policy: "policy" };
+  for (const f of app.info.panel) ids[f.key] = panelId(f.key);
+  return ids;
+}
+function typedPanelKeys() { return app.info.panel.filter((f) => !f.options).map((f) => f.key); }
 
 function clearFieldErrors() {
-  for (const id of CONTROL_IDS) {
+  for (const id of Object.values(controlIds())) {
     $(id).classList.remove("invalid");
     $(`${id}-error`).hidden = true;
     $(`${id}-error`).textContent = "";
@@ -107,20 +126,33 @@ function clearFieldErrors() {
 }
 
 function showFieldError(message) {  // the server's line beside the control it names
-  const m = NAMED.exec(message);
+  const ids = controlIds();
+  const names = Object.keys(ids).sort((a, b) => b.length - a.length).map(escapeRe);
+  const m = new RegExp(`^(${names.join("|")}) `).exec(message);
   if (!m) return;
-  $(m[1]).classList.add("invalid");
-  $(`${m[1]}-error`).textContent = message;
-  $(`${m[1]}-error`).hidden = false;
+  const id = ids[m[1]];
+  $(id).classList.add("invalid");
+  $(`${id}-error`).textContent = message;
+  $(`${id}-error`).hidden = false;
+  const group = $(id).closest("details");
+  if (group) group.open = true;  // a refused parameter is never hidden in a closed group
+}
+
+function controlsParams() {  // the run the controls describe, typed inputs as typed
+  const s = app.state;
+  const sets = { ...s.sets };
+  for (const key of typedPanelKeys()) {
+    const input = $(panelId(key));
+    if (input.disabled) continue;
+    const v = input.value.trim();
+    if (v === "") delete sets[key]; else sets[key] = v;
+  }
+  return { mode: s.mode, w_hr: $("w_hr").value.trim(), w_ar: $("w_ar").value.trim(),
+    solver: s.solver, plant: s.plant, policy: s.policy, sets: cleanSets(sets) };
 }
 
 function runMatchesControls() {  // the run shown is that of the controls
-  if (!app.run) return true;
-  const s = { ...app.state };
-  for (const id of TYPED_IDS) s[id] = $(id).value.trim();
-  const want = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
-    policy: s.policy, ...driverParams(s) };
-  return runKey(want) === runKey(app.run.params);
+  return !app.run || runKey(controlsParams()) === runKey(app.run.params);
 }
 
 function clean(w) {  // a grid weight for display: 0.30000000000000004 -> 0.3
@@ -151,36 +183,56 @@ function el(tag, attrs, text) {
 }
 
 // ------------------------------------------------------------------ URL state
-// The driver's parameters: "" is absent (the configuration's value: today's run).
-const DRIVER_PARAMS = ["driver", "delay", "driver_k", "lag"];
+// A run as the query string of /api/simulate: its names, then the changed panel keys in
+// key order; the same run is always the same text (a pin's key, a link's part).
+const RUN_NAMES = ["mode", "w_hr", "w_ar", "solver", "plant", "policy"];
 
-function runKey(s) {
-  const names = [s.mode, s.w_hr, s.w_ar, s.solver, s.plant, s.policy];
-  const driver = DRIVER_PARAMS.map((k) => s[k] || "");
-  return (driver.some((v) => v !== "") ? [...names, ...driver] : names).join(",");
-}
+function panelDefault(key) { return app.info.panel.find((f) => f.key === key).value; }
 
-function parseRunKey(text) {
-  const p = String(text).split(",");
-  if (p.length !== 6 && p.length !== 10) return null;
-  const out = { mode: p[0], w_hr: p[1], w_ar: p[2], solver: p[3], plant: p[4], policy: p[5] };
-  DRIVER_PARAMS.forEach((k, i) => { out[k] = p.length === 10 ? p[6 + i] : ""; });
+// the changed panel keys only: a key at the configuration's own value is not a change
+function cleanSets(sets) {
+  const out = {};
+  for (const key of Object.keys(sets).sort()) {
+    if (sets[key] !== "" && sets[key] !== panelDefault(key)) out[key] = sets[key];
+  }
   return out;
 }
 
-function driverOf(s) { return s.driver || app.info.defaults.driver; }
+function runQuery(p) {
+  const q = new URLSearchParams();
+  for (const k of RUN_NAMES) q.set(k, p[k]);
+  for (const [k, v] of Object.entries(cleanSets(p.sets || {}))) q.set(k, v);
+  return q.toString();
+}
+
+const runKey = runQuery;
+
+function isPanelKey(k) { return app.info.panel.some((f) => f.key === k); }
+
+function parseRunQuery(text) {  // a pin of the address; null if it is no run
+  const q = new URLSearchParams(text);
+  if (!RUN_NAMES.every((k) => q.has(k))) return null;
+  const p = Object.fromEntries(RUN_NAMES.map((k) => [k, q.get(k)]));
+  p.sets = {};
+  for (const [k, v] of q) if (isPanelKey(k)) p.sets[k] = v;
+  p.sets = cleanSets(p.sets);
+  return p;
+}
+
+function setOf(s, key) { return key in s.sets ? s.sets[key] : panelDefault(key); }
 
 function readHash() {
   const d = app.info.defaults;
   const h = new URLSearchParams(location.hash.replace(/^#/, ""));
   const get = (k, dflt) => (h.has(k) ? h.get(k) : dflt);
+  const sets = {};
+  for (const f of app.info.panel) if (h.has(f.key)) sets[f.key] = h.get(f.key);
   return {
     mode: get("mode", d.mode), grid: get("grid", String(d.grid)),
     w_hr: get("w_hr", null), w_ar: get("w_ar", null),
     solver: get("solver", d.solver), plant: get("plant", d.plant),
-    policy: get("policy", d.policy), pin: h.has("pin") ? parseRunKey(h.get("pin")) : null,
-    driver: get("driver", ""), delay: get("delay", ""), driver_k: get("driver_k", ""),
-    lag: get("lag", ""),
+    policy: get("policy", d.policy), sets: cleanSets(sets),
+    pins: h.getAll("pin").map(parseRunQuery).filter((p) => p !== null).slice(0, MAX_PINS),
   };
 }
 
@@ -193,9 +245,8 @@ function writeHash() {
   h.set("solver", s.solver);
   h.set("plant", s.plant);
   h.set("policy", s.policy);
-  const driver = driverParams(s);
-  for (const k of DRIVER_PARAMS) if (driver[k]) h.set(k, driver[k]);
-  if (s.pin) h.set("pin", runKey(s.pin));
+  for (const [k, v] of Object.entries(cleanSets(s.sets))) h.set(k, v);
+  for (const p of app.pins) h.append("pin", runQuery(p.params));
   const text = "#" + h.toString().replace(/%2C/g, ",");
   if (location.hash !== text) history.replaceState(null, "", text);
 }
@@ -226,7 +277,7 @@ function buildControls() {
   segmented($("mode-buttons"), info.modes, info.modes.map((m) => m.replace("_", " ")),
             (m) => { app.state.mode = m; app.committed.mode = m; syncControls(); loadMap();
               rerun(); });
-  fillSelect($("solver"), info.solvers.map((s) => ({ value: s, label: s })));
+  fillSelect($("solver"), info.solvers.map((s) => ({ value: s.name, label: s.name })));
   fillSelect($("plant"), info.plants.map((p) => ({ value: p, label: p })));
   fillSelect($("policy"), info.policies.map((p) => ({ value: p.name, label: p.label })));
   segmented($("grid-buttons"), info.grids, info.grids.map((g) => `${g} × ${g}`),
@@ -234,7 +285,7 @@ function buildControls() {
   for (const id of ["solver", "plant", "policy"]) {
     $(id).addEventListener("change", () => { app.state[id] = $(id).value; syncControls(); rerun(); });
   }
-  buildDriverControls();
+  buildPanel();
   for (const id of TYPED_IDS) {
     $(id).addEventListener("input", () => { app.dirty.add(id); markRunPanel(); });
   }
@@ -242,17 +293,13 @@ function buildControls() {
     ev.preventDefault();
     app.state.w_hr = $("w_hr").value.trim();
     app.state.w_ar = $("w_ar").value.trim();
-    readDriverInputs();
+    const before = runKey({ ...app.state, w_hr: "", w_ar: "" });
+    readPanelInputs();
     app.dirty.clear();
+    if (runKey({ ...app.state, w_hr: "", w_ar: "" }) !== before) loadMap();
     runCurrent();
   });
-  $("pin").addEventListener("click", () => {
-    if (!app.run) return;
-    app.pinned = app.run;
-    app.state.pin = { ...app.run.params };
-    app.committed.pin = app.state.pin;
-    syncControls(); renderRun(); renderMapMarkers();
-  });
+  buildPins();
   $("copy-command").addEventListener("click", async () => {
     const text = $("run-command").textContent;
     try {
@@ -267,65 +314,106 @@ function buildControls() {
     }
     setTimeout(() => { $("copy-command").textContent = "Copy command"; }, 2500);
   });
-  $("unpin").addEventListener("click", () => {
-    app.pinned = null; app.state.pin = null; app.committed.pin = null;
-    syncControls(); renderRun(); renderMapMarkers();
-  });
   const s = info.sets && info.sets.length ? ` · ${info.sets.join(" ")}` : "";
   $("server-info").textContent = `hsc_verify ${info.version} · config ${info.config}${s} · `
     + `${info.workers ? info.workers + " worker" + (info.workers > 1 ? "s" : "") : "in-process"}`
     + (info.estimation ? " · estimation on" : "");
 }
 
-function buildDriverControls() {
-  const info = app.info;
-  const d = info.defaults;
-  const options = info.drivers.map((f) => ({ value: f.name, label: f.label }));
-  if (!options.some((o) => o.value === d.driver)) {
-    options.push({ value: d.driver, label: `${d.driver} (the configuration's)` });
+// The parameter panel: one control per key of /api/info's panel, grouped; a select for a
+// choice (its configuration's value first), a typed input otherwise (empty: the
+// configuration's value, shown as the placeholder). A select reruns at once; a typed value
+// is read by Run. The server checks every value with the rules of --set.
+function buildPanel() {
+  const host = $("panel-groups");
+  host.replaceChildren();
+  const groups = new Map();
+  for (const f of app.info.panel) {
+    if (!groups.has(f.group)) groups.set(f.group, []);
+    groups.get(f.group).push(f);
   }
-  fillSelect($("driver"), options);
-  const r = info.driver_ranges;
-  // the arrows' steps; the form is not checked by the browser (novalidate): the server's
-  // one-line rule is the message
-  const limits = { delay: [r.delay[0], r.delay[1], r.delay[2]], driver_k: [...r.driver_k, 0.1],
-    lag: [...r.lag, 0.01] };
-  for (const [id, [lo, hi, step]] of Object.entries(limits)) {
-    Object.assign($(id), { min: lo, max: hi, step });
+  for (const [group, fields] of groups) {
+    const det = el("details", { class: "group" });
+    det.appendChild(el("summary", {}, group));
+    for (const f of fields) {
+      const id = panelId(f.key);
+      const label = el("label", { title: f.help });
+      label.append(f.label);
+      label.appendChild(el("small", {}, [f.unit, f.key].filter(Boolean).join(" · ")));
+      let input;
+      if (f.options) {
+        input = el("select", { id, name: f.key });
+        const opts = f.options.map((o, i) => ({ value: o,
+          label: (f.labels ? f.labels[i] : o) + (o === f.value ? " (configuration)" : "") }));
+        if (!f.options.includes(f.value)) {
+          opts.unshift({ value: f.value, label: `${f.value} (configuration)` });
+        }
+        fillSelect(input, opts);
+        input.addEventListener("change", () => {
+          app.state.sets = cleanSets({ ...app.state.sets, [f.key]: input.value });
+          readPanelInputs();
+          syncControls();
+          loadMap();
+          rerun();
+        });
+      } else {
+        input = el("input", { id, name: f.key, type: "text", inputmode: "decimal",
+          spellcheck: "false", placeholder: f.value });
+        input.addEventListener("input", () => { app.dirty.add(id); markRunPanel(); });
+      }
+      label.appendChild(input);
+      label.appendChild(el("small", { id: `${id}-error`, class: "field-error", role: "alert",
+        hidden: "" }));
+      det.appendChild(label);
+    }
+    host.appendChild(det);
   }
-  $("delay").placeholder = String(d.delay);
-  $("driver_k").placeholder = d.driver_k === null ? `${d.human_k} (human.k)` : String(d.driver_k);
-  $("lag").placeholder = String(d.lag);
-  $("driver").addEventListener("change", () => {
-    const v = $("driver").value;
-    app.state.driver = v === d.driver ? "" : v;
-    readDriverInputs();
+  $("reset-panel").addEventListener("click", () => {
+    app.state.sets = {};
+    for (const key of typedPanelKeys()) { $(panelId(key)).value = ""; app.dirty.delete(panelId(key)); }
     syncControls();
+    loadMap();
     rerun();
   });
 }
 
-function readDriverInputs() {
-  for (const id of ["delay", "driver_k", "lag"]) {
-    app.state[id] = $(id).value.trim();
-    app.dirty.delete(id);
+function readPanelInputs() {  // the typed panel values into the state (a disabled one: none)
+  const sets = { ...app.state.sets };
+  for (const key of typedPanelKeys()) {
+    const input = $(panelId(key));
+    const v = input.value.trim();
+    if (v === "" || input.disabled) delete sets[key]; else sets[key] = v;
+    app.dirty.delete(panelId(key));
   }
+  app.state.sets = cleanSets(sets);
 }
 
-function driverParams(s) {  // the run's driver parameters; a lag only for two_point
-  const p = { driver: s.driver || "", delay: s.delay || "", driver_k: s.driver_k || "",
-    lag: driverOf(s) === "two_point" ? s.lag || "" : "" };
-  if (p.lag !== "") p.driver = "two_point";  // the query takes a lag with its family only
-  return p;
+// the keys a driver family does not read: their inputs are disabled (and not sent)
+const FAMILY_ONLY = { "driver.lag": "two_point", "driver.intent_noise": "game" };
+
+function driverOf(s) { return setOf(s, "driver.model"); }
+
+// the solvers of the current prediction; the others disabled, their reason in the label
+function syncSolvers(s) {
+  const prediction = setOf(s, "mpc.prediction");
+  for (const o of $("solver").options) {
+    const entry = app.info.solvers.find((x) => x.name === o.value);
+    const ok = entry.predictions.includes(prediction);
+    o.disabled = !ok;
+    o.textContent = ok ? entry.name
+      : `${entry.name} (needs mpc.prediction = ${entry.predictions.join(" or ")})`;
+  }
+  const entry = app.info.solvers.find((x) => x.name === s.solver);
+  const note = $("solver-note");
+  note.hidden = !entry || entry.predictions.includes(prediction);
+  note.textContent = note.hidden ? "" : `${s.solver} cannot run with mpc.prediction = `
+    + `${prediction}: pick one of ${app.info.solvers.filter((x) => x.predictions
+      .includes(prediction)).map((x) => x.name).join(", ")}.`;
 }
 
-function driverText(p) {
-  const parts = [];
-  if (p.driver) parts.push(`${p.driver.replace("_", "-")} driver`);
-  if (p.delay) parts.push(`delay ${p.delay} s`);
-  if (p.driver_k) parts.push(`k ${p.driver_k}`);
-  if (p.lag) parts.push(`lag ${p.lag} s`);
-  return parts.length ? ", " + parts.join(", ") : "";
+function solverRuns(s) {
+  const entry = app.info.solvers.find((x) => x.name === s.solver);
+  return !entry || entry.predictions.includes(setOf(s, "mpc.prediction"));
 }
 
 function syncControls() {
@@ -338,59 +426,167 @@ function syncControls() {
   // an input typed into and not yet read keeps its text (a run finishing meanwhile)
   if (s.w_hr !== null && !app.dirty.has("w_hr")) $("w_hr").value = s.w_hr;
   if (s.w_ar !== null && !app.dirty.has("w_ar")) $("w_ar").value = s.w_ar;
-  $("driver").value = driverOf(s);
-  for (const id of ["delay", "driver_k", "lag"]) {
-    if (!app.dirty.has(id)) $(id).value = s[id] || "";
+  let changed = 0;
+  for (const f of app.info.panel) {
+    const input = $(panelId(f.key));
+    if (f.options) input.value = setOf(s, f.key);
+    else if (!app.dirty.has(panelId(f.key))) input.value = s.sets[f.key] || "";
+    const family = FAMILY_ONLY[f.key];
+    input.disabled = family !== undefined && driverOf(s) !== family;
+    const set = f.key in s.sets;
+    input.closest("label").classList.toggle("changed", set);
+    changed += set;
   }
-  $("lag").disabled = driverOf(s) !== "two_point";
+  $("panel-count").textContent = changed ? `${changed} changed` : "the configuration's";
+  $("reset-panel").disabled = !changed;
+  syncSolvers(s);
   const ref = app.info.policies.find((p) => p.name === s.policy);
   const note = $("policy-note");
   note.hidden = !(ref && ref.reference);
   note.className = "note reference";
   note.textContent = "Reference, not deployable: it reads the human's true w_HR.";
-  $("pin").disabled = !app.run;
-  $("unpin").disabled = !s.pin;
-  $("pin-label").textContent = s.pin
-    ? `Pinned: ${s.pin.mode}, w_HR = ${s.pin.w_hr}, w_AR = ${s.pin.w_ar}, ${s.pin.solver}, `
-      + `${s.pin.plant}, ${s.pin.policy}${driverText(s.pin)}`
-    : "Pin a run to overlay the next ones on it.";
+  syncPins();
   writeHash();
 }
 
+// ------------------------------------------------------------------ pins
+// A pinned run is drawn over the current one in its colour and tabled beside it; at most
+// MAX_PINS. "All policies at this cell" pins the current cell with every other policy.
+function pinLabel(p, data) {
+  const parts = [p.mode.replace("_", " "), `w_HR ${p.w_hr}`, `w_AR ${p.w_ar}`,
+    data ? data.scene.policy_label : p.policy, p.solver, `${p.plant} plant`];
+  parts.push(data ? data.scene.driver_label : `${driverOf(p).replace("_", "-")} driver`);
+  const others = Object.entries(p.sets || {}).filter(([k]) => !k.startsWith("driver.")
+    && k !== "perception.human.delay");
+  for (const [k, v] of others) parts.push(`${k} = ${v}`);
+  return parts.join(", ");
+}
+
+function buildPins() {
+  $("pin").addEventListener("click", () => {
+    if (!app.run || app.pins.some((p) => runKey(p.params) === runKey(app.run.params))) return;
+    if (app.pins.length >= MAX_PINS) app.pins.shift();  // the oldest goes
+    app.pins.push({ ...app.run });
+    afterPins();
+  });
+  $("pin-policies").addEventListener("click", () => {
+    if (!app.run) return;
+    const base = app.run.params;
+    app.pins = app.info.policies.filter((p) => p.name !== base.policy).slice(0, MAX_PINS)
+      .map((p) => ({ params: { ...base, policy: p.name }, data: null }));
+    app.diffRef = 0;
+    afterPins();
+    loadPins();
+  });
+  $("unpin").addEventListener("click", () => { app.pins = []; app.diffRef = 0; afterPins(); });
+}
+
+function afterPins() {
+  app.diffRef = Math.min(app.diffRef, Math.max(0, app.pins.length - 1));
+  syncControls();
+  if (app.run) renderRun();
+  renderMapMarkers();
+}
+
+function syncPins() {
+  $("pin").disabled = !app.run;
+  $("pin-policies").disabled = !app.run;
+  $("unpin").disabled = !app.pins.length;
+  const list = $("pin-list");
+  list.replaceChildren();
+  app.pins.forEach((pin, k) => {
+    const li = el("li", { class: "pin-item" });
+    const sw = el("span", { class: "swatch", "aria-hidden": "true" });
+    sw.style.background = PIN_COLORS[k];
+    li.appendChild(sw);
+    li.appendChild(el("span", { class: "pin-text" },
+      `pin ${k + 1}: ${pinLabel(pin.params, pin.data)}${pin.data ? "" : " (loading…)"}`));
+    const rm = el("button", { type: "button", class: "pin-remove",
+      "aria-label": `remove pin ${k + 1}`, title: "remove this pin" }, "×");
+    rm.addEventListener("click", () => { app.pins.splice(k, 1); afterPins(); });
+    li.appendChild(rm);
+    list.appendChild(li);
+  });
+  $("pin-label").textContent = app.pins.length
+    ? `${app.pins.length} pinned (at most ${MAX_PINS}); the table's Δ column compares this `
+      + `run with pin ${app.diffRef + 1} (click a pin's column head to change).`
+    : "Pin runs to overlay the next ones on them.";
+}
+
+async function loadPins() {  // the pins without data (a link, "all policies"), side by side
+  await Promise.all(app.pins.map(async (pin) => {
+    if (pin.data) return;
+    try {
+      const data = await getJSON(simulateURL(pin.params));
+      pin.data = data;
+    } catch (e) {
+      showError(`pinned run (${pinLabel(pin.params, null)}): ${e.message}`);
+      app.pins = app.pins.filter((x) => x !== pin);
+    }
+    await plotlyReady.catch(() => null);
+    syncControls();
+    if (app.run) renderRun();
+    renderMapMarkers();
+  }));
+}
+
+function loadedPins() { return app.pins.map((p, k) => ({ ...p, k })).filter((p) => p.data); }
+
 // ------------------------------------------------------------------ maps
-function mapURL(mode, grid, what) {
-  return `/api/${what}?mode=${encodeURIComponent(mode)}&grid=${encodeURIComponent(grid)}`;
+function mapURL(mode, grid, what, sets) {
+  const q = new URLSearchParams({ mode, grid });
+  for (const [k, v] of Object.entries(cleanSets(sets || {}))) q.set(k, v);
+  return `/api/${what}?${q.toString()}`;
+}
+
+function setsText(sets) {  // "plant.v_x = 15, driver.model = two_point"
+  return Object.entries(sets).map(([k, v]) => `${k} = ${v}`).join(", ");
 }
 
 function markMaps(note) { markPanel("maps-panel", "maps-stale", note); }
 
 async function loadMap() {
   const { mode, grid } = app.state;
-  const key = `${mode}|${grid}`;
+  const sets = cleanSets(app.state.sets);
+  const setKey = JSON.stringify(sets);
+  const key = `${mode}|${grid}|${setKey}`;
   const seq = ++app.mapSeq;
   if (app.mapAbort) app.mapAbort.abort();  // the server drops a map no client waits for
   app.mapAbort = null;
+  if (setOf(app.state, "mpc.prediction") !== "linear") {  // maps solve with exact
+    hideMapStatus();
+    if (app.mapShown) {
+      markMaps("Out of date: maps use the exact solver, which needs mpc.prediction = linear; "
+        + "these maps are of another configuration (clicks run nothing).");
+    }
+    return;
+  }
   if (app.maps[key]) {
     hideMapStatus();
     await plotlyReady.catch(() => null);
     if (seq === app.mapSeq) { renderMaps(app.maps[key]); markMaps(null); }
     return;
   }
-  const coarser = Object.values(app.maps).filter((m) => m.mode === mode)
+  const coarser = Object.values(app.maps)
+    .filter((m) => m.mode === mode && JSON.stringify(m.sets) === setKey)
     .sort((a, b) => b.grid - a.grid)[0];
   const label = `${mode.replace("_", " ")} ${grid} × ${grid}`;
   if (coarser) {
     renderMaps(coarser);  // the same mode: its cells are right, a click runs what it shows
     markMaps(null);
   } else if (app.mapShown) {
-    markMaps(`Out of date: these are the ${app.mapShown.mode.replace("_", " ")} maps; `
-      + `the ${label} map is computing (clicks wait for it).`);
+    const other = app.mapShown.mode !== mode ? `the ${app.mapShown.mode.replace("_", " ")} maps`
+      : `maps ${Object.keys(app.mapShown.sets).length ? "with " + setsText(app.mapShown.sets)
+        : "of the configuration"}`;
+    markMaps(`Out of date: these are ${other}; the ${label} map `
+      + `${Object.keys(sets).length ? "with " + setsText(sets) + " " : ""}is computing `
+      + "(clicks wait for it).");
   }
   showMapStatus(`computing the ${grid} × ${grid} map of ${mode.replace("_", " ")}…`, 0, 1);
   const abort = app.mapAbort = new AbortController();
   const poll = setInterval(async () => {
     try {
-      const p = await getJSON(mapURL(mode, grid, "map/progress"));
+      const p = await getJSON(mapURL(mode, grid, "map/progress", sets));
       if (seq === app.mapSeq && p.state === "running") {
         showMapStatus(`computing the ${grid} × ${grid} map: ${p.done} / ${p.total} runs`,
                       p.done, p.total);
@@ -398,7 +594,7 @@ async function loadMap() {
     } catch (e) { /* the map request reports its own error */ }
   }, 300);
   try {
-    const m = await getJSON(mapURL(mode, grid, "map"), abort.signal);
+    const m = await getJSON(mapURL(mode, grid, "map", sets), abort.signal);
     app.maps[key] = m;
     await plotlyReady.catch(() => null);
     if (seq === app.mapSeq) { renderMaps(m); markMaps(null); clearErrorIfMap(); }
@@ -406,9 +602,12 @@ async function loadMap() {
     if (e instanceof Superseded) return;
     if (seq === app.mapSeq) {
       showError(`map: ${e.message}`);
-      if (app.mapShown && app.mapShown.mode !== mode) {
+      showFieldError(e.message);
+      if (app.mapShown) {
         markMaps(`Out of date: the ${label} map failed (${e.message}); these are the `
-          + `${app.mapShown.mode.replace("_", " ")} maps.`);
+          + `${app.mapShown.mode.replace("_", " ")} maps`
+          + `${Object.keys(app.mapShown.sets).length ? " with " + setsText(app.mapShown.sets)
+            : ""}.`);
       }
     }
   } finally {
@@ -486,16 +685,23 @@ function mapTraces(m, key) {
   ...legendTraces(m.classes.map((c, i) => [c, CLASS_COLORS[i]]))];
 }
 
-function markerTraces(mode) {
+function markerTraces(m) {
   const out = [];
+  const here = (p) => p.mode === m.mode && JSON.stringify(cleanSets(p.sets)) === JSON.stringify(m.sets);
   const add = (run, symbol, color, name) => {
-    if (!run || run.params.mode !== mode) return;
+    if (!run || !here(run.params)) return;
     out.push({ type: "scatter", mode: "markers", x: [run.data.w_hr], y: [run.data.w_ar],
       name, hoverinfo: "skip", showlegend: false,
       marker: { symbol, size: 14, color, line: { width: 2.5, color } } });
   };
-  add(app.pinned, "diamond-open", COLORS.pin, "pinned");
+  for (const pin of loadedPins()) add(pin, "diamond-open", PIN_COLORS[pin.k], `pin ${pin.k + 1}`);
   add(app.run, "circle-open", COLORS.run, "current");
+  if (app.cursor) {  // the keyboard's cell
+    out.push({ type: "scatter", mode: "markers", x: [m.w_HR[app.cursor.i]],
+      y: [m.w_AR[app.cursor.j]], name: "keyboard cell", hoverinfo: "skip", showlegend: false,
+      marker: { symbol: "square-open", size: 17, color: "#000000",
+        line: { width: 2, color: "#000000" } } });
+  }
   return out;
 }
 
@@ -514,18 +720,21 @@ function renderMaps(m) {
   app.mapShown = m;
   if (m.thresholds) $("class-rules").textContent = classRules(m.thresholds);
   $("export-map").hidden = false;
-  $("export-map").href = mapURL(m.mode, m.grid, "map.nc");
+  $("export-map").href = mapURL(m.mode, m.grid, "map.nc", m.sets);
   $("export-map").title = `the ${m.grid} × ${m.grid} map of ${m.mode.replace("_", " ")} as `
     + "NetCDF (as hsc-verify map writes it)";
   $("maps-empty").hidden = true;
   $("maps-title").textContent = `Convention maps — ${m.mode.replace("_", " ")}, `
-    + `${m.grid} × ${m.grid} grid (${m.n_runs} runs, mirror symmetry)`;
+    + `${m.grid} × ${m.grid} grid (${m.n_runs} runs, `
+    + `${m.mirror_symmetry_used ? "mirror symmetry" : "every point: " + m.no_mirror})`
+    + (Object.keys(m.sets).length ? ` · ${setsText(m.sets)}` : "");
   for (const { key, title } of MAP_VARS) {
     const div = $(`map-${key}`);
     const layout = {
       title: { text: title, font: { size: 13 }, x: 0.04, xanchor: "left", y: 0.98,
+        pad: { t: titlePad() },
         yanchor: "top" },
-      font: FONT, margin: { l: 40, r: 6, t: 28, b: 112 },
+      font: FONT, margin: { l: 40, r: 6, t: 28 + titlePad(), b: 112 },
       xaxis: { title: { text: "w<sub>HR</sub>", standoff: 2 }, range: [-0.06, 1.06],
         constrain: "domain", zeroline: false, dtick: 0.25, tickfont: { size: 10 } },
       yaxis: { title: { text: "w<sub>AR</sub>", standoff: 2 }, range: [-0.06, 1.06],
@@ -536,26 +745,88 @@ function renderMaps(m) {
         entrywidth: 0.5, entrywidthmode: "fraction", tracegroupgap: 0 },
       paper_bgcolor: "#ffffff", plot_bgcolor: "#ffffff", showlegend: true,
     };
-    Plotly.react(div, [...mapTraces(m, key), ...markerTraces(m.mode)], layout, PLOT_CONFIG);
+    Plotly.react(div, [...mapTraces(m, key), ...markerTraces(m)], layout, PLOT_CONFIG);
     if (!app.bound.has(div.id)) {
       app.bound.add(div.id);
       div.on("plotly_click", (ev) => {
         if (!ev || !ev.points || !ev.points.length) return;
         const p = ev.points[0];
         if (p.x === null || p.y === null || p.x === undefined) return;
-        // a map of another mode than the controls' (out of date) runs nothing
-        if (!app.mapShown || app.mapShown.mode !== app.state.mode) return;
-        app.state.w_hr = clean(p.x);
-        app.state.w_ar = clean(p.y);
-        app.dirty.delete("w_hr");
-        app.dirty.delete("w_ar");
-        syncControls();
-        app.scrollToRun = true;  // once it is drawn (scrollToRun)
-        scrollToRun();
-        runCurrent();
+        runCell(p.x, p.y);
       });
+      div.setAttribute("tabindex", "0");
+      div.setAttribute("role", "application");
+      div.setAttribute("aria-label", `${key} map: arrow keys move the cell, Enter runs it`);
+      div.addEventListener("keydown", mapKey);
+      div.addEventListener("focus", () => { if (!app.cursor) placeCursor(); showCursor(); });
     }
   }
+}
+
+function mapMatchesControls() {  // the maps shown are those of the controls' mode and panel
+  const m = app.mapShown;
+  return !!m && m.mode === app.state.mode
+    && JSON.stringify(m.sets) === JSON.stringify(cleanSets(app.state.sets))
+    && setOf(app.state, "mpc.prediction") === "linear";
+}
+
+function runCell(x, y) {
+  // a map of another mode or panel than the controls' (out of date) runs nothing
+  if (!mapMatchesControls()) return;
+  app.state.w_hr = clean(x);
+  app.state.w_ar = clean(y);
+  app.dirty.delete("w_hr");
+  app.dirty.delete("w_ar");
+  readPanelInputs();
+  syncControls();
+  app.scrollToRun = true;  // once it is drawn (scrollToRun)
+  scrollToRun();
+  runCurrent();
+}
+
+// The keyboard's cell: the current run's (or the middle) when a map takes the focus; the
+// arrows move it (x: w_HR, y: w_AR), Enter or Space runs it, Escape hides it.
+function placeCursor() {
+  const m = app.mapShown;
+  if (!m) return;
+  const near = (axis, v) => axis.reduce((best, w, i) => (Math.abs(w - v)
+    < Math.abs(axis[best] - v) ? i : best), 0);
+  const h = app.run ? app.run.data.w_hr : 0.5, a = app.run ? app.run.data.w_ar : 0.5;
+  app.cursor = { i: near(m.w_HR, h), j: near(m.w_AR, a) };
+}
+
+function showCursor() {
+  const m = app.mapShown;
+  if (!m || !app.cursor) { $("map-cursor").textContent = ""; return; }
+  const { i, j } = app.cursor;
+  const v = m.variables;
+  $("map-cursor").textContent = `cell w_HR = ${clean(m.w_HR[i])}, w_AR = ${clean(m.w_AR[j])}: `
+    + `J_coop ${fmt(v.J_coop[i][j])}, J_comp ${fmt(v.J_comp[i][j])}, `
+    + `${v.collision[i][j] ? "collision" : "clear"}, ${m.classes[m.class[i][j]]} `
+    + "(Enter runs it)";
+  renderMapMarkers();
+}
+
+function mapKey(ev) {
+  const m = app.mapShown;
+  if (!m) return;
+  if (!app.cursor) placeCursor();
+  const c = app.cursor;
+  const n = m.w_HR.length, k = m.w_AR.length;
+  const moves = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowDown: [0, -1], ArrowUp: [0, 1] };
+  if (moves[ev.key]) {
+    c.i = Math.min(n - 1, Math.max(0, c.i + moves[ev.key][0]));
+    c.j = Math.min(k - 1, Math.max(0, c.j + moves[ev.key][1]));
+    showCursor();
+  } else if (ev.key === "Enter" || ev.key === " ") {
+    runCell(m.w_HR[c.i], m.w_AR[c.j]);
+  } else if (ev.key === "Escape") {
+    app.cursor = null;
+    showCursor();
+  } else {
+    return;
+  }
+  ev.preventDefault();
 }
 
 // One column (a phone): the run is below the controls and the maps, out of sight of the
@@ -568,12 +839,7 @@ function scrollToRun() {
 function renderMapMarkers() { if (app.mapShown) renderMaps(app.mapShown); }
 
 // ------------------------------------------------------------------ runs
-function simulateURL(p) {
-  const q = new URLSearchParams({ mode: p.mode, w_hr: p.w_hr, w_ar: p.w_ar, solver: p.solver,
-    plant: p.plant, policy: p.policy });
-  for (const k of DRIVER_PARAMS) if (p[k]) q.set(k, p[k]);
-  return `/api/simulate?${q.toString()}`;
-}
+function simulateURL(p) { return `/api/simulate?${runQuery(p)}`; }
 
 function rerun() { if (app.state.w_hr !== null && app.state.w_ar !== null && app.run) runCurrent(); }
 
@@ -589,13 +855,20 @@ function markRunPanel(note) {
 async function runCurrent() {
   const s = app.state;
   const params = { mode: s.mode, w_hr: s.w_hr, w_ar: s.w_ar, solver: s.solver, plant: s.plant,
-    policy: s.policy, ...driverParams(s) };
+    policy: s.policy, sets: cleanSets(s.sets) };
   const fields = Object.fromEntries(RUN_FIELDS.map((k) => [k, s[k]]));
   const seq = ++app.runSeq;
-  if (app.runAbort) app.runAbort.abort();  // superseded: the server cancels it if queued
+  if (app.runAbort) app.runAbort.abort();  // superseded: the server cancels it, also running
+  clearFieldErrors();
+  if (!solverRuns(s)) {  // a solver of the other prediction: nothing to ask the server
+    app.runAbort = null;
+    $("run-status").hidden = true;
+    if (app.run) markRunPanel(`Not run: ${$("solver-note").textContent} The panel shows the `
+      + "previous run.");
+    return;
+  }
   const abort = app.runAbort = new AbortController();
   $("run-status").hidden = false;
-  clearFieldErrors();
   if (app.run && runKey(params) !== runKey(app.run.params)) {
     markRunPanel("Out of date: the run of the controls is computing.");
   }
@@ -621,30 +894,20 @@ async function runCurrent() {
   }
 }
 
-async function loadPin(p) {
-  const seq = ++app.pinSeq;
-  try {
-    const data = await getJSON(simulateURL(p));
-    await plotlyReady.catch(() => null);
-    if (seq !== app.pinSeq) return;
-    app.pinned = { params: p, data };
-    renderRun(); renderMapMarkers();
-  } catch (e) {
-    showError(`pinned run: ${e.message}`);
-  }
-}
+// On a phone a plot's title goes below its mode bar (which covered it) and breaks at " — "
+// (the whole title is wider than the screen).
+function titlePad() { return window.matchMedia(NARROW).matches ? 26 : 0; }
 
-function runLabel(run) {
-  const p = run.params;
-  return `${p.mode.replace("_", " ")}, w_HR ${p.w_hr}, w_AR ${p.w_ar}, `
-    + run.data.scene.driver_label;
+function plotTitle(text) {
+  return window.matchMedia(NARROW).matches ? text.replace(" — ", "<br>") : text;
 }
 
 function lineLayout(title, xt, yt, extra) {
+  const pad = titlePad();
   return {
-    title: { text: title, font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.985,
-      yanchor: "top", yref: "container" },
-    font: FONT, margin: { l: 56, r: 12, t: 52, b: 40 }, hovermode: "x unified",
+    title: { text: plotTitle(title), font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.985,
+      yanchor: "top", yref: "container", pad: { t: pad } },
+    font: FONT, margin: { l: 56, r: 12, t: 52 + 1.6 * pad, b: 40 }, hovermode: "x unified",
     xaxis: { title: { text: xt, standoff: 4 }, zeroline: false },
     yaxis: { title: { text: yt, standoff: 4 }, zeroline: false },
     legend: { orientation: "h", x: 0, xanchor: "left", y: 1.0, yanchor: "bottom",
@@ -653,11 +916,12 @@ function lineLayout(title, xt, yt, extra) {
   };
 }
 
-function runTraces(run, key, x, y, name, style) {
+function runTraces(run, x, y, name, style) {  // a pin (run.k set) in its colour and dash
   const s = run.data.series;
+  const pin = run.k !== undefined;
   return { type: "scatter", mode: "lines", x: s[x], y: s[y], name,
-    line: { width: key === "pin" ? 1.6 : 2, color: key === "pin" ? COLORS.pin : COLORS.run,
-      ...(style || {}) } };
+    line: { width: pin ? 1.6 : 2, color: pin ? PIN_COLORS[run.k] : COLORS.run,
+      ...(pin ? { dash: PIN_DASHES[run.k] } : {}), ...(style || {}) } };
 }
 
 // The command line that gives the run shown (its JSON, with every plant step).
@@ -667,9 +931,7 @@ function runCommand(p) {
   const sets = app.info.sets || [];
   for (const kv of sets) parts.push(`--set ${kv}`);
   if (app.info.config && app.info.config !== "default") parts.push(`--config ${app.info.config}`);
-  const keys = { driver: "driver.model", delay: "perception.human.delay", driver_k: "driver.k",
-    lag: "driver.lag" };
-  for (const [k, key] of Object.entries(keys)) if (p[k]) parts.push(`--set ${key}=${p[k]}`);
+  for (const [k, v] of Object.entries(cleanSets(p.sets))) parts.push(`--set ${k}=${v}`);
   return [...parts, "--json --series"].join(" ");
 }
 
@@ -707,11 +969,11 @@ function renderBelief(d) {
   const extra = { yaxis: { title: { text: "w<sub>HR</sub>", standoff: 4 }, range: [-0.02, 1.02] } };
   if (b.confidence.some((c) => c !== null)) {
     traces.push({ type: "scatter", mode: "lines+markers", x: b.t, y: b.confidence, yaxis: "y2",
-      name: "model confidence c = P(β = 1)", line: { width: 1.5, color: COLORS.pin },
+      name: "model confidence c = P(β = 1)", line: { width: 1.5, color: PIN_COLORS[0] },
       marker: { size: 5, symbol: "square" } });
     extra.yaxis2 = { title: { text: "c", standoff: 4 }, overlaying: "y", side: "right",
       range: [-0.02, 1.02], zeroline: false, showgrid: false };
-    extra.margin = { l: 56, r: 40, t: 52, b: 40 };
+    extra.margin = { l: 56, r: 40, t: 52 + 1.6 * titlePad(), b: 40 };
   }
   Plotly.react(div, traces, lineLayout("intent filter: belief over w<sub>HR</sub> after each "
     + "decision", "t [s]", "", extra), PLOT_CONFIG);
@@ -722,7 +984,7 @@ function renderRun() {
   if (!run) return;
   const d = run.data;
   const s = d.series;
-  const pin = app.pinned;
+  const pins = loadedPins();
   renderExport(run);
   $("run-empty").hidden = true;
   $("plots").hidden = false;
@@ -759,39 +1021,44 @@ function renderRun() {
     { type: "scatter", mode: "lines", x: s.X, y: s.r_L, name: "r<sub>L</sub> (left path)",
       line: { dash: "dash", width: 1.3, color: COLORS.left } },
   ];
-  if (pin) yTraces.push(runTraces(pin, "pin", "X", "y", `pinned: ${runLabel(pin)}`,
-                                  { dash: "dot" }));
-  yTraces.push(runTraces(run, "run", "X", "y", "y (this run)"));
+  for (const pin of pins) {
+    yTraces.push(runTraces(pin, "X", "y", `pin ${pin.k + 1}: ${pinLabel(pin.params, pin.data)}`));
+  }
+  yTraces.push(runTraces(run, "X", "y", `this run: ${pinLabel(run.params, run.data)}`));
+  // the legend below the plot, one line per run: the plot grows with the pins
+  $("plot-y").style.height = `${330 + 21 * (pins.length + 1)}px`;
   Plotly.react($("plot-y"), yTraces, lineLayout("lateral position y(X) — grey: obstacle, "
-    + "dotted: collision zone", "X [m]", "y [m]", { shapes, hovermode: "closest" }), PLOT_CONFIG);
+    + "dotted: collision zone", "X [m]", "y [m]", { shapes, hovermode: "closest",
+    legend: { orientation: "h", x: 0, xanchor: "left", y: -0.14, yanchor: "top",
+      font: { size: 11 }, traceorder: "normal" },
+    margin: { l: 56, r: 12, t: 52 + 1.6 * titlePad(), b: 40 } }), PLOT_CONFIG);
 
   const tau = [];
-  if (pin) tau.push(runTraces(pin, "pin", "t", "tau_T", "pinned", { dash: "dot" }));
-  tau.push(runTraces(run, "run", "t", "tau_T", "τ<sub>T</sub>"));
+  for (const pin of pins) tau.push(runTraces(pin, "t", "tau_T", `pin ${pin.k + 1}`));
+  tau.push(runTraces(run, "t", "tau_T", "τ<sub>T</sub>"));
   Plotly.react($("plot-tau"), tau, lineLayout("torque-sensor torque τ<sub>T</sub>(t)", "t [s]",
                                               "τ<sub>T</sub> [N·m]"), PLOT_CONFIG);
 
   const intents = [];
-  if (pin) {
-    intents.push(runTraces(pin, "pin", "t", "theta_H", "pinned θ<sub>H</sub>", { dash: "dot" }));
-    intents.push(runTraces(pin, "pin", "t", "theta_A", "pinned θ<sub>A</sub>",
-                           { dash: "dashdot", width: 1.2 }));
+  for (const pin of pins) {
+    intents.push(runTraces(pin, "t", "theta_H", `pin ${pin.k + 1} θ<sub>H</sub>`));
+    intents.push(runTraces(pin, "t", "theta_A", `pin ${pin.k + 1} θ<sub>A</sub>`,
+                           { width: 1.1 }));
   }
-  intents.push(runTraces(run, "run", "t", "theta_H",
+  intents.push(runTraces(run, "t", "theta_H",
                          `θ<sub>H</sub> (${d.driver.replace("_", "-")} driver)`,
                          { color: "#6a3d9a" }));
-  intents.push(runTraces(run, "run", "t", "theta_A", "θ<sub>A</sub> (automation)",
+  intents.push(runTraces(run, "t", "theta_A", "θ<sub>A</sub> (automation)",
                          { color: "#1b9e77", dash: "dash" }));
   Plotly.react($("plot-intent"), intents, lineLayout("intents held between updates", "t [s]",
                                                      "intent [rad]"), PLOT_CONFIG);
 
   const wt = [];
-  if (pin) {
-    wt.push({ ...runTraces(pin, "pin", "t_update", "w_AR", "pinned w<sub>AR</sub>",
-                           { dash: "dot", shape: "hv" }) });
+  for (const pin of pins) {
+    wt.push(runTraces(pin, "t_update", "w_AR", `pin ${pin.k + 1} w<sub>AR</sub>`,
+                      { shape: "hv" }));
   }
-  wt.push({ ...runTraces(run, "run", "t_update", "w_AR", "w<sub>AR</sub> (automation)",
-                         { shape: "hv" }) });
+  wt.push(runTraces(run, "t_update", "w_AR", "w<sub>AR</sub> (automation)", { shape: "hv" }));
   wt.push({ type: "scatter", mode: "lines", x: [s.t_update[0], s.t_update[s.t_update.length - 1]],
     y: [d.w_hr, d.w_hr], name: "w<sub>HR</sub> (human)",
     line: { dash: "dash", width: 1.2, color: "#6a3d9a" } });
@@ -874,35 +1141,62 @@ function cell(value, key, pinned) {
   return td;
 }
 
+// this run minus the reference pin: a number's difference, else same / differs
+function diffCell(a, b) {
+  let text = "—";
+  if (typeof a === "number" && typeof b === "number") {
+    const d = a - b;
+    text = d === 0 ? "0" : (d > 0 ? "+" : "−") + fmt(Math.abs(d));
+  } else if (a !== undefined && b !== undefined) {
+    text = JSON.stringify(a) === JSON.stringify(b) ? "same" : "differs";
+  }
+  return el("td", { class: "value diff" }, text);
+}
+
+// The head of a table with pins: this run, each pin (its head picks the Δ column's pin),
+// and the difference column.
+function pinHead(table, first, pins) {
+  const head = el("thead");
+  const tr = el("tr");
+  tr.append(el("th", {}, first), el("th", {}, "this run"));
+  for (const pin of pins) {
+    const th = el("th", { class: "pin-head" });
+    const b = el("button", { type: "button", title: `${pinLabel(pin.params, pin.data)} `
+      + "(click: the Δ column compares with this pin)" }, `pin ${pin.k + 1}`);
+    b.style.borderColor = PIN_COLORS[pin.k];
+    if (pin.k === app.diffRef) b.classList.add("ref");
+    b.addEventListener("click", () => { app.diffRef = pin.k; syncPins(); renderTables(); });
+    th.appendChild(b);
+    tr.appendChild(th);
+  }
+  if (pins.length) tr.appendChild(el("th", { class: "diff" }, `Δ this − pin ${app.diffRef + 1}`));
+  head.appendChild(tr);
+  table.appendChild(head);
+}
+
 function renderTables() {
   const d = app.run.data;
-  const p = app.pinned ? app.pinned.data : null;
+  const pins = loadedPins();
+  const ref = pins.find((p) => p.k === app.diffRef) || pins[0];
+  if (ref) app.diffRef = ref.k;
+  $("tables").classList.toggle("stacked", pins.length >= 2);  // wide tables: one per row
   const cert = $("certificate");
   cert.replaceChildren();
-  const pc = p ? certificateRows(p) : null;
-  if (p) {
-    const head = el("thead");
-    const tr = el("tr");
-    tr.append(el("th", {}, ""), el("th", {}, "this run"), el("th", {}, "pinned"));
-    head.appendChild(tr);
-    cert.appendChild(head);
-  }
+  if (pins.length) pinHead(cert, "", pins);
+  const pc = pins.map((p) => certificateRows(p.data));
+  const rc = ref ? certificateRows(ref.data) : null;
   certificateRows(d).forEach(([label, v], i) => {
     const tr = el("tr");
     tr.appendChild(el("th", {}, label));
     tr.appendChild(cell(v, label === "certified" ? "certified" : null, false));
-    if (p) tr.appendChild(cell(pc[i][1], null, true));
+    pc.forEach((rows) => tr.appendChild(cell(rows[i][1], null, true)));
+    if (ref) tr.appendChild(diffCell(v, rc[i][1]));
     cert.appendChild(tr);
   });
 
   const t = $("metrics");
   t.replaceChildren();
-  const head = el("thead");
-  const tr = el("tr");
-  tr.append(el("th", {}, "metric (JSON key)"), el("th", {}, "this run"));
-  if (p) tr.appendChild(el("th", {}, "pinned"));
-  head.appendChild(tr);
-  t.appendChild(head);
+  pinHead(t, "metric (JSON key)", pins);
   const body = el("tbody");
   for (const [k, v] of Object.entries(d)) {
     if (k === "series" || k === "scene") continue;
@@ -911,7 +1205,8 @@ function renderTables() {
     if (METRIC_LABELS[k]) th.appendChild(el("code", { class: "key" }, k));
     row.appendChild(th);
     row.appendChild(cell(v, k, false));
-    if (p) row.appendChild(cell(p[k], null, true));
+    for (const pin of pins) row.appendChild(cell(pin.data[k], null, true));
+    if (ref) row.appendChild(diffCell(v, ref.data[k]));
     body.appendChild(row);
   }
   t.appendChild(body);
@@ -925,7 +1220,11 @@ function applyState(s) {
   syncControls();
   loadMap();
   if (s.w_hr !== null && s.w_ar !== null) runCurrent();
-  if (s.pin) loadPin(s.pin); else app.pinned = null;
+  app.pins = s.pins.map((params) => ({ params, data: null }));
+  delete s.pins;
+  app.diffRef = 0;
+  syncControls();
+  loadPins();
 }
 
 async function start() {

@@ -21,6 +21,7 @@ import pytest
 
 from hsc_verify.api import simulate_json
 from hsc_verify.config import load_config
+from hsc_verify.explore.panel import PANEL
 from hsc_verify.maps.conventions import CLASSES
 from hsc_verify.maps.dataset import MAP_VARIABLES
 from hsc_verify.maps.sweep import compute_map
@@ -69,7 +70,8 @@ def test_the_series_and_the_scene(explorer: Running, cli_json: dict) -> None:
 def test_a_two_point_run_is_simulate_json_with_that_driver(explorer: Running) -> None:
     """Through the worker processes: the object of a configuration built as ``--set`` builds it."""
     status, obj = get(explorer.url + "api/simulate?mode=assistive&w_hr=0.3&w_ar=0.7"
-                      "&solver=daqp&driver=two_point&lag=0.04&delay=0.02")
+                      "&solver=daqp&driver.model=two_point&driver.lag=0.04"
+                      "&perception.human.delay=0.02")
     assert status == 200, obj
     ref, _ = simulate_json(load_config(sets=["driver.model=two_point", "driver.lag=0.04",
                                              "perception.human.delay=0.02"]),
@@ -81,10 +83,13 @@ def test_a_two_point_run_is_simulate_json_with_that_driver(explorer: Running) ->
 
 @pytest.mark.parametrize(("query", "line"), [
     ("mode=neutral&w_hr=2&w_ar=0.5", "w_hr = 2: must lie in [0, 1]"),
-    ("mode=neutral&driver=replay", "driver = 'replay': needs a recording file"),
-    ("mode=neutral&delay=0.01", "delay = 0.01: must be a whole number of mpc.dt = 0.02"),
-    ("mode=neutral&driver_k=9", "driver_k = 9: must lie in [1.5, 4.5]"),
-    ("mode=neutral&lag=0.1", "lag = '0.1': only with driver=two_point"),
+    ("mode=neutral&driver.model=replay", "driver.model = 'replay': needs a recording file"),
+    ("mode=neutral&perception.human.delay=0.01",
+     "perception.human.delay = 0.01: must be a whole number of mpc.dt = 0.02"),
+    ("mode=neutral&plant.v_x=-1", "plant.v_x = -1: must be > 0"),
+    ("mode=neutral&mpc.prediction=nonlinear&estimation.enabled=true",
+     "mpc.prediction = 'nonlinear': is not combined with estimation.enabled = true"),
+    ("mode=neutral&human.k=2", "'human.k': unknown parameter"),  # not a key of the panel
     ("mode=sport&w_hr=0.2&w_ar=0.5",
      "mode = 'sport': must be one of 'assistive', 'neutral', 'active_safety'"),
     ("mode=neutral&solver=bogus", "solver = 'bogus': must be one of 'exact', "),
@@ -190,16 +195,15 @@ def test_page_static_files_and_info(explorer: Running) -> None:
                 else needle.encode() in body
     status, info = get(explorer.url + "api/info")
     assert status == 200
-    assert info["solvers"] == list(solver_names()) and info["solvers"][:3] == [
-        "exact", "ibr", "cgmres"]
+    assert [s["name"] for s in info["solvers"]] == list(solver_names())
+    preds = {s["name"]: s["predictions"] for s in info["solvers"]}
+    assert preds["exact"] == ["linear"] and preds["newton"] == ["nonlinear"]
+    assert preds["ibr"] == preds["cgmres"] == ["linear", "nonlinear"]
     assert info["plants"] == ["linear", "nonlinear"]
     names = [p["name"] for p in info["policies"]]
     assert names == ["fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "switch",
                      "robust"]
-    assert [d["name"] for d in info["drivers"]] == ["game", "two_point"]
-    assert info["defaults"]["driver"] == "game" and info["defaults"]["driver_k"] is None
-    assert info["driver_ranges"] == {"delay": [0.0, 0.3, 0.02], "driver_k": [1.5, 4.5],
-                                     "lag": [0.0, 0.3]}
+    assert [f["key"] for f in info["panel"]] == [pk.key for pk in PANEL]
     clair = info["policies"][names.index("clairvoyant")]
     assert clair["reference"] and "not deployable" in clair["label"]
     status, obj = get(explorer.url + "nope")

@@ -116,6 +116,55 @@ def test_p2_mirror_filled_map_equals_the_full_map(capsys: pytest.CaptureFixture[
         assert np.all(np.abs(x - y) <= MIRROR_RTOL * np.maximum(1.0, np.abs(y))), name
 
 
+@pytest.mark.parametrize("sets", [
+    ["disturbance.kind=torque", "disturbance.amplitude=0.5", "disturbance.start=1",
+     "disturbance.duration=1"],
+    ["driver.intent_noise=0.05"],
+])
+def test_what_breaks_the_mirror_is_never_mirrored(sets: list[str]) -> None:
+    """A road disturbance or a driver's intent noise is the same at both points of a
+    pair, not mirrored with them: a pair's runs are not each other's mirror, and the map
+    runs every point (its values are those of a map without the mirror)."""
+    from hsc_verify.api import simulate_json
+    from hsc_verify.maps.sweep import mirror_breaker
+
+    cfg = load_config(sets=sets)
+    assert mirror_breaker(cfg) is not None and mirror_breaker(load_config()) is None
+    r, _ = simulate_json(cfg, "neutral", 0.3, 0.6)
+    m, _ = simulate_json(cfg, "neutral", 0.7, 0.4)
+    assert abs(r["y_at_obstacle"] + m["y_at_obstacle"]) > 1e-3  # not each other's mirror
+    ds = compute_map(cfg, ("neutral",), 3, backend="sequential")
+    assert ds.attrs["mirror_symmetry_used"] == 0 and ds.attrs["n_runs"] == 9
+    # every point is the run hsc-verify simulate makes there (its driver, its observer)
+    w = ds["w_HR"].values
+    got = ds["y_at_obstacle"].sel(mode="neutral").values
+    for i, j in ((0, 2), (2, 0), (1, 1)):
+        ref, _ = simulate_json(cfg, "neutral", float(w[i]), float(w[j]))
+        assert got[i, j] == ref["y_at_obstacle"]
+
+
+def test_a_map_with_the_sensors_and_filters_is_refused() -> None:
+    """A map runs no observer: with estimation on it would not be simulate's runs."""
+    with pytest.raises(ConfigError, match=r"^estimation\.enabled = true: maps run without"):
+        compute_map(load_config(sets=["estimation.enabled=true"]), ("neutral",), 3,
+                    backend="sequential")
+
+
+def test_a_map_runs_the_configuration_s_driver() -> None:
+    """driver.model = two_point: every point is simulate's run with that driver (the
+    family mirrors, so the mirror is used)."""
+    from hsc_verify.api import simulate_json
+
+    cfg = load_config(sets=["driver.model=two_point"])
+    ds = compute_map(cfg, ("assistive",), 3, backend="sequential")
+    assert ds.attrs["mirror_symmetry_used"] == 1
+    w = ds["w_HR"].values
+    for i, j in ((0, 2), (2, 0), (1, 1), (0, 0)):
+        ref, _ = simulate_json(cfg, "assistive", float(w[i]), float(w[j]))
+        assert ds["y_at_obstacle"].sel(mode="assistive").values[i, j] == pytest.approx(
+            ref["y_at_obstacle"], rel=MIRROR_RTOL, abs=1e-12)  # a mirrored point: to MIRROR_RTOL
+
+
 # ------------------------------------------------------------ property 3
 @settings(max_examples=6)
 @given(map_overrides(), weight_axes(1, 3), weight_axes(1, 3), modes())
