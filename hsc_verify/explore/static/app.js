@@ -142,10 +142,8 @@ function controlsParams() {  // the run the controls describe, typed inputs as t
   const s = app.state;
   const sets = { ...s.sets };
   for (const key of typedPanelKeys()) {
-    const input = $(panelId(key));
-    if (input.disabled) continue;
-    const v = input.value.trim();
-    if (v === "") delete sets[key]; else sets[key] = v;
+    const v = $(panelId(key)).value.trim();
+    if (v === "" || familyOff(key, s)) delete sets[key]; else sets[key] = v;
   }
   return { mode: s.mode, w_hr: $("w_hr").value.trim(), w_ar: $("w_ar").value.trim(),
     solver: s.solver, plant: s.plant, policy: s.policy, sets: cleanSets(sets) };
@@ -380,9 +378,8 @@ function buildPanel() {
 function readPanelInputs() {  // the typed panel values into the state (a disabled one: none)
   const sets = { ...app.state.sets };
   for (const key of typedPanelKeys()) {
-    const input = $(panelId(key));
-    const v = input.value.trim();
-    if (v === "" || input.disabled) delete sets[key]; else sets[key] = v;
+    const v = $(panelId(key)).value.trim();
+    if (v === "" || familyOff(key, app.state)) delete sets[key]; else sets[key] = v;
     app.dirty.delete(panelId(key));
   }
   app.state.sets = cleanSets(sets);
@@ -392,6 +389,10 @@ function readPanelInputs() {  // the typed panel values into the state (a disabl
 const FAMILY_ONLY = { "driver.lag": "two_point", "driver.intent_noise": "game" };
 
 function driverOf(s) { return setOf(s, "driver.model"); }
+
+function familyOff(key, s) {  // a key the driver family of ``s`` does not read
+  return FAMILY_ONLY[key] !== undefined && driverOf(s) !== FAMILY_ONLY[key];
+}
 
 // the solvers of the current prediction; the others disabled, their reason in the label
 function syncSolvers(s) {
@@ -431,10 +432,10 @@ function syncControls() {
     const input = $(panelId(f.key));
     if (f.options) input.value = setOf(s, f.key);
     else if (!app.dirty.has(panelId(f.key))) input.value = s.sets[f.key] || "";
-    const family = FAMILY_ONLY[f.key];
-    input.disabled = family !== undefined && driverOf(s) !== family;
+    input.disabled = familyOff(f.key, s);
     const set = f.key in s.sets;
     input.closest("label").classList.toggle("changed", set);
+    if (set) input.closest("details").open = true;  // a changed key is never out of sight
     changed += set;
   }
   $("panel-count").textContent = changed ? `${changed} changed` : "the configuration's";
@@ -896,7 +897,7 @@ async function runCurrent() {
 
 // On a phone a plot's title goes below its mode bar (which covered it) and breaks at " — "
 // (the whole title is wider than the screen).
-function titlePad() { return window.matchMedia(NARROW).matches ? 26 : 0; }
+function titlePad() { return window.matchMedia(NARROW).matches ? 36 : 0; }
 
 function plotTitle(text) {
   return window.matchMedia(NARROW).matches ? text.replace(" — ", "<br>") : text;
@@ -907,7 +908,7 @@ function lineLayout(title, xt, yt, extra) {
   return {
     title: { text: plotTitle(title), font: { size: 13 }, x: 0.01, xanchor: "left", y: 0.985,
       yanchor: "top", yref: "container", pad: { t: pad } },
-    font: FONT, margin: { l: 56, r: 12, t: 52 + 1.6 * pad, b: 40 }, hovermode: "x unified",
+    font: FONT, margin: { l: 56, r: 12, t: 52 + pad, b: 40 }, hovermode: "x unified",
     xaxis: { title: { text: xt, standoff: 4 }, zeroline: false },
     yaxis: { title: { text: yt, standoff: 4 }, zeroline: false },
     legend: { orientation: "h", x: 0, xanchor: "left", y: 1.0, yanchor: "bottom",
@@ -973,7 +974,7 @@ function renderBelief(d) {
       marker: { size: 5, symbol: "square" } });
     extra.yaxis2 = { title: { text: "c", standoff: 4 }, overlaying: "y", side: "right",
       range: [-0.02, 1.02], zeroline: false, showgrid: false };
-    extra.margin = { l: 56, r: 40, t: 52 + 1.6 * titlePad(), b: 40 };
+    extra.margin = { l: 56, r: 40, t: 52 + titlePad(), b: 40 };
   }
   Plotly.react(div, traces, lineLayout("intent filter: belief over w<sub>HR</sub> after each "
     + "decision", "t [s]", "", extra), PLOT_CONFIG);
@@ -1021,17 +1022,19 @@ function renderRun() {
     { type: "scatter", mode: "lines", x: s.X, y: s.r_L, name: "r<sub>L</sub> (left path)",
       line: { dash: "dash", width: 1.3, color: COLORS.left } },
   ];
-  for (const pin of pins) {
-    yTraces.push(runTraces(pin, "X", "y", `pin ${pin.k + 1}: ${pinLabel(pin.params, pin.data)}`));
-  }
-  yTraces.push(runTraces(run, "X", "y", `this run: ${pinLabel(run.params, run.data)}`));
+  // each run named in full (mode, weights, policy, solver, plant, driver, keys); on a phone
+  // by its policy (the list under Compare names it in full)
+  const named = (r) => (window.matchMedia(NARROW).matches ? r.data.scene.policy_label
+    : pinLabel(r.params, r.data));
+  for (const pin of pins) yTraces.push(runTraces(pin, "X", "y", `pin ${pin.k + 1}: ${named(pin)}`));
+  yTraces.push(runTraces(run, "X", "y", pins.length ? `this run: ${named(run)}` : "y (this run)"));
   // the legend below the plot, one line per run: the plot grows with the pins
   $("plot-y").style.height = `${330 + 21 * (pins.length + 1)}px`;
   Plotly.react($("plot-y"), yTraces, lineLayout("lateral position y(X) — grey: obstacle, "
     + "dotted: collision zone", "X [m]", "y [m]", { shapes, hovermode: "closest",
     legend: { orientation: "h", x: 0, xanchor: "left", y: -0.14, yanchor: "top",
       font: { size: 11 }, traceorder: "normal" },
-    margin: { l: 56, r: 12, t: 52 + 1.6 * titlePad(), b: 40 } }), PLOT_CONFIG);
+    margin: { l: 56, r: 12, t: 52 + titlePad(), b: 40 } }), PLOT_CONFIG);
 
   const tau = [];
   for (const pin of pins) tau.push(runTraces(pin, "t", "tau_T", `pin ${pin.k + 1}`));
@@ -1169,7 +1172,10 @@ function pinHead(table, first, pins) {
     th.appendChild(b);
     tr.appendChild(th);
   }
-  if (pins.length) tr.appendChild(el("th", { class: "diff" }, `Δ this − pin ${app.diffRef + 1}`));
+  if (pins.length) {
+    tr.appendChild(el("th", { class: "diff" }, pins.some((p) => p.k === app.diffRef)
+      ? `Δ this − pin ${app.diffRef + 1}` : `Δ: pin ${app.diffRef + 1} loading…`));
+  }
   head.appendChild(tr);
   table.appendChild(head);
 }
@@ -1177,8 +1183,8 @@ function pinHead(table, first, pins) {
 function renderTables() {
   const d = app.run.data;
   const pins = loadedPins();
-  const ref = pins.find((p) => p.k === app.diffRef) || pins[0];
-  if (ref) app.diffRef = ref.k;
+  // the chosen pin; while it loads, none (a pin loaded first must not take its place)
+  const ref = pins.find((p) => p.k === app.diffRef);
   $("tables").classList.toggle("stacked", pins.length >= 2);  // wide tables: one per row
   const cert = $("certificate");
   cert.replaceChildren();
@@ -1190,7 +1196,7 @@ function renderTables() {
     tr.appendChild(el("th", {}, label));
     tr.appendChild(cell(v, label === "certified" ? "certified" : null, false));
     pc.forEach((rows) => tr.appendChild(cell(rows[i][1], null, true)));
-    if (ref) tr.appendChild(diffCell(v, rc[i][1]));
+    if (pins.length) tr.appendChild(ref ? diffCell(v, rc[i][1]) : el("td", { class: "diff" }));
     cert.appendChild(tr);
   });
 
@@ -1206,7 +1212,7 @@ function renderTables() {
     row.appendChild(th);
     row.appendChild(cell(v, k, false));
     for (const pin of pins) row.appendChild(cell(pin.data[k], null, true));
-    if (ref) row.appendChild(diffCell(v, ref.data[k]));
+    if (pins.length) row.appendChild(ref ? diffCell(v, ref.data[k]) : el("td", { class: "diff" }));
     body.appendChild(row);
   }
   t.appendChild(body);

@@ -4,7 +4,8 @@ Oracles: ``hsc-verify simulate --json`` (subprocess) for the point the test
 clicks on the map (every value the metrics table shows, exactly, and the
 visible text to its displayed precision); the server's one-line refusal for
 a bad input. The screenshots of the map view and of a run view are written
-to ``validation/reports/explorer/`` (``map.png``, ``run.png``) on every run.
+to ``validation/reports/explorer/`` (``map.png``, ``run.png``, ``phone.png``,
+``compare.png``) on every run.
 
 Skipped, with the reason, where ``chromium`` or ``playwright`` is missing
 (``.ci/run`` installs Chromium; ``pip install -e '.[dev]'`` installs
@@ -18,6 +19,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 import pytest
 
@@ -170,7 +172,8 @@ def test_click_a_cell_shows_that_run(page: Any, explorer: Running, cli_json: dic
     page.wait_for_function("(document.querySelector('#metrics td[data-key=\"w_ar\"]') || {})"
                            ".textContent === '0.2'")
     assert page.locator("#metrics td.pinned").count() == len(expected)
-    assert "pin=neutral,0.2,0.8,exact,linear,fixed" in page.url
+    assert "pin=" + quote("mode=neutral&w_hr=0.2&w_ar=0.8&solver=exact&plant=linear"
+                          "&policy=fixed", safe="") in page.url
     page.mouse.move(1, 1)
     page.wait_for_timeout(300)
     page.screenshot(path=str(SHOTS / "run.png"), full_page=True)
@@ -200,7 +203,8 @@ def test_a_link_reproduces_the_view(fresh_page: Any, explorer: Running) -> None:
     """The address holds the state: mode, grid, the run, its names and the pinned run."""
     page = fresh_page
     page.goto(explorer.url + "#mode=assistive&grid=5&w_hr=1&w_ar=0&solver=ibr&plant=linear"
-              "&policy=rule&pin=assistive,1,1,exact,linear,fixed")
+              "&policy=rule&pin=" + quote("mode=assistive&w_hr=1&w_ar=1&solver=exact"
+                                          "&plant=linear&policy=fixed", safe=""))
     _wait_map(page, 5)
     page.wait_for_function("document.querySelectorAll('#metrics td.pinned').length > 0")
     shown, _ = _shown_metrics(page)
@@ -208,7 +212,7 @@ def test_a_link_reproduces_the_view(fresh_page: Any, explorer: Running) -> None:
     assert (shown["solver"], shown["policy"]) == ("ibr", "rule")
     assert page.input_value("#solver") == "ibr" and page.input_value("#policy") == "rule"
     assert page.locator("#mode-buttons button.active").text_content() == "assistive"
-    assert "assistive, w_HR = 1, w_AR = 1" in page.text_content("#pin-label")
+    assert "pin 1: assistive, w_HR 1, w_AR 1, fixed, exact" in page.text_content("#pin-list")
 
 
 def _run_trace(pg: Any, plot: str) -> dict[str, Any]:
@@ -224,41 +228,46 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
               "&plant=linear&policy=fixed")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('game driver')")
-    assert page.is_disabled("#lag")  # a lag is the two-point driver's only
+    page.click("summary:has-text('Simulated driver')")
+    assert page.is_disabled("#p-driver-lag")  # a lag is the two-point driver's only
     game_y = _run_trace(page, "plot-y")["y"]
-    page.select_option("#driver", "two_point")
+    page.select_option("#p-driver-model", "two_point")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('two-point driver, lag 0.1 s')")
-    assert page.is_enabled("#lag")
+    assert page.is_enabled("#p-driver-lag") and page.is_disabled("#p-driver-intent_noise")
     shown, _ = _shown_metrics(page)
     assert shown["driver"] == "two_point" and (shown["w_hr"], shown["w_ar"]) == (0.2, 0.8)
     two_y = _run_trace(page, "plot-y")["y"]
     assert len(two_y) > 100 and two_y != game_y  # another driver, another path
     legend = page.evaluate("document.getElementById('plot-intent').data.map(t => t.name)")
     assert "θ<sub>H</sub> (two-point driver)" in legend
-    assert "driver=two_point" in page.url
+    assert "driver.model=two_point" in page.url
 
-    # a delay off the game's step: the server's rule in the red box, not the browser's
-    _refused(page, "delay", "0.03", "delay = 0.03: must be a whole number of mpc.dt = 0.02")
+    # a delay off the game's step: the server's rule (that of --set), not the browser's
+    page.click("summary:has-text('Perception and delays')")
+    _refused(page, "p-perception-human-delay", "0.03",
+             "perception.human.delay = 0.03: must be a whole number of mpc.dt = 0.02")
 
     # its deviations from the inputs, into the link and the pinned run's key
-    page.fill("#lag", "0.2")
-    page.fill("#delay", "0.04")
+    page.fill("#p-driver-lag", "0.2")
+    page.fill("#p-perception-human-delay", "0.04")
     page.click("#run")
     page.wait_for_selector("#error", state="hidden")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('lag 0.2 s, delay 0.04 s')")
-    assert "lag=0.2" in page.url and "delay=0.04" in page.url
+    assert "driver.lag=0.2" in page.url and "perception.human.delay=0.04" in page.url
     page.click("#pin")
-    assert "pin=neutral,0.2,0.8,exact,linear,fixed,two_point,0.04,,0.2" in page.url
-    page.select_option("#driver", "game")
+    assert "pin=" + quote("mode=neutral&w_hr=0.2&w_ar=0.8&solver=exact&plant=linear"
+                          "&policy=fixed&driver.lag=0.2&driver.model=two_point"
+                          "&perception.human.delay=0.04", safe="") in page.url
+    page.select_option("#p-driver-model", "game")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('game driver, delay 0.04 s')")
-    assert page.is_disabled("#lag") and "lag=" not in page.url.split("pin=")[0]
+    assert page.is_disabled("#p-driver-lag") and "driver.lag=" not in page.url.split("pin=")[0]
     names = page.evaluate("document.getElementById('plot-y').data.map(t => t.name)")
-    assert any(n.startswith("pinned:") and "two-point driver, lag 0.2 s" in n for n in names)
+    assert any(n.startswith("pin 1:") and "two-point driver, lag 0.2 s" in n for n in names)
     assert page.locator("#metrics td.pinned").count() > 0
-    assert "two-point driver, delay 0.04 s, lag 0.2 s" in page.text_content("#pin-label")
+    assert "two-point driver, lag 0.2 s, delay 0.04 s" in page.text_content("#pin-list")
 
     # a copied link is that view again: the run's driver and the pinned one
     url = page.url
@@ -266,7 +275,8 @@ def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: 
     again.goto(url)
     again.wait_for_function("document.querySelectorAll('#metrics td.pinned').length > 0")
     assert "game driver, delay 0.04 s" in again.text_content("#run-title")
-    assert again.input_value("#driver") == "game" and again.input_value("#delay") == "0.04"
+    assert again.input_value("#p-driver-model") == "game"
+    assert again.input_value("#p-perception-human-delay") == "0.04"
     assert _run_trace(again, "plot-y")["y"] == _run_trace(page, "plot-y")["y"]
     again.close()
 
@@ -397,7 +407,7 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
 
     page = fresh_page
     page.goto(explorer.url + "#mode=active_safety&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
-              "&plant=linear&policy=infer&driver=two_point&lag=0.2")
+              "&plant=linear&policy=infer&driver.model=two_point&driver.lag=0.2")
     page.wait_for_function("!document.getElementById('run-export').hidden"
                            " && document.getElementById('run-title').textContent"
                            ".includes('two-point')")
@@ -461,7 +471,7 @@ def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer
 
     page = fresh_page
     page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
-              "&plant=linear&policy=robust&driver=two_point")
+              "&plant=linear&policy=robust&driver.model=two_point")
     page.wait_for_function("!document.getElementById('plot-belief').hidden && "
                            "(document.getElementById('plot-belief').data || []).length >= 5")
     traces = page.evaluate("document.getElementById('plot-belief').data"
@@ -478,6 +488,154 @@ def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer
     assert len(by_name["posterior mean"][0]) == 22 and by_name["posterior mean"][0][0] == 0.4
     page.select_option("#policy", "fixed")
     page.wait_for_function("document.getElementById('plot-belief').hidden")
+
+
+def test_the_parameter_panel_through_the_address(fresh_page: Any, explorer: Running,
+                                                 cli: Path) -> None:
+    """Panel keys in a link: the inputs show them, the run is that of ``hsc-verify
+    simulate --set ...`` (the page's own command, run through the console script: every
+    metric), the maps are of those keys (a disturbance: every point, no mirror)."""
+    import shlex
+
+    from tests.processes import run_process
+
+    page = fresh_page
+    keys = {"plant.v_x": "15", "perception.automation.delay": "0.1",
+            "disturbance.kind": "torque", "disturbance.amplitude": "0.5",
+            "disturbance.start": "1", "disturbance.duration": "1"}
+    page.goto(explorer.url + "#mode=neutral&grid=5&w_hr=0.2&w_ar=0.8&solver=exact"
+              "&plant=linear&policy=fixed&" + "&".join(f"{k}={v}" for k, v in keys.items()))
+    page.wait_for_function("!document.getElementById('run-export').hidden")
+    _wait_map(page, 5)
+    for k, v in keys.items():  # shown, their groups open, marked as changed
+        sel = "#p-" + k.replace(".", "-")
+        assert page.input_value(sel) == v and page.is_visible(sel), k
+    assert page.text_content("#panel-count") == "6 changed"
+    command = page.text_content("#run-command")
+    assert all(f"--set {k}={v}" in command for k, v in keys.items())
+    done = run_process([cli, *shlex.split(command)[1:]], timeout=240)
+    assert done.returncode == 0, done.stderr
+    ref = json.loads(done.stdout)
+    shown, _ = _shown_metrics(page)
+    assert {k: v for k, v in ref.items() if k != "series"} == shown
+    title = page.text_content("#maps-title")
+    assert "25 runs, every point: a road disturbance" in title and "plant.v_x = 15" in title
+    m = page.evaluate("app.mapShown")
+    assert m["sets"] == keys and m["mirror_symmetry_used"] is False
+
+    # a refused value: beside its field, the address keeps the last good view
+    url = page.url
+    page.fill("#p-plant-v_x", "0")
+    page.click("#run")
+    page.wait_for_selector("#p-plant-v_x-error:not([hidden])")
+    assert page.text_content("#p-plant-v_x-error") == "plant.v_x = 0: must be > 0"
+    assert page.url == url
+    # back to the configuration: no key in the address, the maps of the configuration
+    page.click("#reset-panel")
+    page.wait_for_function("!document.getElementById('maps-title').textContent"
+                           ".includes('plant.v_x')")
+    assert not any(k in page.url for k in keys) and page.input_value("#p-plant-v_x") == ""
+
+
+def test_solvers_that_cannot_run_are_disabled_with_their_reason(page: Any,
+                                                                explorer: Running) -> None:
+    """newton solves only the nonlinear prediction: disabled, saying so; with the
+    nonlinear prediction the QP solvers are, and the maps (the exact solver) say why
+    they are out of date."""
+    _open_neutral_run(page, explorer)
+    opts = page.eval_on_selector_all("#solver option", "os => os.map(o => [o.value, "
+                                     "o.disabled, o.textContent])")
+    by = {v: (d, t) for v, d, t in opts}
+    assert by["newton"] == (True, "newton (needs mpc.prediction = nonlinear)")
+    assert not by["exact"][0] and not by["ibr"][0]
+    page.click("summary:has-text('Scenario')")
+    page.select_option("#p-mpc-prediction", "nonlinear")
+    page.wait_for_selector("#solver-note:not([hidden])")
+    assert page.text_content("#solver-note") == ("exact cannot run with mpc.prediction = "
+                                                 "nonlinear: pick one of ibr, cgmres, newton.")
+    assert page.is_disabled("#solver option[value='exact']")
+    assert page.is_enabled("#solver option[value='newton']")
+    assert "Not run: exact cannot run" in page.text_content("#run-stale")
+    assert "needs mpc.prediction = linear" in page.text_content("#maps-stale")
+    page.select_option("#p-mpc-prediction", "linear")
+    page.wait_for_function("!document.getElementById('run-panel').classList.contains('stale')")
+    assert page.is_hidden("#solver-note")
+
+
+def test_all_policies_at_a_cell_pins_and_the_difference_column(page: Any,
+                                                               explorer: Running) -> None:
+    """One action pins the cell with every other policy; each pin's legend names mode,
+    policy, solver and driver; the Δ column is this run minus the chosen pin (recomputed
+    here from the runs' own values); a pin removed leaves the address."""
+    from hsc_verify.adapt.policies import POLICY_LABELS, POLICY_NAMES
+
+    _open_neutral_run(page, explorer)
+    page.click("#pin-policies")
+    n = len(POLICY_NAMES) - 1
+    page.wait_for_function(f"app.pins.length === {n} && app.pins.every(p => p.data)")
+    names = page.evaluate("document.getElementById('plot-y').data.map(t => t.name)")
+    pins = [x for x in names if x.startswith("pin ")]
+    assert len(pins) == n
+    for name in POLICY_NAMES[1:]:
+        assert any(f", {POLICY_LABELS[name]}, exact, linear plant, game driver" in x
+                   and x.startswith("pin ") and "neutral" in x for x in pins), name
+    assert page.locator("#metrics thead th.pin-head").count() == n
+    runs = page.evaluate("[app.run.data, app.pins.map(p => p.data)]")
+    this, others = runs[0], runs[1]
+
+    def shown_diff() -> float:  # the Δ cell of mean_J_coop, as a number
+        text = page.text_content("#metrics tbody tr:has(code.key:text-is('mean_J_coop')) "
+                                 "td.diff")
+        return float(text.replace("−", "-"))
+
+    assert shown_diff() == pytest.approx(this["mean_J_coop"] - others[0]["mean_J_coop"],
+                                         rel=SHOWN_RTOL)
+    page.click("#metrics thead th.pin-head button >> nth=3")
+    assert "Δ this − pin 4" in page.text_content("#metrics thead th.diff")
+    assert shown_diff() == pytest.approx(this["mean_J_coop"] - others[3]["mean_J_coop"],
+                                         rel=SHOWN_RTOL)
+    assert page.url.count("pin=") == n
+    page.mouse.move(1, 1)
+    page.wait_for_timeout(300)
+    page.screenshot(path=str(SHOTS / "compare.png"), full_page=True)
+    page.click("#pin-list li >> nth=0 >> button.pin-remove")
+    assert page.url.count("pin=") == n - 1 and page.locator("#pin-list li").count() == n - 1
+    page.click("#unpin")
+    assert "pin=" not in page.url
+
+
+def test_a_map_cell_is_chosen_with_the_keyboard(page: Any, explorer: Running) -> None:
+    """Tab to a map, arrows move the cell (its values announced), Enter runs it."""
+    _open_neutral_run(page, explorer)  # the run at (0.2, 0.8)
+    page.focus("#map-J_coop")
+    assert "cell w_HR = 0.2, w_AR = 0.8" in page.text_content("#map-cursor")
+    for key in ("ArrowRight", "ArrowRight", "ArrowDown"):
+        page.keyboard.press(key)
+    assert "cell w_HR = 0.4, w_AR = 0.7" in page.text_content("#map-cursor")
+    page.keyboard.press("Enter")
+    page.wait_for_function("(document.querySelector('#metrics td[data-key=\"w_hr\"]') || {})"
+                           ".textContent === '0.4'")
+    shown, _ = _shown_metrics(page)
+    assert (shown["w_hr"], shown["w_ar"]) == (0.4, 0.7) and "w_hr=0.4" in page.url
+
+
+def test_the_error_banner_stays_in_view(page: Any, explorer: Running) -> None:
+    """Among the controls, still on screen with the page scrolled to its end."""
+    _open_neutral_run(page, explorer)
+    assert page.locator("aside.controls #error").count() == 1
+    page.fill("#w_hr", "2")
+    page.click("#run")
+    page.wait_for_selector("#error:not([hidden])")
+    page.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+    page.wait_for_timeout(100)
+    top, bottom = page.evaluate("(r => [r.top, r.bottom])(document.getElementById('error')"
+                                ".getBoundingClientRect())")
+    assert 0 <= top < bottom <= 900
+    page.click("#error")
+    assert page.is_hidden("#error")
+    page.fill("#w_hr", "0.2")
+    page.click("#run")
+    page.wait_for_function("!document.getElementById('run-panel').classList.contains('stale')")
 
 
 def test_a_phone_has_no_overflow_and_a_tap_scrolls_to_the_run(browser: Any,
@@ -503,12 +661,35 @@ def test_a_phone_has_no_overflow_and_a_tap_scrolls_to_the_run(browser: Any,
         assert page.evaluate("document.documentElement.scrollWidth") <= 390
         page.wait_for_timeout(300)
         page.screenshot(path=str(SHOTS / "phone.png"))
+        # no mode bar over a plot's title (it covered them: the titles now sit below it)
+        for pid in ("plot-y", "plot-tau", "plot-intent", "plot-w", "plot-cert", "map-J_coop"):
+            page.locator(f"#{pid}").scroll_into_view_if_needed()
+            page.locator(f"#{pid}").hover()
+            bar, title = page.evaluate("""(id) => { const d = document.getElementById(id);
+                const r = (e) => { const b = e.getBoundingClientRect();
+                    return [b.left, b.top, b.right, b.bottom]; };
+                return [r(d.querySelector('.modebar')), r(d.querySelector('.gtitle'))]; }""",
+                                       pid)
+            overlap = (min(bar[2], title[2]) - max(bar[0], title[0]) > 0
+                       and min(bar[3], title[3]) - max(bar[1], title[1]) > 0)
+            assert not overlap, (pid, bar, title)
+            assert title[2] <= 390, (pid, title)  # and the title is not cut at the edge
+        # a refusal: on screen, whole (wrapped, not cut), dismissible
+        page.fill("#w_hr", "2")
+        page.click("#run")
+        page.wait_for_selector("#error:not([hidden])")
+        box = page.evaluate("(e => { const b = e.getBoundingClientRect(); return [b.left, "
+                            "b.top, b.right, b.bottom, e.scrollWidth <= e.clientWidth]; })"
+                            "(document.getElementById('error'))")
+        assert 0 <= box[0] and box[2] <= 390 and 0 <= box[1] < box[3] <= 844 and box[4], box
+        page.click("#error")
+        assert page.is_hidden("#error")
     finally:
         ctx.close()
 
 
 def test_screenshots_exist() -> None:
     """The committed pictures are there (the first test rewrites them)."""
-    for name in ("map.png", "run.png", "phone.png"):
+    for name in ("map.png", "run.png", "phone.png", "compare.png"):
         path = Path(SHOTS / name)
         assert path.is_file() and path.stat().st_size > 20_000, path
