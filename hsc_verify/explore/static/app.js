@@ -298,24 +298,31 @@ function buildControls() {
     runCurrent();
   });
   buildPins();
-  $("copy-command").addEventListener("click", async () => {
-    const text = $("run-command").textContent;
-    try {
-      await navigator.clipboard.writeText(text);
-      $("copy-command").textContent = "Copied ✓";
-    } catch (e) {  // no clipboard here: select the text for a manual copy
-      const range = document.createRange();
-      range.selectNodeContents($("run-command"));
-      window.getSelection().removeAllRanges();
-      window.getSelection().addRange(range);
-      $("copy-command").textContent = "Selected: press Ctrl+C";
-    }
-    setTimeout(() => { $("copy-command").textContent = "Copy command"; }, 2500);
-  });
+  copyButton("copy-command", "run-command");
+  copyButton("copy-map-command", "map-command");
   const s = info.sets && info.sets.length ? ` · ${info.sets.join(" ")}` : "";
   $("server-info").textContent = `hsc_verify ${info.version} · config ${info.config}${s} · `
     + `${info.workers ? info.workers + " worker" + (info.workers > 1 ? "s" : "") : "in-process"}`
     + (info.estimation ? " · estimation on" : "");
+}
+
+// A button that copies the text of element ``source`` (or selects it where no clipboard).
+function copyButton(id, source) {
+  const label = $(id).textContent;
+  $(id).addEventListener("click", async () => {
+    const text = $(source).textContent;
+    try {
+      await navigator.clipboard.writeText(text);
+      $(id).textContent = "Copied ✓";
+    } catch (e) {  // no clipboard here: select the text for a manual copy
+      const range = document.createRange();
+      range.selectNodeContents($(source));
+      window.getSelection().removeAllRanges();
+      window.getSelection().addRange(range);
+      $(id).textContent = "Selected: press Ctrl+C";
+    }
+    setTimeout(() => { $(id).textContent = label; }, 2500);
+  });
 }
 
 // The parameter panel: one control per key of /api/info's panel, grouped; a select for a
@@ -540,6 +547,15 @@ function mapURL(mode, grid, what, sets) {
   return `/api/${what}?${q.toString()}`;
 }
 
+// The command line that writes the map shown (its NetCDF, as the NetCDF link gives it).
+function mapCommand(m) {
+  const parts = ["hsc-verify map", `--mode ${m.mode}`, `--grid ${m.grid}`];
+  for (const kv of app.info.sets || []) parts.push(`--set ${kv}`);
+  if (app.info.config && app.info.config !== "default") parts.push(`--config ${app.info.config}`);
+  for (const [k, v] of Object.entries(m.sets)) parts.push(`--set ${k}=${v}`);
+  return [...parts, `--out map_${m.mode}_${m.grid}.nc`].join(" ");
+}
+
 function setsText(sets) {  // "plant.v_x = 15, driver.model = two_point"
   return Object.entries(sets).map(([k, v]) => `${k} = ${v}`).join(", ");
 }
@@ -722,6 +738,8 @@ function renderMaps(m) {
   if (m.thresholds) $("class-rules").textContent = classRules(m.thresholds);
   $("export-map").hidden = false;
   $("export-map").href = mapURL(m.mode, m.grid, "map.nc", m.sets);
+  $("map-export").hidden = false;
+  $("map-command").textContent = mapCommand(m);
   $("export-map").title = `the ${m.grid} × ${m.grid} map of ${m.mode.replace("_", " ")} as `
     + "NetCDF (as hsc-verify map writes it)";
   $("maps-empty").hidden = true;

@@ -491,10 +491,11 @@ def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer
 
 
 def test_the_parameter_panel_through_the_address(fresh_page: Any, explorer: Running,
-                                                 cli: Path) -> None:
+                                                 cli: Path, tmp_path: Path) -> None:
     """Panel keys in a link: the inputs show them, the run is that of ``hsc-verify
     simulate --set ...`` (the page's own command, run through the console script: every
-    metric), the maps are of those keys (a disturbance: every point, no mirror)."""
+    metric), the maps are of those keys (a disturbance: every point, no mirror) and are
+    those of the page's ``hsc-verify map`` command."""
     import shlex
 
     from tests.processes import run_process
@@ -522,6 +523,16 @@ def test_the_parameter_panel_through_the_address(fresh_page: Any, explorer: Runn
     assert "25 runs, every point: a road disturbance" in title and "plant.v_x = 15" in title
     m = page.evaluate("app.mapShown")
     assert m["sets"] == keys and m["mirror_symmetry_used"] is False
+    # the map's command, through the console script: its NetCDF holds the values drawn
+    from hsc_verify.maps.dataset import open_map
+
+    argv = shlex.split(page.text_content("#map-command"))
+    assert argv[:2] == ["hsc-verify", "map"] and "--set" in argv
+    out = tmp_path / argv[-1]
+    done = run_process([cli, *argv[1:-1], str(out)], timeout=240)
+    assert done.returncode == 0, done.stderr
+    with open_map(out) as ds:
+        assert ds["J_coop"].sel(mode="neutral").values.tolist() == m["variables"]["J_coop"]
 
     # a refused value: beside its field, the address keeps the last good view
     url = page.url
