@@ -13,8 +13,19 @@ import os
 import sys
 from pathlib import Path
 
-import pytest
-from hypothesis import HealthCheck, settings
+# One BLAS/OpenMP thread per process: the suite runs on two xdist workers on the machine's
+# two cores, and every process a test starts inherits this environment (torch, OpenBLAS,
+# OpenMP read it when they load); more threads only oversubscribe the cores. Set before
+# numpy or torch is imported here; the pools of a library already loaded are set below.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pytest  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
+
+from hsc_verify.util.blas import set_blas_threads  # noqa: E402
+
+set_blas_threads(1)
 
 _COMMON = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow]}
 settings.register_profile("default", max_examples=25, **_COMMON)

@@ -210,9 +210,7 @@ class Outcome:
                   ) -> Outcome:
         """The outcome of a report function's (all passed, sections, meta), in ``name/``."""
         ok, secs, meta = result
-        unmet = n_unmet(secs)  # findings not met: reported, not errors
-        return cls(name, ok, f"{name}/{name}.md",
-                   f"all checks passed; {unmet} findings not met" if ok and unmet else None,
+        return cls(name, ok, f"{name}/{name}.md", verdict_line(secs),
                    sum(len(sec.checks) for sec in secs), n_failed(secs), meta.get("elapsed_s"))
 
     @property
@@ -231,6 +229,24 @@ class Outcome:
         d = asdict(self)
         return {k: d[k] for k in ("passed", "checks", "failed", "report", "elapsed_s", "summary")
                 if d[k] is not None or (k == "elapsed_s" and self.checks is not None)}
+
+
+def verdict_line(sections: list[Section]) -> str:
+    """One line: how many checks passed and failed, and apart from them how many reported
+    findings (measured and reported, never an error) are met.
+
+    E.g. ``41 of 41 checks passed; findings (reported, not checks): 3 of 11 met``.
+    """
+    checks = [c for s in sections for c in s.checks if not c.finding]
+    findings = [c for s in sections for c in s.checks if c.finding]
+    failed = sum(not c.passed for c in checks)
+    line = f"{len(checks) - failed} of {len(checks)} checks passed"
+    if failed:
+        line += f", {failed} FAILED"
+    if findings:
+        line += (f"; findings (reported, not checks): {sum(c.passed for c in findings)} of "
+                 f"{len(findings)} met")
+    return line
 
 
 def n_failed(sections: list[Section]) -> int:

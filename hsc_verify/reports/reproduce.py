@@ -38,6 +38,7 @@ from ..config import Config
 from ..maps.conventions import interaction_class, thresholds
 from ..params import MODES
 from ..scenario.obstacle import Scenario, preferred_path
+from ..util.heartbeat import Heartbeat
 from ..util.jsonable import jsonable
 from ._report import Outcome, Verdict, paper_claim
 
@@ -490,7 +491,10 @@ def reproduce_command(cfg: Config, args: argparse.Namespace) -> int:
         cfg = cfg.with_values({"map.grid": args.grid})
     quiet = getattr(args, "quiet", False)
     progress = not quiet and sys.stderr.isatty()
-    p = reproduce(cfg, args.out, progress=progress)
+    # a line every 10 s on stderr while each step runs (a log shows no progress bar)
+    with Heartbeat("maps, marked runs, Figs 4-7", enabled=not quiet) as hb:
+        p = reproduce(cfg, args.out, progress=progress)
+    p["steps"] = [{"step": "maps, marked runs, Figs 4-7", "seconds": round(hb.seconds, 1)}]
     out = Path(args.out)
     print(f"{p['n_hold']} of {p['n_claims']} claims hold"
           + ("" if p["all_as_expected"] else "; SOME VERDICTS ARE UNEXPECTED")
@@ -517,7 +521,8 @@ def _evaluation(cfg: Config, out: Path, quiet: bool) -> Outcome:
     n_ok = sum(c["holds"] for c in ev["claims"])
     # the paper's Figs 9/10 claims are findings: a failing one is reported, not an error
     return Outcome("evaluate (Figs 9, 10)", True, "evaluate/evaluation.md",
-                   f"{n_ok} of {len(ev['claims'])} DDPG claims hold (committed default policy)")
+                   f"findings (reported, not checks): {n_ok} of {len(ev['claims'])} of the "
+                   "paper's DDPG claims hold (committed default policy)")
 
 
 def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
@@ -532,9 +537,10 @@ def _conflicts(cfg: Config, out: Path, quiet: bool) -> Outcome:
                       f"{len(v.record['cells'])} cells" for v in cf["safety"])
     return Outcome("conflicts (conflicts.md)", all(v.passed for v in checks),
                    "conflicts/conflicts.md",
-                   f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s; "
-                   f"{n_res} of {len(cf['claims'])} conflict forms resolved by some "
-                   f"mode × policy pair; {worse}")
+                   f"{sum(v.passed for v in checks)} of {len(checks)} checks passed "
+                   f"({worse}); findings (reported, not checks): {n_res} of "
+                   f"{len(cf['claims'])} conflict forms resolved by some mode × policy pair; "
+                   f"{cf['meta']['n_runs']} runs in {cf['meta']['wall_seconds']:.0f} s")
 
 
 def _population(cfg: Config, out: Path, quiet: bool) -> Outcome:
@@ -563,7 +569,7 @@ def _population(cfg: Config, out: Path, quiet: bool) -> Outcome:
 
 def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:
     """The outcome of the report of sections ``name`` (stability, passivity, estimation)."""
-    def outcome(cfg: Config, out: Path, quiet: bool) -> Outcome:
+    def outcome(cfg: Config, out: Path, quiet: bool) -> Outcome:  # named ``name`` below
         from . import estimation, passivity, stability
 
         report = {"stability": stability.stability_report,
@@ -571,6 +577,7 @@ def _sections(name: str) -> Callable[[Config, Path, bool], Outcome]:
                   "estimation": estimation.estimation_report}[name]
         return Outcome.of_report(name, report(cfg, out / name, quiet=quiet))
 
+    outcome.__name__ = name
     return outcome
 
 
@@ -590,12 +597,22 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     """
     from ..util.atomic import atomic_write_text
 
-    results = [analysis(cfg, out, quiet) for analysis in ANALYSES]
+    results = []
+    for analysis in ANALYSES:
+        step = analysis.__name__.strip("_")
+        with Heartbeat(step, enabled=not quiet) as hb:
+            results.append(analysis(cfg, out, quiet))
+        payload["steps"].append({"step": step, "seconds": round(hb.seconds, 1)})
     for r in results:
         print(f"{r.name}: {r.verdict}; wrote {out / r.report}")
+    total = sum(st["seconds"] for st in payload["steps"])
+    print("steps: " + ", ".join(f"{st['step']} {st['seconds']:.0f} s"
+                                for st in payload["steps"]) + f" (total {total:.0f} s)")
     lines = ["", "## Figs 9–10, cross-check, conflicts, stability, passivity, estimation and "
              "population reports", "",
-             "| report | verdict | link |", "|---|---|---|", *(r.row() for r in results)]
+             "| report | verdict | link |", "|---|---|---|", *(r.row() for r in results),
+             "", "## Wall time per step", "", "| step | s |", "|---|---:|",
+             *(f"| {st['step']} | {st['seconds']:.1f} |" for st in payload["steps"])]
     md = (out / "reproduce.md").read_text(encoding="utf-8") + "\n".join(lines) + "\n"
     atomic_write_text(out / "reproduce.md", md)
     payload["reports"] = {r.name: r.as_json() for r in results}

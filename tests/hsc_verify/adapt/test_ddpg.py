@@ -512,6 +512,9 @@ def _same_rows(new: list, old: list[dict]) -> None:
                                      b.get("game"), b.get("seed"), k, a[k], v)
 
 
+@pytest.mark.slow  # 28 s, a tenth of the default run: every committed evaluation row re-run.
+# The default run keeps the committed default policy's row through the console script
+# (test_simulate_policy_ddpg_uses_the_default_checkpoint); reproduce regenerates them all.
 @needs_default
 def test_committed_evaluation_is_reproduced(cfg, tmp_path: Path) -> None:
     """Re-run the committed evaluation: the paper part and the noise-off standard set in

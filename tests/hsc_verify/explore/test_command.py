@@ -155,13 +155,17 @@ def test_bad_options_are_refused_in_one_line(capsys: pytest.CaptureFixture[str])
 
 
 def test_latency_script_runs_with_a_tiny_budget(tmp_path: Path) -> None:
-    """``validation/explorer_latency.py`` as a user runs it (2 + 2 requests, one worker)."""
+    """``validation/explorer_latency.py`` as a user runs it (2 + 2 requests, two rapid
+    clicks measured once, one worker)."""
     out = tmp_path / "latency.json"
     p = run_process([sys.executable, REPO / "validation" / "explorer_latency.py",
                      "--sequential", "2", "--concurrent", "2", "--warmup", "0", "--jobs", "1",
-                     "--out", out], cwd=REPO, timeout=180)
+                     "--rapid", "2", "--rapid-repeat", "1", "--out", out], cwd=REPO,
+                    timeout=180)
     assert p.returncode == 0, p.stderr[-2000:]
     figures = json.loads(out.read_text())
     assert figures["sequential"]["n"] == 2 and figures["sequential"]["all_200"]
     assert figures["concurrent"]["answered"] == 2
     assert figures["sequential"]["median_ms"] > 0 and "Traceback" not in p.stderr
+    assert figures["rapid"]["all_200"] and figures["rapid"]["clicks"] == 2
+    assert figures["rapid"]["one_click_ms"] > 0 and figures["rapid"]["ratio"] > 0

@@ -100,16 +100,18 @@ def test_outcome_of_a_report_and_its_json() -> None:
     secs = [Section("s", checks=[Check("a", 1.0, 2.0, True), Check("b", 3.0, 2.0, False),
                                  Check("c", 3.0, "x", False, finding=True)])]
     o = Outcome.of_report("stability", (False, secs, {"elapsed_s": 1.5}))
-    assert (o.checks, o.failed, o.summary, o.verdict) == (3, 1, None, "CHECKS FAILED")
+    line = "1 of 2 checks passed, 1 FAILED; findings (reported, not checks): 0 of 1 met"
+    assert (o.checks, o.failed, o.summary, o.verdict) == (3, 1, line, line)
     assert o.as_json() == {"passed": False, "checks": 3, "failed": 1,
-                           "report": "stability/stability.md", "elapsed_s": 1.5}
-    assert o.row() == ("| stability | ✗ failures (3 checks, 1 failed) | "
+                           "report": "stability/stability.md", "elapsed_s": 1.5,
+                           "summary": line}
+    assert o.row() == (f"| stability | {line} | "
                        "[stability/stability.md](stability/stability.md) |")
-    unmet = [Section("t", checks=secs[0].checks[2:])]
+    unmet = [Section("t", checks=secs[0].checks[:1] + secs[0].checks[2:])]
     ok = Outcome.of_report("passivity", (True, unmet, {}))
-    assert ok.summary == "all checks passed; 1 findings not met"
+    assert ok.summary == "1 of 1 checks passed; findings (reported, not checks): 0 of 1 met"
     assert ok.as_json()["elapsed_s"] is None and ok.row().startswith(
-        "| passivity | all checks passed; 1 findings not met |")
+        "| passivity | 1 of 1 checks passed; findings (reported, not checks): 0 of 1 met |")
     cc = Outcome("crosscheck", True, "crosscheck/crosscheck.md")
     assert cc.as_json() == {"passed": True, "report": "crosscheck/crosscheck.md"}
     assert cc.verdict == "all checks passed"
