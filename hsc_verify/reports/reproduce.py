@@ -598,6 +598,7 @@ def _analyses(cfg: Config, out: Path, payload: dict[str, Any], quiet: bool) -> b
     from ..util.atomic import atomic_write_text
 
     results = []
+    payload.setdefault("steps", [])
     for analysis in ANALYSES:
         step = analysis.__name__.strip("_")
         with Heartbeat(step, enabled=not quiet) as hb:

@@ -140,7 +140,10 @@ def test_reproduce_joins_the_estimation_report(cfg, tmp_path: Path, monkeypatch)
     assert calls["estimation"] == tmp_path / "estimation"
     assert payload["reports"]["estimation"] == {
         "passed": False, "checks": 1, "failed": 1, "report": "estimation/estimation.md",
-        "elapsed_s": 0.1}
+        "elapsed_s": 0.1, "summary": "0 of 1 checks passed, 1 FAILED"}
+    assert [st["step"] for st in payload["steps"]] == [
+        "crosscheck", "evaluation", "conflicts", "stability", "passivity", "estimation",
+        "population"]  # each step's wall time
     assert not ok  # a failing estimation check fails reproduce, like stability/passivity
     md = (tmp_path / "reproduce.md").read_text(encoding="utf-8")
     assert "[estimation/estimation.md](estimation/estimation.md)" in md
