@@ -139,9 +139,12 @@ class BoxQP:
             scale = np.maximum(1.0, np.abs(B[rows]).max(axis=1))
             ok = ((np.abs(Xr).max(axis=1) <= self.theta_max * (1 + 1e-12))
                   & ((Wf * Gr).max(axis=1) <= 1e-11 * scale))
-            for r, k in enumerate(rows):
-                X[k] = np.clip(Xr[r], -self.theta_max, self.theta_max) if ok[r] else \
-                    self.solve(B[k], working=W).x
+            idx = np.asarray(rows)
+            # the rows whose guess holds: clipped in one call (as each alone, element by
+            # element); the others by the active-set method
+            X[idx[ok]] = np.clip(Xr[ok], -self.theta_max, self.theta_max)
+            for r in np.flatnonzero(~ok):
+                X[rows[r]] = self.solve(B[rows[r]], working=W).x
         return X
 
     def _eq_solve(self, W: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -193,8 +196,8 @@ class BoxQP:
             W = np.zeros(self.n, np.int8)
         # fast path: the guessed working set is optimal
         xf = self.try_working_set(b, W)
-        if xf is not None:
-            return BoxQPResult(np.clip(xf, -tm, tm), W, 1, QPStatus.SOLVED)
+        if xf is not None:  # finite here (try_working_set fails on NaN): clip's two ufuncs
+            return BoxQPResult(np.minimum(np.maximum(xf, -tm), tm), W, 1, QPStatus.SOLVED)
         ftol = 1e-12 * tm
         gtol = 1e-11 * max(1.0, float(np.max(np.abs(b))))
         # primal active set from a feasible point consistent with W
