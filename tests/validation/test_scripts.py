@@ -26,7 +26,7 @@ def _run(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedP
                           capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("script", ["crosscheck.py", "benchmark.py"])
+@pytest.mark.parametrize("script", ["crosscheck.py", "benchmark.py", "profile_loop.py"])
 def test_script_help_lists_its_dataclass_options(script: str) -> None:
     p = _run(script, "--help", timeout=60)
     assert p.returncode == 0, p.stderr
@@ -73,3 +73,17 @@ def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
     assert res["run_ratio_infer_over_fixed"] == pytest.approx(
         res["policy_run_s"]["infer"] / res["policy_run_s"]["fixed"])
     assert set(res["targets"]) and all(isinstance(v, bool) for v in res["targets"].values())
+
+
+def test_profile_script_one_repeat(tmp_path: Path) -> None:
+    """``validation/profile_loop.py``: the medians of both runs and the profile's table."""
+    out = tmp_path / "profile.md"
+    p = _run("profile_loop.py", "--repeat", "1", "--profiled", "1", "--top", "5",
+             "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    text = out.read_text(encoding="utf-8")
+    assert text.strip() == p.stdout.strip()  # printed and written
+    rows = {ln.split("|")[1].strip(): float(ln.split("|")[2]) for ln in text.splitlines()
+            if ln.startswith("| uncertified") or ln.startswith("| certified")}
+    assert set(rows) == {"uncertified", "certified"} and all(v > 0 for v in rows.values())
+    assert "450 updates" in text and text.count("(") >= 5 and "ncalls" in text
