@@ -55,11 +55,16 @@ def browser() -> Iterator[Any]:
 
 
 class Tab:
-    """A browser page that records uncaught script errors and requests off the server."""
+    """A browser page that records uncaught script errors and requests off the server.
 
-    def __init__(self, browser: Any, origin: str) -> None:
-        self.ctx = browser.new_context(viewport={"width": 1440, "height": 900},
-                                       device_scale_factor=1)
+    ``ctx``: a context to open the page in (its HTTP cache holds Plotly.js, parsed once);
+    None: a new context, closed with the tab.
+    """
+
+    def __init__(self, browser: Any, origin: str, ctx: Any = None) -> None:
+        self.own = ctx is None
+        self.ctx = ctx if ctx is not None else browser.new_context(
+            viewport={"width": 1440, "height": 900}, device_scale_factor=1)
         self.page = self.ctx.new_page()
         self.errors: list[str] = []
         self.foreign: list[str] = []
@@ -91,11 +96,12 @@ def page(tab: Tab) -> Iterator[Any]:
 
 
 @pytest.fixture
-def fresh_page(browser: Any, explorer: Running) -> Iterator[Any]:
-    """A new page (a link opened anew)."""
-    t = Tab(browser, explorer.url)
+def fresh_page(browser: Any, explorer: Running, tab: Tab) -> Iterator[Any]:
+    """A new page (a link opened anew), in the module's context: the page's state is its
+    own (the app keeps nothing but the address), Plotly.js comes from the HTTP cache."""
+    t = Tab(browser, explorer.url, tab.ctx)
     yield t.page
-    t.ctx.close()
+    t.page.close()
     t.check()
 
 
@@ -298,6 +304,7 @@ def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Runn
     window (the fixture fails on any request off the server)."""
     page = fresh_page
     _open_neutral_run(page, explorer)
+    n_pages = len(page.context.pages)
     plots = page.evaluate("Array.from(document.querySelectorAll('.js-plotly-plot')).map(d => "
                           "[d.id, d._context.showSendToCloud, d._context.plotlyServerURL])")
     assert len(plots) == 9 and all(c is False and url == "" for _, c, url in plots), plots
@@ -316,7 +323,7 @@ def test_no_control_opens_a_path_off_the_machine(fresh_page: Any, explorer: Runn
                     btn.click()
             else:
                 btn.click()
-    assert len(page.context.pages) == 1
+    assert len(page.context.pages) == n_pages  # no window opened
 
 
 def test_plotly_does_not_block_the_first_paint(fresh_page: Any, explorer: Running) -> None:
