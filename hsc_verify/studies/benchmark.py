@@ -152,11 +152,11 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
                            "numpy": np.__version__}
     # warm the mode's caches (weighted game, factorisations) once, as a built model
     ref = run(setup, w_hr, w_ar, make_solver("exact", cfg))
-    runs: dict[str, float] = {}
-    for name, certify in (("exact", False), ("exact_certified", True)):
-        runs[name], _ = _median_time(
-            lambda c=certify: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=c),
-            repeat)
+    # the run with and without its certificate interleaved: their ratio in one spell of
+    # this machine's speed (it drifts by tens of percent between blocks of runs)
+    runs: dict[str, float] = _interleaved(
+        {name: (lambda c=certify: run(setup, w_hr, w_ar, make_solver("exact", cfg), certify=c))
+         for name, certify in (("exact", False), ("exact_certified", True))}, repeat)
     for name in ("clarabel", "daqp", "cgmres", "ibr"):
         rr = max(1, repeat // 3) if name not in ("cgmres", "daqp") else repeat
         runs[name], _ = _median_time(
@@ -189,7 +189,19 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
     # C/GMRES along its own closed loop (its warm start is its previous update)
     cg = run(setup, w_hr, w_ar, make_solver("cgmres", cfg), certify=False)
     per["cgmres"] = float(np.median(cg.solve_time[1:]))
+    # the nonlinear-prediction C/GMRES (nonlinear_game.md) along its own closed loop
+    nl_cfg = cfg.with_values({"mpc.prediction": "nonlinear"})
+    nl_setup = Setup.build(nl_cfg, mode)
+    nl = run(nl_setup, w_hr, w_ar, make_solver("cgmres", nl_cfg), certify=False,
+             accept=paper_accept("cgmres"))
+    per["nl_cgmres"] = float(np.median(nl.solve_time[1:]))
     res["update_s"] = per
+    # issue 25: a run against its solves alone (the rest is the loop's own work)
+    n_upd = len(ref.kkt)
+    res["n_updates"] = n_upd
+    res["run_ratio_exact_over_warm_updates"] = runs["exact"] / (per["exact_warm"] * n_upd)
+    res["run_ratio_exact_certified_over_warm_updates"] = (
+        runs["exact_certified"] / (per["exact_warm"] * n_upd))
     res["update_ratio_cgmres_over_clarabel"] = per["cgmres"] / per["clarabel"]
     res["update_ratio_cgmres_over_clarabel_internal"] = (
         per["cgmres"] / per["clarabel_internal_solve_time"])
@@ -214,5 +226,8 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
         # issue 22: an infer or robust run costs at most 4x a fixed run
         "infer_run_le_4x_fixed": res["run_ratio_infer_over_fixed"] <= 4.0,
         "robust_run_le_4x_fixed": res["run_ratio_robust_over_fixed"] <= 4.0,
+        # issue 25: the certified run in 10 ms, the nonlinear C/GMRES update in 1.5 ms
+        "exact_certified_run_le_10ms": runs["exact_certified"] <= 0.010,
+        "nl_cgmres_update_le_1.5ms": per["nl_cgmres"] <= 1.5e-3,
     }
     return res

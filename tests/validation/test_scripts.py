@@ -61,8 +61,10 @@ def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
     for key in ("exact", "exact_certified", "clarabel", "daqp", "cgmres", "ibr"):
         assert res["run_s"][key] > 0, key
     for key in ("exact_warm", "exact_cold", "clarabel", "daqp_warm", "daqp_cold",
-                "ibr_one_sweep", "cgmres"):
+                "ibr_one_sweep", "cgmres", "nl_cgmres"):
         assert res["update_s"][key] > 0, key
+    assert res["n_updates"] == 450 and res["run_ratio_exact_certified_over_warm_updates"] == (
+        pytest.approx(res["run_s"]["exact_certified"] / (450 * res["update_s"]["exact_warm"])))
     assert res["update_ratio_daqp_warm_over_exact"] == pytest.approx(
         res["update_s"]["daqp_warm"] / res["update_s"]["exact_warm"])
     cases = res["update_exact_vs_daqp_us"]  # every reference point of every mode
