@@ -30,7 +30,11 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 
-__all__ = ["Setup"]
+__all__ = ["MAX_WEIGHTED_GAMES", "Setup"]
+
+
+#: Weighted games a :class:`Setup` keeps (:meth:`Setup.weighted`), the most recently used.
+MAX_WEIGHTED_GAMES = 256
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,11 +101,21 @@ class Setup:
                    (pH, pA), Disturbance.from_config(cfg))
 
     def weighted(self, w_H: Weights, w_A: Weights) -> WeightedGame:
-        """The weighted game of a weight pair, cached (with its factorisations)."""
+        """The weighted game of a weight pair, cached (with its factorisations).
+
+        The :data:`MAX_WEIGHTED_GAMES` most recently used are kept: an adaptive
+        policy visits a new w_AR at every decision, and a long-lived worker (a
+        study's, the explorer's) otherwise grew by about 0.6 MB per game without
+        end (loky restarted evaluation workers for it). A game built again is the
+        same to the last digit: its construction and factorisations are deterministic.
+        """
         key = (w_H, w_A)
-        wg = self._games.get(key)
+        wg = self._games.pop(key, None)  # re-inserted: the most recent
         if wg is None:
-            wg = self._games[key] = self.game.weighted(w_H, w_A)
+            wg = self.game.weighted(w_H, w_A)
+        self._games[key] = wg
+        if len(self._games) > MAX_WEIGHTED_GAMES:
+            del self._games[next(iter(self._games))]  # the least recently used
         return wg
 
     def derived(self, key: Hashable, build: Callable[[], T]) -> T:
