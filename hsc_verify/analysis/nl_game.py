@@ -340,7 +340,8 @@ class SolverStudy:
 
 def solver_study(cfg: Config, cases: Sequence[tuple[str, float, float]],
                  solvers: Sequence[str] = ("cgmres", "newton", "ibr"), duration: float = 5.0,
-                 every: int = 25, plant: str = "nonlinear") -> SolverStudy:
+                 every: int = 25, plant: str = "nonlinear", backend: str = "sequential",
+                 n_jobs: int = -1) -> SolverStudy:
     """C/GMRES against the IBR-IPOPT reference, per update and in closed loop, with timings.
 
     Parameters
@@ -360,24 +361,47 @@ def solver_study(cfg: Config, cases: Sequence[tuple[str, float, float]],
         comparison (IBR-IPOPT and Newton afresh from U = 0 at its states).
     plant
         The closed loops' plant.
+    backend, n_jobs
+        The sweep engine's (:func:`hsc_verify.util.parallel.execute`): each case is
+        one task; ``"loky"`` runs them side by side (their timings then share the
+        cores: they are reported findings, not checks). The results do not depend
+        on it.
     """
+    import joblib
+
+    from ..util.parallel import execute
+
     t0 = time.perf_counter()
     cfg_nl = cfg.with_values({"mpc.prediction": "nonlinear", "scenario.duration": duration})
-    out = []
-    for mode, whr, war in cases:
-        st = Setup.build(cfg_nl, mode)
-        wg = st.nl_weighted(st.human(whr), st.automation(war))
-        case = SolverCase(mode, float(whr), float(war))
-        for name in solvers:
-            rec = RecordingSolver(make_solver(name, cfg_nl))  # type: ignore[arg-type]
-            case.runs[name] = run(st, whr, war, rec, plant, certify=False)
-            if name == "ibr":
-                case.br_seconds["first"] = np.array(
-                    [s.first_br_seconds for s in rec.records[1:] if s is not None])
-        if "cgmres" in case.runs:
-            _sample_updates(st, wg, case, cfg_nl, every)
-        out.append(case)
-    return SolverStudy(out, float(duration), int(every), time.perf_counter() - t0)
+    values = dict(cfg_nl.values)
+    calls = (joblib.delayed(_indexed_case)(i, values, mode, float(whr), float(war),
+                                           tuple(solvers), plant, every)
+             for i, (mode, whr, war) in enumerate(cases))
+    out: list[SolverCase | None] = [None] * len(cases)
+    for i, case in execute(calls, backend, n_jobs, None, None, len(cases)):
+        out[i] = case
+    return SolverStudy([c for c in out if c is not None], float(duration), int(every),
+                       time.perf_counter() - t0)
+
+
+def _indexed_case(i: int, cfg_values: dict[str, Any], mode: str, whr: float, war: float,
+                  solvers: tuple[str, ...], plant: str, every: int) -> tuple[int, SolverCase]:
+    """One case of :func:`solver_study` (the unit of parallel work), with its index."""
+    from ..config import validate
+
+    cfg_nl = validate(cfg_values)
+    st = Setup.build(cfg_nl, mode)
+    wg = st.nl_weighted(st.human(whr), st.automation(war))
+    case = SolverCase(mode, whr, war)
+    for name in solvers:
+        rec = RecordingSolver(make_solver(name, cfg_nl))  # type: ignore[arg-type]
+        case.runs[name] = run(st, whr, war, rec, plant, certify=False)
+        if name == "ibr":
+            case.br_seconds["first"] = np.array(
+                [s.first_br_seconds for s in rec.records[1:] if s is not None])
+    if "cgmres" in case.runs:
+        _sample_updates(st, wg, case, cfg_nl, every)
+    return i, case
 
 
 def _sample_updates(st: Setup, wg: NonlinearWeightedGame, case: SolverCase, cfg: Config,

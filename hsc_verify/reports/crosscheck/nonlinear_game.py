@@ -237,8 +237,11 @@ def _solver_sections(cfg: Config, out: Path, fast: bool) -> list[Section]:
     # fast: no IBR closed loop (the closed loops are compared with Newton's, which the
     # per-update samples compare with IBR-IPOPT)
     solvers = ("cgmres", "newton") if fast else ("cgmres", "newton", "ibr")
+    # the modes side by side on the cores (three closed loops each: 3 of the cross-check's
+    # minutes when run one after the other)
     ss = solver_study(cfg, [(m, whr, war) for m in modes], solvers, duration=duration,
-                      every=12 if fast else 25)
+                      every=12 if fast else 25,
+                      backend="sequential" if len(modes) == 1 else "loky")
     return [_agreement_section(ss, out, fast), _timing_section(ss)]
 
 
