@@ -288,6 +288,12 @@ def _train_args(sub: Any) -> None:
                     help="total training episodes (default: adapt.episodes)")
     tr.add_argument("--seed", type=_seed("--seed"), default=None,
                     help="training seed (default: adapt.seed)")
+    tr.add_argument("--population", metavar="NAME", default=None,
+                    help="train over this population of drivers (models/populations/NAME.toml "
+                         "or a TOML path): episodes from its train split, validation on its "
+                         "validation split against the hindsight switch; the keys of "
+                         "hsc_verify.adapt.train.POPULATION_PRESET not given with --set take "
+                         "the preset's values")
 
 
 def _evaluate_args(sub: Any) -> None:
@@ -396,15 +402,26 @@ def _train(args: argparse.Namespace, cfg: Config) -> int:
     from .adapt.train import train
     from .reports.plots import plot_learning_curve
 
+    population = None
+    if args.population is not None:
+        from .adapt.train import POPULATION_PRESET
+        from .scenario.population import Population
+
+        population = Population.load(args.population)
+        given = {item.split("=", 1)[0].strip() for item in (args.sets or [])}
+        cfg = cfg.with_values({k: v for k, v in POPULATION_PRESET.items() if k not in given})
     r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet,
-              plot=plot_learning_curve)
+              plot=plot_learning_curve, population=population)
     ev = r.final_eval or {}
     what = f"resumed at episode {r.resumed_from}, " if r.resumed_from else ""
     print(f"trained {r.episodes_done} episodes ({what}{r.session_s:.1f} s this session, "
           f"{r.elapsed_s:.1f} s of training in all) into {args.out}; validation: mean return "
           f"{ev.get('mean_return', float('nan')):.4f}, {ev.get('collisions', '?')} collisions"
-          + (f", ∫|τ_T| / clairvoyant's: geometric mean {ev['geomean_ratio']:.4f}, max "
-             f"{ev['max_ratio']:.4f}" if "geomean_ratio" in ev else ""))
+          + (f", ∫|τ_T| / {'hindsight switch' if population else 'clairvoyant'}'s: geometric"
+             f" mean {ev['geomean_ratio']:.4f}, max {ev['max_ratio']:.4f}"
+             if "geomean_ratio" in ev else "")
+          + (f", {ev['avoidable_collisions']} avoidable" if "avoidable_collisions" in ev
+             else ""))
     return 0
 
 

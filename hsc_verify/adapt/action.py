@@ -20,9 +20,21 @@ told apart by its format (:data:`~hsc_verify.adapt.checkpoint.FORMAT`):
   (output layer within +-3e-3) is thus the ``infer`` policy with the mean as
   its point estimate.
 
+- ``robust_residual`` (format 3): the actor ends in a tanh and moves w_AR
+  from the weight r the ``robust`` policy decides at the same decision, by a
+  half-range that widens as the robust filter's model confidence c drops:
+
+      w_AR = clip(r + a * (floor + kappa * (1 - c)), 0, 1).
+
+  An untrained actor is thus the ``robust`` policy (the robust policy runs
+  beside it, seeing the weight the actor put in force); where the model
+  explains the driver (c near 1) the actor may only nudge robust's estimate,
+  where it does not, it may move the weight across.
+
 The replay buffer and the critic see a (not w_AR); the mirror image of a
-transition has the action 1 - a (absolute) or -a (belief_residual), because
-under y -> -y the posterior mean maps to 1 - m and s is unchanged.
+transition has the action 1 - a (absolute) or -a (the residuals), because
+under y -> -y the posterior mean maps to 1 - m, robust's weight r to 1 - r,
+and s and c are unchanged.
 
 An action that is NaN or infinite is never clipped into the range (NaN
 compares false, so clipping would silently make it a bound, -1 or 0, and the
@@ -43,7 +55,7 @@ from .checkpoint import FORMAT_V1
 __all__ = ["ACTION_KINDS", "ActionMap", "NonFiniteAction", "action_map", "finite_action"]
 
 #: The action parameterisations.
-ACTION_KINDS: tuple[str, ...] = ("absolute", "belief_residual")
+ACTION_KINDS: tuple[str, ...] = ("absolute", "belief_residual", "robust_residual")
 
 
 class NonFiniteAction(SolverError):
@@ -83,9 +95,11 @@ class ActionMap:
     Attributes
     ----------
     kind
-        ``"absolute"`` or ``"belief_residual"``.
+        ``"absolute"``, ``"belief_residual"`` or ``"robust_residual"``.
     kappa
-        Half-width of the residual's range in posterior standard deviations.
+        ``belief_residual``: half-width of the residual's range in posterior
+        standard deviations; ``robust_residual``: half-width added per unit of
+        1 - c.
     floor
         Smallest half-width of the residual's range, in w_AR units.
     """
@@ -103,8 +117,13 @@ class ActionMap:
 
     @property
     def residual(self) -> bool:
-        """True for ``belief_residual``."""
-        return self.kind == "belief_residual"
+        """True for the residuals (a tanh output in [-1, 1])."""
+        return self.kind != "absolute"
+
+    @property
+    def on_robust(self) -> bool:
+        """True for ``robust_residual`` (the weight moved is robust's)."""
+        return self.kind == "robust_residual"
 
     @property
     def low(self) -> float:
@@ -131,7 +150,8 @@ class ActionMap:
         """
         return min(self.high, max(self.low, finite_action(a)))
 
-    def w_AR(self, a: float, mean: float = 0.5, std: float = 0.0) -> float:
+    def w_AR(self, a: float, mean: float = 0.5, std: float = 0.0,
+             base: float | None = None, confidence: float | None = None) -> float:
         """The weight of action a given the belief's posterior mean and std.
 
         Parameters
@@ -140,7 +160,10 @@ class ActionMap:
             The actor's output (clipped to [low, high]).
         mean, std
             The intent filter's posterior mean and standard deviation of
-            w_HR (ignored by ``absolute``).
+            w_HR (read by ``belief_residual`` only).
+        base, confidence
+            ``robust_residual``: the robust policy's weight r and its model
+            confidence c (required there, ignored otherwise).
 
         Raises
         ------
@@ -150,6 +173,11 @@ class ActionMap:
         a = self.clip(a)
         if not self.residual:
             return a
+        if self.on_robust:
+            if base is None or confidence is None:
+                raise ValueError("robust_residual needs robust's weight and its confidence")
+            half = self.floor + self.kappa * (1.0 - float(confidence))
+            return min(1.0, max(0.0, float(base) + a * half))
         half = max(self.kappa * float(std), self.floor)
         return min(1.0, max(0.0, float(mean) + a * half))
 
@@ -159,7 +187,13 @@ class ActionMap:
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"kind": self.kind}
-        if self.residual:
+        if self.on_robust:
+            d.update(kappa=self.kappa, floor=self.floor,
+                     definition="w_AR = clip(robust_w + a * (floor + kappa * (1 - "
+                                "confidence)), 0, 1), a = tanh output in [-1, 1]; robust_w "
+                                "the robust policy's weight, confidence its filter's model "
+                                "confidence (observation features 22 and 21)")
+        elif self.residual:
             d.update(kappa=self.kappa, floor=self.floor,
                      definition="w_AR = clip(belief_mean + a * max(kappa * belief_std_raw, "
                                 "floor), 0, 1), a = tanh output in [-1, 1]; belief_std_raw "

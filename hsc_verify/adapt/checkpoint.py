@@ -46,6 +46,7 @@ __all__ = [
     "DTYPE_BYTES",
     "FORMAT",
     "FORMAT_V1",
+    "FORMAT_V3",
     "MAX_HEADER_BYTES",
     "MAX_HIDDEN",
     "MAX_LAYERS",
@@ -73,6 +74,11 @@ FORMAT = "hsc_verify.ddpg.policy/2"
 #: Format 1 (still loaded, acts as before): the 17 features of
 #: :data:`~hsc_verify.adapt.env.FEATURES_V1`, a sigmoid actor whose output is w_AR.
 FORMAT_V1 = "hsc_verify.ddpg.policy/1"
+#: Format 3: the observation of :data:`~hsc_verify.adapt.env.FEATURES_V3` (the
+#: robust policy's filter, model confidence and weight, tau_T features), the
+#: ``robust_residual`` action and the sidecar's ``"robust"`` settings of the
+#: robust policy it runs beside the actor.
+FORMAT_V3 = "hsc_verify.ddpg.policy/3"
 WEIGHTS = "actor.safetensors"
 SIDECAR = "policy.json"
 

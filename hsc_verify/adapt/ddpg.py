@@ -55,6 +55,7 @@ from .action import ActionMap, action_map
 from .checkpoint import (
     FORMAT,
     FORMAT_V1,
+    FORMAT_V3,
     MAX_HIDDEN,
     MAX_LAYERS,
     MAX_OBS_DIM,
@@ -73,7 +74,15 @@ from .checkpoint import (
     versions,
     write_json,
 )
-from .env import FEATURES, FEATURES_V1, EpisodeDistribution, ObservationScaling, mirror_affine
+from .env import (
+    FEATURES,
+    FEATURES_V1,
+    FEATURES_V3,
+    EpisodeDistribution,
+    ObservationScaling,
+    mirror_affine,
+)
+from .population_episodes import PopulationEpisodes
 
 __all__ = [
     "Actor",
@@ -120,6 +129,9 @@ class DDPGSettings(Settings, prefix="adapt."):
     action_kappa: float = 2.0
     action_floor: float = 0.0
     equivariant: bool = True
+    observation: str = "belief"
+    collision_penalty: float = 0.0
+    population_validation: int = 20
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -130,6 +142,11 @@ class DDPGSettings(Settings, prefix="adapt."):
         for k in ("episodes", "eval_every", "checkpoint_every"):
             d.pop(k)
         return d
+
+    @property
+    def fmt(self) -> str:
+        """The checkpoint format these settings train (format 3 observes robust)."""
+        return FORMAT_V3 if self.observation == "robust" else FORMAT
 
     @property
     def action_map(self) -> ActionMap:
@@ -417,15 +434,25 @@ class DDPGAgent:
 
 
 # ----------------------------------------------------------- policy files
+#: The configuration keys of the robust policy a format-3 actor runs beside it.
+ROBUST_KEYS: tuple[str, ...] = ("adapt.robust_fallback", "adapt.robust_threshold",
+                                "adapt.robust_margin", "adapt.robust_persist",
+                                "adapt.robust_beyond")
+#: Their names in the sidecar's ``"robust"`` entry (RobustPolicy's parameters).
+ROBUST_FIELDS: tuple[str, ...] = tuple(k.removeprefix("adapt.robust_") for k in ROBUST_KEYS)
+
+
 def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
-                settings: DDPGSettings, distribution: EpisodeDistribution, episodes_done: int,
-                cfg: Config, extra: dict[str, Any] | None = None) -> Path:
-    """Write ``actor.safetensors`` and its ``policy.json`` sidecar into ``out``."""
+                settings: DDPGSettings, distribution: EpisodeDistribution | PopulationEpisodes,
+                episodes_done: int, cfg: Config, extra: dict[str, Any] | None = None) -> Path:
+    """Write ``actor.safetensors`` and its ``policy.json`` sidecar into ``out`` (format 3
+    also records the robust policy's settings it runs beside the actor)."""
     out = Path(out)
     w = out / WEIGHTS
-    save_tensors(actor.state_dict(), w, metadata={"format": FORMAT})
+    fmt = FORMAT_V3 if scaling.with_robust else FORMAT
+    save_tensors(actor.state_dict(), w, metadata={"format": fmt})
     side = {
-        "format": FORMAT,
+        "format": fmt,
         "weights": WEIGHTS,
         "sha256": sha256_file(w),
         "architecture": {"obs_dim": actor.obs_dim, "hidden": actor.hidden,
@@ -439,6 +466,9 @@ def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
         "config": {k: jsonable(v) for k, v in sorted(cfg.values.items())},
         "versions": versions(),
     }
+    if scaling.with_robust:
+        side["robust"] = {k.removeprefix("adapt.robust_"): jsonable(cfg[k])
+                          for k in ROBUST_KEYS}
     if extra:
         side.update(extra)
     write_json(out / SIDECAR, side)
@@ -448,7 +478,8 @@ def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
 def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[str, Any]]:
     """The actor, its observation scaling and its sidecar, from a checkpoint.
 
-    Format 2 (:data:`~hsc_verify.adapt.checkpoint.FORMAT`) and format 1
+    Format 3 (:data:`~hsc_verify.adapt.checkpoint.FORMAT_V3`), format 2
+    (:data:`~hsc_verify.adapt.checkpoint.FORMAT`) and format 1
     (:data:`~hsc_verify.adapt.checkpoint.FORMAT_V1`: 17 features, a sigmoid
     actor whose output is w_AR) both load; :func:`action_map` of the sidecar
     says how the actor's output becomes w_AR.
@@ -473,9 +504,14 @@ def load_actor(checkpoint: str | Path) -> tuple[Actor, ObservationScaling, dict[
     check_safetensors_file(wpath)  # a pickle given directly is refused before anything else
     side = read_json(spath)
     fmt = side.get("format")
-    if fmt not in (FORMAT, FORMAT_V1):
-        raise CheckpointError(spath, f"format {fmt!r} is neither {FORMAT!r} nor {FORMAT_V1!r}")
-    want = FEATURES if fmt == FORMAT else FEATURES_V1
+    want = {FORMAT: FEATURES, FORMAT_V1: FEATURES_V1, FORMAT_V3: FEATURES_V3}.get(fmt)
+    if want is None:
+        raise CheckpointError(spath, f"format {fmt!r} is none of {FORMAT!r}, {FORMAT_V1!r} "
+                                     f"and {FORMAT_V3!r}")
+    if fmt == FORMAT_V3 and not (isinstance(side.get("robust"), dict)
+                                 and set(side["robust"]) == set(ROBUST_FIELDS)):
+        raise CheckpointError(spath, f"format 3 needs the robust policy's settings "
+                                     f"{list(ROBUST_FIELDS)} under 'robust'")
     try:
         arch = side["architecture"]
         scaling = ObservationScaling.from_dict(side["observation"])

@@ -41,6 +41,22 @@ idx   feature             scaling
                           [0, 1])
 ====  ==================  ==============================================
 
+Format 3 (``adapt.observation = "robust"``, :data:`FEATURES_V3`) appends four
+features and takes features 17-20 from the ``robust`` policy's filter (the
+intent filter with model confidence, estimation.md) instead of infer's:
+
+====  ==================  ==============================================
+21    confidence          the model confidence c = P(beta = 1 | data) of
+                          the robust filter after the window (in [0, 1])
+22    robust_w            the weight the ``robust`` policy decides at
+                          this decision (in [0, 1]; it runs beside the
+                          actor, seeing the w_AR the actor put in force)
+23    tau_std             standard deviation of tau_T over the window
+                          / 2 N m (a driver who fights or oscillates)
+24    tau_recent          mean tau_T over the window's last 50 plant
+                          steps / 2 N m (robust's pull across)
+====  ==================  ==============================================
+
 Features 13-20 go beyond the paper's S = [x; p]; they are available to a
 real automation (its own torque sensor, its own weight, the impedances and
 its own intent filter). The human's weights are never observed. The belief
@@ -71,6 +87,17 @@ generator), and the filter reads x-hat and the measured tau_T; in the
 Reward of a decision (adaptation.md, the paper's eq. 10): the mean over the
 window's plant steps of -100 |J_coop| - 100 |J_comp| - |tau_T|, with J_coop,
 J_comp of the game update in force at each step, times ``adapt.reward_scale``.
+With ``adapt.collision_penalty`` = P > 0 the last decision's reward of an
+episode that collided is lowered by P (in scaled reward units, about one
+episode's return at P = 5): a departure from the paper, whose eq. 10 sees a
+collision only through the torque it costs (``adapt.collision_penalty = 0``,
+the default, is eq. 10 exactly).
+
+Episodes over a population (:class:`~hsc_verify.adapt.population_episodes.PopulationEpisodes`,
+``hsc-verify train --population NAME``): each episode is a drawn driver of
+drivers.md, its keys over the configuration, its mode, w_HR and w_AR0; the
+closed loop is built for it (:func:`~hsc_verify.sim.families.drawn_driver`).
+``reset(options={"driver": draw})`` runs one given driver.
 
 Episode distribution (:class:`EpisodeDistribution`): the mode uniformly from
 the three; the human's w_HR uniform on [0.05, 0.35] or on [0.65, 0.95] (side
@@ -84,7 +111,7 @@ that support.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -95,16 +122,23 @@ from ..estimate.intent import IntentEstimate
 from ..estimate.observer import make_observer
 from ..estimate.settings import IntentSettings
 from ..params import MODES, Impedances
+from ..scenario.population import DriverDraw
 from ..sim import Setup, SteppedRun, Window
+from ..sim.families import drawn_driver
 from .belief import WindowBelief
+from .population_episodes import PopulationEpisodes
+from .robust import RobustPolicy
 
 __all__ = [
     "BELIEF_FEATURES",
     "FEATURES",
     "FEATURES_V1",
+    "FEATURES_V3",
     "HELD_OUT_W_HR",
     "OBS_BOUND",
     "PRIOR_STD",
+    "RECENT_STEPS",
+    "ROBUST_FEATURES",
     "AdaptationEnv",
     "EpisodeDistribution",
     "ObservationScaling",
@@ -123,12 +157,22 @@ FEATURES_V1: tuple[str, ...] = (
 BELIEF_FEATURES: tuple[str, ...] = ("belief_mean", "belief_std", "belief_lo", "belief_hi")
 #: Names of the observation features, in order (format 2: with the belief).
 FEATURES: tuple[str, ...] = FEATURES_V1 + BELIEF_FEATURES
+#: What the ``robust`` observation (format 3) adds to :data:`FEATURES`: the robust
+#: filter's model confidence c, the weight the ``robust`` policy proposes, and two
+#: features of the window's tau_T that its mean does not carry.
+ROBUST_FEATURES: tuple[str, ...] = ("confidence", "robust_w", "tau_std", "tau_recent")
+#: The observation of format 3 (``adapt.observation = "robust"``), in order.
+FEATURES_V3: tuple[str, ...] = FEATURES + ROBUST_FEATURES
+#: Plant steps of the window's end that ``tau_recent`` averages (the ``robust``
+#: policy's pull, :class:`~hsc_verify.adapt.policies.BisectionPolicy`'s ``n_last``).
+RECENT_STEPS = 50
 #: Bound of every observation feature (the observation is clipped to it; scaled
 #: features stay below 15 in practice).
 OBS_BOUND = 100.0
 #: Sign of each feature under the mirror y -> -y (w_AR and the belief's mean and
 #: bounds map w to 1 - w, see :func:`mirror_observation`).
-_MIRROR_SIGN = np.array([-1] * 8 + [1] * 5 + [-1, 1, 1, -1] + [1] * 4, dtype=np.float32)
+_MIRROR_SIGN = np.array([-1] * 8 + [1] * 5 + [-1, 1, 1, -1] + [1] * 4 + [1, 1, 1, -1],
+                        dtype=np.float32)
 #: Standard deviation of the uniform prior over [0, 1], the belief_std divisor.
 PRIOR_STD = float(1.0 / np.sqrt(12.0))
 
@@ -173,7 +217,13 @@ class ObservationScaling:
     @property
     def with_belief(self) -> bool:
         """True when the observation carries the intent filter's summary."""
-        return self.features == FEATURES
+        return self.features in (FEATURES, FEATURES_V3)
+
+    @property
+    def with_robust(self) -> bool:
+        """True when the observation carries the robust policy's filter and proposal
+        (format 3)."""
+        return self.features == FEATURES_V3
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"features": list(self.features), "x_scale": list(self.x_scale),
@@ -186,6 +236,11 @@ class ObservationScaling:
             d["std_scale"] = self.std_scale
             text += ("; the intent filter's posterior mean of w_HR, its standard deviation / "
                      "std_scale, its 95 % credible interval [lo, hi]")
+        if self.with_robust:
+            text += ("; the belief of the robust policy's filter (model confidence on), its "
+                     "model confidence c, the weight robust decides, the standard deviation "
+                     f"of tau_T over the window / tau_scale and its mean over the last "
+                     f"{RECENT_STEPS} plant steps / tau_scale")
         d["definition"] = text + f"; all clipped to [-{OBS_BOUND:g}, {OBS_BOUND:g}], float32"
         return d
 
@@ -193,9 +248,10 @@ class ObservationScaling:
     def from_dict(cls, d: dict[str, Any]) -> ObservationScaling:
         """Inverse of :meth:`to_dict` (raises ValueError on a malformed dict)."""
         feats = tuple(d.get("features", []))
-        if feats not in (FEATURES, FEATURES_V1):
-            raise ValueError(f"observation features {d.get('features')} are neither "
-                             f"{list(FEATURES)} nor the format-1 {list(FEATURES_V1)}")
+        if feats not in (FEATURES, FEATURES_V1, FEATURES_V3):
+            raise ValueError(f"observation features {d.get('features')} are none of "
+                             f"{list(FEATURES)}, the format-1 {list(FEATURES_V1)} and the "
+                             f"format-3 {list(FEATURES_V3)}")
         xs = tuple(float(v) for v in d["x_scale"])
         pr = tuple(float(v) for v in d["p_ref"])
         ts = float(d["tau_scale"])
@@ -206,7 +262,8 @@ class ObservationScaling:
 
     def observe(self, x: np.ndarray, X: float, tau_window: np.ndarray, w_AR: float,
                 impedances: Impedances, obstacle_x: float,
-                estimate: IntentEstimate | None = None) -> np.ndarray:
+                estimate: IntentEstimate | None = None,
+                robust_w: float | None = None) -> np.ndarray:
         """The observation vector (float32, see the module docstring).
 
         Parameters
@@ -226,7 +283,10 @@ class ObservationScaling:
             Obstacle position, m.
         estimate
             The intent filter's belief after the window (required when the
-            features hold the belief).
+            features hold the belief; format 3: the robust filter's, with its
+            model confidence).
+        robust_w
+            Format 3: the weight the ``robust`` policy decides now.
         """
         tau = np.asarray(tau_window, dtype=float)
         p = np.array(impedances.as_array(), dtype=float)
@@ -244,7 +304,13 @@ class ObservationScaling:
         if self.with_belief:
             if estimate is None:
                 raise ValueError("this observation holds the belief: give the estimate")
-            obs[17:] = (estimate.mean, estimate.std / self.std_scale, *estimate.interval)
+            obs[17:21] = (estimate.mean, estimate.std / self.std_scale, *estimate.interval)
+        if self.with_robust:
+            if robust_w is None or estimate is None or estimate.confidence is None:
+                raise ValueError("the format-3 observation needs the robust filter's estimate "
+                                 "with its model confidence and robust's weight")
+            obs[21:] = (estimate.confidence, robust_w, tau.std() / self.tau_scale,
+                        tau[-RECENT_STEPS:].mean() / self.tau_scale)
         return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def belief(self, obs: np.ndarray) -> tuple[float, float]:
@@ -267,15 +333,17 @@ def mirror_observation(obs: np.ndarray) -> np.ndarray:
     """
     o = np.asarray(obs, dtype=np.float32)
     n = o.shape[-1]
-    if n not in (len(FEATURES), len(FEATURES_V1)):
-        raise ValueError(f"an observation has {len(FEATURES)} or {len(FEATURES_V1)} "
-                         f"features, not {n}")
+    if n not in (len(FEATURES), len(FEATURES_V1), len(FEATURES_V3)):
+        raise ValueError(f"an observation has {len(FEATURES_V1)}, {len(FEATURES)} or "
+                         f"{len(FEATURES_V3)} features, not {n}")
     out = o * _MIRROR_SIGN[:n]
     out[..., 15] = 1.0 - out[..., 15]
-    if n == len(FEATURES):
+    if n >= len(FEATURES):
         out[..., 17] = 1.0 - o[..., 17]
         out[..., 19] = 1.0 - o[..., 20]
         out[..., 20] = 1.0 - o[..., 19]
+    if n == len(FEATURES_V3):
+        out[..., 22] = 1.0 - o[..., 22]  # robust's weight; its confidence is symmetric
     return out
 
 
@@ -384,14 +452,22 @@ class AdaptationEnv(gym.Env):
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's API)
 
     def __init__(self, cfg: Config | None = None,
-                 distribution: EpisodeDistribution | None = None,
+                 distribution: EpisodeDistribution | PopulationEpisodes | None = None,
                  scaling: ObservationScaling | None = None) -> None:
         super().__init__()
         self.cfg = load_config() if cfg is None else cfg
         self.hold = int(self.cfg["adapt.hold_steps"])
         self.reward_scale = float(self.cfg["adapt.reward_scale"])
+        self.collision_penalty = float(self.cfg["adapt.collision_penalty"])
         self.distribution = distribution or EpisodeDistribution()
-        self.scaling = scaling or ObservationScaling.from_config(self.cfg)
+        if scaling is None:
+            scaling = ObservationScaling.from_config(self.cfg)
+            if self.cfg["adapt.observation"] == "robust":
+                scaling = replace(scaling, features=FEATURES_V3)
+        self.scaling = scaling
+        self.robust = RobustPolicy.from_config(self.cfg) if scaling.with_robust else None
+        self.robust_w: float | None = None
+        self.driver: DriverDraw | None = None
         self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND,
                                                 (len(self.scaling.features),), np.float32)
         self.action_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
@@ -412,31 +488,64 @@ class AdaptationEnv(gym.Env):
         return sr
 
     def _observe(self, win: Window) -> np.ndarray:
-        """Run the intent filter on the window; the observation after it."""
+        """Run the intent filter on the window (format 3: the robust policy, filter and
+        decision); the observation after it."""
         sr = self._sr
         assert sr is not None
         s = sr.setup
-        est = self.belief.update(win, s) if self.scaling.with_belief or sr.belief else None
+        if self.robust is not None:
+            dec = self.robust.decide(sr.k, sr.decision_context(win))
+            est, self.robust_w = dec.estimate, float(dec.w_AR)
+        else:
+            est = self.belief.update(win, s) if self.scaling.with_belief or sr.belief else None
         self.estimate = est
         return self.scaling.observe(sr.x_known, sr.X, win.tau_meas, sr.w_AR, s.impedances,
-                                    s.scenario.obstacle_x, est)
+                                    s.scenario.obstacle_x, est, self.robust_w)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode: draw (or take from ``options``) a case, run the first window."""
-        super().reset(seed=seed)
-        if options:
+    def _driver_loop(self, draw: DriverDraw) -> SteppedRun:
+        """A closed loop against a drawn driver (its keys over this configuration)."""
+        cfg, setup, solver, driver = drawn_driver(self.cfg.values, draw.keys, draw.mode)
+        return SteppedRun(setup, solver, observer=make_observer(setup, cfg), driver=driver)
+
+    def _case(self, options: dict[str, Any] | None) -> dict[str, Any]:
+        """The episode's case: from ``options`` or drawn (module docstring)."""
+        self.driver = None
+        if options and "driver" in options:
+            draw = options["driver"]
+            if not isinstance(draw, DriverDraw):
+                raise ValueError("options['driver'] must be a drawn driver (DriverDraw)")
+        elif options:
             case = {"mode": str(options["mode"]), "w_hr": float(options["w_hr"]),
                     "w_ar0": float(options["w_ar0"])}
             if case["mode"] not in MODES:
                 raise ValueError(f"mode = {case['mode']!r}: must be one of {', '.join(MODES)}")
             if self.noise:
                 case["noise_seed"] = int(options.get("noise_seed", 0))
+            return case
+        elif isinstance(self.distribution, PopulationEpisodes):
+            draw = self.distribution.sample(self.np_random)
         else:
             case = self.distribution.sample(self.np_random)
             if self.noise:  # drawn only with noise: the noise-off stream is unchanged
                 case["noise_seed"] = int(self.np_random.integers(2**31))
-        self._sr = self.loop(case["mode"])
+            return case
+        self.driver = draw
+        case = {"mode": draw.mode, "w_hr": draw.w_HR, "w_ar0": draw.w_AR0,
+                "driver": draw.label}
+        if self.noise:
+            case["noise_seed"] = int(self.np_random.integers(2**31))
+        return case
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode: draw (or take from ``options``) a case, run the first window."""
+        super().reset(seed=seed)
+        case = self._case(options)
+        self._sr = self.loop(case["mode"]) if self.driver is None else self._driver_loop(
+            self.driver)
+        if self.robust is not None:
+            self.robust.reset()
+            self.robust_w = None
         if self._sr.observer is not None:
             self._sr.observer.seed = case["noise_seed"]  # type: ignore[attr-defined]
         self._sr.reset(case["w_hr"], case["w_ar0"])
@@ -464,6 +573,9 @@ class AdaptationEnv(gym.Env):
         info: dict[str, Any] = {"k": self._sr.k, "w_AR": a}
         if terminated:
             info["metrics"] = self._sr.result().metrics
+            if info["metrics"]["collision"] and self.collision_penalty:
+                reward -= self.collision_penalty  # beside eq. 10 (module docstring)
+                self._ep.ret -= self.collision_penalty
             info["return"] = self._ep.ret
         obs = self._observe(win)
         return obs, reward, terminated, False, info

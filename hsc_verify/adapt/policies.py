@@ -179,17 +179,30 @@ class DDPGPolicy:
         self.sidecar = sidecar or {}
         self.source = source
         self.action = action_map(self.sidecar)
-        self.belief = WindowBelief(settings) if scaling.with_belief else None
+        self.robust = self._robust(settings) if scaling.with_robust else None
+        self.belief = (WindowBelief(settings) if scaling.with_belief and self.robust is None
+                       else None)
         self.decisions: list[tuple[int, float]] = []
+
+    def _robust(self, settings: IntentSettings | None) -> RobustPolicy:
+        """Format 3: the robust policy the actor runs beside (the sidecar's settings)."""
+        from .robust import RobustPolicy
+
+        r = self.sidecar["robust"]
+        return RobustPolicy(settings, r["fallback"], r["threshold"], r["margin"],
+                            r["persist"], r["beyond"])
 
     @property
     def has_belief(self) -> bool:
-        """True when the policy runs its own intent filter (format 2)."""
-        return self.belief is not None
+        """True when the policy runs its own intent filter (formats 2 and 3)."""
+        return self.belief is not None or self.robust is not None
 
     @property
     def estimates(self) -> list[IntentEstimate]:
-        """The intent filter's estimate of every decision of the last run (format 2)."""
+        """The intent filter's estimate of every decision of the last run (format 2; format
+        3: the robust filter's, with its model confidence)."""
+        if self.robust is not None:
+            return self.robust.belief.estimates
         return self.belief.estimates if self.belief is not None else []
 
     @classmethod
@@ -214,14 +227,17 @@ class DDPGPolicy:
         self.decisions = []
         if self.belief is not None:
             self.belief.reset()
+        if self.robust is not None:
+            self.robust.reset()
 
-    def observation(self, ctx: DecisionContext, estimate: IntentEstimate | None = None
-                    ) -> np.ndarray:
-        """The actor's input for one decision's context (and the belief after its window)."""
+    def observation(self, ctx: DecisionContext, estimate: IntentEstimate | None = None,
+                    robust_w: float | None = None) -> np.ndarray:
+        """The actor's input for one decision's context (and the belief after its window;
+        format 3: the robust filter's and robust's weight)."""
         s = ctx.setup
         return self.scaling.observe(ctx.x, float(ctx.X), ctx.tau_T,
                                     float(ctx.w_AR), s.impedances, s.scenario.obstacle_x,
-                                    estimate)
+                                    estimate, robust_w)
 
     def actor_output(self, obs: np.ndarray) -> float:
         """The actor's output a for one observation (float64 evaluation, see above)."""
@@ -240,21 +256,25 @@ class DDPGPolicy:
             (a :class:`~hsc_verify.solvers.status.SolverError`) when the actor's
             output is NaN or infinite: it is never clipped into the range.
         """
-        est = None
-        if self.belief is not None:
-            win = ctx.window
-            if win.k0 == 0:
-                self.decisions = []
-            est = self.belief.update(win, ctx.setup)
-        a = finite_action(self.actor_output(self.observation(ctx, est)),
+        est, base = None, None
+        if ctx.window.k0 == 0 and (self.belief is not None or self.robust is not None):
+            self.decisions = []
+        if self.robust is not None:
+            dec = self.robust.decide(k, ctx)
+            est, base = dec.estimate, float(dec.w_AR)
+        elif self.belief is not None:
+            est = self.belief.update(ctx.window, ctx.setup)
+        a = finite_action(self.actor_output(self.observation(ctx, est, base)),
                           f"decision k = {k} of the checkpoint {self.source}")
         if est is None:
             w = self.action.w_AR(a)
             self.decisions.append((k, w))
             return w
-        w = self.action.w_AR(a, est.mean, est.std)
+        w = self.action.w_AR(a, est.mean, est.std, base, est.confidence)
         self.decisions.append((k, w))
-        return Decision(w, w_HR_belief=est.point(self.belief.settings.point), estimate=est)
+        point = (self.robust.settings if self.robust is not None else self.belief.settings
+                 ).point  # type: ignore[union-attr]
+        return Decision(w, w_HR_belief=est.point(point), estimate=est)
 
 
 class BisectionPolicy:

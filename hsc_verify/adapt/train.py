@@ -54,16 +54,27 @@ import numpy as np
 import torch
 
 from ..config import Config, ConfigError
+from ..scenario.population import DriverDraw, Population, Split
 from .checkpoint import SIDECAR, CheckpointError, write_json
 from .ddpg import DDPGAgent, DDPGSettings, OUNoise, ReplayBuffer, save_policy
 from .env import AdaptationEnv, mirror_observation
+from .population_episodes import PopulationEpisodes
 from .resume import generator_from
 from .stopping import StopFlag
 from .train_state import STATE_DIR, STATE_FORMAT, Loaded, load_state, save_state
 from .training_log import compact_log, loadavg, new_log, postfix, record_episode
-from .validation import VALIDATION_CASES, decide, evaluate_greedy
+from .validation import (
+    VALIDATION_CASES,
+    decide,
+    evaluate_greedy,
+    evaluate_population,
+    hindsight_values,
+    validation_score,
+)
 
 __all__ = [
+    "BEST_DIR",
+    "POPULATION_PRESET",
     "STATE_DIR",
     "STATE_FORMAT",
     "VALIDATION_CASES",
@@ -72,6 +83,21 @@ __all__ = [
     "train",
 ]
 
+#: The settings ``hsc-verify train --population`` applies to the keys not given with
+#: ``--set`` (issue 23): the format-3 observation (robust's filter, its model confidence
+#: and weight, tau_T features), the actor as a residual on robust's weight widening as
+#: the confidence drops, and a collision penalty beside eq. 10's reward.
+POPULATION_PRESET: dict[str, Any] = {
+    "adapt.observation": "robust",
+    "adapt.action": "robust_residual",
+    "adapt.action_kappa": 0.3,
+    "adapt.action_floor": 0.05,
+    "adapt.collision_penalty": 5.0,
+    "adapt.episodes": 2000,
+    "adapt.eval_every": 100,
+}
+#: Where a population training writes its best validation's actor (inside ``--out``).
+BEST_DIR = "best"
 #: ``plot(log, path, settings)``: draws the learning curve (reports/plots.py).
 LearningCurvePlot = Callable[[dict[str, Any], Path, DDPGSettings], Any]
 
@@ -128,8 +154,10 @@ def _settings(cfg: Config, episodes: int | None, seed: int | None
     return cfg, DDPGSettings.from_config(cfg)
 
 
-def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings) -> _Session:
-    """A new training: empty buffer, generators from the seed, the agree reference."""
+def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings,
+           validation: _PopulationValidation | None = None) -> _Session:
+    """A new training: empty buffer, generators from the seed, the agree reference (over a
+    population: the validation drivers' hindsight switch)."""
     from gymnasium.utils import seeding
 
     if (out / SIDECAR).exists():
@@ -140,8 +168,27 @@ def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings) -> _Session:
     env.np_random = seeding.np_random(s.seed)[0]  # the episode draws
     noise = OUNoise(s.ou_theta, s.ou_sigma)
     log = new_log()
-    log["agree_reference"] = evaluate_greedy(env, None)  # the clairvoyant reference
+    if validation is None:
+        log["agree_reference"] = evaluate_greedy(env, None)  # the clairvoyant reference
+    else:
+        log["yardstick"] = "hindsight"
+        log["validation_drivers"] = [d.label for d in validation.draws]
+        log["hindsight"] = hindsight_values(env.cfg, validation.draws)
+        log["robust_reference"] = evaluate_population(env, None, validation.draws,
+                                                      log["hindsight"])
     return _Session(buf, rng, noise, 0, 0.0, log)
+
+
+@dataclass(frozen=True)
+class _PopulationValidation:
+    """The validation drivers of a population training (``adapt.population_validation``
+    of the validation split)."""
+
+    draws: tuple[DriverDraw, ...]
+
+    def evaluate(self, env: AdaptationEnv, agent: DDPGAgent, log: dict[str, Any]
+                 ) -> dict[str, Any]:
+        return evaluate_population(env, agent, self.draws, log["hindsight"])
 
 
 def _resume(out: Path, loaded: Loaded, env: AdaptationEnv, agent: DDPGAgent,
@@ -190,7 +237,8 @@ def _episode(env: AdaptationEnv, agent: DDPGAgent, ses: _Session, s: DDPGSetting
 
 def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int | None = None,
           quiet: bool = False, stream: TextIO | None = None,
-          plot: LearningCurvePlot | None = None) -> TrainSummary:
+          plot: LearningCurvePlot | None = None,
+          population: Population | None = None) -> TrainSummary:
     """Train (or resume training) the DDPG policy; write the checkpoint into ``out``.
 
     Parameters
@@ -212,6 +260,13 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
         Called as ``plot(log, out / "learning_curve.png", settings)`` at the
         end of the session (``hsc-verify train`` passes
         :func:`hsc_verify.reports.plots.plot_learning_curve`); None draws nothing.
+    population
+        Train over this population of drivers (``--population``): episodes from
+        its train split (:class:`~hsc_verify.adapt.population_episodes.PopulationEpisodes`),
+        greedy validation on ``adapt.population_validation`` drivers of its
+        validation split against their hindsight switch; the best validation's
+        actor (fewest avoidable collisions, then the smallest geometric-mean
+        ratio) is also written to ``out/best/``.
 
     Raises
     ------
@@ -230,17 +285,21 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
     if out.exists() and not out.is_dir():
         raise ConfigError("--out", str(out), "exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
-    env = AdaptationEnv(cfg)
+    env = AdaptationEnv(cfg, None if population is None else PopulationEpisodes(population))
+    val = None if population is None else _PopulationValidation(
+        population.draw(Split.VALIDATION, s.population_validation))
     session_t0 = time.perf_counter()
     with _torch_determinism():
         agent = DDPGAgent(len(env.scaling.features), s)
         loaded = load_state(out, agent, s, cfg)
-        ses = _fresh(out, env, s) if loaded is None else _resume(out, loaded, env, agent, s)
+        ses = (_fresh(out, env, s, val) if loaded is None
+               else _resume(out, loaded, env, agent, s))
         start, log = ses.start, ses.log
         log["sessions"].append({"start_episode": start, "target_episodes": s.episodes,
                                 "load_avg_start": loadavg()})
         with StopFlag() as flag:  # over the saves too: a first signal never cuts them
-            ep, last_eval = _run_episodes(out, env, agent, ses, s, cfg, flag, quiet, stream)
+            ep, last_eval = _run_episodes(out, env, agent, ses, s, cfg, flag, quiet, stream,
+                                          val)
             log["sessions"][-1].update({"end_episode": ep, "session_s": time.perf_counter()
                                         - session_t0, "load_avg_end": loadavg()})
             save_policy(out, agent.actor, env.scaling, s, env.distribution, ep, cfg,
@@ -257,7 +316,8 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
 
 def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session,
                   s: DDPGSettings, cfg: Config, flag: StopFlag, quiet: bool,
-                  stream: TextIO | None) -> tuple[int, dict[str, Any] | None]:
+                  stream: TextIO | None, val: _PopulationValidation | None = None
+                  ) -> tuple[int, dict[str, Any] | None]:
     """The session's episodes, until ``s.episodes`` or a stop signal: (episodes done,
     last validation). The state is saved every ``checkpoint_every`` episodes and
     after the episode a stop signal arrived in."""
@@ -276,9 +336,12 @@ def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session
             ep += 1
             record_episode(log["episode"], case, ret, m, lcs, las, t_ep)
             if ep % s.eval_every == 0 or ep == s.episodes:
-                last_eval = {"episode": ep, **evaluate_greedy(
-                    env, agent, reference=log.get("agree_reference"))}
+                last_eval = {"episode": ep, **(evaluate_greedy(
+                    env, agent, reference=log.get("agree_reference")) if val is None
+                    else val.evaluate(env, agent, log))}
                 log["eval"].append(last_eval)
+                if val is not None:
+                    _keep_best(out, env, agent, s, ep, cfg, log, last_eval)
             now_t = time.perf_counter()
             ses.elapsed += now_t - t_mark
             t_mark = now_t
@@ -292,3 +355,15 @@ def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session
     return ep, last_eval
 
 
+def _keep_best(out: Path, env: AdaptationEnv, agent: DDPGAgent, s: DDPGSettings, ep: int,
+               cfg: Config, log: dict[str, Any], ev: dict[str, Any]) -> None:
+    """Write the actor to ``out/best/`` when its validation is the best so far (its score
+    kept in the log, so a resumed training goes on comparing with it)."""
+    score = validation_score(ev)
+    best = log.get("best")
+    if best is not None and tuple(best["score"]) <= score:
+        return
+    log["best"] = {"episode": ep, "score": list(score)}
+    (out / BEST_DIR).mkdir(exist_ok=True)
+    save_policy(out / BEST_DIR, agent.actor, env.scaling, s, env.distribution, ep, cfg,
+                extra={"validation": ev})

@@ -93,7 +93,12 @@ def compact_log(log: dict[str, Any], s: DDPGSettings, elapsed: float,
                        "mean_critic_loss": float(np.mean(lc)) if lc else None,
                        "mean_actor_loss": float(np.mean(la)) if la else None,
                        "wall_s": float(np.sum(e["wall_s"][a:b]))})
-    return rnd({"settings": s.to_dict(), "training_s": elapsed, "episodes_done": n,
-                "validation_cases": [list(c) for c in VALIDATION_CASES],
-                "agree_reference": log.get("agree_reference"), "eval": log["eval"],
-                "blocks": blocks, "sessions": log["sessions"]})
+    out = {"settings": s.to_dict(), "training_s": elapsed, "episodes_done": n}
+    if "validation_drivers" in log:  # over a population: drivers, their hindsight switch
+        out.update({k: log.get(k) for k in ("yardstick", "validation_drivers", "hindsight",
+                                             "robust_reference", "best")})
+    else:
+        out.update(validation_cases=[list(c) for c in VALIDATION_CASES],
+                   agree_reference=log.get("agree_reference"))
+    out.update(eval=log["eval"], blocks=blocks, sessions=log["sessions"])
+    return rnd(out)

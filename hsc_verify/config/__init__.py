@@ -278,6 +278,10 @@ def _cross_checks(v: dict[str, Any]) -> None:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           "must be 'none' when estimation.confidence = true (the stubborn "
                           "mixing keeps every hypothesis)")
+    if (v["adapt.action"] == "robust_residual") != (v["adapt.observation"] == "robust"):
+        raise ConfigError("adapt.action", v["adapt.action"], "robust_residual goes with "
+                          "adapt.observation = 'robust' and only with it (the weight it moves "
+                          "is the robust policy's, which that observation carries)")
     if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"

@@ -151,11 +151,21 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "adapt.mirror": (boolean, "also store each transition's mirror image (y -> -y)"),
     "adapt.eval_every": (integer(1, 10**7), "episodes between evaluations of the greedy policy"),
     "adapt.checkpoint_every": (integer(1, 10**7), "episodes between resumable checkpoints"),
-    "adapt.action": (choice("belief_residual", "absolute"),
-                     "actor output -> w_AR: a residual on the belief's mean, or w_AR itself"),
+    "adapt.action": (choice("belief_residual", "absolute", "robust_residual"),
+                     "actor output -> w_AR: a residual on the belief's mean, w_AR itself, or "
+                     "a residual on the robust policy's weight"),
     "adapt.action_kappa": (number(0.0, hi=100.0),
-                           "belief_residual: half-range in posterior stds of w_HR"),
-    "adapt.action_floor": (number(0.0, hi=1.0), "belief_residual: smallest half-range, w_AR units"),
+                           "belief_residual: half-range in posterior stds of w_HR; "
+                           "robust_residual: half-range added per unit of 1 - confidence"),
+    "adapt.action_floor": (number(0.0, hi=1.0), "residuals: smallest half-range, w_AR units"),
+    "adapt.observation": (choice("belief", "robust"),
+                          "the actor's observation: infer's belief (format 2) or robust's "
+                          "filter, confidence, weight and tau_T features (format 3)"),
+    "adapt.collision_penalty": (number(0.0, hi=1e6),
+                                "subtracted from an episode's last reward when it collided "
+                                "(scaled reward units; 0: the paper's eq. 10)"),
+    "adapt.population_validation": (integer(1, 10**4),
+                                    "train --population: drivers of the validation split"),
     "adapt.equivariant": (boolean, "mirror-equivariant actor: pi(M S) is the mirror of pi(S)"),
     # sensors and estimation (estimation.md)
     "sensors.sigma_tau": (physical(1e-12, 1e3), "torque-sensor noise sigma, N m"),

@@ -358,10 +358,14 @@ def _paper_part(cfg: Config, ddpg: Any, rows: list[EvalRow]) -> dict[str, Any]:
     from .evaluate_tables import paper_claims
 
     side = ddpg.sidecar
-    dist = EpisodeDistribution.from_dict(side["episode_distribution"]) \
-        if "episode_distribution" in side else EpisodeDistribution()
+    raw = side.get("episode_distribution")
+    if raw is not None and "population" in raw:  # trained over a population of drivers
+        outside = None
+    else:
+        dist = EpisodeDistribution() if raw is None else EpisodeDistribution.from_dict(raw)
+        outside = [not dist.contains(w) for w in HELD_OUT_W_HR]
     return {"held_out_w_hr": list(HELD_OUT_W_HR),
-            "held_out_outside_training_support": [not dist.contains(w) for w in HELD_OUT_W_HR],
+            "held_out_outside_training_support": outside,
             "policies": list(PAPER_POLICIES), "rows": rows, "claims": paper_claims(rows),
             "assistive_sweep": assistive_sweep(cfg)}
 

@@ -176,10 +176,16 @@ def _paper(res: Mapping[str, Any]) -> list[str]:
     else:
         L.append(f"All {len(res['claims'])} claims hold on this checkpoint.")
     dist = res["checkpoint"].get("episode_distribution") or {}
-    L += ["", f"Training distribution: modes {dist.get('modes')}, human w_HR uniform on "
-          f"{dist.get('w_hr_bands')}, initial w_AR uniform on {dist.get('w_ar0_range')}. "
-          f"Held-out humans w_HR = {res['held_out_w_hr']} lie outside that support "
-          f"({res['held_out_outside_training_support']}); humans with 0.24 < w_HR < 0.76 "
+    if "population" in dist:
+        first = (f"Trained over the population `{dist['population']}` (its "
+                 f"{dist.get('split')} split, drivers.md), not over the model driver; the "
+                 f"held-out humans w_HR = {res['held_out_w_hr']} are the model driver here")
+    else:
+        first = (f"Training distribution: modes {dist.get('modes')}, human w_HR uniform on "
+                 f"{dist.get('w_hr_bands')}, initial w_AR uniform on "
+                 f"{dist.get('w_ar0_range')}. Held-out humans w_HR = {res['held_out_w_hr']} "
+                 f"lie outside that support ({res['held_out_outside_training_support']})")
+    L += ["", first + "; humans with 0.24 < w_HR < 0.76 "
           "have a preferred path r̄_H that passes the obstacle by less than the collision "
           "half-width, so there even agreement collides.", ""]
     for group, title in (("fig10", "Fig. 10 cases (the neutral row is the Fig. 9 case)"),

@@ -19,9 +19,11 @@ Which loops a family runs in:
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from enum import StrEnum
+from typing import Any
 
-from ..config import ConfigError
+from ..config import Config, ConfigError, validate
 from ..solvers.base import AbstractNashSolver
 from .driver import Driver
 from .kinds import PlantKind
@@ -30,7 +32,7 @@ from .replay import ReplayDriver
 from .setup import Setup
 from .two_point import TwoPointDriver, TwoPointSettings
 
-__all__ = ["DriverFamily", "make_driver"]
+__all__ = ["DriverFamily", "drawn_driver", "make_driver"]
 
 
 class DriverFamily(StrEnum):
@@ -80,3 +82,22 @@ def make_driver(setup: Setup, solver: AbstractNashSolver, plant: PlantKind | str
         raise ConfigError("driver.model", "replay", "needs driver.file (a CSV of t, theta_H)")
     n_updates = setup.n_steps // setup.mpc.steps_per_update
     return ReplayDriver.from_file(cfg["driver.file"], setup.mpc.dt, n_updates)
+
+
+def drawn_driver(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str
+                 ) -> tuple[Config, Setup, AbstractNashSolver, Driver | None]:
+    """(cfg, setup, solver, driver) of a drawn driver (drivers.md, populations): the base
+    configuration with the driver's keys, the mode's model, an exact solver and the driver
+    of its ``driver.*`` on the linear plant (the one set-up of a population run, shared by
+    the population study and population training).
+
+    Raises
+    ------
+    ConfigError
+        A drawn value the configuration refuses.
+    """
+    from ..solvers.exact import ExactSolver
+
+    cfg = validate({**cfg_values, **dict(keys)})
+    setup, solver = Setup.build(cfg, mode), ExactSolver()
+    return cfg, setup, solver, make_driver(setup, solver, PlantKind.LINEAR)

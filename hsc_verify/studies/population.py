@@ -38,6 +38,7 @@ import numpy as np
 
 from ..config import Config, ConfigError, validate
 from ..scenario.population import DriverDraw, Population, Split
+from ..sim.families import drawn_driver
 from ..solvers.status import SolverError
 from ..util.blas import blas_threads
 
@@ -52,7 +53,6 @@ __all__ = [
     "DriverOutcome",
     "PolicyVariant",
     "PopulationSettings",
-    "driver_run",
     "run_driver",
     "run_population",
 ]
@@ -184,26 +184,6 @@ class DriverOutcome:
     seconds: float = 0.0
 
 
-def driver_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mode: str
-               ) -> tuple[Config, Any, Any, Any]:
-    """(cfg, setup, solver, driver) of a drawn driver: the base with its keys, the mode's
-    model, an exact solver and the driver of its ``driver.*`` (the one set-up of a run of
-    the study, shared by the sweep and the traced runs).
-
-    Raises
-    ------
-    ConfigError
-        A drawn value the configuration refuses.
-    """
-    from ..sim import Setup
-    from ..sim.families import make_driver
-    from ..solvers.exact import ExactSolver
-
-    cfg = validate({**cfg_values, **dict(keys)})
-    setup, solver = Setup.build(cfg, mode), ExactSolver()
-    return cfg, setup, solver, make_driver(setup, solver, "linear")
-
-
 def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw,
                policies: Sequence[str | PolicyVariant], checkpoint: str | None) -> DriverOutcome:
     """A task: every policy and the hindsight switch against one drawn driver.
@@ -218,7 +198,7 @@ def run_driver(cfg_values: Mapping[str, Any], draw: DriverDraw,
     out = DriverOutcome(draw.index)
     variants = _variants(policies)
     try:
-        cfg, setup, solver, driver = driver_run(cfg_values, draw.keys, draw.mode)
+        cfg, setup, solver, driver = drawn_driver(cfg_values, draw.keys, draw.mode)
     except (ConfigError, ValueError) as exc:
         out.errors = dict.fromkeys([v.label for v in variants], str(exc).splitlines()[0])
         return out
@@ -394,7 +374,7 @@ def trace_run(cfg_values: Mapping[str, Any], keys: Sequence[tuple[str, Any]], mo
     from ..adapt.switch import SwitchPolicy
     from ..sim import run
 
-    cfg, setup, solver, driver = driver_run(cfg_values, keys, mode)
+    cfg, setup, solver, driver = drawn_driver(cfg_values, keys, mode)
     pol = (SwitchPolicy(float(policy)) if not isinstance(policy, str) else
            None if policy == "fixed" else make_policy(policy, cfg, checkpoint))
     with blas_threads(1):

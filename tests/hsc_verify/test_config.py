@@ -694,6 +694,9 @@ CHOICES: dict[str, tuple[str, ...]] = {
     "nlgame.ipopt_hessian": ("limited-memory", "exact"),  # game/nl_game.py
     "driver.model": ("game", "two_point", "replay"),  # drivers.md
     "adapt.robust_fallback": ("hold", "bisection", "yield"),  # adapt/robust.py
+    # "robust" and action "robust_residual" only go together (a cross-key rule, tested in
+    # tests/hsc_verify/adapt/test_population_training.py): alone each is refused
+    "adapt.observation": ("belief",),
 }
 #: Numeric keys with an open upper bound (game.md: 0 < zeta dt < 2; a relative
 #: tolerance below 1).
