@@ -174,7 +174,10 @@ def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings,
         log["yardstick"] = "hindsight"
         log["validation_drivers"] = [d.label for d in validation.draws]
         log["hindsight"] = hindsight_values(env.cfg, validation.draws)
-        log["robust_reference"] = evaluate_population(env, None, validation.draws,
+        # the robust policy alone (a = 0 of the robust residual), whatever the observation
+        ref_env = env if env.robust is not None else AdaptationEnv(env.cfg.with_values(
+            {"adapt.observation": "robust", "adapt.action": "robust_residual"}))
+        log["robust_reference"] = evaluate_population(ref_env, None, validation.draws,
                                                       log["hindsight"])
     return _Session(buf, rng, noise, 0, 0.0, log)
 

@@ -110,17 +110,20 @@ def hindsight_values(cfg: Config, draws: tuple[DriverDraw, ...]) -> list[float |
 def evaluate_population(env: AdaptationEnv, agent: DDPGAgent | None,
                         draws: tuple[DriverDraw, ...], hindsight: list[float | None]
                         ) -> dict[str, Any]:
-    """The greedy actor (None: the ``robust`` policy alone, a = 0 with format 3) against
+    """The greedy actor (None: the ``robust`` policy alone, a = 0; ``env`` must then
+    observe robust, format 3) against
     drawn drivers: mean return, collisions, avoidable collisions (a collision on a ranked
     driver), and each ranked driver's ∫|τ_T| dt over its hindsight switch's, with the
     geometric mean and the maximum (under the keys the model-driver validation uses)."""
+    if agent is None and env.robust is None:
+        raise ValueError("the robust reference needs an environment that runs robust "
+                         "(adapt.observation = 'robust')")
     rets, cols, avoid, taus, ratios, errs = [], 0, 0, [], [], []
     for d, h in zip(draws, hindsight, strict=True):
         obs, _ = env.reset(options={"driver": d})
         ret, done, info, ws = 0.0, False, {}, []
         while not done:
-            w = decide(env, agent, obs)[1] if agent is not None else (
-                env.robust_w if env.robust_w is not None else d.w_AR0)
+            w = decide(env, agent, obs)[1] if agent is not None else env.robust_w
             obs, r, done, _, info = env.step(np.array([w]))
             ws.append(info["w_AR"])
             ret += r

@@ -116,22 +116,34 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
         k = min(50, R.size)
         ma = np.convolve(R, np.ones(k) / k, mode="valid")
         axs[0].plot(ep[k - 1:], ma, color="tab:blue", lw=1.5, label=f"{k}-episode mean")
-    n_val = len(VALIDATION_CASES)
+    over_pop = log.get("yardstick") == "hindsight"  # trained over a population
+    yard = "hindsight switch" if over_pop else "clairvoyant"
+    n_val = len(log["validation_drivers"]) if over_pop else len(VALIDATION_CASES)
+    what = "validation drivers" if over_pop else "validation cases"
     ev = log["eval"]
     if ev:
         x = [v["episode"] for v in ev]
         axs[0].plot(x, [v["mean_return"] for v in ev], "o-", color="tab:red", ms=3,
-                    label=f"greedy, {n_val} validation cases (mean)")
+                    label=f"greedy, {n_val} {what} (mean)")
         if all("geomean_ratio" in v for v in ev):
             axs[1].plot(x, [v["geomean_ratio"] for v in ev], "o-", ms=3, color="tab:purple",
-                        label="validation: geometric mean of ∫|τ_T| / clairvoyant's")
+                        label=f"validation: geometric mean of ∫|τ_T| / {yard}'s")
             axs[1].plot(x, [v["max_ratio"] for v in ev], "s--", ms=3, color="tab:purple",
                         alpha=0.6, label="validation: maximum of the ratio")
             axs[1].axhline(1.0, color="k", ls=":", lw=1)
+            rob = log.get("robust_reference")
+            if rob:
+                axs[1].axhline(rob["geomean_ratio"], color="tab:orange", ls="--", lw=1,
+                               label=f"robust alone: geometric mean "
+                                     f"{rob['geomean_ratio']:.3f}, "
+                                     f"{rob['avoidable_collisions']} avoidable collisions")
         ax2 = axs[1].twinx()
         ax2.step(x, [v["collisions"] for v in ev], where="post", color="tab:red",
                  label="validation collisions")
         ax2.set_ylabel(f"validation collisions (of {n_val})", color="tab:red")
+        if over_pop:
+            ax2.step(x, [v["avoidable_collisions"] for v in ev], where="post",
+                     color="darkred", ls="--", label="of them avoidable")
         ax2.set_ylim(-0.2, n_val + 0.2)
         axs[2].plot(x, [v["mean_abs_w_err"] for v in ev], "o-", ms=3, color="tab:green",
                     label="validation: mean |w_AR - w_HR| of the decisions before the obstacle")
@@ -147,7 +159,7 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
     wall = sum(e["wall_s"])
     axs[0].set_title(f"DDPG learning curve (seed {s.seed}, {R.size} episodes, "
                      f"{s.updates_per_step} update(s) per decision, {wall:.0f} s of episodes)")
-    axs[1].set_ylabel("∫|τ_T| dt / clairvoyant's")
+    axs[1].set_ylabel(f"∫|τ_T| dt / {yard}'s")
     axs[2].set(ylabel="|w_AR - w_HR|", xlabel="episode")
     for ax in axs:
         ax.grid(alpha=0.3)

@@ -170,10 +170,14 @@ def test_train_over_a_population_writes_the_best_validation(tmp_path, pop) -> No
     sets = [*SETS, *(f"{k}={v}" for k, v in POPULATION_PRESET.items()),
             "adapt.population_validation=2"]
     cfg = load_config(sets=sets)
-    r = train(cfg, tmp_path, episodes=4, quiet=True, population=pop)
+    from hsc_verify.reports.plots import plot_learning_curve
+
+    r = train(cfg, tmp_path, episodes=4, quiet=True, population=pop, plot=plot_learning_curve)
     assert r.episodes_done == 4
+    assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
     log = json.loads((tmp_path / "training.json").read_text())
     assert log["yardstick"] == "hindsight" and len(log["validation_drivers"]) == 2
+    assert log["robust_reference"]["geomean_ratio"] > 0
     assert all(v.startswith("validation-") for v in log["validation_drivers"])
     best = json.loads((tmp_path / BEST_DIR / "policy.json").read_text())
     assert best["format"] == "hsc_verify.ddpg.policy/3"
