@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import torch
 
-from hsc_verify.adapt.checkpoint import FORMAT
+from hsc_verify.adapt.checkpoint import FORMAT, FORMAT_V3
 from hsc_verify.adapt.policies import (
     DDPGPolicy,
     FixedPolicy,
@@ -132,8 +132,11 @@ def test_make_policy_names(cfg) -> None:
 
 def _checkpoints() -> list:
     """The committed default and previous checkpoints (each skipped when absent)."""
+    from hsc_verify.config import models_dir
+
     out = []
-    for name, path in (("default", default_checkpoint()), ("previous", previous_checkpoint())):
+    for name, path in (("default", default_checkpoint()), ("previous", previous_checkpoint()),
+                       ("population", models_dir() / "ddpg_population")):
         mark = pytest.mark.skipif(not (path / "policy.json").exists(),
                                   reason=f"models/{path.name} is not present")
         out.append(pytest.param(path, id=name, marks=mark))
@@ -145,12 +148,17 @@ def test_ddpg_checkpoint_loads_and_decides(cfg, neutral: Setup, ckpt) -> None:
     pol = make_policy("ddpg", cfg, ckpt)
     assert isinstance(pol, DDPGPolicy)
     assert pol.sidecar["settings"]["hold_steps"] == cfg["adapt.hold_steps"]
-    assert pol.has_belief == (pol.sidecar["format"] == FORMAT)
+    assert pol.has_belief == (pol.sidecar["format"] in (FORMAT, FORMAT_V3))
     r = run(neutral, 0.2, 0.8, ExactSolver(), certify=False, policy=pol)
     assert len(pol.decisions) == 22
     assert all(0.0 <= w <= 1.0 for _, w in pol.decisions)
     assert r.w_AR[-1] == pol.decisions[-1][1]
-    if pol.has_belief:  # the belief_residual map: within kappa posterior stds of the mean
+    if pol.action.on_robust:  # within floor + kappa (1 - c) of robust's weight
+        a = pol.action
+        for (_, w), (_, r_w, _), est in zip(pol.decisions, pol.robust.decisions,
+                                           pol.estimates, strict=True):
+            assert abs(w - r_w) <= a.floor + a.kappa * (1 - est.confidence) + 1e-12
+    elif pol.has_belief:  # the belief_residual map: within kappa posterior stds of the mean
         k = pol.action.kappa
         for (_, w), est in zip(pol.decisions, pol.estimates, strict=True):
             assert abs(w - est.mean) <= k * est.std + 1e-12
@@ -184,7 +192,8 @@ def test_ddpg_in_run_takes_the_actors_environment_actions(cfg, ckpt) -> None:
     while not done:
         a = pol.actor_output(obs)
         est = env.estimate
-        w = pol.action.w_AR(a, est.mean, est.std) if pol.has_belief else a
+        w = pol.action.w_AR(a, est.mean, est.std, env.robust_w, est.confidence
+                            ) if pol.has_belief else a
         acts.append(w)
         obs, _, done, _, info = env.step(np.array([w]))
     pol.reset()

@@ -186,3 +186,14 @@ def test_train_over_a_population_writes_the_best_validation(tmp_path, pop) -> No
     assert log["best"]["score"] == pytest.approx(list(score), rel=1e-5)
     assert list(score) == pytest.approx(list(min(validation_score(e) for e in log["eval"])),
                                         rel=1e-5)
+
+
+def test_same_seed_same_population_actor(tmp_path, pop) -> None:
+    sets = [*SETS, *(f"{k}={v}" for k, v in POPULATION_PRESET.items()),
+            "adapt.population_validation=1"]
+    cfg = load_config(sets=sets)
+    shas = []
+    for name in ("a", "b"):
+        train(cfg, tmp_path / name, episodes=3, quiet=True, population=pop)
+        shas.append(json.loads((tmp_path / name / "policy.json").read_text())["sha256"])
+    assert shas[0] == shas[1]
