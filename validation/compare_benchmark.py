@@ -27,6 +27,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from worktrees import checked_out, short
+
 from hsc_verify.util.atomic import atomic_write_text
 from hsc_verify.util.scriptargs import parse_dataclass_args
 
@@ -105,28 +107,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.rounds < 1 or a.repeat < 1:
         print("compare_benchmark: --rounds and --repeat must be at least 1", file=sys.stderr)
         return 2
-    sha = subprocess.run(["git", "rev-parse", "--short", a.base], cwd=REPO, check=True,
-                         capture_output=True, text=True).stdout.strip()
-    head = subprocess.run(["git", "rev-parse", "--short", a.new or "HEAD"], cwd=REPO,
-                          check=True, capture_output=True, text=True).stdout.strip()
+    sha = short(a.base)
+    head = short(a.new or "HEAD")
     new_name = head if a.new else f"the working tree at {head}"
-    with tempfile.TemporaryDirectory() as tmp:
-        trees = []
-        try:
-            for name, rev in (("base", sha), ("new", head if a.new else "")):
-                if not rev:
-                    trees.append(REPO)
-                    continue
-                wt = Path(tmp) / name
-                subprocess.run(["git", "worktree", "add", "--detach", str(wt), rev], cwd=REPO,
-                               check=True, capture_output=True)
-                trees.append(wt)
-            table = compare(trees[0], trees[1], a.rounds, a.repeat)
-        finally:
-            for wt in trees:
-                if wt != REPO:
-                    subprocess.run(["git", "worktree", "remove", "--force", str(wt)],
-                                   cwd=REPO, check=False, capture_output=True)
+    with checked_out([sha, head if a.new else ""]) as trees:
+        table = compare(trees[0], trees[1], a.rounds, a.repeat)
     text = (f"# Benchmark: {sha} (base) against {new_name} (new)\n\n"
             f"{a.rounds} rounds of `hsc-verify benchmark --repeat {a.repeat}` per side, "
             "alternating, each in a fresh interpreter with one BLAS thread, in one run of "

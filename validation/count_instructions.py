@@ -28,6 +28,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from worktrees import checked_out, short
+
 from hsc_verify.util.atomic import atomic_write_text
 from hsc_verify.util.scriptargs import parse_dataclass_args
 
@@ -101,32 +103,13 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
 
-    def rev(r: str) -> str:
-        return subprocess.run(["git", "rev-parse", "--short", r], cwd=REPO, check=True,
-                              capture_output=True, text=True).stdout.strip()
-
-    base, new = rev(a.base), (rev(a.new) if a.new else "")
+    base, new = short(a.base), (short(a.new) if a.new else "")
     rows = ["| workload | base, instructions per run | new | new/base |", "|---|---:|---:|---:|"]
-    with tempfile.TemporaryDirectory() as tmp:
-        trees: list[Path] = []
-        try:
-            for name, r in (("base", base), ("new", new)):
-                if not r:
-                    trees.append(REPO)
-                    continue
-                wt = Path(tmp) / name
-                subprocess.run(["git", "worktree", "add", "--detach", str(wt), r], cwd=REPO,
-                               check=True, capture_output=True)
-                trees.append(wt)
-            for w in loads:
-                b, n = (per_run(t, w, a.repeat) for t in trees)
-                rows.append(f"| {w} | {b:.4g} | {n:.4g} | {n / b:.3f} |")
-                print(rows[-1], file=sys.stderr, flush=True)
-        finally:
-            for wt in trees:
-                if wt != REPO:
-                    subprocess.run(["git", "worktree", "remove", "--force", str(wt)],
-                                   cwd=REPO, check=False, capture_output=True)
+    with checked_out([base, new]) as trees:
+        for w in loads:
+            b, n = (per_run(t, w, a.repeat) for t in trees)
+            rows.append(f"| {w} | {b:.4g} | {n:.4g} | {n / b:.3f} |")
+            print(rows[-1], file=sys.stderr, flush=True)
     text = (f"# Instructions per run: {base} (base) against {new or 'the working tree'} "
             "(new)\n\n"
             f"valgrind --tool=callgrind, the difference of {1 + a.repeat} runs and 1 run over "

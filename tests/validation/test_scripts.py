@@ -26,7 +26,8 @@ def _run(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedP
                           capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("script", ["crosscheck.py", "benchmark.py", "profile_loop.py"])
+@pytest.mark.parametrize("script", ["crosscheck.py", "benchmark.py", "profile_loop.py",
+                                    "compare_benchmark.py", "count_instructions.py"])
 def test_script_help_lists_its_dataclass_options(script: str) -> None:
     p = _run(script, "--help", timeout=60)
     assert p.returncode == 0, p.stderr
@@ -89,3 +90,38 @@ def test_profile_script_one_repeat(tmp_path: Path) -> None:
             if ln.startswith("| uncertified") or ln.startswith("| certified")}
     assert set(rows) == {"uncertified", "certified"} and all(v > 0 for v in rows.values())
     assert "450 updates" in text and text.count("(") >= 5 and "ncalls" in text
+
+
+@pytest.mark.slow  # two benchmarks of about 12 s each
+def test_compare_benchmark_script_one_round(tmp_path: Path) -> None:
+    """``validation/compare_benchmark.py``: HEAD against itself in a worktree, one round."""
+    out = tmp_path / "cmp.md"
+    p = _run("compare_benchmark.py", "--base", "HEAD", "--new", "HEAD", "--rounds", "1",
+             "--repeat", "1", "--out", str(out), timeout=280)
+    assert p.returncode == 0, p.stderr
+    rows = [ln for ln in out.read_text(encoding="utf-8").splitlines() if ln.startswith("| `")]
+    assert any("run_s.exact`" in ln for ln in rows)
+    assert all(float(ln.split("|")[4]) > 0 for ln in rows)
+    listed = subprocess.run(["git", "worktree", "list"], cwd=REPO, capture_output=True,
+                            text=True, check=True).stdout
+    assert "tree0" not in listed and "tree1" not in listed  # removed afterwards
+
+
+def test_population_training_script_tables_the_variants(tmp_path: Path) -> None:
+    """``validation/population_training.py`` on the committed variant B's log: its best
+    validation is the log's smallest (avoidable collisions, ratio)."""
+    log_path = REPO / "validation/reports/population_training/training_B.json"
+    if not log_path.is_file():
+        pytest.skip("the committed population training log is not present")
+    run_dir = tmp_path / "B"
+    run_dir.mkdir()
+    (run_dir / "training.json").write_bytes(log_path.read_bytes())
+    p = _run("population_training.py", "--out", str(tmp_path / "out"), f"B={run_dir}")
+    assert p.returncode == 0, p.stderr
+    log = json.loads(log_path.read_text())
+    best = min(log["eval"], key=lambda e: (e["avoidable_collisions"], e["geomean_ratio"]))
+    row = next(ln for ln in (tmp_path / "out/variants.md").read_text().splitlines()
+               if ln.startswith("| B |"))
+    assert f"{best['episode']}: {best['avoidable_collisions']}, " \
+           f"{best['geomean_ratio']:.3f}" in row
+    assert (tmp_path / "out/variants.png").stat().st_size > 10_000
