@@ -197,3 +197,33 @@ def test_same_seed_same_population_actor(tmp_path, pop) -> None:
         train(cfg, tmp_path / name, episodes=3, quiet=True, population=pop)
         shas.append(json.loads((tmp_path / name / "policy.json").read_text())["sha256"])
     assert shas[0] == shas[1]
+
+
+def test_the_train_command_applies_the_preset_under_the_given_keys(tmp_path, capsys) -> None:
+    """``train --population``: the preset's keys unless --set gives them; its line names the
+    hindsight switch and the avoidable collisions."""
+    from hsc_verify.cli import main
+
+    sets = [a for kv in [*SETS, "adapt.population_validation=1", "adapt.action_kappa=0.7"]
+            for a in ("--set", kv)]
+    assert main(["train", "--population", "default", "--out", str(tmp_path), "--episodes",
+                 "2", "--quiet", *sets]) == 0
+    out = capsys.readouterr().out
+    assert "hindsight switch's" in out and "avoidable" in out
+    side = json.loads((tmp_path / "policy.json").read_text())
+    st = side["settings"]
+    assert st["action_kappa"] == 0.7  # given with --set
+    for key in ("observation", "action", "action_floor", "collision_penalty"):
+        assert st[key] == POPULATION_PRESET[f"adapt.{key}"], key  # from the preset
+    assert side["episode_distribution"]["population"] == "default"
+    assert side["format"] == "hsc_verify.ddpg.policy/3"
+
+
+def test_an_unknown_population_is_one_line(tmp_path, capsys) -> None:
+    from hsc_verify.cli import main
+
+    status = main(["train", "--population", "nowhere", "--out", str(tmp_path / "t"),
+                   "--episodes", "1"])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and "no such population" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "t").exists()  # refused before anything is written

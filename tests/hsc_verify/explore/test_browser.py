@@ -190,7 +190,9 @@ def _refused(pg: Any, field: str, value: str, line: str) -> None:
     pg.fill(f"#{field}", value)
     pg.click("#run")
     pg.wait_for_selector("#error:not([hidden])")
-    assert pg.text_content("#error") == line
+    # a panel key goes to the run and to the maps: both requests are refused with the same
+    # line, and the banner shows whichever answer came last (the map's names itself)
+    assert pg.text_content("#error") in (line, f"map: {line}")
     assert "invalid" in (pg.get_attribute(f"#{field}", "class") or "")
 
 
