@@ -23,7 +23,11 @@ once ``adapt.learning_starts`` = 300 transitions are stored, the agent does
 3. critic step: Adam (lr 1e-3) on the mean of (Q(S, A) - y)^2;
 4. actor step: Adam (lr 1e-3) on -mean Q(S, pi(S)), whose gradient is the
    deterministic policy gradient grad_A Q(S, A)|_{A = pi(S)} . grad_rho pi(S)
-   (the paper's eq. 7 prints a sum where the chain rule has a product);
+   (the paper's eq. 7 prints a sum where the chain rule has a product); with
+   ``adapt.action_l2`` = lambda > 0 (residual actions only) plus lambda mean
+   pi(S)^2, which keeps the residual near 0, the policy it is a residual on,
+   where the critic sees no clear gain (the behaviour-cloning term of
+   Fujimoto & Gu's TD3+BC, 2021; a departure from the paper, 0 by default);
 5. soft target updates theta' <- tau theta + (1 - tau) theta', tau = 0.01.
 
 Exploration: an Ornstein-Uhlenbeck process per episode (started at 0),
@@ -131,6 +135,7 @@ class DDPGSettings(Settings, prefix="adapt."):
     equivariant: bool = True
     observation: str = "belief"
     collision_penalty: float = 0.0
+    action_l2: float = 0.0
     population_validation: int = 20
 
     def to_dict(self) -> dict[str, Any]:
@@ -359,7 +364,10 @@ class DDPGAgent:
         self.critic_opt.zero_grad()
         lc.backward()
         self.critic_opt.step()
-        la = -torch.mean(self.critic(s, self.actor(s)))
+        pi = self.actor(s)
+        la = -torch.mean(self.critic(s, pi))
+        if self.s.action_l2:  # the residual kept near 0, the base policy (TD3+BC's idea)
+            la = la + self.s.action_l2 * torch.mean(pi ** 2)
         # the gradient w.r.t. the actor's parameters only (the critic's are not touched):
         # grad_rho = -mean grad_A Q(S, A)|_{A = pi(S)} . grad_rho pi(S)
         params = list(self.actor.parameters())

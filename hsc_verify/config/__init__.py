@@ -282,6 +282,9 @@ def _cross_checks(v: dict[str, Any]) -> None:
         raise ConfigError("adapt.action", v["adapt.action"], "robust_residual goes with "
                           "adapt.observation = 'robust' and only with it (the weight it moves "
                           "is the robust policy's, which that observation carries)")
+    if v["adapt.action_l2"] > 0 and v["adapt.action"] == "absolute":
+        raise ConfigError("adapt.action_l2", v["adapt.action_l2"], "needs a residual action "
+                          "(with 'absolute' it would pull w_AR itself towards 0)")
     if v["estimation.prune_nats"] is not None and v["estimation.drift"] > 0:
         raise ConfigError("estimation.prune_nats", v["estimation.prune_nats"],
                           f"must be 'none' when estimation.drift = {v['estimation.drift']:g} > 0"

@@ -161,6 +161,8 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "adapt.observation": (choice("belief", "robust"),
                           "the actor's observation: infer's belief (format 2) or robust's "
                           "filter, confidence, weight and tau_T features (format 3)"),
+    "adapt.action_l2": (number(0.0, hi=1e6),
+                        "residual actions: weight of mean a^2 in the actor's loss (0: none)"),
     "adapt.collision_penalty": (number(0.0, hi=1e6),
                                 "subtracted from an episode's last reward when it collided "
                                 "(scaled reward units; 0: the paper's eq. 10)"),

@@ -227,3 +227,23 @@ def test_an_unknown_population_is_one_line(tmp_path, capsys) -> None:
     err = capsys.readouterr().err.strip()
     assert status == 2 and "no such population" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "t").exists()  # refused before anything is written
+
+
+def test_the_action_l2_term_adds_lambda_mean_a_squared_to_the_actor_loss() -> None:
+    from hsc_verify.adapt.ddpg import DDPGAgent, ReplayBuffer
+
+    rng = np.random.default_rng(1)
+    buf = ReplayBuffer(64, len(FEATURES_V3))
+    for _ in range(64):
+        o = rng.normal(size=len(FEATURES_V3)).astype(np.float32)
+        buf.add(o, float(rng.uniform(-1, 1)), -1.0, o, False)
+    batch = buf.sample(np.random.default_rng(2), 32)
+    base = DDPGSettings(hidden=8, layers=1, action="robust_residual", observation="robust")
+    # the losses are float32: a large lambda makes the term large beside their rounding
+    agents = [DDPGAgent(len(FEATURES_V3), replace(base, action_l2=lam)) for lam in (0.0, 1e3)]
+    with torch.no_grad():
+        pi2 = float(torch.mean(agents[0].actor(batch[0]) ** 2))
+    (_, la0), (_, la1) = (ag.update(batch) for ag in agents)
+    assert la1 - la0 == pytest.approx(1e3 * pi2, rel=1e-4)
+    with pytest.raises(ConfigError, match="residual"):
+        load_config(sets=["adapt.action=absolute", "adapt.action_l2=1"])
