@@ -41,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     runs = []
     for item in a.runs:
-        name, _, d = item.partition("=")
+        name, _, d = item.rpartition("=")  # a name may hold "=", a directory not
         path = Path(d) / "training.json"
         if not path.is_file():
             print(f"population_training: {path} does not exist", file=sys.stderr)

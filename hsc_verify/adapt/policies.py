@@ -75,18 +75,21 @@ POLICY_LABELS: dict[str, str] = {
 
 #: Directory name of the committed default checkpoint, under ``models/``.
 DEFAULT_CHECKPOINT = "ddpg_default"
-#: Directory name of the previous default checkpoint (format 1, no belief), under ``models/``.
-PREVIOUS_CHECKPOINT = "ddpg_v1"
+#: Directory name of the previous default checkpoint (format 2: the belief residual trained
+#: against the model driver), under ``models/``.
+PREVIOUS_CHECKPOINT = "ddpg_v2"
 
 
 def default_checkpoint() -> Path:
-    """``models/ddpg_default``: the checkpoint trained with the default settings and seed."""
+    """``models/ddpg_default``: the best validation actor of ``hsc-verify train --population
+    default`` (format 3, the robust residual; issue 23), seed 0."""
     return models_dir() / DEFAULT_CHECKPOINT
 
 
 def previous_checkpoint() -> Path:
-    """``models/ddpg_v1``: the previous default checkpoint (format 1: 17 features, the
-    actor's output is w_AR), kept so that evaluations rank it beside the new one."""
+    """``models/ddpg_v2``: the previous default checkpoint (format 2: infer's belief, the
+    belief residual, trained against the model driver), kept so that evaluations rank it
+    beside the new one (``models/ddpg_v1``, format 1, still loads)."""
     return models_dir() / PREVIOUS_CHECKPOINT
 
 

@@ -86,13 +86,16 @@ __all__ = [
 #: The settings ``hsc-verify train --population`` applies to the keys not given with
 #: ``--set`` (issue 23): the format-3 observation (robust's filter, its model confidence
 #: and weight, tau_T features), the actor as a residual on robust's weight widening as
-#: the confidence drops, and a collision penalty beside eq. 10's reward.
+#: the confidence drops, kept near 0 by lambda mean(a^2) in the actor's loss, and a
+#: collision penalty beside eq. 10's reward. ``models/ddpg_default`` is ``DIR/best/`` of
+#: ``hsc-verify train --population default`` (seed 0).
 POPULATION_PRESET: dict[str, Any] = {
     "adapt.observation": "robust",
     "adapt.action": "robust_residual",
     "adapt.action_kappa": 0.3,
     "adapt.action_floor": 0.05,
     "adapt.collision_penalty": 5.0,
+    "adapt.action_l2": 5.0,
     "adapt.episodes": 2000,
     "adapt.eval_every": 100,
 }

@@ -21,7 +21,7 @@ human w_HR in :data:`STANDARD_W_HR` with w_AR0 = 1 - w_HR (21 cases; it holds
 the Fig. 10 and the mirrored cases; the w_HR = 0.55 humans collide even in
 agreement and are reported, not ranked: :data:`UNRANKED_W_HR`), run with
 every column of :data:`COLUMNS`: ``fixed``, ``rule``, ``ddpg``, ``ddpg
-(previous)`` (the previous default checkpoint ``models/ddpg_v1``, format 1,
+(previous)`` (the previous default checkpoint ``models/ddpg_v2``, format 2,
 when present), ``bisection``, ``infer``, ``robust`` (adaptation.md: with
 the exact game driver it must stay within 1.05 x infer), the clairvoyant reference
 (:data:`~hsc_verify.adapt.policies.CLAIRVOYANT_LABEL`) and ``agreement`` in
@@ -165,7 +165,7 @@ class EvaluateSettings:
         workers (-1: all cores) and Dask scheduler address (see
         :func:`hsc_verify.maps.sweep.compute_map`).
     previous
-        Rank the previous default checkpoint (``models/ddpg_v1``) as the
+        Rank the previous default checkpoint (``models/ddpg_v2``) as the
         column ``ddpg (previous)`` when it is present.
     """
 

@@ -95,16 +95,18 @@ ddpg.noise.no_extra_collision  ≤ 0.0  acceptance  ddpg, noise on: runs that co
                                                   agreement with the same seed does not
 ddpg.off.max                   –      report      ddpg, noise off: maximum of the ratio to the
                                                   clairvoyant reference over the ranked cases
-ddpg.vs_infer.geomean          –      report      ddpg vs infer, noise off: geometric mean over
-                                                  the ranked cases of ∫|τ_T| ddpg / ∫|τ_T| infer
+ddpg.vs_infer.geomean          ≤ 1.05 acceptance  ddpg stays within 1.05x of infer against the
+                                                  model driver (issue 23), noise off: geometric
+                                                  mean over the ranked cases of ∫|τ_T| ddpg /
+                                                  ∫|τ_T| infer
 ddpg.vs_infer.range            –      report      ddpg vs infer, noise off: smallest and largest
                                                   ∫|τ_T| ddpg / ∫|τ_T| infer over the ranked
                                                   cases
 ddpg.noise.vs_infer            –      report      ddpg vs infer, noise on: ratio of their
                                                   geometric-mean ratios to the clairvoyant
-ddpg_previous.off.geomean      –      report      ddpg (previous, format 1, no belief), noise
-                                                  off: geometric mean of the ratio (max in the
-                                                  note)
+ddpg_previous.off.geomean      –      report      ddpg (previous, format 2, trained on the
+                                                  model driver), noise off: geometric mean of
+                                                  the ratio (max in the note)
 robust.vs_infer.geomean        ≤ 1.05 acceptance  robust costs the matched driver nothing
                                                   (issue 22), noise off: geometric mean over
                                                   the ranked cases of ∫|τ_T| robust /

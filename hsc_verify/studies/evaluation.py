@@ -47,7 +47,7 @@ class Spec:
         The case (``agreement`` starts, and stays, at w_AR = w_HR).
     policy
         A policy name of :func:`hsc_verify.adapt.policies.make_policy`, ``agreement``,
-        or ``ddpg_previous`` (the previous default checkpoint, ``models/ddpg_v1``).
+        or ``ddpg_previous`` (the previous default checkpoint, ``models/ddpg_v2``).
     game
         ``estimation.automation_game`` of the run: ``true`` or ``belief``.
     seed

@@ -136,7 +136,7 @@ def _checkpoints() -> list:
 
     out = []
     for name, path in (("default", default_checkpoint()), ("previous", previous_checkpoint()),
-                       ("population", models_dir() / "ddpg_population")):
+                       ("v1", models_dir() / "ddpg_v1")):
         mark = pytest.mark.skipif(not (path / "policy.json").exists(),
                                   reason=f"models/{path.name} is not present")
         out.append(pytest.param(path, id=name, marks=mark))

@@ -169,16 +169,19 @@ def test_project_claims_of_a_passing_and_a_failing_table() -> None:
                          + _rows(infer, bis, seed=2, ddpg=noisy), COLUMNS, (0.55,))
         return {c.name: c.as_json() for c in project_claims(std, nz)}
 
-    ok = claims(1.2, 1.45)
+    # ddpg 1.1 in every mode against infer's (1.0, 1.3, 1.0): 1.1 / 1.3^(1/3) = 1.008 x infer
+    ok = claims(1.1, 1.45)
     assert all(c["holds"] is True for c in ok.values() if c["kind"] == "acceptance")
     assert all(c["holds"] is None and c["bound"] is None for c in ok.values()
                if c["kind"] == "report")
-    assert ok["ddpg.vs_bisection"]["measured"] == pytest.approx(1.2 / 1.5)
-    assert ok["ddpg.off.geomean"]["measured"] == pytest.approx(1.2)
+    assert ok["ddpg.vs_bisection"]["measured"] == pytest.approx(1.1 / 1.5)
+    assert ok["ddpg.off.geomean"]["measured"] == pytest.approx(1.1)
     assert ok["ddpg.noise.geomean"]["measured"] == pytest.approx(1.45)
-    assert ok["ddpg.vs_infer.geomean"]["measured"] == pytest.approx(1.2 / 1.3 ** (1 / 3))
-    assert ok["ddpg.vs_infer.range"]["measured"] == pytest.approx(1.2)
+    assert ok["ddpg.vs_infer.geomean"]["measured"] == pytest.approx(1.1 / 1.3 ** (1 / 3))
+    assert ok["ddpg.vs_infer.range"]["measured"] == pytest.approx(1.1)
     assert ok["ddpg_previous.off.geomean"]["measured"] == pytest.approx(2.5)
+    # issue 23: 1.2 / 1.3^(1/3) = 1.0995 x infer is beyond its 1.05
+    assert claims(1.2, 1.45)["ddpg.vs_infer.geomean"]["holds"] is False
     bad = claims(1.5, 1.6)  # equal to bisection is not beating it
     assert bad["ddpg.vs_bisection"]["holds"] is False
     assert bad["ddpg.off.geomean"]["holds"] is False
