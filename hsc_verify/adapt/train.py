@@ -272,7 +272,8 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
         greedy validation on ``adapt.population_validation`` drivers of its
         validation split against their hindsight switch; the best validation's
         actor (fewest avoidable collisions, then the smallest geometric-mean
-        ratio) is also written to ``out/best/``.
+        ratio; among the validations every ``adapt.eval_every`` episodes) is
+        also written to ``out/best/``.
 
     Raises
     ------
@@ -346,7 +347,9 @@ def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session
                     env, agent, reference=log.get("agree_reference")) if val is None
                     else val.evaluate(env, agent, log))}
                 log["eval"].append(last_eval)
-                if val is not None:
+                if val is not None and ep % s.eval_every == 0:  # the session's own end
+                    # is validated too, but only the schedule's validations choose the best:
+                    # a resumed training then chooses as an uninterrupted one
                     _keep_best(out, env, agent, s, ep, cfg, log, last_eval)
             now_t = time.perf_counter()
             ses.elapsed += now_t - t_mark

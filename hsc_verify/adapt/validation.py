@@ -146,5 +146,7 @@ def evaluate_population(env: AdaptationEnv, agent: DDPGAgent | None,
 
 
 def validation_score(ev: dict[str, Any]) -> tuple[int, float]:
-    """(avoidable collisions, geometric-mean ratio): smaller is better, in that order."""
-    return int(ev.get("avoidable_collisions", ev["collisions"])), float(ev["geomean_ratio"])
+    """(avoidable collisions, geometric-mean ratio): smaller is better, in that order (no
+    ranked driver, a NaN ratio, counts as the worst ratio)."""
+    r = float(ev["geomean_ratio"])
+    return int(ev.get("avoidable_collisions", ev["collisions"])), r if np.isfinite(r) else np.inf

@@ -167,7 +167,7 @@ def test_population_validation_scores_the_robust_reference(robust_cfg, pop) -> N
 
 
 def test_train_over_a_population_writes_the_best_validation(tmp_path, pop) -> None:
-    sets = [*SETS, *(f"{k}={v}" for k, v in POPULATION_PRESET.items()),
+    sets = [*(f"{k}={v}" for k, v in POPULATION_PRESET.items()), *SETS,  # SETS win
             "adapt.population_validation=2"]
     cfg = load_config(sets=sets)
     from hsc_verify.reports.plots import plot_learning_curve
@@ -189,7 +189,7 @@ def test_train_over_a_population_writes_the_best_validation(tmp_path, pop) -> No
 
 
 def test_same_seed_same_population_actor(tmp_path, pop) -> None:
-    sets = [*SETS, *(f"{k}={v}" for k, v in POPULATION_PRESET.items()),
+    sets = [*(f"{k}={v}" for k, v in POPULATION_PRESET.items()), *SETS,  # SETS win
             "adapt.population_validation=1"]
     cfg = load_config(sets=sets)
     shas = []
@@ -247,3 +247,27 @@ def test_the_action_l2_term_adds_lambda_mean_a_squared_to_the_actor_loss() -> No
     assert la1 - la0 == pytest.approx(1e3 * pi2, rel=1e-4)
     with pytest.raises(ConfigError, match="residual"):
         load_config(sets=["adapt.action=absolute", "adapt.action_l2=1"])
+
+
+def test_a_population_training_resumes_exactly(tmp_path, pop) -> None:
+    """3 episodes, then 2 more from the saved state, equal 5 at once: the actor, the best
+    validation's actor and the log's hindsight switch and best score."""
+    from hsc_verify.adapt.checkpoint import load_tensors
+
+    sets = [*(f"{k}={v}" for k, v in POPULATION_PRESET.items()), *SETS,  # SETS win
+            "adapt.population_validation=2"]
+    cfg = load_config(sets=sets)
+    train(cfg, tmp_path / "r", episodes=3, quiet=True, population=pop)
+    resumed = train(cfg, tmp_path / "r", episodes=5, quiet=True, population=pop)
+    assert resumed.resumed_from == 3
+    train(cfg, tmp_path / "s", episodes=5, quiet=True, population=pop)
+    for part in ("actor.safetensors", f"{BEST_DIR}/actor.safetensors"):
+        ta, tb = (load_tensors(tmp_path / d / part) for d in ("r", "s"))
+        assert all(torch.equal(ta[k], tb[k]) for k in ta), part
+    la, lb = (json.loads((tmp_path / d / "training.json").read_text()) for d in ("r", "s"))
+    assert la["hindsight"] == lb["hindsight"] and la["best"] == lb["best"]
+    # a session also validates its last episode (episode 3 here); the schedule's are alike
+    sched = [{k: v for k, v in e.items() if "wall" not in k} for e in lb["eval"]
+             if e["episode"] % 2 == 0]
+    assert [{k: v for k, v in e.items() if "wall" not in k} for e in la["eval"]
+            if e["episode"] % 2 == 0] == sched
