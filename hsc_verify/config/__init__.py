@@ -32,6 +32,7 @@ __all__ = [
     "models_dir",
     "parse_set",
     "run_memory_bytes",
+    "shown_path",
 ]
 
 
@@ -47,6 +48,17 @@ def models_dir() -> Path:
                               "default.toml and the presets; unset it for the package's models/)")
         return Path(env)
     return Path(__file__).resolve().parent.parent.parent / "models"
+
+
+def shown_path(path: str | os.PathLike[str]) -> str:
+    """A checkpoint or model path as a report shows it: relative to the repository when it
+    lies under the directory holding ``models/`` (no machine paths in committed reports),
+    else as given."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(models_dir().resolve().parent))
+    except ValueError:
+        return str(path)
 
 
 def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

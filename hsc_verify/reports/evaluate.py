@@ -83,7 +83,7 @@ from typing import Any
 import numpy as np
 
 from ..adapt.env import HELD_OUT_W_HR, EpisodeDistribution
-from ..config import Config, ConfigError, models_dir
+from ..config import Config, ConfigError, shown_path
 from ..params import MODES
 from ..sim import Setup, run
 from ..studies.evaluation import (
@@ -342,12 +342,7 @@ def _complete(st: EvaluateSettings) -> bool:
 
 def _checkpoint_meta(ddpg: Any) -> dict[str, Any]:
     side = ddpg.sidecar
-    src = Path(str(ddpg.source)).resolve()
-    try:  # repository-relative when it is the committed one (no machine paths in reports)
-        src = src.relative_to(models_dir().resolve().parent)
-    except ValueError:
-        pass
-    return {"path": str(src), "sha256": side.get("sha256"),
+    return {"path": shown_path(str(ddpg.source)), "sha256": side.get("sha256"),
             "episodes_done": side.get("episodes_done"),
             "seed": side.get("settings", {}).get("seed"), "training_s": side.get("training_s"),
             "episode_distribution": side.get("episode_distribution")}

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..config import Config, validate
+from ..config import Config, shown_path, validate
 from ..solvers.status import SolverError
 from ..util.blas import blas_threads
 from .conflict_forms import FORMS, METRICS, STUDY_POLICIES, Form, StudySettings, form_by_name
@@ -263,7 +263,7 @@ def _provenance(cfg: Config, st: StudySettings) -> dict[str, Any]:
         from ..adapt.policies import make_policy
 
         pol = make_policy("ddpg", cfg, st.checkpoint)
-        out["ddpg_checkpoint"] = str(pol.source)
+        out["ddpg_checkpoint"] = shown_path(str(pol.source))  # no machine path
         out["ddpg_checkpoint_sha256"] = str(pol.sidecar.get("sha256", "unknown"))
         out["ddpg_checkpoint_format"] = str(pol.sidecar.get("format", "unknown"))
     return out

@@ -956,3 +956,10 @@ def test_delay_whole_number_of_the_configured_dt() -> None:
         load_config(sets=["perception.automation.delay=0.03"])
     assert ei.value.key == "perception.automation.delay"
     assert "0.02" in str(ei.value)
+
+
+def test_a_shown_path_is_repository_relative_inside_it_and_as_given_outside(tmp_path) -> None:
+    from hsc_verify.config import models_dir, shown_path
+
+    assert shown_path(models_dir() / "ddpg_default") == "models/ddpg_default"
+    assert shown_path(tmp_path / "ck") == str(tmp_path / "ck")
