@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from .config import MAX_GRID, Config, ConfigError, load_config
+from .config import MAX_GRID, Config, ConfigError, load_config, parse_set
 from .params import MODES
 
 __all__ = ["COMMANDS", "MAX_ERROR_LINE", "OUTPUTS", "POLICIES", "main"]
@@ -408,7 +408,7 @@ def _train(args: argparse.Namespace, cfg: Config) -> int:
         from .scenario.population import Population
 
         population = Population.load(args.population)
-        given = {item.split("=", 1)[0].strip() for item in (args.sets or [])}
+        given = {parse_set(item)[0] for item in (args.sets or [])}
         cfg = cfg.with_values({k: v for k, v in POPULATION_PRESET.items() if k not in given})
     r = train(cfg, args.out, episodes=args.episodes, seed=args.seed, quiet=args.quiet,
               plot=plot_learning_curve, population=population)

@@ -87,6 +87,7 @@ from .env import (
     mirror_affine,
 )
 from .population_episodes import PopulationEpisodes
+from .robust import ROBUST_FIELDS
 
 __all__ = [
     "Actor",
@@ -147,11 +148,6 @@ class DDPGSettings(Settings, prefix="adapt."):
         for k in ("episodes", "eval_every", "checkpoint_every"):
             d.pop(k)
         return d
-
-    @property
-    def fmt(self) -> str:
-        """The checkpoint format these settings train (format 3 observes robust)."""
-        return FORMAT_V3 if self.observation == "robust" else FORMAT
 
     @property
     def action_map(self) -> ActionMap:
@@ -442,14 +438,6 @@ class DDPGAgent:
 
 
 # ----------------------------------------------------------- policy files
-#: The configuration keys of the robust policy a format-3 actor runs beside it.
-ROBUST_KEYS: tuple[str, ...] = ("adapt.robust_fallback", "adapt.robust_threshold",
-                                "adapt.robust_margin", "adapt.robust_persist",
-                                "adapt.robust_beyond")
-#: Their names in the sidecar's ``"robust"`` entry (RobustPolicy's parameters).
-ROBUST_FIELDS: tuple[str, ...] = tuple(k.removeprefix("adapt.robust_") for k in ROBUST_KEYS)
-
-
 def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
                 settings: DDPGSettings, distribution: EpisodeDistribution | PopulationEpisodes,
                 episodes_done: int, cfg: Config, extra: dict[str, Any] | None = None) -> Path:
@@ -475,8 +463,7 @@ def save_policy(out: str | Path, actor: Actor, scaling: ObservationScaling,
         "versions": versions(),
     }
     if scaling.with_robust:
-        side["robust"] = {k.removeprefix("adapt.robust_"): jsonable(cfg[k])
-                          for k in ROBUST_KEYS}
+        side["robust"] = {f: jsonable(cfg[f"adapt.robust_{f}"]) for f in ROBUST_FIELDS}
     if extra:
         side.update(extra)
     write_json(out / SIDECAR, side)

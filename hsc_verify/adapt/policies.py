@@ -191,9 +191,7 @@ class DDPGPolicy:
         """Format 3: the robust policy the actor runs beside (the sidecar's settings)."""
         from .robust import RobustPolicy
 
-        r = self.sidecar["robust"]
-        return RobustPolicy(settings, r["fallback"], r["threshold"], r["margin"],
-                            r["persist"], r["beyond"])
+        return RobustPolicy(settings, **self.sidecar["robust"])  # load_actor checked its keys
 
     @property
     def has_belief(self) -> bool:

@@ -61,12 +61,15 @@ from ..sim.observer import Decision, DecisionContext
 from .belief import WindowBelief
 from .policies import BisectionPolicy
 
-__all__ = ["DECAY", "YIELD_STEP", "Fallback", "RobustPolicy", "across"]
+__all__ = ["DECAY", "ROBUST_FIELDS", "YIELD_STEP", "Fallback", "RobustPolicy", "across"]
 
 #: The w_AR step of the ``yield`` fallback per decision.
 YIELD_STEP = 0.2
 #: N m: a pull across weaker than the decision before's by more than this is decaying.
 DECAY = 0.1
+#: The policy's parameters beside the filter's settings, each read from ``adapt.robust_<name>``
+#: (:meth:`RobustPolicy.from_config`) and kept by name in a format-3 DDPG checkpoint.
+ROBUST_FIELDS: tuple[str, ...] = ("fallback", "threshold", "margin", "persist", "beyond")
 
 
 def across(est: IntentEstimate, w: float) -> float:
@@ -130,9 +133,8 @@ class RobustPolicy:
     @classmethod
     def from_config(cls, cfg: Config) -> RobustPolicy:
         """The policy of ``estimation.*`` and ``adapt.robust_*``."""
-        return cls(IntentSettings.from_config(cfg), cfg["adapt.robust_fallback"],
-                   cfg["adapt.robust_threshold"], cfg["adapt.robust_margin"],
-                   cfg["adapt.robust_persist"], cfg["adapt.robust_beyond"])
+        return cls(IntentSettings.from_config(cfg),
+                   **{f: cfg[f"adapt.robust_{f}"] for f in ROBUST_FIELDS})
 
     @property
     def settings(self) -> IntentSettings:

@@ -158,7 +158,7 @@ def _settings(cfg: Config, episodes: int | None, seed: int | None
 
 
 def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings,
-           validation: _PopulationValidation | None = None) -> _Session:
+           val: tuple[DriverDraw, ...] | None = None) -> _Session:
     """A new training: empty buffer, generators from the seed, the agree reference (over a
     population: the validation drivers' hindsight switch)."""
     from gymnasium.utils import seeding
@@ -171,30 +171,17 @@ def _fresh(out: Path, env: AdaptationEnv, s: DDPGSettings,
     env.np_random = seeding.np_random(s.seed)[0]  # the episode draws
     noise = OUNoise(s.ou_theta, s.ou_sigma)
     log = new_log()
-    if validation is None:
+    if val is None:
         log["agree_reference"] = evaluate_greedy(env, None)  # the clairvoyant reference
     else:
         log["yardstick"] = "hindsight"
-        log["validation_drivers"] = [d.label for d in validation.draws]
-        log["hindsight"] = hindsight_values(env.cfg, validation.draws)
+        log["validation_drivers"] = [d.label for d in val]
+        log["hindsight"] = hindsight_values(env.cfg, val)
         # the robust policy alone (a = 0 of the robust residual), whatever the observation
         ref_env = env if env.robust is not None else AdaptationEnv(env.cfg.with_values(
             {"adapt.observation": "robust", "adapt.action": "robust_residual"}))
-        log["robust_reference"] = evaluate_population(ref_env, None, validation.draws,
-                                                      log["hindsight"])
+        log["robust_reference"] = evaluate_population(ref_env, None, val, log["hindsight"])
     return _Session(buf, rng, noise, 0, 0.0, log)
-
-
-@dataclass(frozen=True)
-class _PopulationValidation:
-    """The validation drivers of a population training (``adapt.population_validation``
-    of the validation split)."""
-
-    draws: tuple[DriverDraw, ...]
-
-    def evaluate(self, env: AdaptationEnv, agent: DDPGAgent, log: dict[str, Any]
-                 ) -> dict[str, Any]:
-        return evaluate_population(env, agent, self.draws, log["hindsight"])
 
 
 def _resume(out: Path, loaded: Loaded, env: AdaptationEnv, agent: DDPGAgent,
@@ -293,8 +280,9 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
         raise ConfigError("--out", str(out), "exists and is not a directory")
     out.mkdir(parents=True, exist_ok=True)
     env = AdaptationEnv(cfg, None if population is None else PopulationEpisodes(population))
-    val = None if population is None else _PopulationValidation(
-        population.draw(Split.VALIDATION, s.population_validation))
+    # the validation drivers of a population training
+    val = None if population is None else population.draw(Split.VALIDATION,
+                                                          s.population_validation)
     session_t0 = time.perf_counter()
     with _torch_determinism():
         agent = DDPGAgent(len(env.scaling.features), s)
@@ -323,7 +311,7 @@ def train(cfg: Config, out: str | Path, episodes: int | None = None, seed: int |
 
 def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session,
                   s: DDPGSettings, cfg: Config, flag: StopFlag, quiet: bool,
-                  stream: TextIO | None, val: _PopulationValidation | None = None
+                  stream: TextIO | None, val: tuple[DriverDraw, ...] | None = None
                   ) -> tuple[int, dict[str, Any] | None]:
     """The session's episodes, until ``s.episodes`` or a stop signal: (episodes done,
     last validation). The state is saved every ``checkpoint_every`` episodes and
@@ -345,7 +333,7 @@ def _run_episodes(out: Path, env: AdaptationEnv, agent: DDPGAgent, ses: _Session
             if ep % s.eval_every == 0 or ep == s.episodes:
                 last_eval = {"episode": ep, **(evaluate_greedy(
                     env, agent, reference=log.get("agree_reference")) if val is None
-                    else val.evaluate(env, agent, log))}
+                    else evaluate_population(env, agent, val, log["hindsight"]))}
                 log["eval"].append(last_eval)
                 if val is not None and ep % s.eval_every == 0:  # the session's own end
                     # is validated too, but only the schedule's validations choose the best:

@@ -94,17 +94,23 @@ def evaluate_greedy(env: AdaptationEnv, agent: DDPGAgent | None,
 def hindsight_values(cfg: Config, draws: tuple[DriverDraw, ...]) -> list[float | None]:
     """The hindsight switch's ∫|τ_T| dt of each drawn driver (None: not ranked, no
     collision-free candidate); 22 runs per driver (drivers.md)."""
-    from ..sim import run
     from ..sim.families import drawn_driver
     from .switch import hindsight_switch
 
     out: list[float | None] = []
     for d in draws:
         _, setup, solver, driver = drawn_driver(cfg.values, d.keys, d.mode)
-        run_with = partial(run, setup, d.w_HR, d.w_AR0, solver, "linear", certify=False,
-                           driver=driver)
-        out.append(hindsight_switch(lambda p, f=run_with: f(policy=p), d.w_HR).value)
+        run_with = partial(_switch_run, setup, d, solver, driver)
+        out.append(hindsight_switch(run_with, d.w_HR).value)
     return out
+
+
+def _switch_run(setup: Any, d: DriverDraw, solver: Any, driver: Any, policy: Any) -> Any:
+    """One switch run of :func:`hindsight_values` against a drawn driver."""
+    from ..sim import run
+
+    return run(setup, d.w_HR, d.w_AR0, solver, "linear", certify=False, policy=policy,
+               driver=driver)
 
 
 def evaluate_population(env: AdaptationEnv, agent: DDPGAgent | None,

@@ -161,12 +161,11 @@ def plot_learning_curve(log: dict[str, Any], path: str | Path, s: DDPGSettings) 
                      f"{s.updates_per_step} update(s) per decision, {wall:.0f} s of episodes)")
     axs[1].set_ylabel(f"∫|τ_T| dt / {yard}'s")
     axs[2].set(ylabel="|w_AR - w_HR|", xlabel="episode")
-    twins = {1: ax2} if ev else {}  # the collision steps live on axs[1]'s twin axis
     for i, ax in enumerate(axs):
         ax.grid(alpha=0.3)
         handles, labels = ax.get_legend_handles_labels()
-        if i in twins:
-            more = twins[i].get_legend_handles_labels()
+        if i == 1 and ev:  # the collision steps are on axs[1]'s twin axis
+            more = ax2.get_legend_handles_labels()
             handles, labels = handles + more[0], labels + more[1]
         if handles:  # a run stopped before any validation has none
             ax.legend(handles, labels, fontsize=8, loc="upper right")
