@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.discrete_bayes import normalize
 
 from ..params import Weights
 from .settings import IntentSettings
@@ -295,6 +294,10 @@ class GridPosterior:
         with np.errstate(under="ignore"):
             p = np.exp(self.logpost - top)
         total = float(p.sum())
+        # imported on first use: importing filterpy imports scipy.stats (0.5 s of a
+        # command's start, issue 25)
+        from filterpy.discrete_bayes import normalize
+
         self._p = normalize(p)  # filterpy discrete_bayes (in place)
         self.logpost = self.logpost - (top + np.log(total))
 

@@ -44,7 +44,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from ..config import Config
 from ..plant.linear import NX, STATES
@@ -109,6 +108,8 @@ class GainSchedule:
         rtol
             Freeze once K_k and P_k^- are this close to the DARE steady state.
         """
+        from filterpy.kalman import KalmanFilter  # here: it imports scipy.stats (issue 25)
+
         kf = KalmanFilter(dim_x=NA, dim_z=NZ, dim_u=2)
         kf.F, kf.B, kf.H = model.F.copy(), model.B.copy(), model.H.copy()
         kf.Q, kf.R = model.Q.copy(), model.R.copy()

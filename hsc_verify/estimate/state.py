@@ -31,17 +31,21 @@ Units: angles rad, rates rad/s, v_y m/s, y m, tau_T N m.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 from scipy.linalg import expm, solve_discrete_are
-from scipy.stats import chi2
 
 from ..plant.discrete import zoh
 from ..plant.linear import INPUTS, NX, STATES, LinearPlant
 from .sensors import NZ, measurement_matrix, noise_covariance
 from .settings import FilterSettings, SensorSettings
+
+if TYPE_CHECKING:
+    from filterpy.kalman import UnscentedKalmanFilter
+
+# filterpy and scipy.stats are imported where used: importing either imports
+# scipy.stats (0.5 s of every command's start, issue 25)
 
 __all__ = [
     "AUG_STATES",
@@ -325,6 +329,8 @@ class StateFilter:
                  theta_H0: float = 0.0, p0: float | np.ndarray = 1e-4) -> None:
         self.model = model
         self.k = 0
+        from filterpy.kalman import KalmanFilter
+
         kf = KalmanFilter(dim_x=NA, dim_z=NZ, dim_u=2)
         kf.F, kf.B, kf.H = model.F.copy(), model.B.copy(), model.H.copy()
         kf.Q, kf.R = model.Q.copy(), model.R.copy()
@@ -430,6 +436,8 @@ def unscented_twin(model: AugmentedModel, x0: np.ndarray, P0: np.ndarray
     def hx(z: np.ndarray) -> np.ndarray:
         return H @ z
 
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
     pts = MerweScaledSigmaPoints(NA, alpha=1.0, beta=0.0, kappa=0.0)
     ukf = UnscentedKalmanFilter(dim_x=NA, dim_z=NZ, dt=model.dt, hx=hx, fx=fx, points=pts)
     ukf.x = np.asarray(x0, dtype=float).reshape(NA).copy()
@@ -451,4 +459,6 @@ def chi2_band(dof: int, n: int, level: float = 0.95) -> tuple[float, float]:
     """
     a = 0.5 * (1.0 - level)
     N = n * dof
+    from scipy.stats import chi2
+
     return float(chi2.ppf(a, N) / n), float(chi2.ppf(1.0 - a, N) / n)

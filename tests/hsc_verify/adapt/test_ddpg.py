@@ -483,7 +483,7 @@ def _check_evaluation(ev: Path) -> None:
     assert {r["policy"] for r in res["rows"]} == {"fixed", "rule", "ddpg", "agreement"}
     prev = {"ddpg_previous"} if (previous_checkpoint() / "policy.json").exists() else set()
     assert {r["policy"] for r in res["standard"]["rows"]} == {
-        "fixed", "rule", "ddpg", "bisection", "infer", "clairvoyant", "agreement"} | prev
+        "fixed", "rule", "ddpg", "bisection", "infer", "robust", "clairvoyant", "agreement"} | prev
     assert res["checkpoint"]["episodes_done"] == 3
     assert {c.name for c in res["project_claims"]} >= {"ddpg.vs_bisection",
                                                         "ddpg.off.geomean"}

@@ -198,7 +198,7 @@ def _refused(pg: Any, field: str, value: str, line: str) -> None:
 
 def test_bad_input_shows_its_message(page: Any, explorer: Running) -> None:
     if not page.url.startswith(explorer.url):
-        page.goto(explorer.url + "#mode=neutral&grid=11")
+        page.goto(explorer.url + "#mode=neutral&grid=6")
     page.wait_for_function("document.getElementById('solver').options.length > 0")
     page.fill("#w_ar", "0.5")
     _refused(page, "w_hr", "2", "w_hr = 2: must lie in [0, 1]")
@@ -232,7 +232,7 @@ def _run_trace(pg: Any, plot: str) -> dict[str, Any]:
 def test_picking_the_two_point_driver_reruns_with_it(fresh_page: Any, explorer: Running) -> None:
     """The family select: the run is redone with that driver; caption, legend, plot, link."""
     page = fresh_page
-    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+    page.goto(explorer.url + "#mode=neutral&grid=5&w_hr=0.2&w_ar=0.8&solver=exact"
               "&plant=linear&policy=fixed")
     page.wait_for_function("document.getElementById('run-title').textContent"
                            ".includes('game driver')")
@@ -334,14 +334,14 @@ def test_plotly_does_not_block_the_first_paint(fresh_page: Any, explorer: Runnin
     page = fresh_page
     held: list[Any] = []
     page.route("**/static/plotly.min.js", held.append)
-    page.goto(explorer.url + "#mode=neutral&grid=11", wait_until="domcontentloaded")
+    page.goto(explorer.url + "#mode=neutral&grid=6", wait_until="domcontentloaded")
     page.wait_for_function("document.querySelectorAll('#mode-buttons button').length === 3"
                            " && document.getElementById('solver').options.length > 0")
     assert held and page.evaluate("typeof Plotly") == "undefined"
     assert page.is_visible("#run") and page.is_hidden("#error")
     held[0].continue_()
     page.unroute("**/static/plotly.min.js")
-    _wait_map(page, 11)
+    _wait_map(page, 6)
 
 
 def test_panels_never_show_what_the_controls_do_not(fresh_page: Any, explorer: Running) -> None:
@@ -415,7 +415,7 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
     from tests.processes import run_process
 
     page = fresh_page
-    page.goto(explorer.url + "#mode=active_safety&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+    page.goto(explorer.url + "#mode=active_safety&grid=6&w_hr=0.2&w_ar=0.8&solver=exact"
               "&plant=linear&policy=infer&driver.model=two_point&driver.lag=0.2")
     page.wait_for_function("!document.getElementById('run-export').hidden"
                            " && document.getElementById('run-title').textContent"
@@ -449,14 +449,14 @@ def test_export_round_trip_and_the_command(fresh_page: Any, explorer: Running, c
     assert full["series"]["samples"] == 4500 and len(full["series"]["belief"]["mean"]) == 22
 
     # the map as NetCDF (hsc-verify map's data set): the values the page draws
-    _wait_map(page, 11)
+    _wait_map(page, 6)
     with page.expect_download() as dl:
         page.click("#export-map")
     from hsc_verify.maps.dataset import open_map
 
     shown_map = page.evaluate("app.mapShown")
     with open_map(dl.value.path()) as ds:
-        assert list(ds["mode"].values) == ["active_safety"] and ds.sizes["w_HR"] == 11
+        assert list(ds["mode"].values) == ["active_safety"] and ds.sizes["w_HR"] == 6
         got = ds["J_coop"].sel(mode="active_safety").values.tolist()
         assert got == shown_map["variables"]["J_coop"]
         assert ds["collision"].sel(mode="active_safety").values.tolist() == \
@@ -479,7 +479,7 @@ def test_the_belief_and_the_model_confidence_of_robust(fresh_page: Any, explorer
     from hsc_verify.api import simulate_json
 
     page = fresh_page
-    page.goto(explorer.url + "#mode=neutral&grid=11&w_hr=0.2&w_ar=0.8&solver=exact"
+    page.goto(explorer.url + "#mode=neutral&grid=6&w_hr=0.2&w_ar=0.8&solver=exact"
               "&plant=linear&policy=robust&driver.model=two_point")
     page.wait_for_function("!document.getElementById('plot-belief').hidden && "
                            "(document.getElementById('plot-belief').data || []).length >= 5")

@@ -57,6 +57,14 @@ def _wait_session_gone(sid: int, seconds: float) -> list[int]:
     return left
 
 
+def _wait_sweep(sid: int, seconds: float = 60.0) -> None:
+    """Wait until session ``sid`` has its pool workers (three or more live processes:
+    the command and two workers), that is, until its sweep runs."""
+    deadline = time.monotonic() + seconds
+    while len(_session(sid)) < 3 and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 def _cmdlines(pids: Sequence[int]) -> list[str]:
     out = []
     for p in pids:
@@ -83,10 +91,12 @@ def _terminal_sighup() -> None:
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
-def _stop(argv: Sequence[object], signum: int, after: float,
+def _stop(argv: Sequence[object], signum: int, after: float = 0.3,
           preexec: Callable[[], None] | None = None) -> tuple[int, list[str], list[int]]:
-    """Run ``hsc-verify argv``, send ``signum`` ``after`` s after its start: (status,
-    stderr lines, processes of its session still alive ``ORPHAN_S`` s after it ended)."""
+    """Run ``hsc-verify argv``, send ``signum`` ``after`` s after its sweep started (its
+    pool workers are up; a fixed wait from the start cost seconds, or on a loaded machine
+    reached the command before its sweep): (status, stderr lines, processes of its
+    session still alive ``ORPHAN_S`` s after it ended)."""
     if not CLI.exists():
         pytest.skip(f"console script {CLI} is not installed (pip install -e .)")
     with spawned([CLI, *argv], stdout=subprocess.DEVNULL, stderr=-1,
@@ -94,6 +104,7 @@ def _stop(argv: Sequence[object], signum: int, after: float,
         err: list[str] = []
         reader = threading.Thread(target=lambda: err.extend(proc.stderr), daemon=True)
         reader.start()  # all of stderr, while it runs and stops
+        _wait_sweep(proc.pid)
         time.sleep(after)
         assert proc.poll() is None, err
         proc.send_signal(signum)
@@ -113,7 +124,7 @@ def test_map_stops_cleanly(tmp_path: Path, signum: int, status: int, line: str,
                            preexec: Callable[[], None] | None) -> None:
     out = tmp_path / "maps"
     code, lines, left = _stop(["map", "--mode", "neutral", "--grid", "101", "--out",
-                               out / "m.nc"], signum, after=3.0, preexec=preexec)
+                               out / "m.nc"], signum, preexec=preexec)
     assert code == status, lines
     assert lines[-1] == line, lines
     assert not any("Traceback" in ln for ln in lines), lines
@@ -134,9 +145,10 @@ def test_an_inherited_ignored_sighup_is_kept(tmp_path: Path) -> None:
     with spawned([CLI, "map", "--mode", "neutral", "--grid", "101", "--out", out / "m.nc"],
                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                  preexec_fn=nohup) as proc:
-        time.sleep(3.0)
+        _wait_sweep(proc.pid)
+        time.sleep(0.3)
         proc.send_signal(signal.SIGHUP)
-        time.sleep(1.5)
+        time.sleep(1.0)
         assert proc.poll() is None  # still running
         proc.send_signal(signal.SIGTERM)
         proc.wait(STOP_S)
@@ -152,7 +164,7 @@ def test_an_inherited_ignored_sighup_is_kept(tmp_path: Path) -> None:
 ], ids=["conflicts", "evaluate", "population"])
 def test_reports_stop_cleanly_on_sigterm(tmp_path: Path, argv: list[str]) -> None:
     out = tmp_path / "report"
-    code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM, after=2.5)
+    code, lines, left = _stop([*argv, "--out", out], signal.SIGTERM)
     assert code == 143, lines
     assert lines[-1] == "hsc-verify: stopped by SIGTERM", lines
     assert not any("Traceback" in ln for ln in lines), lines
@@ -170,10 +182,8 @@ def test_map_workers_die_with_a_killed_command(tmp_path: Path, backend: str) -> 
         pytest.importorskip("distributed", reason="dask.distributed is not installed")
     with spawned([CLI, "map", "--mode", "neutral", "--grid", "101", "--backend", backend,
                   "--out", tmp_path / "m.nc"], stdout=-1, stderr=-1) as proc:
-        deadline = time.monotonic() + 60
-        while len(_session(proc.pid)) < 3 and time.monotonic() < deadline:  # + 2 workers
-            time.sleep(0.2)
-        time.sleep(2.0)  # the sweep is running
+        _wait_sweep(proc.pid)
+        time.sleep(0.5)  # the sweep is running
         workers = [p for p in _session(proc.pid) if p != proc.pid]
         assert len(workers) >= 2, _cmdlines(_session(proc.pid))
         proc.kill()
