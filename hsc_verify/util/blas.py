@@ -55,19 +55,16 @@ def _function(lib: ctypes.CDLL, names: tuple[str, ...]) -> ctypes._CFuncPtr | No
     return None
 
 
-def get_blas_threads() -> list[int]:
-    """Thread counts of the loaded OpenBLAS libraries (empty when none is found)."""
+def _get(libs: list[ctypes.CDLL]) -> list[int]:
     out = []
-    for lib in _libraries():
+    for lib in libs:
         fn = _function(lib, _GET)
         if fn is not None:
             out.append(int(fn()))
     return out
 
 
-def set_blas_threads(n: int | list[int]) -> None:
-    """Set every loaded OpenBLAS library to ``n`` threads (or one count per library)."""
-    libs = _libraries()
+def _set(libs: list[ctypes.CDLL], n: int | list[int]) -> None:
     counts = [n] * len(libs) if isinstance(n, int) else list(n)
     for lib, k in zip(libs, counts, strict=False):
         fn = _function(lib, _SET)
@@ -75,13 +72,28 @@ def set_blas_threads(n: int | list[int]) -> None:
             fn(int(k))
 
 
+def get_blas_threads() -> list[int]:
+    """Thread counts of the loaded OpenBLAS libraries (empty when none is found)."""
+    return _get(_libraries())
+
+
+def set_blas_threads(n: int | list[int]) -> None:
+    """Set every loaded OpenBLAS library to ``n`` threads (or one count per library)."""
+    _set(_libraries(), n)
+
+
 @contextmanager
 def blas_threads(n: int = 1) -> Iterator[None]:
-    """Run a block with ``n`` BLAS threads, restoring the previous counts after it."""
-    before = get_blas_threads()
-    set_blas_threads(n)
+    """Run a block with ``n`` BLAS threads, restoring the previous counts after it.
+
+    The libraries are looked up once for the block (reading ``/proc/self/maps`` and
+    opening each library costs about 1 ms in a process that has torch loaded).
+    """
+    libs = _libraries()
+    before = _get(libs)
+    _set(libs, n)
     try:
         yield
     finally:
         if before:
-            set_blas_threads(before)
+            _set(libs, before)
