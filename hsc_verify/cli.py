@@ -327,6 +327,9 @@ def _benchmark_args(sub: Any) -> None:
     b.add_argument("--repeat", type=_number("--repeat", lo=1, hi=1000), default=7,
                    help="runs per timing (median), 1..1000")
     b.add_argument("--out", metavar="FILE", help="also write the JSON here")
+    b.add_argument("--no-compile", action="store_true",
+                   help="leave out the compiled nonlinear C/GMRES (nlgame.compiled; its "
+                        "first run on a machine compiles for about 90 s, then cached)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -642,7 +645,8 @@ def _dispatch(args: argparse.Namespace, cfg: Config) -> int:
     if args.command == "benchmark":
         from .reports.benchmark import run_benchmark
 
-        return run_benchmark(cfg, repeat=args.repeat, out=args.out)
+        return run_benchmark(cfg, repeat=args.repeat, out=args.out,
+                             compiled=not args.no_compile)
     # the rest: the report module's command, imported on demand
     module, func = COMMANDS[args.command].split(":")
     command = getattr(importlib.import_module(f".{module}", __package__), func)

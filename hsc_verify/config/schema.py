@@ -97,6 +97,8 @@ SCHEMA: Mapping[str, tuple[Rule, str]] = MappingProxyType({
     "nlgame.ipopt_max_iter": (integer(1, 100_000), "IPOPT iterations per best response"),
     "nlgame.ipopt_hessian": (choice("limited-memory", "exact"),
                              "IPOPT's Hessian of a best response"),
+    "nlgame.compiled": (boolean, "evaluate the nonlinear residual and its products "
+                        "with compiled C (generated once, cached on disk)"),
     "nlgame.ibr_max_sweeps": (integer(1, 100_000), "IBR-IPOPT sweeps per update"),
     "nlgame.ibr_tol": (number(0.0, lo_open=True, hi=1.0), "IBR-IPOPT step tolerance, rad"),
     "nlgame.newton_iters": (integer(1, 10_000), "Newton iterations per update"),

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -77,12 +78,20 @@ class NLGameSettings(Settings, prefix="nlgame."):
     ipopt_hessian
         ``"limited-memory"`` (L-BFGS: measured 2-3x faster per best response
         here, to the same tolerance) or ``"exact"`` (CasADi's Hessian).
+    compiled
+        Evaluate the residual F and its Jacobian-vector products with C code
+        generated from the same CasADi functions, compiled once and cached on
+        disk (:mod:`hsc_verify.numerics.compiled`: the same numbers bit for
+        bit, about 3x faster a call; the first use of a model and horizon pays
+        the compilation, about 90 s at N_p = 100). False: CasADi's virtual
+        machine.
     """
 
     substeps: int = 1
     ipopt_tol: float = 1e-10
     ipopt_max_iter: int = 500
     ipopt_hessian: str = "limited-memory"
+    compiled: bool = False
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,9 @@ class NonlinearGame:
         self.block = prediction.block
         self.theta_max = prediction.theta_max
         self._br: dict[tuple[int, bool], Any] = {}
+        #: What the compilation did (:class:`~hsc_verify.numerics.compiled.CompileRecord`
+        #: per function) once the compiled evaluators are built; empty otherwise.
+        self.compile_records: list[Any] = []
 
     @classmethod
     def build(cls, linear_plant: LinearPlant, mpc: MPCSettings, linear: HorizonGame,
@@ -250,6 +262,46 @@ class NonlinearGame:
         return ca.Function("hsc_nl_jvp", [s["U"], s["x0"], s["rbar"], s["eps"], s["act"], v],
                            [ca.jtimes(s["F"], s["U"], v)],
                            ["U", "x0", "rbar", "eps", "act", "v"], ["Jv"])
+
+    def compile_functions(self) -> list[Any]:
+        """Compile F and its products now (``nlgame.compiled``); the records of what was done.
+
+        Called on first use of :attr:`F_eval` or :attr:`jvp_eval` otherwise;
+        a second call returns the same records.
+        """
+        if not self.settings.compiled:
+            raise ValueError("nlgame.compiled is false: nothing to compile")
+        self._evaluators  # noqa: B018 (builds and caches them)
+        return self.compile_records
+
+    @cached_property
+    def _evaluators(self) -> tuple[Callable[..., np.ndarray], Callable[..., np.ndarray]]:
+        if self.settings.compiled:
+            from ..numerics.compiled import compile_functions
+
+            fns, self.compile_records = compile_functions([self.F_fn, self.jvp_fn])
+            return fns[0], fns[1]
+        F_fn, jvp_fn = self.F_fn, self.jvp_fn
+        return (lambda *a: np.asarray(F_fn(*a)).ravel(),
+                lambda *a: np.asarray(jvp_fn(*a)).ravel())
+
+    @property
+    def F_eval(self) -> Callable[..., np.ndarray]:
+        """:attr:`F_fn` returning a flat array: compiled (``nlgame.compiled``) or the VM."""
+        return self._evaluators[0]
+
+    @property
+    def jvp_eval(self) -> Callable[..., np.ndarray]:
+        """:attr:`jvp_fn` returning a flat array: compiled (``nlgame.compiled``) or the VM."""
+        return self._evaluators[1]
+
+    def jvp_at(self, U: np.ndarray, *args: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """v -> (dF/dU)(U) v at fixed U and data ``args`` (x0, rbar, eps, act)."""
+        fn = self.jvp_eval
+        bind = getattr(fn, "bind", None)
+        if bind is not None:  # compiled: U and the data converted once
+            return bind(U, *args)
+        return lambda v: fn(U, *args, v)
 
     @cached_property
     def jac_fn(self) -> ca.Function:
@@ -350,13 +402,13 @@ class NonlinearWeightedGame:
     def residual(self, U: np.ndarray, d: NLUpdateData, args: tuple | None = None) -> np.ndarray:
         """F(U) (2 N_c,): the halved joint residual (module docstring)."""
         a = self.args(d) if args is None else args
-        return np.asarray(self.game.F_fn(U, *a)).ravel()
+        return self.game.F_eval(U, *a)
 
     def jvp(self, U: np.ndarray, d: NLUpdateData, v: np.ndarray,
             args: tuple | None = None) -> np.ndarray:
         """(dF/dU)(U) v by CasADi's forward-over-reverse AD."""
         a = self.args(d) if args is None else args
-        return np.asarray(self.game.jvp_fn(U, *a, v)).ravel()
+        return self.game.jvp_eval(U, *a, v)
 
     def jacobian(self, U: np.ndarray, d: NLUpdateData, args: tuple | None = None) -> np.ndarray:
         """dF/dU (2 N_c, 2 N_c) at U (dense)."""

@@ -13,9 +13,13 @@ __all__ = ["run_benchmark"]
 
 
 def run_benchmark(cfg: Config, repeat: int = 7, out: str | None = None,
-                  mode: str = "neutral", w_hr: float = 0.2, w_ar: float = 0.8) -> int:
-    """Measure, print the JSON (and write it to ``out``); return 0."""
-    text = json.dumps(benchmark(cfg, repeat, mode, w_hr, w_ar), indent=1)
+                  mode: str = "neutral", w_hr: float = 0.2, w_ar: float = 0.8,
+                  compiled: bool = True) -> int:
+    """Measure, print the JSON (and write it to ``out``); return 0.
+
+    ``compiled``: also time the nonlinear C/GMRES with ``nlgame.compiled``.
+    """
+    text = json.dumps(benchmark(cfg, repeat, mode, w_hr, w_ar, compiled), indent=1)
     sys.stdout.write(text + "\n")
     if out:
         atomic_write_text(out, text + "\n")

@@ -49,10 +49,12 @@ moved inside the box by ``1 - boundary_fraction`` of theta_max.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg.lapack import dgetrf, dgetrs
 
 from ..config import ConfigError
 from ..game.nl_game import NLUpdateData, NonlinearWeightedGame
@@ -179,18 +181,18 @@ class _Residual:
         return self.mu2 * U / den, self.mu2 * (tm * tm + U * U) / (den * den)
 
     def point(self, U: np.ndarray) -> _Point:
-        F = np.asarray(self.wg.game.F_fn(U, *self.args)).ravel()
+        F = self.wg.game.F_eval(U, *self.args)
         return _Point(U, F + self.barrier(U)[0], F)
 
     def system(self, p: _Point) -> LinearSystem:
         """At p: the product v -> P^-1 J_bar v - shift v, the map r -> P^-1 r and the shift."""
-        wg, args, U = self.wg, self.args, p.U
-        jvp_fn = wg.game.jvp_fn
+        wg, U = self.wg, p.U
+        jvp = wg.game.jvp_at(U, *self.args)
         curv = self.barrier(U)[1]
         kind = self.settings.preconditioner
         if kind == "none":
             def matvec_plain(v: np.ndarray, out: np.ndarray) -> None:
-                out[:] = np.asarray(jvp_fn(U, *args, v)).ravel() + curv * v
+                out[:] = jvp(v) + curv * v
 
             return LinearSystem(matvec_plain)
         if kind == "jacobi":
@@ -199,13 +201,18 @@ class _Residual:
             def apply(r: np.ndarray) -> np.ndarray:
                 return Dinv * r
         else:
-            lu = scipy.linalg.lu_factor(wg.M + np.diag(curv), check_finite=False)
+            # LAPACK's getrf/getrs themselves: what lu_factor/lu_solve call, without
+            # their wrappers' checks (about 20 us a call; the same numbers)
+            lu, piv, info = dgetrf(wg.M + np.diag(curv))
+            if info > 0:  # as lu_factor: warn; the guards catch what the solves give
+                warnings.warn(f"preconditioner singular (getrf: diagonal {info} is 0)",
+                              scipy.linalg.LinAlgWarning, stacklevel=2)
 
             def apply(r: np.ndarray) -> np.ndarray:
-                return scipy.linalg.lu_solve(lu, r, check_finite=False)
+                return dgetrs(lu, piv, r)[0]
 
         def matvec(v: np.ndarray, out: np.ndarray) -> None:
-            Jv = np.asarray(jvp_fn(U, *args, v)).ravel()
+            Jv = jvp(v)
             out[:] = apply(Jv + curv * v) - v
 
         return LinearSystem(matvec, 1.0, apply)

@@ -143,9 +143,63 @@ def _interleaved(calls: dict[str, Callable[[], Any]], repeat: int) -> dict[str, 
     return {name: float(np.median(v)) for name, v in ts.items()}
 
 
+def nl_cgmres_updates(cfg: Config, mode: str, w_hr: float, w_ar: float, repeat: int,
+                      compiled: bool) -> tuple[dict[str, float], dict[str, Any]]:
+    """Median seconds per update of the nonlinear C/GMRES along its own closed loop.
+
+    On CasADi's virtual machine (``nl_cgmres``) and, with ``compiled``, with
+    ``nlgame.compiled`` (``nl_cgmres_compiled``): the runs interleaved
+    ``max(1, repeat // 3)`` times, the median over every update of every run
+    but the first of each (its Newton solve).
+
+    Returns
+    -------
+    (per_update, extra)
+        The medians, and (``compiled``) ``nl_compile`` (whether the libraries
+        were compiled or found in the cache, in how many seconds) and
+        ``nl_compiled_same_run`` (the two runs equal bit for bit);
+        ``nl_update_per_run_s``, each run's own median.
+    """
+    per: dict[str, float] = {}
+    res: dict[str, Any] = {}
+    nl_cfg = cfg.with_values({"mpc.prediction": "nonlinear"})
+    nl_cases = {"nl_cgmres": (Setup.build(nl_cfg, mode), nl_cfg)}
+    if compiled:  # the first benchmark on a machine pays the compilation: reported
+        nlc_cfg = nl_cfg.with_values({"nlgame.compiled": True})
+        nl_cases["nl_cgmres_compiled"] = (Setup.build(nlc_cfg, mode), nlc_cfg)
+        t0 = time.perf_counter()
+        records = nl_cases["nl_cgmres_compiled"][0].nl_game.compile_functions()
+        res["nl_compile"] = {"seconds": time.perf_counter() - t0,
+                             "functions": {r.name: {"cached": r.cached, "seconds": r.seconds,
+                                                    "c_bytes": r.c_bytes} for r in records}}
+    nl_times: dict[str, list[np.ndarray]] = {k: [] for k in nl_cases}
+    nl_last: dict[str, Any] = {}
+    for _ in range(max(1, repeat // 3)):
+        for key, (nl_setup, c) in nl_cases.items():
+            r = run(nl_setup, w_hr, w_ar, make_solver("cgmres", c), certify=False,
+                    accept=paper_accept("cgmres"))
+            nl_times[key].append(np.asarray(r.solve_time[1:]))
+            nl_last[key] = r
+    for key, ts in nl_times.items():
+        per[key] = float(np.median(np.concatenate(ts)))
+    # each run's own median: how much this machine's speed moved between the runs
+    res["nl_update_per_run_s"] = {k: [float(np.median(t)) for t in ts]
+                                  for k, ts in nl_times.items()}
+    if compiled:
+        a, b = nl_last["nl_cgmres"], nl_last["nl_cgmres_compiled"]
+        res["nl_compiled_same_run"] = bool(np.array_equal(a.x, b.x)
+                                           and np.array_equal(a.U, b.U))
+    return per, res
+
+
 def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float = 0.2,
-              w_ar: float = 0.8) -> dict[str, Any]:
-    """Measure the timings (medians over ``repeat``, s) of the case ``mode`` (w_hr, w_ar)."""
+              w_ar: float = 0.8, compiled: bool = True) -> dict[str, Any]:
+    """Measure the timings (medians over ``repeat``, s) of the case ``mode`` (w_hr, w_ar).
+
+    ``compiled``: also the nonlinear C/GMRES with ``nlgame.compiled`` (the key
+    ``nl_compile`` says whether its libraries were compiled or found in the cache,
+    and in how many seconds).
+    """
     setup = Setup.build(cfg, mode)
     res: dict[str, Any] = {"case": {"mode": mode, "w_hr": w_hr, "w_ar": w_ar},
                            "repeat": repeat, "python": platform.python_version(),
@@ -189,13 +243,13 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
     # C/GMRES along its own closed loop (its warm start is its previous update)
     cg = run(setup, w_hr, w_ar, make_solver("cgmres", cfg), certify=False)
     per["cgmres"] = float(np.median(cg.solve_time[1:]))
-    # the nonlinear-prediction C/GMRES (nonlinear_game.md) along its own closed loop
-    nl_cfg = cfg.with_values({"mpc.prediction": "nonlinear"})
-    nl_setup = Setup.build(nl_cfg, mode)
-    nl = run(nl_setup, w_hr, w_ar, make_solver("cgmres", nl_cfg), certify=False,
-             accept=paper_accept("cgmres"))
-    per["nl_cgmres"] = float(np.median(nl.solve_time[1:]))
+    nl_per, nl_res = nl_cgmres_updates(cfg, mode, w_hr, w_ar, repeat, compiled)
+    per.update(nl_per)
+    res.update(nl_res)
     res["update_s"] = per
+    if compiled:
+        res["update_ratio_nl_cgmres_compiled_over_vm"] = (per["nl_cgmres_compiled"]
+                                                          / per["nl_cgmres"])
     # issue 25: a run against its solves alone (the rest is the loop's own work)
     n_upd = len(ref.kkt)
     res["n_updates"] = n_upd
@@ -230,4 +284,6 @@ def benchmark(cfg: Config, repeat: int = 7, mode: str = "neutral", w_hr: float =
         "exact_certified_run_le_10ms": runs["exact_certified"] <= 0.010,
         "nl_cgmres_update_le_1.5ms": per["nl_cgmres"] <= 1.5e-3,
     }
+    if compiled:
+        res["targets"]["nl_cgmres_compiled_update_le_1.5ms"] = per["nl_cgmres_compiled"] <= 1.5e-3
     return res

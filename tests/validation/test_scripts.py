@@ -54,7 +54,9 @@ def test_crosscheck_script_fast(tmp_path: Path) -> None:
 
 def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
     out = tmp_path / "bench" / "benchmark.json"
-    p = _run("benchmark.py", "--repeat", "1", "--out", str(out), timeout=300)
+    # without the compiled nonlinear C/GMRES: its first run compiles for about 90 s
+    # (tests/hsc_verify/solvers/test_nl_solvers.py checks it at a small horizon)
+    p = _run("benchmark.py", "--repeat", "1", "--no-compile", "--out", str(out), timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     res = json.loads(out.read_text())
     assert json.loads(p.stdout) == res  # the JSON is printed and written
@@ -64,6 +66,7 @@ def test_benchmark_script_one_repeat(tmp_path: Path) -> None:
     for key in ("exact_warm", "exact_cold", "clarabel", "daqp_warm", "daqp_cold",
                 "ibr_one_sweep", "cgmres", "nl_cgmres"):
         assert res["update_s"][key] > 0, key
+    assert "nl_cgmres_compiled" not in res["update_s"] and "nl_compile" not in res
     assert res["n_updates"] == 450 and res["run_ratio_exact_certified_over_warm_updates"] == (
         pytest.approx(res["run_s"]["exact_certified"] / (450 * res["update_s"]["exact_warm"])))
     assert res["update_ratio_daqp_warm_over_exact"] == pytest.approx(

@@ -8,6 +8,8 @@ statuses and refusals the modules document.
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -180,3 +182,29 @@ def test_ibr_reference_in_the_slow_neutral_agreement_case() -> None:
     n = NLNewtonSolver().solve(wg, d)
     assert np.abs(n.U - r.U).max() <= NL_SOLVER_AGREEMENT_ATOL
     assert r.stats.certificate.is_nash(NASH_GAP_RTOL)
+
+
+@pytest.mark.skipif(not (shutil.which("gcc") or shutil.which("cc")),
+                    reason="no C compiler (gcc or cc)")
+def test_compiled_residual_gives_the_vms_closed_loop_bit_for_bit(
+        tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """nlgame.compiled: the same C/GMRES run, state for state, as CasADi's virtual machine.
+
+    At N_p = 3, N_c = 1 (the C of N_p = 100 takes about 90 s to compile); the
+    products are the same instructions, so every number must be equal.
+    """
+    from hsc_verify.sim import Setup, run
+
+    monkeypatch.setenv("HSC_VERIFY_CACHE", str(tmp_path))
+    sets = ["mpc.prediction=nonlinear", "mpc.n_predict=3", "mpc.n_control=1",
+            "scenario.duration=1.0"]
+    runs = {}
+    for compiled in (False, True):
+        cfg = load_config(sets=[*sets, f"nlgame.compiled={str(compiled).lower()}"])
+        s = Setup.build(cfg, "neutral")
+        runs[compiled] = run(s, 0.2, 0.8, make_solver("cgmres", cfg), certify=False,
+                             accept=paper_accept("cgmres"))
+        assert bool(s.nl_game.compile_records) is compiled
+    np.testing.assert_array_equal(runs[True].x, runs[False].x)
+    np.testing.assert_array_equal(runs[True].U, runs[False].U)
+    assert list(tmp_path.glob("casadi/hsc_nl_jvp-*.so"))
