@@ -20,6 +20,16 @@ from pathlib import Path
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
+# Bytecode: with PYTHONDONTWRITEBYTECODE (set in these machines' environment) each xdist
+# worker rewrites the asserts of every test module again and every process a test starts
+# compiles the package from source again (it is installed editable, so pip wrote no
+# bytecode for it; the other packages have theirs from pip). Let Python keep it, in the
+# __pycache__ folders git ignores. (Not under a PYTHONPYCACHEPREFIX: Python would then
+# ignore the installed packages' bytecode and compile torch, scipy, ... again there.)
+if sys.dont_write_bytecode or os.environ.get("PYTHONDONTWRITEBYTECODE"):
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+    sys.dont_write_bytecode = False
+
 import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
 

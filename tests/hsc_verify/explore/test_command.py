@@ -154,6 +154,7 @@ def test_bad_options_are_refused_in_one_line(capsys: pytest.CaptureFixture[str])
         assert status == 2 and line in err and err.count("\n") == 1, err
 
 
+@pytest.mark.slow  # 11 s: a validation script's run (the server's own tests stay default)
 def test_latency_script_runs_with_a_tiny_budget(tmp_path: Path) -> None:
     """``validation/explorer_latency.py`` as a user runs it (2 + 2 requests, two rapid
     clicks measured once, one worker)."""

@@ -108,15 +108,23 @@ def test_full_disk_is_one_line_exit_3_and_no_temporary_file(tmp_path: Path) -> N
         assert list(small.iterdir()) == []
 
 
+#: The writers of a report directory (stability), a checkpoint (train) and an evaluation
+#: take 6-8 s each: behind the ``slow`` marker (issue 25's 3-minute suite); the figure
+#: writer and the NetCDF (test above) keep the full-disk contract in the default run.
+_SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize(("argv", "name"), [
     (("simulate", "--plot", "{d}/run.png"), "run.png"),
-    (("stability", "--out", "{d}/st", "--set", "scenario.duration=2.0"), "st/"),
-    (("train", "--out", "{d}/tr", "--episodes", "2", "--seed", "1", "--quiet",
-      *(a for s in ("adapt.learning_starts=20", "adapt.eval_every=2", "adapt.batch=16",
-                    "adapt.checkpoint_every=1", "adapt.hidden=8", "adapt.layers=1")
-        for a in ("--set", s))), "tr/"),
-    (("evaluate", "--out", "{d}/ev", "--seeds", "0", "--humans", "0.2", "--modes", "neutral",
-      "--no-paper"), "ev/"),
+    pytest.param(("stability", "--out", "{d}/st", "--set", "scenario.duration=2.0"), "st/",
+                 marks=_SLOW, id="stability"),
+    pytest.param(("train", "--out", "{d}/tr", "--episodes", "2", "--seed", "1", "--quiet",
+                  *(a for s in ("adapt.learning_starts=20", "adapt.eval_every=2",
+                                "adapt.batch=16", "adapt.checkpoint_every=1",
+                                "adapt.hidden=8", "adapt.layers=1")
+                    for a in ("--set", s))), "tr/", marks=_SLOW, id="train"),
+    pytest.param(("evaluate", "--out", "{d}/ev", "--seeds", "0", "--humans", "0.2", "--modes",
+                  "neutral", "--no-paper"), "ev/", marks=_SLOW, id="evaluate"),
 ], ids=["simulate-plot", "stability", "train", "evaluate"])
 def test_full_disk_names_the_file(tmp_path: Path, argv: tuple[str, ...], name: str) -> None:
     """A figure or report that does not fit: one line naming the file, exit 3, no

@@ -21,6 +21,10 @@ SCRIPTS = {
 }
 
 
+# 6-7 s each: the analyses themselves are run by tests/hsc_verify/reports/test_stability.py
+# and test_passivity.py (test_small_report_is_complete) in the default suite; the scripts'
+# own flags are checked below
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
 def test_analysis_script_runs_with_a_tiny_budget(name: str, tmp_path: Path) -> None:
     script = REPO / "analysis" / f"{name}.py"
