@@ -374,14 +374,38 @@ def solver_study(cfg: Config, cases: Sequence[tuple[str, float, float]],
     t0 = time.perf_counter()
     cfg_nl = cfg.with_values({"mpc.prediction": "nonlinear", "scenario.duration": duration})
     values = dict(cfg_nl.values)
-    calls = (joblib.delayed(_indexed_case)(i, values, mode, float(whr), float(war),
-                                           tuple(solvers), plant, every)
-             for i, (mode, whr, war) in enumerate(cases))
-    out: list[SolverCase | None] = [None] * len(cases)
-    for i, case in execute(calls, backend, n_jobs, None, None, len(cases)):
-        out[i] = case
-    return SolverStudy([c for c in out if c is not None], float(duration), int(every),
-                       time.perf_counter() - t0)
+    # one task per case and solver, the heaviest loops first (IBR, then C/GMRES with the
+    # per-update samples): three cases of three loops on two cores, where one task per
+    # case left one case alone on a core at the end; each loop is independent of the
+    # others, so the results are those of one task per case
+    heavy = {"ibr": 0, "cgmres": 1}
+    tasks = [(i, name) for name in sorted(solvers, key=lambda n: heavy.get(n, 2))
+             for i in range(len(cases))]
+    calls = (joblib.delayed(_indexed_case)(i, values, cases[i][0], float(cases[i][1]),
+                                           float(cases[i][2]), (name,), plant, every)
+             for i, name in tasks)
+    parts: list[dict[str, SolverCase]] = [{} for _ in cases]
+    for i, part in execute(calls, backend, n_jobs, None, None, len(tasks)):
+        parts[i].update({name: part for name in part.runs})
+    out = [_merged(p, solvers) for p in parts if p]
+    return SolverStudy(out, float(duration), int(every), time.perf_counter() - t0)
+
+
+def _merged(parts: dict[str, SolverCase], solvers: Sequence[str]) -> SolverCase:
+    """One case from its one-solver tasks: the runs in ``solvers``' order, the samples
+    of the C/GMRES task, the best-response times (``first`` of IBR's, ``warm``,
+    ``cold`` of the samples), as one task of all solvers fills them."""
+    any_part = next(iter(parts.values()))
+    case = SolverCase(any_part.mode, any_part.w_hr, any_part.w_ar)
+    case.runs = {name: parts[name].runs[name] for name in solvers if name in parts}
+    if "ibr" in parts:
+        case.br_seconds["first"] = parts["ibr"].br_seconds["first"]
+    cg = parts.get("cgmres")
+    if cg is not None:
+        case.du, case.dJ, case.kkt, case.gap = cg.du, cg.dJ, cg.kkt, cg.gap
+        case.gap_rel, case.ibr_sweeps = cg.gap_rel, cg.ibr_sweeps
+        case.br_seconds.update(cg.br_seconds)
+    return case
 
 
 def _indexed_case(i: int, cfg_values: dict[str, Any], mode: str, whr: float, war: float,
