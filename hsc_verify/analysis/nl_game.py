@@ -21,6 +21,8 @@
 - :func:`solver_study`: C/GMRES against the IBR-IPOPT reference (and Newton)
   at sampled updates and over whole closed loops, with every solver's time
   per update and the time of one IPOPT best response, measured in one process.
+- :func:`nl_studies`: amplitude studies and the solver study as one set of
+  tasks on the cores (the cross-check's).
 """
 
 from __future__ import annotations
@@ -45,8 +47,9 @@ from ..solvers.recording import RecordingSolver
 if TYPE_CHECKING:
     from ..game.nl_game import NonlinearWeightedGame
 
-__all__ = ["AmplitudeStudy", "DiscretisationStudy", "SolverStudy", "amplitude_study",
-           "discretisation_study", "fit_order", "share_nl_game", "solver_study"]
+__all__ = ["AmplitudeRequest", "AmplitudeStudy", "DiscretisationStudy", "SolverStudy",
+           "amplitude_study", "discretisation_study", "fit_order", "nl_studies", "share_nl_game",
+           "solver_study"]
 
 #: Newton's tolerance in the amplitude study, rad (the differences go down to ~1e-9).
 AMPLITUDE_NEWTON_TOL = 1e-13
@@ -362,10 +365,47 @@ def solver_study(cfg: Config, cases: Sequence[tuple[str, float, float]],
     plant
         The closed loops' plant.
     backend, n_jobs
-        The sweep engine's (:func:`hsc_verify.util.parallel.execute`): each case is
-        one task; ``"loky"`` runs them side by side (their timings then share the
+        The sweep engine's (:func:`hsc_verify.util.parallel.execute`): each case's
+        closed loop of each solver is one task (:func:`nl_studies`); ``"loky"`` runs
+        them side by side (their timings then share the
         cores: they are reported findings, not checks). The results do not depend
         on it.
+    """
+    return nl_studies(cfg, (), cases, solvers, duration, every, plant, backend, n_jobs)[1]
+
+
+@dataclass(frozen=True)
+class AmplitudeRequest:
+    """The arguments of one :func:`amplitude_study` run as a task of :func:`nl_studies`."""
+
+    mode: str
+    w_hr: float
+    w_ar: float
+    amplitudes: tuple[float, ...]
+    every: int = 25
+    closed_loop: bool = True
+    tyre: str | None = None
+    duration: float | None = None
+
+
+def nl_studies(cfg: Config, amplitude: Sequence[AmplitudeRequest],
+               cases: Sequence[tuple[str, float, float]],
+               solvers: Sequence[str] = ("cgmres", "newton", "ibr"), duration: float = 5.0,
+               every: int = 25, plant: str = "nonlinear", backend: str = "sequential",
+               n_jobs: int = -1) -> tuple[list[AmplitudeStudy], SolverStudy]:
+    """The amplitude studies and the solver study, as one set of tasks on the cores.
+
+    As :func:`amplitude_study` for each request and :func:`solver_study` for
+    the cases (the same parameters), with every amplitude study and every
+    (case, solver) closed loop one task, the longest first (IBR, C/GMRES with
+    its per-update samples, the amplitude studies with closed loops, Newton,
+    the others): no core waits while another runs a section alone. The
+    results do not depend on the backend or on the order.
+
+    Returns
+    -------
+    (amplitude_studies, solver_study)
+        The amplitude studies in the order of ``amplitude``.
     """
     import joblib
 
@@ -373,22 +413,45 @@ def solver_study(cfg: Config, cases: Sequence[tuple[str, float, float]],
 
     t0 = time.perf_counter()
     cfg_nl = cfg.with_values({"mpc.prediction": "nonlinear", "scenario.duration": duration})
-    values = dict(cfg_nl.values)
-    # one task per case and solver, the heaviest loops first (IBR, then C/GMRES with the
-    # per-update samples): three cases of three loops on two cores, where one task per
-    # case left one case alone on a core at the end; each loop is independent of the
-    # others, so the results are those of one task per case
-    heavy = {"ibr": 0, "cgmres": 1}
-    tasks = [(i, name) for name in sorted(solvers, key=lambda n: heavy.get(n, 2))
-             for i in range(len(cases))]
-    calls = (joblib.delayed(_indexed_case)(i, values, cases[i][0], float(cases[i][1]),
-                                           float(cases[i][2]), (name,), plant, every)
-             for i, name in tasks)
+    values, base = dict(cfg_nl.values), dict(cfg.values)
+    # each loop is independent of the others, so the results are those of one task per
+    # case (and of the amplitude studies run before it)
+    heavy = {"ibr": 0, "cgmres": 1, "newton": 3}
+    tasks: list[tuple[int, Any]] = [
+        (heavy.get(name, 3), joblib.delayed(_tagged)(
+            ("solver", i), _indexed_case, i, values, cases[i][0], float(cases[i][1]),
+            float(cases[i][2]), (name,), plant, every))
+        for name in solvers for i in range(len(cases))]
+    tasks += [(2 if req.closed_loop else 4, joblib.delayed(_tagged)(
+        ("amplitude", k), _amplitude_task, base, req)) for k, req in enumerate(amplitude)]
+    tasks.sort(key=lambda t: t[0])  # stable: the solvers' and cases' order within a rank
     parts: list[dict[str, SolverCase]] = [{} for _ in cases]
-    for i, part in execute(calls, backend, n_jobs, None, None, len(tasks)):
-        parts[i].update({name: part for name in part.runs})
+    studies: list[AmplitudeStudy | None] = [None] * len(amplitude)
+    for (kind, k), res in execute((c for _, c in tasks), backend, n_jobs, None, None,
+                                  len(tasks)):
+        if kind == "amplitude":
+            studies[k] = res
+        else:
+            part = res[1]
+            parts[k].update({name: part for name in part.runs})
     out = [_merged(p, solvers) for p in parts if p]
-    return SolverStudy(out, float(duration), int(every), time.perf_counter() - t0)
+    return ([st for st in studies if st is not None],
+            SolverStudy(out, float(duration), int(every), time.perf_counter() - t0))
+
+
+def _tagged(tag: Any, fn: Any, *args: Any) -> tuple[Any, Any]:
+    """``(tag, fn(*args))``: a task of :func:`nl_studies` that says what it computed."""
+    return tag, fn(*args)
+
+
+def _amplitude_task(cfg_values: dict[str, Any], req: AmplitudeRequest) -> AmplitudeStudy:
+    """One :func:`amplitude_study` (a task of :func:`nl_studies`)."""
+    from ..config import validate
+
+    return amplitude_study(validate(cfg_values), req.mode, req.w_hr, req.w_ar,
+                           list(req.amplitudes), every=req.every,
+                           closed_loop=req.closed_loop, tyre=req.tyre,
+                           duration=req.duration)
 
 
 def _merged(parts: dict[str, SolverCase], solvers: Sequence[str]) -> SolverCase:

@@ -23,12 +23,12 @@ from typing import Any
 import numpy as np
 
 from ...analysis.nl_game import (
+    AmplitudeRequest,
     AmplitudeStudy,
     DiscretisationStudy,
     SolverStudy,
-    amplitude_study,
     discretisation_study,
-    solver_study,
+    nl_studies,
 )
 from ...config import Config
 from ...params import MODES
@@ -141,15 +141,21 @@ def _discretisation_figure(ds: DiscretisationStudy, out: Path) -> str:
 
 
 # ---------------------------------------------------------------- 2. amplitude
-def _amplitude_section(cfg: Config, out: Path, fast: bool) -> Section:
-    amps = [0.25, 0.125, 0.0625] if fast else [0.5, 0.25, 0.125, 0.0625, 0.03125]
-    mode, whr, war = "neutral", 0.2, 0.2
+def _amplitude_requests(fast: bool) -> list[AmplitudeRequest]:
+    """The amplitude studies of the section: Fiala (closed loops unless ``fast``), linear tyre."""
+    amps = (0.25, 0.125, 0.0625) if fast else (0.5, 0.25, 0.125, 0.0625, 0.03125)
     every = 225 if fast else 25
-    fia = amplitude_study(cfg, mode, whr, war, amps, every=every, closed_loop=not fast,
-                          tyre="fiala", duration=None if fast else 5.0)
+    fia = AmplitudeRequest("neutral", 0.2, 0.2, amps, every, closed_loop=not fast,
+                           tyre="fiala", duration=None if fast else 5.0)
     # fast: the Fiala check only (each tyre costs a Newton Jacobian build of ~2 s)
-    lin = None if fast else amplitude_study(cfg, mode, whr, war, amps, every=every,
-                                            closed_loop=False, tyre="linear")
+    lin = AmplitudeRequest("neutral", 0.2, 0.2, amps, every, closed_loop=False, tyre="linear")
+    return [fia] if fast else [fia, lin]
+
+
+def _amplitude_section(cfg: Config, out: Path, studies: list[AmplitudeStudy]) -> Section:
+    fia, lin = studies[0], (studies[1] if len(studies) > 1 else None)
+    mode, whr, war = fia.mode, fia.w_hr, fia.w_ar
+    amps = fia.amplitudes
     sec = Section(
         "Nonlinear game → linear game as the path offset shrinks (a²)",
         f"`scenario.offset` is scaled by a; case {mode}, (w_HR, w_AR) = ({whr:g}, {war:g}) "
@@ -229,7 +235,8 @@ def _amplitude_figure(fia: AmplitudeStudy, lin: AmplitudeStudy | None, out: Path
 
 
 # ---------------------------------------------------------------- 3., 4. solvers
-def _solver_sections(cfg: Config, out: Path, fast: bool) -> list[Section]:
+def _studies(cfg: Config, fast: bool) -> tuple[list[AmplitudeStudy], SolverStudy]:
+    """The amplitude studies and the solver study, their tasks side by side on the cores."""
     whr = cfg["human.w_R"] / (cfg["human.w_R"] + cfg["human.w_L"])
     war = cfg["automation.w_R"] / (cfg["automation.w_R"] + cfg["automation.w_L"])
     modes = ("assistive",) if fast else MODES
@@ -237,12 +244,11 @@ def _solver_sections(cfg: Config, out: Path, fast: bool) -> list[Section]:
     # fast: no IBR closed loop (the closed loops are compared with Newton's, which the
     # per-update samples compare with IBR-IPOPT)
     solvers = ("cgmres", "newton") if fast else ("cgmres", "newton", "ibr")
-    # the modes side by side on the cores (three closed loops each: 3 of the cross-check's
-    # minutes when run one after the other)
-    ss = solver_study(cfg, [(m, whr, war) for m in modes], solvers, duration=duration,
-                      every=12 if fast else 25,
-                      backend="sequential" if len(modes) == 1 else "loky")
-    return [_agreement_section(ss, out, fast), _timing_section(ss)]
+    # every mode's closed loop of every solver and each amplitude study is one task
+    # (about 3 min of the cross-check when run one after the other)
+    return nl_studies(cfg, _amplitude_requests(fast), [(m, whr, war) for m in modes], solvers,
+                      duration=duration, every=12 if fast else 25,
+                      backend="sequential" if fast else "loky")
 
 
 def _agreement_section(ss: SolverStudy, out: Path, fast: bool) -> Section:
@@ -379,5 +385,7 @@ def _timing_section(ss: SolverStudy) -> Section:
 
 def run(cfg: Config, out: Path, fast: bool = False) -> list[Section]:
     """All cross-check sections of the nonlinear game."""
-    return [_discretisation_section(cfg, out, fast), _amplitude_section(cfg, out, fast),
-            *_solver_sections(cfg, out, fast)]
+    disc = _discretisation_section(cfg, out, fast)
+    amplitude, ss = _studies(cfg, fast)
+    return [disc, _amplitude_section(cfg, out, amplitude), _agreement_section(ss, out, fast),
+            _timing_section(ss)]
