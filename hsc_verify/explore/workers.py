@@ -349,7 +349,10 @@ def _map_chunk(items: ConfigItems, mode: str, w_hr: float, w_ars: Sequence[float
                ) -> list[list[float]]:
     from ..maps.sweep import run_row
 
-    values, _ = run_row(dict(items), mode, w_hr, list(w_ars), "exact")
+    # this worker's model of the mode (kept, as for the runs): a warm one saves the
+    # discretisations and weighted games every row would otherwise build again
+    values, _ = run_row(dict(items), mode, w_hr, list(w_ars), "exact",
+                        setup=_setup(items, mode))
     return values.tolist()
 
 

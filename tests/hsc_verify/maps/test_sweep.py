@@ -292,6 +292,25 @@ def test_solver_failure_names_the_map_point_and_exits_3(
     assert not out.exists()
 
 
+def test_a_row_on_a_warm_setup_equals_a_row_on_a_fresh_one() -> None:
+    """run_row(setup=...): the explorer's kept model gives the row built from scratch."""
+    from hsc_verify.maps.sweep import run_row
+
+    cfg = load_config(sets=["scenario.duration=3.0"])
+    warm = Setup.build(cfg, "assistive")
+    w_ars = [0.0, 0.3, 0.8]
+    run(warm, 0.4, 0.3, ExactSolver())  # its caches filled by another run first
+    fresh, _ = run_row(dict(cfg.values), "assistive", 0.4, w_ars)
+    for _ in range(2):  # and again, on the games the first row built
+        again, _ = run_row(dict(cfg.values), "assistive", 0.4, w_ars, setup=warm)
+        np.testing.assert_array_equal(again, fresh)
+    with pytest.raises(ValueError, match="not the model of mode 'neutral'"):
+        run_row(dict(cfg.values), "neutral", 0.4, w_ars, setup=warm)
+    other = dict(cfg.values) | {"scenario.duration": 2.0}
+    with pytest.raises(ValueError, match="at these configuration values"):
+        run_row(other, "assistive", 0.4, w_ars, setup=warm)
+
+
 # ------------------------------------------------------------ slow: many random maps
 @pytest.mark.slow
 @settings(max_examples=40)
