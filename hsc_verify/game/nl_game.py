@@ -42,7 +42,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, partial
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -275,15 +275,14 @@ class NonlinearGame:
         return self.compile_records
 
     @cached_property
-    def _evaluators(self) -> tuple[Callable[..., np.ndarray], Callable[..., np.ndarray]]:
+    def _evaluators(self) -> tuple[Any, Any]:
+        """(F, jvp) as callables of flat arrays with ``bind``: compiled or on the VM."""
         if self.settings.compiled:
             from ..numerics.compiled import compile_functions
 
             fns, self.compile_records = compile_functions([self.F_fn, self.jvp_fn])
             return fns[0], fns[1]
-        F_fn, jvp_fn = self.F_fn, self.jvp_fn
-        return (lambda *a: np.asarray(F_fn(*a)).ravel(),
-                lambda *a: np.asarray(jvp_fn(*a)).ravel())
+        return _VMFunction(self.F_fn), _VMFunction(self.jvp_fn)
 
     @property
     def F_eval(self) -> Callable[..., np.ndarray]:
@@ -297,11 +296,7 @@ class NonlinearGame:
 
     def jvp_at(self, U: np.ndarray, *args: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         """v -> (dF/dU)(U) v at fixed U and data ``args`` (x0, rbar, eps, act)."""
-        fn = self.jvp_eval
-        bind = getattr(fn, "bind", None)
-        if bind is not None:  # compiled: U and the data converted once
-            return bind(U, *args)
-        return lambda v: fn(U, *args, v)
+        return self._evaluators[1].bind(U, *args)  # compiled: U and the data converted once
 
     @cached_property
     def jac_fn(self) -> ca.Function:
@@ -342,6 +337,21 @@ class NonlinearGame:
             self._br[key] = ca.nlpsol(f"hsc_nl_br{i}_{'warm' if warm else 'cold'}", "ipopt",
                                       {"x": Ui, "p": ca.vertcat(Uj, x0, rb, eps), "f": f}, opts)
         return self._br[key]
+
+
+class _VMFunction:
+    """A CasADi function on its virtual machine, called as a compiled one is
+    (:class:`~hsc_verify.numerics.compiled.CompiledFunction`): flat arrays out, ``bind``."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self.fn = fn
+
+    def __call__(self, *args: Any) -> np.ndarray:
+        return np.asarray(self.fn(*args)).ravel()
+
+    def bind(self, *leading: Any) -> Callable[..., np.ndarray]:
+        """The function of its remaining arguments, the first ``len(leading)`` fixed."""
+        return partial(self, *leading)
 
 
 class NonlinearWeightedGame:

@@ -42,8 +42,8 @@ from ..util.heartbeat import Heartbeat
 if TYPE_CHECKING:
     import casadi as ca
 
-__all__ = ["CompileError", "CompiledFunction", "cache_dir", "compile_functions",
-           "compiler"]
+__all__ = ["CompileError", "CompileRecord", "CompiledFunction", "cache_dir",
+           "compile_functions", "compiler"]
 
 #: The optimisation flags (no -ffast-math, no -march: the results stay the VM's).
 FLAGS = ("-O2", "-shared", "-fPIC")
@@ -263,7 +263,7 @@ def compile_functions(fns: Sequence[ca.Function], cache: Path | None = None,
     cc, version = compiler()
     jobs: list[tuple[int, subprocess.Popen[bytes], Path, Path, Path]] = []
     records: list[CompileRecord | None] = [None] * len(fns)
-    t0 = [0.0] * len(fns)
+    t0, c_bytes = [0.0] * len(fns), [0] * len(fns)
     with tempfile.TemporaryDirectory(dir=cache, prefix=".gen-") as tmp:
         for k, fn in enumerate(fns):
             t0[k] = time.perf_counter()
@@ -273,12 +273,13 @@ def compile_functions(fns: Sequence[ca.Function], cache: Path | None = None,
             gen.add(fn)
             gen.generate(tmp + os.sep)
             text = src.read_bytes()
+            c_bytes[k] = len(text)
             key = hashlib.sha256(text + version.encode() + " ".join(FLAGS).encode()
                                  + ca.__version__.encode()).hexdigest()[:20]
             lib = cache / f"{name}-{key}.so"
             if lib.exists():
                 records[k] = CompileRecord(name, lib, True, time.perf_counter() - t0[k],
-                                           len(text))
+                                           c_bytes[k])
                 continue
             part = Path(tmp) / f"{name}.so"
             log = Path(tmp) / f"{name}.log"
@@ -305,7 +306,6 @@ def compile_functions(fns: Sequence[ca.Function], cache: Path | None = None,
                                    f"(exit {proc.returncode}): " + " | ".join(msg))
             os.replace(part, lib)
             records[k] = CompileRecord(fns[k].name(), lib, False,
-                                       time.perf_counter() - t0[k],
-                                       (Path(tmp) / f"{fns[k].name()}.c").stat().st_size)
+                                       time.perf_counter() - t0[k], c_bytes[k])
     done = [r for r in records if r is not None]
     return [CompiledFunction(r.path, r.name) for r in done], done

@@ -554,6 +554,9 @@ def test_the_parameter_panel_through_the_address(fresh_page: Any, explorer: Runn
     page.click("#reset-panel")
     page.wait_for_function("!document.getElementById('maps-title').textContent"
                            ".includes('plant.v_x')")
+    # the address holds the last successful run's view: it changes when the rerun ends,
+    # which may come after the maps (they are faster on the workers' kept models)
+    page.wait_for_function("!location.hash.includes('plant.v_x')")
     assert not any(k in page.url for k in keys) and page.input_value("#p-plant-v_x") == ""
 
 
